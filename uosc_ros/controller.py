@@ -1,0 +1,220 @@
+"""The controller core: one call per tick from measured (q, q̇) to a safe torque command.
+
+Both the ROS node and the offline experiment runner drive this class, so what is tested
+offline is what runs on the robot. Modes:
+
+- ``gravity``: Γ = Sᵀ S̄ᵀ(b̂ + ĝ) only (the free-swing experiment of Fig. 2);
+- ``osc``: eq. 16 with ẍ* of eq. 11;
+- ``qp``: eq. 28–31, the amended reference ẍ′ substituted into eq. 16 (``uosc_ros.qp``);
+- ``dynamics_qp``: one QP over q̈ with the under-actuation as an equality and joint and
+  torque limits (``uosc_ros.dynamics_qp``), beyond the paper.
+
+Whatever the mode, the returned torque is finite, inside the torque limits, and exactly
+zero on un-actuated joints.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from uosc_ros.config import MODES, ControllerConfig
+from uosc_ros.errors import ConfigError
+from uosc_ros.model import RobotModel, RobotState
+from uosc_ros.osc import (
+    Actuation,
+    Decomposition,
+    OscTerms,
+    UnderactuatedOsc,
+    null_space_acceleration,
+    task_reference,
+)
+
+SAFE_DAMPING = 10.0  # [1/s] acceleration-level joint damping of the safe torque
+
+
+@dataclass(frozen=True)
+class TaskTarget:
+    """Desired end-effector position, velocity, acceleration in the base frame [m, m/s, m/s²]."""
+
+    x: np.ndarray
+    xd: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    xdd: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+class TaskSolver(Protocol):
+    """What ``qp`` and ``dynamics_qp`` modes plug in: a torque for the tick, never raising."""
+
+    def solve(
+        self,
+        state: RobotState,
+        terms: OscTerms,
+        x_dd_ref: np.ndarray,
+        q_dd_null: np.ndarray,
+    ) -> Any: ...
+
+
+@dataclass
+class ControlOutput:
+    """Everything one tick produced; ``tau`` is what may be sent to the arm."""
+
+    tau: np.ndarray  # [N·m] (k,) finite, within limits, zero on un-actuated joints
+    x_dd_ref: np.ndarray  # ẍ* of eq. 11 [m/s²]
+    x_dd_cmd: np.ndarray  # the reference used in eq. 16 (ẍ′ in qp mode) [m/s²]
+    decomposition: Decomposition
+    x: np.ndarray  # measured end-effector position [m]
+    x_des: np.ndarray  # its reference [m]
+    mode: str
+    saturated: bool  # some raw torque exceeded its limit and was clipped
+    status: str  # 'ok', or why a fallback was used
+    solution: Any = None  # the QP solution object in qp / dynamics_qp modes
+    task_condition: float = 1.0
+    compute_time: float = 0.0  # [s]
+
+
+def safe_torque(state: RobotState, actuation: Actuation, lower: np.ndarray,
+                upper: np.ndarray) -> np.ndarray:
+    """Gravity compensation plus joint damping on actuated joints, clipped to limits.
+
+    Γ_i = g_i − A_ii · SAFE_DAMPING · q̇_i on actuated joints, 0 on the others: the safe
+    state of the package (documented in docs/reliability.md).
+    """
+    tau = state.g - np.diag(state.A) * SAFE_DAMPING * state.v
+    tau[actuation.unactuated] = 0.0
+    np.clip(tau, lower, upper, out=tau)
+    tau[actuation.unactuated] = 0.0
+    return tau
+
+
+class ControllerCore:
+    """Model, actuation and control law of one arm; call :meth:`step` once per tick."""
+
+    def __init__(self, config: ControllerConfig, model: RobotModel | None = None) -> None:
+        self.config = config.validate()
+        self.model = model or RobotModel(
+            config.resolved_urdf(), config.ee_frame, list(config.joints), task='position'
+        )
+        k = self.model.nv
+        self.state = self.model.new_state()
+        self.osc = UnderactuatedOsc(rcond=config.rcond)
+        self.actuation = Actuation.full(k)
+        effort = self.model.limits.effort
+        self.torque_lower = np.array(config.torque_lower or -effort, dtype=float)
+        self.torque_upper = np.array(config.torque_upper or effort, dtype=float)
+        if np.any(self.torque_lower > 0.0) or np.any(self.torque_upper < 0.0):
+            raise ConfigError('torque limits must contain zero (a failed joint gets 0 N·m)')
+        self.posture = np.array(config.posture, dtype=float) if config.posture else None
+        self.mode = config.mode
+        self._solvers: dict[str, TaskSolver] = {}
+
+    # -- configuration at run time -------------------------------------------------------
+
+    def set_fault_mask(self, mask: np.ndarray | list[float]) -> bool:
+        """Apply a fault mask (1.0 = un-actuated); return True when it changed anything.
+
+        :raises MalformedInputError: wrong length or values other than 0 and 1; the
+            current actuation is kept.
+        """
+        new = Actuation.from_mask(mask, self.model.nv)
+        changed = not np.array_equal(new.unactuated, self.actuation.unactuated)
+        self.actuation = new
+        return changed
+
+    def set_mode(self, mode: str) -> None:
+        """Switch the control law; the solver of a QP mode is built on first use."""
+        if mode not in MODES:
+            raise ConfigError(f'mode must be one of {MODES}, got {mode!r}')
+        self.mode = mode
+
+    def solver(self, mode: str) -> TaskSolver:
+        """The (cached) solver object of a QP mode."""
+        if mode not in self._solvers:
+            k = self.model.nv
+            if mode == 'qp':
+                from uosc_ros.qp import TaskQp
+
+                self._solvers[mode] = TaskQp(
+                    self.config, k, self.torque_lower, self.torque_upper
+                )
+            elif mode == 'dynamics_qp':
+                from uosc_ros.dynamics_qp import DynamicsQp
+
+                self._solvers[mode] = DynamicsQp(self.config, self.model, self.torque_lower,
+                                                 self.torque_upper)
+            else:
+                raise ConfigError(f'mode {mode!r} has no QP solver')
+        return self._solvers[mode]
+
+    # -- the tick -----------------------------------------------------------------------
+
+    def update_state(self, q: np.ndarray, v: np.ndarray, stamp: float = 0.0) -> RobotState:
+        """Fill the model state from a measurement; raises ``MalformedInputError``."""
+        self.model.update(self.state, q, v, stamp)
+        if self.posture is None:
+            self.posture = np.array(q, dtype=float)
+        return self.state
+
+    def step(self, q: np.ndarray, v: np.ndarray, target: TaskTarget,
+             stamp: float = 0.0) -> ControlOutput:
+        """Compute the torque for measured (q, q̇) and a task target.
+
+        :raises MalformedInputError: q or q̇ of the wrong length or not finite.
+        """
+        t0 = time.perf_counter()
+        state = self.update_state(q, v, stamp)
+        cfg = self.config
+        terms = self.osc.terms(state, self.actuation)
+        x_dd_ref = task_reference(cfg.kp, cfg.kv, state.x, state.xd, target.x, target.xd,
+                                  target.xdd)
+        assert self.posture is not None
+        q_dd_null = null_space_acceleration(cfg.kpj, cfg.kvj, state.q, state.v, self.posture)
+        status = 'ok'
+        solution = None
+        x_dd_cmd = x_dd_ref
+        if self.actuation.n_actuated < self.model.task_dim:
+            # Too few actuated joints for the task: drop it, hold what can be held.
+            x_dd_ref = np.zeros(3)
+            x_dd_cmd = x_dd_ref
+            raw = safe_torque(state, self.actuation, self.torque_lower, self.torque_upper)
+            status = 'task_dropped'
+        elif self.mode == 'gravity':
+            x_dd_ref = np.zeros(3)
+            x_dd_cmd = x_dd_ref
+            raw = terms.bias_torque.copy()
+        elif self.mode == 'osc':
+            raw = self.osc.torque(terms, x_dd_ref, q_dd_null)
+        else:
+            solution = self.solver(self.mode).solve(state, terms, x_dd_ref, q_dd_null)
+            raw = np.asarray(solution.tau, dtype=float)
+            if getattr(solution, 'x_dd', None) is not None:
+                x_dd_cmd = np.asarray(solution.x_dd, dtype=float)
+            if not getattr(solution, 'found', True):
+                status = 'qp_fallback:' + str(getattr(solution, 'status', 'unknown'))
+        if not np.all(np.isfinite(raw)):
+            raw = safe_torque(state, self.actuation, self.torque_lower, self.torque_upper)
+            status = 'non_finite_torque'
+        tau = np.clip(raw, self.torque_lower, self.torque_upper)
+        saturated = bool(np.any(tau != raw))
+        tau[self.actuation.unactuated] = 0.0
+        decomposition = self.osc.decompose(state, terms, x_dd_cmd, tau)
+        return ControlOutput(
+            tau=tau,
+            x_dd_ref=x_dd_ref,
+            x_dd_cmd=x_dd_cmd,
+            decomposition=decomposition,
+            x=state.x.copy(),
+            x_des=np.asarray(target.x, dtype=float).copy(),
+            mode=self.mode,
+            saturated=saturated,
+            status=status,
+            solution=solution,
+            task_condition=terms.task_condition,
+            compute_time=time.perf_counter() - t0,
+        )
+
+    def safe_torque(self) -> np.ndarray:
+        """The safe command for the last state (see :func:`safe_torque`)."""
+        return safe_torque(self.state, self.actuation, self.torque_lower, self.torque_upper)

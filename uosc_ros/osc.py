@@ -1,0 +1,299 @@
+"""Under-actuated operational space control of the seed paper (eq. 4–16) and eq. 25.
+
+Conventions, stated once for the whole package
+----------------------------------------------
+- k joints, u of them un-actuated; the fault mask has 1.0 for an un-actuated joint.
+- S selects the actuated rows (eq. 2). Every torque vector here has all k entries, with
+  *exactly* zero on un-actuated joints: Γ = Sᵀ Γ_a.
+- The task reference ẍ* enters eq. 16 with the paper's misprint fixed: Λ̂ ẍ*, not Â ẍ*.
+  As printed, eq. 16 compensates b and g in joint space and leaves out −Λ J̇q̇, so with a
+  perfect model and Ĵ of full row rank the closed loop is
+
+      ẍ = ẍ* + ẍ_u2 + J̇q̇.
+
+- Eq. 23/25 use q̈* = J̄ ẍ* (not J̄(ẍ* − J̇q̇)), which is the reading consistent with that
+  response (paper-notes):
+
+      ẍ_a  = J SᵀS J̄ ẍ*          (producible part, actuated joints)
+      ẍ_u1 = J (I − SᵀS) J̄ ẍ*    (part demanded of the un-actuated joints)
+      ẍ_u2 = −J A⁻¹ (I − P_a)(b + g)
+      ẍ    = ẍ_a + ẍ_u1 + ẍ_u2 + J̇q̇.
+
+- The null-space torque is acceleration-level: Γ_a,0 = S̄ᵀ Â q̈₀ with
+  q̈₀ = k_pj (q_posture − q) − k_vj q̇. (The paper's literal S̄ᵀ(−k_vj q̇) with k_vj = 40
+  N·m·s/rad is unstable on the light wrist at 1 kHz; see the notes.) Since
+  S̄ᵀ A = W⁻¹ S, this is Γ_a,0 = W⁻¹ q̈₀[actuated].
+
+Numerics: A is factorised once per tick (Cholesky) and solved against [Jᵀ | b + g]. W⁻¹ is
+never formed by inverting W: the inverse of a principal block of A⁻¹ is the Schur
+complement A_aa − A_au A_uu⁻¹ A_ua. The two n×n inverses (Λ and (Ĵ W⁻¹ Ĵᵀ)⁻¹) go through a
+symmetric eigen-decomposition that reports the condition number and damps directions
+whose eigenvalue falls below ``rcond`` times the largest (fewer than n actuated joints,
+singular configurations).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve
+
+from uosc_ros.errors import MalformedInputError
+from uosc_ros.model import RobotState
+
+
+@dataclass(frozen=True)
+class Actuation:
+    """Which joints still have actuation. ``unactuated[i]`` is True for a failed joint."""
+
+    unactuated: np.ndarray  # bool (k,)
+    actuated_idx: np.ndarray  # int (k − u,)
+    unactuated_idx: np.ndarray  # int (u,)
+
+    @classmethod
+    def from_mask(cls, mask: Sequence[float] | np.ndarray, k: int) -> Actuation:
+        """Build from a fault mask (1.0 = un-actuated, 0.0 = actuated) of length k.
+
+        :raises MalformedInputError: wrong length, or a value other than 0 and 1.
+        """
+        arr = np.asarray(mask, dtype=float)
+        if arr.shape != (k,):
+            raise MalformedInputError(f'fault mask must have {k} entries, got {arr.shape}')
+        if not np.all((arr == 0.0) | (arr == 1.0)):
+            raise MalformedInputError(f'fault mask values must be 0 or 1, got {arr.tolist()}')
+        failed = arr == 1.0
+        return cls(
+            unactuated=failed,
+            actuated_idx=np.flatnonzero(~failed),
+            unactuated_idx=np.flatnonzero(failed),
+        )
+
+    @classmethod
+    def full(cls, k: int) -> Actuation:
+        """All k joints actuated."""
+        return cls.from_mask(np.zeros(k), k)
+
+    @property
+    def k(self) -> int:
+        return int(self.unactuated.shape[0])
+
+    @property
+    def n_actuated(self) -> int:
+        return int(self.actuated_idx.shape[0])
+
+    def selection_matrix(self) -> np.ndarray:
+        """S of eq. 2: the rows of the identity that belong to actuated joints."""
+        return np.eye(self.k)[self.actuated_idx]
+
+    def as_mask(self) -> np.ndarray:
+        """The fault mask as floats (1.0 = un-actuated)."""
+        return self.unactuated.astype(float)
+
+
+@dataclass
+class DampedInverse:
+    """Inverse of a symmetric positive semi-definite n×n matrix, with its conditioning."""
+
+    inverse: np.ndarray
+    condition: float  # largest / smallest eigenvalue (inf when singular)
+    damped: bool  # True when a damping term was added
+
+
+def damped_spd_inverse(m: np.ndarray, rcond: float) -> DampedInverse:
+    """Invert symmetric PSD ``m``, damping eigenvalues below ``rcond`` × the largest.
+
+    Eigenvalue e becomes e / (e² + λ²) with λ² = (ε e_max)² (1 − (e_min / ε e_max)²) once
+    e_min < ε e_max (ε = rcond), so the inverse is continuous at the threshold and finite
+    when ``m`` is singular.
+    """
+    eigval, eigvec = np.linalg.eigh(m)
+    e_max = float(eigval[-1])
+    e_min = float(eigval[0])
+    condition = e_max / e_min if e_min > 0.0 else float('inf')
+    if e_max <= 0.0 or not np.isfinite(e_max):
+        return DampedInverse(np.zeros_like(m), float('inf'), True)
+    threshold = rcond * e_max
+    if e_min >= threshold:
+        return DampedInverse((eigvec / eigval) @ eigvec.T, condition, False)
+    lam2 = threshold**2 * (1.0 - (max(e_min, 0.0) / threshold) ** 2)
+    clipped = np.maximum(eigval, 0.0)
+    scaled = clipped / (clipped**2 + lam2)
+    return DampedInverse((eigvec * scaled) @ eigvec.T, condition, True)
+
+
+@dataclass
+class OscTerms:
+    """Every state-dependent matrix of eq. 4–16 for one tick and one actuation.
+
+    Full-size (k-row) maps have zero rows on un-actuated joints, so Γ = task_map ẍ + ...
+    is already Sᵀ Γ_a.
+    """
+
+    actuation: Actuation
+    a_inv_jt: np.ndarray  # A⁻¹ Jᵀ (k, n)
+    a_inv_h: np.ndarray  # A⁻¹ (b + g) (k,)
+    lam: np.ndarray  # Λ, eq. 6 (n, n)
+    jbar: np.ndarray  # J̄ = A⁻¹ Jᵀ Λ, eq. 7 transposed (k, n)
+    w_inv: np.ndarray  # W⁻¹, eq. 12 (k−u, k−u)
+    jhat: np.ndarray  # Ĵ = J̄ᵀ Sᵀ (n, k−u)
+    jhat_pinv: np.ndarray  # Ĵ⁺ = W⁻¹ Ĵᵀ (Ĵ W⁻¹ Ĵᵀ)⁻¹, eq. 13 (k−u, n)
+    null_proj: np.ndarray  # Nᵀ = I − Ĵ⁺ Ĵ, eq. 14 (k−u, k−u)
+    task_map: np.ndarray  # Sᵀ Ĵ⁺ Λ: Γ per unit ẍ* (k, n)
+    bias_torque: np.ndarray  # Sᵀ S̄ᵀ (b + g) (k,)
+    x_u2: np.ndarray  # −J A⁻¹ (I − P_a)(b + g), eq. 25 (n,)
+    m_a: np.ndarray  # J SᵀS J̄: ẍ_a per unit ẍ* (n, n)
+    m_u: np.ndarray  # J (I − SᵀS) J̄: ẍ_u1 per unit ẍ* (n, n)
+    lambda_condition: float
+    task_condition: float  # condition number of Ĵ W⁻¹ Ĵᵀ
+    damped: bool  # a damped inverse was used (singular or under-actuated task)
+
+
+@dataclass
+class Decomposition:
+    """The terms of eq. 25 [m/s²] and the model's prediction of the task acceleration."""
+
+    x_a: np.ndarray
+    x_u1: np.ndarray
+    x_u2: np.ndarray
+    jdot_qdot: np.ndarray
+    x_dd_eq25: np.ndarray  # ẍ_a + ẍ_u1 + ẍ_u2 + J̇q̇
+    x_dd_predicted: np.ndarray  # J A⁻¹ (Γ − b − g) + J̇q̇ for the torque actually commanded
+
+
+class UnderactuatedOsc:
+    """The controller of eq. 16 for a given actuation; stateless apart from its settings.
+
+    :param rcond: eigenvalue ratio below which the n×n inverses are damped.
+    """
+
+    def __init__(self, rcond: float = 1e-6) -> None:
+        self.rcond = rcond
+
+    def terms(self, state: RobotState, actuation: Actuation) -> OscTerms:
+        """Compute S̄ᵀ, Λ, J̄ᵀ, W, Ĵ⁺, Nᵀ (eq. 4–14) and ẍ_u2 for ``state``."""
+        k = state.nv
+        if actuation.k != k:
+            raise MalformedInputError(f'actuation is for {actuation.k} joints, state has {k}')
+        act, una = actuation.actuated_idx, actuation.unactuated_idx
+        n = state.J.shape[0]
+        chol = cho_factor(state.A, lower=True, check_finite=False)
+        rhs = np.empty((k, n + 1))
+        rhs[:, :n] = state.J.T
+        rhs[:, n] = state.h
+        sol = cho_solve(chol, rhs, check_finite=False)
+        a_inv_jt, a_inv_h = sol[:, :n], sol[:, n]
+        lam_inv = state.J @ a_inv_jt
+        lam_inv = 0.5 * (lam_inv + lam_inv.T)
+        lam_d = damped_spd_inverse(lam_inv, self.rcond)
+        lam = lam_d.inverse
+        jbar = a_inv_jt @ lam
+        # W⁻¹ = (S A⁻¹ Sᵀ)⁻¹ = Schur complement of A_uu in A (eq. 12).
+        a_aa = state.A[np.ix_(act, act)]
+        if una.size:
+            a_au = state.A[np.ix_(act, una)]
+            a_uu = state.A[np.ix_(una, una)]
+            w_inv = a_aa - a_au @ np.linalg.solve(a_uu, a_au.T)
+        else:
+            w_inv = a_aa.copy()
+        task_map = np.zeros((k, n))
+        bias_torque = np.zeros(k)
+        # Ĵ = Λ J A⁻¹ Sᵀ, and J A⁻¹ Sᵀ = (A⁻¹ Jᵀ)ᵀ Sᵀ.
+        jhat = lam @ a_inv_jt[act].T
+        if act.size:
+            m = jhat @ w_inv @ jhat.T
+            m_d = damped_spd_inverse(0.5 * (m + m.T), self.rcond)
+            jhat_pinv = w_inv @ jhat.T @ m_d.inverse
+            null_proj = np.eye(act.size) - jhat_pinv @ jhat
+            task_map[act] = jhat_pinv @ lam
+            # S̄ᵀ (b + g) = W⁻¹ S A⁻¹ (b + g)  (eq. 4)
+            bias_torque[act] = w_inv @ a_inv_h[act]
+            task_condition, task_damped = m_d.condition, m_d.damped
+        else:
+            jhat_pinv = np.zeros((0, n))
+            null_proj = np.zeros((0, 0))
+            task_condition, task_damped = float('inf'), True
+        # (I − P_a)(b + g) = (b + g) − Sᵀ S̄ᵀ (b + g)
+        x_u2 = -(a_inv_jt.T @ (state.h - bias_torque))
+        m_a = state.J[:, act] @ jbar[act]
+        m_u = state.J[:, una] @ jbar[una]
+        return OscTerms(
+            actuation=actuation,
+            a_inv_jt=a_inv_jt,
+            a_inv_h=a_inv_h,
+            lam=lam,
+            jbar=jbar,
+            w_inv=w_inv,
+            jhat=jhat,
+            jhat_pinv=jhat_pinv,
+            null_proj=null_proj,
+            task_map=task_map,
+            bias_torque=bias_torque,
+            x_u2=x_u2,
+            m_a=m_a,
+            m_u=m_u,
+            lambda_condition=lam_d.condition,
+            task_condition=task_condition,
+            damped=lam_d.damped or task_damped,
+        )
+
+    @staticmethod
+    def null_space_torque(terms: OscTerms, q_dd_null: np.ndarray) -> np.ndarray:
+        """Sᵀ Nᵀ Γ_a,0 with Γ_a,0 = S̄ᵀ A q̈₀ = W⁻¹ q̈₀[actuated] (k,)."""
+        act = terms.actuation.actuated_idx
+        out = np.zeros(terms.actuation.k)
+        if act.size:
+            out[act] = terms.null_proj @ (terms.w_inv @ q_dd_null[act])
+        return out
+
+    def torque(self, terms: OscTerms, x_dd_ref: np.ndarray, q_dd_null: np.ndarray) -> np.ndarray:
+        """Γ of eq. 16: Sᵀ{Ĵ⁺ Λ ẍ* + Nᵀ Γ_a,0 + S̄ᵀ(b + g)}, zero on un-actuated joints."""
+        tau = terms.task_map @ x_dd_ref
+        tau += self.null_space_torque(terms, q_dd_null)
+        tau += terms.bias_torque
+        return tau
+
+    @staticmethod
+    def decompose(
+        state: RobotState, terms: OscTerms, x_dd_ref: np.ndarray, tau: np.ndarray
+    ) -> Decomposition:
+        """The terms of eq. 25 for reference ẍ*, and the prediction for torque ``tau``."""
+        x_a = terms.m_a @ x_dd_ref
+        x_u1 = terms.m_u @ x_dd_ref
+        eq25 = x_a + x_u1 + terms.x_u2 + state.jdot_qdot
+        # J A⁻¹ (Γ − h) + J̇q̇, with A⁻¹ Γ from the same factorisation's columns.
+        predicted = predict_task_acceleration(state, terms, tau)
+        return Decomposition(
+            x_a=x_a,
+            x_u1=x_u1,
+            x_u2=terms.x_u2.copy(),
+            jdot_qdot=state.jdot_qdot.copy(),
+            x_dd_eq25=eq25,
+            x_dd_predicted=predicted,
+        )
+
+
+def predict_task_acceleration(state: RobotState, terms: OscTerms, tau: np.ndarray) -> np.ndarray:
+    """ẍ = J A⁻¹ (Γ − b − g) + J̇q̇, the model's task acceleration under torque Γ."""
+    return terms.a_inv_jt.T @ tau - terms.a_inv_jt.T @ state.h + state.jdot_qdot
+
+
+def task_reference(
+    kp: np.ndarray | float,
+    kv: np.ndarray | float,
+    x: np.ndarray,
+    xd: np.ndarray,
+    x_des: np.ndarray,
+    xd_des: np.ndarray,
+    xdd_des: np.ndarray,
+) -> np.ndarray:
+    """ẍ* = k_p (x_d − x) + k_v (ẋ_d − ẋ) + ẍ_d, eq. 11."""
+    return kp * (x_des - x) + kv * (xd_des - xd) + xdd_des
+
+
+def null_space_acceleration(
+    kpj: float, kvj: float, q: np.ndarray, v: np.ndarray, q_posture: np.ndarray
+) -> np.ndarray:
+    """q̈₀ = k_pj (q_posture − q) − k_vj q̇, the lower-priority joint-space reference."""
+    return kpj * (q_posture - q) - kvj * v

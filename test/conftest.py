@@ -8,5 +8,4 @@ import os
 # parallel pytest processes (and CI next to a developer's session) never hear each other.
 os.environ['ROS_DOMAIN_ID'] = os.environ.get('UOSC_TEST_DOMAIN_ID', str(1 + os.getpid() % 100))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ['ROS_LOCALHOST_ONLY'] = '1'
 os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')

@@ -8,9 +8,10 @@ declares exactly the fields of :class:`ControllerConfig` as parameters.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import Any, Literal
 
 import yaml
 
@@ -78,7 +79,7 @@ class ControllerConfig:
                 raise ConfigError(f'{name} must have 3 entries (x, y, z)')
         if any(w <= 0.0 for w in self.h_a + self.h_u):
             raise ConfigError('QP weights h_a, h_u must be positive')
-        if any(lo > hi for lo, hi in zip(self.x_dd_lower, self.x_dd_upper)):
+        if any(lo > hi for lo, hi in zip(self.x_dd_lower, self.x_dd_upper, strict=True)):
             raise ConfigError('x_dd_lower must not exceed x_dd_upper')
         for name in ('torque_lower', 'torque_upper'):
             value = getattr(self, name)
@@ -122,9 +123,7 @@ def read_ros_parameters(path: str | Path, node_name: str) -> dict[str, Any]:
     raise ConfigError(f'{path} has no parameters for node {node_name!r}')
 
 
-def load_controller_config(
-    path: str | Path | None = None, **overrides: Any
-) -> ControllerConfig:
+def load_controller_config(path: str | Path | None = None, **overrides: Any) -> ControllerConfig:
     """Load ``config/controller.yaml`` (or ``path``) and apply keyword overrides."""
     params = read_ros_parameters(path or config_path('controller.yaml'), 'uosc_controller')
     params = {k: v for k, v in params.items() if k in _CORE_KEYS}

@@ -75,8 +75,9 @@ class ControlOutput:
     compute_time: float = 0.0  # [s]
 
 
-def safe_torque(state: RobotState, actuation: Actuation, lower: np.ndarray,
-                upper: np.ndarray) -> np.ndarray:
+def safe_torque(
+    state: RobotState, actuation: Actuation, lower: np.ndarray, upper: np.ndarray
+) -> np.ndarray:
     """Gravity compensation plus joint damping on actuated joints, clipped to limits.
 
     Γ_i = g_i − A_ii · SAFE_DAMPING · q̇_i on actuated joints, 0 on the others: the safe
@@ -136,14 +137,13 @@ class ControllerCore:
             if mode == 'qp':
                 from uosc_ros.qp import TaskQp
 
-                self._solvers[mode] = TaskQp(
-                    self.config, k, self.torque_lower, self.torque_upper
-                )
+                self._solvers[mode] = TaskQp(self.config, k, self.torque_lower, self.torque_upper)
             elif mode == 'dynamics_qp':
                 from uosc_ros.dynamics_qp import DynamicsQp
 
-                self._solvers[mode] = DynamicsQp(self.config, self.model, self.torque_lower,
-                                                 self.torque_upper)
+                self._solvers[mode] = DynamicsQp(
+                    self.config, self.model, self.torque_lower, self.torque_upper
+                )
             else:
                 raise ConfigError(f'mode {mode!r} has no QP solver')
         return self._solvers[mode]
@@ -157,8 +157,9 @@ class ControllerCore:
             self.posture = np.array(q, dtype=float)
         return self.state
 
-    def step(self, q: np.ndarray, v: np.ndarray, target: TaskTarget,
-             stamp: float = 0.0) -> ControlOutput:
+    def step(
+        self, q: np.ndarray, v: np.ndarray, target: TaskTarget, stamp: float = 0.0
+    ) -> ControlOutput:
         """Compute the torque for measured (q, q̇) and a task target.
 
         :raises MalformedInputError: q or q̇ of the wrong length or not finite.
@@ -167,8 +168,9 @@ class ControllerCore:
         state = self.update_state(q, v, stamp)
         cfg = self.config
         terms = self.osc.terms(state, self.actuation)
-        x_dd_ref = task_reference(cfg.kp, cfg.kv, state.x, state.xd, target.x, target.xd,
-                                  target.xdd)
+        x_dd_ref = task_reference(
+            cfg.kp, cfg.kv, state.x, state.xd, target.x, target.xd, target.xdd
+        )
         assert self.posture is not None
         q_dd_null = null_space_acceleration(cfg.kpj, cfg.kvj, state.q, state.v, self.posture)
         status = 'ok'

@@ -8,9 +8,10 @@ velocity. Nothing in here depends on ROS.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Sequence
+from typing import Literal
 
 import numpy as np
 import pinocchio as pin

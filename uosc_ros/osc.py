@@ -34,8 +34,8 @@ singular configurations).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve

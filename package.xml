@@ -24,6 +24,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-psutil</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-pybullet-pip</exec_depend>
   <exec_depend>python3-proxsuite-pip</exec_depend>
   <exec_depend>python3-qpsolvers-pip</exec_depend>

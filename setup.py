@@ -35,6 +35,7 @@ setup(
         'matplotlib>=3.8',
         'tqdm>=4.66',
         'psutil>=5.9',
+        'numba>=0.59',
     ],
     zip_safe=True,
     maintainer='uosc_ros maintainers',

@@ -16,6 +16,7 @@ from typing import Literal
 import numpy as np
 import pinocchio as pin
 
+from uosc_ros import _kernels
 from uosc_ros.errors import ConfigError, MalformedInputError
 
 TaskKind = Literal['position', 'pose']
@@ -115,7 +116,6 @@ class RobotModel:
             effort=np.array(model.effortLimit, dtype=float),
         )
         self._zero = np.zeros(self.nv)
-        self._lower_tri = np.tril_indices(self.nv, -1)
 
     def new_state(self) -> RobotState:
         """Allocate a state to be filled by :meth:`update`."""
@@ -150,31 +150,41 @@ class RobotModel:
         One pass of CRBA, RNEA (b + g and g), the joint Jacobians and a forward-kinematics
         pass with zero acceleration, whose classical frame acceleration is J̇q̇.
         """
-        self.check_joint_vectors(q, v)
-        model, data = self.model, self.data
+        if np.shape(q) != (self.nv,) or np.shape(v) != (self.nv,):
+            self.check_joint_vectors(q, v)
         np.copyto(state.q, q)
         np.copyto(state.v, v)
+        if not _kernels.all_finite(state.q, state.v):
+            self.check_joint_vectors(q, v)
+        model, data = self.model, self.data
         state.stamp = stamp
-        # Inertia (upper triangle from CRBA), made symmetric in place.
-        np.copyto(state.A, pin.crba(model, data, state.q))
-        state.A[self._lower_tri] = state.A.T[self._lower_tri]
-        np.copyto(state.h, pin.nonLinearEffects(model, data, state.q, state.v))
-        np.copyto(state.g, pin.computeGeneralizedGravity(model, data, state.q))
-        np.subtract(state.h, state.g, out=state.b)
+        m_upper = pin.crba(model, data, state.q)
+        nle = pin.nonLinearEffects(model, data, state.q, state.v)
+        grav = pin.computeGeneralizedGravity(model, data, state.q)
         # Kinematics with q̈ = 0: the frame's classical acceleration is J̇q̇.
         pin.forwardKinematics(model, data, state.q, state.v, self._zero)
         pin.computeJointJacobians(model, data, state.q)
         placement = pin.updateFramePlacement(model, data, self.ee_frame_id)
-        np.copyto(state.x, placement.translation)
-        np.copyto(state.rotation, placement.rotation)
         jac = pin.getFrameJacobian(model, data, self.ee_frame_id, _LWA)
         acc = pin.getFrameClassicalAcceleration(model, data, self.ee_frame_id, _LWA)
-        n = self.task_dim
-        np.copyto(state.J, jac[:n])
+        _kernels.fill_dynamics(
+            m_upper,
+            nle,
+            grav,
+            jac,
+            state.v,
+            state.A,
+            state.b,
+            state.g,
+            state.h,
+            state.J,
+            state.xd,
+        )
+        state.x[:] = placement.translation
+        state.rotation[:] = placement.rotation
         state.jdot_qdot[:3] = acc.linear
-        if n == 6:
+        if self.task_dim == 6:
             state.jdot_qdot[3:] = acc.angular
-        np.dot(state.J, state.v, out=state.xd)
 
     def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Joint acceleration q̈ [rad/s²] of the model under torque tau (Pinocchio's ABA)."""

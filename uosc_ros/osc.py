@@ -38,8 +38,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
 
+from uosc_ros import _kernels
 from uosc_ros.errors import MalformedInputError
 from uosc_ros.model import RobotState
 
@@ -108,19 +108,10 @@ def damped_spd_inverse(m: np.ndarray, rcond: float) -> DampedInverse:
     e_min < ε e_max (ε = rcond), so the inverse is continuous at the threshold and finite
     when ``m`` is singular.
     """
-    eigval, eigvec = np.linalg.eigh(m)
-    e_max = float(eigval[-1])
-    e_min = float(eigval[0])
-    condition = e_max / e_min if e_min > 0.0 else float('inf')
-    if e_max <= 0.0 or not np.isfinite(e_max):
-        return DampedInverse(np.zeros_like(m), float('inf'), True)
-    threshold = rcond * e_max
-    if e_min >= threshold:
-        return DampedInverse((eigvec / eigval) @ eigvec.T, condition, False)
-    lam2 = threshold**2 * (1.0 - (max(e_min, 0.0) / threshold) ** 2)
-    clipped = np.maximum(eigval, 0.0)
-    scaled = clipped / (clipped**2 + lam2)
-    return DampedInverse((eigvec * scaled) @ eigvec.T, condition, True)
+    inverse, condition, damped = _kernels.damped_spd_inverse(
+        np.ascontiguousarray(m, dtype=float), rcond
+    )
+    return DampedInverse(inverse, float(condition), bool(damped))
 
 
 @dataclass
@@ -173,51 +164,35 @@ class UnderactuatedOsc:
 
     def terms(self, state: RobotState, actuation: Actuation) -> OscTerms:
         """Compute S̄ᵀ, Λ, J̄ᵀ, W, Ĵ⁺, Nᵀ (eq. 4–14) and ẍ_u2 for ``state``."""
-        k = state.nv
-        if actuation.k != k:
-            raise MalformedInputError(f'actuation is for {actuation.k} joints, state has {k}')
-        act, una = actuation.actuated_idx, actuation.unactuated_idx
-        n = state.J.shape[0]
-        chol = cho_factor(state.A, lower=True, check_finite=False)
-        rhs = np.empty((k, n + 1))
-        rhs[:, :n] = state.J.T
-        rhs[:, n] = state.h
-        sol = cho_solve(chol, rhs, check_finite=False)
-        a_inv_jt, a_inv_h = sol[:, :n], sol[:, n]
-        lam_inv = state.J @ a_inv_jt
-        lam_inv = 0.5 * (lam_inv + lam_inv.T)
-        lam_d = damped_spd_inverse(lam_inv, self.rcond)
-        lam = lam_d.inverse
-        jbar = a_inv_jt @ lam
-        # W⁻¹ = (S A⁻¹ Sᵀ)⁻¹ = Schur complement of A_uu in A (eq. 12).
-        a_aa = state.A[np.ix_(act, act)]
-        if una.size:
-            a_au = state.A[np.ix_(act, una)]
-            a_uu = state.A[np.ix_(una, una)]
-            w_inv = a_aa - a_au @ np.linalg.solve(a_uu, a_au.T)
-        else:
-            w_inv = a_aa.copy()
-        task_map = np.zeros((k, n))
-        bias_torque = np.zeros(k)
-        # Ĵ = Λ J A⁻¹ Sᵀ, and J A⁻¹ Sᵀ = (A⁻¹ Jᵀ)ᵀ Sᵀ.
-        jhat = lam @ a_inv_jt[act].T
-        if act.size:
-            m = jhat @ w_inv @ jhat.T
-            m_d = damped_spd_inverse(0.5 * (m + m.T), self.rcond)
-            jhat_pinv = w_inv @ jhat.T @ m_d.inverse
-            null_proj = np.eye(act.size) - jhat_pinv @ jhat
-            task_map[act] = jhat_pinv @ lam
-            # S̄ᵀ (b + g) = W⁻¹ S A⁻¹ (b + g)  (eq. 4)
-            bias_torque[act] = w_inv @ a_inv_h[act]
-            task_condition, task_damped = m_d.condition, m_d.damped
-        else:
-            jhat_pinv = np.zeros((0, n))
-            null_proj = np.zeros((0, 0))
-            task_condition, task_damped = float('inf'), True
-        # (I − P_a)(b + g) = (b + g) − Sᵀ S̄ᵀ (b + g)
-        x_u2 = -(a_inv_jt.T @ (state.h - bias_torque))
-        m_a = state.J[:, act] @ jbar[act]
-        m_u = state.J[:, una] @ jbar[una]
+        if actuation.k != state.nv:
+            raise MalformedInputError(
+                f'actuation is for {actuation.k} joints, state has {state.nv}'
+            )
+        (
+            a_inv_jt,
+            a_inv_h,
+            lam,
+            jbar,
+            w_inv,
+            jhat,
+            jhat_pinv,
+            null_proj,
+            task_map,
+            bias_torque,
+            x_u2,
+            m_a,
+            m_u,
+            lam_cond,
+            task_cond,
+            damped,
+        ) = _kernels.osc_terms(
+            state.A,
+            state.J,
+            state.h,
+            actuation.actuated_idx,
+            actuation.unactuated_idx,
+            self.rcond,
+        )
         return OscTerms(
             actuation=actuation,
             a_inv_jt=a_inv_jt,
@@ -233,19 +208,21 @@ class UnderactuatedOsc:
             x_u2=x_u2,
             m_a=m_a,
             m_u=m_u,
-            lambda_condition=lam_d.condition,
-            task_condition=task_condition,
-            damped=lam_d.damped or task_damped,
+            lambda_condition=float(lam_cond),
+            task_condition=float(task_cond),
+            damped=bool(damped),
         )
 
     @staticmethod
     def null_space_torque(terms: OscTerms, q_dd_null: np.ndarray) -> np.ndarray:
         """Sᵀ Nᵀ Γ_a,0 with Γ_a,0 = S̄ᵀ A q̈₀ = W⁻¹ q̈₀[actuated] (k,)."""
-        act = terms.actuation.actuated_idx
-        out = np.zeros(terms.actuation.k)
-        if act.size:
-            out[act] = terms.null_proj @ (terms.w_inv @ q_dd_null[act])
-        return out
+        return _kernels.null_space_torque(
+            terms.null_proj,
+            terms.w_inv,
+            terms.actuation.actuated_idx,
+            np.ascontiguousarray(q_dd_null, dtype=float),
+            terms.actuation.k,
+        )
 
     def torque(self, terms: OscTerms, x_dd_ref: np.ndarray, q_dd_null: np.ndarray) -> np.ndarray:
         """Γ of eq. 16: Sᵀ{Ĵ⁺ Λ ẍ* + Nᵀ Γ_a,0 + S̄ᵀ(b + g)}, zero on un-actuated joints."""

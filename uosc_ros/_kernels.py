@@ -1,0 +1,232 @@
+"""Compiled kernels (numba) for the small dense algebra of the 1 kHz path.
+
+The arm has k ≈ 7 joints and a 3-row task: every matrix is tiny, so NumPy's per-call
+overhead (≈1 µs) would dominate. These kernels are the only implementation of the
+equations they carry; ``uosc_ros.osc`` documents the conventions and wraps them.
+Compiled on first use and cached on disk (``NUMBA_CACHE_DIR`` overrides where).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+# A colcon or pip install may sit in a read-only prefix: cache compiled code per user.
+os.environ.setdefault(
+    'NUMBA_CACHE_DIR',
+    str(Path(os.environ.get('XDG_CACHE_HOME', Path.home() / '.cache')) / 'uosc_ros' / 'numba')
+    if os.access(Path.home(), os.W_OK)
+    else str(Path(tempfile.gettempdir()) / 'uosc_ros_numba'),
+)
+
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
+
+_JIT = {'cache': True, 'nogil': True, 'fastmath': False}
+
+
+@numba.njit(**_JIT)
+def damped_spd_inverse(m: np.ndarray, rcond: float) -> tuple[np.ndarray, float, bool]:
+    """Inverse of symmetric PSD ``m`` damped below ``rcond`` × its largest eigenvalue.
+
+    Eigenvalue e becomes e / (e² + λ²), λ² = (ε e_max)² (1 − (e_min / ε e_max)²) once
+    e_min < ε e_max: continuous at the threshold, finite when ``m`` is singular.
+    Returns (inverse, condition number, damped).
+    """
+    n = m.shape[0]
+    sym = 0.5 * (m + m.T)
+    if not np.all(np.isfinite(sym)):
+        return np.zeros((n, n)), np.inf, True
+    eigval, eigvec = np.linalg.eigh(sym)
+    e_max = eigval[-1]
+    e_min = eigval[0]
+    condition = e_max / e_min if e_min > 0.0 else np.inf
+    if e_max <= 0.0:
+        return np.zeros((n, n)), np.inf, True
+    threshold = rcond * e_max
+    scaled = np.empty(n)
+    damped = e_min < threshold
+    if not damped:
+        for i in range(n):
+            scaled[i] = 1.0 / eigval[i]
+    else:
+        ratio = max(e_min, 0.0) / threshold
+        lam2 = threshold * threshold * (1.0 - ratio * ratio)
+        for i in range(n):
+            e = max(eigval[i], 0.0)
+            scaled[i] = e / (e * e + lam2)
+    inv = (eigvec * scaled) @ eigvec.T
+    return inv, condition, damped
+
+
+@numba.njit(**_JIT)
+def osc_terms(
+    A: np.ndarray,
+    J: np.ndarray,
+    h: np.ndarray,
+    act: np.ndarray,
+    una: np.ndarray,
+    rcond: float,
+) -> tuple:
+    """All state-dependent matrices of eq. 4–14 and ẍ_u2 of eq. 25 (see ``uosc_ros.osc``).
+
+    A is factorised once (Cholesky) and solved against [Jᵀ | b + g]; W⁻¹ = (S A⁻¹ Sᵀ)⁻¹ is
+    the Schur complement A_aa − A_au A_uu⁻¹ A_ua, so no k×k inverse is ever formed.
+    """
+    k = A.shape[0]
+    n = J.shape[0]
+    na = act.shape[0]
+    nu = una.shape[0]
+    chol = np.linalg.cholesky(A)
+    rhs = np.empty((k, n + 1))
+    rhs[:, :n] = J.T
+    rhs[:, n] = h
+    # Forward and back substitution with the lower-triangular factor.
+    y = np.empty((k, n + 1))
+    for i in range(k):
+        for c in range(n + 1):
+            s = rhs[i, c]
+            for j in range(i):
+                s -= chol[i, j] * y[j, c]
+            y[i, c] = s / chol[i, i]
+    sol = np.empty((k, n + 1))
+    for i in range(k - 1, -1, -1):
+        for c in range(n + 1):
+            s = y[i, c]
+            for j in range(i + 1, k):
+                s -= chol[j, i] * sol[j, c]
+            sol[i, c] = s / chol[i, i]
+    a_inv_jt = np.ascontiguousarray(sol[:, :n])
+    a_inv_h = np.ascontiguousarray(sol[:, n])
+    lam_inv = J @ a_inv_jt
+    lam, lam_cond, lam_damped = damped_spd_inverse(lam_inv, rcond)
+    jbar = a_inv_jt @ lam
+    # W⁻¹ as a Schur complement (eq. 12).
+    w_inv = np.empty((na, na))
+    for i in range(na):
+        for j in range(na):
+            w_inv[i, j] = A[act[i], act[j]]
+    if nu > 0:
+        a_au = np.empty((na, nu))
+        a_uu = np.empty((nu, nu))
+        for i in range(na):
+            for j in range(nu):
+                a_au[i, j] = A[act[i], una[j]]
+        for i in range(nu):
+            for j in range(nu):
+                a_uu[i, j] = A[una[i], una[j]]
+        w_inv -= a_au @ np.linalg.solve(a_uu, a_au.T)
+    task_map = np.zeros((k, n))
+    bias_torque = np.zeros(k)
+    a_inv_jt_act = np.empty((na, n))
+    for i in range(na):
+        a_inv_jt_act[i] = a_inv_jt[act[i]]
+    jhat = lam @ a_inv_jt_act.T  # Ĵ = Λ J A⁻¹ Sᵀ
+    task_cond = np.inf
+    task_damped = True
+    if na > 0:
+        m = jhat @ w_inv @ jhat.T
+        m_inv, task_cond, task_damped = damped_spd_inverse(m, rcond)
+        jhat_pinv = w_inv @ jhat.T @ m_inv  # eq. 13
+        null_proj = np.eye(na) - jhat_pinv @ jhat  # eq. 14
+        tm = jhat_pinv @ lam
+        a_inv_h_act = np.empty(na)
+        for i in range(na):
+            a_inv_h_act[i] = a_inv_h[act[i]]
+        sbar_h = w_inv @ a_inv_h_act  # S̄ᵀ(b + g), eq. 4
+        for i in range(na):
+            task_map[act[i]] = tm[i]
+            bias_torque[act[i]] = sbar_h[i]
+    else:
+        jhat_pinv = np.zeros((0, n))
+        null_proj = np.zeros((0, 0))
+    # ẍ_u2 = −J A⁻¹ (I − P_a)(b + g), with P_a (b + g) = Sᵀ S̄ᵀ (b + g).
+    x_u2 = -(a_inv_jt.T @ (h - bias_torque))
+    m_a = np.zeros((n, n))
+    m_u = np.zeros((n, n))
+    for i in range(na):
+        m_a += np.outer(J[:, act[i]], jbar[act[i]])
+    for i in range(nu):
+        m_u += np.outer(J[:, una[i]], jbar[una[i]])
+    return (
+        a_inv_jt,
+        a_inv_h,
+        lam,
+        jbar,
+        w_inv,
+        jhat,
+        jhat_pinv,
+        null_proj,
+        task_map,
+        bias_torque,
+        x_u2,
+        m_a,
+        m_u,
+        lam_cond,
+        task_cond,
+        lam_damped or task_damped,
+    )
+
+
+@numba.njit(**_JIT)
+def null_space_torque(
+    null_proj: np.ndarray, w_inv: np.ndarray, act: np.ndarray, q_dd_null: np.ndarray, k: int
+) -> np.ndarray:
+    """Sᵀ Nᵀ Γ_a,0 with Γ_a,0 = S̄ᵀ A q̈₀ = W⁻¹ q̈₀[actuated] (k,)."""
+    na = act.shape[0]
+    out = np.zeros(k)
+    if na == 0:
+        return out
+    qa = np.empty(na)
+    for i in range(na):
+        qa[i] = q_dd_null[act[i]]
+    ta = null_proj @ (w_inv @ qa)
+    for i in range(na):
+        out[act[i]] = ta[i]
+    return out
+
+
+@numba.njit(**_JIT)
+def all_finite(a: np.ndarray, b: np.ndarray) -> bool:
+    """True when every entry of both vectors is finite."""
+    for x in a:
+        if not np.isfinite(x):
+            return False
+    for x in b:
+        if not np.isfinite(x):
+            return False
+    return True
+
+
+@numba.njit(**_JIT)
+def fill_dynamics(
+    m_upper: np.ndarray,
+    nle: np.ndarray,
+    grav: np.ndarray,
+    jac6: np.ndarray,
+    v: np.ndarray,
+    A: np.ndarray,
+    b: np.ndarray,
+    g: np.ndarray,
+    h: np.ndarray,
+    J: np.ndarray,
+    xd: np.ndarray,
+) -> None:
+    """Copy Pinocchio's outputs into a state: A symmetric from CRBA's upper triangle,
+    b = nle − g, J = the first n rows of the 6×k frame Jacobian, ẋ = J q̇."""
+    k = A.shape[0]
+    for i in range(k):
+        for j in range(i, k):
+            A[i, j] = m_upper[i, j]
+            A[j, i] = m_upper[i, j]
+        h[i] = nle[i]
+        g[i] = grav[i]
+        b[i] = nle[i] - grav[i]
+    n = J.shape[0]
+    for r in range(n):
+        s = 0.0
+        for c in range(k):
+            J[r, c] = jac6[r, c]
+            s += jac6[r, c] * v[c]
+        xd[r] = s

@@ -23,10 +23,8 @@ os.environ.setdefault(
 import numba  # noqa: E402
 import numpy as np  # noqa: E402
 
-_JIT = {'cache': True, 'nogil': True, 'fastmath': False}
 
-
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True)
 def damped_spd_inverse(m: np.ndarray, rcond: float) -> tuple[np.ndarray, float, bool]:
     """Inverse of symmetric PSD ``m`` damped below ``rcond`` × its largest eigenvalue.
 
@@ -60,7 +58,7 @@ def damped_spd_inverse(m: np.ndarray, rcond: float) -> tuple[np.ndarray, float, 
     return inv, condition, damped
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True)
 def osc_terms(
     A: np.ndarray,
     J: np.ndarray,
@@ -169,7 +167,7 @@ def osc_terms(
     )
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True)
 def null_space_torque(
     null_proj: np.ndarray, w_inv: np.ndarray, act: np.ndarray, q_dd_null: np.ndarray, k: int
 ) -> np.ndarray:
@@ -187,7 +185,7 @@ def null_space_torque(
     return out
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True)
 def all_finite(a: np.ndarray, b: np.ndarray) -> bool:
     """True when every entry of both vectors is finite."""
     for x in a:
@@ -199,7 +197,7 @@ def all_finite(a: np.ndarray, b: np.ndarray) -> bool:
     return True
 
 
-@numba.njit(**_JIT)
+@numba.njit(cache=True, nogil=True)
 def fill_dynamics(
     m_upper: np.ndarray,
     nle: np.ndarray,

@@ -1,0 +1,321 @@
+"""Tests of the ROS-free pybullet emulator backend (uosc_ros.emulator).
+
+Independent references: Pinocchio's ABA and Jacobians (uosc_ros.model) for the dynamics,
+the URDF's limits for saturation and stops. Every run is a few thousand steps at most.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from uosc_ros.config import COMAN_JOINTS
+from uosc_ros.emulator import (
+    ArmEmulator,
+    EmulatorConfig,
+    ModelMismatch,
+    UnknownJointError,
+    emulator_config_from_mapping,
+    load_emulator_config,
+)
+from uosc_ros.errors import ConfigError, MalformedInputError
+from uosc_ros.model import RobotModel
+from uosc_ros.resources import urdf_path
+
+DT = 1e-3
+Q_START = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # paper-notes posture
+REL_TOL = 1e-6  # one-step q̈ against ABA
+
+
+@pytest.fixture(scope='module')
+def model() -> RobotModel:
+    return RobotModel(urdf_path(), 'RBall', COMAN_JOINTS)
+
+
+@pytest.fixture
+def emu() -> Iterator[ArmEmulator]:
+    with ArmEmulator(EmulatorConfig(initial_q=tuple(Q_START))) as emulator:
+        yield emulator
+
+
+def _interior_state(emulator: ArmEmulator, rng: np.random.Generator) -> tuple:
+    """A random q well inside the limits and a moderate v (no stop can act in one step)."""
+    margin = 0.25
+    q = rng.uniform(emulator.lower + margin, emulator.upper - margin)
+    v = rng.uniform(-1.0, 1.0, emulator.nv)
+    return q, v
+
+
+def _qdd(before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    return (after - before) / DT
+
+
+def test_free_step_matches_aba(emu: ArmEmulator, model: RobotModel) -> None:
+    """With no limit active, one step is semi-implicit Euler on ABA: (v⁺−v)/dt = q̈ (1e-6 rel.),
+    q⁺ = q + dt·v⁺, including a failed joint (its torque is 0 in the reference)."""
+    rng = np.random.default_rng(7)
+    for trial in range(6):
+        q, v = _interior_state(emu, rng)
+        emu.reset(q, v)
+        emu.restore_all()
+        failed = trial % 3 == 2
+        if failed:
+            emu.fail_joint('RShSag')
+        tau = rng.uniform(-0.5, 0.5, emu.nv) * emu.effort_limits
+        emu.set_command(tau)
+        meas = emu.step()
+        assert not emu.joint_limit_contacts().any()
+        tau_ref = tau.copy()
+        if failed:
+            tau_ref[0] = 0.0
+        reference = model.forward_dynamics(q, v, tau_ref)
+        error = np.linalg.norm(_qdd(v, meas.v) - reference) / np.linalg.norm(reference)
+        assert error < REL_TOL, (trial, error)
+        np.testing.assert_allclose(meas.q, q + DT * meas.v, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(meas.effort, tau_ref)
+
+
+def test_zero_torque_never_passes_limits() -> None:
+    """Zero torque, one joint failed, others unpowered: over 1.5 s the free-falling arm hits
+    stops yet no joint passes a limit by more than one step's travel (pybullet's stops)."""
+    with ArmEmulator() as emulator:  # q = 0: RShLat starts on its upper stop
+        emulator.fail_joint('RShSag')
+        lower, upper = emulator.lower, emulator.upper
+        worst, v_max, contacts = np.zeros(emulator.nv), 0.0, np.zeros(emulator.nv, bool)
+        for _ in range(1500):
+            emulator.set_command(np.zeros(emulator.nv))
+            meas = emulator.step()
+            worst = np.maximum(worst, np.maximum(lower - meas.q, meas.q - upper))
+            v_max = max(v_max, float(np.abs(meas.v).max()))
+            contacts |= emulator.joint_limit_contacts()
+    assert contacts.sum() >= 2, 'the test must drive joints into their stops'
+    # A stop may be overshot within a step (constraint solved at the velocity level).
+    assert worst.max() <= v_max * DT + 1e-3, (worst, v_max)
+    print(f'max overshoot {worst.max():.4f} rad at |v|max {v_max:.1f} rad/s')
+
+
+def test_torque_saturated_and_reported(emu: ArmEmulator, model: RobotModel) -> None:
+    """A command beyond the effort limits is applied clipped to ±limit, reported as effort
+    and flagged saturated; the motion matches ABA with the clipped torque."""
+    q, v = emu.true_q_v()
+    command = np.array([300.0, -300.0, 50.0, 200.0, -100.0, 1.0, 25.0])
+    emu.set_command(command)
+    meas = emu.step()
+    expected = np.clip(command, -emu.effort_limits, emu.effort_limits)
+    np.testing.assert_array_equal(meas.effort, expected)
+    np.testing.assert_array_equal(emu.applied_torque, expected)
+    np.testing.assert_array_equal(meas.saturated, np.abs(command) > emu.effort_limits)
+    assert meas.saturated.sum() == 5
+    reference = model.forward_dynamics(q, v, expected)
+    error = np.linalg.norm(_qdd(v, meas.v) - reference) / np.linalg.norm(reference)
+    assert error < REL_TOL
+
+
+def test_failed_joint_gets_exactly_zero(emu: ArmEmulator) -> None:
+    """A failed joint applies exactly 0 N·m whatever is commanded; fail/restore are
+    idempotent and report changes; unknown names raise; the mask uses 1.0 = un-actuated."""
+    command = np.full(emu.nv, 5.0)
+    assert emu.fail_joint('RElbj') is True
+    assert emu.fail_joint('RElbj') is False
+    np.testing.assert_array_equal(emu.fault_mask, [0, 0, 0, 1, 0, 0, 0])
+    for _ in range(3):
+        emu.set_command(command)
+        meas = emu.step()
+        assert meas.effort[3] == 0.0
+        assert np.all(np.delete(meas.effort, 3) == 5.0)
+    with pytest.raises(UnknownJointError):
+        emu.fail_joint('LShSag')
+    with pytest.raises(KeyError):
+        emu.fail_joint('nope')
+    assert emu.restore_all() == ['RElbj']
+    assert emu.restore_all() == []
+    emu.set_command(command)
+    assert emu.step().effort[3] == 5.0
+
+
+def test_watchdog_brakes_after_stale_steps_and_release(emu: ArmEmulator) -> None:
+    """After 20 consecutive steps without a fresh command the brakes engage and hold the arm;
+    the next fresh command releases them and is applied at once."""
+    command = np.array([2.0, -1.0, 0.5, 1.0, 0.2, -0.1, 0.05])
+    emu.set_command(command)
+    assert emu.step().fresh
+    for i in range(19):
+        meas = emu.step()
+        assert not meas.fresh and not emu.brakes_engaged, i
+        np.testing.assert_array_equal(meas.effort, command)  # stale command reused
+    emu.step()  # 20th stale step
+    assert emu.brakes_engaged
+    held = []
+    for _ in range(200):
+        meas = emu.step()
+        assert meas.brakes
+        held.append(np.abs(meas.v).max())
+    assert max(held[50:]) < 1e-2, max(held[50:])  # held still against gravity
+    assert emu.fresh_share == 0.0
+    emu.set_command(command)
+    meas = emu.step()
+    assert meas.fresh and not meas.brakes and not emu.brakes_engaged
+    np.testing.assert_array_equal(meas.effort, command)
+    assert emu.fresh_share == pytest.approx(0.01)
+
+
+def test_invalid_command_rejected_and_previous_kept(emu: ArmEmulator) -> None:
+    """A wrong-length or NaN command raises MalformedInputError, keeps the previous command
+    and is not counted as fresh."""
+    emu.set_command(np.ones(emu.nv))
+    emu.step()
+    for bad in (np.ones(emu.nv - 1), np.array([np.nan] + [0.0] * (emu.nv - 1))):
+        with pytest.raises(MalformedInputError):
+            emu.set_command(bad)
+    meas = emu.step()
+    assert not meas.fresh
+    np.testing.assert_array_equal(meas.effort, np.ones(emu.nv))
+
+
+def test_external_force_moves_the_arm(model: RobotModel) -> None:
+    """A world-frame force F at the end-effector origin adds Δq̈ = A⁻¹JᵀF (1e-6 rel.) and
+    stops acting once set to zero."""
+    force = np.array([15.0, -5.0, 10.0])
+    with ArmEmulator() as free, ArmEmulator() as pushed:
+        for emulator in (free, pushed):
+            emulator.reset(Q_START)
+        pushed.set_external_force(force)
+        state = model.new_state()
+        model.update(state, Q_START, np.zeros(7))
+        expected = np.linalg.solve(state.A, state.J.T @ force)
+        v_free, v_pushed = free.step().v, pushed.step().v
+        delta = _qdd(v_free, v_pushed)
+        assert np.linalg.norm(delta - expected) / np.linalg.norm(expected) < REL_TOL
+        pushed.set_external_force(np.zeros(3))
+        pushed.reset(Q_START)
+        free.reset(Q_START)
+        np.testing.assert_array_equal(free.step().v, pushed.step().v)
+
+
+def test_ee_kinematics_match_pinocchio(emu: ArmEmulator, model: RobotModel) -> None:
+    """ee_position and ee_velocity (from pybullet link state) equal Pinocchio's frame
+    position and J q̇ at random states (1e-6 m, 1e-6 m/s; pybullet stores floats)."""
+    rng = np.random.default_rng(3)
+    state = model.new_state()
+    for _ in range(4):
+        q, v = _interior_state(emu, rng)
+        emu.reset(q, v)
+        model.update(state, q, v)
+        np.testing.assert_allclose(emu.ee_position(), state.x, atol=1e-6)
+        np.testing.assert_allclose(emu.ee_velocity(), state.xd, atol=1e-6)
+
+
+def test_mass_mismatch_reproducible(model: RobotModel) -> None:
+    """Mass scaling draws the same factors for the same seed, other factors for another seed,
+    all within 1 ± spread, and changes the dynamics away from the nominal ABA."""
+    spread = 0.2
+
+    def masses(seed: int) -> np.ndarray:
+        mm = ModelMismatch(mass_scale_spread=spread, seed=seed)
+        with ArmEmulator(EmulatorConfig(mismatch=mm)) as emulator:
+            return emulator.link_masses()
+
+    with ArmEmulator() as nominal:
+        nominal_masses = nominal.link_masses()
+    first, again, other = masses(4), masses(4), masses(5)
+    np.testing.assert_array_equal(first, again)
+    assert not np.allclose(first, other)
+    ratio = first / nominal_masses
+    assert np.all(ratio >= 1 - spread) and np.all(ratio <= 1 + spread)
+    assert np.std(ratio) > 0.01
+    mm = ModelMismatch(mass_scale_spread=spread, seed=4)
+    with ArmEmulator(EmulatorConfig(initial_q=tuple(Q_START), mismatch=mm)) as emulator:
+        meas = emulator.step()
+    reference = model.forward_dynamics(Q_START, np.zeros(7), np.zeros(7))
+    assert np.linalg.norm(_qdd(np.zeros(7), meas.v) - reference) > 1e-3 * np.linalg.norm(reference)
+
+
+def test_joint_damping_and_friction(model: RobotModel) -> None:
+    """Viscous damping d gives q̈ = ABA(τ − d q̇) (1e-5 rel., pybullet applies it in single
+    precision); Coulomb friction above the gravity torque keeps the unpowered arm still."""
+    rng = np.random.default_rng(11)
+    damping = 0.8
+    with ArmEmulator(EmulatorConfig(mismatch=ModelMismatch(joint_damping=damping))) as emu:
+        q, v = _interior_state(emu, rng)
+        emu.reset(q, v)
+        emu.set_command(np.zeros(7))
+        meas = emu.step()
+    reference = model.forward_dynamics(q, v, -damping * v)
+    assert np.linalg.norm(_qdd(v, meas.v) - reference) / np.linalg.norm(reference) < 1e-5
+    state = model.new_state()
+    model.update(state, Q_START, np.zeros(7))
+    friction = tuple(1.5 * np.abs(state.g) + 0.5)  # [N·m] above the gravity torque
+    config = EmulatorConfig(
+        initial_q=tuple(Q_START), mismatch=ModelMismatch(joint_friction=friction)
+    )
+    with ArmEmulator(config) as emu:
+        for _ in range(200):
+            emu.set_command(np.zeros(7))
+            meas = emu.step()
+    np.testing.assert_allclose(meas.q, Q_START, atol=1e-3)
+
+
+def test_encoder_noise_seeded() -> None:
+    """Encoder noise has the configured std (within 20 % over 7×400 samples), does not touch
+    the true state, and is the same for the same seed."""
+    sigma = 1e-3
+
+    def samples(seed: int) -> tuple[np.ndarray, np.ndarray]:
+        mm = ModelMismatch(encoder_noise=sigma, velocity_noise=0.01, seed=seed)
+        with ArmEmulator(EmulatorConfig(initial_q=tuple(Q_START), mismatch=mm)) as emu:
+            true_q = emu.true_q_v()[0]
+            noisy = np.array([emu.measure().q for _ in range(400)])
+        return noisy - true_q, true_q
+
+    noise, true_q = samples(1)
+    np.testing.assert_array_equal(true_q, Q_START)
+    assert 0.8 * sigma < noise.std() < 1.2 * sigma
+    np.testing.assert_array_equal(noise, samples(1)[0])
+    assert not np.array_equal(noise, samples(2)[0])
+
+
+def test_deterministic_runs_are_identical() -> None:
+    """Two emulators fed the same commands produce bit-identical trajectories."""
+
+    def run() -> np.ndarray:
+        rng = np.random.default_rng(0)
+        with ArmEmulator(EmulatorConfig(initial_q=tuple(Q_START))) as emu:
+            emu.fail_joint('RShSag')
+            out = []
+            for _ in range(300):
+                emu.set_command(rng.uniform(-3, 3, 7))
+                out.append(emu.step().q)
+        return np.array(out)
+
+    np.testing.assert_array_equal(run(), run())
+
+
+def test_render_snapshot(emu: ArmEmulator) -> None:
+    """render() returns an RGB uint8 image of the requested size with the arm in view."""
+    image = emu.render(width=96, height=64)
+    assert image.shape == (64, 96, 3) and image.dtype == np.uint8
+    background = image[0, 0]
+    assert np.any(np.abs(image.astype(int) - background).sum(axis=2) > 60)
+
+
+def test_config_loading() -> None:
+    """config/emulator.yaml loads into EmulatorConfig; unknown or invalid keys raise."""
+    cfg = load_emulator_config()
+    assert cfg.joints == COMAN_JOINTS and cfg.dt == DT and cfg.watchdog_steps == 20
+    assert len(cfg.initial_q) == 7 and cfg.mismatch == ModelMismatch()
+    with pytest.raises(ConfigError):
+        emulator_config_from_mapping({'nope': 1})
+    with pytest.raises(ConfigError):
+        emulator_config_from_mapping({'mass_scale_spread': 1.5})
+    with pytest.raises(ConfigError):
+        emulator_config_from_mapping({'joint_friction': [1.0, 2.0]})
+
+
+def test_backend_does_not_import_rclpy() -> None:
+    """The backend is ROS-free: importing it does not import rclpy."""
+    code = 'import sys, uosc_ros.emulator; assert "rclpy" not in sys.modules'
+    subprocess.run([sys.executable, '-c', code], check=True, capture_output=True)

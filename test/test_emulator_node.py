@@ -1,0 +1,253 @@
+"""Tests of the emulator node: a REAL ``arm_emulator`` process, talked to by rclpy test nodes.
+
+conftest.py gives this pytest process its own ROS_DOMAIN_ID (localhost discovery only); the
+emulator subprocess inherits that environment. Processes are killed in fixture teardown.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+
+from uosc_ros.config import COMAN_JOINTS
+from uosc_ros.nodes.ros_util import (
+    array_to_float64_multiarray,
+    command_qos,
+    fault_mask_qos,
+    sensor_qos,
+)
+
+REPO = Path(__file__).resolve().parent.parent
+STEP_NS = 1_000_000  # 1 ms physics step
+
+
+def _start_emulator(clock_mode: str, log: Path, domain_id: int | None = None) -> subprocess.Popen:
+    env = os.environ.copy()
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['PYTHONPATH'] = os.pathsep.join([str(REPO), env.get('PYTHONPATH', '')])
+    cmd = [sys.executable, '-m', 'uosc_ros.nodes.emulator_node', '--ros-args',
+           '-p', f'clock_mode:={clock_mode}']  # fmt: skip
+    return subprocess.Popen(cmd, env=env, stdout=log.open('w'), stderr=subprocess.STDOUT)
+
+
+def _stop(process: subprocess.Popen) -> int | None:
+    """SIGINT, then kill after 5 s; return the exit code of a clean stop (None if killed)."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            return process.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(timeout=5.0)
+            return None
+    return process.returncode
+
+
+class Probe:
+    """An in-process rclpy node that records what the emulator publishes."""
+
+    def __init__(self, name: str, context: Context | None = None) -> None:
+        self.node = Node(name, context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.states: list[JointState] = []
+        self.clocks: list[Clock] = []
+        self.diagnostics: list[DiagnosticArray] = []
+        self.node.create_subscription(JointState, 'joint_states', self.states.append, sensor_qos())
+        self.node.create_subscription(Clock, '/clock', self.clocks.append, 10)
+        self.node.create_subscription(DiagnosticArray, 'diagnostics', self.diagnostics.append, 10)
+        self.commands = self.node.create_publisher(
+            Float64MultiArray, 'effort_controller/commands', command_qos()
+        )
+
+    def spin_until(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return predicate()
+
+    def call(self, srv_type: type, name: str, request: object, timeout: float = 5.0) -> object:
+        client = self.node.create_client(srv_type, name)
+        assert client.wait_for_service(timeout_sec=timeout), name
+        future = client.call_async(request)
+        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
+        self.node.destroy_client(client)
+        assert future.done(), name
+        return future.result()
+
+    def last_diagnostic(self) -> dict[str, str]:
+        return {kv.key: kv.value for kv in self.diagnostics[-1].status[0].values}
+
+    def close(self) -> None:
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+
+
+def _stamp_ns(msg: JointState) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+@pytest.fixture(scope='module')
+def ros() -> Iterator[None]:
+    rclpy.init()
+    yield
+    rclpy.try_shutdown()
+
+
+@pytest.fixture(scope='module')
+def lockstep(ros: None, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Probe]:
+    log = tmp_path_factory.mktemp('emu') / 'lockstep.log'
+    process = _start_emulator('lockstep', log)
+    probe = Probe('lockstep_probe')
+    try:
+        assert probe.spin_until(lambda: bool(probe.states), 15.0), log.read_text()
+        yield probe
+    finally:
+        probe.close()
+        _stop(process)
+
+
+def _step_once(probe: Probe, command: np.ndarray) -> JointState:
+    """Send one command and return the first joint state stamped later than before it."""
+    probe.spin_until(lambda: False, 0.02)
+    before = max(_stamp_ns(m) for m in probe.states)
+    probe.commands.publish(array_to_float64_multiarray(command))
+    assert probe.spin_until(lambda: _stamp_ns(probe.states[-1]) > before, 5.0)
+    return probe.states[-1]
+
+
+def test_joint_states_arrive(lockstep: Probe) -> None:
+    """The emulator publishes JointState with the 7 joint names, finite q, v and effort."""
+    msg = lockstep.states[-1]
+    assert tuple(msg.name) == COMAN_JOINTS
+    for field in (msg.position, msg.velocity, msg.effort):
+        assert len(field) == 7 and np.all(np.isfinite(field))
+
+
+def test_lockstep_one_step_per_command(lockstep: Probe) -> None:
+    """In lockstep each valid command advances exactly one 1 ms step: the stamp and /clock
+    increase by exactly 1 ms per command and the effort echoes the command."""
+    command = np.array([1.0, -2.0, 0.5, 0.25, 0.1, -0.1, 0.05])
+    stamps = [max(_stamp_ns(m) for m in lockstep.states)]
+    for _ in range(5):
+        msg = _step_once(lockstep, command)
+        stamps.append(_stamp_ns(msg))
+        np.testing.assert_array_equal(msg.effort, command)
+    assert np.all(np.diff(stamps) == STEP_NS), np.diff(stamps)
+    assert lockstep.spin_until(
+        lambda: (
+            bool(lockstep.clocks)
+            and lockstep.clocks[-1].clock.sec * 10**9 + lockstep.clocks[-1].clock.nanosec
+            == stamps[-1]
+        ),
+        2.0,
+    )
+
+
+def test_invalid_command_rejected(lockstep: Probe) -> None:
+    """A wrong-length or NaN command does not step the arm and is counted in diagnostics."""
+    lockstep.spin_until(lambda: False, 0.05)
+    before = max(_stamp_ns(m) for m in lockstep.states)
+    for bad in ([1.0, 2.0, 3.0], [float('nan')] * 7):  # spaced: the command queue is depth 1
+        lockstep.commands.publish(array_to_float64_multiarray(bad))
+        lockstep.spin_until(lambda: False, 0.2)
+    assert max(_stamp_ns(m) for m in lockstep.states) == before
+    lockstep.diagnostics.clear()
+    assert lockstep.spin_until(lambda: bool(lockstep.diagnostics), 3.0)
+    assert int(lockstep.last_diagnostic()['rejected_commands']) >= 2
+
+
+def test_fail_service_mask_and_zero_effort(lockstep: Probe) -> None:
+    """fail/RElbj sets the mask (seen by a late transient-local subscriber) and that joint's
+    effort is exactly 0 under a nonzero command; calls are idempotent; restore_all restores."""
+    response = lockstep.call(SetBool, '/arm_emulator/fail/RElbj', SetBool.Request(data=True))
+    assert response.success and 'now' in response.message
+    again = lockstep.call(SetBool, '/arm_emulator/fail/RElbj', SetBool.Request(data=True))
+    assert again.success and 'already' in again.message
+    masks: list[Float64MultiArray] = []
+    late = lockstep.node.create_subscription(
+        Float64MultiArray, 'fault_mask', masks.append, fault_mask_qos()
+    )
+    expected = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+    assert lockstep.spin_until(lambda: bool(masks) and list(masks[-1].data) == expected, 5.0)
+    command = np.full(7, 5.0)
+    msg = _step_once(lockstep, command)
+    assert msg.effort[3] == 0.0
+    np.testing.assert_array_equal(np.delete(msg.effort, 3), 5.0)
+    restored = lockstep.call(Trigger, '/arm_emulator/restore_all', Trigger.Request())
+    assert restored.success and 'RElbj' in restored.message
+    assert lockstep.spin_until(lambda: list(masks[-1].data) == [0.0] * 7, 5.0)
+    assert _step_once(lockstep, command).effort[3] == 5.0
+    lockstep.node.destroy_subscription(late)
+
+
+def test_unknown_joint_service_does_not_exist(lockstep: Probe) -> None:
+    """Fail services exist for the 7 arm joints only (a left-arm joint has none)."""
+    names = {n for n, _ in lockstep.node.get_service_names_and_types()}
+    assert {f'/arm_emulator/fail/{j}' for j in COMAN_JOINTS} <= names
+    assert '/arm_emulator/restore_all' in names
+    client = lockstep.node.create_client(SetBool, '/arm_emulator/fail/LShSag')
+    assert not client.wait_for_service(timeout_sec=0.5)
+    lockstep.node.destroy_client(client)
+
+
+def test_realtime_rate_watchdog_and_clean_shutdown(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Realtime mode steps at about 1 kHz (> 500 Hz by its stamps and its diagnostics), the
+    watchdog brakes the arm when no controller sends, and SIGINT exits cleanly (code 0).
+
+    Runs on its own ROS domain (the conftest's + 101, beyond the 1..100 the conftest hands
+    out), so the module's lockstep emulator cannot be heard.
+    """
+    domain_id = int(os.environ['ROS_DOMAIN_ID']) + 101
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    process = _start_emulator('realtime', tmp_path / 'realtime.log', domain_id)
+    probe = Probe('realtime_probe', context)
+    try:
+        assert probe.spin_until(lambda: bool(probe.states), 15.0)
+        probe.spin_until(lambda: False, 1.0)  # let the rate settle
+        probe.states.clear()
+        probe.diagnostics.clear()
+        start = time.monotonic()
+        probe.spin_until(lambda: False, 2.0)
+        wall = time.monotonic() - start
+        received = len(probe.states)
+        span = (_stamp_ns(probe.states[-1]) - _stamp_ns(probe.states[0])) * 1e-9
+        assert probe.spin_until(lambda: len(probe.diagnostics) >= 2, 3.0)
+        diag = probe.last_diagnostic()
+        rate = float(diag['physics_rate_hz'])
+        with capsys.disabled():
+            print(f'\nrealtime: physics {rate:.0f} Hz (diagnostics), received {received} '
+                  f'states in {wall:.2f} s over {span:.2f} s of stamps, '
+                  f'overruns {diag["overruns"]}, skipped {diag["skipped_steps"]}')  # fmt: skip
+        assert diag['clock_mode'] == 'realtime'
+        assert rate > 500.0
+        assert received / wall > 200.0  # best effort: the probe may drop some
+        assert diag['brakes_engaged'] == 'True'
+    finally:
+        probe.close()
+        code = _stop(process)
+        rclpy.try_shutdown(context=context)
+    assert code == 0, (tmp_path / 'realtime.log').read_text()

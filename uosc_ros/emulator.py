@@ -1,0 +1,649 @@
+"""ROS-free hardware emulator of the arm on pybullet: torque in, encoders out, faults on demand.
+
+The emulator stands in for the real COMAN+ arm of the paper's experiments (section 3.2):
+it applies joint torques, one physics step of ``dt`` at a time, the way the robot's drives
+would, with the things a real arm adds and a controller has to live with:
+
+* torque saturation at the URDF effort limits, reported in the measured effort;
+* joint failures (section 2: an un-actuated joint), which apply exactly zero torque and
+  swing freely (the fault mask uses the convention of ``Actuation``: 1.0 = un-actuated);
+* hard joint stops at the URDF position limits (pybullet's joint-limit constraints);
+* a command watchdog that engages brakes when the controller stops sending;
+* optional model mismatch (masses, viscous and Coulomb joint friction, encoder noise).
+
+Physics: pybullet in DIRECT mode, one client per instance, fixed base, inertia from the
+file, all default damping removed and default velocity motors disabled, so that with no
+limit active one step is exactly semi-implicit Euler on the rigid-body dynamics of eq. 1:
+``v⁺ = v + dt·q̈(q, v, τ)``, ``q⁺ = q + dt·v⁺`` (the tests check q̈ against Pinocchio's ABA).
+
+Nothing in here imports rclpy; ``uosc_ros.nodes.emulator_node`` wraps it for ROS.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+import pybullet as pb
+from numpy.typing import ArrayLike, NDArray
+
+from uosc_ros.config import COMAN_JOINTS, read_ros_parameters
+from uosc_ros.errors import ConfigError, MalformedInputError
+from uosc_ros.resources import config_path, urdf_path
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+FRESH_WINDOW = 100  # [steps] window of ``fresh_share``
+LIMIT_CONTACT_TOLERANCE = 1e-3  # [rad] distance to a stop that counts as contact
+
+
+class UnknownJointError(ConfigError, KeyError):
+    """A joint name that the emulated arm does not have."""
+
+
+@dataclass(frozen=True)
+class ModelMismatch:
+    """Differences between the emulated arm and the controller's nominal model (all off).
+
+    :param mass_scale_spread: s; each link's mass and inertia are scaled by one factor
+        drawn from U(1 − s, 1 + s), 0 ≤ s < 1.
+    :param joint_damping: viscous joint friction [N·m·s/rad], one value or one per joint.
+    :param joint_friction: Coulomb joint friction [N·m], one value or one per joint
+        (emulated by a velocity motor with target 0 and that maximum force).
+    :param encoder_noise: standard deviation of the measured joint positions [rad].
+    :param velocity_noise: standard deviation of the measured velocities [rad/s]; negative
+        means derived from a finite difference of two noisy readings, √2·encoder_noise/dt.
+    :param seed: seed of the mass draw and of the noise (same seed, same numbers).
+    """
+
+    mass_scale_spread: float = 0.0
+    joint_damping: float | tuple[float, ...] = 0.0
+    joint_friction: float | tuple[float, ...] = 0.0
+    encoder_noise: float = 0.0
+    velocity_noise: float = -1.0
+    seed: int = 0
+
+    def validate(self) -> ModelMismatch:
+        """Raise ``ConfigError`` on an invalid value; return self."""
+        if not 0.0 <= self.mass_scale_spread < 1.0:
+            raise ConfigError('mass_scale_spread must be in [0, 1)')
+        if self.encoder_noise < 0.0:
+            raise ConfigError('encoder_noise must be non-negative')
+        for name in ('joint_damping', 'joint_friction'):
+            if np.any(np.asarray(getattr(self, name), dtype=float) < 0.0):
+                raise ConfigError(f'{name} must be non-negative')
+        return self
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    """Settings of the emulated arm.
+
+    :param urdf: URDF path; empty means the packaged COMAN+ right arm.
+    :param joints: the actuated joints, in the order of every array.
+    :param ee_link: link whose frame origin is the end effector.
+    :param dt: physics step [s].
+    :param gravity: magnitude of gravity along −z of the world frame [m/s²].
+    :param initial_q: start configuration [rad]; empty means zeros.
+    :param watchdog_steps: consecutive steps without a fresh command after which the
+        brakes engage; 0 disables the watchdog.
+    :param mismatch: model mismatch (off by default).
+    """
+
+    urdf: str = ''
+    joints: tuple[str, ...] = COMAN_JOINTS
+    ee_link: str = 'RBall'
+    dt: float = 1e-3
+    gravity: float = 9.81
+    initial_q: tuple[float, ...] = ()
+    watchdog_steps: int = 20
+    mismatch: ModelMismatch = field(default_factory=ModelMismatch)
+
+    def resolved_urdf(self) -> Path:
+        """The URDF path, the packaged one when ``urdf`` is empty."""
+        return Path(self.urdf) if self.urdf else urdf_path()
+
+    def validate(self) -> EmulatorConfig:
+        """Raise ``ConfigError`` on an invalid value; return self."""
+        if self.dt <= 0.0:
+            raise ConfigError('dt must be positive')
+        if self.watchdog_steps < 0:
+            raise ConfigError('watchdog_steps must be non-negative')
+        if self.initial_q and len(self.initial_q) != len(self.joints):
+            raise ConfigError(f'initial_q must be empty or have {len(self.joints)} entries')
+        self.mismatch.validate()
+        for name in ('joint_damping', 'joint_friction'):
+            value = getattr(self.mismatch, name)
+            if np.ndim(value) != 0 and len(value) != len(self.joints):
+                raise ConfigError(f'{name} must be one value or {len(self.joints)} values')
+        return self
+
+
+NODE_NAME = 'arm_emulator'
+
+
+def emulator_parameter_defaults(joints: Sequence[str] = COMAN_JOINTS) -> dict[str, Any]:
+    """Flat parameters (ROS parameter names) of a default ``EmulatorConfig``.
+
+    Lists are never empty (ROS cannot type an empty list): ``initial_q`` defaults to zeros.
+    """
+    cfg, mm = EmulatorConfig(joints=tuple(joints)), ModelMismatch()
+    return {
+        'urdf': cfg.urdf,
+        'joints': list(cfg.joints),
+        'ee_link': cfg.ee_link,
+        'dt': cfg.dt,
+        'gravity': cfg.gravity,
+        'initial_q': [0.0] * len(cfg.joints),
+        'watchdog_steps': cfg.watchdog_steps,
+        'mass_scale_spread': mm.mass_scale_spread,
+        'joint_damping': float(mm.joint_damping),  # type: ignore[arg-type]
+        'joint_friction': float(mm.joint_friction),  # type: ignore[arg-type]
+        'encoder_noise': mm.encoder_noise,
+        'velocity_noise': mm.velocity_noise,
+        'mismatch_seed': mm.seed,
+    }
+
+
+def emulator_config_from_mapping(params: Mapping[str, Any]) -> EmulatorConfig:
+    """Build an ``EmulatorConfig`` from flat parameters; unknown keys are an error.
+
+    ``joint_damping`` and ``joint_friction`` may be one value or one per joint.
+    """
+    known = emulator_parameter_defaults()
+    unknown = sorted(set(params) - set(known))
+    if unknown:
+        raise ConfigError(f'unknown emulator parameters {unknown}; known: {sorted(known)}')
+    p = {**known, **params}
+
+    def scalar_or_tuple(value: Any) -> float | tuple[float, ...]:
+        return float(value) if np.ndim(value) == 0 else tuple(float(x) for x in value)
+
+    try:
+        mismatch = ModelMismatch(
+            mass_scale_spread=float(p['mass_scale_spread']),
+            joint_damping=scalar_or_tuple(p['joint_damping']),
+            joint_friction=scalar_or_tuple(p['joint_friction']),
+            encoder_noise=float(p['encoder_noise']),
+            velocity_noise=float(p['velocity_noise']),
+            seed=int(p['mismatch_seed']),
+        )
+        joints = tuple(str(j) for j in p['joints'])
+        initial_q = tuple(float(x) for x in p['initial_q'])
+        config = EmulatorConfig(
+            urdf=str(p['urdf']),
+            joints=joints,
+            ee_link=str(p['ee_link']),
+            dt=float(p['dt']),
+            gravity=float(p['gravity']),
+            initial_q=initial_q if 'initial_q' in params else (),
+            watchdog_steps=int(p['watchdog_steps']),
+            mismatch=mismatch,
+        )
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f'invalid emulator parameter: {exc}') from exc
+    return config.validate()
+
+
+def load_emulator_config(path: str | Path | None = None, **overrides: Any) -> EmulatorConfig:
+    """Load ``config/emulator.yaml`` (or ``path``), keep the backend's keys, apply overrides.
+
+    Node-only keys of the file (``clock_mode``, publishing periods) are ignored here.
+    """
+    params = read_ros_parameters(path or config_path('emulator.yaml'), NODE_NAME)
+    known = emulator_parameter_defaults()
+    params = {k: v for k, v in params.items() if k in known}
+    params.update(overrides)
+    return emulator_config_from_mapping(params)
+
+
+@dataclass
+class Measurement:
+    """What the arm's sensors report after a step (arrays in joint order, owned copies)."""
+
+    q: FloatArray  # [rad]
+    v: FloatArray  # [rad/s]
+    effort: FloatArray  # motor torque [N·m]: saturated, 0 on failed joints, brake torque if braked
+    time: float  # [s] simulated time
+    step: int  # number of physics steps since reset
+    fresh: bool  # a fresh command was applied at the last step
+    brakes: bool = False  # the watchdog brakes held the arm during the last step
+    saturated: BoolArray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+
+def _vector(values: ArrayLike, length: int, name: str) -> FloatArray:
+    """Return ``values`` as a finite float vector of ``length`` or raise MalformedInputError."""
+    try:
+        array = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise MalformedInputError(f'{name}: not numeric ({exc})') from exc
+    if array.shape != (length,):
+        raise MalformedInputError(f'{name}: expected shape ({length},), got {array.shape}')
+    if not np.all(np.isfinite(array)):
+        raise MalformedInputError(f'{name}: contains NaN or inf')
+    return array
+
+
+def _per_joint(value: float | Sequence[float], k: int, name: str) -> FloatArray:
+    """Broadcast one value to k joints, or check that there are k values."""
+    array = np.asarray(value, dtype=np.float64)
+    if array.ndim == 0:
+        return np.full(k, float(array))
+    if array.shape != (k,):
+        raise ConfigError(f'{name} must be one value or {k} values')
+    return array.copy()
+
+
+class ArmEmulator:
+    """One emulated arm in its own pybullet DIRECT client (several may coexist).
+
+    Typical loop: ``set_command(tau)`` then ``step()`` every ``dt``. A step without a fresh
+    command reuses the previous one; after ``watchdog_steps`` such steps in a row the
+    brakes hold every actuated joint (velocity motors, target 0, force = effort limit)
+    until a fresh command arrives.
+    """
+
+    def __init__(self, config: EmulatorConfig | None = None) -> None:
+        self.config = cfg = (config or EmulatorConfig()).validate()
+        self._client = pb.connect(pb.DIRECT)
+        self._body = -1
+        try:
+            self._load(cfg)
+        except Exception:
+            self.close()
+            raise
+
+    def _load(self, cfg: EmulatorConfig) -> None:
+        cid = self._client
+        path = cfg.resolved_urdf()
+        if not path.is_file():
+            raise ConfigError(f'URDF {path} does not exist')
+        self._body = body = pb.loadURDF(
+            str(path), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid
+        )
+        pb.setGravity(0.0, 0.0, -cfg.gravity, physicsClientId=cid)
+        pb.setTimeStep(cfg.dt, physicsClientId=cid)
+        n_links = pb.getNumJoints(body, physicsClientId=cid)
+        infos = [pb.getJointInfo(body, j, physicsClientId=cid) for j in range(n_links)]
+        by_name = {info[1].decode(): info for info in infos}
+        link_index = {info[12].decode(): info[0] for info in infos}
+        missing = [j for j in cfg.joints if j not in by_name]
+        if missing:
+            raise ConfigError(f'joints {missing} are not in {path}')
+        if cfg.ee_link not in link_index:
+            raise ConfigError(f'link {cfg.ee_link!r} is not in {path}')
+        self.joint_names: tuple[str, ...] = tuple(cfg.joints)
+        self.nv = k = len(self.joint_names)
+        self._joint_ids = [int(by_name[j][0]) for j in self.joint_names]
+        self._index = {name: i for i, name in enumerate(self.joint_names)}
+        self._ee = int(link_index[cfg.ee_link])
+        self.lower = np.array([by_name[j][8] for j in self.joint_names], dtype=float)
+        self.upper = np.array([by_name[j][9] for j in self.joint_names], dtype=float)
+        self.effort_limits = np.array([by_name[j][10] for j in self.joint_names], dtype=float)
+        # Pybullet enforces the URDF limits of revolute joints itself (a unilateral
+        # joint-limit constraint per joint, created at load); test_emulator checks it.
+        mm = cfg.mismatch
+        self._damping = _per_joint(mm.joint_damping, k, 'joint_damping')
+        self._friction = _per_joint(mm.joint_friction, k, 'joint_friction')
+        mass_rng = np.random.default_rng([mm.seed, 0])
+        self._noise_rng = np.random.default_rng([mm.seed, 1])
+        self.mass_scales = (
+            mass_rng.uniform(1.0 - mm.mass_scale_spread, 1.0 + mm.mass_scale_spread, n_links)
+            if mm.mass_scale_spread > 0.0
+            else np.ones(n_links)
+        )
+        # No damping anywhere except the mismatch's joint damping on the controlled joints.
+        for link in range(-1, n_links):
+            pb.changeDynamics(
+                body,
+                link,
+                linearDamping=0.0,
+                angularDamping=0.0,
+                jointDamping=0.0,
+                physicsClientId=cid,
+            )
+        for link in range(n_links):
+            if self.mass_scales[link] != 1.0:
+                mass, _, inertia = pb.getDynamicsInfo(body, link, physicsClientId=cid)[:3]
+                scale = float(self.mass_scales[link])
+                pb.changeDynamics(
+                    body,
+                    link,
+                    mass=mass * scale,
+                    localInertiaDiagonal=[scale * i for i in inertia],
+                    physicsClientId=cid,
+                )
+        for i, joint in enumerate(self._joint_ids):
+            pb.changeDynamics(
+                body, joint, jointDamping=float(self._damping[i]), physicsClientId=cid
+            )
+        self._position_noise = mm.encoder_noise
+        self._velocity_noise = (
+            mm.velocity_noise
+            if mm.velocity_noise >= 0.0
+            else np.sqrt(2.0) * mm.encoder_noise / cfg.dt
+        )
+        # Preallocated per-step buffers.
+        self._command = np.zeros(k)
+        self._applied = np.zeros(k)
+        self._saturated = np.zeros(k, dtype=bool)
+        self._failed = np.zeros(k, dtype=bool)
+        self._motor_force = np.zeros(k)
+        self._q = np.zeros(k)
+        self._v = np.zeros(k)
+        self._force = np.zeros(3)
+        self._fresh_history = np.zeros(FRESH_WINDOW, dtype=bool)
+        self._fresh_pending = False
+        self._last_fresh = False
+        self._stale_steps = 0
+        self._brakes = False
+        self._step = 0
+        self._motors_dirty = True
+        q0 = np.array(cfg.initial_q, dtype=float) if cfg.initial_q else np.zeros(k)
+        self.reset(q0)
+
+    # ------------------------------------------------------------------ state
+    def reset(self, q: ArrayLike, v: ArrayLike | None = None) -> Measurement:
+        """Put the arm at q [rad], v [rad/s] (default 0), time 0, no command, brakes off.
+
+        Faults are kept (they belong to the hardware); the external force is cleared.
+        """
+        q_arr = _vector(q, self.nv, 'q')
+        v_arr = np.zeros(self.nv) if v is None else _vector(v, self.nv, 'v')
+        for joint, qi, vi in zip(self._joint_ids, q_arr, v_arr, strict=True):
+            pb.resetJointState(
+                self._body, joint, float(qi), float(vi), physicsClientId=self._client
+            )
+        self._command[:] = 0.0
+        self._applied[:] = 0.0
+        self._saturated[:] = False
+        self._force[:] = 0.0
+        self._fresh_history[:] = False
+        self._fresh_pending = self._last_fresh = False
+        self._stale_steps = 0
+        self._brakes = False
+        self._step = 0
+        self._motors_dirty = True
+        self._read_joints()
+        return self.measure()
+
+    def set_command(self, tau: ArrayLike) -> None:
+        """Store the torque command [N·m] for the next step and mark it fresh.
+
+        :raises MalformedInputError: wrong length or a non-finite entry; the previous
+            command is kept and is not marked fresh.
+        """
+        np.copyto(self._command, _vector(tau, self.nv, 'tau'))
+        self._fresh_pending = True
+
+    def step(self) -> Measurement:
+        """Advance one physics step of ``dt`` and return the measurement after it."""
+        fresh = self._fresh_pending
+        self._fresh_pending = False
+        if fresh:
+            self._stale_steps = 0
+            if self._brakes:
+                self._brakes = False
+                self._motors_dirty = True
+        else:
+            self._stale_steps += 1
+        self._fresh_history[self._step % FRESH_WINDOW] = fresh
+        self._last_fresh = fresh
+        if self._motors_dirty:
+            self._apply_motor_forces()
+        # Motor torque: saturated at the effort limits, zero on failed joints, none when braked.
+        np.clip(self._command, -self.effort_limits, self.effort_limits, out=self._applied)
+        np.greater(np.abs(self._command), self.effort_limits, out=self._saturated)
+        self._applied[self._failed] = 0.0
+        self._saturated[self._failed] = False
+        if self._brakes:
+            self._applied[:] = 0.0
+            self._saturated[:] = False
+        cid, body = self._client, self._body
+        pb.setJointMotorControlArray(
+            body,
+            self._joint_ids,
+            pb.TORQUE_CONTROL,
+            forces=self._applied.tolist(),
+            physicsClientId=cid,
+        )
+        if self._force.any():
+            position = pb.getLinkState(
+                body, self._ee, computeForwardKinematics=True, physicsClientId=cid
+            )[4]
+            pb.applyExternalForce(
+                body, self._ee, self._force.tolist(), position, pb.WORLD_FRAME, physicsClientId=cid
+            )
+        braked = self._brakes
+        pb.stepSimulation(physicsClientId=cid)
+        self._step += 1
+        self._read_joints(report_brake_torque=braked)
+        if (
+            not self._brakes
+            and self.config.watchdog_steps > 0
+            and self._stale_steps >= self.config.watchdog_steps
+        ):
+            self._brakes = True
+            self._motors_dirty = True
+        measurement = self.measure()
+        measurement.brakes = braked
+        return measurement
+
+    def _read_joints(self, report_brake_torque: bool = False) -> None:
+        states = pb.getJointStates(self._body, self._joint_ids, physicsClientId=self._client)
+        for i, state in enumerate(states):
+            self._q[i] = state[0]
+            self._v[i] = state[1]
+            if report_brake_torque and not self._failed[i]:
+                self._applied[i] = state[3]  # the brake's (velocity motor's) torque
+
+    def _apply_motor_forces(self) -> None:
+        """Velocity motors (target 0): Coulomb friction, or the brakes at the effort limit."""
+        np.copyto(self._motor_force, self._friction)
+        if self._brakes:
+            actuated = ~self._failed
+            self._motor_force[actuated] = self.effort_limits[actuated]
+        pb.setJointMotorControlArray(
+            self._body,
+            self._joint_ids,
+            pb.VELOCITY_CONTROL,
+            targetVelocities=[0.0] * self.nv,
+            forces=self._motor_force.tolist(),
+            physicsClientId=self._client,
+        )
+        self._motors_dirty = False
+
+    def measure(self) -> Measurement:
+        """The current measurement; encoder noise is added if the mismatch asks for it."""
+        q, v = self._q.copy(), self._v.copy()
+        if self._position_noise > 0.0:
+            q += self._noise_rng.normal(0.0, self._position_noise, self.nv)
+        if self._velocity_noise > 0.0:
+            v += self._noise_rng.normal(0.0, self._velocity_noise, self.nv)
+        return Measurement(
+            q=q,
+            v=v,
+            effort=self._applied.copy(),
+            time=self.time,
+            step=self._step,
+            fresh=self._last_fresh,
+            brakes=self._brakes,
+            saturated=self._saturated.copy(),
+        )
+
+    def true_q_v(self) -> tuple[FloatArray, FloatArray]:
+        """Joint positions [rad] and velocities [rad/s] without noise (copies)."""
+        return self._q.copy(), self._v.copy()
+
+    @property
+    def time(self) -> float:
+        """Simulated time since reset [s] (step count × dt, so it does not drift)."""
+        return self._step * self.config.dt
+
+    @property
+    def step_count(self) -> int:
+        """Physics steps since reset."""
+        return self._step
+
+    # ----------------------------------------------------------------- faults
+    def fail_joint(self, name: str, failed: bool = True) -> bool:
+        """Make joint ``name`` un-actuated (free-swinging) from the next step, or restore it.
+
+        :returns: whether the state changed (repeated calls are no-ops).
+        :raises UnknownJointError: the arm has no joint ``name``.
+        """
+        if name not in self._index:
+            raise UnknownJointError(f'unknown joint {name!r}; joints are {self.joint_names}')
+        i = self._index[name]
+        if bool(self._failed[i]) == failed:
+            return False
+        self._failed[i] = failed
+        self._motors_dirty = True
+        return True
+
+    def restore_all(self) -> list[str]:
+        """Restore every failed joint; return the names that changed."""
+        names = [n for n, f in zip(self.joint_names, self._failed, strict=True) if f]
+        for name in names:
+            self.fail_joint(name, False)
+        return names
+
+    @property
+    def fault_mask(self) -> FloatArray:
+        """1.0 for an un-actuated (failed) joint, 0.0 otherwise (``Actuation`` convention)."""
+        return self._failed.astype(np.float64)
+
+    @property
+    def failed_joints(self) -> list[str]:
+        """Names of the failed joints, in joint order."""
+        return [n for n, f in zip(self.joint_names, self._failed, strict=True) if f]
+
+    # ------------------------------------------------------------- monitoring
+    @property
+    def brakes_engaged(self) -> bool:
+        """Whether the watchdog brakes will hold the arm at the next step."""
+        return self._brakes
+
+    @property
+    def stale_steps(self) -> int:
+        """Consecutive steps run without a fresh command."""
+        return self._stale_steps
+
+    @property
+    def fresh_share(self) -> float:
+        """Fraction of the last (up to) 100 steps that applied a fresh command."""
+        n = min(self._step, FRESH_WINDOW)
+        return float(self._fresh_history.sum()) / n if n else 0.0
+
+    @property
+    def applied_torque(self) -> FloatArray:
+        """Motor torque applied at the last step [N·m] (copy)."""
+        return self._applied.copy()
+
+    @property
+    def saturated(self) -> BoolArray:
+        """Joints whose command exceeded the effort limit at the last step (copy)."""
+        return self._saturated.copy()
+
+    def joint_limit_contacts(self, tolerance: float = LIMIT_CONTACT_TOLERANCE) -> BoolArray:
+        """Per joint: within ``tolerance`` [rad] of (or beyond) a position limit."""
+        return (self._q <= self.lower + tolerance) | (self._q >= self.upper - tolerance)
+
+    def link_masses(self) -> FloatArray:
+        """Masses of all links of the emulated body [kg], in pybullet link order."""
+        n = pb.getNumJoints(self._body, physicsClientId=self._client)
+        return np.array(
+            [pb.getDynamicsInfo(self._body, j, physicsClientId=self._client)[0] for j in range(n)]
+        )
+
+    # --------------------------------------------------------- end effector
+    def set_external_force(self, force_xyz: ArrayLike) -> None:
+        """Apply ``force_xyz`` [N] (world frame) at the end-effector origin every step.
+
+        A zero vector removes it.
+        """
+        np.copyto(self._force, _vector(force_xyz, 3, 'force'))
+
+    @property
+    def external_force(self) -> FloatArray:
+        """The external force applied every step [N] (copy)."""
+        return self._force.copy()
+
+    def ee_position(self) -> FloatArray:
+        """Origin of the end-effector link frame in the world frame [m]."""
+        state = pb.getLinkState(
+            self._body, self._ee, computeForwardKinematics=True, physicsClientId=self._client
+        )
+        return np.array(state[4])
+
+    def ee_velocity(self) -> FloatArray:
+        """Linear velocity of the end-effector frame origin in the world frame [m/s].
+
+        Pybullet reports the velocity of the link's centre of mass; the frame origin moves
+        at v_com + ω × (p_origin − p_com).
+        """
+        state = pb.getLinkState(
+            self._body,
+            self._ee,
+            computeLinkVelocity=True,
+            computeForwardKinematics=True,
+            physicsClientId=self._client,
+        )
+        p_com, p_origin = np.array(state[0]), np.array(state[4])
+        v_com, omega = np.array(state[6]), np.array(state[7])
+        return v_com + np.cross(omega, p_origin - p_com)
+
+    # -------------------------------------------------------------- snapshots
+    def render(
+        self,
+        width: int = 320,
+        height: int = 240,
+        target: Sequence[float] = (0.05, -0.25, 0.95),
+        distance: float = 1.4,
+        yaw: float = 60.0,
+        pitch: float = -15.0,
+        fov: float = 50.0,
+    ) -> NDArray[np.uint8]:
+        """An RGB snapshot (height × width × 3, uint8) from pybullet's offscreen renderer.
+
+        :param target: point the camera looks at [m]; ``distance`` [m], ``yaw``, ``pitch``
+            [deg] place the camera around it; ``fov`` [deg] vertical field of view.
+        """
+        cid = self._client
+        view = pb.computeViewMatrixFromYawPitchRoll(
+            list(target), distance, yaw, pitch, 0.0, 2, physicsClientId=cid
+        )
+        projection = pb.computeProjectionMatrixFOV(
+            fov, width / height, 0.05, 10.0, physicsClientId=cid
+        )
+        _, _, rgba, _, _ = pb.getCameraImage(
+            width, height, view, projection, renderer=pb.ER_TINY_RENDERER, physicsClientId=cid
+        )
+        image = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
+        return np.ascontiguousarray(image[:, :, :3])
+
+    # -------------------------------------------------------------- lifetime
+    def close(self) -> None:
+        """Disconnect the pybullet client (idempotent)."""
+        if self._client >= 0:
+            try:
+                pb.disconnect(physicsClientId=self._client)
+            except pb.error:
+                pass
+            self._client = -1
+
+    def __enter__(self) -> ArmEmulator:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

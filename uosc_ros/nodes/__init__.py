@@ -1,0 +1,1 @@
+"""Thin rclpy nodes: convert messages to arrays, make one core call, convert back."""

@@ -1,0 +1,296 @@
+"""ROS 2 node ``arm_emulator``: the pybullet arm of ``uosc_ros.emulator`` behind ROS topics.
+
+Interfaces (relative names, so namespaces and remapping work; ``~`` is ``/arm_emulator``):
+
+* publishes ``joint_states`` (sensor_msgs/JointState, effort = applied motor torque) every
+  physics step, ``fault_mask`` (std_msgs/Float64MultiArray, 1.0 = un-actuated, transient
+  local) on change and periodically, ``diagnostics`` (watchdog brakes, fresh-command share,
+  physics rate, overruns), and in lockstep ``/clock`` (simulated time);
+* subscribes ``effort_controller/commands`` (std_msgs/Float64MultiArray, one torque per
+  joint in joint order) and ``~/external_force`` (geometry_msgs/WrenchStamped, world frame,
+  force applied at the end effector until a zero wrench arrives);
+* services ``~/fail/<joint>`` (std_srvs/SetBool) and ``~/restore_all`` (std_srvs/Trigger).
+
+``clock_mode``: ``realtime`` runs the physics at 1/dt on fixed wall-clock deadlines in a
+dedicated thread (after an overrun it skips the missed deadlines instead of bursting);
+``lockstep`` runs exactly one physics step per valid command, inside the command callback.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from functools import partial
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+
+from uosc_ros.emulator import (
+    NODE_NAME,
+    ArmEmulator,
+    Measurement,
+    emulator_config_from_mapping,
+    emulator_parameter_defaults,
+)
+from uosc_ros.errors import ConfigError, MalformedInputError
+from uosc_ros.nodes.ros_util import (
+    array_to_float64_multiarray,
+    arrays_to_joint_state,
+    command_qos,
+    fault_mask_qos,
+    float64_array,
+    seconds_to_time,
+    sensor_qos,
+)
+from uosc_ros.resources import config_path
+
+CLOCK_MODES = ('realtime', 'lockstep')
+NODE_DEFAULTS: dict[str, Any] = {
+    'clock_mode': 'realtime',
+    'idle_publish_period': 0.1,  # [s]
+    'fault_mask_period': 0.1,  # [s]
+    'diagnostics_period': 0.5,  # [s]
+}
+RATE_WINDOW = 1.0  # [s] window of the measured physics rate
+
+
+def _file_defaults() -> dict[str, Any]:
+    """Defaults: the backend's, overridden by the packaged config/emulator.yaml if present."""
+    from uosc_ros.config import read_ros_parameters
+
+    defaults = {**NODE_DEFAULTS, **emulator_parameter_defaults()}
+    try:
+        from_file = read_ros_parameters(config_path('emulator.yaml'), NODE_NAME)
+    except (FileNotFoundError, ConfigError):
+        return defaults
+    defaults.update({k: v for k, v in from_file.items() if k in defaults})
+    return defaults
+
+
+class EmulatorNode(Node):
+    """Publishes the emulated arm's joint states and applies the torque commands it gets."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        params = {name: self.declare_parameter(name, value).value
+                  for name, value in _file_defaults().items()}  # fmt: skip
+        self.clock_mode = str(params.pop('clock_mode'))
+        if self.clock_mode not in CLOCK_MODES:
+            raise ConfigError(f'clock_mode must be one of {CLOCK_MODES}, not {self.clock_mode!r}')
+        periods = {name: float(params.pop(name)) for name in list(NODE_DEFAULTS)[1:]}
+        self.emulator = ArmEmulator(emulator_config_from_mapping(params))
+        self._lock = threading.Lock()  # guards self.emulator and the counters below
+        self._rejected = 0
+        self._overruns = 0
+        self._skipped = 0
+        self._last_command_wall = time.monotonic()
+        self._rate = 0.0
+        self._rate_mark = (time.monotonic(), 0)
+        names = self.emulator.joint_names
+        self._joint_msg = arrays_to_joint_state(names, np.zeros(len(names)))
+        self._js_pub = self.create_publisher(JointState, 'joint_states', sensor_qos())
+        self._mask_pub = self.create_publisher(Float64MultiArray, 'fault_mask', fault_mask_qos())
+        self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
+        self._clock_pub = (
+            self.create_publisher(Clock, '/clock', QoSProfile(depth=1))
+            if self.clock_mode == 'lockstep'
+            else None
+        )
+        self.create_subscription(
+            Float64MultiArray, 'effort_controller/commands', self._on_command, command_qos()
+        )
+        self.create_subscription(WrenchStamped, '~/external_force', self._on_wrench, 10)
+        for name in names:
+            self.create_service(SetBool, f'~/fail/{name}', partial(self._on_fail, name))
+        self.create_service(Trigger, '~/restore_all', self._on_restore_all)
+        self.create_timer(periods['fault_mask_period'], self._publish_fault_mask)
+        self.create_timer(periods['diagnostics_period'], self._publish_diagnostics)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._idle_period = periods['idle_publish_period']
+        if self.clock_mode == 'lockstep':
+            self.create_timer(self._idle_period, self._on_idle)
+            self._publish_measurement(self.emulator.measure())
+        else:
+            self._thread = threading.Thread(target=self._run_realtime, name='physics', daemon=True)
+            self._thread.start()
+        self._publish_fault_mask()
+        self.get_logger().info(
+            f'arm emulator up: {len(names)} joints, dt={self.emulator.config.dt} s, '
+            f'clock_mode={self.clock_mode}'
+        )
+
+    # -------------------------------------------------------------- physics
+    def _run_realtime(self) -> None:
+        """Physics at 1/dt on fixed deadlines of time.monotonic; skip missed deadlines."""
+        period = self.emulator.config.dt
+        deadline = time.monotonic() + period
+        while not self._stop.is_set():
+            delay = deadline - time.monotonic()
+            if delay > 0.0:
+                time.sleep(delay)
+            late = time.monotonic() - deadline
+            if late > period:  # overrun: drop the deadlines already missed, do not burst
+                missed = int(late // period)
+                deadline += missed * period
+                with self._lock:
+                    self._overruns += 1
+                    self._skipped += missed
+            with self._lock:
+                measurement = self.emulator.step()
+            try:
+                self._publish_measurement(measurement, stamp=self.get_clock().now().to_msg())
+            except Exception:  # the context is shutting down (SIGINT/SIGTERM): stop quietly
+                if rclpy.ok(context=self.context):
+                    raise
+                break
+            deadline += period
+
+    def _publish_measurement(self, measurement: Measurement, stamp: Any = None) -> None:
+        msg = self._joint_msg
+        msg.header.stamp = seconds_to_time(measurement.time) if stamp is None else stamp
+        msg.position = measurement.q.tolist()
+        msg.velocity = measurement.v.tolist()
+        msg.effort = measurement.effort.tolist()
+        self._js_pub.publish(msg)
+        if self._clock_pub is not None:
+            self._clock_pub.publish(Clock(clock=seconds_to_time(measurement.time)))
+
+    # ------------------------------------------------------------ callbacks
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        try:
+            tau = float64_array(msg.data, self.emulator.nv, 'effort command')
+        except MalformedInputError as exc:
+            with self._lock:
+                self._rejected += 1
+            self.get_logger().warn(f'rejected command: {exc}', throttle_duration_sec=1.0)
+            return
+        with self._lock:
+            self.emulator.set_command(tau)
+            self._last_command_wall = time.monotonic()
+            measurement = self.emulator.step() if self.clock_mode == 'lockstep' else None
+        if measurement is not None:
+            self._publish_measurement(measurement)
+
+    def _on_idle(self) -> None:
+        """Lockstep: republish the current state while no command arrives (late starters)."""
+        if time.monotonic() - self._last_command_wall >= self._idle_period:
+            with self._lock:
+                measurement = self.emulator.measure()
+            self._publish_measurement(measurement)
+
+    def _on_wrench(self, msg: WrenchStamped) -> None:
+        if msg.header.frame_id not in ('', 'world'):
+            self.get_logger().warn(
+                f'external force must be in the world frame, not {msg.header.frame_id!r}',
+                throttle_duration_sec=1.0,
+            )
+            return
+        force = msg.wrench.force
+        try:
+            with self._lock:
+                self.emulator.set_external_force([force.x, force.y, force.z])
+        except MalformedInputError as exc:
+            self.get_logger().warn(f'rejected external force: {exc}', throttle_duration_sec=1.0)
+
+    def _on_fail(
+        self, name: str, request: SetBool.Request, response: SetBool.Response
+    ) -> SetBool.Response:
+        with self._lock:
+            changed = self.emulator.fail_joint(name, bool(request.data))
+        state = 'failed (un-actuated)' if request.data else 'actuated'
+        response.success = True
+        response.message = f'{name} {"now" if changed else "already"} {state}'
+        if changed:
+            self.get_logger().info(response.message)
+            self._publish_fault_mask()
+        return response
+
+    def _on_restore_all(self, request: Trigger.Request, response: Trigger.Response) -> Any:
+        with self._lock:
+            restored = self.emulator.restore_all()
+        response.success = True
+        response.message = f'restored {restored}' if restored else 'no joint was failed'
+        if restored:
+            self.get_logger().info(response.message)
+            self._publish_fault_mask()
+        return response
+
+    # ----------------------------------------------------------- reporting
+    def _publish_fault_mask(self) -> None:
+        with self._lock:
+            mask = self.emulator.fault_mask
+        self._mask_pub.publish(array_to_float64_multiarray(mask))
+
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        with self._lock:
+            emu = self.emulator
+            mark_time, mark_steps = self._rate_mark
+            if now - mark_time >= RATE_WINDOW or self._rate == 0.0:
+                self._rate = (emu.step_count - mark_steps) / max(now - mark_time, 1e-9)
+                self._rate_mark = (now, emu.step_count)
+            values = {
+                'clock_mode': self.clock_mode,
+                'brakes_engaged': str(emu.brakes_engaged),
+                'stale_steps': str(emu.stale_steps),
+                'fresh_share': f'{emu.fresh_share:.3f}',
+                'physics_rate_hz': f'{self._rate:.1f}',
+                'overruns': str(self._overruns),
+                'skipped_steps': str(self._skipped),
+                'rejected_commands': str(self._rejected),
+                'sim_time': f'{emu.time:.3f}',
+                'fault_mask': str(emu.fault_mask.tolist()),
+                'failed_joints': ','.join(emu.failed_joints),
+            }
+            brakes, failed = emu.brakes_engaged, bool(emu.failed_joints)
+        status = DiagnosticStatus(name=f'{self.get_name()}: arm', hardware_id='coman_plus_arm')
+        status.level = DiagnosticStatus.WARN if brakes or failed else DiagnosticStatus.OK
+        status.message = 'brakes engaged (no fresh command)' if brakes else 'running'
+        if failed:
+            status.message += f'; failed joints: {values["failed_joints"]}'
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        diag = DiagnosticArray(status=[status])
+        diag.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(diag)
+
+    def shutdown(self) -> None:
+        """Stop the physics thread and release pybullet."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        with self._lock:
+            self.emulator.close()
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of ``ros2 run uosc_ros emulator``."""
+    rclpy.init(args=args)
+    node: EmulatorNode | None = None
+    try:
+        node = EmulatorNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigError as exc:
+        rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid configuration: {exc}')
+        raise SystemExit(1) from exc
+    finally:
+        if node is not None:
+            node.shutdown()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

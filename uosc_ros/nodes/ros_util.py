@@ -1,0 +1,161 @@
+"""Small helpers shared by the nodes: QoS profiles and message <-> array conversions.
+
+Only this package's nodes import it, so importing the ROS-free core never imports rclpy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from numpy.typing import ArrayLike, NDArray
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from uosc_ros.errors import MalformedInputError
+
+FloatArray = NDArray[np.float64]
+
+
+def sensor_qos() -> QoSProfile:
+    """QoS of high-rate measurements (``/joint_states``): best effort, depth 1, volatile.
+
+    Only the newest sample matters on the 1 kHz path; a lost one is replaced 1 ms later.
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1,
+        reliability=ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+def fault_mask_qos() -> QoSProfile:
+    """QoS of ``/fault_mask``: reliable, transient local, depth 1 (late joiners get it)."""
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+
+
+def command_qos() -> QoSProfile:
+    """QoS of torque commands: reliable, depth 1, volatile.
+
+    Reliable so that a lockstep emulator (one physics step per command) never loses a step;
+    depth 1 so a slow consumer only ever sees the newest command. A best-effort subscriber
+    is still compatible with it.
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+def float64_array(values: ArrayLike, length: int | None = None, name: str = 'array') -> FloatArray:
+    """Return ``values`` as a 1-D finite float64 array, checking its length.
+
+    :param values: a sequence (e.g. a message's ``data`` field) or an array.
+    :param length: required length, or ``None`` for any length.
+    :param name: what to call the array in the error message.
+    :raises MalformedInputError: wrong shape or length, or a non-finite entry.
+    """
+    try:
+        array = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise MalformedInputError(f'{name}: not numeric ({exc})') from exc
+    if array.ndim != 1:
+        raise MalformedInputError(f'{name}: expected a 1-D array, got shape {array.shape}')
+    if length is not None and array.shape[0] != length:
+        raise MalformedInputError(f'{name}: expected {length} entries, got {array.shape[0]}')
+    if not np.all(np.isfinite(array)):
+        raise MalformedInputError(f'{name}: contains NaN or inf')
+    return array
+
+
+def array_to_float64_multiarray(values: ArrayLike) -> Float64MultiArray:
+    """Return a ``Float64MultiArray`` holding ``values`` (no layout, flat data)."""
+    msg = Float64MultiArray()
+    msg.data = np.asarray(values, dtype=np.float64).ravel().tolist()
+    return msg
+
+
+def seconds_to_time(seconds: float) -> Time:
+    """Return ``builtin_interfaces/Time`` for a non-negative time in seconds.
+
+    Rounds to the nearest nanosecond so that 1 ms steps stay exact.
+    """
+    nanoseconds = int(round(seconds * 1e9))
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def time_to_seconds(stamp: Time) -> float:
+    """Return a ``builtin_interfaces/Time`` as float seconds."""
+    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+
+
+def joint_state_to_arrays(
+    msg: JointState, joint_names: Sequence[str]
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Return ``(q, v, effort)`` of ``msg`` in the order of ``joint_names``.
+
+    Joints may arrive in any order and the message may name extra joints. Missing velocity
+    or effort fields (empty lists) give zeros.
+
+    :raises MalformedInputError: a joint is missing, field lengths disagree, or a value is
+        not finite.
+    """
+    names = list(msg.name)
+    n_msg = len(names)
+    if len(msg.position) != n_msg:
+        raise MalformedInputError(f'joint_states: {n_msg} names but {len(msg.position)} positions')
+    for field_name in ('velocity', 'effort'):
+        n_field = len(getattr(msg, field_name))
+        if n_field not in (0, n_msg):
+            raise MalformedInputError(f'joint_states: {n_msg} names but {n_field} {field_name}')
+    if names == list(joint_names):
+        index = np.arange(n_msg)
+    else:
+        lookup = {name: i for i, name in enumerate(names)}
+        missing = [name for name in joint_names if name not in lookup]
+        if missing:
+            raise MalformedInputError(f'joint_states: missing joints {missing}')
+        index = np.array([lookup[name] for name in joint_names], dtype=np.intp)
+    k = len(joint_names)
+    q = float64_array(msg.position, name='position')[index]
+    v = float64_array(msg.velocity, name='velocity')[index] if len(msg.velocity) else np.zeros(k)
+    effort = float64_array(msg.effort, name='effort')[index] if len(msg.effort) else np.zeros(k)
+    return q, v, effort
+
+
+def arrays_to_joint_state(
+    joint_names: Sequence[str],
+    q: ArrayLike,
+    v: ArrayLike | None = None,
+    effort: ArrayLike | None = None,
+    stamp: Time | None = None,
+    frame_id: str = '',
+) -> JointState:
+    """Return a ``JointState`` with the given names, positions, velocities and efforts.
+
+    :param stamp: header stamp; ``None`` leaves it zero (the caller may set it later).
+    """
+    msg = JointState()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.name = list(joint_names)
+    msg.position = np.asarray(q, dtype=np.float64).tolist()
+    msg.velocity = [] if v is None else np.asarray(v, dtype=np.float64).tolist()
+    msg.effort = [] if effort is None else np.asarray(effort, dtype=np.float64).tolist()
+    return msg

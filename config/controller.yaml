@@ -10,15 +10,15 @@ uosc_controller:
     kv: 40.0                 # [1/s]   eq. 11 (paper: 40)
     kvj: 40.0                # [1/s]   null-space joint damping, acceleration level (paper: 40)
     kpj: 0.0                 # [1/s^2] null-space posture stiffness (paper: none)
-    posture: []              # empty: the posture at start
+    # posture: [...]         # unset: the posture at start (ROS cannot type an empty list)
     rcond: 1.0e-6            # damping threshold of the n x n inverses
     qp_solver: proxsuite     # or any qpsolvers name: osqp, quadprog, daqp, clarabel, ...
     h_a: [1.0, 100.0, 100.0] # eq. 28 weights diag(w_x, w_y, w_z) (paper Fig. 5)
     h_u: [1.0, 100.0, 100.0]
     x_dd_lower: [-100.0, -100.0, -100.0]  # [m/s^2] eq. 31
     x_dd_upper: [100.0, 100.0, 100.0]
-    torque_lower: []         # empty: -effort limits of the URDF [N m]
-    torque_upper: []         # empty: +effort limits of the URDF [N m]
+    # torque_lower: [...]    # unset: -effort limits of the URDF [N m]
+    # torque_upper: [...]    # unset: +effort limits of the URDF [N m]
     limit_horizon: 0.05      # [s] dynamics_qp: joint-limit look-ahead
     slack_weight: 1.0e6      # dynamics_qp: weight of the limit slack
     regularisation: 1.0e-6   # dynamics_qp: weight on q_dd

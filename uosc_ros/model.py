@@ -116,6 +116,8 @@ class RobotModel:
             effort=np.array(model.effortLimit, dtype=float),
         )
         self._zero = np.zeros(self.nv)
+        self._q_in = np.zeros(self.nv)  # validation scratch of update()
+        self._v_in = np.zeros(self.nv)
 
     def new_state(self) -> RobotState:
         """Allocate a state to be filled by :meth:`update`."""
@@ -152,10 +154,14 @@ class RobotModel:
         """
         if np.shape(q) != (self.nv,) or np.shape(v) != (self.nv,):
             self.check_joint_vectors(q, v)
-        np.copyto(state.q, q)
-        np.copyto(state.v, v)
-        if not _kernels.all_finite(state.q, state.v):
+        # Validate in scratch buffers: a rejected measurement must leave ``state`` (the last
+        # good tick, which the safe torque is computed from) untouched.
+        np.copyto(self._q_in, q)
+        np.copyto(self._v_in, v)
+        if not _kernels.all_finite(self._q_in, self._v_in):
             self.check_joint_vectors(q, v)
+        np.copyto(state.q, self._q_in)
+        np.copyto(state.v, self._v_in)
         model, data = self.model, self.data
         state.stamp = stamp
         m_upper = pin.crba(model, data, state.q)

@@ -156,8 +156,11 @@ class RobotModel:
             self.check_joint_vectors(q, v)
         # Validate in scratch buffers: a rejected measurement must leave ``state`` (the last
         # good tick, which the safe torque is computed from) untouched.
-        np.copyto(self._q_in, q)
-        np.copyto(self._v_in, v)
+        try:
+            np.copyto(self._q_in, q, casting='same_kind')
+            np.copyto(self._v_in, v, casting='same_kind')
+        except (TypeError, ValueError) as exc:
+            raise MalformedInputError(f'q and v must be real vectors: {exc}') from exc
         if not _kernels.all_finite(self._q_in, self._v_in):
             self.check_joint_vectors(q, v)
         np.copyto(state.q, self._q_in)

@@ -1,0 +1,121 @@
+"""Command line ``uosc-experiments``: the paper's experiments offline, one sub-command each.
+
+Sub-commands: free-swing, regulation, tracking, weightings, robustness, all, run.
+
+Examples::
+
+    uosc-experiments all --out docs/experiments
+    uosc-experiments regulation --posture both --duration 1.5
+    uosc-experiments tracking --mismatch on --fail-joint ShR
+    uosc-experiments run my-scenario.yaml          # a copied and edited scenario file
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from uosc_ros.errors import UoscError
+from uosc_ros.experiments.report import ExperimentResult
+from uosc_ros.experiments.scenarios import MISMATCH_CHOICES, PAPER_JOINT_NAMES, load_scenario
+from uosc_ros.experiments.suite import ALL_SCENARIOS, run_experiment, write_summary
+
+SINGLE = ('free-swing', 'regulation', 'tracking', 'weightings', 'robustness')
+POSTURES = {
+    'paper': ('regulation',),
+    'unrecoverable': ('regulation-unrecoverable',),
+    'both': ('regulation', 'regulation-unrecoverable'),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (sub-command first, options after it)."""
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument('--out', type=Path, default=Path('out/experiments'), help='output dir')
+    common.add_argument(
+        '--fail-joint',
+        default=None,
+        help='joint that fails (URDF or paper name: '
+        + ', '.join(f'{k}={v}' for k, v in list(PAPER_JOINT_NAMES.items())[:3])
+        + "); default: the scenario's (ShP = RShSag)",
+    )
+    common.add_argument(
+        '--mismatch',
+        choices=MISMATCH_CHOICES,
+        default=None,
+        help="model mismatch: off, on or both; default: the scenario's (off for the "
+        'simulations of §3, both for the experiments of §4.2)',
+    )
+    common.add_argument('--duration', type=float, default=None, help='simulated seconds per run')
+    common.add_argument('--no-progress', action='store_true', help='no progress bar')
+    common.add_argument('--no-snapshots', action='store_true', help='skip the arm pictures')
+    common.add_argument('--no-csv', action='store_true', help='skip the CSV time series')
+    parser = argparse.ArgumentParser(
+        prog='uosc-experiments', description=__doc__.split('\n')[0] if __doc__ else None
+    )
+    sub = parser.add_subparsers(dest='command', required=True)
+    for name in SINGLE:
+        p = sub.add_parser(name, parents=[common], help=f'config/scenarios/{name}.yaml')
+        if name == 'regulation':
+            p.add_argument(
+                '--posture',
+                choices=tuple(POSTURES),
+                default='paper',
+                help='paper: q0 = (0.56, -0.2, 0, -1, 0, 0, 0), near the ShP gravity '
+                "equilibrium (default, the paper's picture); unrecoverable: "
+                '(-0.5, -0.3, 0, -1.3, 0, 0, 0); both',
+            )
+    sub.add_parser('all', parents=[common], help='every experiment and summary.md')
+    p = sub.add_parser('run', parents=[common], help='scenario files or names')
+    p.add_argument('scenarios', nargs='+', help='paths of scenario YAML files, or names')
+    return parser
+
+
+def scenario_names(args: argparse.Namespace) -> tuple[str, ...]:
+    """The scenarios a parsed command line asks for."""
+    if args.command == 'all':
+        return ALL_SCENARIOS
+    if args.command == 'run':
+        return tuple(args.scenarios)
+    if args.command == 'regulation':
+        return POSTURES[args.posture]
+    return (args.command,)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``uosc-experiments``; returns the process exit code."""
+    args = build_parser().parse_args(argv)
+    t0 = time.perf_counter()
+    results: dict[str, ExperimentResult] = {}
+    try:
+        for name in scenario_names(args):
+            scenario = load_scenario(name).with_overrides(args.duration, args.fail_joint)
+            result = run_experiment(
+                scenario,
+                args.out,
+                mismatch=args.mismatch,
+                progress=not args.no_progress,
+                snapshots=not args.no_snapshots,
+                csv=not args.no_csv,
+            )
+            results[scenario.name] = result
+            print(
+                f'{scenario.name}: {result.simulated_time:.1f} simulated s in '
+                f'{result.wall_time:.1f} s ({result.simulated_time / result.wall_time:.2f}x) '
+                f'-> {result.markdown}',
+                flush=True,
+            )
+    except UoscError as exc:
+        print(f'uosc-experiments: {exc}', file=sys.stderr)
+        return 2
+    total = time.perf_counter() - t0
+    if args.command == 'all':
+        print(f'summary -> {write_summary(results, args.out, total)} ({total:.1f} s)')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

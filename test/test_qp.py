@@ -100,18 +100,18 @@ def normal_equations(case: Case, h_a: np.ndarray, h_u: np.ndarray) -> np.ndarray
     return np.linalg.solve(lhs, rhs)
 
 
-def wide_qp(solver: str = 'proxsuite', **overrides: object) -> TaskQp:
+def wide_qp(solver: str = 'proxsuite', shortcut: bool = True, **overrides: object) -> TaskQp:
     cfg = load_controller_config(
         qp_solver=solver, x_dd_lower=[-1e4] * 3, x_dd_upper=[1e4] * 3, **overrides
     )
-    return TaskQp(cfg, K, np.full(K, -1e6), np.full(K, 1e6))
+    return TaskQp(cfg, K, np.full(K, -1e6), np.full(K, 1e6), unconstrained_shortcut=shortcut)
 
 
-def tight_qp(model: RobotModel, solver: str = 'proxsuite') -> TaskQp:
+def tight_qp(model: RobotModel, solver: str = 'proxsuite', shortcut: bool = True) -> TaskQp:
     """Torque limits at 40 % of the URDF's and |ẍ′| ≤ 20 m/s²: constraints become active."""
     cfg = load_controller_config(qp_solver=solver, x_dd_lower=[-20.0] * 3, x_dd_upper=[20.0] * 3)
     effort = model.limits.effort
-    return TaskQp(cfg, K, -0.4 * effort, 0.4 * effort)
+    return TaskQp(cfg, K, -0.4 * effort, 0.4 * effort, unconstrained_shortcut=shortcut)
 
 
 def solve(qp: TaskQp, case: Case, ref_gain: float = 1.0) -> TaskQpSolution:
@@ -234,10 +234,12 @@ def test_solvers_agree_with_proxsuite(solver: str, model: RobotModel, cases: lis
     """Every solver gives proxsuite's ẍ′ to 1e-6 (max abs, m/s²) on 6 unconstrained and 6
     constrained problems, and flags the same active torque rows."""
     for case in cases[:6]:
-        ref, other = solve(wide_qp(), case), solve(wide_qp(solver), case)
+        ref = solve(wide_qp(shortcut=False), case)
+        other = solve(wide_qp(solver, shortcut=False), case)
         assert ref.found and other.found, other.status
         np.testing.assert_allclose(other.x_dd, ref.x_dd, rtol=0, atol=1e-6)
-    ref_qp, other_qp = tight_qp(model), tight_qp(model, solver)
+    ref_qp = tight_qp(model, shortcut=False)
+    other_qp = tight_qp(model, solver, shortcut=False)
     n_active = 0
     for case in cases[6:]:
         ref, other = solve(ref_qp, case, 20.0), solve(other_qp, case, 20.0)
@@ -321,7 +323,7 @@ def test_proxsuite_warm_start_really_happens(cases: list[Case]) -> None:
     """The default proxsuite backend is in WARM_START_WITH_PREVIOUS_RESULT mode and initialises
     once: a repeated identical solve takes 0 iterations, fewer than the first; without warm
     start (EQUALITY_CONSTRAINED_INITIAL_GUESS) the repeat costs as many as the first."""
-    qp = wide_qp()
+    qp = wide_qp(shortcut=False)
     assert isinstance(qp.backend, ProxsuiteBackend)
     assert qp.backend.initial_guess == 'WARM_START_WITH_PREVIOUS_RESULT'
     first, second = solve(qp, cases[1]), solve(qp, cases[1])
@@ -329,10 +331,34 @@ def test_proxsuite_warm_start_really_happens(cases: list[Case]) -> None:
     third = solve(qp, cases[2])
     assert third.found and qp.backend.cold_solves == 1
     cold_backend = ProxsuiteBackend(3, 0, K, initial_guess='none')
-    cold = TaskQp(load_controller_config(), K, np.full(K, -1e6), np.full(K, 1e6), cold_backend)
+    cold = TaskQp(
+        load_controller_config(), K, np.full(K, -1e6), np.full(K, 1e6), cold_backend, False
+    )
     a, b = solve(cold, cases[1]), solve(cold, cases[1])
     assert a.iterations > 0 and b.iterations == a.iterations
     np.testing.assert_allclose(b.x_dd, second.x_dd, atol=1e-8)
+
+
+def test_unconstrained_shortcut_is_the_solvers_optimum(
+    model: RobotModel, cases: list[Case]
+) -> None:
+    """Where −P⁻¹q is feasible the shortcut skips the solver and returns proxsuite's ẍ′ (1e-8);
+    where a constraint is active the solver is called and the answer is the solver's."""
+    shortcut, solver = wide_qp(), wide_qp(shortcut=False)
+    for case in cases[:6]:
+        fast, ref = solve(shortcut, case), solve(solver, case)
+        assert fast.status == 'solved:unconstrained' and fast.iterations == 0
+        np.testing.assert_allclose(fast.x_dd, ref.x_dd, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(fast.tau, ref.tau, rtol=0, atol=1e-6)
+    tight, tight_ref = tight_qp(model), tight_qp(model, shortcut=False)
+    n_solver = 0
+    for case in cases[6:]:
+        fast, ref = solve(tight, case, 20.0), solve(tight_ref, case, 20.0)
+        np.testing.assert_allclose(fast.x_dd, ref.x_dd, rtol=0, atol=1e-6)
+        if ref.active_torque.any() or ref.active_bounds.any():
+            assert fast.status != 'solved:unconstrained'
+            n_solver += 1
+    assert n_solver > 0
 
 
 def kkt_solution(problem: QpProblem) -> np.ndarray:

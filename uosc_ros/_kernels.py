@@ -228,3 +228,107 @@ def fill_dynamics(
             J[r, c] = jac6[r, c]
             s += jac6[r, c] * v[c]
         xd[r] = s
+
+
+@numba.njit(cache=True, nogil=True)
+def spd_solve_small(P: np.ndarray, rhs: np.ndarray, x: np.ndarray) -> bool:
+    """Solve P x = rhs for a small symmetric positive definite P by Cholesky, in place.
+
+    Returns False (x untouched) when P is not numerically positive definite.
+    """
+    n = P.shape[0]
+    L = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            s = P[i, j]
+            for m in range(j):
+                s -= L[i, m] * L[j, m]
+            if i == j:
+                if not s > 1e-300 * max(1.0, abs(P[i, i])) or not np.isfinite(s):
+                    return False
+                L[i, i] = np.sqrt(s)
+            else:
+                L[i, j] = s / L[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        s = rhs[i]
+        for m in range(i):
+            s -= L[i, m] * y[m]
+        y[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for m in range(i + 1, n):
+            s -= L[m, i] * x[m]
+        x[i] = s / L[i, i]
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def task_qp_build(
+    m_a: np.ndarray,
+    m_u: np.ndarray,
+    sqrt_h_a: np.ndarray,
+    sqrt_h_u: np.ndarray,
+    r_a: np.ndarray,
+    x_u2: np.ndarray,
+    task_map: np.ndarray,
+    tau0: np.ndarray,
+    lower_eff: np.ndarray,
+    upper_eff: np.ndarray,
+    box_lb: np.ndarray,
+    box_ub: np.ndarray,
+    B: np.ndarray,
+    d: np.ndarray,
+    P: np.ndarray,
+    q: np.ndarray,
+    C: np.ndarray,
+    lo: np.ndarray,
+    up: np.ndarray,
+    x_free: np.ndarray,
+) -> tuple[float, bool]:
+    """Fill the QP of eq. 28–31 (see ``uosc_ros.qp``) and test its unconstrained minimiser.
+
+    ρ = Bẍ′ + d with B = [√H_a M_a; √H_u M_u], d = [−√H_a r_a; √H_u ẍ_u2]; P = BᵀB, q = Bᵀd.
+    Rows: lo ≤ C ẍ′ ≤ up with C = T, lo/up = limits − τ₀. Returns (c = ½‖d‖², feasible):
+    ``feasible`` is True when x_free = −P⁻¹q satisfies every row and the box, in which case
+    it is the exact optimum of the convex QP (all multipliers zero).
+    """
+    n = P.shape[0]
+    k = C.shape[0]
+    for i in range(n):
+        for j in range(n):
+            B[i, j] = sqrt_h_a[i] * m_a[i, j]
+            B[n + i, j] = sqrt_h_u[i] * m_u[i, j]
+        d[i] = -sqrt_h_a[i] * r_a[i]
+        d[n + i] = sqrt_h_u[i] * x_u2[i]
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for r in range(2 * n):
+                s += B[r, i] * B[r, j]
+            P[i, j] = s
+        s = 0.0
+        for r in range(2 * n):
+            s += B[r, i] * d[r]
+        q[i] = s
+    c = 0.0
+    for r in range(2 * n):
+        c += 0.5 * d[r] * d[r]
+    for i in range(k):
+        for j in range(n):
+            C[i, j] = task_map[i, j]
+        lo[i] = lower_eff[i] - tau0[i]
+        up[i] = upper_eff[i] - tau0[i]
+    neg_q = -q
+    if not spd_solve_small(P, neg_q, x_free):
+        return c, False
+    for j in range(n):
+        if not (box_lb[j] <= x_free[j] <= box_ub[j]):
+            return c, False
+    for i in range(k):
+        s = 0.0
+        for j in range(n):
+            s += C[i, j] * x_free[j]
+        if not (lo[i] <= s <= up[i]):
+            return c, False
+    return c, True

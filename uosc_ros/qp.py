@@ -48,6 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uosc_ros import _kernels
 from uosc_ros.config import ControllerConfig
 from uosc_ros.errors import MalformedInputError
 from uosc_ros.model import RobotState
@@ -90,6 +91,9 @@ class TaskQp:
     :param torque_lower: Γ_lb [N·m] (k,), as resolved by ``ControllerCore``; must be ≤ 0.
     :param torque_upper: Γ_ub [N·m] (k,); must be ≥ 0.
     :param backend: a solver for (3, 0, k) problems; default from ``config.qp_solver``.
+    :param unconstrained_shortcut: when the unconstrained minimiser −P⁻¹q already satisfies
+        every constraint it is the exact optimum of this convex QP, so the solver is not
+        called (status ``solved:unconstrained``). False always calls the solver.
     :raises MalformedInputError: limits of the wrong size, NaN, or not containing 0.
     :raises ConfigError: unknown solver.
     """
@@ -101,6 +105,7 @@ class TaskQp:
         torque_lower: np.ndarray,
         torque_upper: np.ndarray,
         backend: QpSolverBackend | None = None,
+        unconstrained_shortcut: bool = True,
     ) -> None:
         self.k = k
         self.h_a = np.array(config.h_a, dtype=float)
@@ -117,23 +122,20 @@ class TaskQp:
         self.backend = backend or make_backend(config.qp_solver, N_TASK, 0, k)
         # Constant weights and work arrays of the 1 kHz path.
         self._sqrt_h = np.sqrt(np.concatenate([self.h_a, self.h_u]))
-        self._sqrt_col = self._sqrt_h[:, None]
-        self._neg_sqrt_ha = -self._sqrt_h[:N_TASK]
-        self._chi_scale = 1.0 / np.concatenate([self._neg_sqrt_ha, self._sqrt_h[N_TASK:]])
+        self._chi_scale = 1.0 / np.concatenate([-self._sqrt_h[:N_TASK], self._sqrt_h[N_TASK:]])
         self._B = np.zeros((2 * N_TASK, N_TASK))
-        self._BT = self._B.T
         self._d = np.zeros(2 * N_TASK)
-        # Views, sliced once: B = [B_a; B_u], d = [d_a; d_u], √h = [√h_a; √h_u].
-        self._B_a, self._B_u = self._B[:N_TASK], self._B[N_TASK:]
-        self._d_a, self._d_u = self._d[:N_TASK], self._d[N_TASK:]
-        self._sqrt_ha_col, self._sqrt_hu_col = self._sqrt_col[:N_TASK], self._sqrt_col[N_TASK:]
-        self._sqrt_hu = self._sqrt_h[N_TASK:]
+        self._sqrt_ha = self._sqrt_h[:N_TASK].copy()
+        self._sqrt_hu = self._sqrt_h[N_TASK:].copy()
         self._r_a = np.zeros(N_TASK)
         self._tau0 = np.zeros(k)
         self._actuation: Actuation | None = None
         self._lower_eff = self.torque_lower.copy()  # limits with ±1 on failed joints' rows
         self._upper_eff = self.torque_upper.copy()
         self._unactuated_idx = np.zeros(0, dtype=int)
+        self.unconstrained_shortcut = unconstrained_shortcut
+        self._x_free = np.zeros(N_TASK)
+        self._free_feasible = False
 
     def _set_actuation(self, actuation: Actuation) -> None:
         """Row bounds of the failed joints: [−1, 1] on their identically-zero rows."""
@@ -154,24 +156,34 @@ class TaskQp:
         """
         if terms.actuation is not self._actuation:
             self._set_actuation(terms.actuation)
-        p, B, d = self.problem, self._B, self._d
+        p = self.problem
         np.subtract(x_dd_ref, state.jdot_qdot, out=self._r_a)
-        np.multiply(self._sqrt_ha_col, terms.m_a, out=self._B_a)
-        np.multiply(self._sqrt_hu_col, terms.m_u, out=self._B_u)
-        np.multiply(self._neg_sqrt_ha, self._r_a, out=self._d_a)
-        np.multiply(self._sqrt_hu, terms.x_u2, out=self._d_u)
-        np.dot(self._BT, B, out=p.P)
-        np.dot(self._BT, d, out=p.q)
-        p.constant = 0.5 * float(d.dot(d))
         # Eq. 29 substituted: Γ = T ẍ′ + τ₀; eq. 30 on T ẍ′ (τ₀ and T vanish on failed rows).
-        tau0 = self._tau0
-        np.copyto(tau0, terms.bias_torque)
-        act = terms.actuation.actuated_idx
-        if act.size:
-            tau0[act] += terms.null_proj.dot(terms.w_inv.dot(q_dd_null[act]))
-        np.copyto(p.C, terms.task_map)
-        np.subtract(self._lower_eff, tau0, out=p.l)
-        np.subtract(self._upper_eff, tau0, out=p.u)
+        tau0 = UnderactuatedOsc.null_space_torque(terms, q_dd_null)
+        tau0 += terms.bias_torque
+        self._tau0 = tau0
+        p.constant, self._free_feasible = _kernels.task_qp_build(
+            terms.m_a,
+            terms.m_u,
+            self._sqrt_ha,
+            self._sqrt_hu,
+            self._r_a,
+            terms.x_u2,
+            terms.task_map,
+            tau0,
+            self._lower_eff,
+            self._upper_eff,
+            p.lb,
+            p.ub,
+            self._B,
+            self._d,
+            p.P,
+            p.q,
+            p.C,
+            p.l,
+            p.u,
+            self._x_free,
+        )
         return p
 
     @property
@@ -198,13 +210,45 @@ class TaskQp:
             return self._fallback(
                 state, terms, x_dd_ref, q_dd_null, 'non_finite_input', t0, None, build_time
             )
+        if self.unconstrained_shortcut and self._free_feasible:
+            return self._solution(
+                self._x_free.copy(),
+                'solved:unconstrained',
+                0.0,
+                build_time,
+                0,
+                np.zeros(self.k, dtype=bool),
+                np.zeros(N_TASK, dtype=bool),
+            )
         result = self.backend.solve(problem, check=False)
         if not result.found:
             return self._fallback(
                 state, terms, x_dd_ref, q_dd_null, result.status, t0, result, build_time
             )
-        x = result.x
-        tau = result.constraint_values + self._tau0
+        # The ±1 rows of failed joints are never active.
+        return self._solution(
+            result.x,
+            result.status,
+            result.solve_time,
+            build_time,
+            result.iterations,
+            result.active_in,
+            result.active_box,
+        )
+
+    def _solution(
+        self,
+        x: np.ndarray,
+        status: str,
+        solve_time: float,
+        build_time: float,
+        iterations: int,
+        active_torque: np.ndarray,
+        active_bounds: np.ndarray,
+    ) -> TaskQpSolution:
+        """Γ = T ẍ′ + τ₀ (eq. 29) clipped to the limits, and the residuals of eq. 28."""
+        tau = self.problem.C.dot(x)
+        tau += self._tau0
         np.minimum(tau, self.torque_upper, out=tau)
         np.maximum(tau, self.torque_lower, out=tau)
         tau[self._unactuated_idx] = 0.0
@@ -213,15 +257,15 @@ class TaskQp:
             x_dd=x,
             tau=tau,
             found=True,
-            status=result.status,
+            status=status,
             cost=cost,
             chi_a=chi_a,
             chi_u=chi_u,
-            solve_time=result.solve_time,
+            solve_time=solve_time,
             build_time=build_time,
-            iterations=result.iterations,
-            active_torque=result.active_in,  # the ±1 rows of failed joints are never active
-            active_bounds=result.active_box,
+            iterations=iterations,
+            active_torque=active_torque,
+            active_bounds=active_bounds,
             fallback=False,
         )
 

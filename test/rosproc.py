@@ -1,0 +1,60 @@
+"""Helpers of the ROS tests: node subprocesses that are always killed, and spinning until."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def start_node(module: str, *ros_args: str, log: Path) -> subprocess.Popen[bytes]:
+    """Start ``python -m module --ros-args ...`` in its own process group, output to ``log``.
+
+    The environment (ROS_DOMAIN_ID, localhost discovery) is inherited from conftest.
+    """
+    env = dict(os.environ)
+    env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
+    env['PYTHONUNBUFFERED'] = '1'
+    args = [sys.executable, '-m', module]
+    if ros_args:
+        args += ['--ros-args', *ros_args]
+    handle = log.open('wb')
+    return subprocess.Popen(
+        args, stdout=handle, stderr=subprocess.STDOUT, env=env, start_new_session=True
+    )
+
+
+def stop_node(proc: subprocess.Popen[bytes], timeout: float = 5.0) -> int | None:
+    """SIGINT, wait, then SIGKILL the process group; return the exit code."""
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGINT)
+            proc.wait(timeout=timeout)
+        except (subprocess.TimeoutExpired, ProcessLookupError):
+            pass
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait(timeout=timeout)
+    return proc.returncode
+
+
+def spin_until(
+    executor: Any, predicate: Callable[[], bool], timeout: float, step: float = 0.01
+) -> bool:
+    """Spin ``executor`` until ``predicate()`` holds or ``timeout`` [s] passes."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        executor.spin_once(timeout_sec=step)
+    return predicate()

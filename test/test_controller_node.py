@@ -1,0 +1,196 @@
+"""The controller node in-process, driven by real messages from a test node (same executor)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped, Vector3Stamped
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosproc import spin_until
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+from uosc_ros.config import COMAN_JOINTS
+from uosc_ros.model import RobotModel
+from uosc_ros.nodes.controller_node import DISTURBANCE_TERMS, ControllerNode
+from uosc_ros.nodes.ros_util import fault_mask_qos, sensor_qos
+from uosc_ros.resources import urdf_path
+from uosc_ros.supervisor import SupervisorConfig
+
+Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])
+V0 = np.array([0.1, -0.2, 0.05, 0.3, -0.1, 0.2, 0.0])
+pytestmark = pytest.mark.timeout(60)
+
+
+class Driver(Node):
+    """Plays the arm: publishes joint states, records everything the controller sends."""
+
+    def __init__(self) -> None:
+        super().__init__('driver')
+        deep = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.js_pub = self.create_publisher(JointState, '/joint_states', sensor_qos())
+        self.mask_pub = self.create_publisher(Float64MultiArray, '/fault_mask', fault_mask_qos())
+        self.target_pub = self.create_publisher(PointStamped, '/uosc_controller/target', 10)
+        self.commands: list[np.ndarray] = []
+        self.terms: dict[str, dict[int, np.ndarray]] = {n: {} for n in DISTURBANCE_TERMS}
+        self.reference: list[np.ndarray] = []
+        self.diags: list[dict[str, str]] = []
+        self.create_subscription(
+            Float64MultiArray,
+            '/effort_controller/commands',
+            lambda m: self.commands.append(np.array(m.data)),
+            deep,
+        )
+        for name in DISTURBANCE_TERMS:
+            self.create_subscription(
+                Vector3Stamped,
+                f'/uosc_controller/disturbance/{name}',
+                lambda m, n=name: self.terms[n].__setitem__(
+                    m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+                    np.array([m.vector.x, m.vector.y, m.vector.z]),
+                ),
+                deep,
+            )
+        self.create_subscription(
+            PointStamped,
+            '/uosc_controller/ee_reference',
+            lambda m: self.reference.append(np.array([m.point.x, m.point.y, m.point.z])),
+            deep,
+        )
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        self.msg = JointState()
+        self.msg.name = list(COMAN_JOINTS)
+        self.ticks = 0
+
+    def _on_diag(self, m: DiagnosticArray) -> None:
+        for s in m.status:
+            if s.name.startswith('uosc_controller'):
+                self.diags.append({kv.key: kv.value for kv in s.values} | {'msg': s.message})
+
+    def send(self, q: np.ndarray = Q0, v: np.ndarray = V0) -> int:
+        """Publish the next joint state (stamps 1 ms apart); return its stamp [ns]."""
+        self.ticks += 1
+        stamp_ns = self.ticks * 1_000_000
+        self.msg.header.stamp.sec, self.msg.header.stamp.nanosec = divmod(stamp_ns, 10**9)
+        self.msg.position = q.tolist()
+        self.msg.velocity = v.tolist()
+        self.js_pub.publish(self.msg)
+        return stamp_ns
+
+
+@pytest.fixture
+def ros() -> Iterator[tuple[Driver, ControllerNode, SingleThreadedExecutor]]:
+    rclpy.init()
+    controller = ControllerNode()
+    driver = Driver()
+    executor = SingleThreadedExecutor()
+    executor.add_node(controller)
+    executor.add_node(driver)
+    try:
+        yield driver, controller, executor
+    finally:
+        executor.shutdown()
+        driver.destroy_node()
+        controller.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _step(driver: Driver, executor: Any, n: int = 1) -> int:
+    """Send n joint states, each answered before the next; return the last stamp."""
+    stamp = 0
+    for _ in range(n):
+        before = len(driver.commands)
+        stamp = driver.send()
+        assert spin_until(executor, lambda b=before: len(driver.commands) > b, 5.0)
+    return stamp
+
+
+def test_one_command_per_joint_state_with_stamped_terms(ros) -> None:
+    """Each joint state is answered by one command; the terms carry its stamp and the
+    prediction equals J·ABA(q, q̇, τ) + J̇q̇ of the received command to 1e-9 relative."""
+    driver, controller, executor = ros
+    # This test's pace is not 1 kHz: keep the staleness timer out of the command count.
+    controller.supervisor.settings = SupervisorConfig(stale_ticks=10**6)
+    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
+    stamp = _step(driver, executor, 60)
+    spin_until(executor, lambda: stamp in driver.terms['x_dd_predicted'], 2.0)
+    for name in DISTURBANCE_TERMS:
+        assert stamp in driver.terms[name], name
+    tau = driver.commands[-1]
+    model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
+    state = model.new_state()
+    model.update(state, Q0, V0)
+    xdd = state.J @ model.forward_dynamics(Q0, V0, tau) + state.jdot_qdot
+    np.testing.assert_allclose(driver.terms['x_dd_predicted'][stamp], xdd, rtol=1e-9, atol=1e-9)
+    assert len(driver.commands) == 60
+
+
+def test_fault_mask_and_staleness(ros) -> None:
+    """A fault mask makes the next command exactly 0 on RShSag; without joint states the
+    timer keeps sending the safe command and /diagnostics reports 'stale'."""
+    driver, _, executor = ros
+    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
+    _step(driver, executor, 5)
+    driver.mask_pub.publish(Float64MultiArray(data=[1.0, 0, 0, 0, 0, 0, 0]))
+    spin_until(executor, lambda: False, 0.2)
+    _step(driver, executor, 1)
+    assert driver.commands[-1][0] == 0.0
+    n = len(driver.commands)
+    assert spin_until(executor, lambda: len(driver.commands) > n + 5, 3.0)
+    assert all(np.all(np.isfinite(c)) and c[0] == 0.0 for c in driver.commands[n:])
+    assert spin_until(
+        executor, lambda: any(d['safe_mode_reason'] == 'stale' for d in driver.diags), 3.0
+    )
+
+
+def test_mode_parameter_services_and_target(ros) -> None:
+    """mode switches at run time through the parameter service, an unknown mode and a
+    read-only gain are refused; ~/target moves the reference; ~/reset and
+    ~/start_triangle answer."""
+    driver, controller, executor = ros
+    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
+    _step(driver, executor, 3)
+    client = driver.create_client(SetParameters, '/uosc_controller/set_parameters')
+    assert client.wait_for_service(timeout_sec=5.0)
+
+    def set_param(name: str, value: ParameterValue) -> bool:
+        future = client.call_async(
+            SetParameters.Request(parameters=[ParameterMsg(name=name, value=value)])
+        )
+        assert spin_until(executor, future.done, 5.0)
+        return bool(future.result().results[0].successful)
+
+    string = ParameterType.PARAMETER_STRING
+    assert set_param('mode', ParameterValue(type=string, string_value='gravity'))
+    assert controller.supervisor.mode == 'gravity'
+    assert not set_param('mode', ParameterValue(type=string, string_value='bogus'))
+    assert controller.supervisor.mode == 'gravity'
+    assert not set_param(
+        'kp', ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=1.0)
+    )
+    assert set_param('mode', ParameterValue(type=string, string_value='osc'))
+    goal = np.array([0.3, -0.2, 0.1])
+    target = PointStamped()
+    target.header.frame_id = 'world'
+    target.point.x, target.point.y, target.point.z = goal.tolist()
+    driver.target_pub.publish(target)
+    spin_until(executor, lambda: False, 0.2)
+    _step(driver, executor, 2)
+    assert spin_until(executor, lambda: np.allclose(driver.reference[-1], goal), 2.0)
+    for service in ('start_triangle', 'reset'):
+        trig = driver.create_client(Trigger, f'/uosc_controller/{service}')
+        assert trig.wait_for_service(timeout_sec=5.0)
+        future = trig.call_async(Trigger.Request())
+        assert spin_until(executor, future.done, 5.0)
+        assert future.result().success, service

@@ -1,0 +1,271 @@
+"""End to end: emulator and controller as separate processes, this process as the operator.
+
+The pytest process fails RShSag through ``/arm_emulator/fail/RShSag`` and checks what the
+paper's section 3.2.2 relies on: the fault mask reaches the controller, the failed joint
+gets exactly zero torque, and the controller's ``x_dd_predicted`` (eq. 25 for the torque it
+sent) equals the end-effector acceleration measured from consecutive joint states,
+ẍ_k = J(q_k)(v_{k+1} − v_k)/dt + J̇q̇(q_k, v_k), computed here with an independent model.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Vector3Stamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosproc import spin_until, start_node, stop_node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool
+
+from uosc_ros.config import COMAN_JOINTS
+from uosc_ros.model import RobotModel
+from uosc_ros.nodes.ros_util import fault_mask_qos
+from uosc_ros.resources import urdf_path
+
+DT = 1e-3  # [s] physics step of the emulator
+LIMIT_MARGIN = 1e-3  # [rad] distance from a joint stop that counts as "no limit active"
+TERMS = ('x_a', 'x_u1', 'x_u2', 'jdot_qdot', 'x_dd_predicted')
+pytestmark = pytest.mark.timeout(120)
+
+
+def _ns(stamp: Any) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+class Recorder(Node):
+    """Records joint states, the eq. 25 terms and fault masks, keyed by stamp [ns]."""
+
+    def __init__(self) -> None:
+        super().__init__('e2e_recorder')
+        deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.js: list[tuple[int, float, np.ndarray, np.ndarray, np.ndarray]] = []
+        self.terms: dict[str, dict[int, np.ndarray]] = {name: {} for name in TERMS}
+        self.masks: list[tuple[float, list[float]]] = []
+        self.create_subscription(JointState, '/joint_states', self._on_js, deep)
+        for name in TERMS:
+            self.create_subscription(
+                Vector3Stamped,
+                f'/uosc_controller/disturbance/{name}',
+                lambda m, n=name: self._on_term(n, m),
+                deep,
+            )
+        self.create_subscription(
+            Float64MultiArray,
+            '/fault_mask',
+            lambda m: self.masks.append((time.monotonic(), list(m.data))),
+            fault_mask_qos(),
+        )
+        self.loop: list[dict[str, str]] = []  # the controller's diagnostics values
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        self.fail = self.create_client(SetBool, '/arm_emulator/fail/RShSag')
+
+    def _on_diag(self, m: DiagnosticArray) -> None:
+        for status in m.status:
+            if status.name.startswith('uosc_controller'):
+                self.loop.append({kv.key: kv.value for kv in status.values})
+
+    def _on_js(self, m: JointState) -> None:
+        self.js.append(
+            (
+                _ns(m.header.stamp),
+                time.monotonic(),
+                np.array(m.position),
+                np.array(m.velocity),
+                np.array(m.effort),
+            )
+        )
+
+    def _on_term(self, name: str, m: Vector3Stamped) -> None:
+        assert m.header.frame_id == 'world'
+        self.terms[name][_ns(m.header.stamp)] = np.array([m.vector.x, m.vector.y, m.vector.z])
+
+
+@pytest.fixture
+def ros() -> Iterator[tuple[Recorder, SingleThreadedExecutor]]:
+    rclpy.init()
+    node = Recorder()
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        yield node, executor
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _run_failure_scenario(
+    ros: tuple[Recorder, SingleThreadedExecutor],
+    tmp_path: Path,
+    clock_mode: str,
+    controller_args: tuple[str, ...],
+    hold: float,
+    after: float,
+) -> tuple[Recorder, float, list[str]]:
+    """Start both processes, hold, fail RShSag, record; return the recorder and fail time."""
+    node, executor = ros
+    procs = [
+        start_node(
+            'uosc_ros.nodes.emulator_node',
+            '-p',
+            f'clock_mode:={clock_mode}',
+            log=tmp_path / 'emulator.log',
+        ),
+        start_node('uosc_ros.nodes.controller_node', *controller_args, log=tmp_path / 'ctl.log'),
+    ]
+    logs: list[str] = []
+    try:
+        # Flowing: stamps advance (lockstep: only on commands) and the controller answers.
+        def flowing() -> bool:
+            advancing = len(node.js) > 50 and node.js[-1][0] - node.js[-50][0] > 0
+            return advancing and len(node.terms['x_dd_predicted']) > 50
+
+        assert spin_until(executor, flowing, 40.0), 'joint states / commands do not flow'
+        assert node.fail.wait_for_service(timeout_sec=10.0)
+        spin_until(executor, lambda: False, hold)
+        future = node.fail.call_async(SetBool.Request(data=True))
+        assert spin_until(executor, future.done, 10.0)
+        assert future.result() is not None and future.result().success
+        t_fail = time.monotonic()
+        failed = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        assert spin_until(executor, lambda: any(m[1] == failed for m in node.masks), 5.0)
+        spin_until(executor, lambda: False, after)
+    finally:
+        for proc in procs:
+            stop_node(proc)
+        for name in ('emulator.log', 'ctl.log'):
+            logs.append((tmp_path / name).read_text(errors='replace'))
+    return node, t_fail, logs
+
+
+def _measured_vs_predicted(
+    node: Recorder, exact_pairs: bool, drop_misaligned: bool = True
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """Pairs (k, k+1) of consecutive joint states with no joint near a stop.
+
+    Returns stamps [ns], the controller's prediction at k, the measured acceleration, the
+    acceleration the applied torque gives in this test's own model,
+    J A⁻¹(τ_applied − b − g) + J̇q̇ with τ_applied the effort reported in state k+1, and the
+    number of misaligned pairs left out: those whose applied torque was not the command
+    computed from state k (the prediction and the applied-torque acceleration disagree).
+    That happens at the failure (the emulator zeroes RShSag before the controller hears of
+    it) and when a lockstep state is answered twice (the emulator re-publishes a state after
+    100 ms without a command), and must stay rare.
+    """
+    model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
+    state = model.new_state()
+    lower, upper = model.limits.lower + LIMIT_MARGIN, model.limits.upper - LIMIT_MARGIN
+    predicted = node.terms['x_dd_predicted']
+    by_stamp: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    for stamp, _, q, v, effort in node.js:
+        by_stamp.setdefault(stamp, (q, v, effort))
+    rows: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+    misaligned = 0
+    ordered = sorted(by_stamp)
+    for k0, k1 in zip(ordered[:-1], ordered[1:], strict=True):
+        gap = k1 - k0
+        if exact_pairs and gap != 1_000_000:
+            continue
+        if not exact_pairs and not 0.5e6 < gap < 1.5e6:
+            continue
+        if k0 not in predicted:
+            continue
+        (q0, v0, _), (q1, v1, effort1) = by_stamp[k0], by_stamp[k1]
+        if np.any(q0 < lower) or np.any(q0 > upper) or np.any(q1 < lower) or np.any(q1 > upper):
+            continue
+        model.update(state, q0, v0)
+        applied = state.J @ np.linalg.solve(state.A, effort1 - state.h) + state.jdot_qdot
+        if np.abs(applied - predicted[k0]).max() > 1e-6 * (1.0 + np.abs(applied).max()):
+            misaligned += 1
+            if drop_misaligned:
+                continue
+        measured = state.J @ (v1 - v0) / DT + state.jdot_qdot
+        rows.append((k0, predicted[k0], measured, applied))
+    stamps = np.array([r[0] for r in rows])
+    pred, meas, appl = (np.array([r[i] for r in rows]) for i in (1, 2, 3))
+    return stamps, pred, meas, appl, misaligned
+
+
+def _check_common(node: Recorder, t_fail: float) -> None:
+    """RShSag effort nonzero before the failure and exactly 0 in every later state (by
+    stamp: the recorder may process messages late), the transient-local mask before the
+    failure, and finite terms."""
+    # Rows before the first command carry zero effort on every joint: not yet controlled.
+    ordered = [row for row in sorted(node.js, key=lambda row: row[0]) if np.any(row[4] != 0.0)]
+    zero = np.array([row[4][0] == 0.0 for row in ordered])
+    assert zero.any(), 'RShSag effort never zero'
+    first = int(np.argmax(zero))
+    assert first > 0 and not zero[:first].any()
+    assert zero[first:].all(), 'RShSag effort not exactly zero after the failure'
+    assert len(zero) - first > 20
+    assert node.masks[0][1] == [0.0] * 7  # transient local: the mask before the failure
+    for name in TERMS:
+        values = np.array(list(node.terms[name].values()))
+        assert len(values) > 20, name
+        assert np.all(np.isfinite(values)), name
+
+
+def test_lockstep_failure_prediction_matches_measurement(
+    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path
+) -> None:
+    """Lockstep, perfect model: after RShSag fails its effort is exactly 0, every eq. 25
+    term is finite, and x_dd_predicted(t_k) equals the finite-difference acceleration of
+    states k, k+1 to 1e-6 relative (|error| ≤ 1e-6·max|ẍ| + 1e-6 m/s²) while no joint is
+    within 1 mrad of a stop; there are pairs both before and after the failure."""
+    node, t_fail, logs = _run_failure_scenario(
+        ros, tmp_path, 'lockstep', ('-p', 'stale_ticks:=1000'), hold=1.0, after=2.0
+    )
+    _check_common(node, t_fail)
+    stamps, pred, meas, appl, misaligned = _measured_vs_predicted(node, exact_pairs=True)
+    assert len(stamps) > 100, logs
+    assert misaligned <= max(5, len(stamps) // 100), misaligned
+    # The emulator is the model: measured = J A⁻¹(τ_applied − b − g) + J̇q̇ on every pair.
+    assert np.abs(meas - appl).max() <= 1e-6 * np.abs(meas).max() + 1e-6
+    scale = np.abs(meas).max()
+    err = np.abs(pred - meas).max(axis=1)
+    worst = float(err.max())
+    print(f'lockstep: {len(stamps)} pairs, max |ẍ_pred − ẍ_meas| = {worst:.3e} m/s², '
+          f'max |ẍ| = {scale:.3f} m/s², misaligned pairs {misaligned}')  # fmt: skip
+    assert worst <= 1e-6 * scale + 1e-6, (worst, scale)
+    # Pairs from both sides of the failure: the mask-0 and mask-1 laws were both checked.
+    js_fail = [stamp for stamp, t_rx, *_ in node.js if t_rx > t_fail + 0.05]
+    assert stamps.min() < min(js_fail) < stamps.max()
+
+
+def test_realtime_failure_prediction_and_loop_rate(
+    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path
+) -> None:
+    """Realtime (1 kHz wall clock): the failed joint gets exactly 0 N·m, the terms are
+    finite, and the prediction agrees with the measured acceleration loosely — a command
+    may be applied a step late or twice, so only the median error over all pairs is bounded
+    (below 20 % of the RMS acceleration plus 0.05 m/s²). Reports the achieved loop rate and
+    the share of steps that used the command computed from their own state."""
+    node, t_fail, logs = _run_failure_scenario(ros, tmp_path, 'realtime', (), hold=1.0, after=2.0)
+    _check_common(node, t_fail)
+    stamps, pred, meas, appl, misaligned = _measured_vs_predicted(
+        node, exact_pairs=False, drop_misaligned=False
+    )
+    assert np.abs(meas - appl).max() <= 1e-6 * np.abs(meas).max() + 1e-6
+    assert len(stamps) > 100, logs
+    err = np.linalg.norm(pred - meas, axis=1)
+    rms = float(np.sqrt(np.mean(np.sum(meas**2, axis=1))))
+    wall = node.js[-1][1] - node.js[0][1]
+    rate_js = len(node.js) / wall
+    rate_pred = len(node.terms['x_dd_predicted']) / wall
+    loop = node.loop[-1]
+    print(f'realtime: controller loop {loop["rate_hz"]} Hz (compute p50 {loop["compute_p50_us"]} '
+          f'µs, p99 {loop["compute_p99_us"]} µs); recorder got joint states {rate_js:.0f} Hz, '
+          f'predictions {rate_pred:.0f} Hz, '
+          f'{len(stamps)} pairs, median error {np.median(err):.3e} m/s², '
+          f'RMS ẍ {rms:.3f} m/s², aligned {1 - misaligned / len(stamps):.1%}')  # fmt: skip
+    assert np.median(err) < 0.2 * rms + 0.05, (np.median(err), rms)

@@ -1,0 +1,401 @@
+"""Tests of the ROS-free supervision layer (uosc_ros.supervisor).
+
+Independent references: Pinocchio's ABA (``model.forward_dynamics``) and gravity for the
+predicted acceleration and the safe torque, a second ``ControllerCore`` for the control law.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from uosc_ros.config import COMAN_JOINTS, load_controller_config
+from uosc_ros.controller import ControllerCore, TaskTarget
+from uosc_ros.supervisor import ControllerSupervisor, SupervisorConfig
+from uosc_ros.trajectory import TriangleTrajectory
+
+Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # recoverable start (paper-notes)
+V0 = np.array([0.1, -0.2, 0.05, 0.3, -0.1, 0.2, 0.0])
+DT = 1e-3
+JOINTS = list(COMAN_JOINTS)
+TOL = 1e-9  # [N·m] round-off allowance on the ramp bound
+
+
+class FakeClock:
+    """A settable monotonic clock [s]."""
+
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def make(**settings_: Any) -> ControllerSupervisor:
+    return ControllerSupervisor(
+        load_controller_config(), SupervisorConfig(**settings_), clock=FakeClock()
+    )
+
+
+def settle(sup: ControllerSupervisor, q: np.ndarray = Q0, v: np.ndarray = V0, n: int = 200):
+    """Feed n identical good states at 1 ms stamps (finishes the start-up ramp)."""
+    cmd = None
+    for i in range(n):
+        cmd = sup.on_joint_state(JOINTS, q, v, i * DT)
+    assert cmd is not None
+    return cmd
+
+
+def check_command(sup: ControllerSupervisor, tau: np.ndarray) -> None:
+    lower, upper = sup.core.torque_lower, sup.core.torque_upper
+    assert tau.shape == (7,)
+    assert np.all(np.isfinite(tau))
+    assert np.all(tau >= lower) and np.all(tau <= upper)
+    assert np.all(tau[sup.core.actuation.unactuated] == 0.0)
+
+
+@pytest.fixture(scope='module')
+def pin_model() -> ControllerCore:
+    return ControllerCore(load_controller_config())
+
+
+def test_command_is_the_control_law_after_the_start_ramp(pin_model: ControllerCore) -> None:
+    """After the start-up ramp the command equals eq. 16 of an independent core, and the
+    published prediction equals J·ABA(q, q̇, τ) + J̇q̇ to 1e-9 relative."""
+    sup = make()
+    cmd = settle(sup)
+    assert not cmd.ramping and cmd.safe_reason == '' and cmd.status == 'ok'
+    ref_core = ControllerCore(load_controller_config())
+    x0 = ref_core.model.ee_position(Q0)
+    out = ref_core.step(Q0, V0, TaskTarget(x0))
+    np.testing.assert_allclose(cmd.tau, out.tau, rtol=1e-12, atol=1e-12)
+    model = pin_model.model
+    qdd = model.forward_dynamics(Q0, V0, cmd.tau)
+    state = model.new_state()
+    model.update(state, Q0, V0)
+    xdd = state.J @ qdd + state.jdot_qdot
+    assert cmd.x_dd_predicted is not None
+    np.testing.assert_allclose(cmd.x_dd_predicted, xdd, rtol=1e-9, atol=1e-9 * np.abs(xdd).max())
+    assert cmd.stamp == pytest.approx(199 * DT)
+
+
+def test_start_up_ramp_respects_the_rate_limit() -> None:
+    """From zero torque, consecutive commands differ by at most 1 N·m (1000 N·m/s · 1 ms)
+    until they reach the control law, which takes more than one tick."""
+    sup = make()
+    last = np.zeros(7)
+    ramp_ticks = 0
+    for i in range(200):
+        cmd = sup.on_joint_state(JOINTS, Q0, V0, i * DT)
+        assert cmd is not None
+        assert np.max(np.abs(cmd.tau - last)) <= 1.0 + TOL
+        ramp_ticks += cmd.ramping
+        last = cmd.tau
+    assert ramp_ticks > 1
+    assert not cmd.ramping
+
+
+def test_names_are_mapped_not_ordered() -> None:
+    """Joints in another order, plus extra joints, give the same command."""
+    a, b = make(), make()
+    order = [3, 0, 6, 1, 5, 2, 4]
+    names = ['head'] + [JOINTS[i] for i in order] + ['torso']
+    q = np.concatenate([[9.0], Q0[order], [np.nan]])  # NaN on an uncontrolled joint is fine
+    v = np.concatenate([[1.0], V0[order], [2.0]])
+    for i in range(50):
+        ca = a.on_joint_state(JOINTS, Q0, V0, i * DT)
+        cb = b.on_joint_state(names, q, v, i * DT)
+        assert ca is not None and cb is not None
+        np.testing.assert_array_equal(ca.tau, cb.tau)
+
+
+BAD_MESSAGES = [
+    ('unknown_joints', ['a', 'b'], [0.0, 0.0], [0.0, 0.0]),
+    ('missing_joints', JOINTS[:6], Q0[:6], V0[:6]),
+    ('duplicate_names', JOINTS + ['RShSag'], np.r_[Q0, 0.0], np.r_[V0, 0.0]),
+    ('position_length', JOINTS, Q0[:6], V0),
+    ('velocity_length', JOINTS, Q0, V0[:5]),
+    ('velocity_length', JOINTS, Q0, []),
+    ('non_finite', JOINTS, np.r_[Q0[:6], np.nan], V0),
+    ('non_finite', JOINTS, Q0, np.r_[np.inf, V0[1:]]),
+    ('malformed_names', [1, 2, 3, 4, 5, 6, 7], Q0, V0),
+    ('position_length', JOINTS, [[0.0] * 7], V0),
+    ('malformed', JOINTS, ['a'] * 7, V0),
+]
+
+
+@pytest.mark.parametrize(('reason', 'names', 'q', 'v'), BAD_MESSAGES)
+def test_bad_joint_state_is_rejected_with_its_reason(reason, names, q, v) -> None:
+    """Each malformed message gives no command, is counted under its own reason, and the
+    last good state is kept (the next good message continues the ramp from it)."""
+    sup = make()
+    settle(sup, n=5)
+    q_before = sup.core.state.q.copy()
+    tau_before = sup.last_tau
+    assert sup.on_joint_state(names, q, v, 1.0) is None
+    assert sup.rejected == {reason: 1}
+    assert sup.last_rejection == reason
+    np.testing.assert_array_equal(sup.core.state.q, q_before)
+    np.testing.assert_array_equal(sup.last_tau, tau_before)
+    assert sup.safe_reason == ''  # one bad message is not yet stale
+
+
+def test_stamps_must_not_go_backwards() -> None:
+    """An older stamp or a non-finite one is rejected; an equal stamp (a re-published
+    state) is answered."""
+    sup = make()
+    assert sup.on_joint_state(JOINTS, Q0, V0, 1.0) is not None
+    assert sup.on_joint_state(JOINTS, Q0, V0, 0.999) is None
+    assert sup.on_joint_state(JOINTS, Q0, V0, float('nan')) is None
+    assert sup.on_joint_state(JOINTS, Q0, V0, 1.0) is not None
+    assert sup.rejected == {'stamp_backwards': 1, 'bad_stamp': 1}
+
+
+def test_staleness_enters_safe_mode_and_good_data_leave_it() -> None:
+    """19 missed ticks keep control; the 20th gives the safe command (gravity of the last
+    state from Pinocchio, zero on failed joints, ramped); a good state resumes control."""
+    sup = make()
+    settle(sup)
+    sup.on_fault_mask([1.0, 0, 0, 0, 0, 0, 0])
+    cmd = sup.on_joint_state(JOINTS, Q0, V0, 0.2)
+    assert cmd is not None and cmd.tau[0] == 0.0
+    for _ in range(19):
+        assert sup.tick_missed() is None
+    assert sup.safe_reason == ''
+    last = cmd.tau
+    model = sup.core.model.model
+    g = pin.computeGeneralizedGravity(model, model.createData(), Q0)
+    g_safe = np.clip(g, sup.core.torque_lower, sup.core.torque_upper)
+    g_safe[0] = 0.0
+    for _ in range(200):
+        safe = sup.tick_missed()
+        assert safe is not None and safe.safe_reason == 'stale' and safe.output is None
+        check_command(sup, safe.tau)
+        assert np.max(np.abs(safe.tau - last)) <= 1.0 + TOL
+        last = safe.tau
+    np.testing.assert_allclose(last, g_safe, rtol=1e-12, atol=1e-12)
+    back = sup.on_joint_state(JOINTS, Q0, V0, 0.3)
+    assert back is not None and back.safe_reason == '' and back.ramping
+    assert np.max(np.abs(back.tau - last)) <= 1.0 + TOL
+
+
+def test_bad_input_is_reported_as_such_and_clears_by_itself() -> None:
+    """A stream of rejected messages leads to safe mode 'bad_input:<reason>' after the
+    staleness limit; the first good message ends it without a reset."""
+    sup = make(stale_ticks=5)
+    settle(sup, n=5)
+    bad = np.r_[np.nan, Q0[1:]]
+    for _ in range(5):
+        assert sup.on_joint_state(JOINTS, bad, V0, 1.0) is None
+        cmd = sup.tick_missed()
+    assert cmd is not None and cmd.safe_reason == 'bad_input:non_finite'
+    good = sup.on_joint_state(JOINTS, Q0, V0, 1.0)
+    assert good is not None and good.safe_reason == ''
+
+
+def test_poll_counts_wall_clock_ticks() -> None:
+    """poll() turns elapsed wall-clock time into missed ticks: 19 ms is fine, 20 ms stale."""
+    sup = make()
+    clock = sup.clock
+    assert isinstance(clock, FakeClock)
+    settle(sup, n=3)
+    t0 = clock.t
+    clock.t = t0 + 0.0195
+    assert sup.poll() is None
+    clock.t = t0 + 0.0205
+    cmd = sup.poll()
+    assert cmd is not None and cmd.safe_reason == 'stale'
+    clock.t = t0 + 0.0305  # later polls keep publishing the safe command
+    assert sup.poll() is not None
+
+
+def test_core_exception_latches_until_reset(monkeypatch: pytest.MonkeyPatch) -> None:
+    """An exception inside the core is answered with the safe command (gravity + damping of
+    the fresh state) and latches: good data do not clear it, reset() does."""
+    sup = make()
+    settle(sup)
+    real_step = sup.core.step
+
+    def broken(*args: Any, **kwargs: Any) -> Any:
+        raise RuntimeError('boom')
+
+    monkeypatch.setattr(sup.core, 'step', broken)
+    cmd = sup.on_joint_state(JOINTS, Q0, V0, 1.0)
+    assert cmd is not None and cmd.safe_reason.startswith('latched:exception:RuntimeError')
+    check_command(sup, cmd.tau)
+    monkeypatch.setattr(sup.core, 'step', real_step)
+    last = cmd.tau
+    for i in range(300):
+        cmd = sup.on_joint_state(JOINTS, Q0, V0, 1.0 + i * DT)
+        assert cmd is not None and cmd.safe_reason.startswith('latched:')
+        assert np.max(np.abs(cmd.tau - last)) <= 1.0 + TOL
+        last = cmd.tau
+    model = sup.core.model
+    state = model.new_state()
+    model.update(state, Q0, V0)
+    expected = state.g - np.diag(state.A) * 10.0 * V0
+    np.testing.assert_allclose(
+        cmd.tau, np.clip(expected, -model.limits.effort, model.limits.effort)
+    )
+    assert sup.reset() is True
+    cmd = sup.on_joint_state(JOINTS, Q0, V0, 2.0)
+    assert cmd is not None and cmd.safe_reason == '' and cmd.ramping
+    assert sup.reset() is False
+
+
+def test_persistent_qp_failure_latches(monkeypatch: pytest.MonkeyPatch) -> None:
+    """qp_fail_ticks − 1 consecutive QP fallbacks keep control; the next one latches."""
+    sup = make(qp_fail_ticks=5)
+    settle(sup, n=3)
+    real_step = sup.core.step
+
+    def failing(*args: Any, **kwargs: Any) -> Any:
+        out = real_step(*args, **kwargs)
+        out.status = 'qp_fallback:max_iter'
+        return out
+
+    monkeypatch.setattr(sup.core, 'step', failing)
+    for i in range(4):
+        cmd = sup.on_joint_state(JOINTS, Q0, V0, 1.0 + i * DT)
+        assert cmd is not None and cmd.safe_reason == '' and cmd.status.startswith('qp_')
+    cmd = sup.on_joint_state(JOINTS, Q0, V0, 1.1)
+    assert cmd is not None and cmd.safe_reason.startswith('latched:qp_failure')
+
+
+def test_fault_mask_validation_and_next_tick_effect() -> None:
+    """Wrong length or non-0/1 values are rejected and the mask kept; a valid change makes
+    the very next command exactly zero on the failed joint; a fully failed arm drops the
+    task with a status and a zero command."""
+    sup = make()
+    settle(sup)
+    assert not sup.on_fault_mask([1.0, 0.0])
+    assert not sup.on_fault_mask([0.5, 0, 0, 0, 0, 0, 0])
+    assert not sup.on_fault_mask([np.nan] * 7)
+    assert not sup.on_fault_mask('abc')
+    assert sup.rejected == {'fault_mask_length': 1, 'fault_mask_values': 3}
+    np.testing.assert_array_equal(sup.fault_mask, np.zeros(7))
+    assert sup.on_fault_mask([0, 0, 0, 1, 0, 0, 0])
+    cmd = sup.on_joint_state(JOINTS, Q0, V0, 1.0)
+    assert cmd is not None and cmd.tau[3] == 0.0 and np.all(cmd.tau[[0, 1, 2]] != 0.0)
+    assert sup.on_fault_mask(np.ones(7))
+    cmd = sup.on_joint_state(JOINTS, Q0, V0, 1.001)
+    assert cmd is not None and cmd.status == 'task_dropped'
+    np.testing.assert_array_equal(cmd.tau, np.zeros(7))
+
+
+def test_targets_regulation_and_triangle() -> None:
+    """set_target changes x_des; an invalid target is rejected; start_triangle follows the
+    Fig. 5 triangle from the hold point, sampled at the joint-state stamps."""
+    sup = make()
+    settle(sup, n=3)
+    hold = sup.hold_point
+    assert hold is not None
+    assert not sup.set_target([0.1, np.nan, 0.0]) and not sup.set_target([1.0, 2.0])
+    goal = hold + [0.0, 0.01, 0.0]
+    assert sup.set_target(goal)
+    cmd = sup.on_joint_state(JOINTS, Q0, V0, 0.01)
+    assert cmd is not None and cmd.output is not None
+    np.testing.assert_array_equal(cmd.output.x_des, goal)
+    assert sup.start_triangle(1.0)
+    reference = TriangleTrajectory(goal, t_start=1.0)
+    for t in (0.5, 1.7, 2.9, 3.9, 4.5):
+        cmd = sup.on_joint_state(JOINTS, Q0, V0, t)
+        assert cmd is not None and cmd.output is not None
+        np.testing.assert_allclose(cmd.output.x_des, reference.sample(t).x, atol=1e-15)
+
+
+def test_mode_switch_ramps_and_statistics() -> None:
+    """Switching to gravity mode starts a ramp; statistics count ticks, rejections and the
+    rate measured on the (fake) clock."""
+    sup = make()
+    clock = sup.clock
+    assert isinstance(clock, FakeClock)
+    for i in range(300):
+        clock.t += 0.002
+        sup.on_joint_state(JOINTS, Q0, V0, i * DT)
+    sup.set_mode('gravity')
+    cmd = sup.on_joint_state(JOINTS, Q0, V0, 1.0)
+    assert cmd is not None and cmd.ramping and sup.mode == 'gravity'
+    sup.on_joint_state(['x'], [0.0], [0.0], 2.0)
+    stats = sup.statistics()
+    assert stats.ticks == 301
+    assert stats.rejected == {'unknown_joints': 1}
+    assert 0.0 < stats.compute_p50 <= stats.compute_p99 <= stats.compute_max < 0.1
+    assert stats.rate == pytest.approx(500.0, rel=0.01)
+
+
+# -- fuzz -----------------------------------------------------------------------------
+
+FLOATS = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.floats(-1e6, 1e6),
+    st.floats(-3.0, 3.0),
+)
+ARRAYS = st.one_of(
+    st.lists(FLOATS, min_size=7, max_size=7),
+    st.lists(FLOATS, min_size=0, max_size=9),
+    st.lists(st.floats(-2.0, 2.0), min_size=7, max_size=7),
+)
+NAMES = st.one_of(
+    st.just(JOINTS),
+    st.permutations(JOINTS),
+    st.lists(st.sampled_from(JOINTS + ['extra']), min_size=0, max_size=9),
+)
+OPS = st.one_of(
+    st.tuples(st.just('js'), NAMES, ARRAYS, ARRAYS, st.sampled_from([DT, DT, 0.0, -DT, np.nan])),
+    st.tuples(st.just('mask'), st.lists(st.sampled_from([0.0, 1.0, 0.5, np.nan]), max_size=8)),
+    st.tuples(st.just('mask'), st.lists(st.sampled_from([0.0, 0.0, 1.0]), min_size=7, max_size=7)),
+    st.tuples(st.just('miss'), st.integers(0, 30)),
+    st.tuples(st.just('reset')),
+    st.tuples(st.just('mode'), st.sampled_from(['gravity', 'osc'])),
+)
+FUZZ = make()
+FUZZ_STAMP = [0.0]
+
+
+@settings(
+    max_examples=2000,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+@given(OPS)
+def test_fuzz_every_command_is_finite_and_within_limits(op: tuple[Any, ...]) -> None:
+    """Under any sequence of malformed, extreme or valid inputs (one supervisor for all
+    2000 examples), every command is finite, within the effort limits, zero on failed
+    joints, and never raises."""
+    sup = FUZZ
+    cmd = None
+    if op[0] == 'js':
+        _, names, q, v, step = op
+        FUZZ_STAMP[0] += step if np.isfinite(step) else 0.0
+        cmd = sup.on_joint_state(names, q, v, FUZZ_STAMP[0] if np.isfinite(step) else step)
+    elif op[0] == 'mask':
+        sup.on_fault_mask(op[1])
+    elif op[0] == 'miss':
+        cmd = sup.tick_missed(op[1])
+    elif op[0] == 'reset':
+        sup.reset()
+    else:
+        sup.set_mode(op[1])
+    if cmd is not None:
+        check_command(sup, cmd.tau)
+        if cmd.x_dd_predicted is not None:
+            assert np.all(np.isfinite(cmd.x_dd_predicted))
+    last = sup.last_tau  # published under the mask of its tick: finite and within limits
+    assert np.all(np.isfinite(last))
+    assert np.all(last >= sup.core.torque_lower) and np.all(last <= sup.core.torque_upper)
+
+
+def test_fuzz_reached_the_control_law() -> None:
+    """The fuzz above was not vacuous: it answered good states and rejected bad ones
+    (runs after it in file order; alone it only checks the counters are consistent)."""
+    stats = FUZZ.statistics()
+    if stats.ticks or stats.rejected:
+        assert stats.ticks > 50
+        assert sum(stats.rejected.values()) > 50

@@ -1,0 +1,334 @@
+"""ROS 2 node ``uosc_controller``: the supervised controller core behind ROS topics.
+
+One command per received joint state, computed and published inside the ``joint_states``
+callback (the 1 kHz rate comes from the arm); no timer in the control loop.
+
+Interfaces (``~`` is ``/uosc_controller``):
+
+* subscribes ``joint_states`` (sensor_msgs/JointState, best effort depth 1), ``fault_mask``
+  (std_msgs/Float64MultiArray, 1.0 = un-actuated, transient local) and ``~/target``
+  (geometry_msgs/PointStamped, frame 'world': a regulation goal);
+* publishes ``effort_controller/commands`` (std_msgs/Float64MultiArray, torque per joint in
+  joint order) and, every tick and stamped with the joint state they come from, the terms of
+  eq. 25 ``~/disturbance/{x_a,x_u1,x_u2,jdot_qdot,x_dd_predicted}``
+  (geometry_msgs/Vector3Stamped, frame 'world'), ``~/ee_position``, ``~/ee_reference``
+  (geometry_msgs/PointStamped), ``~/qp/cost`` (std_msgs/Float64, qp modes), and
+  ``/diagnostics`` at ``diagnostics_period``;
+* services ``~/start_triangle`` and ``~/reset`` (std_srvs/Trigger: the Fig. 5 triangle from
+  the hold point; clear a latched fault).
+
+Parameters: every field of :class:`uosc_ros.config.ControllerConfig` (read-only except
+``mode``, which switches the law at run time), the :class:`SupervisorConfig` fields, and the
+node's own (``staleness_period``, ``diagnostics_period``, ``publish_terms_every``,
+``triangle_side``, ``triangle_duration``, ``executor``). A separate timer polls the
+supervisor's staleness logic and keeps publishing the safe command while the input is stale.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PointStamped, Vector3Stamped
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import Trigger
+
+from uosc_ros.config import ControllerConfig, controller_config_from_mapping
+from uosc_ros.nodes.ros_util import command_qos, fault_mask_qos, sensor_qos, time_to_seconds
+from uosc_ros.supervisor import Command, ControllerSupervisor, SupervisorConfig
+
+NODE_NAME = 'uosc_controller'
+DISTURBANCE_TERMS = ('x_a', 'x_u1', 'x_u2', 'jdot_qdot', 'x_dd_predicted')
+NODE_DEFAULTS: dict[str, Any] = {
+    'staleness_period': 0.01,  # [s] staleness poll (and safe-command) period
+    'diagnostics_period': 0.5,  # [s] /diagnostics (~2 Hz)
+    'publish_terms_every': 1,  # publish the eq. 25 terms every n-th tick
+    'triangle_side': 0.1,  # [m] Fig. 5 triangle
+    'triangle_duration': 3.0,  # [s]
+    # single (SingleThreadedExecutor) | events (rclpy's experimental EventsExecutor: here the
+    # lockstep loop stalls after a few ticks with it, so it is not the default)
+    'executor': 'single',
+}
+_ARRAY_TYPES = {float: Parameter.Type.DOUBLE_ARRAY, str: Parameter.Type.STRING_ARRAY}
+
+
+def _config_parameters() -> dict[str, tuple[Any, Parameter.Type | None]]:
+    """Name → (default, static type for empty lists) of every ControllerConfig field."""
+    defaults = ControllerConfig()
+    out: dict[str, tuple[Any, Parameter.Type | None]] = {}
+    for f in dataclasses.fields(ControllerConfig):
+        if f.name == 'extra':
+            continue
+        value = getattr(defaults, f.name)
+        if isinstance(value, tuple):
+            kind = str if value and isinstance(value[0], str) else float
+            out[f.name] = (list(value), _ARRAY_TYPES[kind])
+        else:
+            out[f.name] = (value, None)
+    return out
+
+
+def _set_vector(msg: Vector3Stamped, stamp: Time, v: np.ndarray) -> None:
+    msg.header.stamp = stamp
+    msg.vector.x, msg.vector.y, msg.vector.z = float(v[0]), float(v[1]), float(v[2])
+
+
+def _set_point(msg: PointStamped, stamp: Time, p: np.ndarray) -> None:
+    msg.header.stamp = stamp
+    msg.point.x, msg.point.y, msg.point.z = float(p[0]), float(p[1]), float(p[2])
+
+
+class ControllerNode(Node):
+    """Answers every joint state with the supervised torque command and its eq. 25 terms."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        config = self._declare_controller_config()
+        supervisor = SupervisorConfig(
+            **{
+                f.name: self._declare(f.name, f.default).value
+                for f in dataclasses.fields(SupervisorConfig)
+            }
+        )
+        own = {name: self._declare(name, value).value for name, value in NODE_DEFAULTS.items()}
+        self.executor_kind = str(own['executor'])
+        self._terms_every = max(int(own['publish_terms_every']), 1)
+        self._triangle = (float(own['triangle_side']), float(own['triangle_duration']))
+        self.supervisor = ControllerSupervisor(config, supervisor)
+        self._tick = 0
+        self._last_stamp = Time()
+        # Preallocated messages.
+        self._cmd_msg = Float64MultiArray()
+        self._vec_msgs = {name: Vector3Stamped() for name in DISTURBANCE_TERMS}
+        for msg in self._vec_msgs.values():
+            msg.header.frame_id = 'world'
+        self._ee_msg, self._ref_msg = PointStamped(), PointStamped()
+        self._ee_msg.header.frame_id = self._ref_msg.header.frame_id = 'world'
+        self._cost_msg = Float64()
+        # Interfaces.
+        self._cmd_pub = self.create_publisher(
+            Float64MultiArray, 'effort_controller/commands', command_qos()
+        )
+        qos = sensor_qos()
+        self._vec_pubs = {
+            name: self.create_publisher(Vector3Stamped, f'~/disturbance/{name}', qos)
+            for name in DISTURBANCE_TERMS
+        }
+        self._ee_pub = self.create_publisher(PointStamped, '~/ee_position', qos)
+        self._ref_pub = self.create_publisher(PointStamped, '~/ee_reference', qos)
+        self._cost_pub = self.create_publisher(Float64, '~/qp/cost', qos)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(JointState, 'joint_states', self._on_joint_state, sensor_qos())
+        self.create_subscription(
+            Float64MultiArray, 'fault_mask', self._on_fault_mask, fault_mask_qos()
+        )
+        self.create_subscription(PointStamped, '~/target', self._on_target, 10)
+        self.create_service(Trigger, '~/start_triangle', self._on_start_triangle)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_timer(float(own['staleness_period']), self._on_staleness_timer)
+        self.create_timer(float(own['diagnostics_period']), self._publish_diagnostics)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.get_logger().info(
+            f'controller up: mode={config.mode}, {len(config.joints)} joints, '
+            f'stale after {supervisor.stale_ticks} ticks of {supervisor.tick_period} s'
+        )
+
+    # -- parameters ---------------------------------------------------------------------
+
+    def _declare(self, name: str, default: Any, static: Parameter.Type | None = None) -> Any:
+        read_only = name != 'mode'
+        descriptor = ParameterDescriptor(read_only=read_only)
+        if static is not None and not default:
+            return self.declare_parameter(name, static, descriptor)
+        return self.declare_parameter(name, default, descriptor)
+
+    def _declare_controller_config(self) -> ControllerConfig:
+        params = {}
+        for name, (default, static) in _config_parameters().items():
+            value = self._declare(name, default, static).value
+            params[name] = [] if value is None else value
+        return controller_config_from_mapping(params)
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for param in params:
+            if param.name == 'mode':
+                try:
+                    self.supervisor.set_mode(str(param.value))
+                except Exception as exc:  # unknown mode, or its QP solver cannot be built
+                    return SetParametersResult(successful=False, reason=str(exc))
+                self.get_logger().info(f'mode switched to {param.value}')
+        return SetParametersResult(successful=True)
+
+    # -- the tick -----------------------------------------------------------------------
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        stamp = msg.header.stamp
+        command = self.supervisor.on_joint_state(
+            msg.name, msg.position, msg.velocity, time_to_seconds(stamp)
+        )
+        if command is None:
+            self.get_logger().warn(
+                f'rejected joint state: {self.supervisor.last_rejection}',
+                throttle_duration_sec=1.0,
+            )
+            return
+        self._last_stamp = stamp
+        self._publish_command(command)
+        self._tick += 1
+        if self._tick % self._terms_every == 0:
+            self._publish_terms(command, stamp)
+
+    def _publish_command(self, command: Command) -> None:
+        self._cmd_msg.data = command.tau.tolist()
+        self._cmd_pub.publish(self._cmd_msg)
+
+    def _publish_terms(self, command: Command, stamp: Time) -> None:
+        out = command.output
+        if out is not None:
+            d = out.decomposition
+            for name, value in (
+                ('x_a', d.x_a),
+                ('x_u1', d.x_u1),
+                ('x_u2', d.x_u2),
+                ('jdot_qdot', d.jdot_qdot),
+            ):
+                if np.all(np.isfinite(value)):
+                    _set_vector(self._vec_msgs[name], stamp, value)
+                    self._vec_pubs[name].publish(self._vec_msgs[name])
+            _set_point(self._ee_msg, stamp, out.x)
+            self._ee_pub.publish(self._ee_msg)
+            _set_point(self._ref_msg, stamp, out.x_des)
+            self._ref_pub.publish(self._ref_msg)
+            cost = getattr(out.solution, 'cost', None)
+            if cost is not None and np.isfinite(cost):
+                self._cost_msg.data = float(cost)
+                self._cost_pub.publish(self._cost_msg)
+        if command.x_dd_predicted is not None:
+            msg = self._vec_msgs['x_dd_predicted']
+            _set_vector(msg, stamp, command.x_dd_predicted)
+            self._vec_pubs['x_dd_predicted'].publish(msg)
+
+    def _on_staleness_timer(self) -> None:
+        command = self.supervisor.poll()
+        if command is not None:
+            self._publish_command(command)
+            self.get_logger().warn(f'safe mode: {command.safe_reason}', throttle_duration_sec=1.0)
+
+    def _on_fault_mask(self, msg: Float64MultiArray) -> None:
+        before = self.supervisor.fault_mask
+        if not self.supervisor.on_fault_mask(msg.data):
+            self.get_logger().warn(
+                f'rejected fault mask: {self.supervisor.last_rejection}',
+                throttle_duration_sec=1.0,
+            )
+        elif not np.array_equal(before, self.supervisor.fault_mask):
+            self.get_logger().info(f'fault mask now {self.supervisor.fault_mask.tolist()}')
+
+    def _on_target(self, msg: PointStamped) -> None:
+        if msg.header.frame_id not in ('', 'world'):
+            self.get_logger().warn(
+                f'target must be in frame world, not {msg.header.frame_id!r}',
+                throttle_duration_sec=1.0,
+            )
+            return
+        p = msg.point
+        if not self.supervisor.set_target([p.x, p.y, p.z]):
+            self.get_logger().warn('rejected target (not finite)', throttle_duration_sec=1.0)
+
+    def _on_start_triangle(self, request: Trigger.Request, response: Trigger.Response) -> Any:
+        side, duration = self._triangle
+        t_now = time_to_seconds(self._last_stamp)
+        response.success = self.supervisor.start_triangle(t_now, side, duration)
+        response.message = (
+            f'triangle of {side} m over {duration} s from t={t_now:.3f} s'
+            if response.success
+            else 'no joint state yet'
+        )
+        return response
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
+        reason = self.supervisor.safe_reason
+        response.success = True
+        response.message = f'cleared {reason}' if self.supervisor.reset() else 'nothing latched'
+        self.get_logger().info(response.message)
+        return response
+
+    # -- diagnostics --------------------------------------------------------------------
+
+    def _publish_diagnostics(self) -> None:
+        sup = self.supervisor
+        stats = sup.statistics()
+        reason = sup.safe_reason
+        mask = sup.fault_mask
+        status = DiagnosticStatus(name=f'{self.get_name()}: control loop', hardware_id='')
+        if reason:
+            status.level, status.message = DiagnosticStatus.ERROR, f'safe mode: {reason}'
+        elif sup.status != 'ok' or np.any(mask):
+            status.level, status.message = DiagnosticStatus.WARN, f'{sup.status}'
+        else:
+            status.level, status.message = DiagnosticStatus.OK, 'running'
+        failed = [j for j, m in zip(sup.joints, mask, strict=True) if m]
+        values = {
+            'mode': sup.mode,
+            'status': sup.status,
+            'safe_mode_reason': reason,
+            'fault_mask': str(mask.tolist()),
+            'failed_joints': ','.join(failed),
+            'actuated_joints': str(len(mask) - len(failed)),
+            'rate_hz': f'{stats.rate:.1f}',
+            'compute_p50_us': f'{stats.compute_p50 * 1e6:.1f}',
+            'compute_p99_us': f'{stats.compute_p99 * 1e6:.1f}',
+            'compute_max_us': f'{stats.compute_max * 1e6:.1f}',
+            'ticks': str(stats.ticks),
+            'executor': self.executor_kind,
+        }
+        values.update({f'rejected.{k}': str(v) for k, v in sorted(stats.rejected.items())})
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        diag = DiagnosticArray(status=[status])
+        diag.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(diag)
+
+
+def make_executor(kind: str) -> Any:
+    """rclpy's EventsExecutor for ``kind == 'events'`` if available, else single-threaded."""
+    if kind == 'events':
+        try:
+            from rclpy.experimental.events_executor import EventsExecutor
+
+            return EventsExecutor()
+        except Exception:  # not built into this rclpy
+            pass
+    return SingleThreadedExecutor()
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of ``ros2 run uosc_ros controller``."""
+    rclpy.init(args=args)
+    node: ControllerNode | None = None
+    try:
+        node = ControllerNode()
+        executor = make_executor(node.executor_kind)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:
+        if rclpy.ok():  # a callback that was running when SIGINT shut the context down
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

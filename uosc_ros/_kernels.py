@@ -66,8 +66,22 @@ def osc_terms(
     act: np.ndarray,
     una: np.ndarray,
     rcond: float,
-) -> tuple:
-    """All state-dependent matrices of eq. 4–14 and ẍ_u2 of eq. 25 (see ``uosc_ros.osc``).
+    a_inv_jt: np.ndarray,
+    a_inv_h: np.ndarray,
+    lam: np.ndarray,
+    jbar: np.ndarray,
+    w_inv: np.ndarray,
+    jhat: np.ndarray,
+    jhat_pinv: np.ndarray,
+    null_proj: np.ndarray,
+    task_map: np.ndarray,
+    bias_torque: np.ndarray,
+    x_u2: np.ndarray,
+    m_a: np.ndarray,
+    m_u: np.ndarray,
+) -> tuple[float, float, bool]:
+    """All state-dependent matrices of eq. 4–14 and ẍ_u2 of eq. 25 (see ``uosc_ros.osc``),
+    written into the given arrays; returns (cond Λ⁻¹, cond Ĵ W⁻¹ Ĵᵀ, damped).
 
     A is factorised once (Cholesky) and solved against [Jᵀ | b + g]; W⁻¹ = (S A⁻¹ Sᵀ)⁻¹ is
     the Schur complement A_aa − A_au A_uu⁻¹ A_ua, so no k×k inverse is ever formed.
@@ -77,31 +91,28 @@ def osc_terms(
     na = act.shape[0]
     nu = una.shape[0]
     chol = np.linalg.cholesky(A)
-    rhs = np.empty((k, n + 1))
-    rhs[:, :n] = J.T
-    rhs[:, n] = h
-    # Forward and back substitution with the lower-triangular factor.
+    # Forward and back substitution with the lower-triangular factor, columns [Jᵀ | h].
     y = np.empty((k, n + 1))
     for i in range(k):
         for c in range(n + 1):
-            s = rhs[i, c]
+            s = J[c, i] if c < n else h[i]
             for j in range(i):
                 s -= chol[i, j] * y[j, c]
             y[i, c] = s / chol[i, i]
-    sol = np.empty((k, n + 1))
     for i in range(k - 1, -1, -1):
         for c in range(n + 1):
             s = y[i, c]
             for j in range(i + 1, k):
-                s -= chol[j, i] * sol[j, c]
-            sol[i, c] = s / chol[i, i]
-    a_inv_jt = np.ascontiguousarray(sol[:, :n])
-    a_inv_h = np.ascontiguousarray(sol[:, n])
+                s -= chol[j, i] * (a_inv_jt[j, c] if c < n else a_inv_h[j])
+            if c < n:
+                a_inv_jt[i, c] = s / chol[i, i]
+            else:
+                a_inv_h[i] = s / chol[i, i]
     lam_inv = J @ a_inv_jt
-    lam, lam_cond, lam_damped = damped_spd_inverse(lam_inv, rcond)
-    jbar = a_inv_jt @ lam
+    lam_new, lam_cond, lam_damped = damped_spd_inverse(lam_inv, rcond)
+    lam[:, :] = lam_new
+    jbar[:, :] = a_inv_jt @ lam
     # W⁻¹ as a Schur complement (eq. 12).
-    w_inv = np.empty((na, na))
     for i in range(na):
         for j in range(na):
             w_inv[i, j] = A[act[i], act[j]]
@@ -115,19 +126,19 @@ def osc_terms(
             for j in range(nu):
                 a_uu[i, j] = A[una[i], una[j]]
         w_inv -= a_au @ np.linalg.solve(a_uu, a_au.T)
-    task_map = np.zeros((k, n))
-    bias_torque = np.zeros(k)
+    task_map[:, :] = 0.0
+    bias_torque[:] = 0.0
     a_inv_jt_act = np.empty((na, n))
     for i in range(na):
         a_inv_jt_act[i] = a_inv_jt[act[i]]
-    jhat = lam @ a_inv_jt_act.T  # Ĵ = Λ J A⁻¹ Sᵀ
+    jhat[:, :] = lam @ a_inv_jt_act.T  # Ĵ = Λ J A⁻¹ Sᵀ
     task_cond = np.inf
     task_damped = True
     if na > 0:
         m = jhat @ w_inv @ jhat.T
         m_inv, task_cond, task_damped = damped_spd_inverse(m, rcond)
-        jhat_pinv = w_inv @ jhat.T @ m_inv  # eq. 13
-        null_proj = np.eye(na) - jhat_pinv @ jhat  # eq. 14
+        jhat_pinv[:, :] = w_inv @ jhat.T @ m_inv  # eq. 13
+        null_proj[:, :] = np.eye(na) - jhat_pinv @ jhat  # eq. 14
         tm = jhat_pinv @ lam
         a_inv_h_act = np.empty(na)
         for i in range(na):
@@ -136,35 +147,15 @@ def osc_terms(
         for i in range(na):
             task_map[act[i]] = tm[i]
             bias_torque[act[i]] = sbar_h[i]
-    else:
-        jhat_pinv = np.zeros((0, n))
-        null_proj = np.zeros((0, 0))
     # ẍ_u2 = −J A⁻¹ (I − P_a)(b + g), with P_a (b + g) = Sᵀ S̄ᵀ (b + g).
-    x_u2 = -(a_inv_jt.T @ (h - bias_torque))
-    m_a = np.zeros((n, n))
-    m_u = np.zeros((n, n))
+    x_u2[:] = -(a_inv_jt.T @ (h - bias_torque))
+    m_a[:, :] = 0.0
+    m_u[:, :] = 0.0
     for i in range(na):
         m_a += np.outer(J[:, act[i]], jbar[act[i]])
     for i in range(nu):
         m_u += np.outer(J[:, una[i]], jbar[una[i]])
-    return (
-        a_inv_jt,
-        a_inv_h,
-        lam,
-        jbar,
-        w_inv,
-        jhat,
-        jhat_pinv,
-        null_proj,
-        task_map,
-        bias_torque,
-        x_u2,
-        m_a,
-        m_u,
-        lam_cond,
-        task_cond,
-        lam_damped or task_damped,
-    )
+    return lam_cond, task_cond, lam_damped or task_damped
 
 
 @numba.njit(cache=True, nogil=True)
@@ -332,3 +323,121 @@ def task_qp_build(
         if not (lo[i] <= s <= up[i]):
             return c, False
     return c, True
+
+
+@numba.njit(cache=True, nogil=True)
+def references(
+    kp: float,
+    kv: float,
+    x: np.ndarray,
+    xd: np.ndarray,
+    x_des: np.ndarray,
+    xd_des: np.ndarray,
+    xdd_des: np.ndarray,
+    kpj: float,
+    kvj: float,
+    q: np.ndarray,
+    v: np.ndarray,
+    posture: np.ndarray,
+    x_dd_ref: np.ndarray,
+    q_dd_null: np.ndarray,
+) -> None:
+    """ẍ* = k_p (x_d − x) + k_v (ẋ_d − ẋ) + ẍ_d (eq. 11) and q̈₀ = k_pj (q_p − q) − k_vj q̇."""
+    for i in range(x_dd_ref.shape[0]):
+        x_dd_ref[i] = kp * (x_des[i] - x[i]) + kv * (xd_des[i] - xd[i]) + xdd_des[i]
+    for i in range(q.shape[0]):
+        q_dd_null[i] = kpj * (posture[i] - q[i]) - kvj * v[i]
+
+
+@numba.njit(cache=True, nogil=True)
+def osc_torque(
+    task_map: np.ndarray,
+    null_proj: np.ndarray,
+    w_inv: np.ndarray,
+    act: np.ndarray,
+    bias_torque: np.ndarray,
+    x_dd: np.ndarray,
+    q_dd_null: np.ndarray,
+    tau: np.ndarray,
+) -> None:
+    """Γ of eq. 16: Sᵀ{Ĵ⁺Λ ẍ + Nᵀ W⁻¹ q̈₀[act] + S̄ᵀ(b + g)} written into ``tau``."""
+    k = tau.shape[0]
+    na = act.shape[0]
+    for i in range(k):
+        s = bias_torque[i]
+        for j in range(x_dd.shape[0]):
+            s += task_map[i, j] * x_dd[j]
+        tau[i] = s
+    if na == 0:
+        return
+    w_q = np.empty(na)
+    for i in range(na):
+        s = 0.0
+        for j in range(na):
+            s += w_inv[i, j] * q_dd_null[act[j]]
+        w_q[i] = s
+    for i in range(na):
+        s = 0.0
+        for j in range(na):
+            s += null_proj[i, j] * w_q[j]
+        tau[act[i]] += s
+
+
+@numba.njit(cache=True, nogil=True)
+def decompose(
+    m_a: np.ndarray,
+    m_u: np.ndarray,
+    x_u2: np.ndarray,
+    jdot_qdot: np.ndarray,
+    a_inv_jt: np.ndarray,
+    h: np.ndarray,
+    x_dd: np.ndarray,
+    tau: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Rows of ``out``: ẍ_a, ẍ_u1, ẍ_u2, J̇q̇, their sum (eq. 25), and J A⁻¹(Γ − h) + J̇q̇."""
+    n = x_dd.shape[0]
+    k = tau.shape[0]
+    for i in range(n):
+        xa = 0.0
+        xu1 = 0.0
+        for j in range(n):
+            xa += m_a[i, j] * x_dd[j]
+            xu1 += m_u[i, j] * x_dd[j]
+        pred = jdot_qdot[i]
+        for j in range(k):
+            pred += a_inv_jt[j, i] * (tau[j] - h[j])
+        out[0, i] = xa
+        out[1, i] = xu1
+        out[2, i] = x_u2[i]
+        out[3, i] = jdot_qdot[i]
+        out[4, i] = xa + xu1 + x_u2[i] + jdot_qdot[i]
+        out[5, i] = pred
+
+
+@numba.njit(cache=True, nogil=True)
+def clip_torque(
+    raw: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    unactuated: np.ndarray,
+    tau: np.ndarray,
+) -> tuple[bool, bool]:
+    """tau = clip(raw, lower, upper), exactly 0 on un-actuated joints.
+
+    Returns (finite, saturated); when ``raw`` is not finite ``tau`` is left for the caller.
+    """
+    for i in range(raw.shape[0]):
+        if not np.isfinite(raw[i]):
+            return False, False
+    saturated = False
+    for i in range(raw.shape[0]):
+        value = raw[i]
+        if value > upper[i]:
+            value = upper[i]
+            saturated = True
+        elif value < lower[i]:
+            value = lower[i]
+            saturated = True
+        tau[i] = 0.0 if unactuated[i] else value
+    return True, saturated

@@ -21,17 +21,11 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from uosc_ros import _kernels
 from uosc_ros.config import MODES, ControllerConfig
-from uosc_ros.errors import ConfigError
+from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.model import RobotModel, RobotState
-from uosc_ros.osc import (
-    Actuation,
-    Decomposition,
-    OscTerms,
-    UnderactuatedOsc,
-    null_space_acceleration,
-    task_reference,
-)
+from uosc_ros.osc import Actuation, Decomposition, OscTerms, UnderactuatedOsc
 
 SAFE_DAMPING = 10.0  # [1/s] acceleration-level joint damping of the safe torque
 
@@ -43,6 +37,14 @@ class TaskTarget:
     x: np.ndarray
     xd: np.ndarray = field(default_factory=lambda: np.zeros(3))
     xdd: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self) -> None:
+        # The compiled tick takes contiguous float64 vectors of length 3.
+        for name in ('x', 'xd', 'xdd'):
+            value = np.ascontiguousarray(getattr(self, name), dtype=float)
+            if value.shape != (3,):
+                raise MalformedInputError(f'target {name} must have 3 entries, got {value.shape}')
+            object.__setattr__(self, name, value)
 
 
 class TaskSolver(Protocol):
@@ -110,6 +112,7 @@ class ControllerCore:
         self.posture = np.array(config.posture, dtype=float) if config.posture else None
         self.mode = config.mode
         self._solvers: dict[str, TaskSolver] = {}
+        self._terms: OscTerms | None = None  # per-actuation workspace of the OSC terms
 
     # -- configuration at run time -------------------------------------------------------
 
@@ -167,24 +170,37 @@ class ControllerCore:
         t0 = time.perf_counter()
         state = self.update_state(q, v, stamp)
         cfg = self.config
-        terms = self.osc.terms(state, self.actuation)
-        x_dd_ref = task_reference(
-            cfg.kp, cfg.kv, state.x, state.xd, target.x, target.xd, target.xdd
-        )
+        actuation = self.actuation
+        terms = self._terms = self.osc.terms(state, actuation, self._terms)
+        x_dd_ref = np.empty(3)
+        q_dd_null = np.empty(state.nv)
         assert self.posture is not None
-        q_dd_null = null_space_acceleration(cfg.kpj, cfg.kvj, state.q, state.v, self.posture)
+        _kernels.references(
+            cfg.kp,
+            cfg.kv,
+            state.x,
+            state.xd,
+            target.x,
+            target.xd,
+            target.xdd,
+            cfg.kpj,
+            cfg.kvj,
+            state.q,
+            state.v,
+            self.posture,
+            x_dd_ref,
+            q_dd_null,
+        )
         status = 'ok'
         solution = None
         x_dd_cmd = x_dd_ref
-        if self.actuation.n_actuated < self.model.task_dim:
+        if actuation.n_actuated < self.model.task_dim:
             # Too few actuated joints for the task: drop it, hold what can be held.
-            x_dd_ref = np.zeros(3)
-            x_dd_cmd = x_dd_ref
-            raw = safe_torque(state, self.actuation, self.torque_lower, self.torque_upper)
+            x_dd_ref[:] = 0.0
+            raw = safe_torque(state, actuation, self.torque_lower, self.torque_upper)
             status = 'task_dropped'
         elif self.mode == 'gravity':
-            x_dd_ref = np.zeros(3)
-            x_dd_cmd = x_dd_ref
+            x_dd_ref[:] = 0.0
             raw = terms.bias_torque.copy()
         elif self.mode == 'osc':
             raw = self.osc.torque(terms, x_dd_ref, q_dd_null)
@@ -195,12 +211,16 @@ class ControllerCore:
                 x_dd_cmd = np.asarray(solution.x_dd, dtype=float)
             if not getattr(solution, 'found', True):
                 status = 'qp_fallback:' + str(getattr(solution, 'status', 'unknown'))
-        if not np.all(np.isfinite(raw)):
-            raw = safe_torque(state, self.actuation, self.torque_lower, self.torque_upper)
+        tau = np.empty(state.nv)
+        finite, saturated = _kernels.clip_torque(
+            raw, self.torque_lower, self.torque_upper, actuation.unactuated, tau
+        )
+        if not finite:
+            raw = safe_torque(state, actuation, self.torque_lower, self.torque_upper)
             status = 'non_finite_torque'
-        tau = np.clip(raw, self.torque_lower, self.torque_upper)
-        saturated = bool(np.any(tau != raw))
-        tau[self.actuation.unactuated] = 0.0
+            _, saturated = _kernels.clip_torque(
+                raw, self.torque_lower, self.torque_upper, actuation.unactuated, tau
+            )
         decomposition = self.osc.decompose(state, terms, x_dd_cmd, tau)
         return ControlOutput(
             tau=tau,
@@ -208,7 +228,7 @@ class ControllerCore:
             x_dd_cmd=x_dd_cmd,
             decomposition=decomposition,
             x=state.x.copy(),
-            x_des=np.asarray(target.x, dtype=float).copy(),
+            x_des=target.x,
             mode=self.mode,
             saturated=saturated,
             status=status,

@@ -140,6 +140,30 @@ class OscTerms:
     task_condition: float  # condition number of Ĵ W⁻¹ Ĵᵀ
     damped: bool  # a damped inverse was used (singular or under-actuated task)
 
+    @classmethod
+    def allocate(cls, actuation: Actuation, n: int) -> OscTerms:
+        """Zeroed arrays of the right shapes for ``actuation`` and an n-row task."""
+        k, na = actuation.k, actuation.n_actuated
+        return cls(
+            actuation=actuation,
+            a_inv_jt=np.zeros((k, n)),
+            a_inv_h=np.zeros(k),
+            lam=np.zeros((n, n)),
+            jbar=np.zeros((k, n)),
+            w_inv=np.zeros((na, na)),
+            jhat=np.zeros((n, na)),
+            jhat_pinv=np.zeros((na, n)),
+            null_proj=np.zeros((na, na)),
+            task_map=np.zeros((k, n)),
+            bias_torque=np.zeros(k),
+            x_u2=np.zeros(n),
+            m_a=np.zeros((n, n)),
+            m_u=np.zeros((n, n)),
+            lambda_condition=1.0,
+            task_condition=1.0,
+            damped=False,
+        )
+
 
 @dataclass
 class Decomposition:
@@ -162,56 +186,45 @@ class UnderactuatedOsc:
     def __init__(self, rcond: float = 1e-6) -> None:
         self.rcond = rcond
 
-    def terms(self, state: RobotState, actuation: Actuation) -> OscTerms:
-        """Compute S̄ᵀ, Λ, J̄ᵀ, W, Ĵ⁺, Nᵀ (eq. 4–14) and ẍ_u2 for ``state``."""
+    def terms(
+        self, state: RobotState, actuation: Actuation, out: OscTerms | None = None
+    ) -> OscTerms:
+        """Compute S̄ᵀ, Λ, J̄ᵀ, W, Ĵ⁺, Nᵀ (eq. 4–14) and ẍ_u2 for ``state``.
+
+        :param out: a workspace from :meth:`OscTerms.allocate` for the same actuation, filled
+            in place and returned (the 1 kHz path); None allocates a fresh one.
+        """
         if actuation.k != state.nv:
             raise MalformedInputError(
                 f'actuation is for {actuation.k} joints, state has {state.nv}'
             )
-        (
-            a_inv_jt,
-            a_inv_h,
-            lam,
-            jbar,
-            w_inv,
-            jhat,
-            jhat_pinv,
-            null_proj,
-            task_map,
-            bias_torque,
-            x_u2,
-            m_a,
-            m_u,
-            lam_cond,
-            task_cond,
-            damped,
-        ) = _kernels.osc_terms(
+        if out is None or out.actuation is not actuation:
+            out = OscTerms.allocate(actuation, state.J.shape[0])
+        lam_cond, task_cond, damped = _kernels.osc_terms(
             state.A,
             state.J,
             state.h,
             actuation.actuated_idx,
             actuation.unactuated_idx,
             self.rcond,
+            out.a_inv_jt,
+            out.a_inv_h,
+            out.lam,
+            out.jbar,
+            out.w_inv,
+            out.jhat,
+            out.jhat_pinv,
+            out.null_proj,
+            out.task_map,
+            out.bias_torque,
+            out.x_u2,
+            out.m_a,
+            out.m_u,
         )
-        return OscTerms(
-            actuation=actuation,
-            a_inv_jt=a_inv_jt,
-            a_inv_h=a_inv_h,
-            lam=lam,
-            jbar=jbar,
-            w_inv=w_inv,
-            jhat=jhat,
-            jhat_pinv=jhat_pinv,
-            null_proj=null_proj,
-            task_map=task_map,
-            bias_torque=bias_torque,
-            x_u2=x_u2,
-            m_a=m_a,
-            m_u=m_u,
-            lambda_condition=float(lam_cond),
-            task_condition=float(task_cond),
-            damped=bool(damped),
-        )
+        out.lambda_condition = float(lam_cond)
+        out.task_condition = float(task_cond)
+        out.damped = bool(damped)
+        return out
 
     @staticmethod
     def null_space_torque(terms: OscTerms, q_dd_null: np.ndarray) -> np.ndarray:
@@ -224,11 +237,25 @@ class UnderactuatedOsc:
             terms.actuation.k,
         )
 
-    def torque(self, terms: OscTerms, x_dd_ref: np.ndarray, q_dd_null: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def torque(
+        terms: OscTerms,
+        x_dd_ref: np.ndarray,
+        q_dd_null: np.ndarray,
+        out: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Γ of eq. 16: Sᵀ{Ĵ⁺ Λ ẍ* + Nᵀ Γ_a,0 + S̄ᵀ(b + g)}, zero on un-actuated joints."""
-        tau = terms.task_map @ x_dd_ref
-        tau += self.null_space_torque(terms, q_dd_null)
-        tau += terms.bias_torque
+        tau = np.empty(terms.actuation.k) if out is None else out
+        _kernels.osc_torque(
+            terms.task_map,
+            terms.null_proj,
+            terms.w_inv,
+            terms.actuation.actuated_idx,
+            terms.bias_torque,
+            np.ascontiguousarray(x_dd_ref, dtype=float),
+            np.ascontiguousarray(q_dd_null, dtype=float),
+            tau,
+        )
         return tau
 
     @staticmethod
@@ -236,24 +263,24 @@ class UnderactuatedOsc:
         state: RobotState, terms: OscTerms, x_dd_ref: np.ndarray, tau: np.ndarray
     ) -> Decomposition:
         """The terms of eq. 25 for reference ẍ*, and the prediction for torque ``tau``."""
-        x_a = terms.m_a @ x_dd_ref
-        x_u1 = terms.m_u @ x_dd_ref
-        eq25 = x_a + x_u1 + terms.x_u2 + state.jdot_qdot
-        # J A⁻¹ (Γ − h) + J̇q̇, with A⁻¹ Γ from the same factorisation's columns.
-        predicted = predict_task_acceleration(state, terms, tau)
-        return Decomposition(
-            x_a=x_a,
-            x_u1=x_u1,
-            x_u2=terms.x_u2.copy(),
-            jdot_qdot=state.jdot_qdot.copy(),
-            x_dd_eq25=eq25,
-            x_dd_predicted=predicted,
+        rows = np.empty((6, state.J.shape[0]))
+        _kernels.decompose(
+            terms.m_a,
+            terms.m_u,
+            terms.x_u2,
+            state.jdot_qdot,
+            terms.a_inv_jt,
+            state.h,
+            np.ascontiguousarray(x_dd_ref, dtype=float),
+            np.ascontiguousarray(tau, dtype=float),
+            rows,
         )
+        return Decomposition(*rows)
 
 
 def predict_task_acceleration(state: RobotState, terms: OscTerms, tau: np.ndarray) -> np.ndarray:
     """ẍ = J A⁻¹ (Γ − b − g) + J̇q̇, the model's task acceleration under torque Γ."""
-    return terms.a_inv_jt.T @ tau - terms.a_inv_jt.T @ state.h + state.jdot_qdot
+    return terms.a_inv_jt.T @ (tau - state.h) + state.jdot_qdot
 
 
 def task_reference(

@@ -113,6 +113,7 @@ class ControllerCore:
         self.mode = config.mode
         self._solvers: dict[str, TaskSolver] = {}
         self._terms: OscTerms | None = None  # per-actuation workspace of the OSC terms
+        self.warm_up()
 
     # -- configuration at run time -------------------------------------------------------
 
@@ -150,6 +151,25 @@ class ControllerCore:
             else:
                 raise ConfigError(f'mode {mode!r} has no QP solver')
         return self._solvers[mode]
+
+    def warm_up(self) -> None:
+        """Run the configured mode once on a dummy state, then forget it.
+
+        The first call of each compiled kernel compiles it (or loads it from the on-disk
+        cache): seconds on a fresh install. Doing it here keeps that stall out of the 1 kHz
+        loop. The state, posture and actuation are restored afterwards.
+        """
+        limits = self.model.limits
+        q = np.clip(np.zeros(self.model.nv), limits.lower, limits.upper)
+        posture, mode = self.posture, self.mode
+        modes = ['osc', 'gravity'] + ([mode] if mode not in ('osc', 'gravity') else [])
+        try:
+            for warm_mode in modes:
+                self.mode = warm_mode
+                self.step(q, np.zeros(self.model.nv), TaskTarget(self.model.ee_position(q)))
+        finally:
+            self.posture, self.mode = posture, mode
+            self.state = self.model.new_state()  # no measurement seen yet: A = I, g = 0
 
     # -- the tick -----------------------------------------------------------------------
 

@@ -22,4 +22,4 @@ uosc_controller:
     limit_horizon: 0.05      # [s] dynamics_qp: joint-limit look-ahead
     slack_weight: 1.0e6      # dynamics_qp: weight of the limit slack
     regularisation: 1.0e-6   # dynamics_qp: weight on q_dd
-    posture_weight: 1.0e-2   # dynamics_qp: weight of the null-space posture/damping task
+    posture_weight: 1.0e-4   # dynamics_qp: weight of the null-space posture/damping task

@@ -63,7 +63,7 @@ class ControllerConfig:
     limit_horizon: float = 0.05  # [s]
     slack_weight: float = 1e6
     regularisation: float = 1e-6
-    posture_weight: float = 1e-2
+    posture_weight: float = 1e-4
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     def resolved_urdf(self) -> Path:

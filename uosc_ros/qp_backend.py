@@ -271,6 +271,10 @@ class ProxsuiteBackend(QpSolverBackend):
     :param retry_cold: repeat a failed warm-started solve from a cold start.
     :param reset_proximal: shorthand for ``initial_guess='cold_previous'`` (keep the previous
         iterate and the first Ruiz scaling, reset the adapted proximal parameters).
+    :param rho: ProxQP's primal proximal parameter (``None``: proxsuite's default 1e-6); a
+        smaller one (1e-8) converges in far fewer iterations when P has eigenvalues far
+        below 1e-6 next to large ones (the dynamics QP's small regularisation and large
+        slack weight).
     """
 
     name = 'proxsuite'
@@ -293,6 +297,7 @@ class ProxsuiteBackend(QpSolverBackend):
         retry_cold: bool = True,
         reset_proximal: bool = False,
         active_tol: float = ACTIVE_TOL,
+        rho: float | None = None,
     ) -> None:
         super().__init__(n, n_eq, n_in, active_tol)
         from proxsuite import proxqp
@@ -307,6 +312,8 @@ class ProxsuiteBackend(QpSolverBackend):
         settings.eps_rel = 0.0
         settings.max_iter = max_iter
         settings.max_iter_in = max_iter_in
+        if rho is not None:
+            settings.default_rho = rho
         settings.verbose = False
         settings.compute_timings = False
         self._guess = getattr(proxqp.InitialGuess, self.GUESSES[initial_guess])

@@ -1,0 +1,427 @@
+"""Tests of the dynamics QP (uosc_ros.dynamics_qp, ``mode: dynamics_qp``).
+
+Independent references: Pinocchio's ABA for the acceleration a torque produces (the QP
+never calls it), eq. 16 from ``UnderactuatedOsc``, other QP solvers, and the pybullet
+emulator for the closed loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from uosc_ros.config import ControllerConfig, load_controller_config
+from uosc_ros.controller import ControllerCore, TaskTarget, safe_torque
+from uosc_ros.dynamics_qp import POSITION_MARGIN, DynamicsQp, DynamicsQpSolution
+from uosc_ros.model import RobotModel, RobotState
+from uosc_ros.osc import Actuation, OscTerms, UnderactuatedOsc, null_space_acceleration
+from uosc_ros.qp_backend import make_backend
+
+Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # [rad] paper-notes' start posture
+SHP = 0  # RShSag, the paper's failed shoulder pitch
+
+
+@pytest.fixture(scope='module')
+def config() -> ControllerConfig:
+    return load_controller_config(mode='dynamics_qp')
+
+
+@pytest.fixture(scope='module')
+def model(config: ControllerConfig) -> RobotModel:
+    return RobotModel(config.resolved_urdf(), config.ee_frame, list(config.joints))
+
+
+@pytest.fixture(scope='module')
+def osc(config: ControllerConfig) -> UnderactuatedOsc:
+    return UnderactuatedOsc(config.rcond)
+
+
+def actuation(k: int, *failed: int) -> Actuation:
+    mask = np.zeros(k)
+    mask[list(failed)] = 1.0
+    return Actuation.from_mask(mask, k)
+
+
+def make_dqp(model: RobotModel, config: ControllerConfig, **overrides: object) -> DynamicsQp:
+    solver_options = {
+        key: overrides.pop(key) for key in list(overrides) if key in ('max_iter', 'eps_abs')
+    }
+    cfg = replace(config, **overrides)  # type: ignore[arg-type]
+    effort = model.limits.effort
+    return DynamicsQp(cfg, model, -effort, effort, **solver_options)  # type: ignore[arg-type]
+
+
+def state_at(model: RobotModel, q: np.ndarray, v: np.ndarray) -> RobotState:
+    state = model.new_state()
+    model.update(state, q, v)
+    return state
+
+
+def task_acceleration(model: RobotModel, state: RobotState, tau: np.ndarray) -> np.ndarray:
+    """J q̈ + J̇q̇ with q̈ from Pinocchio's ABA (independent of the QP's algebra)."""
+    return state.J @ model.forward_dynamics(state.q, state.v, tau) + state.jdot_qdot
+
+
+def random_states(model: RobotModel, n: int, seed: int, speed: float = 0.3):
+    """States well inside the position limits, moderate velocities [rad/s]."""
+    rng = np.random.default_rng(seed)
+    lo, hi = model.limits.lower, model.limits.upper
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    for _ in range(n):
+        q = mid + rng.uniform(-0.6, 0.6, model.nv) * half
+        v = rng.normal(0.0, speed, model.nv)
+        yield state_at(model, q, v), rng
+
+
+def solve(
+    dqp: DynamicsQp,
+    osc: UnderactuatedOsc,
+    state: RobotState,
+    act: Actuation,
+    x_dd_ref: np.ndarray,
+    q_dd_null: np.ndarray | None = None,
+) -> tuple[DynamicsQpSolution, OscTerms]:
+    terms = osc.terms(state, act)
+    if q_dd_null is None:
+        q_dd_null = null_space_acceleration(0.0, 40.0, state.q, state.v, state.q)
+    return dqp.solve(state, terms, x_dd_ref, q_dd_null), terms
+
+
+# -- constraints --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize('failed', [(SHP,), (SHP, 3), (1,)])
+def test_unactuated_torque_is_exactly_zero(model, config, osc, failed):
+    """Γ_i == 0.0 exactly on every failed joint, and A q̈ + b + g was already ~0 there."""
+    dqp = make_dqp(model, config)
+    act = actuation(model.nv, *failed)
+    for state, rng in random_states(model, 15, seed=len(failed)):
+        sol, _ = solve(dqp, osc, state, act, rng.normal(0.0, 5.0, 3))
+        assert sol.found, sol.status
+        assert np.all(sol.tau[list(failed)] == 0.0)
+        # The equality held before zeroing (solver accuracy), here checked independently.
+        raw = state.A @ sol.q_dd + state.h
+        assert np.max(np.abs(raw[list(failed)])) < 1e-6
+        assert sol.equality_residual == pytest.approx(np.max(np.abs(raw[list(failed)])), abs=1e-12)
+
+
+def test_torque_limits_hold_for_large_references(model, config, osc):
+    """Γ stays within the effort limits; the QP itself respects them (clip changes < 1e-6)."""
+    dqp = make_dqp(model, config)
+    effort = model.limits.effort
+    any_active = False
+    for act in (actuation(model.nv), actuation(model.nv, SHP)):
+        for state, rng in random_states(model, 15, seed=3):
+            sol, _ = solve(dqp, osc, state, act, rng.normal(0.0, 300.0, 3))
+            assert sol.found, sol.status
+            assert np.all(np.abs(sol.tau) <= effort)
+            raw = state.A @ sol.q_dd + state.h
+            raw[act.unactuated] = 0.0
+            assert np.max(np.abs(raw - sol.tau)) < 1e-6 * (1.0 + np.max(effort))
+            any_active |= bool(sol.active_torque.any())
+    assert any_active, 'the references were meant to push some torque to its limit'
+
+
+def test_prediction_is_the_forward_dynamics_of_the_torque(model, config, osc):
+    """x_dd_predicted = J·aba(q, q̇, Γ) + J̇q̇ and q_dd = aba(q, q̇, Γ), whether or not a
+    limit row is active (Γ = A q̈ + b + g; only a hard stop of the real arm breaks it)."""
+    dqp = make_dqp(model, config)
+    for act in (actuation(model.nv), actuation(model.nv, SHP)):
+        for state, rng in random_states(model, 10, seed=4, speed=0.1):
+            sol, _ = solve(dqp, osc, state, act, rng.normal(0.0, 2.0, 3))
+            assert sol.found
+            aba = model.forward_dynamics(state.q, state.v, sol.tau)
+            np.testing.assert_allclose(
+                sol.x_dd_predicted, state.J @ aba + state.jdot_qdot, rtol=0, atol=1e-9
+            )
+            np.testing.assert_allclose(sol.q_dd, aba, rtol=0, atol=1e-6)
+
+
+# -- the task acceleration ------------------------------------------------------------------
+
+
+def test_task_residual_vanishes_with_the_regularisation(model, config, osc):
+    """ShP failed: the task error of J·aba(Γ) + J̇q̇ − ẍ* falls monotonically as the
+    regularisation and posture weights ε go 1e-2 → 1e-10 and ends below 1e-6 of ‖ẍ*‖, while
+    eq. 16 on the same state misses ẍ* by exactly ẍ_u2 + J̇q̇ (the drift it leaves in).
+
+    The error is the trade-off of the cost, ≈ 1e3·ε relative here (H_x = 1: measured
+    0.75, 8.8e-2, 9.8e-4, 9.8e-6, 9.8e-8), so 1e-6 is passed at ε = 1e-10, not 1e-8."""
+    q = Q0 + np.array([0.0, 0.05, 0.1, 0.0, 0.1, 0.05, 0.0])
+    v = np.array([0.3, -0.2, 0.1, 0.4, -0.3, 0.2, 0.1])
+    state = state_at(model, q, v)
+    act = actuation(model.nv, SHP)
+    x_dd_ref = np.array([1.5, -2.0, 1.0])  # [m/s²]
+    q_dd_null = null_space_acceleration(0.0, 40.0, q, v, q)
+    scale = np.linalg.norm(x_dd_ref)
+    errors = []
+    for eps in (1e-2, 1e-4, 1e-6, 1e-8, 1e-10):
+        dqp = make_dqp(
+            model, config, regularisation=eps, posture_weight=eps, max_iter=1000, eps_abs=1e-11
+        )
+        sol, terms = solve(dqp, osc, state, act, x_dd_ref, q_dd_null)
+        assert sol.found and sol.slack_norm < 1e-9 and not sol.active_torque.any()
+        errors.append(np.linalg.norm(task_acceleration(model, state, sol.tau) - x_dd_ref) / scale)
+    # Monotone; from ε = 1e-4 on each step of 100 in ε divides the error by ~100 (≥ 50):
+    # the cost's trade-off, no solver floor in the way; the last is below 1e-6.
+    assert all(b < a for a, b in zip(errors, errors[1:], strict=False)), errors
+    assert all(b < a / 50.0 for a, b in zip(errors[1:], errors[2:], strict=False)), errors
+    assert errors[-1] < 1e-6, errors
+    # Eq. 16 on the same state: ẍ = ẍ* + ẍ_u2 + J̇q̇ (osc.py's convention).
+    tau16 = osc.torque(terms, x_dd_ref, q_dd_null)
+    error16 = task_acceleration(model, state, tau16) - x_dd_ref
+    np.testing.assert_allclose(error16, terms.x_u2 + state.jdot_qdot, rtol=0, atol=1e-9)
+    assert np.linalg.norm(error16) / scale > 1e4 * errors[-1]
+    assert np.linalg.norm(error16) / scale > 0.05
+
+
+def test_full_actuation_agrees_with_standard_osc(model, config, osc):
+    """All joints actuated: eq. 16 gives ẍ = ẍ* + J̇q̇ (ẍ_u2 = 0), the dynamics QP ẍ = ẍ*;
+    so the two differ by J̇q̇, and the QP fed ẍ* + J̇q̇ reproduces eq. 16's acceleration."""
+    act = actuation(model.nv)
+    dqp = make_dqp(model, config, regularisation=1e-10, posture_weight=1e-10, max_iter=1000)
+    for state, rng in random_states(model, 5, seed=6, speed=0.5):
+        assert np.linalg.norm(state.jdot_qdot) > 1e-2  # the comparison needs J̇q̇ ≠ 0
+        x_dd_ref = rng.normal(0.0, 2.0, 3)
+        q_dd_null = null_space_acceleration(0.0, 40.0, state.q, state.v, state.q)
+        sol, terms = solve(dqp, osc, state, act, x_dd_ref, q_dd_null)
+        x_osc = task_acceleration(model, state, osc.torque(terms, x_dd_ref, q_dd_null))
+        x_dqp = task_acceleration(model, state, sol.tau)
+        np.testing.assert_allclose(x_osc, x_dd_ref + state.jdot_qdot, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(x_dqp, x_dd_ref, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(x_osc - x_dqp, state.jdot_qdot, rtol=0, atol=1e-6)
+        shifted, _ = solve(dqp, osc, state, act, x_dd_ref + state.jdot_qdot, q_dd_null)
+        np.testing.assert_allclose(
+            task_acceleration(model, state, shifted.tau), x_osc, rtol=0, atol=1e-6
+        )
+
+
+# -- infeasible and malformed situations ---------------------------------------------------------
+
+
+def test_passive_joint_moving_into_its_stop(model, config, osc):
+    """ShP failed at its upper stop and moving further: the hard-limit problem has no
+    solution (checked with slacks fixed at 0), the QP still returns a finite torque within
+    limits, zero on ShP, with slack on ShP's position row."""
+    dqp = make_dqp(model, config)
+    q = Q0.copy()
+    q[SHP] = model.limits.upper[SHP] - 0.005
+    v = np.zeros(model.nv)
+    v[SHP] = 5.0  # [rad/s] into the stop
+    state = state_at(model, q, v)
+    act = actuation(model.nv, SHP)
+    sol, _ = solve(dqp, osc, state, act, np.array([0.5, 0.5, 0.5]))
+    assert sol.found, sol.status
+    assert np.all(np.isfinite(sol.tau)) and sol.tau[SHP] == 0.0
+    assert np.all(np.abs(sol.tau) <= model.limits.effort)
+    k = model.nv
+    assert sol.slack_norm > 10.0 and abs(sol.slack[SHP]) > 10.0  # s_p of ShP [rad/s²]
+    assert sol.active_position[SHP]
+    # The same constraints with every slack forced to zero are infeasible.
+    hard = dqp.slot(act).problem.copy()
+    hard.lb[k:] = 0.0
+    hard.ub[k:] = 0.0
+    assert not make_backend('clarabel', 3 * k, hard.n_eq, 3 * k).solve(hard).found
+
+
+def test_huge_reference_gives_finite_limited_torque_with_slack(model, config, osc):
+    """ẍ* of 10⁴ m/s²: finite torque inside the limits, zero on ShP, some limit row slack."""
+    dqp = make_dqp(model, config)
+    state = state_at(model, Q0, np.zeros(model.nv))
+    act = actuation(model.nv, SHP)
+    sol, _ = solve(dqp, osc, state, act, np.array([1e4, -1e4, 1e4]))
+    assert sol.found, sol.status
+    assert np.all(np.isfinite(sol.tau)) and sol.tau[SHP] == 0.0
+    assert np.all(np.abs(sol.tau) <= model.limits.effort)
+    assert sol.active_torque.any()
+    assert sol.slack_norm > 0.0
+    assert np.all(np.isfinite(sol.x_dd_predicted))
+
+
+def test_large_slack_state_solves_within_the_iteration_cap(model, config, osc):
+    """A state of the unrecoverable run (start (−0.5, −0.3, 0, −1.3, 0, 0, 0), ShP failed,
+    arm thrown against several limits at 5 rad/s): proxsuite with its real-time cap solves
+    it (with cost_scale = 1 it stalls at the cap, which is why the objective is scaled) and
+    agrees with clarabel."""
+    q = np.array([1.286, -0.054, 1.407, -2.325, -0.521, -0.835, -1.098])
+    v = np.array([-5.17, 1.78, -4.68, -3.93, 1.99, 3.86, -2.37])
+    state = state_at(model, q, v)
+    act = actuation(model.nv, SHP)
+    x_dd_ref = np.array([148.9, 11.7, -26.7])  # eq. 11 towards the start point [m/s²]
+    sol, _ = solve(make_dqp(model, config), osc, state, act, x_dd_ref)
+    ref, _ = solve(make_dqp(model, config, qp_solver='clarabel'), osc, state, act, x_dd_ref)
+    assert sol.found and ref.found, (sol.status, ref.status)
+    assert sol.slack_norm > 1.0
+    np.testing.assert_allclose(sol.tau, ref.tau, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(sol.slack, ref.slack, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize('where', ['x_dd_ref', 'q_dd_null', 'state'])
+def test_nan_input_falls_back_to_the_safe_torque(model, config, osc, where):
+    """NaN in ẍ*, q̈₀ or the state: no exception, found=False, the safe torque (or zero),
+    nothing NaN; the next finite tick solves normally."""
+    dqp = make_dqp(model, config)
+    act = actuation(model.nv, SHP)
+    state = state_at(model, Q0, np.full(model.nv, 0.1))
+    terms = osc.terms(state, act)
+    x_dd_ref = np.ones(3)
+    q_dd_null = -40.0 * state.v
+    bad_state = state
+    if where == 'x_dd_ref':
+        x_dd_ref = np.array([np.nan, 0.0, 0.0])
+    elif where == 'q_dd_null':
+        q_dd_null = q_dd_null.copy()
+        q_dd_null[2] = np.nan
+    else:
+        bad_state = state_at(model, Q0, np.full(model.nv, 0.1))
+        bad_state.A[1, 1] = np.nan
+    sol = dqp.solve(bad_state, terms, x_dd_ref, q_dd_null)
+    assert not sol.found and sol.fallback and sol.status.startswith('non_finite_input')
+    for field in ('tau', 'q_dd', 'x_dd_predicted', 'task_error', 'slack'):
+        assert np.all(np.isfinite(getattr(sol, field))), field
+    assert sol.tau[SHP] == 0.0
+    if where != 'state':
+        effort = model.limits.effort
+        np.testing.assert_array_equal(sol.tau, safe_torque(state, act, -effort, effort))
+    good = dqp.solve(state, terms, np.ones(3), -40.0 * state.v)
+    assert good.found, good.status
+
+
+@pytest.mark.parametrize('solver', ['osqp', 'clarabel'])
+def test_solvers_agree_with_proxsuite(model, config, osc, solver):
+    """osqp and clarabel (through qpsolvers) find the proxsuite solution to ~1e-5, with and
+    without active limits."""
+    reference = make_dqp(model, config)
+    other = make_dqp(model, config, qp_solver=solver)
+    q_stop = Q0.copy()
+    q_stop[SHP] = model.limits.upper[SHP] - 0.005
+    v_stop = np.zeros(model.nv)
+    v_stop[SHP] = 2.0
+    cases = [
+        (s, a, rng.normal(0.0, 5.0, 3))
+        for s, rng in random_states(model, 4, seed=9)
+        for a in (actuation(model.nv), actuation(model.nv, SHP))
+    ]
+    cases.append((state_at(model, q_stop, v_stop), actuation(model.nv, SHP), np.ones(3)))
+    cases.append((state_at(model, Q0, np.zeros(7)), actuation(model.nv, SHP), np.full(3, 1e3)))
+    for state, act, x_dd_ref in cases:
+        a, _ = solve(reference, osc, state, act, x_dd_ref)
+        b, _ = solve(other, osc, state, act, x_dd_ref)
+        assert a.found and b.found, (a.status, b.status)
+        np.testing.assert_allclose(b.tau, a.tau, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(b.q_dd, a.q_dd, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(b.slack, a.slack, rtol=1e-5, atol=1e-5)
+        assert b.cost == pytest.approx(a.cost, rel=1e-6)
+
+
+# -- the problem data -------------------------------------------------------------------------
+
+
+def test_objective_is_the_stated_cost(model, config, osc):
+    """problem.objective(z) equals cost_scale × (‖H^½(Jq̈ + J̇q̇ − ẍ*)‖² + w_p‖q̈ − q̈₀‖²
+    + w_r‖q̈‖² + w_s‖s‖²) evaluated directly, for random z; the limit rows are the stated
+    horizon bounds and the equality is the ShP row of A q̈ = −(b + g)."""
+    dqp = make_dqp(model, config)
+    act = actuation(model.nv, SHP)
+    k = model.nv
+    h = config.limit_horizon
+    for state, rng in random_states(model, 5, seed=11):
+        x_dd_ref = rng.normal(0.0, 3.0, 3)
+        q_dd_null = rng.normal(0.0, 3.0, k)
+        p = dqp.build(state, act, x_dd_ref, q_dd_null)
+        for _ in range(3):
+            z = rng.normal(0.0, 2.0, 3 * k)
+            q_dd, s = z[:k], z[k:]
+            e = state.J @ q_dd + state.jdot_qdot - x_dd_ref
+            cost = (
+                e @ (np.array(config.h_a) * e)
+                + config.posture_weight * np.sum((q_dd - q_dd_null) ** 2)
+                + config.regularisation * q_dd @ q_dd
+                + config.slack_weight * s @ s
+            )
+            assert p.objective(z) == pytest.approx(dqp.cost_scale * cost, rel=1e-12)
+        # Position row i bounds q + h q̇ + ½h²q̈ at the margin, velocity row |q̇ + h q̈|.
+        q_next = state.q + h * state.v + 0.5 * h * h * p.u[:k]
+        np.testing.assert_allclose(q_next, model.limits.upper - POSITION_MARGIN, atol=1e-12)
+        np.testing.assert_allclose(state.v + h * p.u[k : 2 * k], model.limits.velocity)
+        np.testing.assert_array_equal(p.A_eq[:, :k], state.A[[SHP]])
+        np.testing.assert_array_equal(p.b_eq, -state.h[[SHP]])
+
+
+# -- in the controller and in closed loop ------------------------------------------------------
+
+
+def test_controller_core_runs_dynamics_qp_mode():
+    """ControllerCore(mode='dynamics_qp').step returns the QP's torque (zero on ShP after the
+    fault) and publishes the QP's own prediction as the decomposition's prediction."""
+    core = ControllerCore(load_controller_config(mode='dynamics_qp'))
+    x0 = core.model.ee_position(Q0)
+    v = np.full(core.model.nv, 0.05)
+    for mask in (np.zeros(7), np.eye(7)[SHP]):
+        core.set_fault_mask(mask)
+        out = core.step(Q0, v, TaskTarget(x0 + 0.01))
+        assert out.status == 'ok' and out.mode == 'dynamics_qp'
+        sol = out.solution
+        assert isinstance(sol, DynamicsQpSolution) and sol.found
+        np.testing.assert_array_equal(out.tau, sol.tau)
+        np.testing.assert_allclose(
+            out.decomposition.x_dd_predicted, sol.x_dd_predicted, atol=1e-12
+        )
+        assert np.all(out.tau[mask == 1.0] == 0.0)
+
+
+def closed_loop(mode: str, **overrides: object) -> dict[str, object]:
+    """Hold the start point on the pybullet arm, RShSag fails at 0.3 s, 1.5 s after it."""
+    from uosc_ros.emulator import ArmEmulator, EmulatorConfig
+
+    core = ControllerCore(load_controller_config(mode=mode, **overrides))
+    model = core.model
+    x0 = model.ee_position(Q0)
+    mask = np.eye(model.nv)[SHP]
+    meas = model.new_state()
+    err, pred_gap, applied_shp = [], [], []
+    contact = np.zeros(model.nv, dtype=bool)
+    statuses = set()
+    with ArmEmulator(EmulatorConfig(initial_q=tuple(Q0))) as emu:
+        for i in range(1800):
+            if i == 300:
+                emu.fail_joint('RShSag')
+                core.set_fault_mask(mask)
+            m = emu.measure()
+            out = core.step(m.q, m.v, TaskTarget(x0), stamp=m.time)
+            statuses.add(out.status)
+            emu.set_command(out.tau)
+            emu.step()
+            q1, v1 = emu.true_q_v()
+            if i >= 300:
+                model.update(meas, m.q, m.v)
+                measured = meas.J @ ((v1 - m.v) / 1e-3) + meas.jdot_qdot
+                pred_gap.append(np.linalg.norm(measured - out.decomposition.x_dd_predicted))
+                err.append(out.x - x0)
+                applied_shp.append(emu.applied_torque[SHP])
+            contact |= emu.joint_limit_contacts()
+    e = np.linalg.norm(np.array(err), axis=1)
+    return {
+        'rms': float(np.sqrt(np.mean(e**2))),
+        'peak': float(e.max()),
+        'pred_gap': float(np.max(pred_gap)),
+        'contact': bool(contact.any()),
+        'statuses': statuses,
+        'applied_shp': float(np.max(np.abs(applied_shp))),
+    }
+
+
+def test_closed_loop_after_shoulder_failure_beats_eq16():
+    """On the pybullet arm (ShP fails at 0.3 s): no fallback, no limit contact, zero torque
+    at ShP, the measured task acceleration equals the QP's prediction (to 1e-6 m/s²), and
+    the RMS hand error after the failure is below half of eq. 16's on the same run (with
+    posture_weight 1e-4, so the weakly weighted x axis is not traded for joint damping)."""
+    dqp = closed_loop('dynamics_qp', posture_weight=1e-4)
+    eq16 = closed_loop('osc')
+    assert dqp['statuses'] == {'ok'}
+    assert not dqp['contact']
+    assert dqp['applied_shp'] == 0.0
+    assert dqp['pred_gap'] < 1e-6
+    assert dqp['rms'] < 0.5 * eq16['rms'], (dqp, eq16)

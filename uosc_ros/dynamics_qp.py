@@ -1,0 +1,541 @@
+"""A limit-aware controller for an arm with un-actuated joints: one QP over q̈ per tick.
+
+Beyond the paper (``mode: dynamics_qp``). Eq. 16 fixes the torque through Ĵ⁺ and leaves
+the drift ẍ_u2 + J̇q̇ of eq. 25 in the task; the QP of eq. 28–31 trades it off over ẍ′.
+This module instead chooses the joint acceleration directly, with the rigid-body
+dynamics of eq. 1 and the under-actuation of eq. 2 as constraints, so that whatever the
+arm can do in task space it is asked to do, inside its torque and joint limits.
+
+The QP (variables z = (q̈, s_p, s_v), 3k of them)
+-------------------------------------------------
+::
+
+    min  ‖H^{1/2}(J q̈ + J̇q̇ − ẍ*)‖² + w_p ‖q̈ − q̈₀‖² + w_r ‖q̈‖² + w_s (‖s_p‖² + ‖s_v‖²)
+    s.t. (A q̈ + b + g)_i = 0                            i un-actuated   (eq. 1, 2)
+         τ_lb − (b + g) ≤ (A q̈)_i ≤ τ_ub − (b + g)      i actuated
+         q̈_lb,p ≤ q̈ − s_p ≤ q̈_ub,p,   q̈_lb,v ≤ q̈ − s_v ≤ q̈_ub,v
+
+with H = diag(``h_a``), q̈₀ = ``q_dd_null`` (the package's null-space reference
+k_pj(q_posture − q) − k_vj q̇), w_p = ``posture_weight``, w_r = ``regularisation``,
+w_s = ``slack_weight``. The torque is Γ = A q̈ + b + g (eq. 1), so the un-actuated rows
+are zero by construction; after the solve the residual they have (solver accuracy,
+≲1e-9 N·m) is reported as ``equality_residual`` and those entries are set to exactly 0.
+
+Joint limits as acceleration bounds over the horizon h = ``limit_horizon`` (the joint
+bounds of TSID, each softened by its own slack):
+
+- position: q + h q̇ + ½h² q̈ ∈ [q_lower + m, q_upper − m] (m = ``position_margin``)
+  ⇔ q̈ ∈ [2(q_lower + m − q − h q̇)/h², 2(q_upper − m − q − h q̇)/h²];
+- velocity: |q̇ + h q̈| ≤ q̇_max ⇔ q̈ ∈ [(−q̇_max − q̇)/h, (q̇_max − q̇)/h].
+
+The slacks are free in sign (a two-sided row q̈ − s ∈ [lo, hi] with cost w_s s² is the
+same as a non-negative slack on each side: the optimal |s| is the violation), so the
+problem is feasible in every state: τ = 0 satisfies the torque rows and the equality
+with q̈ = −A⁻¹(b + g), and the slacks absorb any limit row, even a passive joint already
+moving into its stop, whose q̈ the equality ties to the others. A solution with some
+|s_i| > ``SLACK_TOL`` is one where that limit could not be respected over the horizon
+(then the ``active_position``/``active_velocity`` flag of the joint is set).
+
+Convention of the task acceleration (compare ``uosc_ros.osc``): the QP targets the full
+task acceleration, J q̈ + J̇q̇ = ẍ*, so J̇q̇ and the drift ẍ_u2 are compensated. Eq. 16
+(all joints actuated) gives ẍ = ẍ* + J̇q̇ instead; with a failed joint ẍ = ẍ* + ẍ_u2 + J̇q̇.
+``x_dd_predicted`` = J A⁻¹(Γ − b − g) + J̇q̇ for the returned Γ: what Pinocchio's ABA
+gives for Γ, to round-off, whatever the QP's active set; the real arm follows it until a
+hard stop (an emulator joint limit) acts.
+
+Size and solver
+---------------
+The problem has 3k variables, 3k two-sided rows (position, velocity, torque; torque rows of
+un-actuated joints are unbounded, the equality holds them) and u equality rows. One
+:class:`~uosc_ros.qp_backend.QpProblem` and one backend (``config.qp_solver``; proxsuite
+preallocated and warm started) are kept per actuation pattern, built on first use (the
+full actuation at construction): a fault changes u once, then every tick updates the
+matrices of the same problem in place (two numba kernels fill the matrices and turn the
+solution into Γ and its prediction). The objective handed to the solver is the cost
+times ``cost_scale`` (default 1/max(h_a)); ``cost`` is reported unscaled. proxsuite runs
+with ``PROXSUITE_OPTIONS`` and a primal proximal parameter rho tied to the smallest
+weight (see below); both keep it within a few iterations where the defaults stall.
+
+Fallback (``found=False``)
+--------------------------
+Non-finite input (state, ẍ*, q̈₀) or a solver failure (iteration cap): the package's safe
+torque (gravity compensation and joint damping on the actuated joints, clipped; zero if
+even that is not finite). Nothing returned is ever NaN.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from uosc_ros import _kernels  # noqa: F401  (sets the numba cache directory first)
+from uosc_ros.config import ControllerConfig
+from uosc_ros.errors import ConfigError, MalformedInputError
+from uosc_ros.model import RobotModel, RobotState
+from uosc_ros.osc import Actuation, OscTerms
+from uosc_ros.qp_backend import QpProblem, QpResult, QpSolverBackend, make_backend
+
+N_TASK = 3  # the paper's 3-D position task
+POSITION_MARGIN = 0.02  # [rad] distance kept from each position limit
+SLACK_TOL = 1e-9  # [rad/s²] |slack| above which a limit row counts as violated
+# proxsuite settings for this problem (benchmarks/bench_dynamics_qp.py): warm started from
+# the previous iterate but with the default proximal parameters (the adapted ones stall the
+# next solve). The Hessian has eigenvalues from 2·slack_weight down to
+# 2·(posture_weight + regularisation); ProxQP's primal proximal parameter rho must stay
+# well below the smallest or it needs hundreds of iterations (default 1e-6: ~800 at
+# weights 1e-6), so rho = 0.1·(posture_weight + regularisation) within [1e-12, 1e-8].
+PROXSUITE_OPTIONS: dict[str, object] = {'reset_proximal': True, 'max_iter': 50}
+RHO_RANGE = (1e-12, 1e-8)
+
+
+@dataclass
+class DynamicsQpSolution:
+    """One tick of the dynamics QP; every array finite."""
+
+    tau: np.ndarray  # Γ = A q̈ + b + g [N·m] (k,), within limits, exactly 0 on failed joints
+    q_dd: np.ndarray  # q̈ of the QP [rad/s²] (k,) (A⁻¹(Γ − b − g) in a fallback)
+    x_dd_predicted: np.ndarray  # J A⁻¹(Γ − b − g) + J̇q̇ for the returned Γ [m/s²] (3,)
+    task_error: np.ndarray  # x_dd_predicted − ẍ* [m/s²] (3,)
+    slack: np.ndarray  # (s_p, s_v) [rad/s²] (2k,)
+    slack_norm: float  # ‖slack‖
+    found: bool
+    status: str
+    cost: float  # the cost of the module docstring, unscaled (inf in a fallback)
+    equality_residual: float  # max |(A q̈ + b + g)_i| over un-actuated i before zeroing [N·m]
+    solve_time: float  # [s]
+    build_time: float  # [s]
+    iterations: int
+    active_torque: np.ndarray  # bool (k,): Γ_i at a torque limit
+    active_position: np.ndarray  # bool (k,): position row at its bound or violated
+    active_velocity: np.ndarray  # bool (k,): velocity row at its bound or violated
+    fallback: bool
+    solver: str
+
+
+@dataclass
+class _Slot:
+    """The preallocated problem and backend of one actuation pattern."""
+
+    actuation: Actuation
+    problem: QpProblem
+    backend: QpSolverBackend
+
+
+class DynamicsQp:
+    """The dynamics QP of the module docstring for one arm.
+
+    :param config: ``h_a`` (H), ``limit_horizon``, ``slack_weight``, ``regularisation``,
+        ``posture_weight``, ``qp_solver``.
+    :param model: the controller's model (joint position and velocity limits, k).
+    :param torque_lower: Γ_lb [N·m] (k,), as resolved by ``ControllerCore``.
+    :param torque_upper: Γ_ub [N·m] (k,).
+    :param position_margin: [rad] kept from each position limit.
+    :param cost_scale: factor on the whole objective given to the solver (the minimiser is
+        the same); default 1/max(h_a), so that the largest task weight is 1. ProxQP's
+        tolerances are absolute, and with the objective as stated (slack weight 1e6) it
+        stalls on states with large slack (seen with the arm far into a stop).
+    :param solver_options: passed to the backend (e.g. ``eps_abs``, ``max_iter``).
+    """
+
+    def __init__(
+        self,
+        config: ControllerConfig,
+        model: RobotModel,
+        torque_lower: np.ndarray,
+        torque_upper: np.ndarray,
+        position_margin: float = POSITION_MARGIN,
+        cost_scale: float | None = None,
+        **solver_options: object,
+    ) -> None:
+        k = model.nv
+        self.k = k
+        self.h_a = np.array(config.h_a, dtype=float)
+        if self.h_a.shape != (N_TASK,) or model.task_dim != N_TASK:
+            raise ConfigError('the dynamics QP is for the 3-D position task')
+        self.horizon = float(config.limit_horizon)
+        if not self.horizon > 0.0:
+            raise ConfigError('limit_horizon must be positive')
+        self.slack_weight = float(config.slack_weight)
+        self.regularisation = float(config.regularisation)
+        self.posture_weight = float(config.posture_weight)
+        self.cost_scale = float(cost_scale or 1.0 / np.max(self.h_a))
+        if self.slack_weight <= 0.0 or min(self.regularisation, self.posture_weight) < 0.0:
+            raise ConfigError('slack_weight must be > 0, the other weights >= 0')
+        self.solver_name = config.qp_solver
+        self.solver_options = dict(solver_options)
+        if self.solver_name == 'proxsuite':
+            for key, value in PROXSUITE_OPTIONS.items():
+                self.solver_options.setdefault(key, value)
+            rho = 0.1 * (self.posture_weight + self.regularisation)
+            self.solver_options.setdefault('rho', float(np.clip(rho, *RHO_RANGE)))
+        self.torque_lower = np.array(torque_lower, dtype=float)
+        self.torque_upper = np.array(torque_upper, dtype=float)
+        if self.torque_lower.shape != (k,) or self.torque_upper.shape != (k,):
+            raise MalformedInputError(f'torque limits must have {k} entries')
+        lim = model.limits
+        self.q_lower = lim.lower + position_margin
+        self.q_upper = lim.upper - position_margin
+        self.v_max = np.where(lim.velocity > 0.0, lim.velocity, np.inf)
+        self._slots: dict[bytes, _Slot] = {}
+        self.slot(Actuation.full(k))
+
+    # -- problem data ------------------------------------------------------------------------
+
+    def slot(self, actuation: Actuation) -> _Slot:
+        """The problem and backend of ``actuation`` (allocated on first use)."""
+        key = actuation.unactuated.tobytes()
+        slot = self._slots.get(key)
+        if slot is None:
+            k = self.k
+            u = int(actuation.unactuated_idx.size)
+            problem = QpProblem.allocate(3 * k, u, 3 * k)
+            eye = np.eye(k)
+            # Constant blocks: slack weights, the rows q̈ − s_p and q̈ − s_v.
+            problem.P[k:, k:] = 2.0 * self.cost_scale * self.slack_weight * np.eye(2 * k)
+            problem.C[:k, :k] = eye
+            problem.C[:k, k : 2 * k] = -eye
+            problem.C[k : 2 * k, :k] = eye
+            problem.C[k : 2 * k, 2 * k :] = -eye
+            backend = make_backend(self.solver_name, 3 * k, u, 3 * k, **self.solver_options)
+            slot = _Slot(actuation, problem, backend)
+            self._slots[key] = slot
+        return slot
+
+    def build(
+        self,
+        state: RobotState,
+        actuation: Actuation,
+        x_dd_ref: np.ndarray,
+        q_dd_null: np.ndarray,
+    ) -> QpProblem:
+        """Fill the QP of this tick in place and return it (``objective`` = cost_scale × cost).
+
+        :raises MalformedInputError: a non-finite number among the state, ẍ* and q̈₀ (the
+            problem is then partly overwritten and must not be solved).
+        """
+        p = self.slot(actuation).problem
+        finite, constant = _build_kernel(
+            state.q,
+            state.v,
+            state.A,
+            state.h,
+            state.J,
+            state.jdot_qdot,
+            x_dd_ref,
+            q_dd_null,
+            self.h_a,
+            self.posture_weight,
+            self.regularisation,
+            self.horizon,
+            self.cost_scale,
+            self.q_lower,
+            self.q_upper,
+            self.v_max,
+            self.torque_lower,
+            self.torque_upper,
+            actuation.unactuated_idx,
+            p.P,
+            p.q,
+            p.C,
+            p.l,
+            p.u,
+            p.A_eq,
+            p.b_eq,
+        )
+        if not finite:
+            raise MalformedInputError('non-finite state, task reference or posture reference')
+        p.constant = constant
+        return p
+
+    # -- one tick ------------------------------------------------------------------------------
+
+    def solve(
+        self, state: RobotState, terms: OscTerms, x_dd_ref: np.ndarray, q_dd_null: np.ndarray
+    ) -> DynamicsQpSolution:
+        """Solve this tick's QP and return Γ; never raises (see the module's fallback)."""
+        t0 = time.perf_counter()
+        actuation = terms.actuation
+        x_dd_ref = np.ascontiguousarray(x_dd_ref, dtype=float)
+        q_dd_null = np.ascontiguousarray(q_dd_null, dtype=float)
+        if x_dd_ref.shape != (N_TASK,) or q_dd_null.shape != (self.k,):
+            return self._fallback(state, terms, x_dd_ref, 'wrong_shape', t0, None, 0.0)
+        try:
+            problem = self.build(state, actuation, x_dd_ref, q_dd_null)
+        except MalformedInputError:
+            return self._fallback(state, terms, x_dd_ref, 'non_finite_input', t0, None, 0.0)
+        except Exception as exc:  # anything else malformed: keep the controller alive
+            reason = f'build_error:{type(exc).__name__}'
+            return self._fallback(state, terms, x_dd_ref, reason, t0, None, 0.0)
+        build_time = time.perf_counter() - t0
+        backend = self.slot(actuation).backend
+        result = backend.solve(problem, check=False)  # the kernel checked the inputs
+        if not result.found:
+            return self._fallback(state, terms, x_dd_ref, result.status, t0, result, build_time)
+        k = self.k
+        z = result.x
+        (
+            tau,
+            predicted,
+            error,
+            residual,
+            slack_norm,
+            active_torque,
+            active_position,
+            active_velocity,
+        ) = _finish_kernel(
+            z,
+            state.A,
+            state.h,
+            actuation.unactuated,
+            self.torque_lower,
+            self.torque_upper,
+            terms.a_inv_jt,
+            state.jdot_qdot,
+            x_dd_ref,
+            result.active_in,
+        )
+        return DynamicsQpSolution(
+            tau=tau,
+            q_dd=z[:k],
+            x_dd_predicted=predicted,
+            task_error=error,
+            slack=z[k:],
+            slack_norm=slack_norm,
+            found=True,
+            status=result.status,
+            cost=result.objective / self.cost_scale,
+            equality_residual=residual,
+            solve_time=result.solve_time,
+            build_time=build_time,
+            iterations=result.iterations,
+            active_torque=active_torque,
+            active_position=active_position,
+            active_velocity=active_velocity,
+            fallback=False,
+            solver=backend.name,
+        )
+
+    def _fallback(
+        self,
+        state: RobotState,
+        terms: OscTerms,
+        x_dd_ref: np.ndarray,
+        reason: str,
+        t0: float,
+        result: QpResult | None,
+        build_time: float,
+    ) -> DynamicsQpSolution:
+        """The safe torque, with whatever can be predicted for it (zeros if nothing)."""
+        from uosc_ros.controller import safe_torque
+
+        k = self.k
+        una = np.asarray(terms.actuation.unactuated, dtype=bool)
+        try:
+            tau = safe_torque(state, terms.actuation, self.torque_lower, self.torque_upper)
+        except Exception:
+            tau = np.zeros(k)
+        if not np.all(np.isfinite(tau)):
+            tau = np.zeros(k)
+            reason += ';zero_torque'
+        tau[una] = 0.0
+        predicted = np.zeros(N_TASK)
+        q_dd = np.zeros(k)
+        try:
+            predicted = _predict(state, terms, tau)
+            q_dd = np.linalg.solve(state.A, tau - state.h)
+        except Exception:
+            pass
+        if not (np.all(np.isfinite(predicted)) and np.all(np.isfinite(q_dd))):
+            predicted, q_dd = np.zeros(N_TASK), np.zeros(k)
+        error = predicted - x_dd_ref if x_dd_ref.shape == (N_TASK,) else np.zeros(N_TASK)
+        if not np.all(np.isfinite(error)):
+            error = np.zeros(N_TASK)
+        with np.errstate(invalid='ignore'):
+            at_limit = (tau <= self.torque_lower) | (tau >= self.torque_upper)
+        return DynamicsQpSolution(
+            tau=tau,
+            q_dd=q_dd,
+            x_dd_predicted=predicted,
+            task_error=error,
+            slack=np.zeros(2 * k),
+            slack_norm=0.0,
+            found=False,
+            status=reason,
+            cost=float('inf'),
+            equality_residual=0.0,
+            solve_time=0.0 if result is None else result.solve_time,
+            build_time=build_time if build_time else time.perf_counter() - t0,
+            iterations=0 if result is None else result.iterations,
+            active_torque=at_limit & ~una,
+            active_position=np.zeros(k, dtype=bool),
+            active_velocity=np.zeros(k, dtype=bool),
+            fallback=True,
+            solver=self.slot(terms.actuation).backend.name,
+        )
+
+
+def _predict(state: RobotState, terms: OscTerms, tau: np.ndarray) -> np.ndarray:
+    """J A⁻¹(Γ − b − g) + J̇q̇ through the tick's factorisation (``terms.a_inv_jt``)."""
+    return terms.a_inv_jt.T @ (tau - state.h) + state.jdot_qdot
+
+
+@numba.njit(cache=True, nogil=True)
+def _build_kernel(
+    q: np.ndarray,
+    v: np.ndarray,
+    A: np.ndarray,
+    h: np.ndarray,
+    J: np.ndarray,
+    jdot_qdot: np.ndarray,
+    x_dd_ref: np.ndarray,
+    q_dd_null: np.ndarray,
+    h_a: np.ndarray,
+    w_p: float,
+    w_r: float,
+    horizon: float,
+    scale: float,
+    q_lower: np.ndarray,
+    q_upper: np.ndarray,
+    v_max: np.ndarray,
+    tau_lower: np.ndarray,
+    tau_upper: np.ndarray,
+    unactuated: np.ndarray,
+    P: np.ndarray,
+    qvec: np.ndarray,
+    C: np.ndarray,
+    lo: np.ndarray,
+    up: np.ndarray,
+    A_eq: np.ndarray,
+    b_eq: np.ndarray,
+) -> tuple[bool, float]:
+    """Write the tick's blocks of the QP of the module docstring in place.
+
+    Objective ½zᵀPz + qᵀz + constant = scale × the cost: P_qq = 2s(JᵀHJ + (w_p + w_r) I),
+    q_q = 2s(JᵀH c − w_p q̈₀), constant = s(cᵀHc + w_p‖q̈₀‖²), c = J̇q̇ − ẍ*, s = scale. The
+    slack block of P and the ±I blocks of C are constant and not touched. Returns (all
+    inputs finite, constant); on non-finite input nothing is guaranteed about the outputs.
+    """
+    k = q.shape[0]
+    n = J.shape[0]
+    for arr in (q, v, h, q_dd_null):
+        for x in arr:
+            if not np.isfinite(x):
+                return False, np.inf
+    for arr in (jdot_qdot, x_dd_ref):
+        for x in arr:
+            if not np.isfinite(x):
+                return False, np.inf
+    for i in range(k):
+        for j in range(k):
+            if not np.isfinite(A[i, j]):
+                return False, np.inf
+    for i in range(n):
+        for j in range(k):
+            if not np.isfinite(J[i, j]):
+                return False, np.inf
+    # Task and posture costs.
+    constant = 0.0
+    c = np.empty(n)
+    for r in range(n):
+        c[r] = jdot_qdot[r] - x_dd_ref[r]
+        constant += h_a[r] * c[r] * c[r]
+    w_q = w_p + w_r
+    two_s = 2.0 * scale
+    for i in range(k):
+        acc = 0.0
+        for r in range(n):
+            acc += J[r, i] * h_a[r] * c[r]
+        qvec[i] = two_s * (acc - w_p * q_dd_null[i])
+        constant += w_p * q_dd_null[i] * q_dd_null[i]
+        for j in range(i, k):
+            acc = 0.0
+            for r in range(n):
+                acc += J[r, i] * h_a[r] * J[r, j]
+            P[i, j] = two_s * acc
+            P[j, i] = two_s * acc
+        P[i, i] += two_s * w_q
+    # Joint-limit rows (position, velocity) and torque rows.
+    to_acc = 2.0 / (horizon * horizon)
+    for i in range(k):
+        reach = q[i] + horizon * v[i]
+        lo[i] = to_acc * (q_lower[i] - reach)
+        up[i] = to_acc * (q_upper[i] - reach)
+        lo[k + i] = -(v_max[i] + v[i]) / horizon
+        up[k + i] = (v_max[i] - v[i]) / horizon
+        lo[2 * k + i] = tau_lower[i] - h[i]
+        up[2 * k + i] = tau_upper[i] - h[i]
+        for j in range(k):
+            C[2 * k + i, j] = A[i, j]
+    # Un-actuated joints: (A q̈ + b + g)_i = 0 as equalities; their torque rows unbounded.
+    for e in range(unactuated.shape[0]):
+        i = unactuated[e]
+        lo[2 * k + i] = -np.inf
+        up[2 * k + i] = np.inf
+        for j in range(k):
+            A_eq[e, j] = A[i, j]
+        b_eq[e] = -h[i]
+    return True, scale * constant
+
+
+@numba.njit(cache=True, nogil=True)
+def _finish_kernel(
+    z: np.ndarray,
+    A: np.ndarray,
+    h: np.ndarray,
+    unactuated: np.ndarray,
+    tau_lower: np.ndarray,
+    tau_upper: np.ndarray,
+    a_inv_jt: np.ndarray,
+    jdot_qdot: np.ndarray,
+    x_dd_ref: np.ndarray,
+    active_rows: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, np.ndarray, np.ndarray, np.ndarray]:
+    """Γ = A q̈ + b + g (exactly 0 on un-actuated joints, clipped), its prediction, ‖s‖.
+
+    Returns (Γ, J A⁻¹(Γ − b − g) + J̇q̇, that minus ẍ*, max |Γ_i| over un-actuated i
+    before zeroing, ‖s‖, and per joint: torque row active (actuated only), position row
+    active or slack > SLACK_TOL, velocity row likewise).
+    """
+    k = A.shape[0]
+    n = jdot_qdot.shape[0]
+    tau = np.empty(k)
+    residual = 0.0
+    active_torque = np.zeros(k, dtype=np.bool_)
+    active_position = np.zeros(k, dtype=np.bool_)
+    active_velocity = np.zeros(k, dtype=np.bool_)
+    for i in range(k):
+        acc = h[i]
+        for j in range(k):
+            acc += A[i, j] * z[j]
+        if unactuated[i]:
+            residual = max(residual, abs(acc))
+            acc = 0.0
+        else:
+            active_torque[i] = active_rows[2 * k + i]
+        tau[i] = min(max(acc, tau_lower[i]), tau_upper[i])
+        active_position[i] = active_rows[i] or abs(z[k + i]) > SLACK_TOL
+        active_velocity[i] = active_rows[k + i] or abs(z[2 * k + i]) > SLACK_TOL
+    predicted = np.empty(n)
+    error = np.empty(n)
+    for r in range(n):
+        acc = jdot_qdot[r]
+        for i in range(k):
+            acc += a_inv_jt[i, r] * (tau[i] - h[i])
+        predicted[r] = acc
+        error[r] = acc - x_dd_ref[r]
+    slack2 = 0.0
+    for i in range(k, z.shape[0]):
+        slack2 += z[i] * z[i]
+    return (
+        tau,
+        predicted,
+        error,
+        residual,
+        np.sqrt(slack2),
+        active_torque,
+        active_position,
+        active_velocity,
+    )

@@ -53,7 +53,8 @@ def after_failure(log: runner.RunLog) -> np.ndarray:
 
 def test_every_scenario_file_loads() -> None:
     """Each packaged scenario parses, names a real joint, and `all` covers them all."""
-    names = sorted(p.stem for p in scenario_dir().glob('*.yaml'))
+    # compare.yaml is the rows x cases file of `uosc-experiments compare`, not a scenario.
+    names = sorted(p.stem for p in scenario_dir().glob('*.yaml') if p.stem != 'compare')
     assert sorted(ALL_SCENARIOS) == names
     for name in names:
         sc = load_scenario(name)

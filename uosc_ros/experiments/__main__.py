@@ -1,6 +1,6 @@
 """Command line ``uosc-experiments``: the paper's experiments offline, one sub-command each.
 
-Sub-commands: free-swing, regulation, tracking, weightings, robustness, all, run.
+Sub-commands: free-swing, regulation, tracking, weightings, robustness, all, run, compare.
 
 Examples::
 
@@ -8,6 +8,7 @@ Examples::
     uosc-experiments regulation --posture both --duration 1.5
     uosc-experiments tracking --mismatch on --fail-joint ShR
     uosc-experiments run my-scenario.yaml          # a copied and edited scenario file
+    uosc-experiments compare --out docs/compare    # osc / qp / dynamics_qp / TSID
 """
 
 from __future__ import annotations
@@ -71,6 +72,19 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser('all', parents=[common], help='every experiment and summary.md')
     p = sub.add_parser('run', parents=[common], help='scenario files or names')
     p.add_argument('scenarios', nargs='+', help='paths of scenario YAML files, or names')
+    p = sub.add_parser('compare', help='config/scenarios/compare.yaml: osc, qp, dynamics_qp, TSID')
+    p.add_argument('--out', type=Path, default=Path('out/compare'), help='output dir')
+    p.add_argument('--spec', default=None, help='comparison file (default: compare.yaml)')
+    p.add_argument('--no-tsid', action='store_true', help='skip the TSID row')
+    p.add_argument('--after', type=float, default=None, help='at most this long after failures')
+    p.add_argument('--cases', nargs='+', default=None, help='only these cases')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    p.add_argument(
+        '--timing-repeats',
+        type=int,
+        default=3,
+        help='replays of dynamics_qp and TSID for the compute times (0: none)',
+    )
     return parser
 
 
@@ -88,6 +102,14 @@ def scenario_names(args: argparse.Namespace) -> tuple[str, ...]:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``uosc-experiments``; returns the process exit code."""
     args = build_parser().parse_args(argv)
+    if args.command == 'compare':
+        from uosc_ros.experiments.compare_report import compare_command
+
+        try:
+            return compare_command(args)
+        except UoscError as exc:
+            print(f'uosc-experiments: {exc}', file=sys.stderr)
+            return 2
     t0 = time.perf_counter()
     results: dict[str, ExperimentResult] = {}
     try:

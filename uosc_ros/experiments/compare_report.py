@@ -1,0 +1,479 @@
+"""Metrics, targets, Markdown and figures of the comparison (``uosc-experiments compare``).
+
+Per (case, row), over the ticks from the failure on (the whole run of the triangle):
+
+- position error e = x − x_d of the true hand: RMS and peak per axis, RMS and peak of ‖e‖;
+- joint-limit contact ticks (the emulator's ``joint_limit_contacts`` after the step), of
+  actuated joints and of the failed joint apart, and the joints that touched;
+- clipped ticks: some actuated joint's raw command beyond its limit by more than
+  ``CLIP_TOL`` (see :mod:`uosc_ros.experiments.compare`), and the largest excess [N·m];
+- slack ticks of the dynamics QP (some |s| > ``SLACK_TOL``), actuated and failed rows apart;
+- ticks whose status is not ``ok`` (QP fallback, TSID's relaxed formulation...);
+- compute time per tick, p50/p99/max [µs], over the whole run.
+
+Targets (issue 8), checked on the candidate row (``dynamics_qp``): no actuated-joint limit
+contact and no clipped command in any case; mean RMS ‖e‖ over the cases at least
+``rms_ratio`` times below the reference (the paper's QP); RMS ‖e‖ no worse than the peer
+(TSID) in any case; compute p99 within ``p99_budget`` in every case.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from uosc_ros.dynamics_qp import SLACK_TOL
+from uosc_ros.experiments.compare import (
+    CLIP_TOL,
+    CaseLog,
+    CompareSpec,
+    load_compare_spec,
+    run_compare,
+)
+
+CM = 100.0  # [cm/m]
+US = 1e6  # [µs/s]
+DPI = 100
+AXES = ('x', 'y', 'z')
+
+
+@dataclass
+class CaseMetrics:
+    """The table row of one controller on one case (SI units)."""
+
+    case: str
+    row: str
+    rms: np.ndarray  # per axis (3,) [m]
+    peak: np.ndarray  # (3,) [m]
+    rms_norm: float
+    peak_norm: float
+    final_norm: float
+    contact_actuated: int  # ticks with some actuated joint at a stop
+    contact_failed: int  # ticks with the failed joint at a stop
+    contact_joints: tuple[str, ...]
+    clipped: int  # ticks with a raw command beyond a limit (actuated joints)
+    max_excess: float  # [N·m]
+    failed_torque: float  # max |τ| sent to the failed joint after the failure [N·m]
+    slack_actuated: int
+    slack_failed: int
+    not_ok: int
+    compute_p50: float  # [s]
+    compute_p99: float
+    compute_max: float
+    replay_p50: float | None = None  # [s] of ``CaseLog.compute_replay``
+    replay_p99: float | None = None
+
+
+def case_metrics(log: CaseLog) -> CaseMetrics:
+    """The metrics of the module docstring for one log."""
+    after = log.t >= log.t_fail - 0.5 * log.dt
+    err = (log.x - log.x_des)[after]
+    norm = np.linalg.norm(err, axis=1)
+    act = ~log.failed
+    excess = np.maximum(log.raw - log.torque_upper, log.torque_lower - log.raw)[:, act]
+    worst = excess.max(axis=1)
+    rp = log.compute_replay
+    touched = np.asarray(log.contact.any(axis=0)).tolist()
+    return CaseMetrics(
+        case=log.case,
+        row=log.row,
+        rms=np.sqrt(np.mean(err**2, axis=0)),
+        peak=np.max(np.abs(err), axis=0),
+        rms_norm=float(np.sqrt(np.mean(norm**2))),
+        peak_norm=float(norm.max()),
+        final_norm=float(norm[-1]),
+        contact_actuated=int(log.contact[:, act].any(axis=1).sum()),
+        contact_failed=int(log.contact[:, log.failed].any(axis=1).sum()),
+        contact_joints=tuple(j for j, c in zip(log.joints, touched, strict=True) if c),
+        clipped=int((worst > CLIP_TOL).sum()),
+        max_excess=float(max(worst.max(), 0.0)),
+        failed_torque=float(np.abs(log.tau[after][:, log.failed]).max(initial=0.0)),
+        slack_actuated=int((log.slack_actuated > SLACK_TOL).sum()),
+        slack_failed=int((log.slack_failed > SLACK_TOL).sum()),
+        not_ok=sum(s != 'ok' for s in log.status),
+        compute_p50=float(np.percentile(log.compute, 50)),
+        compute_p99=float(np.percentile(log.compute, 99)),
+        compute_max=float(log.compute.max()),
+        replay_p50=None if rp is None else float(np.percentile(rp, 50)),
+        replay_p99=None if rp is None else float(np.percentile(rp, 99)),
+    )
+
+
+@dataclass
+class Target:
+    """One of the issue's targets and whether the candidate meets it."""
+
+    name: str
+    met: bool
+    detail: str
+
+
+def all_metrics(
+    spec: CompareSpec, logs: dict[tuple[str, str], CaseLog]
+) -> dict[tuple[str, str], CaseMetrics]:
+    """``case_metrics`` of every log, in the spec's order."""
+    return {
+        (c.name, r.label): case_metrics(logs[c.name, r.label])
+        for c in spec.cases
+        for r in spec.rows
+        if (c.name, r.label) in logs
+    }
+
+
+def _rows(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics]) -> list[str]:
+    return [r.label for r in spec.rows if any(key[1] == r.label for key in m)]
+
+
+def mean_rms(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics], row: str) -> float:
+    """Mean over the cases of the row's RMS ‖e‖ [m]."""
+    return float(np.mean([m[c.name, row].rms_norm for c in spec.cases]))
+
+
+def _p99(r: CaseMetrics) -> float:
+    return r.compute_p99 if r.replay_p99 is None else r.replay_p99
+
+
+def targets(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics]) -> list[Target]:
+    """The issue's targets for the candidate row (see the module docstring)."""
+    cand = spec.candidate
+    cases = [c.name for c in spec.cases]
+    out = []
+    bad = [
+        f'{c} ({m[c, cand].contact_actuated} ticks)' for c in cases if m[c, cand].contact_actuated
+    ]
+    out.append(
+        Target(
+            'zero actuated-joint limit contacts in every case',
+            not bad,
+            'contacts in ' + ', '.join(bad) if bad else 'none in any case',
+        )
+    )
+    bad = [f'{c} ({m[c, cand].clipped} ticks)' for c in cases if m[c, cand].clipped]
+    worst = max(m[c, cand].max_excess for c in cases)
+    out.append(
+        Target(
+            'zero torque commands outside the limits in every case',
+            not bad,
+            ('clipped in ' + ', '.join(bad) if bad else 'none')
+            + (
+                f'; largest excess of the raw command {worst:.1e} N·m'
+                if worst > 0.0
+                else '; every raw command inside its limits'
+            ),
+        )
+    )
+    ref, mine = mean_rms(spec, m, spec.reference), mean_rms(spec, m, cand)
+    ratio = ref / max(mine, 1e-12)
+    out.append(
+        Target(
+            f'mean RMS ‖e‖ at least {spec.rms_ratio:g}× below `{spec.reference}`',
+            ratio >= spec.rms_ratio,
+            f'{CM * mine:.2f} cm vs {CM * ref:.2f} cm: {ratio:.2f}×',
+        )
+    )
+    if any(key[1] == spec.peer for key in m):
+        worse = [
+            f'{c} ({CM * m[c, cand].rms_norm:.2f} vs {CM * m[c, spec.peer].rms_norm:.2f} cm)'
+            for c in cases
+            if m[c, cand].rms_norm > m[c, spec.peer].rms_norm
+        ]
+        out.append(
+            Target(
+                f'RMS ‖e‖ no worse than `{spec.peer}` in any case',
+                not worse,
+                ('worse in ' + '; '.join(worse)) if worse else 'not worse in any case',
+            )
+        )
+    replayed = all(m[c, cand].replay_p99 is not None for c in cases)
+    p99 = {c: _p99(m[c, cand]) for c in cases}
+    loop = max(m[c, cand].compute_p99 for c in cases)
+    over = [f'{c} ({US * v:.0f} µs)' for c, v in p99.items() if v > spec.p99_budget]
+    what = 'replayed, per-tick minimum of the repeats' if replayed else 'in the loop'
+    out.append(
+        Target(
+            f'compute p99 ≤ {US * spec.p99_budget:.0f} µs in every case',
+            not over,
+            f'worst p99 {US * max(p99.values()):.0f} µs ({what})'
+            + ('; over in ' + ', '.join(over) if over else '')
+            + (f'; in the loop (shared machine) {US * loop:.0f} µs' if replayed else ''),
+        )
+    )
+    return out
+
+
+# --------------------------------------------------------------------------- Markdown
+
+
+def _replay(r: CaseMetrics) -> str:
+    if r.replay_p50 is None or r.replay_p99 is None:
+        return '–'
+    return f'{US * r.replay_p50:.0f} / {US * r.replay_p99:.0f}'
+
+
+def case_table(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics], case: str) -> list[str]:
+    """The Markdown table of one case (one line per row)."""
+    lines = [
+        '| row | RMS x | RMS y | RMS z | RMS ‖e‖ | peak x | peak y | peak z | peak ‖e‖ '
+        '| final ‖e‖ | contacts actuated | contacts failed | joints at a stop | clipped '
+        '| slack act./failed | not ok | compute p50 / p99 / max [µs] | replayed p50 / p99 [µs] |',
+        '| --- |' + ' ---: |' * 12 + ' --- | ---: | ---: | ---: | ---: | ---: |',
+    ]
+    for row in _rows(spec, m):
+        r = m[case, row]
+        slack = f'{r.slack_actuated} / {r.slack_failed}' if row.startswith('dynamics') else '–'
+        lines.append(
+            f'| {row} | '
+            + ' | '.join(f'{CM * v:.2f}' for v in r.rms)
+            + f' | {CM * r.rms_norm:.2f} | '
+            + ' | '.join(f'{CM * v:.2f}' for v in r.peak)
+            + f' | {CM * r.peak_norm:.2f} | {CM * r.final_norm:.2f} | {r.contact_actuated} '
+            f'| {r.contact_failed} | {", ".join(r.contact_joints) or "none"} | {r.clipped} '
+            f'| {slack} | {r.not_ok} | {US * r.compute_p50:.0f} / {US * r.compute_p99:.0f} / '
+            f'{US * r.compute_max:.0f} | {_replay(r)} |'
+        )
+    return lines
+
+
+def _worst_replay(rs: Sequence[CaseMetrics]) -> str:
+    values = [r.replay_p99 for r in rs if r.replay_p99 is not None]
+    return f'{US * max(values):.0f}' if len(values) == len(rs) else '–'
+
+
+def summary_table(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics]) -> list[str]:
+    """Per row: mean RMS, ratio to the reference, worst contacts, clipping, compute."""
+    ref = mean_rms(spec, m, spec.reference)
+    lines = [
+        f'| row | mean RMS ‖e‖ [cm] | ratio to `{spec.reference}` | cases best | worst actuated '
+        'contacts [ticks] | cases with actuated contact | worst failed-joint contacts [ticks] '
+        '| clipped ticks (all cases) | worst p99 in the loop [µs] | worst p99 replayed [µs] |',
+        '| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |',
+    ]
+    rows = _rows(spec, m)
+    cases = [c.name for c in spec.cases]
+    best = {c: min(rows, key=lambda r: m[c, r].rms_norm) for c in cases}
+    for row in rows:
+        rs = [m[c, row] for c in cases]
+        worst = max(rs, key=lambda r: r.contact_actuated)
+        mean = mean_rms(spec, m, row)
+        lines.append(
+            f'| {row} | {CM * mean:.2f} | {mean / ref:.2f} '
+            f'| {sum(b == row for b in best.values())} '
+            f'| {worst.contact_actuated} ({worst.case if worst.contact_actuated else "-"}) '
+            f'| {sum(r.contact_actuated > 0 for r in rs)} | {max(r.contact_failed for r in rs)} '
+            f'| {sum(r.clipped for r in rs)} | {US * max(r.compute_p99 for r in rs):.0f} '
+            f'| {_worst_replay(rs)} |'
+        )
+    return lines
+
+
+def rms_matrix(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics]) -> list[str]:
+    """RMS ‖e‖ [cm] of every row (columns) on every case (lines)."""
+    rows = _rows(spec, m)
+    lines = ['| case | ' + ' | '.join(rows) + ' |', '| --- |' + ' ---: |' * len(rows)]
+    for c in spec.cases:
+        lines.append(
+            f'| {c.name} | ' + ' | '.join(f'{CM * m[c.name, r].rms_norm:.2f}' for r in rows) + ' |'
+        )
+    return lines
+
+
+def write_report(
+    spec: CompareSpec,
+    logs: dict[tuple[str, str], CaseLog],
+    out_dir: Path,
+    wall_time: float,
+) -> Path:
+    """``<out>/compare.md`` with the figures beside it; returns the Markdown path."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    m = all_metrics(spec, logs)
+    figures = [plot_case(spec, logs, c.name, out_dir) for c in spec.cases]
+    bars = plot_summary(spec, m, out_dir)
+    lines = [f'# {spec.title}', '', spec.description, '']
+    lines += [
+        f'Generated by `uosc-experiments compare` from `{Path(spec.source).name}` in '
+        f'{wall_time:.0f} s. Errors are taken from the failure to the end of the run (the '
+        'whole triangle for `triangle`), from the true hand position. "contacts" count the '
+        'ticks with a joint within 1 mrad of its stop (pybullet), actuated joints and the '
+        f'failed joint apart; "clipped" the ticks whose raw command (before any clipping, '
+        f"the QPs' own included) left a limit by more than {CLIP_TOL:g} N·m on an actuated "
+        'joint; "slack" the dynamics QP\'s ticks with limit slack on rows of actuated / '
+        'failed joints; "not ok" the ticks with a fallback (QP) or TSID\'s relaxed '
+        'formulation. Compute time: the whole `ControllerCore.step`, or, for TSID, the '
+        'time its server measures around computeProblemData, solve and getActuatorForces '
+        '(no pipe), in the loop; "replayed": the logged states sent again through a fresh '
+        'controller (or TSID server) several times, whole sequence each time, keeping the '
+        'per-tick minimum, which takes out the preemptions of a shared 2-core machine (the '
+        'in-loop p99 there is mostly other processes). Trajectories are deterministic, '
+        'compute times are not.',
+        '',
+        '## Rows',
+        '',
+    ]
+    lines += [f'- `{r.label}` ({r.mode}): {r.note}' for r in spec.rows]
+    lines += ['', '## Cases', '']
+    for c in spec.cases:
+        sc = c.scenario
+        lines.append(
+            f'- `{c.name}` ({c.group}): {sc.fail_joint} fails at t = {sc.fail_time:g} s, '
+            f'{sc.duration - sc.fail_time:g} s after it; q₀ = {list(sc.start_q)} rad; {c.note}'
+        )
+    lines += ['', '## Summary', '', f'![summary]({bars.name})', '']
+    lines += summary_table(spec, m) + ['', '### RMS ‖e‖ per case [cm]', '']
+    lines += rms_matrix(spec, m) + ['', f'### Targets for `{spec.candidate}`', '']
+    lines += ['| target | met | detail |', '| --- | --- | --- |']
+    lines += [
+        f'| {t.name} | {"yes" if t.met else "**no**"} | {t.detail} |' for t in targets(spec, m)
+    ]
+    lines += ['']
+    lines += [f'## Where `{spec.candidate}` loses', ''] + losses(spec, m) + ['']
+    for c, fig in zip(spec.cases, figures, strict=True):
+        lines += [f'## {c.name}', '', c.note, '', f'![{c.name}]({fig.name})', '']
+        lines += ['Lengths [cm], contacts and clipping [ticks].', '']
+        lines += case_table(spec, m, c.name) + ['']
+    path = out_dir / 'compare.md'
+    path.write_text('\n'.join(lines))
+    return path
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def plot_case(
+    spec: CompareSpec, logs: dict[tuple[str, str], CaseLog], case: str, out_dir: Path
+) -> Path:
+    """‖e‖ against time for every row (log scale), first actuated contact marked."""
+    fig = Figure(figsize=(8, 3.6), dpi=DPI)
+    ax = fig.subplots()
+    for row in spec.rows:
+        log = logs.get((case, row.label))
+        if log is None:
+            continue
+        e = CM * np.linalg.norm(log.x - log.x_des, axis=1)
+        (line,) = ax.semilogy(log.t, np.maximum(e, 1e-4), lw=1.1, label=row.label)
+        hit = np.flatnonzero(log.contact[:, ~log.failed].any(axis=1))
+        if hit.size:
+            ax.plot(log.t[hit[0]], max(e[hit[0]], 1e-4), 'x', color=line.get_color(), ms=8)
+    t_fail = next(c.scenario.fail_time for c in spec.cases if c.name == case)
+    if t_fail > 0.0:
+        ax.axvline(t_fail, color='grey', lw=0.8, ls=':')
+    ax.set_xlabel('t [s]')
+    ax.set_ylabel('‖e‖ [cm]')
+    ax.set_title(f'{case}: end-effector error (x: first actuated-joint limit contact)', fontsize=9)
+    ax.legend(fontsize=7, ncol=3)
+    ax.grid(True, which='both', lw=0.3, alpha=0.5)
+    fig.tight_layout()
+    path = out_dir / f'{case}.png'
+    fig.savefig(path)
+    return path
+
+
+def plot_summary(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics], out_dir: Path) -> Path:
+    """Grouped bars of RMS ‖e‖ per case and row (log scale), with the mean over cases."""
+    rows = _rows(spec, m)
+    names = [c.name for c in spec.cases] + ['mean']
+    fig = Figure(figsize=(12, 4.2), dpi=DPI)
+    ax = fig.subplots()
+    width = 0.8 / max(len(rows), 1)
+    x = np.arange(len(names))
+    for i, row in enumerate(rows):
+        values = [CM * m[c.name, row].rms_norm for c in spec.cases]
+        values.append(float(np.mean(values)))
+        ax.bar(x + (i - (len(rows) - 1) / 2) * width, values, width, label=row, log=True)
+    ax.set_xticks(x)
+    ax.set_xticklabels(names, rotation=20, fontsize=8)
+    ax.set_ylabel('RMS ‖e‖ after the failure [cm]')
+    ax.set_title('RMS end-effector error per case and controller', fontsize=10)
+    ax.legend(fontsize=7, ncol=len(rows))
+    ax.grid(True, axis='y', which='both', lw=0.3, alpha=0.5)
+    fig.tight_layout()
+    path = out_dir / 'summary.png'
+    fig.savefig(path)
+    return path
+
+
+def losses(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics]) -> list[str]:
+    """One bullet per case where the candidate's RMS is above the peer's or the reference's,
+    with the measured facts that tell why (limit rows, stops, slack)."""
+    cand, ref, peer = spec.candidate, spec.reference, spec.peer
+    has_peer = any(key[1] == peer for key in m)
+    lines = []
+    for c in spec.cases:
+        a, r = m[c.name, cand], m[c.name, ref]
+        p = m[c.name, peer] if has_peer else None
+        rivals = [(ref, r)] + ([(peer, p)] if p is not None else [])
+        beaten = [(label, x) for label, x in rivals if x.rms_norm < a.rms_norm]
+        if not beaten:
+            continue
+        facts = [
+            f'{label} {CM * x.rms_norm:.2f} cm (actuated contacts {x.contact_actuated}, '
+            f'failed-joint contacts {x.contact_failed}, not ok {x.not_ok})'
+            for label, x in beaten
+        ]
+        why = []
+        if a.slack_failed and any(x.contact_failed for _, x in beaten):
+            why.append(
+                'the others let the failed joint rest on its stop, while the dynamics QP '
+                f"spends slack on the failed joint's limit rows ({a.slack_failed} ticks) to "
+                'keep it off: with slack weight 1e6 that limit outweighs the task'
+            )
+        if not a.contact_actuated and any(x.contact_actuated for _, x in beaten):
+            why.append(
+                'the others lean actuated joints on their stops (the stop supplies torque '
+                'the failed joint lacks); the dynamics QP keeps them off'
+            )
+        if a.contact_actuated:
+            why.append(
+                f'{cand} itself touches a stop ({", ".join(a.contact_joints)}, '
+                f'{a.contact_actuated} ticks): its limit rows hold q + hq̇ + ½h²q̈ inside '
+                'the 0.02 rad margin one horizon ahead only, and re-solved every tick that is '
+                'a spring-damper with ζ = 1/√2 that overshoots the margin when a light joint '
+                'arrives fast'
+            )
+        relaxed = [(label, x) for label, x in beaten if label == peer and x.not_ok]
+        if a.slack_actuated and relaxed:
+            why.append(
+                f'{peer} found its joint bounds infeasible in {relaxed[0][1].not_ok} ticks and '
+                'answered with its relaxed formulation (no joint bounds), while the dynamics '
+                f'QP kept its limit rows (slack in {a.slack_actuated} ticks)'
+            )
+        if a.slack_actuated and not why:
+            why.append(f'limit slack on actuated joints in {a.slack_actuated} ticks')
+        lines.append(
+            f'- `{c.name}`: {cand} {CM * a.rms_norm:.2f} cm, worse than '
+            + '; '.join(facts)
+            + ('. ' + '; '.join(why) + '.' if why else '.')
+        )
+    return lines or [f'- nowhere: `{cand}` has the lowest RMS of these rows in every case.']
+
+
+def compare_command(args: argparse.Namespace) -> int:
+    """``uosc-experiments compare``: run, write ``<out>/compare.md``, print the targets."""
+    spec = load_compare_spec(args.spec)
+    if args.after is not None or args.cases:
+        spec = spec.shortened(args.after if args.after is not None else 1e9, args.cases)
+    if args.no_tsid:
+        spec = spec.without_peer()
+    else:
+        from uosc_ros.peers.tsid_client import tsid_python
+
+        tsid_python()  # raises TsidUnavailableError (a UoscError) with the fix
+    t0 = time.perf_counter()
+    replay = [r.label for r in spec.rows if r.label in (spec.candidate, spec.peer)]
+    repeats = args.timing_repeats
+    logs = run_compare(
+        spec, not args.no_progress, replay=replay if repeats else (), repeats=repeats
+    )
+    wall = time.perf_counter() - t0
+    path = write_report(spec, logs, args.out, wall)
+    m = all_metrics(spec, logs)
+    print('\n'.join(summary_table(spec, m)))
+    for t in targets(spec, m):
+        print(f'{"met" if t.met else "NOT MET"}: {t.name}: {t.detail}')
+    print(f'compare: {len(logs)} runs in {wall:.1f} s -> {path}')
+    return 0

@@ -20,6 +20,8 @@ uosc_controller:
     # torque_lower: [...]    # unset: -effort limits of the URDF [N m]
     # torque_upper: [...]    # unset: +effort limits of the URDF [N m]
     limit_horizon: 0.05      # [s] dynamics_qp: joint-limit look-ahead
+    braking_acceleration: 30.0  # [rad/s^2] dynamics_qp: deceleration assumed near a joint limit
     slack_weight: 1.0e6      # dynamics_qp: weight of the limit slack
+    passive_limit_weight: 1.0   # dynamics_qp: slack weight on a failed joint's limit rows
     regularisation: 1.0e-6   # dynamics_qp: weight on q_dd
     posture_weight: 1.0e-4   # dynamics_qp: weight of the null-space posture/damping task

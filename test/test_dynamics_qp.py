@@ -44,10 +44,19 @@ def actuation(k: int, *failed: int) -> Actuation:
     return Actuation.from_mask(mask, k)
 
 
-def make_dqp(model: RobotModel, config: ControllerConfig, **overrides: object) -> DynamicsQp:
-    solver_options = {
-        key: overrides.pop(key) for key in list(overrides) if key in ('max_iter', 'eps_abs')
-    }
+CLARABEL_TIGHT: dict[str, object] = {'tol_gap_abs': 1e-11, 'tol_gap_rel': 1e-11, 'tol_feas': 1e-11}
+
+
+def make_dqp(
+    model: RobotModel,
+    config: ControllerConfig,
+    solver_options: dict[str, object] | None = None,
+    **overrides: object,
+) -> DynamicsQp:
+    solver_options = dict(solver_options or {})
+    solver_options.update(
+        {key: overrides.pop(key) for key in list(overrides) if key in ('max_iter', 'eps_abs')}
+    )
     cfg = replace(config, **overrides)  # type: ignore[arg-type]
     effort = model.limits.effort
     return DynamicsQp(cfg, model, -effort, effort, **solver_options)  # type: ignore[arg-type]
@@ -251,11 +260,16 @@ def test_large_slack_state_solves_within_the_iteration_cap(model, config, osc):
     act = actuation(model.nv, SHP)
     x_dd_ref = np.array([148.9, 11.7, -26.7])  # eq. 11 towards the start point [m/s²]
     sol, _ = solve(make_dqp(model, config), osc, state, act, x_dd_ref)
-    ref, _ = solve(make_dqp(model, config, qp_solver='clarabel'), osc, state, act, x_dd_ref)
+    clarabel = make_dqp(model, config, CLARABEL_TIGHT, qp_solver='clarabel')
+    ref, _ = solve(clarabel, osc, state, act, x_dd_ref)
     assert sol.found and ref.found, (sol.status, ref.status)
     assert sol.slack_norm > 1.0
-    np.testing.assert_allclose(sol.tau, ref.tau, rtol=1e-5, atol=1e-5)
-    np.testing.assert_allclose(sol.slack, ref.slack, rtol=1e-5, atol=1e-5)
+    # The optimum is nearly flat along the failed joint's low-weight limit slack traded
+    # against the others (cost 4.4e10, dominated by slack): the two solvers agree on the
+    # cost to 1e-9 and on the torque to a few mN·m (on ~120 N·m).
+    assert sol.cost == pytest.approx(ref.cost, rel=1e-9)
+    np.testing.assert_allclose(sol.tau, ref.tau, rtol=1e-4, atol=1e-2)
+    np.testing.assert_allclose(sol.slack, ref.slack, rtol=1e-4, atol=1e-2)
 
 
 @pytest.mark.parametrize('where', ['x_dd_ref', 'q_dd_null', 'state'])
@@ -298,8 +312,9 @@ def test_solvers_agree_with_proxsuite(model, config, osc, solver):
     # accuracy there (its torque is off by ~1.5e-4 N·m): it is compared on the better
     # conditioned posture weight 1e-2.
     weights = {'posture_weight': 1e-2} if solver == 'osqp' else {}
+    tight = CLARABEL_TIGHT if solver == 'clarabel' else None
     reference = make_dqp(model, config, eps_abs=1e-12, **weights)
-    other = make_dqp(model, config, qp_solver=solver, **weights)
+    other = make_dqp(model, config, tight, qp_solver=solver, **weights)
     q_stop = Q0.copy()
     q_stop[SHP] = model.limits.upper[SHP] - 0.005
     v_stop = np.zeros(model.nv)
@@ -340,16 +355,22 @@ def test_objective_is_the_stated_cost(model, config, osc):
             z = rng.normal(0.0, 2.0, 3 * k)
             q_dd, s = z[:k], z[k:]
             e = state.J @ q_dd + state.jdot_qdot - x_dd_ref
+            w_s = np.full(k, config.slack_weight)
+            w_s[SHP] = config.passive_limit_weight  # the failed joint's rows
             cost = (
                 e @ (np.array(config.h_a) * e)
                 + config.posture_weight * np.sum((q_dd - q_dd_null) ** 2)
                 + config.regularisation * q_dd @ q_dd
-                + config.slack_weight * s @ s
+                + np.r_[w_s, w_s] @ (s * s)
             )
             assert p.objective(z) == pytest.approx(dqp.cost_scale * cost, rel=1e-12)
-        # Position row i bounds q + h q̇ + ½h²q̈ at the margin, velocity row |q̇ + h q̈|.
-        q_next = state.q + h * state.v + 0.5 * h * h * p.u[:k]
-        np.testing.assert_allclose(q_next, model.limits.upper - POSITION_MARGIN, atol=1e-12)
+        # Position row i: the tighter of q + h q̇ + ½h²q̈ at the margin and the braking bound
+        # q̇ + Δ q̈ ≤ √(2 a d); velocity row |q̇ + h q̈| ≤ q̇_max.
+        upper = model.limits.upper - POSITION_MARGIN
+        horizon_up = 2.0 * (upper - state.q - h * state.v) / h**2
+        a = config.braking_acceleration
+        braking_up = (np.sqrt(2 * a * np.maximum(upper - state.q, 0.0)) - state.v) / 0.002
+        np.testing.assert_allclose(p.u[:k], np.minimum(horizon_up, braking_up), rtol=1e-12)
         np.testing.assert_allclose(state.v + h * p.u[k : 2 * k], model.limits.velocity)
         np.testing.assert_array_equal(p.A_eq[:, :k], state.A[[SHP]])
         np.testing.assert_array_equal(p.b_eq, -state.h[[SHP]])

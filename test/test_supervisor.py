@@ -156,6 +156,24 @@ def test_stamps_must_not_go_backwards() -> None:
     assert sup.rejected == {'stamp_backwards': 1, 'bad_stamp': 1}
 
 
+def test_restarted_source_with_an_earlier_clock_is_accepted_once_stale() -> None:
+    """A driver that falls silent past the staleness limit and comes back with an earlier
+    clock (a restarted lockstep emulator starts at t = 0) is a new time base: accepted, and
+    control resumes; before the limit the same stamp is still rejected as going backwards."""
+    sup = make()
+    assert sup.on_joint_state(JOINTS, Q0, V0, 5.0) is not None
+    for _ in range(5):
+        sup.tick_missed()
+    assert sup.on_joint_state(JOINTS, Q0, V0, 0.001) is None
+    assert sup.rejected == {'stamp_backwards': 1}
+    for _ in range(30):
+        sup.tick_missed()
+    assert sup.safe_reason == 'bad_input:stamp_backwards'
+    cmd = sup.on_joint_state(JOINTS, Q0, V0, 0.001)
+    assert cmd is not None and sup.safe_reason == ''
+    assert sup.on_joint_state(JOINTS, Q0, V0, 0.0005) is None  # the new base holds
+
+
 def test_staleness_enters_safe_mode_and_good_data_leave_it() -> None:
     """19 missed ticks keep control; the 20th gives the safe command (gravity of the last
     state from Pinocchio, zero on failed joints, ramped); a good state resumes control."""

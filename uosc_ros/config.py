@@ -61,7 +61,9 @@ class ControllerConfig:
     torque_upper: tuple[float, ...] = ()  # empty: +effort limit of the URDF
     # dynamics_qp (beyond the paper): horizon of the joint-limit bounds and weights.
     limit_horizon: float = 0.05  # [s]
+    braking_acceleration: float = 30.0  # [rad/s²] deceleration the joint-limit bound assumes
     slack_weight: float = 1e6
+    passive_limit_weight: float = 1.0  # slack weight of an un-actuated joint's limit rows
     regularisation: float = 1e-6
     posture_weight: float = 1e-4
     extra: Mapping[str, Any] = field(default_factory=dict)

@@ -25,8 +25,19 @@ Joint limits as acceleration bounds over the horizon h = ``limit_horizon`` (the 
 bounds of TSID, each softened by its own slack):
 
 - position: q + h q̇ + ½h² q̈ ∈ [q_lower + m, q_upper − m] (m = ``position_margin``)
-  ⇔ q̈ ∈ [2(q_lower + m − q − h q̇)/h², 2(q_upper − m − q − h q̇)/h²];
+  ⇔ q̈ ∈ [2(q_lower + m − q − h q̇)/h², 2(q_upper − m − q − h q̇)/h²], tightened by a
+  braking (viability) bound: the velocity towards a limit at distance d may not exceed
+  √(2 a d), a = ``braking_acceleration``, reached within ``VIABILITY_STEP``:
+  q̈ ≤ (√(2 a d_up) − q̇)/Δ and q̈ ≥ (−√(2 a d_lo) − q̇)/Δ. Re-solved every tick, the
+  horizon bound alone behaves like an under-damped spring and lets a fast joint overshoot
+  into its stop; the braking bound makes it arrive with the speed it can still shed;
 - velocity: |q̇ + h q̈| ≤ q̇_max ⇔ q̈ ∈ [(−q̇_max − q̇)/h, (q̇_max − q̇)/h].
+
+The limit rows of un-actuated joints carry the low slack weight ``passive_limit_weight``
+instead of w_s: a free-swinging joint can be kept off its stop only through the others,
+and a high-weight slack on it would sacrifice the task for a limit that the hardware stop
+enforces anyway (TSID leaves such joints out of its bounds altogether). The slack still
+reports how far the passive joint is pushed past what its limits allow.
 
 The slacks are free in sign (a two-sided row q̈ − s ∈ [lo, hi] with cost w_s s² is the
 same as a non-negative slack on each side: the optimal |s| is the violation), so the
@@ -80,6 +91,7 @@ from uosc_ros.qp_backend import QpProblem, QpResult, QpSolverBackend, make_backe
 
 N_TASK = 3  # the paper's 3-D position task
 POSITION_MARGIN = 0.02  # [rad] distance kept from each position limit
+VIABILITY_STEP = 0.002  # [s] time within which the braking bound restores the velocity
 SLACK_TOL = 1e-9  # [rad/s²] |slack| above which a limit row counts as violated
 # proxsuite settings for this problem (benchmarks/bench_dynamics_qp.py): warm started from
 # the previous iterate but with the default proximal parameters (the adapted ones stall the
@@ -158,12 +170,19 @@ class DynamicsQp:
         self.horizon = float(config.limit_horizon)
         if not self.horizon > 0.0:
             raise ConfigError('limit_horizon must be positive')
+        self.braking_acceleration = float(config.braking_acceleration)
+        if not self.braking_acceleration > 0.0:
+            raise ConfigError('braking_acceleration must be positive')
         self.slack_weight = float(config.slack_weight)
+        self.passive_limit_weight = float(config.passive_limit_weight)
         self.regularisation = float(config.regularisation)
         self.posture_weight = float(config.posture_weight)
         self.cost_scale = float(cost_scale or 1.0 / np.max(self.h_a))
-        if self.slack_weight <= 0.0 or min(self.regularisation, self.posture_weight) < 0.0:
-            raise ConfigError('slack_weight must be > 0, the other weights >= 0')
+        if (
+            min(self.slack_weight, self.passive_limit_weight) <= 0.0
+            or min(self.regularisation, self.posture_weight) < 0.0
+        ):
+            raise ConfigError('slack weights must be > 0, the other weights >= 0')
         self.solver_name = config.qp_solver
         self.solver_options = dict(solver_options)
         if self.solver_name == 'proxsuite':
@@ -194,7 +213,8 @@ class DynamicsQp:
             problem = QpProblem.allocate(3 * k, u, 3 * k)
             eye = np.eye(k)
             # Constant blocks: slack weights, the rows q̈ − s_p and q̈ − s_v.
-            problem.P[k:, k:] = 2.0 * self.cost_scale * self.slack_weight * np.eye(2 * k)
+            weights = np.where(actuation.unactuated, self.passive_limit_weight, self.slack_weight)
+            problem.P[k:, k:] = 2.0 * self.cost_scale * np.diag(np.r_[weights, weights])
             problem.C[:k, :k] = eye
             problem.C[:k, k : 2 * k] = -eye
             problem.C[k : 2 * k, :k] = eye
@@ -230,6 +250,7 @@ class DynamicsQp:
             self.posture_weight,
             self.regularisation,
             self.horizon,
+            self.braking_acceleration,
             self.cost_scale,
             self.q_lower,
             self.q_upper,
@@ -396,6 +417,7 @@ def _build_kernel(
     w_p: float,
     w_r: float,
     horizon: float,
+    braking: float,
     scale: float,
     q_lower: np.ndarray,
     q_upper: np.ndarray,
@@ -463,6 +485,16 @@ def _build_kernel(
         reach = q[i] + horizon * v[i]
         lo[i] = to_acc * (q_lower[i] - reach)
         up[i] = to_acc * (q_upper[i] - reach)
+        # Braking (viability) bound: |q̇| towards a limit ≤ √(2 a d).
+        v_up = np.sqrt(2.0 * braking * max(q_upper[i] - q[i], 0.0))
+        v_lo = np.sqrt(2.0 * braking * max(q[i] - q_lower[i], 0.0))
+        up[i] = min(up[i], (v_up - v[i]) / VIABILITY_STEP)
+        lo[i] = max(lo[i], (-v_lo - v[i]) / VIABILITY_STEP)
+        if lo[i] > up[i]:  # beyond a limit: only the nearer bound is meaningful
+            if q[i] > q_upper[i]:
+                lo[i] = up[i] - 1.0
+            else:
+                up[i] = lo[i] + 1.0
         lo[k + i] = -(v_max[i] + v[i]) / horizon
         up[k + i] = (v_max[i] - v[i]) / horizon
         lo[2 * k + i] = tau_lower[i] - h[i]
@@ -474,6 +506,7 @@ def _build_kernel(
         i = unactuated[e]
         lo[2 * k + i] = -np.inf
         up[2 * k + i] = np.inf
+
         for j in range(k):
             A_eq[e, j] = A[i, j]
         b_eq[e] = -h[i]

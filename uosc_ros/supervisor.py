@@ -162,6 +162,9 @@ class ControllerSupervisor:
         except Exception as exc:  # anything from the core latches safe mode
             self._latch(f'exception:{type(exc).__name__}: {exc}')
             command = self._safe_fallback(float(stamp))
+        # Staleness counts from the answer, not the arrival: a slow tick (the first one
+        # warms up caches) must not look like missing input and ramp by the elapsed ticks.
+        self._last_good_time = self.clock()
         i = self._n_ticks % self._compute.shape[0]
         self._compute[i] = time.perf_counter() - t0
         self._rx_times[i] = now
@@ -216,6 +219,19 @@ class ControllerSupervisor:
             return None
         elapsed = int((now - self._last_good_time) / self.settings.tick_period)
         return self.tick_missed(elapsed - self._missed)
+
+    def warm_up(self) -> float:
+        """One tick of a throwaway core (same model) so that the first real tick is fast.
+
+        The first call of the compiled kernels loads them (about 0.4 s); a restarted
+        controller would otherwise answer its first joint state that late. No state of this
+        supervisor or its core changes. Returns the time taken [s].
+        """
+        t0 = time.perf_counter()
+        spare = ControllerCore(self.core.config, self.core.model)
+        q = np.clip(np.zeros(self.k), spare.model.limits.lower, spare.model.limits.upper)
+        spare.step(q, np.zeros(self.k), TaskTarget(spare.model.ee_position(q)))
+        return time.perf_counter() - t0
 
     # -- commands from the operator -------------------------------------------------------
 
@@ -347,6 +363,15 @@ class ControllerSupervisor:
         if not math.isfinite(stamp):
             return 'bad_stamp'
         if stamp < self._last_stamp:
+            if self._missed >= self.settings.stale_ticks and self._bad_reason in (
+                '',
+                'stamp_backwards',
+            ):
+                # No good state for longer than the staleness limit, and the source speaks
+                # again with an earlier clock: a restarted driver (a lockstep emulator
+                # restarts at t = 0). A new time base, not a reason to reject it forever.
+                self._last_stamp = -math.inf
+                return ''
             return 'stamp_backwards'
         return ''
 

@@ -158,8 +158,9 @@ def test_stamps_must_not_go_backwards() -> None:
 
 def test_restarted_source_with_an_earlier_clock_is_accepted_once_stale() -> None:
     """A driver that falls silent past the staleness limit and comes back with an earlier
-    clock (a restarted lockstep emulator starts at t = 0) is a new time base: accepted, and
-    control resumes; before the limit the same stamp is still rejected as going backwards."""
+    clock that moves forward (a restarted lockstep emulator starts at t = 0) is a new time
+    base: its second increasing stamp is accepted and control resumes. Before the limit, or
+    with a repeated old stamp, the message is rejected as going backwards."""
     sup = make()
     assert sup.on_joint_state(JOINTS, Q0, V0, 5.0) is not None
     for _ in range(5):
@@ -169,7 +170,8 @@ def test_restarted_source_with_an_earlier_clock_is_accepted_once_stale() -> None
     for _ in range(30):
         sup.tick_missed()
     assert sup.safe_reason == 'bad_input:stamp_backwards'
-    cmd = sup.on_joint_state(JOINTS, Q0, V0, 0.001)
+    assert sup.on_joint_state(JOINTS, Q0, V0, 0.001) is None  # a repeated old stamp
+    cmd = sup.on_joint_state(JOINTS, Q0, V0, 0.002)  # ... that moves on: a new base
     assert cmd is not None and sup.safe_reason == ''
     assert sup.on_joint_state(JOINTS, Q0, V0, 0.0005) is None  # the new base holds
 

@@ -120,6 +120,7 @@ class ControllerSupervisor:
         # Supervision state.
         self._have_state = False
         self._last_stamp = -math.inf
+        self._rebase_candidate: float | None = None  # first stamp of a possible new time base
         self._last_good_time = 0.0
         self._missed = 0
         self._bad_reason = ''
@@ -368,10 +369,15 @@ class ControllerSupervisor:
                 'stamp_backwards',
             ):
                 # No good state for longer than the staleness limit, and the source speaks
-                # again with an earlier clock: a restarted driver (a lockstep emulator
-                # restarts at t = 0). A new time base, not a reason to reject it forever.
-                self._last_stamp = -math.inf
-                return ''
+                # again with an earlier clock that moves forward (two increasing stamps): a
+                # restarted driver (a lockstep emulator restarts at t = 0), i.e. a new time
+                # base. A repeated old stamp never qualifies.
+                candidate = self._rebase_candidate
+                self._rebase_candidate = stamp
+                if candidate is not None and stamp > candidate:
+                    self._last_stamp = -math.inf
+                    self._rebase_candidate = None
+                    return ''
             return 'stamp_backwards'
         return ''
 

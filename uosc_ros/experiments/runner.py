@@ -15,7 +15,9 @@ velocity the physics reached one step later:
 
     ẍ_k = J(q_k) (q̇_{k+1} − q̇_k) / dt + J̇q̇(q_k, q̇_k),
 
-J and J̇q̇ computed through the controller's model with a separate ``RobotState``. With a
+J and J̇q̇ computed through the controller's model: with a noiseless measurement (q, q̇ equal
+to the truth bit for bit) they are the ones the core has just computed for its tick, which
+are reused; otherwise (encoder noise) a separate ``RobotState`` is updated. With a
 semi-implicit Euler integrator (q̇_{k+1} = q̇_k + dt q̈_k) this is J q̈_k + J̇q̇ exactly,
 so it is compared with ``out.decomposition.x_dd_predicted`` (J A⁻¹(Γ − b − g) + J̇q̇) and
 ``x_dd_eq25`` (ẍ_a + ẍ_u1 + ẍ_u2 + J̇q̇) without any differentiation noise.
@@ -83,10 +85,16 @@ def push_schedule(spec: PushSpec | None, t_fail: float, t_end: float) -> list[Pu
 
 def force_at(pushes: list[Push], t: float) -> np.ndarray:
     """The external force at time t [N]."""
-    for push in pushes:
+    j = active_push(pushes, t)
+    return pushes[j].force if j >= 0 else np.zeros(3)
+
+
+def active_push(pushes: list[Push], t: float) -> int:
+    """Index of the push acting at time t, or -1."""
+    for j, push in enumerate(pushes):
         if push.t_on <= t < push.t_off:
-            return push.force
-    return np.zeros(3)
+            return j
+    return -1
 
 
 @dataclass
@@ -267,31 +275,41 @@ def run(
     )
     bar = _progress(progress, n, f'{scenario.name}/{log.name}')
     failed = False
+    no_force = np.zeros(3)
+    force, push = no_force, -1  # what the emulator applies (set again only on a change)
+    emu.set_external_force(force)
     t0 = time.perf_counter()
     try:
-        q_true, v_true = (np.array(a, dtype=float) for a in emu.true_q_v())
+        q_true, v_true = emu.true_q_v()  # copies
         for i in range(n):
             t = i * dt
             if fail_idx is not None and not failed and t >= scenario.fail_time - 0.5 * dt:
                 emu.fail_joint(joints[fail_idx])
                 core.set_fault_mask(fail_mask)
                 failed = True
-            force = force_at(pushes, t)
-            emu.set_external_force(force)
+            j = active_push(pushes, t)
+            if j != push:
+                push, force = j, pushes[j].force if j >= 0 else no_force
+                emu.set_external_force(force)
             if i in shots:
                 log.snapshots.append((t, np.asarray(emu.render(*SNAPSHOT_SIZE, **view))))
             m = emu.measure()
-            out = core.step(np.asarray(m.q), np.asarray(m.v), traj.sample(t), stamp=t)
+            out = core.step(m.q, m.v, traj.sample(t), stamp=t)
+            # Measured task acceleration from the true state (module docstring): the core's
+            # J, J̇q̇ and x when it saw the truth, else a separate update.
+            if (m.q == q_true).all() and (m.v == v_true).all():
+                truth = core.state
+            else:
+                model.update(meas_state, q_true, v_true, t)
+                truth = meas_state
             emu.set_command(out.tau)
             emu.step()
-            q_next, v_next = (np.array(a, dtype=float) for a in emu.true_q_v())
-            # Measured task acceleration from the true state (module docstring).
-            model.update(meas_state, q_true, v_true, t)
+            q_next, v_next = emu.true_q_v()
             d = out.decomposition
-            log.x_dd_meas[i] = meas_state.J @ ((v_next - v_true) / dt) + meas_state.jdot_qdot
+            log.x_dd_meas[i] = truth.J @ ((v_next - v_true) / dt) + truth.jdot_qdot
+            log.x[i] = truth.x
             log.q[i] = q_true
             log.v[i] = v_true
-            log.x[i] = meas_state.x
             log.tau[i] = out.tau
             log.x_des[i] = out.x_des
             log.x_dd_ref[i] = out.x_dd_ref

@@ -27,6 +27,8 @@ supervisor's staleness logic and keeps publishing the safe command while the inp
 from __future__ import annotations
 
 import dataclasses
+import gc
+import time
 from typing import Any
 
 import numpy as np
@@ -35,7 +37,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, Vector3Stamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -43,7 +45,15 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from uosc_ros.config import ControllerConfig, controller_config_from_mapping
-from uosc_ros.nodes.ros_util import command_qos, fault_mask_qos, sensor_qos, time_to_seconds
+from uosc_ros.nodes.ros_util import (
+    command_qos,
+    fault_mask_qos,
+    make_executor,
+    sensor_qos,
+    spin_executor,
+    time_to_seconds,
+    trace_from_env,
+)
 from uosc_ros.supervisor import Command, ControllerSupervisor, SupervisorConfig
 
 NODE_NAME = 'uosc_controller'
@@ -54,9 +64,9 @@ NODE_DEFAULTS: dict[str, Any] = {
     'publish_terms_every': 1,  # publish the eq. 25 terms every n-th tick
     'triangle_side': 0.1,  # [m] Fig. 5 triangle
     'triangle_duration': 3.0,  # [s]
-    # single (SingleThreadedExecutor) | events (rclpy's experimental EventsExecutor: here the
-    # lockstep loop stalls after a few ticks with it, so it is not the default)
-    'executor': 'single',
+    # events (rclpy's experimental EventsExecutor, spun by spin_once: about half the CPU per
+    # tick of the Python one; see uosc_ros.nodes.ros_util.spin_executor) | single
+    'executor': 'events',
 }
 _ARRAY_TYPES = {float: Parameter.Type.DOUBLE_ARRAY, str: Parameter.Type.STRING_ARRAY}
 
@@ -104,6 +114,7 @@ class ControllerNode(Node):
         self._terms_every = max(int(own['publish_terms_every']), 1)
         self._triangle = (float(own['triangle_side']), float(own['triangle_duration']))
         self.supervisor = ControllerSupervisor(config, supervisor)
+        self.supervisor.warm_up()  # load the compiled kernels before the first joint state
         self._tick = 0
         self._last_stamp = Time()
         # Preallocated messages.
@@ -114,6 +125,12 @@ class ControllerNode(Node):
         self._ee_msg, self._ref_msg = PointStamped(), PointStamped()
         self._ee_msg.header.frame_id = self._ref_msg.header.frame_id = 'world'
         self._cost_msg = Float64()
+        # Optional per-tick timing trace (UOSC_TRACE_DIR, benchmarks/bench_e2e.py).
+        self._trace = trace_from_env(
+            NODE_NAME,
+            {'stamp_ns': 0, 'rx_ns': 0, 'cmd_ns': 0, 'done_ns': 0},
+            {'tau': len(config.joints)},
+        )
         # Interfaces.
         self._cmd_pub = self.create_publisher(
             Float64MultiArray, 'effort_controller/commands', command_qos()
@@ -171,6 +188,8 @@ class ControllerNode(Node):
     # -- the tick -----------------------------------------------------------------------
 
     def _on_joint_state(self, msg: JointState) -> None:
+        trace = self._trace
+        rx_ns = time.time_ns() if trace is not None else 0
         stamp = msg.header.stamp
         command = self.supervisor.on_joint_state(
             msg.name, msg.position, msg.velocity, time_to_seconds(stamp)
@@ -183,15 +202,31 @@ class ControllerNode(Node):
             return
         self._last_stamp = stamp
         self._publish_command(command)
+        cmd_ns = time.time_ns() if trace is not None else 0
         self._tick += 1
         if self._tick % self._terms_every == 0:
             self._publish_terms(command, stamp)
+        if trace is not None:
+            i = trace.next_row()
+            if i >= 0:
+                c = trace.columns
+                c['stamp_ns'][i] = stamp.sec * 1_000_000_000 + stamp.nanosec
+                c['rx_ns'][i] = rx_ns
+                c['cmd_ns'][i] = cmd_ns
+                c['done_ns'][i] = time.time_ns()
+                c['tau'][i] = command.tau
 
     def _publish_command(self, command: Command) -> None:
         self._cmd_msg.data = command.tau.tolist()
         self._cmd_pub.publish(self._cmd_msg)
 
     def _publish_terms(self, command: Command, stamp: Time) -> None:
+        """The eq. 25 terms, positions and QP cost of a tick, after its command.
+
+        A topic nobody subscribes to is skipped (a sub-µs check against ~5–15 µs of
+        serialisation per publish): a late subscriber gets the next tick, as with any
+        volatile topic.
+        """
         out = command.output
         if out is not None:
             d = out.decomposition
@@ -201,21 +236,25 @@ class ControllerNode(Node):
                 ('x_u2', d.x_u2),
                 ('jdot_qdot', d.jdot_qdot),
             ):
-                if np.all(np.isfinite(value)):
+                pub = self._vec_pubs[name]
+                if pub.get_subscription_count() and np.isfinite(value).all():
                     _set_vector(self._vec_msgs[name], stamp, value)
-                    self._vec_pubs[name].publish(self._vec_msgs[name])
-            _set_point(self._ee_msg, stamp, out.x)
-            self._ee_pub.publish(self._ee_msg)
-            _set_point(self._ref_msg, stamp, out.x_des)
-            self._ref_pub.publish(self._ref_msg)
+                    pub.publish(self._vec_msgs[name])
+            if self._ee_pub.get_subscription_count():
+                _set_point(self._ee_msg, stamp, out.x)
+                self._ee_pub.publish(self._ee_msg)
+            if self._ref_pub.get_subscription_count():
+                _set_point(self._ref_msg, stamp, out.x_des)
+                self._ref_pub.publish(self._ref_msg)
             cost = getattr(out.solution, 'cost', None)
-            if cost is not None and np.isfinite(cost):
+            if cost is not None and np.isfinite(cost) and self._cost_pub.get_subscription_count():
                 self._cost_msg.data = float(cost)
                 self._cost_pub.publish(self._cost_msg)
-        if command.x_dd_predicted is not None:
+        pub = self._vec_pubs['x_dd_predicted']
+        if command.x_dd_predicted is not None and pub.get_subscription_count():
             msg = self._vec_msgs['x_dd_predicted']
             _set_vector(msg, stamp, command.x_dd_predicted)
-            self._vec_pubs['x_dd_predicted'].publish(msg)
+            pub.publish(msg)
 
     def _on_staleness_timer(self) -> None:
         command = self.supervisor.poll()
@@ -262,6 +301,11 @@ class ControllerNode(Node):
         self.get_logger().info(response.message)
         return response
 
+    def save_trace(self) -> None:
+        """Write the timing trace if one is being recorded (at shutdown)."""
+        if self._trace is not None:
+            self._trace.save()
+
     # -- diagnostics --------------------------------------------------------------------
 
     def _publish_diagnostics(self) -> None:
@@ -298,18 +342,6 @@ class ControllerNode(Node):
         self._diag_pub.publish(diag)
 
 
-def make_executor(kind: str) -> Any:
-    """rclpy's EventsExecutor for ``kind == 'events'`` if available, else single-threaded."""
-    if kind == 'events':
-        try:
-            from rclpy.experimental.events_executor import EventsExecutor
-
-            return EventsExecutor()
-        except Exception:  # not built into this rclpy
-            pass
-    return SingleThreadedExecutor()
-
-
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run uosc_ros controller``."""
     rclpy.init(args=args)
@@ -318,7 +350,11 @@ def main(args: list[str] | None = None) -> None:
         node = ControllerNode()
         executor = make_executor(node.executor_kind)
         executor.add_node(node)
-        executor.spin()
+        # Start-up made ~10⁵ long-lived objects (numba, pinocchio, scipy): move them out of
+        # the collector's reach so that a full collection cannot stall a tick.
+        gc.collect()
+        gc.freeze()
+        spin_executor(executor, node.context)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:
@@ -326,6 +362,7 @@ def main(args: list[str] | None = None) -> None:
             raise
     finally:
         if node is not None:
+            node.save_trace()
             node.destroy_node()
         rclpy.try_shutdown()
 

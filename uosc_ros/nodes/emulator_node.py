@@ -18,6 +18,7 @@ dedicated thread (after an overrun it skips the missed deadlines instead of burs
 
 from __future__ import annotations
 
+import gc
 import threading
 import time
 from functools import partial
@@ -44,24 +45,31 @@ from uosc_ros.emulator import (
 )
 from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.nodes.ros_util import (
+    EXECUTORS,
     array_to_float64_multiarray,
     arrays_to_joint_state,
     command_qos,
     fault_mask_qos,
     float64_array,
+    make_executor,
     seconds_to_time,
     sensor_qos,
+    spin_executor,
+    trace_from_env,
 )
 from uosc_ros.resources import config_path
 
 CLOCK_MODES = ('realtime', 'lockstep')
 NODE_DEFAULTS: dict[str, Any] = {
     'clock_mode': 'realtime',
+    'executor': 'events',  # events | single (see uosc_ros.nodes.ros_util.make_executor)
     'idle_publish_period': 0.1,  # [s]
     'fault_mask_period': 0.1,  # [s]
     'diagnostics_period': 0.5,  # [s]
 }
+PERIODS = ('idle_publish_period', 'fault_mask_period', 'diagnostics_period')
 RATE_WINDOW = 1.0  # [s] window of the measured physics rate
+MAX_EXTERNAL_FORCE = 1e6  # [N] per axis; pybullet's state turns NaN near 1e308 N
 
 
 def _file_defaults() -> dict[str, Any]:
@@ -87,16 +95,31 @@ class EmulatorNode(Node):
         self.clock_mode = str(params.pop('clock_mode'))
         if self.clock_mode not in CLOCK_MODES:
             raise ConfigError(f'clock_mode must be one of {CLOCK_MODES}, not {self.clock_mode!r}')
-        periods = {name: float(params.pop(name)) for name in list(NODE_DEFAULTS)[1:]}
+        self.executor_kind = str(params.pop('executor'))
+        if self.executor_kind not in EXECUTORS:
+            raise ConfigError(f'executor must be one of {EXECUTORS}, not {self.executor_kind!r}')
+        periods = {name: float(params.pop(name)) for name in PERIODS}
         self.emulator = ArmEmulator(emulator_config_from_mapping(params))
         self._lock = threading.Lock()  # guards self.emulator and the counters below
         self._rejected = 0
         self._overruns = 0
         self._skipped = 0
+        self._steps_without_command = 0  # realtime steps that reused a command (soak)
+        self._longest_stale_run = 0  # [steps] longest run of them since the last report
         self._last_command_wall = time.monotonic()
         self._rate = 0.0
         self._rate_mark = (time.monotonic(), 0)
         names = self.emulator.joint_names
+        # Optional timing traces (UOSC_TRACE_DIR, benchmarks/bench_e2e.py): one row per
+        # physics step (stamp of the state it published, commands received before it, fresh)
+        # and one per received command (receive time, torque).
+        self._n_commands = 0
+        self._step_trace = trace_from_env(
+            NODE_NAME + '_steps', {'stamp_ns': 0, 'pub_ns': 0, 'commands': 0, 'fresh': 0}
+        )
+        self._cmd_trace = trace_from_env(
+            NODE_NAME + '_commands', {'rx_ns': 0}, {'tau': len(names)}
+        )
         self._joint_msg = arrays_to_joint_state(names, np.zeros(len(names)))
         self._js_pub = self.create_publisher(JointState, 'joint_states', sensor_qos())
         self._mask_pub = self.create_publisher(Float64MultiArray, 'fault_mask', fault_mask_qos())
@@ -148,13 +171,29 @@ class EmulatorNode(Node):
                     self._skipped += missed
             with self._lock:
                 measurement = self.emulator.step()
+                commands = self._n_commands
+                self._steps_without_command += not measurement.fresh
+                self._longest_stale_run = max(self._longest_stale_run, self.emulator.stale_steps)
             try:
-                self._publish_measurement(measurement, stamp=self.get_clock().now().to_msg())
+                now = self.get_clock().now()
+                self._publish_measurement(measurement, stamp=now.to_msg())
             except Exception:  # the context is shutting down (SIGINT/SIGTERM): stop quietly
                 if rclpy.ok(context=self.context):
                     raise
                 break
+            self._trace_step(now.nanoseconds, commands, measurement.fresh)
             deadline += period
+
+    def _trace_step(self, stamp_ns: int, commands: int, fresh: bool) -> None:
+        trace = self._step_trace
+        if trace is not None:
+            i = trace.next_row()
+            if i >= 0:
+                c = trace.columns
+                c['stamp_ns'][i] = stamp_ns
+                c['pub_ns'][i] = time.time_ns()
+                c['commands'][i] = commands
+                c['fresh'][i] = fresh
 
     def _publish_measurement(self, measurement: Measurement, stamp: Any = None) -> None:
         msg = self._joint_msg
@@ -178,9 +217,19 @@ class EmulatorNode(Node):
         with self._lock:
             self.emulator.set_command(tau)
             self._last_command_wall = time.monotonic()
+            self._n_commands += 1
+            commands = self._n_commands
             measurement = self.emulator.step() if self.clock_mode == 'lockstep' else None
+        trace = self._cmd_trace
+        if trace is not None:
+            i = trace.next_row()
+            if i >= 0:
+                trace.columns['rx_ns'][i] = time.time_ns()
+                trace.columns['tau'][i] = tau
         if measurement is not None:
             self._publish_measurement(measurement)
+            stamp = self._joint_msg.header.stamp
+            self._trace_step(stamp.sec * 1_000_000_000 + stamp.nanosec, commands, True)
 
     def _on_idle(self) -> None:
         """Lockstep: republish the current state while no command arrives (late starters)."""
@@ -197,6 +246,12 @@ class EmulatorNode(Node):
             )
             return
         force = msg.wrench.force
+        if not all(abs(f) <= MAX_EXTERNAL_FORCE for f in (force.x, force.y, force.z)):
+            self.get_logger().warn(
+                f'rejected external force: beyond ±{MAX_EXTERNAL_FORCE:g} N or not finite',
+                throttle_duration_sec=1.0,
+            )
+            return
         try:
             with self._lock:
                 self.emulator.set_external_force([force.x, force.y, force.z])
@@ -249,11 +304,15 @@ class EmulatorNode(Node):
                 'overruns': str(self._overruns),
                 'skipped_steps': str(self._skipped),
                 'rejected_commands': str(self._rejected),
+                'steps': str(emu.step_count),
+                'steps_without_command': str(self._steps_without_command),
+                'longest_stale_run': str(self._longest_stale_run),  # since the last report
                 'sim_time': f'{emu.time:.3f}',
                 'fault_mask': str(emu.fault_mask.tolist()),
                 'failed_joints': ','.join(emu.failed_joints),
             }
             brakes, failed = emu.brakes_engaged, bool(emu.failed_joints)
+            self._longest_stale_run = 0
         status = DiagnosticStatus(name=f'{self.get_name()}: arm', hardware_id='coman_plus_arm')
         status.level = DiagnosticStatus.WARN if brakes or failed else DiagnosticStatus.OK
         status.message = 'brakes engaged (no fresh command)' if brakes else 'running'
@@ -265,10 +324,13 @@ class EmulatorNode(Node):
         self._diag_pub.publish(diag)
 
     def shutdown(self) -> None:
-        """Stop the physics thread and release pybullet."""
+        """Stop the physics thread, write the timing traces if recorded, release pybullet."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        for trace in (self._step_trace, self._cmd_trace):
+            if trace is not None:
+                trace.save()
         with self._lock:
             self.emulator.close()
 
@@ -279,7 +341,11 @@ def main(args: list[str] | None = None) -> None:
     node: EmulatorNode | None = None
     try:
         node = EmulatorNode()
-        rclpy.spin(node)
+        executor = make_executor(node.executor_kind)
+        executor.add_node(node)
+        gc.collect()  # start-up objects out of the collector's reach (no stalled step)
+        gc.freeze()
+        spin_executor(executor, node.context)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigError as exc:

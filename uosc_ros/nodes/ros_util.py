@@ -5,7 +5,10 @@ Only this package's nodes import it, so importing the ROS-free core never import
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -159,3 +162,109 @@ def arrays_to_joint_state(
     msg.velocity = [] if v is None else np.asarray(v, dtype=np.float64).tolist()
     msg.effort = [] if effort is None else np.asarray(effort, dtype=np.float64).tolist()
     return msg
+
+
+TRACE_DIR_ENV = 'UOSC_TRACE_DIR'  # directory of the optional per-tick traces (benchmarks)
+TRACE_ROWS_ENV = 'UOSC_TRACE_ROWS'  # rows kept per trace (default TRACE_ROWS)
+TRACE_ROWS = 200_000  # 200 s at 1 kHz
+
+
+class TickTrace:
+    """A per-tick record in preallocated arrays, written as ``<dir>/<name>.npz`` on ``save``.
+
+    Benchmark instrumentation only (``benchmarks/bench_e2e.py``): a node makes one when the
+    environment variable ``UOSC_TRACE_DIR`` is set, so the ROS interfaces stay as they are.
+    Recording a row is a few array stores (no allocation); rows past the capacity are
+    dropped and counted. The arrays are written to once at construction so that their pages
+    are resident from the start and do not show up as memory growth.
+
+    :param path: the ``.npz`` file written by :meth:`save`.
+    :param rows: capacity.
+    :param columns: name → width (0 for a scalar column) of the int64 columns.
+    :param float_columns: name → width of the float64 columns.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        rows: int,
+        columns: dict[str, int],
+        float_columns: dict[str, int] | None = None,
+    ) -> None:
+        self.path = path
+        self.rows = int(rows)
+        self.n = 0
+        self.dropped = 0
+        self.columns: dict[str, np.ndarray] = {}
+        for name, width in columns.items():
+            self.columns[name] = np.full((self.rows, width) if width else self.rows, -1, np.int64)
+        for name, width in (float_columns or {}).items():
+            self.columns[name] = np.full((self.rows, width) if width else self.rows, np.nan)
+
+    def next_row(self) -> int:
+        """Index of the row to fill, or -1 (counted as dropped) when the trace is full."""
+        i = self.n
+        if i >= self.rows:
+            self.dropped += 1
+            return -1
+        self.n = i + 1
+        return i
+
+    def save(self) -> None:
+        """Write the filled rows (and ``dropped``) to ``path``."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        data: dict[str, Any] = {name: array[: self.n] for name, array in self.columns.items()}
+        data['dropped'] = np.array(self.dropped)
+        np.savez(self.path, **data)
+
+
+def trace_from_env(
+    name: str, columns: dict[str, int], float_columns: dict[str, int] | None = None
+) -> TickTrace | None:
+    """The trace ``$UOSC_TRACE_DIR/<name>.npz`` if that variable is set, else ``None``."""
+    directory = os.environ.get(TRACE_DIR_ENV, '')
+    if not directory:
+        return None
+    rows = int(os.environ.get(TRACE_ROWS_ENV, TRACE_ROWS))
+    return TickTrace(Path(directory) / f'{name}.npz', rows, columns, float_columns)
+
+
+EXECUTORS = ('single', 'events')
+
+
+def make_executor(kind: str, context: Any = None) -> Any:
+    """rclpy's EventsExecutor for ``kind == 'events'`` if available, else single-threaded.
+
+    The EventsExecutor (``rclpy.experimental``, C++) costs about half the CPU per callback
+    of the Python ``SingleThreadedExecutor`` (docs/performance.md). Spin either with
+    :func:`spin_executor`.
+    """
+    from rclpy.executors import SingleThreadedExecutor
+
+    if kind == 'events':
+        try:
+            from rclpy.experimental.events_executor import EventsExecutor
+
+            return EventsExecutor(context=context)
+        except Exception:  # not built into this rclpy
+            pass
+    return SingleThreadedExecutor(context=context)
+
+
+def spin_executor(executor: Any, context: Any) -> None:
+    """Spin until the context shuts down (SIGINT) or a callback raises.
+
+    ``EventsExecutor.spin()`` of rclpy 7.1 (Jazzy) never runs a callback in these nodes
+    (timers, subscriptions and services all stay silent; it looked like a lockstep stall
+    after a few steps), while ``spin_once`` works, so the events executor is spun by
+    repeated ``spin_once`` calls.
+    """
+    from rclpy.executors import SingleThreadedExecutor
+
+    if isinstance(executor, SingleThreadedExecutor):
+        executor.spin()
+        return
+    import rclpy
+
+    while rclpy.ok(context=context):
+        executor.spin_once(timeout_sec=0.1)

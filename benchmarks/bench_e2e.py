@@ -1,0 +1,409 @@
+"""End-to-end loop of the two ROS nodes: rates, state→command latency, freshness, CPU, memory.
+
+The emulator (``clock_mode:=realtime``, physics at 1 kHz on wall-clock deadlines) and the
+controller run as separate processes, as on the robot; RShSag is failed through
+``/arm_emulator/fail/RShSag`` at ``--fail-at`` seconds into the measured window (the paper's
+section 3.2 scenario). This process only calls that service and listens to ``/diagnostics``
+(2 Hz) to see that the loop runs; it does not subscribe to the 1 kHz topics.
+
+How the latency is measured without touching the loop or the message formats: with
+``UOSC_TRACE_DIR`` set, both nodes keep a per-tick record in preallocated arrays
+(``uosc_ros.nodes.ros_util.TickTrace``, a few array stores per tick) and write it at
+shutdown:
+
+* controller, per answered joint state: the state's header stamp, the receive time, the
+  time after the command was published, the time after the eq. 25 topics, the torque sent;
+* emulator, per physics step: the stamp of the state it published (system clock, taken
+  right after the step), the time after publishing, how many commands had arrived before
+  the step, whether the step applied a fresh one; per received command: receive time and
+  torque.
+
+A command is matched to the tick that computed it by its seven float64 torques (compared
+bit for bit; ambiguous duplicates are left out and counted). The state → command latency is
+then ``receive time at the emulator − stamp of the state``, on one clock (both processes
+read CLOCK_REALTIME), and a physics step "used the preceding state" when it applied a
+fresh command computed from the state published by the step before it.
+
+    python benchmarks/bench_e2e.py [--seconds 30] [--fail-at 10] [--pin]
+        [--controller-args '-p executor:=events'] [--json out.json]
+
+Targets (issue 6): ≥ 99 % of steps use the preceding state's command, latency p99 ≤ 700 µs,
+no gap > 5 ms without a fresh command, resident memory growth < 1 MB.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import psutil
+
+REPO = Path(__file__).resolve().parents[1]
+if __package__ in (None, ''):  # run as a script from a source checkout
+    sys.path.insert(0, str(REPO))
+
+from uosc_ros.nodes.ros_util import TRACE_DIR_ENV  # noqa: E402
+
+STEP_NS = 1_000_000  # [ns] physics step of the emulator (1 kHz)
+TARGETS = {
+    'preceding_share': 0.99,  # ≥
+    'latency_p99_us': 700.0,  # ≤
+    'max_gap_ms': 5.0,  # ≤
+    'rss_growth_mb': 1.0,  # <
+}
+
+
+def ros_environment(trace_dir: Path) -> dict[str, str]:
+    """This process's environment for the nodes: own domain, localhost only, traces on."""
+    env = dict(os.environ)
+    env.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
+    env['PYTHONUNBUFFERED'] = '1'
+    env[TRACE_DIR_ENV] = str(trace_dir)
+    return env
+
+
+def start_node(
+    module: str, ros_args: Sequence[str], env: dict[str, str], log: Path, cpu: int | None
+) -> subprocess.Popen[bytes]:
+    """``python -m module --ros-args ...`` in its own session, optionally pinned to ``cpu``.
+
+    The affinity is set before the interpreter starts, so every thread inherits it.
+    """
+    args = [sys.executable, '-m', module]
+    if ros_args:
+        args += ['--ros-args', *ros_args]
+
+    def pin() -> None:
+        if cpu is not None:
+            os.sched_setaffinity(0, {cpu})
+
+    return subprocess.Popen(
+        args,
+        stdout=log.open('wb'),
+        stderr=subprocess.STDOUT,
+        env=env,
+        start_new_session=True,
+        preexec_fn=pin,
+    )
+
+
+def stop_node(proc: subprocess.Popen[bytes], timeout: float = 10.0) -> int | None:
+    """SIGINT (the node writes its trace), wait, then SIGKILL its process group."""
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGINT)
+            proc.wait(timeout=timeout)
+        except (subprocess.TimeoutExpired, ProcessLookupError):
+            pass
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait(timeout=timeout)
+    return proc.returncode
+
+
+def process_sample(proc: psutil.Process) -> tuple[float, int]:
+    """CPU seconds (user + system, all threads) and resident set size [B] of a process."""
+    cpu = proc.cpu_times()
+    return cpu.user + cpu.system, proc.memory_info().rss
+
+
+def thread_sample(proc: psutil.Process) -> dict[str, float]:
+    """CPU seconds per thread name (threads of one name summed) of a process."""
+    out: dict[str, float] = {}
+    for thread in proc.threads():
+        try:
+            name = Path(f'/proc/{proc.pid}/task/{thread.id}/comm').read_text().strip()
+        except OSError:
+            continue
+        out[name] = out.get(name, 0.0) + thread.user_time + thread.system_time
+    return out
+
+
+def quantiles_us(ns: np.ndarray) -> dict[str, float]:
+    """p50, p99, max [µs] of durations in ns (NaN when empty)."""
+    if ns.size == 0:
+        return {'p50': float('nan'), 'p99': float('nan'), 'max': float('nan')}
+    us = ns.astype(float) * 1e-3
+    return {
+        'p50': float(np.percentile(us, 50)),
+        'p99': float(np.percentile(us, 99)),
+        'max': float(us.max()),
+    }
+
+
+def run_loop(args: argparse.Namespace, trace_dir: Path) -> dict[str, Any]:
+    """Start both nodes, measure, fail RShSag, stop; return the window and process figures."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import SetBool
+
+    env = ros_environment(trace_dir)
+    os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    cpus = (0, 1) if args.pin else (None, None)
+    emu_args = ['-p', 'clock_mode:=realtime', *shlex.split(args.emulator_args)]
+    ctl_args = shlex.split(args.controller_args)
+    procs = {
+        'emulator': start_node(
+            'uosc_ros.nodes.emulator_node', emu_args, env, trace_dir / 'emulator.log', cpus[0]
+        ),
+        'controller': start_node(
+            'uosc_ros.nodes.controller_node', ctl_args, env, trace_dir / 'controller.log', cpus[1]
+        ),
+    }
+    rclpy.init()
+    node = rclpy.create_node('bench_e2e')
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    diag: dict[str, dict[str, str]] = {}
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            key = 'controller' if status.name.startswith('uosc_controller') else 'emulator'
+            diag[key] = {kv.key: kv.value for kv in status.values}
+
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+    fail = node.create_client(SetBool, '/arm_emulator/fail/RShSag')
+
+    def spin_for(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=min(0.05, max(end - time.monotonic(), 0.0)))
+
+    def flowing() -> bool:
+        ctl, emu = diag.get('controller', {}), diag.get('emulator', {})
+        return int(ctl.get('ticks', '0')) > 100 and float(emu.get('fresh_share', '0')) > 0.5
+
+    out: dict[str, Any] = {}
+    try:
+        deadline = time.monotonic() + 90.0
+        while not flowing():
+            if time.monotonic() > deadline or any(p.poll() is not None for p in procs.values()):
+                raise RuntimeError(f'the loop does not run; logs in {trace_dir}')
+            spin_for(0.1)
+        if not fail.wait_for_service(timeout_sec=10.0):
+            raise RuntimeError('no /arm_emulator/fail/RShSag service')
+        spin_for(args.warmup)
+        ps = {name: psutil.Process(p.pid) for name, p in procs.items()}
+        start = {name: process_sample(p) for name, p in ps.items()}
+        threads0 = {name: thread_sample(p) for name, p in ps.items()}
+        t0_ns, t0 = time.time_ns(), time.monotonic()
+        spin_for(args.fail_at)
+        future = fail.call_async(SetBool.Request(data=True))
+        fail_ns = time.time_ns()
+        spin_for(max(args.seconds - (time.monotonic() - t0), 0.0))
+        t1_ns, t1 = time.time_ns(), time.monotonic()
+        end = {name: process_sample(p) for name, p in ps.items()}
+        threads1 = {name: thread_sample(p) for name, p in ps.items()}
+        if not (future.done() and future.result() is not None and future.result().success):
+            raise RuntimeError('the fail service call did not succeed')
+        wall = t1 - t0
+        for name in procs:
+            out[name] = {
+                'cpu_share': (end[name][0] - start[name][0]) / wall,
+                'rss_start_mb': start[name][1] / 2**20,
+                'rss_end_mb': end[name][1] / 2**20,
+                'rss_growth_mb': (end[name][1] - start[name][1]) / 2**20,
+                'threads': {
+                    thread: (cpu - threads0[name].get(thread, 0.0)) / wall
+                    for thread, cpu in sorted(threads1[name].items(), key=lambda kv: -kv[1])
+                },
+            }
+        out['window_ns'] = (t0_ns, t1_ns)
+        out['fail_ns'] = fail_ns
+        out['diagnostics'] = diag
+    finally:
+        for proc in procs.values():
+            stop_node(proc)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return out
+
+
+def analyse(trace_dir: Path, window_ns: tuple[int, int]) -> dict[str, Any]:
+    """Rates, latency, freshness and gaps inside ``window_ns`` from the node traces."""
+    t0, t1 = window_ns
+    seconds = (t1 - t0) * 1e-9
+    ctl = np.load(trace_dir / 'uosc_controller.npz')
+    steps = np.load(trace_dir / 'arm_emulator_steps.npz')
+    cmds = np.load(trace_dir / 'arm_emulator_commands.npz')
+    # Torque → the controller tick that computed it (bit-exact; duplicates are ambiguous).
+    source: dict[bytes, int] = {}
+    ambiguous: set[bytes] = set()
+    ctl_tau = np.ascontiguousarray(ctl['tau'])
+    for i in range(ctl_tau.shape[0]):
+        key = ctl_tau[i].tobytes()
+        if key in source:
+            ambiguous.add(key)
+        source[key] = i
+    cmd_tau = np.ascontiguousarray(cmds['tau'])
+    cmd_tick = np.full(cmd_tau.shape[0], -1, dtype=np.int64)
+    for j in range(cmd_tau.shape[0]):
+        key = cmd_tau[j].tobytes()
+        if key in source and key not in ambiguous:
+            cmd_tick[j] = source[key]
+    matched = cmd_tick >= 0
+    cmd_stamp = np.where(matched, ctl['stamp_ns'][np.maximum(cmd_tick, 0)], -1)
+
+    # Commands received in the window: latency and its parts.
+    rx = cmds['rx_ns']
+    in_cmd = (rx >= t0) & (rx < t1)
+    sel = in_cmd & matched
+    tick = cmd_tick[sel]
+    latency = rx[sel] - cmd_stamp[sel]
+    js_delivery = ctl['rx_ns'][tick] - ctl['stamp_ns'][tick]
+    compute = ctl['cmd_ns'][tick] - ctl['rx_ns'][tick]
+    cmd_delivery = rx[sel] - ctl['cmd_ns'][tick]
+    terms = ctl['done_ns'][tick] - ctl['cmd_ns'][tick]
+    callback = ctl['done_ns'][tick] - ctl['rx_ns'][tick]
+    gaps = np.diff(rx[in_cmd])
+
+    # Physics steps in the window: which state did the applied command come from?
+    stamp = steps['stamp_ns']
+    in_step = np.flatnonzero((stamp >= t0) & (stamp < t1))
+    in_step = in_step[in_step >= 1]
+    applied = steps['commands'][in_step] - 1  # index of the command applied at the step
+    fresh = steps['fresh'][in_step] == 1
+    has_cmd = (applied >= 0) & (applied < cmd_stamp.shape[0])
+    src = np.where(has_cmd, cmd_stamp[np.clip(applied, 0, None)], -1)
+    preceding = fresh & (src == stamp[in_step - 1])
+    stale_run, longest_stale = 0, 0
+    for f in fresh:
+        stale_run = 0 if f else stale_run + 1
+        longest_stale = max(longest_stale, stale_run)
+    intervals = np.diff(stamp[in_step])
+    ctl_in = (ctl['rx_ns'] >= t0) & (ctl['rx_ns'] < t1)
+    return {
+        'seconds': seconds,
+        'physics_rate_hz': in_step.size / seconds,
+        'controller_rate_hz': int(ctl_in.sum()) / seconds,
+        'commands_rate_hz': int(in_cmd.sum()) / seconds,
+        'steps': int(in_step.size),
+        'commands': int(in_cmd.sum()),
+        'unmatched_commands': int((in_cmd & ~matched).sum()),
+        'ambiguous_torques': len(ambiguous),
+        'preceding_share': float(preceding.mean()) if preceding.size else float('nan'),
+        'fresh_share': float(fresh.mean()) if fresh.size else float('nan'),
+        'longest_stale_steps': int(longest_stale),
+        'max_gap_ms': float(gaps.max()) * 1e-6 if gaps.size else float('inf'),
+        'gaps_over_5ms': int((gaps > 5 * STEP_NS).sum()),
+        'step_interval_max_ms': float(intervals.max()) * 1e-6 if intervals.size else float('nan'),
+        'late_steps': int((intervals > 1.5 * STEP_NS).sum()),
+        'latency_us': quantiles_us(latency),
+        'js_delivery_us': quantiles_us(js_delivery),
+        'compute_us': quantiles_us(compute),
+        'terms_us': quantiles_us(terms),
+        'callback_us': quantiles_us(callback),
+        'cmd_delivery_us': quantiles_us(cmd_delivery),
+        'js_publish_us': quantiles_us(steps['pub_ns'][in_step] - stamp[in_step]),
+    }
+
+
+def report(result: dict[str, Any]) -> str:
+    """The figures as a Markdown block."""
+    a = result['analysis']
+    lines = [
+        f'window {a["seconds"]:.1f} s, RShSag failed at {result["fail_at"]:.1f} s; '
+        f'load average before {result["load_before"]}, after {result["load_after"]}; '
+        f'pinned: {result["pin"]}; controller args: {result["controller_args"] or "-"}',
+        '',
+        '| figure | value | target |',
+        '| --- | --- | --- |',
+        f'| physics rate [Hz] | {a["physics_rate_hz"]:.1f} | 1000 |',
+        f'| controller rate (answered states) [Hz] | {a["controller_rate_hz"]:.1f} | 1000 |',
+        f'| commands received by the emulator [Hz] | {a["commands_rate_hz"]:.1f} | 1000 |',
+        f"| steps using the preceding state's command | {a['preceding_share']:.2%} | ≥ 99 % |",
+        f'| steps applying a fresh command | {a["fresh_share"]:.2%} | |',
+        f'| longest gap without a fresh command [ms] | {a["max_gap_ms"]:.2f} | ≤ 5 |',
+        f'| gaps > 5 ms | {a["gaps_over_5ms"]} | 0 |',
+        f'| longest run of stale steps | {a["longest_stale_steps"]} | |',
+        f'| longest physics step interval [ms] | {a["step_interval_max_ms"]:.2f} | |',
+        f'| physics steps > 1.5 ms after the previous | {a["late_steps"]} | |',
+        f'| unmatched / ambiguous commands | {a["unmatched_commands"]} / '
+        f'{a["ambiguous_torques"]} | |',
+    ]
+    for label, key in (
+        ('state → command at the emulator', 'latency_us'),
+        ('  joint-state delivery', 'js_delivery_us'),
+        ('  controller: receive → command published', 'compute_us'),
+        ('  command delivery', 'cmd_delivery_us'),
+        ('controller: eq. 25 topics after the command', 'terms_us'),
+        ('controller: whole callback', 'callback_us'),
+        ('emulator: joint-state publish', 'js_publish_us'),
+    ):
+        q = a[key]
+        target = ' (target p99 ≤ 700)' if key == 'latency_us' else ''
+        lines.append(
+            f'| {label} p50 / p99 / max [µs]{target} | '
+            f'{q["p50"]:.0f} / {q["p99"]:.0f} / {q["max"]:.0f} | |'
+        )
+    per = {'emulator': a['physics_rate_hz'], 'controller': a['controller_rate_hz']}
+    for name in ('emulator', 'controller'):
+        p = result[name]
+        lines.append(f'| {name} CPU [% of one core] | {100 * p["cpu_share"]:.0f} | |')
+        unit = 'step' if name == 'emulator' else 'answered state'
+        lines.append(
+            f'| {name} CPU per {unit} [µs] | {1e6 * p["cpu_share"] / max(per[name], 1e-9):.0f} | |'
+        )
+        lines.append(
+            f'| {name} RSS start → end [MB] (growth) | {p["rss_start_mb"]:.1f} → '
+            f'{p["rss_end_mb"]:.1f} ({p["rss_growth_mb"]:+.2f}) | < +1 |'
+        )
+    for name in ('emulator', 'controller'):
+        busy = [f'{t} {100 * c:.0f}' for t, c in result[name]['threads'].items() if c >= 0.005]
+        lines.append(f'\n{name} threads [% of one core]: ' + ', '.join(busy))
+    return '\n'.join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--seconds', type=float, default=30.0, help='measured window [s]')
+    parser.add_argument('--fail-at', type=float, default=10.0, help='RShSag fails at [s]')
+    parser.add_argument('--warmup', type=float, default=2.0, help='running before the window')
+    parser.add_argument('--pin', action='store_true', help='emulator on CPU 0, controller on 1')
+    parser.add_argument('--controller-args', default='', help="e.g. '-p executor:=events'")
+    parser.add_argument('--emulator-args', default='')
+    parser.add_argument('--json', type=Path, help='also write the figures here')
+    parser.add_argument('--keep', type=Path, help='keep traces and logs in this directory')
+    args = parser.parse_args(argv)
+    load = ', '.join(f'{x:.2f}' for x in os.getloadavg())
+    with tempfile.TemporaryDirectory(prefix='bench_e2e_') as tmp:
+        trace_dir = args.keep or Path(tmp)
+        trace_dir.mkdir(parents=True, exist_ok=True)
+        loop = run_loop(args, trace_dir)
+        result = {
+            **loop,
+            'analysis': analyse(trace_dir, loop['window_ns']),
+            'fail_at': args.fail_at,
+            'pin': args.pin,
+            'controller_args': args.controller_args,
+            'load_before': load,
+            'load_after': ', '.join(f'{x:.2f}' for x in os.getloadavg()),
+        }
+    print(report(result))
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2, default=str))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

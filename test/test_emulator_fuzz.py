@@ -1,0 +1,256 @@
+"""Hypothesis fuzz of the nodes' message handlers, called in-process with real messages.
+
+The emulator node (lockstep, so that every valid command is one physics step) and the
+controller node are instantiated in this process on a ROS domain of their own; their
+callbacks are called directly with real message objects holding NaN, Inf, huge values,
+empty and mismatched arrays, unknown frames and joints. Their publishers are replaced by
+recorders, so every message they would send is checked: finite, torques within the URDF
+effort limits (the independent reference: the limits pybullet reads from the URDF), exactly
+0 on failed joints, and no exception escapes a callback.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import PointStamped, WrenchStamped
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+
+from uosc_ros.config import COMAN_JOINTS
+
+JOINTS = list(COMAN_JOINTS)
+K = len(JOINTS)
+Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])
+TOL = 1e-6  # [N·m] pybullet's reported brake torque may exceed its force bound by round-off
+pytestmark = pytest.mark.timeout(300)
+
+
+class Recorder:
+    """Stands in for a publisher: keeps copies of what would have been published."""
+
+    def __init__(self) -> None:
+        self.messages: list[Any] = []
+
+    def publish(self, msg: Any) -> None:
+        self.messages.append(msg)
+
+    def take(self) -> list[Any]:
+        out, self.messages = self.messages, []
+        return out
+
+
+@pytest.fixture(scope='module')
+def nodes() -> Iterator[tuple[Any, Any]]:
+    """An EmulatorNode (lockstep) and a ControllerNode on a private domain, not spun."""
+    domain = (int(os.environ.get('ROS_DOMAIN_ID', '0')) + 120) % 232
+    rclpy.init(args=['--ros-args', '-p', 'clock_mode:=lockstep'], domain_id=domain)
+    from uosc_ros.nodes.controller_node import ControllerNode
+    from uosc_ros.nodes.emulator_node import EmulatorNode
+
+    emulator = EmulatorNode()
+    controller = ControllerNode()
+    emulator._js_pub = Recorder()
+    emulator._mask_pub = Recorder()
+    controller._cmd_pub = Recorder()
+    try:
+        yield emulator, controller
+    finally:
+        emulator.shutdown()
+        emulator.destroy_node()
+        controller.destroy_node()
+        rclpy.try_shutdown()
+
+
+FLOATS = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([np.nan, np.inf, -np.inf, 1e308, -1e308, 1e12, -1e12, 0.0]),
+    st.floats(-200.0, 200.0),
+)
+ARRAYS = st.one_of(
+    st.lists(FLOATS, min_size=K, max_size=K),
+    st.lists(FLOATS, min_size=0, max_size=K + 2),
+    st.lists(st.floats(-150.0, 150.0), min_size=K, max_size=K),
+)
+EMULATOR_OPS = st.one_of(
+    st.tuples(st.just('command'), ARRAYS),
+    st.tuples(st.just('command'), st.lists(st.floats(-150.0, 150.0), min_size=K, max_size=K)),
+    st.tuples(st.just('wrench'), st.sampled_from(['', 'world', 'RBall']), FLOATS, FLOATS, FLOATS),
+    st.tuples(st.just('fail'), st.sampled_from(JOINTS), st.booleans()),
+    st.tuples(st.just('restore')),
+    st.tuples(st.just('idle')),
+    st.tuples(st.just('reset')),
+)
+EMULATOR_STATS = {'applied': 0, 'rejected': 0, 'braked': 0, 'failed': 0}
+
+
+@settings(
+    max_examples=3000,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+@given(op=EMULATOR_OPS)
+def test_fuzz_emulator_handlers(nodes: tuple[Any, Any], op: tuple[Any, ...]) -> None:
+    """Whatever command, wrench, fail/restore request or idle tick reaches the emulator
+    node (one node for all 3000 examples), no exception escapes; the torque applied at the
+    last step is finite, within the effort limits and exactly 0 on failed joints; every
+    joint state published is finite with effort 0 on failed joints; a rejected command does
+    not step the arm (lockstep). (Between steps the last applied torque is reported, so
+    the zeros are checked on a step taken under the current mask.)"""
+    node, _ = nodes
+    emu = node.emulator
+    limits = emu.effort_limits
+    steps = emu.step_count
+    rejected = node._rejected
+    kind = op[0]
+    stepped = False  # the failed-joint zeros hold for a step taken under the current mask
+    if kind == 'command':
+        node._on_command(Float64MultiArray(data=[float(x) for x in op[1]]))
+        valid = stepped = len(op[1]) == K and bool(np.all(np.isfinite(op[1])))
+        assert emu.step_count == steps + (1 if valid else 0)
+        assert node._rejected == rejected + (0 if valid else 1)
+        EMULATOR_STATS['applied' if valid else 'rejected'] += 1
+        if valid and not emu.brakes_engaged:
+            expected = np.clip(np.asarray(op[1], dtype=float), -limits, limits)
+            expected[emu.fault_mask == 1.0] = 0.0
+            np.testing.assert_array_equal(emu.applied_torque, expected)
+    elif kind == 'wrench':
+        msg = WrenchStamped()
+        msg.header.frame_id = op[1]
+        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = op[2], op[3], op[4]
+        node._on_wrench(msg)
+        from uosc_ros.nodes.emulator_node import MAX_EXTERNAL_FORCE
+
+        assert np.all(np.isfinite(emu.external_force))
+        assert np.all(np.abs(emu.external_force) <= MAX_EXTERNAL_FORCE)
+    elif kind == 'fail':
+        response = node._on_fail(op[1], SetBool.Request(data=op[2]), SetBool.Response())
+        assert response.success
+        assert (op[1] in emu.failed_joints) == op[2]
+    elif kind == 'restore':
+        assert node._on_restore_all(Trigger.Request(), Trigger.Response()).success
+        assert not emu.failed_joints
+    elif kind == 'idle':
+        node._last_command_wall = -1e9  # as if no command came for a long time
+        node._on_idle()
+    else:  # the operator puts the arm back (keeps long runs of huge torques bounded)
+        with node._lock:
+            emu.reset(Q0)
+            emu.set_external_force([0.0, 0.0, 0.0])
+    failed = emu.fault_mask == 1.0
+    EMULATOR_STATS['braked'] += int(emu.brakes_engaged)
+    EMULATOR_STATS['failed'] += int(failed.any())
+    applied = emu.applied_torque
+    assert np.all(np.isfinite(applied))
+    assert np.all(np.abs(applied) <= limits + TOL), applied
+    assert not stepped or np.all(applied[failed] == 0.0)
+    for msg in node._js_pub.take():
+        q, v, effort = (np.asarray(x) for x in (msg.position, msg.velocity, msg.effort))
+        assert q.shape == v.shape == effort.shape == (K,)
+        assert np.all(np.isfinite(q)) and np.all(np.isfinite(v)) and np.all(np.isfinite(effort))
+        assert np.all(np.abs(effort) <= limits + TOL)
+        assert not stepped or np.all(effort[failed] == 0.0)
+    for msg in node._mask_pub.take():
+        assert list(msg.data) == emu.fault_mask.tolist()
+
+
+def test_emulator_fuzz_was_not_vacuous() -> None:
+    """The fuzz above was not vacuous: it applied and rejected commands and ran with failed
+    joints (runs after it in file order). Lockstep steps only on fresh commands, so the
+    brakes are not reached here (test_reliability.py covers them in realtime)."""
+    if sum(EMULATOR_STATS.values()) == 0:
+        pytest.skip('run together with test_fuzz_emulator_handlers')
+    assert EMULATOR_STATS['applied'] > 100 and EMULATOR_STATS['rejected'] > 100, EMULATOR_STATS
+    assert EMULATOR_STATS['failed'] > 100, EMULATOR_STATS
+
+
+# -- the controller node's own callbacks -------------------------------------------------
+
+NAMES = st.one_of(
+    st.just(JOINTS),
+    st.permutations(JOINTS),
+    st.lists(st.sampled_from(JOINTS + ['LShSag', '']), min_size=0, max_size=K + 2),
+)
+CONTROLLER_OPS = st.one_of(
+    st.tuples(st.just('state'), NAMES, ARRAYS, ARRAYS, st.sampled_from([1, 1, 1, 0, -5])),
+    st.tuples(
+        st.just('state'),
+        st.just(JOINTS),
+        st.lists(st.floats(-1.0, 1.0), min_size=K, max_size=K),
+        st.lists(st.floats(-2.0, 2.0), min_size=K, max_size=K),
+        st.just(1),
+    ),  # fmt: skip
+    st.tuples(st.just('mask'), st.lists(st.sampled_from([0.0, 1.0, 0.5, np.nan]), max_size=9)),
+    st.tuples(st.just('mask'), st.lists(st.sampled_from([0.0, 0.0, 1.0]), min_size=K, max_size=K)),
+    st.tuples(st.just('target'), st.sampled_from(['', 'world', 'base']), FLOATS, FLOATS, FLOATS),
+    st.tuples(st.just('timer')),
+    st.tuples(st.just('reset')),
+)
+CONTROLLER_STATS = {'commands': 0, 'rejected': 0}
+STAMP = [1_000_000_000]  # [ns]
+
+
+@settings(
+    max_examples=3000,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+@given(op=CONTROLLER_OPS)
+def test_fuzz_controller_node_callbacks(nodes: tuple[Any, Any], op: tuple[Any, ...]) -> None:
+    """The controller node's joint-state, fault-mask, target, staleness-timer and reset
+    callbacks under any input (one node for all 3000 examples): no exception escapes and
+    every command published is 7 finite torques within the effort limits, exactly 0 on
+    the joints the controller holds failed."""
+    _, node = nodes
+    sup = node.supervisor
+    kind = op[0]
+    if kind == 'state':
+        _, names, q, v, step = op
+        STAMP[0] = max(STAMP[0] + step * 1_000_000, 0)
+        msg = JointState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(STAMP[0], 10**9)
+        msg.name = list(names)
+        msg.position = [float(x) for x in q]
+        msg.velocity = [float(x) for x in v]
+        before = sum(sup.rejected.values())
+        node._on_joint_state(msg)
+        CONTROLLER_STATS['rejected'] += sum(sup.rejected.values()) - before
+    elif kind == 'mask':
+        node._on_fault_mask(Float64MultiArray(data=[float(x) for x in op[1]]))
+    elif kind == 'target':
+        msg = PointStamped()
+        msg.header.frame_id = op[1]
+        msg.point.x, msg.point.y, msg.point.z = op[2], op[3], op[4]
+        node._on_target(msg)
+        hold = sup.hold_point
+        assert hold is None or np.all(np.isfinite(hold))
+    elif kind == 'timer':
+        node._on_staleness_timer()
+    else:
+        node._on_reset(Trigger.Request(), Trigger.Response())
+    limits = sup.core.model.limits.effort
+    failed = sup.fault_mask == 1.0
+    for msg in node._cmd_pub.take():
+        tau = np.asarray(msg.data)
+        CONTROLLER_STATS['commands'] += 1
+        assert tau.shape == (K,)
+        assert np.all(np.isfinite(tau))
+        assert np.all(np.abs(tau) <= limits)
+        assert np.all(tau[failed] == 0.0)
+
+
+def test_controller_fuzz_was_not_vacuous() -> None:
+    """The controller fuzz answered states with commands and rejected bad ones."""
+    if sum(CONTROLLER_STATS.values()) == 0:
+        pytest.skip('run together with test_fuzz_controller_node_callbacks')
+    assert CONTROLLER_STATS['commands'] > 100 and CONTROLLER_STATS['rejected'] > 100

@@ -1,0 +1,966 @@
+"""Reliability with real processes: bad input, stale data, restarts and solver failure.
+
+Every test drives real ``uosc_controller`` and/or ``arm_emulator`` subprocesses (started in
+their own process group and always killed, see ``rosproc``) from an in-process rclpy probe
+node, and checks the reaction documented in docs/reliability.md. Independent references:
+Pinocchio's gravity vector for the safe torque, the URDF effort limits, and the ramp bound
+``torque_rate_limit · tick_period`` of ``SupervisorConfig`` (1000 N·m/s · 1 ms = 1 N·m).
+
+Lockstep (one physics step per command) is used where determinism helps (ramps: one command
+per step, so successive commands are successive ticks); realtime where the case is about
+wall time (kill and restart). Wall-clock figures are printed and bounded generously except
+the 1 s resume after a restart, which is asserted as specified.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+import psutil
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Vector3Stamped
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosproc import start_node, stop_node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+
+from uosc_ros.config import COMAN_JOINTS
+from uosc_ros.nodes.ros_util import command_qos, fault_mask_qos, sensor_qos
+from uosc_ros.resources import urdf_path
+from uosc_ros.supervisor import SupervisorConfig
+
+JOINTS = list(COMAN_JOINTS)
+K = len(JOINTS)
+Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # the emulator's start posture
+DT = 1e-3  # [s] tick period and physics step
+STEP = SupervisorConfig().torque_rate_limit * SupervisorConfig().tick_period  # [N·m] per tick
+STALE_TICKS = SupervisorConfig().stale_ticks
+WATCHDOG_STEPS = 20  # config/emulator.yaml
+TOL = 1e-9  # [N·m] round-off allowance on the ramp bound (commands travel as float64)
+STILL = 0.05  # [rad/s] 'at rest' under the brakes: pybullet's velocity motors creep ~0.01
+RESUME = 1.0  # [s] control must resume within this time of a restarted node being up
+CONTROLLER = 'uosc_ros.nodes.controller_node'
+EMULATOR = 'uosc_ros.nodes.emulator_node'
+UP_LINE = re.compile(
+    rb'\[(\d+)\.(\d+)\] \[(?:uosc_controller|arm_emulator)\]: \w+ (?:emulator )?up'
+)
+pytestmark = pytest.mark.timeout(180)
+
+
+def _pin_model() -> tuple[Any, Any, np.ndarray]:
+    model = pin.buildModelFromUrdf(str(urdf_path()))
+    ids = [model.getJointId(j) for j in JOINTS]
+    idx_q = np.array([model.joints[i].idx_q for i in ids])
+    return model, model.createData(), idx_q
+
+
+PIN_MODEL, PIN_DATA, PIN_IDX = _pin_model()
+EFFORT = np.array([PIN_MODEL.effortLimit[PIN_MODEL.joints[PIN_MODEL.getJointId(j)].idx_v]
+                   for j in JOINTS])  # fmt: skip
+
+
+def gravity(q: np.ndarray) -> np.ndarray:
+    """g(q) of eq. 1 from Pinocchio (independent of the package's model class)."""
+    full = pin.neutral(PIN_MODEL)
+    full[PIN_IDX] = q
+    return np.asarray(pin.computeGeneralizedGravity(PIN_MODEL, PIN_DATA, full))[PIN_IDX].copy()
+
+
+def _ns(stamp: Any) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+@dataclass
+class Diag:
+    t: int  # [ns] header stamp (ROS system time of the publisher)
+    level: int
+    message: str
+    values: dict[str, str] = field(default_factory=dict)
+
+
+class Probe(Node):
+    """Plays arm, operator and recorder; spins in the test's thread."""
+
+    def __init__(self) -> None:
+        super().__init__('reliability_probe')
+        deep = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+        deep_be = QoSProfile(depth=10000, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.commands: list[tuple[int, np.ndarray]] = []  # (receive time [ns], τ)
+        self.states: list[tuple[int, int, np.ndarray, np.ndarray, np.ndarray]] = []
+        self.predicted: set[int] = set()  # stamps of x_dd_predicted (one per computed command)
+        self.ctl: list[Diag] = []
+        self.emu: list[Diag] = []
+        self.record_states = False
+        self.create_subscription(
+            Float64MultiArray, '/effort_controller/commands', self._on_command, deep
+        )
+        self.create_subscription(JointState, '/joint_states', self._on_state, deep_be)
+        self.create_subscription(
+            Vector3Stamped,
+            '/uosc_controller/disturbance/x_dd_predicted',
+            lambda m: self.predicted.add(_ns(m.header.stamp)),
+            deep_be,
+        )
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 100)
+        self.js_pub = self.create_publisher(JointState, '/joint_states', sensor_qos())
+        self.cmd_pub = self.create_publisher(
+            Float64MultiArray, '/effort_controller/commands', command_qos()
+        )
+        self.executor_ = SingleThreadedExecutor()
+        self.executor_.add_node(self)
+        self.stamp_ns = 1_000_000_000  # stamps of the joint states this probe publishes
+
+    # -- recording ------------------------------------------------------------------------
+
+    def now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _on_command(self, m: Float64MultiArray) -> None:
+        self.commands.append((self.now_ns(), np.array(m.data)))
+
+    def _on_state(self, m: JointState) -> None:
+        if self.record_states and m.effort:  # the probe's own states carry no effort
+            self.states.append(
+                (_ns(m.header.stamp), self.now_ns(), np.array(m.position),
+                 np.array(m.velocity), np.array(m.effort))
+            )  # fmt: skip
+
+    def _on_diag(self, m: DiagnosticArray) -> None:
+        for s in m.status:
+            level = s.level if isinstance(s.level, int) else int.from_bytes(s.level, 'little')
+            diag = Diag(
+                _ns(m.header.stamp), level, s.message, {kv.key: kv.value for kv in s.values}
+            )
+            if s.name.startswith('uosc_controller'):
+                self.ctl.append(diag)
+            elif s.name.startswith('arm_emulator'):
+                self.emu.append(diag)
+
+    def clear(self) -> None:
+        self.predicted.clear()
+        self.commands.clear()
+        self.states.clear()
+        self.ctl.clear()
+        self.emu.clear()
+
+    # -- spinning -------------------------------------------------------------------------
+
+    def pump(
+        self,
+        duration: float,
+        publish: Callable[[], None] | None = None,
+        period: float = 0.002,
+        until: Callable[[], bool] | None = None,
+    ) -> bool:
+        """Spin for ``duration`` [s] (or until ``until()``), calling ``publish`` every period."""
+        end = time.monotonic() + duration
+        next_pub = time.monotonic()
+        while True:
+            now = time.monotonic()
+            if until is not None and until():
+                return True
+            if now >= end:
+                return until is None
+            if publish is not None and now >= next_pub:
+                publish()
+                next_pub = max(next_pub + period, now)
+            wake = min(end, next_pub) if publish is not None else end
+            self.executor_.spin_once(timeout_sec=max(0.0, min(wake - time.monotonic(), 0.01)))
+
+    def call(self, srv: type, name: str, request: Any, timeout: float = 10.0) -> Any:
+        client = self.create_client(srv, name)
+        try:
+            assert client.wait_for_service(timeout_sec=timeout), name
+            future = client.call_async(request)
+            assert self.pump(timeout, until=future.done), f'{name} did not answer'
+            return future.result()
+        finally:
+            self.destroy_client(client)
+
+    def set_mode(self, mode: str) -> bool:
+        value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=mode)
+        request = SetParameters.Request(parameters=[ParameterMsg(name='mode', value=value)])
+        result = self.call(SetParameters, '/uosc_controller/set_parameters', request)
+        return bool(result.results[0].successful)
+
+    # -- playing the arm ------------------------------------------------------------------
+
+    def state_msg(self, q: np.ndarray = Q0, v: np.ndarray | None = None) -> JointState:
+        """The next good joint state (stamps 1 ms apart)."""
+        self.stamp_ns += 1_000_000
+        msg = JointState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self.stamp_ns, 10**9)
+        msg.name = list(JOINTS)
+        msg.position = q.tolist()
+        msg.velocity = (np.zeros(K) if v is None else v).tolist()
+        return msg
+
+    def send_good(self) -> None:
+        self.js_pub.publish(self.state_msg())
+
+
+class Rig:
+    """Node subprocesses by role; each start gets its own log."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = tmp
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.logs: dict[str, Path] = {}
+        self.starts = 0
+
+    def start(self, role: str, module: str, *ros_args: str) -> None:
+        self.stop(role)
+        self.starts += 1
+        self.logs[role] = self.tmp / f'{role}-{self.starts}.log'
+        self.procs[role] = start_node(module, *ros_args, log=self.logs[role])
+
+    def running(self, role: str) -> bool:
+        return role in self.procs and self.procs[role].poll() is None
+
+    def kill(self, role: str) -> None:
+        """SIGKILL the process group: no shutdown, no goodbye to DDS."""
+        proc = self.procs[role]
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=5.0)
+
+    def stop(self, role: str) -> None:
+        if role in self.procs:
+            stop_node(self.procs.pop(role))
+
+    def stop_all(self) -> None:
+        for role in list(self.procs):
+            self.stop(role)
+
+    def up_ns(self, role: str) -> int | None:
+        """ROS time [ns] of the node's 'up' log line (the end of its start-up), if logged."""
+        match = UP_LINE.search(self.logs[role].read_bytes())
+        if match is None:
+            return None
+        return int(match.group(1)) * 1_000_000_000 + int(match.group(2).ljust(9, b'0')[:9])
+
+    def wait_up(self, probe: Probe, role: str, timeout: float = 30.0) -> int:
+        assert probe.pump(timeout, until=lambda: self.up_ns(role) is not None), self.log(role)
+        up = self.up_ns(role)
+        assert up is not None
+        return up
+
+    def log(self, role: str) -> str:
+        return self.logs[role].read_text(errors='replace')[-3000:]
+
+
+@pytest.fixture(scope='module')
+def probe() -> Iterator[Probe]:
+    rclpy.init()
+    node = Probe()
+    try:
+        yield node
+    finally:
+        node.executor_.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+class CpuWatch:
+    """CPU used meanwhile by processes other than this test and its nodes [cores]."""
+
+    def __init__(self) -> None:
+        self.start = psutil.cpu_times()
+        self.t0 = time.monotonic()
+        self.own0 = self._own()
+
+    @staticmethod
+    def _own() -> dict[int, float]:
+        me = psutil.Process()
+        times = {}
+        for proc in [me, *me.children(recursive=True)]:
+            try:
+                t = proc.cpu_times()
+                times[proc.pid] = t.user + t.system
+            except psutil.Error:
+                pass
+        return times
+
+    def foreign(self) -> float:
+        now = psutil.cpu_times()
+        busy = (sum(now) - now.idle - now.iowait) - (
+            sum(self.start) - self.start.idle - self.start.iowait
+        )
+        own = sum(t - self.own0.get(pid, 0.0) for pid, t in self._own().items())
+        return max(busy - own, 0.0) / max(time.monotonic() - self.t0, 1e-9)
+
+
+FOREIGN_LIMIT = 0.5  # [cores] foreign load above which wall-clock bounds are not judged
+
+
+def assert_within(value: float, bound: float, what: str, watch: CpuWatch) -> None:
+    """Assert ``value <= bound`` [s]; xfail instead if other work loaded the machine.
+
+    The 2-core machine is shared with other jobs: when they used more than half a core
+    meanwhile, a missed wall-clock bound says nothing about the nodes, so the figure is
+    reported as an expected failure instead of failing the test (it never passes it).
+    """
+    if value <= bound:
+        return
+    foreign = watch.foreign()
+    if foreign >= FOREIGN_LIMIT:
+        pytest.xfail(
+            f'{what}: {value:.3f} s > {bound} s; other processes used {foreign:.2f} cores'
+        )
+    raise AssertionError(f'{what}: {value:.3f} s > {bound} s (foreign load {foreign:.2f} cores)')
+
+
+def check_commands(commands: list[tuple[int, np.ndarray]]) -> None:
+    """Every command: 7 finite torques inside the URDF effort limits."""
+    for _, tau in commands:
+        assert tau.shape == (K,)
+        assert np.all(np.isfinite(tau)), tau
+        assert np.all(np.abs(tau) <= EFFORT + TOL), tau
+
+
+def check_ramp(commands: list[tuple[int, np.ndarray]], what: str) -> float:
+    """Successive received commands differ by at most the ramp bound; return max |Δτ|/step.
+
+    A command from a joint state moves by at most STEP per tick; a safe command from the
+    staleness timer by STEP per elapsed tick. The bound per pair is therefore
+    STEP · max(1, Δt_rx/dt + 1) with Δt_rx the gap between their arrivals here (a burst of
+    delayed arrivals has Δt_rx ≈ 0 but consists of successive ticks).
+    """
+    worst = 0.0
+    for (t0, c0), (t1, c1) in zip(commands[:-1], commands[1:], strict=True):
+        ticks = max(1.0, (t1 - t0) * 1e-9 / DT + 1.0)
+        delta = float(np.abs(c1 - c0).max())
+        assert delta <= STEP * ticks + TOL, (what, delta, ticks, c0, c1)
+        worst = max(worst, delta / STEP)
+    return worst
+
+
+# =========================================================================================
+# ROS-free: the two supervisor rules the restart cases rely on
+# =========================================================================================
+
+
+def test_slow_tick_is_not_staleness() -> None:
+    """A tick that takes 50 expected ticks of wall time (the clock advances inside the
+    control law) is not counted as missing input: the poll right after it publishes
+    nothing, and the next command is the ramp's next 1 N·m step, not a 50 N·m jump."""
+    from uosc_ros.config import load_controller_config
+    from uosc_ros.controller import ControllerCore
+    from uosc_ros.supervisor import ControllerSupervisor
+
+    clock = [100.0]
+    core = ControllerCore(load_controller_config())
+    step = core.step
+
+    def slow_step(*args: Any, **kwargs: Any) -> Any:
+        clock[0] += 50 * DT
+        return step(*args, **kwargs)
+
+    core.step = slow_step  # type: ignore[method-assign]
+    sup = ControllerSupervisor(core.config, core=core, clock=lambda: clock[0])
+    first = sup.on_joint_state(JOINTS, Q0, np.zeros(K), 0.0)
+    assert first is not None and np.abs(first.tau).max() == pytest.approx(STEP)
+    assert sup.poll() is None and sup.safe_reason == ''
+    second = sup.on_joint_state(JOINTS, Q0, np.zeros(K), DT)
+    assert second is not None
+    assert np.abs(second.tau - first.tau).max() <= STEP + TOL
+
+
+def test_warm_up_changes_nothing() -> None:
+    """``warm_up`` leaves the supervisor as it was: the commands of a warmed-up supervisor
+    equal, bit for bit, those of a fresh one on the same joint states (the hold point and
+    posture come from the first real state, the ramp starts from 0)."""
+    from uosc_ros.config import load_controller_config
+    from uosc_ros.supervisor import ControllerSupervisor
+
+    warm = ControllerSupervisor(load_controller_config(), clock=lambda: 0.0)
+    cold = ControllerSupervisor(load_controller_config(), clock=lambda: 0.0)
+    assert warm.warm_up() > 0.0
+    v = np.array([0.1, -0.2, 0.05, 0.3, -0.1, 0.2, 0.0])
+    for i in range(30):
+        a = warm.on_joint_state(JOINTS, Q0 + 1e-3 * i, v, i * DT)
+        b = cold.on_joint_state(JOINTS, Q0 + 1e-3 * i, v, i * DT)
+        assert a is not None and b is not None
+        np.testing.assert_array_equal(a.tau, b.tau)
+    np.testing.assert_array_equal(warm.hold_point, cold.hold_point)
+
+
+# =========================================================================================
+# The controller alone, fed by the probe
+# =========================================================================================
+
+BAD = 'bad'
+
+
+def _bad_state(case: str, probe: Probe) -> tuple[JointState, str]:
+    """A malformed joint state for ``case`` with a stamp no good state uses; its reason."""
+    msg = JointState()
+    good = probe.stamp_ns
+    # Backwards: 0.5 s before the newest good stamp, so also before any good state the
+    # controller got (best effort may drop the newest ones).
+    stamp = good - 500_300_000 if case == 'stamp_backwards' else good + 500_000
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 10**9)
+    q, v, names = Q0.copy(), np.zeros(K), list(JOINTS)
+    reason = case
+    if case == 'unknown_joints':
+        names = ['L' + n[1:] for n in JOINTS]  # the left arm's joints
+    elif case == 'missing_joints':
+        names, q, v = names[:6], q[:6], v[:6]
+    elif case == 'duplicate_names':
+        names = names[:6] + [names[0]]
+    elif case == 'position_length':
+        q = q[:6]
+    elif case == 'velocity_length':
+        v = np.zeros(K + 1)
+    elif case == 'nan_position':
+        q[3], reason = np.nan, 'non_finite'
+    elif case == 'inf_velocity':
+        v[5], reason = np.inf, 'non_finite'
+    msg.name, msg.position, msg.velocity = names, q.tolist(), v.tolist()
+    return msg, reason
+
+
+@pytest.fixture(scope='class')
+def controller_alone(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    rig = Rig(tmp_path_factory.mktemp('ctl'))
+    rig.start('controller', CONTROLLER, '-p', 'diagnostics_period:=0.05')
+    try:
+        rig.wait_up(probe, 'controller')
+        assert probe.pump(20.0, probe.send_good, until=lambda: len(probe.commands) > 50)
+        yield rig
+    finally:
+        rig.stop_all()
+
+
+class TestControllerInput:
+    """One controller process, no emulator: the probe publishes the joint states."""
+
+    def _in_control(self, probe: Probe, since: int) -> bool:
+        return any(d.t > since and d.values['safe_mode_reason'] == '' for d in probe.ctl)
+
+    @pytest.mark.parametrize(
+        'case',
+        [
+            'unknown_joints',
+            'missing_joints',
+            'duplicate_names',
+            'position_length',
+            'velocity_length',
+            'nan_position',
+            'inf_velocity',
+            'stamp_backwards',
+        ],
+    )
+    def test_bad_joint_state(self, controller_alone: Rig, probe: Probe, case: str) -> None:
+        """A bad joint state computes no command (no eq. 25 term carries its stamp), is
+        counted under its reason; after 20 expected ticks of only bad data the controller is
+        in safe mode with 'bad_input:<reason>' on /diagnostics, publishing g(q) of the last
+        good state (Pinocchio, 1e-9 N·m); good data bring control back by itself. Every
+        command is finite and within the effort limits and the ramp bound."""
+        probe.clear()
+        start = probe.now_ns()
+        assert probe.pump(5.0, probe.send_good, until=lambda: self._in_control(probe, start))
+        before = int(probe.ctl[-1].values.get(f'rejected.{_bad_state(case, probe)[1]}', '0'))
+        bad_stamps: set[int] = set()
+        sent = 0
+
+        def interleave() -> None:
+            nonlocal sent
+            if sent % 2 == 0:
+                probe.send_good()
+            else:
+                msg, _ = _bad_state(case, probe)
+                bad_stamps.add(_ns(msg.header.stamp))
+                probe.js_pub.publish(msg)
+            sent += 1
+
+        probe.pump(0.2, interleave, period=0.003)
+        reason = _bad_state(case, probe)[1]
+
+        def only_bad() -> None:
+            msg, _ = _bad_state(case, probe)
+            bad_stamps.add(_ns(msg.header.stamp))
+            probe.js_pub.publish(msg)
+
+        t_bad = probe.now_ns()
+        assert probe.pump(
+            5.0,
+            only_bad,
+            until=lambda: any(
+                d.t > t_bad and d.values['safe_mode_reason'] == f'bad_input:{reason}'
+                for d in probe.ctl
+            ),
+        ), [d.values['safe_mode_reason'] for d in probe.ctl[-5:]]
+        probe.pump(0.1, only_bad)  # the ramp towards the safe torque has finished by now
+        safe = probe.commands[-1][1]
+        t_good = probe.now_ns()
+        assert probe.pump(5.0, probe.send_good, until=lambda: self._in_control(probe, t_good))
+        probe.pump(0.1, probe.send_good)
+        diag = probe.ctl[-1]
+        assert diag.level == 0 and diag.values['safe_mode_reason'] == ''
+        assert int(diag.values[f'rejected.{reason}']) > before
+        assert not bad_stamps & probe.predicted, 'a command was computed from a bad state'
+        assert probe.predicted, 'no command from the good states'
+        # Stale with a static arm: the safe torque is g(q) of the last good state (no damping).
+        np.testing.assert_allclose(safe, gravity(Q0), rtol=0, atol=1e-9)
+        check_commands(probe.commands)
+        check_ramp(probe.commands, case)
+
+    def test_bad_fault_mask_is_rejected_and_mask_kept(
+        self, controller_alone: Rig, probe: Probe
+    ) -> None:
+        """A valid mask fails RShSag (its command becomes exactly 0); masks of the wrong
+        length, with 0.5 or NaN are rejected and counted, and leave the mask — seen on
+        /diagnostics and as the 0 on RShSag — unchanged; a zero mask restores it."""
+        probe.clear()
+        pub = probe.create_publisher(Float64MultiArray, '/fault_mask', fault_mask_qos())
+        failed = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        try:
+            pub.publish(Float64MultiArray(data=failed))
+            assert probe.pump(
+                5.0,
+                probe.send_good,
+                until=lambda: (
+                    bool(probe.ctl) and probe.ctl[-1].values['fault_mask'] == str(failed)
+                ),
+            )
+            for bad, reason in (
+                ([1.0, 0.0, 0.0], 'fault_mask_length'),
+                ([0.0] * 6 + [0.5], 'fault_mask_values'),
+                ([float('nan')] + [0.0] * 6, 'fault_mask_values'),
+                ([0.0] * 8, 'fault_mask_length'),
+            ):
+                n = int(probe.ctl[-1].values.get(f'rejected.{reason}', '0'))
+                t = probe.now_ns()
+                pub.publish(Float64MultiArray(data=bad))
+                assert probe.pump(
+                    5.0,
+                    probe.send_good,
+                    until=lambda r=reason, n=n, t=t: any(
+                        d.t > t and int(d.values.get(f'rejected.{r}', '0')) > n for d in probe.ctl
+                    ),
+                ), bad
+                probe.pump(0.05, probe.send_good)
+                assert probe.ctl[-1].values['fault_mask'] == str(failed), bad
+                assert probe.commands[-1][1][0] == 0.0, bad
+            pub.publish(Float64MultiArray(data=[0.0] * K))
+            assert probe.pump(
+                5.0,
+                probe.send_good,
+                until=lambda: probe.ctl[-1].values['fault_mask'] == str([0.0] * K),
+            )
+            probe.pump(0.2, probe.send_good)
+            assert probe.commands[-1][1][0] != 0.0
+            check_commands(probe.commands)
+        finally:
+            probe.destroy_publisher(pub)
+
+
+@pytest.fixture(scope='class')
+def latching_controller(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    rig = Rig(tmp_path_factory.mktemp('latch'))
+    upper = '[' + ', '.join(['0.01'] * K) + ']'
+    lower = '[' + ', '.join(['-0.01'] * K) + ']'
+    rig.start('controller', CONTROLLER, '-p', 'diagnostics_period:=0.05', '-p', 'mode:=qp',
+              '-p', f'torque_upper:={upper}', '-p', f'torque_lower:={lower}')  # fmt: skip
+    try:
+        rig.wait_up(probe, 'controller')
+        yield rig
+    finally:
+        rig.stop_all()
+
+
+class TestLatchedFault:
+    """A controller whose QP is infeasible every tick: torque limits of ±0.01 N·m, mode qp."""
+
+    def test_persistent_qp_failure_latches_until_reset(
+        self, latching_controller: Rig, probe: Probe
+    ) -> None:
+        """Persistent QP infeasibility latches safe mode ('latched:qp_failure…'); good data
+        do not clear it, nor does removing the cause (mode osc via the parameter service);
+        ~/reset then does, and the controller is back in control (status ok). Commands stay
+        within the ±0.01 N·m limits throughout."""
+        probe.clear()
+
+        def reason() -> str:
+            return probe.ctl[-1].values['safe_mode_reason'] if probe.ctl else ''
+
+        assert probe.pump(10.0, probe.send_good, until=lambda: reason().startswith('latched:'))
+        assert 'qp_failure' in reason(), reason()
+        assert probe.ctl[-1].level == 2 and probe.ctl[-1].values['mode'] == 'qp'
+        probe.pump(0.3, probe.send_good)  # good data keep arriving
+        assert reason().startswith('latched:qp_failure')
+        assert probe.set_mode('osc')
+        t = probe.now_ns()
+        probe.pump(0.3, probe.send_good)
+        after_switch = [d for d in probe.ctl if d.t > t]
+        assert after_switch and all(
+            d.values['safe_mode_reason'].startswith('latched:') for d in after_switch
+        )
+        result = probe.call(Trigger, '/uosc_controller/reset', Trigger.Request())
+        assert result.success and 'qp_failure' in result.message, result.message
+        t = probe.now_ns()
+        assert probe.pump(
+            5.0,
+            probe.send_good,
+            until=lambda: any(
+                d.t > t and d.values['safe_mode_reason'] == '' and d.values['status'] == 'ok'
+                for d in probe.ctl
+            ),
+        )
+        for _, tau in probe.commands:
+            assert np.all(np.isfinite(tau)) and np.all(np.abs(tau) <= 0.01 + TOL)
+        again = probe.call(Trigger, '/uosc_controller/reset', Trigger.Request())
+        assert again.success and again.message == 'nothing latched'
+
+
+# =========================================================================================
+# Emulator and controller in lockstep: one physics step per command
+# =========================================================================================
+
+
+@pytest.fixture(scope='class')
+def lockstep_rig(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    rig = Rig(tmp_path_factory.mktemp('lockstep'))
+    probe.clear()
+    probe.record_states = True
+    rig.start('emulator', EMULATOR, '-p', 'clock_mode:=lockstep')
+    # Staleness is wall-clock based; lockstep is not 1 kHz: keep it out of the way.
+    rig.start('controller', CONTROLLER, '-p', 'stale_ticks:=1000',
+              '-p', 'diagnostics_period:=0.05')  # fmt: skip
+    try:
+        rig.wait_up(probe, 'emulator')
+        rig.wait_up(probe, 'controller')
+        yield rig
+    finally:
+        probe.record_states = False
+        rig.stop_all()
+
+
+class TestLockstep:
+    def _fail(self, probe: Probe, joint: str, failed: bool = True) -> None:
+        result = probe.call(SetBool, f'/arm_emulator/fail/{joint}', SetBool.Request(data=failed))
+        assert result.success
+
+    def test_torque_ramp_on_every_transition(self, lockstep_rig: Rig, probe: Probe) -> None:
+        """Every ramped transition — start-up from 0 N·m, mode switches osc→gravity→qp→osc,
+        the task being dropped (fewer than 3 actuated joints) and its return after
+        restore_all — moves every joint by at most 1000 N·m/s · 1 ms (+1e-9 N·m) per tick
+        while its ramp lasts (up to the last tick at which some joint moved by exactly the
+        bound, and at least 20 ticks), and the large ones (start, drop, return) do ramp.
+        Exempt, as documented: a newly failed joint drops to exactly 0 at once. Start-up is
+        read from the emulator's efforts by stamp (step n applies command n), the rest from
+        the commands in order of arrival (lockstep: one command per physics step)."""
+        assert probe.pump(30.0, until=lambda: len(probe.commands) > 300)
+        states = {s[0]: s[4] for s in reversed(probe.states)}  # recorded since the start
+        efforts = [states.get(n * 1_000_000) for n in range(1, 301)]
+        start = [e for e in efforts[: next((i for i, e in enumerate(efforts) if e is None), 300)]]
+        assert len(start) > 50, 'the first joint states of the run were not recorded'
+        assert np.abs(start[0]).max() <= STEP + TOL  # the first command ramps from 0
+        for e0, e1 in zip(start[:-1], start[1:], strict=True):
+            assert np.abs(e1 - e0).max() <= STEP + TOL
+        assert sum(abs(np.abs(e1 - e0).max() - STEP) <= TOL
+                   for e0, e1 in zip(start[:-1], start[1:], strict=True)) > 0  # fmt: skip
+        probe.clear()
+        events: list[tuple[str, int]] = []
+
+        def mark(name: str) -> None:
+            events.append((name, len(probe.commands)))
+
+        for mode in ('gravity', 'qp', 'osc'):
+            assert probe.set_mode(mode)
+            mark(mode)
+            probe.pump(0.4)
+        # Wrist first: the shoulder keeps the hand until the 5th failure drops the task.
+        for i in (6, 5, 4, 3, 2):
+            n = len(probe.commands)
+            self._fail(probe, JOINTS[i])
+            assert probe.pump(
+                5.0, until=lambda n=n, i=i: any(c[i] == 0.0 for _, c in probe.commands[n:])
+            )
+            if i == 2:  # the 5th: the tick that zeroes RShYaw drops the task and ramps
+                zero = next(k for k in range(n, len(probe.commands))
+                            if probe.commands[k][1][i] == 0.0)  # fmt: skip
+                events.append(('dropped', zero))
+            probe.pump(0.1)
+        assert probe.ctl and probe.pump(
+            5.0, until=lambda: probe.ctl[-1].values['status'] == 'task_dropped'
+        )
+        probe.pump(0.3)
+        assert probe.call(Trigger, '/arm_emulator/restore_all', Trigger.Request()).success
+        mark('restored')
+        assert probe.pump(5.0, until=lambda: probe.ctl[-1].values['status'] == 'ok')
+        probe.pump(0.3)
+        commands = [c for _, c in probe.commands]
+        check_commands(probe.commands)
+        ramped = {}
+        bounds = [max(index if name == 'dropped' else index - 10, 1) for name, index in events]
+        for (name, _), lo, hi in zip(events, bounds, bounds[1:] + [len(commands)], strict=True):
+            moves = [np.abs(commands[k] - commands[k - 1]) for k in range(lo, hi)]
+            exact = [j for j, m in enumerate(moves) if abs(m.max() - STEP) <= TOL]
+            end = max(exact[-1] + 2 if exact else 0, 20)  # the last ramp tick and the catch-up
+            ramped[name] = len(exact)
+            for j, m in enumerate(moves[:end]):
+                k = lo + j
+                to_zero = (commands[k] == 0.0) & (commands[k - 1] != 0.0)
+                assert np.all((m <= STEP + TOL) | to_zero), (name, k, j, m)
+        assert ramped['dropped'] > 0 and ramped['restored'] > 0, ramped
+        print(f'\nlockstep: start-up ramp {len(start)} ticks checked; ticks at the bound per '
+              f'transition {ramped}')  # fmt: skip
+
+    def test_fully_failed_arm_commands_zero(self, lockstep_rig: Rig, probe: Probe) -> None:
+        """Every joint failed through the emulator's services: the controller drops the task
+        (status 'task_dropped' on /diagnostics from the 5th failure), then commands exactly
+        0 N·m on all joints and keeps running; restore_all brings control back."""
+        probe.clear()
+        assert probe.pump(10.0, until=lambda: len(probe.commands) > 50)
+        for joint in JOINTS:
+            self._fail(probe, joint)
+            probe.pump(0.05)
+        assert probe.pump(5.0, until=lambda: np.all(probe.commands[-1][1] == 0.0))
+        n = len(probe.commands)
+        t = probe.now_ns()
+        probe.pump(0.5)
+        assert len(probe.commands) > n + 20, 'the loop stopped'
+        assert all(np.all(c == 0.0) for _, c in probe.commands[n:])
+        late = [d for d in probe.ctl if d.t > t]
+        assert late and all(d.values['status'] == 'task_dropped' for d in late)
+        assert all(d.values['actuated_joints'] == '0' and d.level == 1 for d in late)
+        assert lockstep_rig.running('controller') and lockstep_rig.running('emulator')
+        assert probe.call(Trigger, '/arm_emulator/restore_all', Trigger.Request()).success
+        assert probe.pump(5.0, until=lambda: probe.ctl[-1].values['status'] == 'ok')
+        check_commands(probe.commands)
+
+
+# =========================================================================================
+# Realtime: the physics runs on the wall clock; nodes die and come back
+# =========================================================================================
+
+
+@pytest.fixture(scope='class')
+def realtime_rig(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    rig = Rig(tmp_path_factory.mktemp('realtime'))
+    probe.record_states = True
+    try:
+        yield rig
+    finally:
+        probe.record_states = False
+        rig.stop_all()
+
+
+class TestRealtime:
+    def _start_emulator(self, rig: Rig, probe: Probe) -> int:
+        rig.start('emulator', EMULATOR, '-p', 'clock_mode:=realtime',
+                  '-p', 'diagnostics_period:=0.02')  # fmt: skip
+        return rig.wait_up(probe, 'emulator')
+
+    def _start_controller(self, rig: Rig, probe: Probe) -> int:
+        rig.start('controller', CONTROLLER, '-p', 'diagnostics_period:=0.05')
+        return rig.wait_up(probe, 'controller')
+
+    def _ensure_flowing(self, rig: Rig, probe: Probe) -> None:
+        if not rig.running('emulator'):
+            self._start_emulator(rig, probe)
+        if not rig.running('controller'):
+            self._start_controller(rig, probe)
+        probe.clear()
+        assert probe.pump(
+            30.0,
+            until=lambda: (
+                len(probe.commands) > 100
+                and bool(probe.emu)
+                and probe.emu[-1].values['brakes_engaged'] == 'False'
+                and bool(probe.ctl)
+                and probe.ctl[-1].values['safe_mode_reason'] == ''
+            ),
+        ), rig.log('controller')
+
+    def test_emulator_rejects_bad_commands(self, realtime_rig: Rig, probe: Probe) -> None:
+        """Emulator alone, realtime: a valid command is applied exactly (effort = command)
+        and held; commands of the wrong length, empty, NaN or Inf are rejected and counted
+        on /diagnostics and do not feed the watchdog, so the brakes engage 20 steps after
+        the last valid one while only bad commands arrive; a huge finite command is
+        saturated at the URDF effort limits. Every effort published is finite and within
+        the limits."""
+        realtime_rig.stop('controller')
+        if not realtime_rig.running('emulator'):
+            self._start_emulator(realtime_rig, probe)
+        probe.clear()
+        assert probe.pump(
+            10.0,
+            until=lambda: (
+                bool(probe.emu)
+                and bool(probe.states)
+                and probe.cmd_pub.get_subscription_count() > 0
+            ),
+        )
+        before = int(probe.emu[-1].values['rejected_commands'])
+        valid = np.array([2.0, -3.0, 1.0, 0.5, -0.25, 0.1, -0.05])
+        probe.cmd_pub.publish(Float64MultiArray(data=valid.tolist()))
+        probe.pump(0.005)  # the subscription is depth 1: a next message could displace it
+        bad = [[1.0] * 6, [], [1.0] * 8, [float('nan')] * 7, [0.0] * 6 + [float('inf')]]
+        sent = 0
+
+        def send_bad() -> None:
+            nonlocal sent
+            probe.cmd_pub.publish(Float64MultiArray(data=bad[sent % len(bad)]))
+            sent += 1
+
+        probe.pump(0.4, send_bad, period=0.004)
+        t = probe.now_ns()
+        probe.pump(0.1, send_bad, period=0.004)
+        braked = [d for d in probe.emu if d.t > t]
+        assert braked and all(d.values['brakes_engaged'] == 'True' for d in braked)
+        assert all(int(d.values['stale_steps']) >= WATCHDOG_STEPS for d in braked)
+        held = [s for s in probe.states if np.array_equal(s[4], valid)]
+        assert 0 < len(held) <= WATCHDOG_STEPS + 1, len(held)
+        probe.pump(0.3)
+        rejected = int(probe.emu[-1].values['rejected_commands']) - before
+        assert sent // 2 <= rejected <= sent, (rejected, sent)
+        probe.cmd_pub.publish(Float64MultiArray(data=[1e12] * 4 + [-1e12] * 3))
+        probe.pump(0.2)
+        signs = np.array([1, 1, 1, 1, -1, -1, -1])
+        assert any(np.array_equal(s[4], signs * EFFORT) for s in probe.states)
+        for _, _, q, v, effort in probe.states:
+            assert (
+                np.all(np.isfinite(q)) and np.all(np.isfinite(v)) and np.all(np.isfinite(effort))
+            )
+            assert np.all(np.abs(effort) <= EFFORT + TOL)
+        for d in probe.emu:  # the watchdog rule, on every report
+            assert (d.values['brakes_engaged'] == 'True') == (
+                int(d.values['stale_steps']) >= WATCHDOG_STEPS
+            ), d.values
+        realtime_rig.stop('emulator')  # the saturated command flung the arm: start afresh
+
+    def test_controller_killed_brakes_then_restart_resumes(
+        self, realtime_rig: Rig, probe: Probe
+    ) -> None:
+        """SIGKILL of the controller while the arm draws the triangle: the emulator's
+        brakes engage after 20 stale physics steps (every /diagnostics report satisfies
+        brakes ⇔ stale_steps ≥ 20) and the joint velocities fall to ~0 (< 0.05 rad/s; the
+        brakes creep). A restarted controller's commands release the brakes within 1 s of
+        it being up (by the emulator's report stamps, one 20 ms report period allowed); its
+        commands are finite, within limits, and ramp from 0 N·m."""
+        self._ensure_flowing(realtime_rig, probe)
+        assert probe.call(Trigger, '/uosc_controller/start_triangle', Trigger.Request()).success
+        probe.pump(0.6)
+        speed_before = max(float(np.abs(s[3]).max()) for s in probe.states[-200:])
+        t_kill = probe.now_ns()
+        realtime_rig.kill('controller')
+        assert probe.pump(
+            3.0,
+            until=lambda: any(d.t > t_kill and d.values['brakes_engaged'] == 'True'
+                              for d in probe.emu),
+        )  # fmt: skip
+        probe.pump(0.3)
+        t_brake = next(
+            d.t for d in probe.emu if d.t > t_kill and d.values['brakes_engaged'] == 'True'
+        )
+        after = [s for s in probe.states if s[0] > t_kill]
+        assert after, 'no joint state after the kill'
+        moving = [s[0] for s in after if np.abs(s[3]).max() >= STILL]
+        still = max(moving) if moving else t_kill  # at rest from here to the restart
+        creep = float(np.abs(after[-1][3]).max())
+        assert creep < STILL, creep
+        for d in probe.emu:
+            assert (d.values['brakes_engaged'] == 'True') == (
+                int(d.values['stale_steps']) >= WATCHDOG_STEPS
+            ), d.values
+        n_cmd = len(probe.commands)
+        watch = CpuWatch()
+        t_spawn = probe.now_ns()
+        t_up = self._start_controller(realtime_rig, probe)
+        assert probe.pump(
+            10.0,
+            until=lambda: any(d.t > t_up and d.values['brakes_engaged'] == 'False'
+                              for d in probe.emu),
+        ), realtime_rig.log('controller')  # fmt: skip
+        t_release = next(d.t for d in probe.emu
+                         if d.t > t_up and d.values['brakes_engaged'] == 'False')  # fmt: skip
+        assert probe.pump(10.0, until=lambda: len(probe.commands) > n_cmd + 300)
+        new = probe.commands[n_cmd:]
+        t_first = new[0][0]
+        print(f'\nkill controller: |q̇| before {speed_before:.3f} rad/s; brakes reported '
+              f'{(t_brake - t_kill) * 1e-6:.0f} ms after SIGKILL, |q̇| < {STILL} rad/s after '
+              f'{(still - t_kill) * 1e-6:.0f} ms (creep under the brakes {creep:.4f} rad/s); '
+              f'restart: up {(t_up - t_spawn) * 1e-9:.2f} s '
+              f'after spawn, brakes released ≤ {(t_release - t_up) * 1e-6:.0f} ms after up, '
+              f'first command here {(t_first - t_up) * 1e-6:.0f} ms after up; '
+              f'foreign load {watch.foreign():.2f} cores')  # fmt: skip
+        assert speed_before > 0.01  # the arm was moving when the controller died
+        # The watchdog counts physics steps (checked above on every report). In wall time a
+        # publisher may stall ~1 s when its subscriber's process died (seen now and then
+        # with Fast DDS on this machine, physics included), hence the generous bound.
+        assert (still - t_kill) * 1e-9 < 2.0
+        check_commands(new)
+        # The restarted controller ramps from 0 N·m. This probe may miss its first commands
+        # (discovery), the emulator does not: some applied torque after the restart is
+        # within 3 ticks of 0, while holding this arm needs more (g(q) is far above it).
+        restarted = [s for s in probe.states if s[0] > t_up]
+        assert min(np.abs(s[4]).max() for s in restarted) <= 3 * STEP + TOL
+        assert np.abs(gravity(restarted[-1][2])).max() > 5 * STEP
+        check_ramp(new, 'restart')
+        assert probe.ctl[-1].values['safe_mode_reason'] == ''
+        # Stamps of the emulator's reports (its clock, no delay at this probe).
+        resume = (t_release - t_up) * 1e-9
+        assert_within(resume, RESUME + 0.02, 'brakes released after restart', watch)
+
+    def test_emulator_killed_and_restarted(self, realtime_rig: Rig, probe: Probe) -> None:
+        """SIGKILL of the emulator: the controller reports safe mode 'stale' and keeps
+        publishing the safe torque, g(q) of the last state (Pinocchio, 1e-6 N·m); a
+        restarted emulator brings it back to control within 1 s of being up. Commands are
+        finite, within limits and obey the ramp bound throughout."""
+        self._ensure_flowing(realtime_rig, probe)
+        probe.pump(0.3)
+        last_q = probe.states[-1][2]
+        t_kill = probe.now_ns()
+        realtime_rig.kill('emulator')
+        assert probe.pump(
+            5.0,
+            until=lambda: any(
+                d.t > t_kill and d.values['safe_mode_reason'] == 'stale' for d in probe.ctl
+            ),
+        )
+        t_stale = next(d.t for d in probe.ctl
+                       if d.t > t_kill and d.values['safe_mode_reason'] == 'stale')  # fmt: skip
+        probe.pump(0.3)
+        stale_cmds = [c for t, c in probe.commands if t > t_stale]
+        assert len(stale_cmds) > 10  # the staleness timer keeps publishing
+        # The arm was holding still: the last good state is (almost) the probe's last one.
+        np.testing.assert_allclose(stale_cmds[-1], gravity(last_q), atol=1e-3)
+        watch = CpuWatch()
+        t_spawn = probe.now_ns()
+        t_up = self._start_emulator(realtime_rig, probe)
+        assert probe.pump(
+            10.0,
+            until=lambda: any(
+                d.t > t_up and d.values['safe_mode_reason'] == '' for d in probe.ctl
+            ),
+        )
+        t_ok = next(d.t for d in probe.ctl if d.t > t_up and d.values['safe_mode_reason'] == '')
+        probe.pump(0.5)
+        print(f'\nkill emulator: stale reported {(t_stale - t_kill) * 1e-6:.0f} ms after '
+              f'SIGKILL; restart: up {(t_up - t_spawn) * 1e-9:.2f} s after spawn, control '
+              f'reported ≤ {(t_ok - t_up) * 1e-6:.0f} ms after up; '
+              f'foreign load {watch.foreign():.2f} cores')  # fmt: skip
+        assert probe.ctl[-1].values['safe_mode_reason'] == ''
+        check_commands(probe.commands)
+        check_ramp(probe.commands, 'emulator restart')
+        assert_within((t_ok - t_up) * 1e-9, RESUME, 'control after emulator restart', watch)

@@ -55,7 +55,11 @@ def make_dqp(
 ) -> DynamicsQp:
     solver_options = dict(solver_options or {})
     solver_options.update(
-        {key: overrides.pop(key) for key in list(overrides) if key in ('max_iter', 'eps_abs')}
+        {
+            key: overrides.pop(key)
+            for key in list(overrides)
+            if key in ('max_iter', 'eps_abs', 'equality_shortcut')
+        }
     )
     cfg = replace(config, **overrides)  # type: ignore[arg-type]
     effort = model.limits.effort
@@ -313,8 +317,8 @@ def test_solvers_agree_with_proxsuite(model, config, osc, solver):
     # conditioned posture weight 1e-2.
     weights = {'posture_weight': 1e-2} if solver == 'osqp' else {}
     tight = CLARABEL_TIGHT if solver == 'clarabel' else None
-    reference = make_dqp(model, config, eps_abs=1e-12, **weights)
-    other = make_dqp(model, config, tight, qp_solver=solver, **weights)
+    reference = make_dqp(model, config, eps_abs=1e-12, equality_shortcut=False, **weights)
+    other = make_dqp(model, config, tight, qp_solver=solver, equality_shortcut=False, **weights)
     q_stop = Q0.copy()
     q_stop[SHP] = model.limits.upper[SHP] - 0.005
     v_stop = np.zeros(model.nv)
@@ -334,6 +338,29 @@ def test_solvers_agree_with_proxsuite(model, config, osc, solver):
         np.testing.assert_allclose(b.q_dd, a.q_dd, rtol=1e-5, atol=1e-5)
         np.testing.assert_allclose(b.slack, a.slack, rtol=1e-5, atol=1e-5)
         assert b.cost == pytest.approx(a.cost, rel=1e-6)
+
+
+def test_equality_shortcut_is_the_solvers_optimum(model, config, osc):
+    """Where no limit row is active the KKT solution of the equality-constrained problem
+    (solver 'kkt') equals proxsuite's (τ to 1e-6 N·m); where a limit is active (a joint
+    driven at its stop) the solver is called."""
+    fast, slow = make_dqp(model, config), make_dqp(model, config, equality_shortcut=False)
+    n_kkt = 0
+    for state, rng in random_states(model, 6, seed=21):
+        for act in (actuation(model.nv), actuation(model.nv, SHP)):
+            x_dd_ref = rng.normal(0.0, 2.0, 3)
+            a, _ = solve(fast, osc, state, act, x_dd_ref)
+            b, _ = solve(slow, osc, state, act, x_dd_ref)
+            assert a.found and b.found
+            np.testing.assert_allclose(a.tau, b.tau, rtol=0, atol=1e-6)
+            n_kkt += a.solver == 'kkt'
+    assert n_kkt > 0
+    q_stop = Q0.copy()
+    q_stop[SHP] = model.limits.upper[SHP] - 0.005
+    v_stop = np.zeros(model.nv)
+    v_stop[SHP] = 2.0
+    sol, _ = solve(fast, osc, state_at(model, q_stop, v_stop), actuation(model.nv), np.ones(3))
+    assert sol.found and sol.solver != 'kkt'
 
 
 # -- the problem data -------------------------------------------------------------------------

@@ -441,3 +441,113 @@ def clip_torque(
             saturated = True
         tau[i] = 0.0 if unactuated[i] else value
     return True, saturated
+
+
+@numba.njit(cache=True, nogil=True)
+def equality_qp_solve(
+    P: np.ndarray,
+    q: np.ndarray,
+    A_eq: np.ndarray,
+    b_eq: np.ndarray,
+    C: np.ndarray,
+    lo: np.ndarray,
+    up: np.ndarray,
+    z: np.ndarray,
+) -> bool:
+    """Minimise ½zᵀPz + qᵀz s.t. A_eq z = b_eq (KKT system), then test lo ≤ C z ≤ up.
+
+    Returns True when that minimiser satisfies every inequality: it is then the exact optimum
+    of the full convex QP (inequality multipliers zero) and is written into ``z``.
+    """
+    n = P.shape[0]
+    m = A_eq.shape[0]
+    kkt = np.zeros((n + m, n + m))
+    rhs = np.empty(n + m)
+    for i in range(n):
+        for j in range(n):
+            kkt[i, j] = P[i, j]
+        rhs[i] = -q[i]
+    for e in range(m):
+        for j in range(n):
+            kkt[n + e, j] = A_eq[e, j]
+            kkt[j, n + e] = A_eq[e, j]
+        rhs[n + e] = b_eq[e]
+    sol = np.linalg.solve(kkt, rhs)
+    for i in range(n + m):
+        if not np.isfinite(sol[i]):
+            return False
+    for r in range(C.shape[0]):
+        s = 0.0
+        for j in range(n):
+            s += C[r, j] * sol[j]
+        if not (lo[r] <= s <= up[r]):
+            return False
+    for j in range(n):
+        z[j] = sol[j]
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def ramp_torque(
+    target: np.ndarray,
+    last: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    unactuated: np.ndarray,
+    ramping: bool,
+    max_step: float,
+    out: np.ndarray,
+) -> tuple[bool, bool]:
+    """The supervisor's transition ramp and final guard (``ControllerSupervisor._finish``).
+
+    out = clip(target) (zero if ``target`` is not finite); while ``ramping`` it moves from
+    ``last`` by at most ``max_step`` per entry, and the ramp ends once every entry is within
+    ``max_step``; then exactly 0 on un-actuated joints, clipped again; ``last`` = out.
+    Returns (ramping, out differs from target in some entry).
+    """
+    n = target.shape[0]
+    finite = True
+    for i in range(n):
+        if not np.isfinite(target[i]):
+            finite = False
+    for i in range(n):
+        value = target[i] if finite else 0.0
+        if value < lower[i]:
+            value = lower[i]
+        if value > upper[i]:
+            value = upper[i]
+        out[i] = value
+    if ramping:
+        caught_up = True
+        for i in range(n):
+            if not abs(out[i] - last[i]) <= max_step:
+                caught_up = False
+        if caught_up:
+            ramping = False
+        else:
+            for i in range(n):
+                delta = out[i] - last[i]
+                if delta < -max_step:
+                    delta = -max_step
+                if delta > max_step:
+                    delta = max_step
+                out[i] = last[i] + delta
+    for i in range(n):
+        if unactuated[i]:
+            out[i] = 0.0
+    finite = True
+    for i in range(n):
+        if not np.isfinite(out[i]):
+            finite = False
+    changed = False
+    for i in range(n):
+        value = out[i] if finite else 0.0
+        if value < lower[i]:
+            value = lower[i]
+        if value > upper[i]:
+            value = upper[i]
+        out[i] = value
+        last[i] = value
+        if value != target[i]:
+            changed = True
+    return ramping, changed

@@ -82,7 +82,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from uosc_ros import _kernels  # noqa: F401  (sets the numba cache directory first)
+from uosc_ros import _kernels  # (also sets the numba cache directory before numba)
 from uosc_ros.config import ControllerConfig
 from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.model import RobotModel, RobotState
@@ -149,6 +149,10 @@ class DynamicsQp:
         the same); default 1/max(h_a), so that the largest task weight is 1. ProxQP's
         tolerances are absolute, and with the objective as stated (slack weight 1e6) it
         stalls on states with large slack (seen with the arm far into a stop).
+    :param equality_shortcut: first solve the equality-constrained problem (its KKT
+        system); when no limit row is violated there it is the exact optimum of the convex
+        QP and the solver is not called (status ``solved:no_limit_active``, solver
+        ``kkt``). False always calls the solver.
     :param solver_options: passed to the backend (e.g. ``eps_abs``, ``max_iter``).
     """
 
@@ -160,6 +164,7 @@ class DynamicsQp:
         torque_upper: np.ndarray,
         position_margin: float = POSITION_MARGIN,
         cost_scale: float | None = None,
+        equality_shortcut: bool = True,
         **solver_options: object,
     ) -> None:
         k = model.nv
@@ -199,6 +204,8 @@ class DynamicsQp:
         self.q_upper = lim.upper - position_margin
         self.v_max = np.where(lim.velocity > 0.0, lim.velocity, np.inf)
         self._slots: dict[bytes, _Slot] = {}
+        self.equality_shortcut = equality_shortcut
+        self._z_free = np.zeros(3 * k)
         self.slot(Actuation.full(k))
 
     # -- problem data ------------------------------------------------------------------------
@@ -292,11 +299,26 @@ class DynamicsQp:
             return self._fallback(state, terms, x_dd_ref, reason, t0, None, 0.0)
         build_time = time.perf_counter() - t0
         backend = self.slot(actuation).backend
-        result = backend.solve(problem, check=False)  # the kernel checked the inputs
-        if not result.found:
-            return self._fallback(state, terms, x_dd_ref, result.status, t0, result, build_time)
         k = self.k
-        z = result.x
+        if self.equality_shortcut and _kernels_shortcut(problem, self._z_free):
+            # No inequality active at the equality-constrained optimum: it is the optimum.
+            z = self._z_free.copy()
+            status, iterations = 'solved:no_limit_active', 0
+            objective = problem.objective(z)
+            solve_time = time.perf_counter() - t0 - build_time
+            active_in = np.zeros(problem.n_in, dtype=bool)
+            solver_name = 'kkt'
+        else:
+            result = backend.solve(problem, check=False)  # the kernel checked the inputs
+            if not result.found:
+                return self._fallback(
+                    state, terms, x_dd_ref, result.status, t0, result, build_time
+                )
+            z = result.x
+            status, iterations = result.status, result.iterations
+            objective, solve_time = result.objective, result.solve_time
+            active_in = result.active_in
+            solver_name = backend.name
         (
             tau,
             predicted,
@@ -316,7 +338,7 @@ class DynamicsQp:
             terms.a_inv_jt,
             state.jdot_qdot,
             x_dd_ref,
-            result.active_in,
+            active_in,
         )
         return DynamicsQpSolution(
             tau=tau,
@@ -326,17 +348,17 @@ class DynamicsQp:
             slack=z[k:],
             slack_norm=slack_norm,
             found=True,
-            status=result.status,
-            cost=result.objective / self.cost_scale,
+            status=status,
+            cost=objective / self.cost_scale,
             equality_residual=residual,
-            solve_time=result.solve_time,
+            solve_time=solve_time,
             build_time=build_time,
-            iterations=result.iterations,
+            iterations=iterations,
             active_torque=active_torque,
             active_position=active_position,
             active_velocity=active_velocity,
             fallback=False,
-            solver=backend.name,
+            solver=solver_name,
         )
 
     def _fallback(
@@ -396,6 +418,14 @@ class DynamicsQp:
             fallback=True,
             solver=self.slot(terms.actuation).backend.name,
         )
+
+
+def _kernels_shortcut(problem: QpProblem, z: np.ndarray) -> bool:
+    return bool(
+        _kernels.equality_qp_solve(
+            problem.P, problem.q, problem.A_eq, problem.b_eq, problem.C, problem.l, problem.u, z
+        )
+    )
 
 
 def _predict(state: RobotState, terms: OscTerms, tau: np.ndarray) -> np.ndarray:

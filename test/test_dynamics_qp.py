@@ -342,9 +342,12 @@ def test_solvers_agree_with_proxsuite(model, config, osc, solver):
 
 def test_equality_shortcut_is_the_solvers_optimum(model, config, osc):
     """Where no limit row is active the KKT solution of the equality-constrained problem
-    (solver 'kkt') equals proxsuite's (τ to 1e-6 N·m); where a limit is active (a joint
+    (solver 'kkt') equals proxsuite's at 1e-12 (τ to 1e-6 N·m); where a limit is active (a joint
     driven at its stop) the solver is called."""
-    fast, slow = make_dqp(model, config), make_dqp(model, config, equality_shortcut=False)
+    fast = make_dqp(model, config)
+    # The KKT solve is exact; proxsuite at its real-time tolerance is ~1e-4 N·m off on these
+    # weakly curved problems, so the reference solves to 1e-12.
+    slow = make_dqp(model, config, equality_shortcut=False, eps_abs=1e-12)
     n_kkt = 0
     for state, rng in random_states(model, 6, seed=21):
         for act in (actuation(model.nv), actuation(model.nv, SHP)):

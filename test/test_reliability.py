@@ -712,6 +712,18 @@ class TestLockstep:
         check_commands(probe.commands)
         ramped = {}
         bounds = [max(index if name == 'dropped' else index - 10, 1) for name, index in events]
+        # Restore: check from the first tick on which a joint held at exactly 0 gets torque
+        # again (the transition itself); the ticks before it are still task-dropped, whose
+        # safe torque follows the falling arm and is not a transition.
+        i_restored = [name for name, _ in events].index('restored')
+        lo_r = bounds[i_restored]
+        wake = [
+            k
+            for k in range(lo_r, len(commands))
+            if np.any((commands[k - 1] == 0.0) & (commands[k] != 0.0))
+        ]
+        if wake:
+            bounds[i_restored] = wake[0]
         for (name, _), lo, hi in zip(events, bounds, bounds[1:] + [len(commands)], strict=True):
             moves = [np.abs(commands[k] - commands[k - 1]) for k in range(lo, hi)]
             exact = [j for j, m in enumerate(moves) if abs(m.max() - STEP) <= TOL]

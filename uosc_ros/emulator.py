@@ -224,7 +224,7 @@ def _vector(values: ArrayLike, length: int, name: str) -> FloatArray:
         raise MalformedInputError(f'{name}: not numeric ({exc})') from exc
     if array.shape != (length,):
         raise MalformedInputError(f'{name}: expected shape ({length},), got {array.shape}')
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():  # the method, not np.all: no Python-level wrapper
         raise MalformedInputError(f'{name}: contains NaN or inf')
     return array
 
@@ -334,6 +334,10 @@ class ArmEmulator:
         self._saturated = np.zeros(k, dtype=bool)
         self._failed = np.zeros(k, dtype=bool)
         self._motor_force = np.zeros(k)
+        self._abs_command = np.zeros(k)
+        self._neg_effort = -self.effort_limits
+        self._any_failed = False  # mirrors self._failed.any()
+        self._has_force = False  # mirrors self._force.any()
         self._q = np.zeros(k)
         self._v = np.zeros(k)
         self._force = np.zeros(3)
@@ -363,6 +367,7 @@ class ArmEmulator:
         self._applied[:] = 0.0
         self._saturated[:] = False
         self._force[:] = 0.0
+        self._has_force = False
         self._fresh_history[:] = False
         self._fresh_pending = self._last_fresh = False
         self._stale_steps = 0
@@ -383,6 +388,20 @@ class ArmEmulator:
 
     def step(self) -> Measurement:
         """Advance one physics step of ``dt`` and return the measurement after it."""
+        braked = self.advance()
+        measurement = self.measure()
+        measurement.brakes = braked
+        return measurement
+
+    def advance(self) -> bool:
+        """Advance one physics step of ``dt`` without building a measurement.
+
+        ``step()`` is ``advance()`` followed by ``measure()``; a caller that reads the state
+        through ``true_q_v()`` or ``measure()`` anyway saves the copies. With encoder noise,
+        note that ``step()`` draws noise for its measurement and ``advance()`` does not.
+
+        :returns: whether the watchdog brakes held the arm during this step.
+        """
         fresh = self._fresh_pending
         self._fresh_pending = False
         if fresh:
@@ -397,22 +416,27 @@ class ArmEmulator:
         if self._motors_dirty:
             self._apply_motor_forces()
         # Motor torque: saturated at the effort limits, zero on failed joints, none when braked.
-        np.clip(self._command, -self.effort_limits, self.effort_limits, out=self._applied)
-        np.greater(np.abs(self._command), self.effort_limits, out=self._saturated)
-        self._applied[self._failed] = 0.0
-        self._saturated[self._failed] = False
+        # (max then min is np.clip for the finite commands set_command lets through.)
+        applied, saturated = self._applied, self._saturated
+        np.maximum(self._command, self._neg_effort, out=applied)
+        np.minimum(applied, self.effort_limits, out=applied)
+        np.abs(self._command, out=self._abs_command)
+        np.greater(self._abs_command, self.effort_limits, out=saturated)
+        if self._any_failed:
+            applied[self._failed] = 0.0
+            saturated[self._failed] = False
         if self._brakes:
-            self._applied[:] = 0.0
-            self._saturated[:] = False
+            applied[:] = 0.0
+            saturated[:] = False
         cid, body = self._client, self._body
         pb.setJointMotorControlArray(
             body,
             self._joint_ids,
             pb.TORQUE_CONTROL,
-            forces=self._applied.tolist(),
+            forces=applied.tolist(),
             physicsClientId=cid,
         )
-        if self._force.any():
+        if self._has_force:
             position = pb.getLinkState(
                 body, self._ee, computeForwardKinematics=True, physicsClientId=cid
             )[4]
@@ -430,17 +454,21 @@ class ArmEmulator:
         ):
             self._brakes = True
             self._motors_dirty = True
-        measurement = self.measure()
-        measurement.brakes = braked
-        return measurement
+        return braked
+
+    @property
+    def has_sensor_noise(self) -> bool:
+        """Whether ``measure()`` adds encoder or velocity noise (draws random numbers)."""
+        return self._position_noise > 0.0 or self._velocity_noise > 0.0
 
     def _read_joints(self, report_brake_torque: bool = False) -> None:
         states = pb.getJointStates(self._body, self._joint_ids, physicsClientId=self._client)
-        for i, state in enumerate(states):
-            self._q[i] = state[0]
-            self._v[i] = state[1]
-            if report_brake_torque and not self._failed[i]:
-                self._applied[i] = state[3]  # the brake's (velocity motor's) torque
+        self._q[:] = [state[0] for state in states]
+        self._v[:] = [state[1] for state in states]
+        if report_brake_torque:
+            for i, state in enumerate(states):
+                if not self._failed[i]:
+                    self._applied[i] = state[3]  # the brake's (velocity motor's) torque
 
     def _apply_motor_forces(self) -> None:
         """Velocity motors (target 0): Coulomb friction, or the brakes at the effort limit."""
@@ -503,6 +531,7 @@ class ArmEmulator:
         if bool(self._failed[i]) == failed:
             return False
         self._failed[i] = failed
+        self._any_failed = bool(self._failed.any())
         self._motors_dirty = True
         return True
 
@@ -568,6 +597,7 @@ class ArmEmulator:
         A zero vector removes it.
         """
         np.copyto(self._force, _vector(force_xyz, 3, 'force'))
+        self._has_force = bool(self._force.any())
 
     @property
     def external_force(self) -> FloatArray:

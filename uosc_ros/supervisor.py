@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from uosc_ros._kernels import all_finite, ramp_torque
 from uosc_ros.config import ControllerConfig
 from uosc_ros.controller import ControllerCore, ControlOutput, TaskTarget
 from uosc_ros.errors import MalformedInputError
@@ -105,6 +106,7 @@ class ControllerSupervisor:
         self.joints: list[str] = list(self.core.model.joint_names)
         self.k = len(self.joints)
         self._index_of = {name: i for i, name in enumerate(self.joints)}
+        self._names_seen: list[str] | None = None  # names of the last in-order message
         self._lower = self.core.torque_lower
         self._upper = self.core.torque_upper
         # Preallocated per-tick buffers.
@@ -112,7 +114,7 @@ class ControllerSupervisor:
         self._v = np.zeros(self.k)
         self._target_tau = np.zeros(self.k)
         self._last_tau = np.zeros(self.k)  # the arm starts without command: ramp from 0
-        self._delta = np.zeros(self.k)
+        self._changed = False  # the last _finish changed its target
         window = max(int(self.settings.stats_window), 2)
         self._compute = np.zeros(window)
         self._rx_times = np.zeros(window)
@@ -232,6 +234,10 @@ class ControllerSupervisor:
         spare = ControllerCore(self.core.config, self.core.model)
         q = np.clip(np.zeros(self.k), spare.model.limits.lower, spare.model.limits.upper)
         spare.step(q, np.zeros(self.k), TaskTarget(spare.model.ee_position(q)))
+        scratch = np.zeros(self.k)  # the supervisor's own kernels, on scratch arrays
+        ramp_torque(scratch, scratch.copy(), self._lower, self._upper,
+                    spare.actuation.unactuated, True, 1.0, scratch.copy())  # fmt: skip
+        all_finite(scratch, scratch)
         return time.perf_counter() - t0
 
     # -- commands from the operator -------------------------------------------------------
@@ -335,18 +341,24 @@ class ControllerSupervisor:
         stamp: float,
     ) -> str:
         """Fill ``_q``, ``_v`` from a message; return '' or the rejection reason."""
-        names = list(names)
-        if not all(isinstance(n, str) for n in names):
-            return 'malformed_names'
-        pos = np.asarray(position, dtype=float)
-        vel = np.asarray(velocity, dtype=float)
-        if pos.ndim != 1 or pos.shape[0] != len(names):
+        # Fast path: the names of the last accepted message again (every message of a
+        # driver), compared by value (a list of str) instead of being re-validated.
+        same = type(names) is list and names == self._names_seen
+        if not same:
+            names = list(names)
+            if not all(isinstance(n, str) for n in names):
+                return 'malformed_names'
+        pos = np.asarray(position, dtype=np.float64)
+        vel = np.asarray(velocity, dtype=np.float64)
+        n_names = len(names)
+        if pos.ndim != 1 or pos.shape[0] != n_names:
             return 'position_length'
-        if vel.ndim != 1 or vel.shape[0] != len(names):
+        if vel.ndim != 1 or vel.shape[0] != n_names:
             return 'velocity_length'
-        if names == self.joints:
+        if same or names == self.joints:
             np.copyto(self._q, pos)
             np.copyto(self._v, vel)
+            self._names_seen = self.joints
         else:
             if len(set(names)) != len(names):
                 return 'duplicate_names'
@@ -358,7 +370,7 @@ class ControllerSupervisor:
                 return 'missing_joints'
             self._q[:] = pos[idx]
             self._v[:] = vel[idx]
-        if not (np.all(np.isfinite(self._q)) and np.all(np.isfinite(self._v))):
+        if not all_finite(self._q, self._v):
             return 'non_finite'
         stamp = float(stamp)
         if not math.isfinite(stamp):
@@ -427,10 +439,10 @@ class ControllerSupervisor:
         tau = self._finish(output.tau, 1, source)
         state = core.state
         pred = output.decomposition.x_dd_predicted
-        if not np.array_equal(tau, output.tau):
+        if self._changed:  # tau != output.tau
             # The ramp changed the torque: correct the prediction by J A⁻¹ ΔΓ.
             pred = pred + state.J @ np.linalg.solve(state.A, tau - output.tau)
-        if not np.all(np.isfinite(pred)):
+        if not all_finite(pred, pred):
             pred = np.zeros(3)
         self._status = status
         return Command(tau, stamp, status, '', output, pred, self._ramping)
@@ -448,29 +460,26 @@ class ControllerSupervisor:
         return tau
 
     def _finish(self, target: np.ndarray, ticks: int, source: str) -> np.ndarray:
-        """Ramp towards ``target`` after a transition, then the final guard."""
+        """Ramp towards ``target`` after a transition, then the final guard.
+
+        The arithmetic is the compiled ``_kernels.ramp_torque``; ``self._changed`` tells
+        whether the result differs from ``target`` (the ramp or the guard changed it).
+        """
         if source != self._source:
             self._source = source
             self._ramping = True
+        step = self.settings.torque_rate_limit * self.settings.tick_period * ticks
         buf = self._target_tau
-        np.copyto(buf, target)
-        if not np.all(np.isfinite(buf)):
-            buf[:] = 0.0
-        np.clip(buf, self._lower, self._upper, out=buf)
-        last = self._last_tau
-        if self._ramping:
-            step = self.settings.torque_rate_limit * self.settings.tick_period * ticks
-            np.subtract(buf, last, out=self._delta)
-            if np.all(np.abs(self._delta) <= step):
-                self._ramping = False
-            else:
-                np.clip(self._delta, -step, step, out=self._delta)
-                np.add(last, self._delta, out=buf)
-        buf[self.core.actuation.unactuated] = 0.0
-        if not np.all(np.isfinite(buf)):  # final guard
-            buf[:] = 0.0
-        np.clip(buf, self._lower, self._upper, out=buf)
-        np.copyto(last, buf)
+        self._ramping, self._changed = ramp_torque(
+            np.asarray(target, dtype=np.float64),
+            self._last_tau,
+            self._lower,
+            self._upper,
+            self.core.actuation.unactuated,
+            self._ramping,
+            step,
+            buf,
+        )
         return buf.copy()
 
     def _safe_fallback(self, stamp: float) -> Command:

@@ -278,6 +278,7 @@ def run(
     no_force = np.zeros(3)
     force, push = no_force, -1  # what the emulator applies (set again only on a change)
     emu.set_external_force(force)
+    noisy = emu.has_sensor_noise
     t0 = time.perf_counter()
     try:
         q_true, v_true = emu.true_q_v()  # copies
@@ -303,7 +304,10 @@ def run(
                 model.update(meas_state, q_true, v_true, t)
                 truth = meas_state
             emu.set_command(out.tau)
-            emu.step()
+            if noisy:
+                emu.step()  # its measurement draws noise: keep the random stream as it was
+            else:
+                emu.advance()  # the state is read below; no measurement to build
             q_next, v_next = emu.true_q_v()
             d = out.decomposition
             log.x_dd_meas[i] = truth.J @ ((v_next - v_true) / dt) + truth.jdot_qdot

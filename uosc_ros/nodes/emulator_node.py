@@ -18,7 +18,9 @@ dedicated thread (after an overrun it skips the missed deadlines instead of burs
 
 from __future__ import annotations
 
+import ctypes
 import gc
+import sys
 import threading
 import time
 from functools import partial
@@ -69,6 +71,24 @@ NODE_DEFAULTS: dict[str, Any] = {
 }
 PERIODS = ('idle_publish_period', 'fault_mask_period', 'diagnostics_period')
 RATE_WINDOW = 1.0  # [s] window of the measured physics rate
+# [s] before a deadline: stop sleeping, poll with time.sleep(0) (releases the GIL). 100 µs
+# cost about 55 µs of CPU per step and gained nothing measurable with 1 ns timer slack
+# (docs/performance.md), so it is off; the poll still covers an early wake-up.
+SPIN_MARGIN = 0.0
+_PR_SET_TIMERSLACK = 29  # prctl(2) option
+
+
+def _reduce_timer_slack() -> None:
+    """Linux: 1 ns timer slack for the calling thread (the default 50 µs delays every
+    sleep's wake-up by up to that much). Elsewhere, or if it fails, nothing changes."""
+    if not sys.platform.startswith('linux'):
+        return
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
 MAX_EXTERNAL_FORCE = 1e6  # [N] per axis; pybullet's state turns NaN near 1e308 N
 
 
@@ -155,14 +175,24 @@ class EmulatorNode(Node):
 
     # -------------------------------------------------------------- physics
     def _run_realtime(self) -> None:
-        """Physics at 1/dt on fixed deadlines of time.monotonic; skip missed deadlines."""
+        """Physics at 1/dt on fixed deadlines of time.monotonic; skip missed deadlines.
+
+        The thread sleeps until ``SPIN_MARGIN`` before the deadline with 1 ns timer slack,
+        then polls with ``time.sleep(0)``, which releases the GIL on every pass, so the
+        executor thread can take a command in the meantime.
+        """
+        _reduce_timer_slack()
         period = self.emulator.config.dt
-        deadline = time.monotonic() + period
+        monotonic, sleep = time.monotonic, time.sleep
+        clock = self.get_clock()
+        deadline = monotonic() + period
         while not self._stop.is_set():
-            delay = deadline - time.monotonic()
-            if delay > 0.0:
-                time.sleep(delay)
-            late = time.monotonic() - deadline
+            delay = deadline - monotonic()
+            if delay > SPIN_MARGIN:
+                sleep(delay - SPIN_MARGIN)
+            while monotonic() < deadline:
+                sleep(0.0)
+            late = monotonic() - deadline
             if late > period:  # overrun: drop the deadlines already missed, do not burst
                 missed = int(late // period)
                 deadline += missed * period
@@ -173,15 +203,17 @@ class EmulatorNode(Node):
                 measurement = self.emulator.step()
                 commands = self._n_commands
                 self._steps_without_command += not measurement.fresh
-                self._longest_stale_run = max(self._longest_stale_run, self.emulator.stale_steps)
+                stale = self.emulator.stale_steps
+                if stale > self._longest_stale_run:
+                    self._longest_stale_run = stale
             try:
-                now = self.get_clock().now()
-                self._publish_measurement(measurement, stamp=now.to_msg())
+                stamp_ns = clock.now().nanoseconds
+                self._publish_measurement(measurement, stamp_ns=stamp_ns)
             except Exception:  # the context is shutting down (SIGINT/SIGTERM): stop quietly
                 if rclpy.ok(context=self.context):
                     raise
                 break
-            self._trace_step(now.nanoseconds, commands, measurement.fresh)
+            self._trace_step(stamp_ns, commands, measurement.fresh)
             deadline += period
 
     def _trace_step(self, stamp_ns: int, commands: int, fresh: bool) -> None:
@@ -195,9 +227,15 @@ class EmulatorNode(Node):
                 c['commands'][i] = commands
                 c['fresh'][i] = fresh
 
-    def _publish_measurement(self, measurement: Measurement, stamp: Any = None) -> None:
+    def _publish_measurement(self, measurement: Measurement, stamp_ns: int | None = None) -> None:
+        """Publish the joint state, stamped ``stamp_ns`` [ns] or the simulated time."""
         msg = self._joint_msg
-        msg.header.stamp = seconds_to_time(measurement.time) if stamp is None else stamp
+        stamp = msg.header.stamp
+        if stamp_ns is None:
+            t = seconds_to_time(measurement.time)
+            stamp.sec, stamp.nanosec = t.sec, t.nanosec
+        else:
+            stamp.sec, stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
         msg.position = measurement.q.tolist()
         msg.velocity = measurement.v.tolist()
         msg.effort = measurement.effort.tolist()

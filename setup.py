@@ -42,7 +42,6 @@ setup(
     maintainer_email='uosc-ros@example.com',
     description='Fault-tolerant operational space control with un-actuated joints',
     license='BSD-3-Clause',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'controller = uosc_ros.nodes.controller_node:main',

@@ -9,4 +9,11 @@ fi
 . .venv/bin/activate
 python -m pip install -q --upgrade pip
 python -m pip install -q -r requirements.txt -r requirements-ros.txt -r requirements-dev.txt
-python -m pip install -q --no-deps -e .
+# The editable install's build prints setuptools notices; show them only if it fails.
+log=$(mktemp)
+if ! python -m pip install -q --no-deps -e . >"$log" 2>&1; then
+  cat "$log" >&2
+  rm -f "$log"
+  exit 1
+fi
+rm -f "$log"

@@ -168,9 +168,14 @@ def main(argv: list[str] | None = None) -> int:
             pair = node.latest_pair()
             if pair is None or not node.terms['x_u2']:
                 continue
-            key = next(reversed(node.terms['x_u2']))
+            # The newest tick whose two terms have both arrived (they are separate topics).
+            key = next(
+                (k for k in reversed(node.terms['x_u2']) if k in node.terms['jdot_qdot']), None
+            )
+            if key is None:
+                continue
             x_u2 = node.terms['x_u2'][key]
-            jdq = node.terms['jdot_qdot'].get(key, np.full(3, np.nan))
+            jdq = node.terms['jdot_qdot'][key]
             err = 1e3 * float(np.linalg.norm(node.x_ref - node.x))
             t = now - (t_fail if t_fail is not None else t0 + args.hold)
             print(f'{t:+7.2f}  {_fmt(x_u2)}  {_fmt(jdq)}  {_fmt(pair[0])}  {_fmt(pair[1])}  '

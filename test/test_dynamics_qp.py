@@ -366,6 +366,38 @@ def test_equality_shortcut_is_the_solvers_optimum(model, config, osc):
     assert sol.found and sol.solver != 'kkt'
 
 
+def test_passive_joint_on_its_stop_is_held_by_the_stop(model, config, osc):
+    """A failed ShP resting on a hard stop (moving into it at 0.5 rad/s), for references the
+    free model answers by driving it further in: the QP is solved again with the stop
+    holding it (status ':stop_contact'), its q̈ is 0, the stop's torque (A q̈ + b + g)_ShP
+    only pushes out of the limit, and the command on ShP is still exactly 0 N·m. 5 mrad off
+    the stop the joint is free (no contact model)."""
+    dqp = make_dqp(model, config)
+    act = actuation(model.nv, SHP)
+    rng = np.random.default_rng(0)
+    contacts = 0
+    for side, limit in ((1, model.limits.upper[SHP]), (-1, model.limits.lower[SHP])):
+        for _ in range(6):
+            q = Q0.copy()
+            q[SHP] = limit
+            v = np.zeros(model.nv)
+            v[SHP] = 0.5 * side
+            state = state_at(model, q, v)
+            x_dd_ref = rng.normal(0.0, 20.0, 3)
+            sol, _ = solve(dqp, osc, state, act, x_dd_ref)
+            assert sol.found and sol.tau[SHP] == 0.0
+            if 'stop_contact' not in sol.status:
+                continue
+            contacts += 1
+            assert abs(sol.q_dd[SHP]) < 1e-6
+            stop_torque = state.A[SHP] @ sol.q_dd + state.h[SHP]
+            assert side * stop_torque <= 1e-6, (side, stop_torque)
+            q[SHP] = limit - side * 5e-3
+            free, _ = solve(dqp, osc, state_at(model, q, v), act, x_dd_ref)
+            assert 'stop_contact' not in free.status
+    assert contacts >= 1
+
+
 # -- the problem data -------------------------------------------------------------------------
 
 

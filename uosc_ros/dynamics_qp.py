@@ -47,6 +47,12 @@ moving into its stop, whose q̈ the equality ties to the others. A solution with
 |s_i| > ``SLACK_TOL`` is one where that limit could not be respected over the horizon
 (then the ``active_position``/``active_velocity`` flag of the joint is set).
 
+A free-swinging joint resting on its hard stop (within ``STOP_TOL``) that the solution
+drives further in is not free: the stop holds it. The tick is then solved again with that
+joint's equality replaced by q̈_i = 0 and its torque row bounded so the stop only pushes
+out of the limit (status ``…:stop_contact``); the command on it stays exactly 0 N·m. This
+is the complementarity of a unilateral stop resolved in one pass.
+
 Convention of the task acceleration (compare ``uosc_ros.osc``): the QP targets the full
 task acceleration, J q̈ + J̇q̇ = ẍ*, so J̇q̇ and the drift ẍ_u2 are compensated. Eq. 16
 (all joints actuated) gives ẍ = ẍ* + J̇q̇ instead; with a failed joint ẍ = ẍ* + ẍ_u2 + J̇q̇.
@@ -92,6 +98,7 @@ from uosc_ros.qp_backend import QpProblem, QpResult, QpSolverBackend, make_backe
 N_TASK = 3  # the paper's 3-D position task
 POSITION_MARGIN = 0.02  # [rad] distance kept from each position limit
 VIABILITY_STEP = 0.002  # [s] time within which the braking bound restores the velocity
+STOP_TOL = 2e-3  # [rad] a passive joint this close to a limit may be resting on its stop
 SLACK_TOL = 1e-9  # [rad/s²] |slack| above which a limit row counts as violated
 # proxsuite settings for this problem (benchmarks/bench_dynamics_qp.py): warm started from
 # the previous iterate but with the default proximal parameters (the adapted ones stall the
@@ -202,9 +209,13 @@ class DynamicsQp:
         lim = model.limits
         self.q_lower = lim.lower + position_margin
         self.q_upper = lim.upper - position_margin
+        self.hard_lower = np.array(lim.lower, dtype=float)
+        self.hard_upper = np.array(lim.upper, dtype=float)
         self.v_max = np.where(lim.velocity > 0.0, lim.velocity, np.inf)
         self._slots: dict[bytes, _Slot] = {}
         self.equality_shortcut = equality_shortcut
+        self._free = np.zeros(k, dtype=np.int8)  # no un-actuated joint held by a stop
+        self._last_result: QpResult | None = None
         self._z_free = np.zeros(3 * k)
         self.slot(Actuation.full(k))
 
@@ -237,8 +248,12 @@ class DynamicsQp:
         actuation: Actuation,
         x_dd_ref: np.ndarray,
         q_dd_null: np.ndarray,
+        locked: np.ndarray | None = None,
     ) -> QpProblem:
         """Fill the QP of this tick in place and return it (``objective`` = cost_scale × cost).
+
+        ``locked`` (int8, k): +1/−1 for an un-actuated joint held by its upper/lower hard
+        stop (see :meth:`solve`); None: every un-actuated joint moves freely.
 
         :raises MalformedInputError: a non-finite number among the state, ẍ* and q̈₀ (the
             problem is then partly overwritten and must not be solved).
@@ -265,6 +280,7 @@ class DynamicsQp:
             self.torque_lower,
             self.torque_upper,
             actuation.unactuated_idx,
+            self._free if locked is None else locked,
             p.P,
             p.q,
             p.C,
@@ -298,27 +314,21 @@ class DynamicsQp:
             reason = f'build_error:{type(exc).__name__}'
             return self._fallback(state, terms, x_dd_ref, reason, t0, None, 0.0)
         build_time = time.perf_counter() - t0
-        backend = self.slot(actuation).backend
+        solved = self._solve_problem(problem, actuation, t0, build_time)
+        if solved is None:
+            result = self._last_result
+            status = result.status if result is not None else 'not_found'
+            return self._fallback(state, terms, x_dd_ref, status, t0, result, build_time)
+        locked = self._stop_contacts(state, actuation, solved[0])
+        if locked is not None:
+            # A free-swinging joint on its hard stop that the free model drives further in:
+            # the stop holds it (q̈_i = 0), so solve again with that contact.
+            problem = self.build(state, actuation, x_dd_ref, q_dd_null, locked)
+            again = self._solve_problem(problem, actuation, t0, build_time)
+            if again is not None:
+                solved = (again[0], again[1] + ':stop_contact', *again[2:])
+        z, status, iterations, objective, solve_time, active_in, solver_name = solved
         k = self.k
-        if self.equality_shortcut and _kernels_shortcut(problem, self._z_free):
-            # No inequality active at the equality-constrained optimum: it is the optimum.
-            z = self._z_free.copy()
-            status, iterations = 'solved:no_limit_active', 0
-            objective = problem.objective(z)
-            solve_time = time.perf_counter() - t0 - build_time
-            active_in = np.zeros(problem.n_in, dtype=bool)
-            solver_name = 'kkt'
-        else:
-            result = backend.solve(problem, check=False)  # the kernel checked the inputs
-            if not result.found:
-                return self._fallback(
-                    state, terms, x_dd_ref, result.status, t0, result, build_time
-                )
-            z = result.x
-            status, iterations = result.status, result.iterations
-            objective, solve_time = result.objective, result.solve_time
-            active_in = result.active_in
-            solver_name = backend.name
         (
             tau,
             predicted,
@@ -360,6 +370,55 @@ class DynamicsQp:
             fallback=False,
             solver=solver_name,
         )
+
+    def _solve_problem(
+        self, problem: QpProblem, actuation: Actuation, t0: float, build_time: float
+    ) -> tuple[np.ndarray, str, int, float, float, np.ndarray, str] | None:
+        """(z, status, iterations, objective, solve time, active rows, solver) or None."""
+        if self.equality_shortcut and _kernels_shortcut(problem, self._z_free):
+            # No inequality active at the equality-constrained optimum: it is the optimum.
+            z = self._z_free.copy()
+            return (
+                z,
+                'solved:no_limit_active',
+                0,
+                problem.objective(z),
+                time.perf_counter() - t0 - build_time,
+                np.zeros(problem.n_in, dtype=bool),
+                'kkt',
+            )
+        backend = self.slot(actuation).backend
+        result = backend.solve(problem, check=False)  # the kernel checked the inputs
+        self._last_result = result
+        if not result.found:
+            return None
+        return (
+            result.x,
+            result.status,
+            result.iterations,
+            result.objective,
+            result.solve_time,
+            result.active_in,
+            backend.name,
+        )
+
+    def _stop_contacts(
+        self, state: RobotState, actuation: Actuation, z: np.ndarray
+    ) -> np.ndarray | None:
+        """+1/−1 for each un-actuated joint within STOP_TOL of its upper/lower hard stop
+        whose q̈ in solution ``z`` points further into it; None when there is none."""
+        locked = None
+        for i in actuation.unactuated_idx:
+            side = 0
+            if state.q[i] >= self.hard_upper[i] - STOP_TOL and z[i] > 0.0:
+                side = 1
+            elif state.q[i] <= self.hard_lower[i] + STOP_TOL and z[i] < 0.0:
+                side = -1
+            if side:
+                if locked is None:
+                    locked = np.zeros(self.k, dtype=np.int8)
+                locked[i] = side
+        return locked
 
     def _fallback(
         self,
@@ -455,6 +514,7 @@ def _build_kernel(
     tau_lower: np.ndarray,
     tau_upper: np.ndarray,
     unactuated: np.ndarray,
+    locked: np.ndarray,
     P: np.ndarray,
     qvec: np.ndarray,
     C: np.ndarray,
@@ -532,14 +592,25 @@ def _build_kernel(
         for j in range(k):
             C[2 * k + i, j] = A[i, j]
     # Un-actuated joints: (A q̈ + b + g)_i = 0 as equalities; their torque rows unbounded.
+    # One resting on its hard stop (locked = +1 upper, −1 lower) is held by the stop instead:
+    # q̈_i = 0, with the stop's torque (A q̈ + b + g)_i only pushing out of the limit.
     for e in range(unactuated.shape[0]):
         i = unactuated[e]
         lo[2 * k + i] = -np.inf
         up[2 * k + i] = np.inf
-
-        for j in range(k):
-            A_eq[e, j] = A[i, j]
-        b_eq[e] = -h[i]
+        if locked[i] == 0:
+            for j in range(k):
+                A_eq[e, j] = A[i, j]
+            b_eq[e] = -h[i]
+        else:
+            for j in range(k):
+                A_eq[e, j] = 0.0
+            A_eq[e, i] = 1.0
+            b_eq[e] = 0.0
+            if locked[i] > 0:
+                up[2 * k + i] = -h[i]
+            else:
+                lo[2 * k + i] = -h[i]
     return True, scale * constant
 
 

@@ -224,19 +224,17 @@ class ControllerSupervisor:
         return self.tick_missed(elapsed - self._missed)
 
     def warm_up(self) -> float:
-        """One tick of a throwaway core (same model) so that the first real tick is fast.
+        """Load the supervisor's own compiled kernels so that the first real tick is fast.
 
-        The first call of the compiled kernels loads them (about 0.4 s); a restarted
-        controller would otherwise answer its first joint state that late. No state of this
-        supervisor or its core changes. Returns the time taken [s].
+        The first call of a compiled kernel loads it (about 0.4 s); a restarted controller
+        would otherwise answer its first joint state that late. The core warmed its kernels
+        up when it was built (``ControllerCore.warm_up``). No state changes. Returns the
+        time taken [s].
         """
         t0 = time.perf_counter()
-        spare = ControllerCore(self.core.config, self.core.model)
-        q = np.clip(np.zeros(self.k), spare.model.limits.lower, spare.model.limits.upper)
-        spare.step(q, np.zeros(self.k), TaskTarget(spare.model.ee_position(q)))
         scratch = np.zeros(self.k)  # the supervisor's own kernels, on scratch arrays
         ramp_torque(scratch, scratch.copy(), self._lower, self._upper,
-                    spare.actuation.unactuated, True, 1.0, scratch.copy())  # fmt: skip
+                    self.core.actuation.unactuated, True, 1.0, scratch.copy())  # fmt: skip
         all_finite(scratch, scratch)
         return time.perf_counter() - t0
 

@@ -153,7 +153,7 @@ class ControllerCore:
         return self._solvers[mode]
 
     def warm_up(self) -> None:
-        """Run the configured mode once on a dummy state, then forget it.
+        """Run every mode once on a dummy state, then forget it.
 
         The first call of each compiled kernel compiles it (or loads it from the on-disk
         cache): seconds on a fresh install. Doing it here keeps that stall out of the 1 kHz
@@ -162,7 +162,7 @@ class ControllerCore:
         limits = self.model.limits
         q = np.clip(np.zeros(self.model.nv), limits.lower, limits.upper)
         posture, mode = self.posture, self.mode
-        modes = ['osc', 'gravity'] + ([mode] if mode not in ('osc', 'gravity') else [])
+        modes = list(MODES)  # all of them: a mode switch at run time must not stall either
         try:
             for warm_mode in modes:
                 self.mode = warm_mode

@@ -154,6 +154,12 @@ class ControllerNode(Node):
         self.create_timer(float(own['staleness_period']), self._on_staleness_timer)
         self.create_timer(float(own['diagnostics_period']), self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        # Start-up made ~10⁵ long-lived objects (numba, pinocchio, scipy): move them out of
+        # the collector's reach so that a full collection cannot stall a tick. Done before
+        # announcing the node up, so the first state after "up" is answered at once.
+        gc.collect()
+        gc.freeze()
+        self._up_time: float | None = time.monotonic()  # until the first joint state
         self.get_logger().info(
             f'controller up: mode={config.mode}, {len(config.joints)} joints, '
             f'stale after {supervisor.stale_ticks} ticks of {supervisor.tick_period} s'
@@ -188,6 +194,10 @@ class ControllerNode(Node):
     # -- the tick -----------------------------------------------------------------------
 
     def _on_joint_state(self, msg: JointState) -> None:
+        if self._up_time is not None:  # once: how long discovery kept the data away
+            waited = time.monotonic() - self._up_time
+            self._up_time = None
+            self.get_logger().info(f'first joint state {1e3 * waited:.0f} ms after up')
         trace = self._trace
         rx_ns = time.time_ns() if trace is not None else 0
         stamp = msg.header.stamp
@@ -350,10 +360,6 @@ def main(args: list[str] | None = None) -> None:
         node = ControllerNode()
         executor = make_executor(node.executor_kind)
         executor.add_node(node)
-        # Start-up made ~10⁵ long-lived objects (numba, pinocchio, scipy): move them out of
-        # the collector's reach so that a full collection cannot stall a tick.
-        gc.collect()
-        gc.freeze()
         spin_executor(executor, node.context)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -165,9 +165,12 @@ class EmulatorNode(Node):
             self.create_timer(self._idle_period, self._on_idle)
             self._publish_measurement(self.emulator.measure())
         else:
+            gc.collect()  # start-up objects out of the collector's reach (no stalled step)
+            gc.freeze()
             self._thread = threading.Thread(target=self._run_realtime, name='physics', daemon=True)
             self._thread.start()
         self._publish_fault_mask()
+        self._up_time: float | None = time.monotonic()  # until the first command
         self.get_logger().info(
             f'arm emulator up: {len(names)} joints, dt={self.emulator.config.dt} s, '
             f'clock_mode={self.clock_mode}'
@@ -245,6 +248,10 @@ class EmulatorNode(Node):
 
     # ------------------------------------------------------------ callbacks
     def _on_command(self, msg: Float64MultiArray) -> None:
+        if self._up_time is not None:  # once: how long discovery kept the commands away
+            waited = time.monotonic() - self._up_time
+            self._up_time = None
+            self.get_logger().info(f'first command {1e3 * waited:.0f} ms after up')
         try:
             tau = float64_array(msg.data, self.emulator.nv, 'effort command')
         except MalformedInputError as exc:
@@ -381,7 +388,7 @@ def main(args: list[str] | None = None) -> None:
         node = EmulatorNode()
         executor = make_executor(node.executor_kind)
         executor.add_node(node)
-        gc.collect()  # start-up objects out of the collector's reach (no stalled step)
+        gc.collect()  # (again, for lockstep, which has no physics thread)
         gc.freeze()
         spin_executor(executor, node.context)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -37,7 +37,6 @@ import argparse
 import json
 import os
 import shlex
-import signal
 import subprocess
 import sys
 import tempfile
@@ -53,6 +52,7 @@ REPO = Path(__file__).resolve().parents[1]
 if __package__ in (None, ''):  # run as a script from a source checkout
     sys.path.insert(0, str(REPO))
 
+from uosc_ros.nodes.processes import stop_process_group  # noqa: E402
 from uosc_ros.nodes.ros_util import TRACE_DIR_ENV  # noqa: E402
 
 STEP_NS = 1_000_000  # [ns] physics step of the emulator (1 kHz)
@@ -103,19 +103,7 @@ def start_node(
 
 def stop_node(proc: subprocess.Popen[bytes], timeout: float = 10.0) -> int | None:
     """SIGINT (the node writes its trace), wait, then SIGKILL its process group."""
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGINT)
-            proc.wait(timeout=timeout)
-        except (subprocess.TimeoutExpired, ProcessLookupError):
-            pass
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        proc.wait(timeout=timeout)
-    return proc.returncode
+    return stop_process_group(proc, timeout)
 
 
 def process_sample(proc: psutil.Process) -> tuple[float, int]:

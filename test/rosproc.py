@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+from uosc_ros.nodes.processes import stop_process_group
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -31,21 +32,7 @@ def start_node(module: str, *ros_args: str, log: Path) -> subprocess.Popen[bytes
     )
 
 
-def stop_node(proc: subprocess.Popen[bytes], timeout: float = 5.0) -> int | None:
-    """SIGINT, wait, then SIGKILL the process group; return the exit code."""
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGINT)
-            proc.wait(timeout=timeout)
-        except (subprocess.TimeoutExpired, ProcessLookupError):
-            pass
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        proc.wait(timeout=timeout)
-    return proc.returncode
+stop_node = stop_process_group  # the tests' name for it
 
 
 def spin_until(

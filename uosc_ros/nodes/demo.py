@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -33,6 +32,7 @@ from std_srvs.srv import SetBool
 
 from uosc_ros.config import COMAN_JOINTS
 from uosc_ros.model import RobotModel
+from uosc_ros.nodes.processes import stop_process_group
 from uosc_ros.nodes.ros_util import sensor_qos, time_to_seconds
 from uosc_ros.resources import urdf_path
 
@@ -46,16 +46,6 @@ def _start(module: str, *ros_args: str) -> subprocess.Popen[bytes]:
     env['PYTHONPATH'] = root + os.pathsep + env.get('PYTHONPATH', '')
     args = [sys.executable, '-m', module, *(['--ros-args', *ros_args] if ros_args else [])]
     return subprocess.Popen(args, env=env, start_new_session=True)
-
-
-def _stop(proc: subprocess.Popen[bytes], timeout: float = 5.0) -> None:
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
 
 
 class DemoMonitor(Node):
@@ -187,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
         node.destroy_node()
         rclpy.try_shutdown()
         for proc in procs:
-            _stop(proc)
+            stop_process_group(proc)
     return code
 
 

@@ -92,7 +92,7 @@ from uosc_ros import _kernels  # (also sets the numba cache directory before num
 from uosc_ros.config import ControllerConfig
 from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.model import RobotModel, RobotState
-from uosc_ros.osc import Actuation, OscTerms
+from uosc_ros.osc import Actuation, OscTerms, predict_task_acceleration
 from uosc_ros.qp_backend import QpProblem, QpResult, QpSolverBackend, make_backend
 
 N_TASK = 3  # the paper's 3-D position task
@@ -446,7 +446,7 @@ class DynamicsQp:
         predicted = np.zeros(N_TASK)
         q_dd = np.zeros(k)
         try:
-            predicted = _predict(state, terms, tau)
+            predicted = predict_task_acceleration(state, terms, tau)
             q_dd = np.linalg.solve(state.A, tau - state.h)
         except Exception:
             pass
@@ -485,11 +485,6 @@ def _kernels_shortcut(problem: QpProblem, z: np.ndarray) -> bool:
             problem.P, problem.q, problem.A_eq, problem.b_eq, problem.C, problem.l, problem.u, z
         )
     )
-
-
-def _predict(state: RobotState, terms: OscTerms, tau: np.ndarray) -> np.ndarray:
-    """J A⁻¹(Γ − b − g) + J̇q̇ through the tick's factorisation (``terms.a_inv_jt``)."""
-    return terms.a_inv_jt.T @ (tau - state.h) + state.jdot_qdot
 
 
 @numba.njit(cache=True, nogil=True)

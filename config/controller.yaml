@@ -12,13 +12,14 @@ uosc_controller:
     kpj: 0.0                 # [1/s^2] null-space posture stiffness (paper: none)
     # posture: [...]         # unset: the posture at start (ROS cannot type an empty list)
     rcond: 1.0e-6            # damping threshold of the n x n inverses
-    qp_solver: proxsuite     # or any qpsolvers name: osqp, quadprog, daqp, clarabel, ...
+    qp_solver: proxsuite     # eq. 28-31: proxsuite, daqp, or any qpsolvers name (osqp, quadprog, clarabel, ...)
     h_a: [1.0, 100.0, 100.0] # eq. 28 weights diag(w_x, w_y, w_z) (paper Fig. 5)
     h_u: [1.0, 100.0, 100.0]
     x_dd_lower: [-100.0, -100.0, -100.0]  # [m/s^2] eq. 31
     x_dd_upper: [100.0, 100.0, 100.0]
     # torque_lower: [...]    # unset: -effort limits of the URDF [N m]
     # torque_upper: [...]    # unset: +effort limits of the URDF [N m]
+    dynamics_qp_solver: daqp # dynamics_qp: the same choice of solvers
     limit_horizon: 0.05      # [s] dynamics_qp: joint-limit look-ahead
     braking_acceleration: 30.0  # [rad/s^2] dynamics_qp: deceleration assumed near a joint limit
     slack_weight: 1.0e6      # dynamics_qp: weight of the limit slack

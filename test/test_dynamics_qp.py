@@ -62,6 +62,12 @@ def make_dqp(
         }
     )
     cfg = replace(config, **overrides)  # type: ignore[arg-type]
+    if cfg.dynamics_qp_solver == 'daqp':
+        # DAQP (active set) is exact on its active rows: no accuracy setting; its cap is
+        # on active-set changes.
+        solver_options.pop('eps_abs', None)
+        if 'max_iter' in solver_options:
+            solver_options['iter_limit'] = solver_options.pop('max_iter')
     effort = model.limits.effort
     return DynamicsQp(cfg, model, -effort, effort, **solver_options)  # type: ignore[arg-type]
 
@@ -155,13 +161,20 @@ def test_prediction_is_the_forward_dynamics_of_the_torque(model, config, osc):
 # -- the task acceleration ------------------------------------------------------------------
 
 
-def test_task_residual_vanishes_with_the_regularisation(model, config, osc):
+@pytest.mark.parametrize(
+    ('solver', 'smallest', 'bound'), [('proxsuite', 1e-10, 1e-6), ('daqp', 1e-8, 2e-5)]
+)
+def test_task_residual_vanishes_with_the_regularisation(
+    model, config, osc, solver, smallest, bound
+):
     """ShP failed: the task error of J·aba(Γ) + J̇q̇ − ẍ* falls monotonically as the
     regularisation and posture weights ε go 1e-2 → 1e-10 and ends below 1e-6 of ‖ẍ*‖, while
     eq. 16 on the same state misses ẍ* by exactly ẍ_u2 + J̇q̇ (the drift it leaves in).
 
     The error is the trade-off of the cost, ≈ 1e3·ε relative here (H_x = 1: measured
-    0.75, 8.8e-2, 9.8e-4, 9.8e-6, 9.8e-8), so 1e-6 is passed at ε = 1e-10, not 1e-8."""
+    0.75, 8.8e-2, 9.8e-4, 9.8e-6, 9.8e-8), so 1e-6 is passed at ε = 1e-10, not 1e-8.
+    DAQP factorises the Hessian and refuses ε below 5e-10 (DAQP_MIN_WEIGHT): its sweep
+    stops at 1e-8, where the error is ≈ 1e-5."""
     q = Q0 + np.array([0.0, 0.05, 0.1, 0.0, 0.1, 0.05, 0.0])
     v = np.array([0.3, -0.2, 0.1, 0.4, -0.3, 0.2, 0.1])
     state = state_at(model, q, v)
@@ -170,9 +183,15 @@ def test_task_residual_vanishes_with_the_regularisation(model, config, osc):
     q_dd_null = null_space_acceleration(0.0, 40.0, q, v, q)
     scale = np.linalg.norm(x_dd_ref)
     errors = []
-    for eps in (1e-2, 1e-4, 1e-6, 1e-8, 1e-10):
+    for eps in [e for e in (1e-2, 1e-4, 1e-6, 1e-8, 1e-10) if e >= smallest]:
         dqp = make_dqp(
-            model, config, regularisation=eps, posture_weight=eps, max_iter=1000, eps_abs=1e-11
+            model,
+            config,
+            regularisation=eps,
+            posture_weight=eps,
+            max_iter=1000,
+            eps_abs=1e-11,
+            dynamics_qp_solver=solver,
         )
         sol, terms = solve(dqp, osc, state, act, x_dd_ref, q_dd_null)
         assert sol.found and sol.slack_norm < 1e-9 and not sol.active_torque.any()
@@ -181,12 +200,12 @@ def test_task_residual_vanishes_with_the_regularisation(model, config, osc):
     # the cost's trade-off, no solver floor in the way; the last is below 1e-6.
     assert all(b < a for a, b in zip(errors, errors[1:], strict=False)), errors
     assert all(b < a / 50.0 for a, b in zip(errors[1:], errors[2:], strict=False)), errors
-    assert errors[-1] < 1e-6, errors
+    assert errors[-1] < bound, errors
     # Eq. 16 on the same state: ẍ = ẍ* + ẍ_u2 + J̇q̇ (osc.py's convention).
     tau16 = osc.torque(terms, x_dd_ref, q_dd_null)
     error16 = task_acceleration(model, state, tau16) - x_dd_ref
     np.testing.assert_allclose(error16, terms.x_u2 + state.jdot_qdot, rtol=0, atol=1e-9)
-    assert np.linalg.norm(error16) / scale > 1e4 * errors[-1]
+    assert np.linalg.norm(error16) / scale > 1e3 * errors[-1]
     assert np.linalg.norm(error16) / scale > 0.05
 
 
@@ -194,7 +213,14 @@ def test_full_actuation_agrees_with_standard_osc(model, config, osc):
     """All joints actuated: eq. 16 gives ẍ = ẍ* + J̇q̇ (ẍ_u2 = 0), the dynamics QP ẍ = ẍ*;
     so the two differ by J̇q̇, and the QP fed ẍ* + J̇q̇ reproduces eq. 16's acceleration."""
     act = actuation(model.nv)
-    dqp = make_dqp(model, config, regularisation=1e-10, posture_weight=1e-10, max_iter=1000)
+    dqp = make_dqp(
+        model,
+        config,
+        regularisation=1e-10,
+        posture_weight=1e-10,
+        max_iter=1000,
+        dynamics_qp_solver='proxsuite',  # weights below DAQP_MIN_WEIGHT
+    )
     for state, rng in random_states(model, 5, seed=6, speed=0.5):
         assert np.linalg.norm(state.jdot_qdot) > 1e-2  # the comparison needs J̇q̇ ≠ 0
         x_dd_ref = rng.normal(0.0, 2.0, 3)
@@ -232,11 +258,10 @@ def test_passive_joint_moving_into_its_stop(model, config, osc):
     k = model.nv
     assert sol.slack_norm > 10.0 and abs(sol.slack[SHP]) > 10.0  # s_p of ShP [rad/s²]
     assert sol.active_position[SHP]
-    # The same constraints with every slack forced to zero are infeasible.
+    # The same constraints with every limit row hard (no slack) are infeasible.
     hard = dqp.slot(act).problem.copy()
-    hard.lb[k:] = 0.0
-    hard.ub[k:] = 0.0
-    assert not make_backend('clarabel', 3 * k, hard.n_eq, 3 * k).solve(hard).found
+    hard.soft = None
+    assert not make_backend('clarabel', k, hard.n_eq, 3 * k).solve(hard).found
 
 
 def test_huge_reference_gives_finite_limited_torque_with_slack(model, config, osc):
@@ -264,7 +289,7 @@ def test_large_slack_state_solves_within_the_iteration_cap(model, config, osc):
     act = actuation(model.nv, SHP)
     x_dd_ref = np.array([148.9, 11.7, -26.7])  # eq. 11 towards the start point [m/s²]
     sol, _ = solve(make_dqp(model, config), osc, state, act, x_dd_ref)
-    clarabel = make_dqp(model, config, CLARABEL_TIGHT, qp_solver='clarabel')
+    clarabel = make_dqp(model, config, CLARABEL_TIGHT, dynamics_qp_solver='clarabel')
     ref, _ = solve(clarabel, osc, state, act, x_dd_ref)
     assert sol.found and ref.found, (sol.status, ref.status)
     assert sol.slack_norm > 1.0
@@ -307,9 +332,10 @@ def test_nan_input_falls_back_to_the_safe_torque(model, config, osc, where):
     assert good.found, good.status
 
 
-@pytest.mark.parametrize('solver', ['osqp', 'clarabel'])
+@pytest.mark.parametrize('solver', ['daqp', 'osqp', 'clarabel'])
 def test_solvers_agree_with_proxsuite(model, config, osc, solver):
-    """osqp and clarabel (through qpsolvers) find the proxsuite solution to ~1e-5, with and
+    """DAQP (native soft rows, the default) and osqp and clarabel (through qpsolvers, soft
+    rows expanded into slack variables) find the proxsuite solution to ~1e-5, with and
     without active limits."""
     # With the default posture weight (1e-4) the Hessian's weakest directions are ~1e-6, so
     # proxsuite solves to 1e-12 for a 1e-5 comparison. osqp (first-order) does not reach that
@@ -317,8 +343,18 @@ def test_solvers_agree_with_proxsuite(model, config, osc, solver):
     # conditioned posture weight 1e-2.
     weights = {'posture_weight': 1e-2} if solver == 'osqp' else {}
     tight = CLARABEL_TIGHT if solver == 'clarabel' else None
-    reference = make_dqp(model, config, eps_abs=1e-12, equality_shortcut=False, **weights)
-    other = make_dqp(model, config, tight, qp_solver=solver, equality_shortcut=False, **weights)
+    reference = make_dqp(
+        model,
+        config,
+        eps_abs=1e-12,
+        equality_shortcut=False,
+        dynamics_qp_solver='proxsuite',
+        **weights,
+    )
+    other = make_dqp(
+        model, config, tight, dynamics_qp_solver=solver, equality_shortcut=False, **weights
+    )
+    assert other.slot(actuation(model.nv)).backend.name == solver
     q_stop = Q0.copy()
     q_stop[SHP] = model.limits.upper[SHP] - 0.005
     v_stop = np.zeros(model.nv)
@@ -402,40 +438,45 @@ def test_passive_joint_on_its_stop_is_held_by_the_stop(model, config, osc):
 
 
 def test_objective_is_the_stated_cost(model, config, osc):
-    """problem.objective(z) equals cost_scale × (‖H^½(Jq̈ + J̇q̇ − ẍ*)‖² + w_p‖q̈ − q̈₀‖²
-    + w_r‖q̈‖² + w_s‖s‖²) evaluated directly, for random z; the limit rows are the stated
-    horizon bounds and the equality is the ShP row of A q̈ = −(b + g)."""
+    """problem.objective(q̈) equals cost_scale × (‖H^½(Jq̈ + J̇q̇ − ẍ*)‖² + w_p‖q̈ − q̈₀‖²
+    + w_r‖q̈‖² + w_s‖s‖²) evaluated directly, for random q̈, with s the violation of each
+    limit row (the optimal slack for that q̈); the limit rows are the stated horizon bounds
+    (at the margin for actuated joints, at the hard stop for the failed one) and the
+    equality is the ShP row of A q̈ = −(b + g)."""
     dqp = make_dqp(model, config)
     act = actuation(model.nv, SHP)
     k = model.nv
     h = config.limit_horizon
+    upper = model.limits.upper - POSITION_MARGIN
+    upper[SHP] = model.limits.upper[SHP]
+    w_s = np.full(k, config.slack_weight)
+    w_s[SHP] = config.passive_limit_weight  # the failed joint's rows
     for state, rng in random_states(model, 5, seed=11):
         x_dd_ref = rng.normal(0.0, 3.0, 3)
         q_dd_null = rng.normal(0.0, 3.0, k)
         p = dqp.build(state, act, x_dd_ref, q_dd_null)
+        # Position row i: the tighter of q + h q̇ + ½h²q̈ at the limit and the braking bound
+        # q̇ + Δ q̈ ≤ √(2 a d); velocity row |q̇ + h q̈| ≤ q̇_max.
+        horizon_up = 2.0 * (upper - state.q - h * state.v) / h**2
+        a = config.braking_acceleration
+        braking_up = (np.sqrt(2 * a * np.maximum(upper - state.q, 0.0)) - state.v) / 0.002
+        np.testing.assert_allclose(p.u[:k], np.minimum(horizon_up, braking_up), rtol=1e-12)
+        np.testing.assert_allclose(state.v + h * p.u[k : 2 * k], model.limits.velocity)
+        np.testing.assert_array_equal(p.A_eq, state.A[[SHP]])
+        np.testing.assert_array_equal(p.b_eq, -state.h[[SHP]])
         for _ in range(3):
-            z = rng.normal(0.0, 2.0, 3 * k)
-            q_dd, s = z[:k], z[k:]
+            q_dd = rng.normal(0.0, 1000.0, k)  # large enough to violate some limit rows
+            rows = np.r_[q_dd, q_dd]
+            s = np.maximum(rows - p.u[: 2 * k], 0.0) - np.maximum(p.l[: 2 * k] - rows, 0.0)
+            assert np.any(s != 0.0)
             e = state.J @ q_dd + state.jdot_qdot - x_dd_ref
-            w_s = np.full(k, config.slack_weight)
-            w_s[SHP] = config.passive_limit_weight  # the failed joint's rows
             cost = (
                 e @ (np.array(config.h_a) * e)
                 + config.posture_weight * np.sum((q_dd - q_dd_null) ** 2)
                 + config.regularisation * q_dd @ q_dd
                 + np.r_[w_s, w_s] @ (s * s)
             )
-            assert p.objective(z) == pytest.approx(dqp.cost_scale * cost, rel=1e-12)
-        # Position row i: the tighter of q + h q̇ + ½h²q̈ at the margin and the braking bound
-        # q̇ + Δ q̈ ≤ √(2 a d); velocity row |q̇ + h q̈| ≤ q̇_max.
-        upper = model.limits.upper - POSITION_MARGIN
-        horizon_up = 2.0 * (upper - state.q - h * state.v) / h**2
-        a = config.braking_acceleration
-        braking_up = (np.sqrt(2 * a * np.maximum(upper - state.q, 0.0)) - state.v) / 0.002
-        np.testing.assert_allclose(p.u[:k], np.minimum(horizon_up, braking_up), rtol=1e-12)
-        np.testing.assert_allclose(state.v + h * p.u[k : 2 * k], model.limits.velocity)
-        np.testing.assert_array_equal(p.A_eq[:, :k], state.A[[SHP]])
-        np.testing.assert_array_equal(p.b_eq, -state.h[[SHP]])
+            assert p.objective(q_dd) == pytest.approx(dqp.cost_scale * cost, rel=1e-12)
 
 
 # -- in the controller and in closed loop ------------------------------------------------------

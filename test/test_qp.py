@@ -8,6 +8,7 @@ feasibility from scipy's linprog, the closed loop from Pinocchio's ABA.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
@@ -405,7 +406,7 @@ def test_backend_general_problem(solver: str) -> None:
     assert res.z is not None and res.z[0] > 0.0
 
 
-@pytest.mark.parametrize('solver', ['proxsuite', 'quadprog'])
+@pytest.mark.parametrize('solver', ['proxsuite', 'quadprog', 'daqp'])
 def test_backend_rejects_bad_problems(solver: str) -> None:
     """NaN data, crossed bounds and a zero row whose bounds exclude 0 come back as found=False
     with a reason and finite x — never an exception."""
@@ -425,6 +426,116 @@ def test_backend_rejects_bad_problems(solver: str) -> None:
     p.lb[:] = 1.0
     p.ub[:] = 0.0
     assert backend.solve(p).status == 'crossed_bounds'
+
+
+def soft_problem(rng: np.random.Generator) -> tuple[QpProblem, np.ndarray]:
+    """A QP with one equality, four soft rows (two cut off the equality-constrained optimum)
+    and two hard rows (one cuts it off); and the soft rows' indices."""
+    n, n_eq, n_in = 5, 1, 6
+    p = QpProblem.allocate(n, n_eq, n_in)
+    M = rng.normal(size=(n, n))
+    p.P[:] = M @ M.T + 0.1 * np.eye(n)
+    p.q[:] = rng.normal(size=n) * 10.0
+    p.A_eq[:] = rng.normal(size=(n_eq, n))
+    p.b_eq[:] = rng.normal(size=n_eq)
+    p.C[:] = rng.normal(size=(n_in, n))
+    x0 = kkt_solution(p)
+    cx = p.C @ x0
+    # Soft rows 0-3: rows 0 and 2 cut off the unconstrained optimum; hard rows 4-5 too.
+    p.l[:] = cx - 1.0
+    p.u[:] = cx + 1.0
+    p.l[0], p.u[0] = cx[0] - 4.0, cx[0] - 2.0
+    p.l[2], p.u[2] = cx[2] + 1.5, cx[2] + 3.0
+    p.u[4] = cx[4] - 0.3
+    p.soft = np.array([30.0, 5.0, 100.0, 1.0, 0.0, 0.0])
+    return p, np.arange(4)
+
+
+def explicit_slack_solution(p: QpProblem, rows: np.ndarray) -> np.ndarray:
+    """The soft problem as written with slack variables s (l ≤ C x − s ≤ u on soft rows,
+    cost + ½ Σ soft s²), solved by clarabel through qpsolvers directly: x."""
+    import qpsolvers
+
+    n, ns = p.n, rows.size
+    P = np.zeros((n + ns, n + ns))
+    P[:n, :n] = p.P
+    P[n:, n:] = np.diag(p.soft[rows])  # type: ignore[index]
+    C = np.hstack([p.C, np.zeros((p.n_in, ns))])
+    C[rows, n + np.arange(ns)] = -1.0
+    G = np.vstack([C, -C])
+    h = np.r_[p.u, -p.l]
+    keep = np.isfinite(h)
+    A = np.hstack([p.A_eq, np.zeros((p.n_eq, ns))])
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore')  # clarabel wants sparse matrices; these are tiny
+        x = qpsolvers.solve_qp(
+            P,
+            np.r_[p.q, np.zeros(ns)],
+            G[keep],
+            h[keep],
+            A,
+            p.b_eq,
+            solver='clarabel',
+            tol_gap_abs=1e-10,
+            tol_gap_rel=1e-10,
+            tol_feas=1e-10,
+        )
+    assert x is not None
+    return np.asarray(x[:n])
+
+
+@pytest.mark.parametrize('solver', ['daqp', 'proxsuite', 'osqp'])
+def test_soft_rows_are_the_slack_formulation(solver: str) -> None:
+    """Soft rows (DAQP natively, proxsuite and osqp through SoftRowsExpansion) give the
+    minimiser of the explicit slack QP, solved independently by clarabel, to 1e-6; the
+    reported objective includes ½·soft·violation²; the violated soft rows are flagged active.
+    A backend built without ``soft_rows`` refuses such a problem instead of making its soft
+    rows hard."""
+    options = {'eps_abs': 1e-10, 'eps_rel': 1e-10} if solver == 'osqp' else {}
+    for seed in range(4):
+        p, rows = soft_problem(np.random.default_rng(seed))
+        backend = make_backend(solver, p.n, p.n_eq, p.n_in, soft_rows=rows, **options)
+        res = backend.solve(p)
+        assert res.found, res.status
+        x_ref = explicit_slack_solution(p, rows)
+        np.testing.assert_allclose(res.x, x_ref, atol=1e-6)
+        cx = p.C @ res.x
+        violation = np.maximum(cx - p.u, 0.0) + np.maximum(p.l - cx, 0.0)
+        assert violation[:4].max() > 1e-3  # soft rows did give way
+        assert violation[4:].max() < 1e-6  # the hard ones did not
+        assert res.active_in[violation > 1e-6].all()
+        expected = 0.5 * res.x @ p.P @ res.x + p.q @ res.x + 0.5 * p.soft @ violation**2
+        assert res.objective == pytest.approx(expected, rel=1e-9)
+        assert p.objective(res.x) == pytest.approx(expected, rel=1e-12)
+        if solver != 'daqp':
+            plain = make_backend(solver, p.n, p.n_eq, p.n_in, **options)
+            refused = plain.solve(p)
+            assert not refused.found and refused.status == 'soft_rows_unsupported'
+
+
+def test_daqp_warm_start_follows_a_changing_problem() -> None:
+    """One DaqpBackend solving a sequence of slowly changing problems (active set changing
+    along the way) gives, every time, the solution of a fresh backend to 1e-9."""
+    rng = np.random.default_rng(5)
+    p, rows = soft_problem(rng)
+    warm = make_backend('daqp', p.n, p.n_eq, p.n_in, soft_rows=rows)
+    changes = 0
+    previous = None
+    q_base, direction = p.q.copy(), rng.normal(size=p.n)
+    p.u[5] = np.inf
+    free = make_backend('daqp', p.n, p.n_eq, p.n_in, soft_rows=rows).solve(p)
+    u5 = p.C[5] @ free.x  # where row 5 would sit without its upper bound
+    for step in range(40):
+        p.q[:] = q_base + 0.2 * np.sin(step / 4.0) * direction
+        p.u[5] = u5 + 0.5 * np.sin(step / 3.0)  # hard row 5 cuts in and out
+        a = warm.solve(p)
+        b = make_backend('daqp', p.n, p.n_eq, p.n_in, soft_rows=rows).solve(p)
+        assert a.found and b.found
+        np.testing.assert_allclose(a.x, b.x, atol=1e-9)
+        if previous is not None and not np.array_equal(previous, a.active_in):
+            changes += 1
+        previous = a.active_in.copy()
+    assert changes > 0
 
 
 def test_unknown_solver_is_a_config_error() -> None:

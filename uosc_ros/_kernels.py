@@ -551,3 +551,94 @@ def ramp_torque(
         if value != target[i]:
             changed = True
     return ramping, changed
+
+
+@numba.njit(cache=True, nogil=True)
+def qp_result(
+    x: np.ndarray,
+    P: np.ndarray,
+    q: np.ndarray,
+    C: np.ndarray,
+    lo: np.ndarray,
+    up: np.ndarray,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    soft: np.ndarray,
+    tol: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """A QP solver's primal x projected onto [lb, ub], C x, the active flags of C x and of
+    the box (within ``tol`` of a finite bound or beyond it), and ½xᵀPx + qᵀx + the soft
+    rows' ½·soft_r·violation² (``soft`` empty: none) at the projected x
+    (``uosc_ros.qp_backend``)."""
+    n = x.shape[0]
+    m = C.shape[0]
+    xp = np.empty(n)
+    active_box = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        xp[i] = min(max(x[i], lb[i]), ub[i])
+        active_box[i] = ub[i] - xp[i] <= tol or xp[i] - lb[i] <= tol
+    cx = np.empty(m)
+    active_in = np.zeros(m, dtype=np.bool_)
+    for r in range(m):
+        acc = 0.0
+        for j in range(n):
+            acc += C[r, j] * xp[j]
+        cx[r] = acc
+        active_in[r] = up[r] - acc <= tol or acc - lo[r] <= tol
+    objective = 0.0
+    if soft.shape[0] == m:
+        for r in range(m):
+            violation = max(cx[r] - up[r], 0.0) + max(lo[r] - cx[r], 0.0)
+            objective += 0.5 * soft[r] * violation * violation
+    for i in range(n):
+        acc = 0.5 * P[i, i] * xp[i]
+        for j in range(i + 1, n):
+            acc += P[i, j] * xp[j]  # P symmetric: the upper triangle counts twice
+        objective += xp[i] * (acc + q[i])
+    return xp, cx, active_in, active_box, objective
+
+
+@numba.njit(cache=True, nogil=True)
+def daqp_fill(
+    A_eq: np.ndarray,
+    b_eq: np.ndarray,
+    C: np.ndarray,
+    lo: np.ndarray,
+    up: np.ndarray,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    inf: float,
+    A_out: np.ndarray,
+    bu: np.ndarray,
+    bl: np.ndarray,
+) -> bool:
+    """DAQP's constraint data of a QP (``uosc_ros.qp_backend.DaqpBackend``): rows
+    [A_eq; C], bounds [box, b_eq, C's], ±inf clipped to ±``inf``; a zero row of C gets
+    infinite bounds. False when a zero row's bounds exclude 0 (infeasible)."""
+    n = lb.shape[0]
+    n_eq = b_eq.shape[0]
+    for i in range(n):
+        bu[i] = min(max(ub[i], -inf), inf)
+        bl[i] = min(max(lb[i], -inf), inf)
+    for e in range(n_eq):
+        for j in range(n):
+            A_out[e, j] = A_eq[e, j]
+        bu[n + e] = b_eq[e]
+        bl[n + e] = b_eq[e]
+    feasible = True
+    for r in range(C.shape[0]):
+        zero = True
+        for j in range(n):
+            A_out[n_eq + r, j] = C[r, j]
+            if C[r, j] != 0.0:
+                zero = False
+        k = n + n_eq + r
+        if zero:
+            if lo[r] > 0.0 or up[r] < 0.0:
+                feasible = False
+            bu[k] = inf
+            bl[k] = -inf
+        else:
+            bu[k] = min(max(up[r], -inf), inf)
+            bl[k] = min(max(lo[r], -inf), inf)
+    return feasible

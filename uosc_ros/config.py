@@ -52,7 +52,7 @@ class ControllerConfig:
     posture: tuple[float, ...] = ()
     rcond: float = 1e-6
     # QP task optimisation (eq. 28–31) and the dynamics QP share the solver settings.
-    qp_solver: str = 'proxsuite'
+    qp_solver: str = 'proxsuite'  # the task QP of eq. 28–31
     h_a: tuple[float, ...] = (1.0, 100.0, 100.0)
     h_u: tuple[float, ...] = (1.0, 100.0, 100.0)
     x_dd_lower: tuple[float, ...] = (-100.0, -100.0, -100.0)  # [m/s²] eq. 31
@@ -60,6 +60,7 @@ class ControllerConfig:
     torque_lower: tuple[float, ...] = ()  # empty: −effort limit of the URDF
     torque_upper: tuple[float, ...] = ()  # empty: +effort limit of the URDF
     # dynamics_qp (beyond the paper): horizon of the joint-limit bounds and weights.
+    dynamics_qp_solver: str = 'daqp'  # the dynamics QP: same backends, default DAQP
     limit_horizon: float = 0.05  # [s]
     braking_acceleration: float = 30.0  # [rad/s²] deceleration the joint-limit bound assumes
     slack_weight: float = 1e6

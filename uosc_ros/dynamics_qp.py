@@ -6,8 +6,8 @@ This module instead chooses the joint acceleration directly, with the rigid-body
 dynamics of eq. 1 and the under-actuation of eq. 2 as constraints, so that whatever the
 arm can do in task space it is asked to do, inside its torque and joint limits.
 
-The QP (variables z = (q̈, s_p, s_v), 3k of them)
--------------------------------------------------
+The QP (over q̈, with the slacks s_p, s_v of its soft limit rows)
+-----------------------------------------------------------------
 ::
 
     min  ‖H^{1/2}(J q̈ + J̇q̇ − ẍ*)‖² + w_p ‖q̈ − q̈₀‖² + w_r ‖q̈‖² + w_s (‖s_p‖² + ‖s_v‖²)
@@ -36,8 +36,12 @@ bounds of TSID, each softened by its own slack):
 The limit rows of un-actuated joints carry the low slack weight ``passive_limit_weight``
 instead of w_s: a free-swinging joint can be kept off its stop only through the others,
 and a high-weight slack on it would sacrifice the task for a limit that the hardware stop
-enforces anyway (TSID leaves such joints out of its bounds altogether). The slack still
-reports how far the passive joint is pushed past what its limits allow.
+enforces anyway (TSID leaves such joints out of its bounds altogether). Their position
+rows use the hard limits, without the margin m: a passive joint resting on its stop is
+where the hardware holds it, not in violation (with the margin, fail-ShR of the compare
+experiment, RShLat resting on its stop at 0, spent slack on every tick and its RMS error
+was 0.45 cm instead of 0.13). The slack still reports how far the passive joint is
+pushed past what its limits allow.
 
 The slacks are free in sign (a two-sided row q̈ − s ∈ [lo, hi] with cost w_s s² is the
 same as a non-negative slack on each side: the optimal |s| is the violation), so the
@@ -62,16 +66,27 @@ hard stop (an emulator joint limit) acts.
 
 Size and solver
 ---------------
-The problem has 3k variables, 3k two-sided rows (position, velocity, torque; torque rows of
-un-actuated joints are unbounded, the equality holds them) and u equality rows. One
-:class:`~uosc_ros.qp_backend.QpProblem` and one backend (``config.qp_solver``; proxsuite
-preallocated and warm started) are kept per actuation pattern, built on first use (the
+The solver sees k variables (q̈), 3k two-sided rows (position and velocity, both soft, and
+torque; torque rows of un-actuated joints are unbounded, the equality holds them) and u
+equality rows. A soft row ``QpProblem.soft`` is the slack of the QP above without its
+variable: the penalty ½·soft·dist(q̈_i, [lo, hi])², soft = 2·cost_scale·w_s, has the same
+minimiser, and the slack is the row's signed violation at the solution. DAQP takes soft
+rows natively; for proxsuite and the qpsolvers solvers the backend layer adds the 2k slack
+variables back (:class:`~uosc_ros.qp_backend.SoftRowsExpansion`), so they solve the 3k-variable
+problem as written. One :class:`~uosc_ros.qp_backend.QpProblem` and one backend
+(``config.dynamics_qp_solver``: DAQP by default, or proxsuite, both preallocated and warm
+started, or any qpsolvers solver) are kept per actuation pattern, built on first use (the
 full actuation at construction): a fault changes u once, then every tick updates the
 matrices of the same problem in place (two numba kernels fill the matrices and turn the
 solution into Γ and its prediction). The objective handed to the solver is the cost
-times ``cost_scale`` (default 1/max(h_a)); ``cost`` is reported unscaled. proxsuite runs
-with ``PROXSUITE_OPTIONS`` and a primal proximal parameter rho tied to the smallest
-weight (see below); both keep it within a few iterations where the defaults stall.
+times ``cost_scale`` (default 1/max(h_a)); ``cost`` is reported unscaled.
+
+DAQP, a dual active-set method, solves these problems exactly on the active rows in a few
+iterations from the previous working set: on the logged problems of the compare runs the
+whole backend call takes p50 7–13 µs, p99 13–26 µs, against 60–350 µs p50 for proxsuite on
+the expanded problem (benchmarks/bench_dynamics_qp.py). proxsuite runs with
+``PROXSUITE_OPTIONS`` and a primal proximal parameter rho tied to the smallest weight (see
+below); both keep it within a few iterations where its defaults stall.
 
 Fallback (``found=False``)
 --------------------------
@@ -93,12 +108,19 @@ from uosc_ros.config import ControllerConfig
 from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.model import RobotModel, RobotState
 from uosc_ros.osc import Actuation, OscTerms, predict_task_acceleration
-from uosc_ros.qp_backend import QpProblem, QpResult, QpSolverBackend, make_backend
+from uosc_ros.qp_backend import (
+    ACTIVE_TOL,
+    QpProblem,
+    QpResult,
+    QpSolverBackend,
+    make_backend,
+)
 
 N_TASK = 3  # the paper's 3-D position task
 POSITION_MARGIN = 0.02  # [rad] distance kept from each position limit
 VIABILITY_STEP = 0.002  # [s] time within which the braking bound restores the velocity
 STOP_TOL = 2e-3  # [rad] a passive joint this close to a limit may be resting on its stop
+STOP_FORCE_TOL = 1e-9  # [N·m] a held stop whose torque is not beyond this lets go
 SLACK_TOL = 1e-9  # [rad/s²] |slack| above which a limit row counts as violated
 # proxsuite settings for this problem (benchmarks/bench_dynamics_qp.py): warm started from
 # the previous iterate but with the default proximal parameters (the adapted ones stall the
@@ -108,6 +130,10 @@ SLACK_TOL = 1e-9  # [rad/s²] |slack| above which a limit row counts as violated
 # weights 1e-6), so rho = 0.1·(posture_weight + regularisation) within [1e-12, 1e-8].
 PROXSUITE_OPTIONS: dict[str, object] = {'reset_proximal': True, 'max_iter': 50}
 RHO_RANGE = (1e-12, 1e-8)
+# DAQP factorises P; its smallest eigenvalue is 2·cost_scale·(posture_weight +
+# regularisation) next to 2·cost_scale·slack_weight, and below this sum the Cholesky
+# factorisation fails (measured: 2e-8 solves, 2e-10 does not).
+DAQP_MIN_WEIGHT = 1e-9
 
 
 @dataclass
@@ -141,13 +167,15 @@ class _Slot:
     actuation: Actuation
     problem: QpProblem
     backend: QpSolverBackend
+    q_lower: np.ndarray  # [rad] position bounds of the limit rows: margin kept on actuated
+    q_upper: np.ndarray  # joints, none on un-actuated ones (their hard stop is their limit)
 
 
 class DynamicsQp:
     """The dynamics QP of the module docstring for one arm.
 
     :param config: ``h_a`` (H), ``limit_horizon``, ``slack_weight``, ``regularisation``,
-        ``posture_weight``, ``qp_solver``.
+        ``posture_weight``, ``dynamics_qp_solver``.
     :param model: the controller's model (joint position and velocity limits, k).
     :param torque_lower: Γ_lb [N·m] (k,), as resolved by ``ControllerCore``.
     :param torque_upper: Γ_ub [N·m] (k,).
@@ -195,7 +223,13 @@ class DynamicsQp:
             or min(self.regularisation, self.posture_weight) < 0.0
         ):
             raise ConfigError('slack weights must be > 0, the other weights >= 0')
-        self.solver_name = config.qp_solver
+        self.solver_name = config.dynamics_qp_solver
+        weakest = self.posture_weight + self.regularisation
+        if self.solver_name == 'daqp' and weakest < DAQP_MIN_WEIGHT:
+            raise ConfigError(
+                'dynamics_qp_solver daqp factorises the Hessian, which needs posture_weight + '
+                f'regularisation >= {DAQP_MIN_WEIGHT:g}; use proxsuite for smaller weights'
+            )
         self.solver_options = dict(solver_options)
         if self.solver_name == 'proxsuite':
             for key, value in PROXSUITE_OPTIONS.items():
@@ -216,8 +250,45 @@ class DynamicsQp:
         self.equality_shortcut = equality_shortcut
         self._free = np.zeros(k, dtype=np.int8)  # no un-actuated joint held by a stop
         self._last_result: QpResult | None = None
-        self._z_free = np.zeros(3 * k)
+        self._held: np.ndarray | None = None  # the stop contacts of the last tick
+        self._z_free = np.zeros(k)
         self.slot(Actuation.full(k))
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Allocate the problem and backend of every single-joint failure, and run each
+        compiled kernel and the solver path once on dummy data, so that neither the first
+        fault nor the first stop contact or active limit stalls the 1 kHz loop on a
+        solver set-up or a kernel load (ms each). The backends are reset afterwards."""
+        k = self.k
+        eye = np.eye(k)
+        slots = [self.slot(Actuation.from_mask(eye[i], k)) for i in range(k)]
+        slots.append(self.slot(Actuation.full(k)))
+        locked = np.zeros(k, dtype=np.int8)
+        locked[0] = 1
+        z = np.zeros(k)
+        for slot in slots:
+            p = slot.problem
+            una = slot.actuation.unactuated_idx
+            _build_kernel(
+                np.zeros(k), np.zeros(k), eye, np.zeros(k), np.zeros((N_TASK, k)),
+                np.zeros(N_TASK), np.zeros(N_TASK), np.zeros(k), self.h_a, self.posture_weight,
+                self.regularisation, self.horizon, self.braking_acceleration, self.cost_scale,
+                slot.q_lower, slot.q_upper, self.v_max, self.torque_lower, self.torque_upper,
+                una, locked if una.size else self._free, p.P, p.q, p.C, p.l, p.u, p.A_eq,
+                p.b_eq,
+            )  # fmt: skip
+            p.q[:] = 1.0  # q̈ = −P⁻¹q violates no row: shortcut; the solver is run below
+            _kernels_shortcut(p, z)
+            slot.backend.solve(p, check=False)
+            slot.backend.reset()
+        _still_held(locked.copy(), np.ones(k, dtype=np.bool_), z, self.hard_lower, self.hard_upper)
+        _stops_push(locked, eye, np.zeros(k), z)
+        _finish_kernel(
+            z, slots[0].problem.l, slots[0].problem.u, eye, np.zeros(k), np.zeros(k, np.bool_),
+            self.torque_lower, self.torque_upper, np.zeros((k, N_TASK)), np.zeros(N_TASK),
+            np.zeros(N_TASK), np.zeros(3 * k, np.bool_),
+        )  # fmt: skip
 
     # -- problem data ------------------------------------------------------------------------
 
@@ -228,17 +299,21 @@ class DynamicsQp:
         if slot is None:
             k = self.k
             u = int(actuation.unactuated_idx.size)
-            problem = QpProblem.allocate(3 * k, u, 3 * k)
+            problem = QpProblem.allocate(k, u, 3 * k)
             eye = np.eye(k)
-            # Constant blocks: slack weights, the rows q̈ − s_p and q̈ − s_v.
+            # Constant: the limit rows q̈ (position, velocity), soft with the slack weights
+            # (½·soft·s² in the scaled objective is cost_scale·w_s·s²); torque rows hard.
             weights = np.where(actuation.unactuated, self.passive_limit_weight, self.slack_weight)
-            problem.P[k:, k:] = 2.0 * self.cost_scale * np.diag(np.r_[weights, weights])
-            problem.C[:k, :k] = eye
-            problem.C[:k, k : 2 * k] = -eye
-            problem.C[k : 2 * k, :k] = eye
-            problem.C[k : 2 * k, 2 * k :] = -eye
-            backend = make_backend(self.solver_name, 3 * k, u, 3 * k, **self.solver_options)
-            slot = _Slot(actuation, problem, backend)
+            problem.soft = np.r_[2.0 * self.cost_scale * np.r_[weights, weights], np.zeros(k)]
+            problem.C[:k] = eye
+            problem.C[k : 2 * k] = eye
+            backend = make_backend(
+                self.solver_name, k, u, 3 * k, soft_rows=np.arange(2 * k), **self.solver_options
+            )
+            una = actuation.unactuated
+            q_lower = np.where(una, self.hard_lower, self.q_lower)
+            q_upper = np.where(una, self.hard_upper, self.q_upper)
+            slot = _Slot(actuation, problem, backend, q_lower, q_upper)
             self._slots[key] = slot
         return slot
 
@@ -258,7 +333,8 @@ class DynamicsQp:
         :raises MalformedInputError: a non-finite number among the state, ẍ* and q̈₀ (the
             problem is then partly overwritten and must not be solved).
         """
-        p = self.slot(actuation).problem
+        slot = self.slot(actuation)
+        p = slot.problem
         finite, constant = _build_kernel(
             state.q,
             state.v,
@@ -274,8 +350,8 @@ class DynamicsQp:
             self.horizon,
             self.braking_acceleration,
             self.cost_scale,
-            self.q_lower,
-            self.q_upper,
+            slot.q_lower,
+            slot.q_upper,
             self.v_max,
             self.torque_lower,
             self.torque_upper,
@@ -306,8 +382,12 @@ class DynamicsQp:
         q_dd_null = np.ascontiguousarray(q_dd_null, dtype=float)
         if x_dd_ref.shape != (N_TASK,) or q_dd_null.shape != (self.k,):
             return self._fallback(state, terms, x_dd_ref, 'wrong_shape', t0, None, 0.0)
+        # A contact held on the previous tick is tried first: while the stop still pushes
+        # (its torque strictly out of the limit) that is the solution, and the free
+        # problem need not be solved (half the solves while a joint rests on its stop).
+        held = self._held_contacts(state, actuation)
         try:
-            problem = self.build(state, actuation, x_dd_ref, q_dd_null)
+            problem = self.build(state, actuation, x_dd_ref, q_dd_null, held)
         except MalformedInputError:
             return self._fallback(state, terms, x_dd_ref, 'non_finite_input', t0, None, 0.0)
         except Exception as exc:  # anything else malformed: keep the controller alive
@@ -315,20 +395,28 @@ class DynamicsQp:
             return self._fallback(state, terms, x_dd_ref, reason, t0, None, 0.0)
         build_time = time.perf_counter() - t0
         solved = self._solve_problem(problem, actuation, t0, build_time)
-        if solved is None:
-            result = self._last_result
-            status = result.status if result is not None else 'not_found'
-            return self._fallback(state, terms, x_dd_ref, status, t0, result, build_time)
-        locked = self._stop_contacts(state, actuation, solved[0])
-        if locked is not None:
-            # A free-swinging joint on its hard stop that the free model drives further in:
-            # the stop holds it (q̈_i = 0), so solve again with that contact.
-            problem = self.build(state, actuation, x_dd_ref, q_dd_null, locked)
-            again = self._solve_problem(problem, actuation, t0, build_time)
-            if again is not None:
-                solved = (again[0], again[1] + ':stop_contact', *again[2:])
+        if held is not None and solved is not None and self._stop_pushes(state, held, solved[0]):
+            self._held = held
+            solved = (solved[0], solved[1] + ':stop_contact', *solved[2:])
+        else:
+            if held is not None:  # the stop would pull: the joint is free this tick
+                problem = self.build(state, actuation, x_dd_ref, q_dd_null)
+                solved = self._solve_problem(problem, actuation, t0, build_time)
+            self._held = None
+            if solved is None:
+                result = self._last_result
+                status = result.status if result is not None else 'not_found'
+                return self._fallback(state, terms, x_dd_ref, status, t0, result, build_time)
+            locked = self._stop_contacts(state, actuation, solved[0])
+            if locked is not None:
+                # A free-swinging joint on its hard stop that the free model drives further
+                # in: the stop holds it (q̈_i = 0), so solve again with that contact.
+                problem = self.build(state, actuation, x_dd_ref, q_dd_null, locked)
+                again = self._solve_problem(problem, actuation, t0, build_time)
+                if again is not None:
+                    self._held = locked
+                    solved = (again[0], again[1] + ':stop_contact', *again[2:])
         z, status, iterations, objective, solve_time, active_in, solver_name = solved
-        k = self.k
         (
             tau,
             predicted,
@@ -338,8 +426,11 @@ class DynamicsQp:
             active_torque,
             active_position,
             active_velocity,
+            slack,
         ) = _finish_kernel(
             z,
+            problem.l,
+            problem.u,
             state.A,
             state.h,
             actuation.unactuated,
@@ -352,10 +443,10 @@ class DynamicsQp:
         )
         return DynamicsQpSolution(
             tau=tau,
-            q_dd=z[:k],
+            q_dd=z,
             x_dd_predicted=predicted,
             task_error=error,
-            slack=z[k:],
+            slack=slack,
             slack_norm=slack_norm,
             found=True,
             status=status,
@@ -378,13 +469,26 @@ class DynamicsQp:
         if self.equality_shortcut and _kernels_shortcut(problem, self._z_free):
             # No inequality active at the equality-constrained optimum: it is the optimum.
             z = self._z_free.copy()
+            assert problem.soft is not None  # every slot's problem has its soft limit rows
+            _, _, active_in, _, objective = _kernels.qp_result(
+                z,
+                problem.P,
+                problem.q,
+                problem.C,
+                problem.l,
+                problem.u,
+                problem.lb,
+                problem.ub,
+                problem.soft,
+                ACTIVE_TOL,
+            )
             return (
                 z,
                 'solved:no_limit_active',
                 0,
-                problem.objective(z),
+                objective + problem.constant,
                 time.perf_counter() - t0 - build_time,
-                np.zeros(problem.n_in, dtype=bool),
+                active_in,
                 'kkt',
             )
         backend = self.slot(actuation).backend
@@ -401,6 +505,22 @@ class DynamicsQp:
             result.active_in,
             backend.name,
         )
+
+    def _held_contacts(self, state: RobotState, actuation: Actuation) -> np.ndarray | None:
+        """The last tick's stop contacts whose joints are still un-actuated and within
+        STOP_TOL of that stop, or None."""
+        if self._held is None:
+            return None
+        held = self._held.copy()
+        if _still_held(held, actuation.unactuated, state.q, self.hard_lower, self.hard_upper):
+            return held
+        return None
+
+    def _stop_pushes(self, state: RobotState, held: np.ndarray, z: np.ndarray) -> bool:
+        """Whether in solution ``z`` every held stop pushes out of its limit: the torque
+        (A q̈ + b + g)_i it must supply is below −STOP_FORCE_TOL (upper stop) or above
+        +STOP_FORCE_TOL (lower stop). At zero the joint would rather leave the stop."""
+        return bool(_stops_push(held, state.A, state.h, z))
 
     def _stop_contacts(
         self, state: RobotState, actuation: Actuation, z: np.ndarray
@@ -479,6 +599,46 @@ class DynamicsQp:
         )
 
 
+@numba.njit(cache=True, nogil=True)
+def _still_held(
+    held: np.ndarray,
+    unactuated: np.ndarray,
+    q: np.ndarray,
+    hard_lower: np.ndarray,
+    hard_upper: np.ndarray,
+) -> bool:
+    """Clear the entries of ``held`` (+1 upper / −1 lower stop) whose joint is actuated again
+    or has left that stop by more than STOP_TOL; whether any is left."""
+    left = False
+    for i in range(held.shape[0]):
+        if held[i] > 0:
+            on_stop = q[i] >= hard_upper[i] - STOP_TOL
+        elif held[i] < 0:
+            on_stop = q[i] <= hard_lower[i] + STOP_TOL
+        else:
+            continue
+        if unactuated[i] and on_stop:
+            left = True
+        else:
+            held[i] = 0
+    return left
+
+
+@numba.njit(cache=True, nogil=True)
+def _stops_push(held: np.ndarray, A: np.ndarray, h: np.ndarray, q_dd: np.ndarray) -> bool:
+    """Every held stop's torque (A q̈ + b + g)_i strictly out of its limit (see
+    ``DynamicsQp._stop_pushes``)."""
+    for i in range(held.shape[0]):
+        if held[i] == 0:
+            continue
+        force = h[i]
+        for j in range(q_dd.shape[0]):
+            force += A[i, j] * q_dd[j]
+        if force * held[i] > -STOP_FORCE_TOL:
+            return False
+    return True
+
+
 def _kernels_shortcut(problem: QpProblem, z: np.ndarray) -> bool:
     return bool(
         _kernels.equality_qp_solve(
@@ -549,7 +709,6 @@ def _build_kernel(
     for r in range(n):
         c[r] = jdot_qdot[r] - x_dd_ref[r]
         constant += h_a[r] * c[r] * c[r]
-    w_q = w_p + w_r
     two_s = 2.0 * scale
     for i in range(k):
         acc = 0.0
@@ -563,7 +722,7 @@ def _build_kernel(
                 acc += J[r, i] * h_a[r] * J[r, j]
             P[i, j] = two_s * acc
             P[j, i] = two_s * acc
-        P[i, i] += two_s * w_q
+        P[i, i] += two_s * (w_p + w_r)
     # Joint-limit rows (position, velocity) and torque rows.
     to_acc = 2.0 / (horizon * horizon)
     for i in range(k):
@@ -611,7 +770,9 @@ def _build_kernel(
 
 @numba.njit(cache=True, nogil=True)
 def _finish_kernel(
-    z: np.ndarray,
+    q_dd: np.ndarray,
+    lo: np.ndarray,
+    up: np.ndarray,
     A: np.ndarray,
     h: np.ndarray,
     unactuated: np.ndarray,
@@ -621,32 +782,52 @@ def _finish_kernel(
     jdot_qdot: np.ndarray,
     x_dd_ref: np.ndarray,
     active_rows: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, np.ndarray, np.ndarray, np.ndarray]:
-    """Γ = A q̈ + b + g (exactly 0 on un-actuated joints, clipped), its prediction, ‖s‖.
+) -> tuple[
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    float,
+    float,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+]:
+    """Γ = A q̈ + b + g (exactly 0 on un-actuated joints, clipped), its prediction, the slack.
 
     Returns (Γ, J A⁻¹(Γ − b − g) + J̇q̇, that minus ẍ*, max |Γ_i| over un-actuated i
-    before zeroing, ‖s‖, and per joint: torque row active (actuated only), position row
-    active or slack > SLACK_TOL, velocity row likewise).
+    before zeroing, ‖s‖, per joint: torque row active (actuated only), position row active
+    or slack > SLACK_TOL, velocity row likewise; and s = (s_p, s_v): each limit row's
+    signed violation q̈_i − hi (above) or q̈_i − lo (below), which is the slack variable of
+    the module docstring at the optimum).
     """
     k = A.shape[0]
     n = jdot_qdot.shape[0]
     tau = np.empty(k)
+    slack = np.zeros(2 * k)
     residual = 0.0
     active_torque = np.zeros(k, dtype=np.bool_)
     active_position = np.zeros(k, dtype=np.bool_)
     active_velocity = np.zeros(k, dtype=np.bool_)
+    slack2 = 0.0
     for i in range(k):
         acc = h[i]
         for j in range(k):
-            acc += A[i, j] * z[j]
+            acc += A[i, j] * q_dd[j]
         if unactuated[i]:
             residual = max(residual, abs(acc))
             acc = 0.0
         else:
             active_torque[i] = active_rows[2 * k + i]
         tau[i] = min(max(acc, tau_lower[i]), tau_upper[i])
-        active_position[i] = active_rows[i] or abs(z[k + i]) > SLACK_TOL
-        active_velocity[i] = active_rows[k + i] or abs(z[2 * k + i]) > SLACK_TOL
+        for row in (i, k + i):
+            if q_dd[i] > up[row]:
+                slack[row] = q_dd[i] - up[row]
+            elif q_dd[i] < lo[row]:
+                slack[row] = q_dd[i] - lo[row]
+            slack2 += slack[row] * slack[row]
+        active_position[i] = active_rows[i] or abs(slack[i]) > SLACK_TOL
+        active_velocity[i] = active_rows[k + i] or abs(slack[k + i]) > SLACK_TOL
     predicted = np.empty(n)
     error = np.empty(n)
     for r in range(n):
@@ -655,9 +836,6 @@ def _finish_kernel(
             acc += a_inv_jt[i, r] * (tau[i] - h[i])
         predicted[r] = acc
         error[r] = acc - x_dd_ref[r]
-    slack2 = 0.0
-    for i in range(k, z.shape[0]):
-        slack2 += z[i] * z[i]
     return (
         tau,
         predicted,
@@ -667,4 +845,5 @@ def _finish_kernel(
         active_torque,
         active_position,
         active_velocity,
+        slack,
     )

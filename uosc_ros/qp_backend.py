@@ -5,16 +5,26 @@ The problem, for a fixed size (n variables, n_eq equalities, n_in two-sided ineq
     min_x  ½ xᵀ P x + qᵀ x
     s.t.   A_eq x = b_eq,   l ≤ C x ≤ u,   lb ≤ x ≤ ub
 
-Bounds may be ±inf. A row of C that is exactly zero is allowed (the task QP keeps a fixed
+Bounds may be ±inf. Rows of C may be soft: ``soft[r] > 0`` replaces the hard row r by the
+penalty ½·soft[r]·dist(C_r x, [l_r, u_r])² in the objective (a slack of that quadratic
+weight, without the slack variable). DAQP handles soft rows natively; for the other
+solvers :func:`make_backend` with ``soft_rows`` wraps the backend in
+:class:`SoftRowsExpansion`, which adds one slack variable per soft row. A row of C that is
+exactly zero is allowed (the task QP keeps a fixed
 row per joint and zeroes the rows of failed joints); it is feasible iff l ≤ 0 ≤ u.
 
-Two backends:
+Three backends:
 
 - ``proxsuite``: ``proxsuite.proxqp.dense.QP`` allocated once for the size, with native box
   constraints. The first solve calls ``init``, later ones ``update`` + ``solve``, warm
   started from the previous solution (``InitialGuess.WARM_START_WITH_PREVIOUS_RESULT``).
   After a failed solve the next one re-initialises (cold start), so a bad iterate is never
   used as a warm start.
+- ``daqp``: DAQP's dual active-set solver through its own ``daqp.Model`` (workspace
+  allocated once, data updated in place, the previous working set kept as the warm start);
+  for small dense problems whose active set changes little from tick to tick it is the
+  fastest here (the dynamics QP: p99 ≈ 30 µs against proxsuite's 130–480 µs, see
+  benchmarks/bench_dynamics_qp.py) and exact on the active rows.
 - any other name: ``qpsolvers.solve_problem`` (osqp, quadprog, daqp, clarabel, proxqp, ...).
   Zero rows and infinite bounds are removed before the call; quadprog needs P positive
   definite.
@@ -37,9 +47,11 @@ from typing import Any
 
 import numpy as np
 
+from uosc_ros import _kernels
 from uosc_ros.errors import ConfigError
 
 ACTIVE_TOL = 1e-6  # absolute tolerance of the active-set flags (units of each row)
+_NO_SOFT = np.zeros(0)  # ``soft`` of a problem without soft rows, for the result kernel
 QPSOLVERS_DEFAULTS: dict[str, dict[str, Any]] = {
     # Tight enough that every backend agrees with proxsuite to 1e-6 (see test_qp.py).
     'osqp': {
@@ -68,6 +80,7 @@ class QpProblem:
     lb: np.ndarray  # (n,)
     ub: np.ndarray  # (n,)
     constant: float = 0.0  # added to the objective value only (not seen by the solver)
+    soft: np.ndarray | None = None  # (n_in,) quadratic weight of soft rows, 0 = hard row
 
     @classmethod
     def allocate(cls, n: int, n_eq: int = 0, n_in: int = 0) -> QpProblem:
@@ -109,11 +122,21 @@ class QpProblem:
             self.lb.copy(),
             self.ub.copy(),
             self.constant,
+            None if self.soft is None else self.soft.copy(),
         )
 
     def objective(self, x: np.ndarray) -> float:
-        """½xᵀPx + qᵀx + constant."""
-        return float(x.dot(0.5 * self.P.dot(x) + self.q)) + self.constant
+        """½xᵀPx + qᵀx + constant + ½ Σ soft_r dist(C_r x, [l_r, u_r])²."""
+        value = float(x.dot(0.5 * self.P.dot(x) + self.q)) + self.constant
+        if self.soft is not None:
+            cx = self.C.dot(x)
+            violation = np.maximum(cx - self.u, 0.0) + np.maximum(self.l - cx, 0.0)
+            value += 0.5 * float(self.soft.dot(violation * violation))
+        return value
+
+    @property
+    def has_soft_rows(self) -> bool:
+        return self.soft is not None and bool(np.any(self.soft > 0.0))
 
     def is_well_formed(self) -> str:
         """'' when the data can be given to a solver, else the reason it cannot."""
@@ -125,6 +148,11 @@ class QpProblem:
                 return f'nan_{name}'
         if np.any(self.l > self.u) or np.any(self.lb > self.ub):
             return 'crossed_bounds'
+        soft = self.soft
+        if soft is not None and (
+            soft.shape != self.l.shape or not np.all(np.isfinite(soft) & (soft >= 0.0))
+        ):
+            return 'bad_soft_weights'
         return ''
 
 
@@ -148,15 +176,6 @@ class QpResult:
     constraint_values: np.ndarray = field(default_factory=lambda: np.zeros(0))  # C x (n_in,)
     active_in: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     active_box: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
-
-
-def active_flags(
-    value: np.ndarray, lower: np.ndarray, upper: np.ndarray, tol: float = ACTIVE_TOL
-) -> np.ndarray:
-    """True where finite ``value`` is within ``tol`` of a bound or beyond it (inf: never)."""
-    flags = np.less_equal(upper - value, tol)
-    flags |= np.less_equal(value - lower, tol)
-    return flags
 
 
 def _finish(
@@ -187,22 +206,31 @@ def _finish(
             active_in=np.zeros(problem.n_in, dtype=bool),
             active_box=np.zeros(problem.n, dtype=bool),
         )
-    x = np.minimum(x, problem.ub)
-    np.maximum(x, problem.lb, out=x)
-    cx = problem.C.dot(x)
+    x, cx, active_in, active_box, objective = _kernels.qp_result(
+        np.ascontiguousarray(x, dtype=float),
+        problem.P,
+        problem.q,
+        problem.C,
+        problem.l,
+        problem.u,
+        problem.lb,
+        problem.ub,
+        _NO_SOFT if problem.soft is None else problem.soft,
+        tol,
+    )
     return QpResult(
         x=x,
         found=found,
         status=status,
-        objective=problem.objective(x) if found else float('inf'),
+        objective=objective + problem.constant if found else float('inf'),
         solve_time=solve_time,
         iterations=iterations,
         y=y,
         z=z,
         z_box=z_box,
         constraint_values=cx,
-        active_in=active_flags(cx, problem.l, problem.u, tol),
-        active_box=active_flags(x, problem.lb, problem.ub, tol),
+        active_in=active_in,
+        active_box=active_box,
     )
 
 
@@ -210,6 +238,7 @@ class QpSolverBackend:
     """Solves :class:`QpProblem` of one fixed size; subclasses keep warm-start state."""
 
     name = 'base'
+    native_soft = False  # handles QpProblem.soft itself
 
     def __init__(self, n: int, n_eq: int = 0, n_in: int = 0, active_tol: float = ACTIVE_TOL):
         self.n, self.n_eq, self.n_in = n, n_eq, n_in
@@ -224,6 +253,8 @@ class QpSolverBackend:
         reason = problem.is_well_formed() if check else ''
         if check and (problem.n, problem.n_eq, problem.n_in) != (self.n, self.n_eq, self.n_in):
             reason = 'wrong_size'
+        if not self.native_soft and problem.has_soft_rows:
+            reason = 'soft_rows_unsupported'  # make_backend(..., soft_rows=...) expands them
         if reason:
             self.reset()
             return _finish(problem, None, False, reason, 0.0, 0, self.active_tol)
@@ -536,15 +567,244 @@ def _extra_iterations(extras: dict[str, Any]) -> int:
     return 0
 
 
+_DAQP_STATUS = {
+    1: 'solved',
+    2: 'solved_soft',
+    -1: 'primal_infeasible',
+    -2: 'cycling',
+    -3: 'unbounded',
+    -4: 'iteration_limit',
+    -5: 'nonconvex',
+    -6: 'overdetermined_initial_active_set',
+}
+DAQP_INF = 1e30  # DAQP's "no bound" (its default DAQP_INF)
+
+
+class DaqpBackend(QpSolverBackend):
+    """DAQP (dual active-set) through ``daqp.Model``: allocated once, warm started.
+
+    Rows given to DAQP: the box (as its simple bounds), then A_eq (sense EQUALITY), then C;
+    soft rows of C (``QpProblem.soft``) get sense SOFT and DAQP's reciprocal weight
+    1/soft[r], which is exactly the penalty ½·soft[r]·violation².
+    Infinite bounds become ±``DAQP_INF``; a zero row of C is kept with infinite bounds when
+    0 lies within them (it can never be active) and makes the problem infeasible otherwise.
+    The first solve calls ``setup``; later ones ``update`` the same buffers and ``solve``,
+    which starts from the previous working set. A failed solve resets the workspace (the
+    next one starts cold with ``setup``).
+
+    :param primal_tol: how far a row may be violated and still count as satisfied.
+    :param iter_limit: cap on active-set iterations (each adds or removes one row).
+    :param eps_prox: DAQP's proximal regularisation; 0 (default) solves the problem as given
+        and needs P positive definite. DAQP's own default (−1e-6: regularise when P looks
+        singular) moved the dynamics QP's optimum by ~1e-3 relative, whose Hessian has
+        eigenvalues down to 1e-8 by design.
+    :param settings: further DAQP settings by name (``daqp.Model().settings``).
+    """
+
+    name = 'daqp'
+    native_soft = True
+    EQUALITY = 5  # DAQP's sense flags ACTIVE | IMMUTABLE
+    SOFT = 8
+
+    def __init__(
+        self,
+        n: int,
+        n_eq: int = 0,
+        n_in: int = 0,
+        primal_tol: float = 1e-9,
+        iter_limit: int = 1000,
+        eps_prox: float = 0.0,
+        active_tol: float = ACTIVE_TOL,
+        **settings: float,
+    ) -> None:
+        super().__init__(n, n_eq, n_in, active_tol)
+        import daqp
+
+        self._daqp = daqp
+        self._settings = {
+            'primal_tol': primal_tol,
+            'iter_limit': iter_limit,
+            'eps_prox': eps_prox,
+            **settings,
+        }
+        m = n_eq + n_in
+        self._A = np.zeros((m, n))
+        self._bu = np.zeros(n + m)
+        self._bl = np.zeros(n + m)
+        self._sense = np.zeros(n + m, dtype=np.int32)
+        self._sense[n : n + n_eq] = self.EQUALITY
+        self._P = np.zeros((n, n))
+        self._q = np.zeros(n)
+        self._soft = np.zeros(n_in)  # the soft weights the workspace was set up with
+        self._rho = np.zeros(n + m)
+        self._soft_source: np.ndarray | None = None
+        self._model: Any = None
+
+    def reset(self) -> None:
+        self._model = None
+
+    def _set_soft(self, problem: QpProblem) -> bool:
+        """Copy the soft weights into sense and rho; True when they changed. The weights
+        are compared only when ``problem.soft`` is another array than last time: a caller
+        that changes them in place must assign a new array."""
+        if problem.soft is self._soft_source and self._model is not None:
+            return False
+        self._soft_source = problem.soft
+        soft = problem.soft if problem.soft is not None else self._soft * 0.0
+        if np.array_equal(soft, self._soft):
+            return False
+        self._soft[...] = soft
+        start = self.n + self.n_eq
+        self._sense[start:] = np.where(soft > 0.0, self.SOFT, 0)
+        self._rho[start:] = np.where(soft > 0.0, 1.0 / np.where(soft > 0.0, soft, 1.0), 0.0)
+        return True
+
+    def _fill(self, problem: QpProblem) -> bool:
+        """Copy the problem into DAQP's buffers; False when a zero row excludes 0."""
+        self._P[...] = problem.P
+        self._q[...] = problem.q
+        return bool(
+            _kernels.daqp_fill(
+                problem.A_eq,
+                problem.b_eq,
+                problem.C,
+                problem.l,
+                problem.u,
+                problem.lb,
+                problem.ub,
+                DAQP_INF,
+                self._A,
+                self._bu,
+                self._bl,
+            )
+        )
+
+    def _solve(self, problem: QpProblem) -> QpResult:
+        t0 = time.perf_counter()
+        if not self._fill(problem):
+            self.reset()
+            return _finish(problem, None, False, 'primal_infeasible', 0.0, 0, self.active_tol)
+        soft_changed = self._set_soft(problem)
+        if self._model is None or soft_changed:
+            model = self._daqp.Model()
+            settings = model.settings  # before setup, which factorises P with eps_prox
+            settings.update(self._settings)
+            model.settings = settings
+            flag, _ = model.setup(self._P, self._q, self._A, self._bu, self._bl, self._sense)
+            if flag < 0:
+                self.reset()
+                reason = f'setup_failed:{flag}'
+                return _finish(problem, None, False, reason, 0.0, 0, self.active_tol)
+            if self._soft.any():
+                model.soft_weights(rho_l=self._rho, rho_u=self._rho)
+            self._model = model
+        else:
+            self._model.update(H=self._P, f=self._q, A=self._A, bupper=self._bu, blower=self._bl)
+        x, _, flag, info = self._model.solve()
+        elapsed = time.perf_counter() - t0
+        found = flag in (1, 2)
+        if not found:
+            self.reset()
+        lam = info.get('lam')
+        if lam is None:
+            lam = np.zeros(self.n + self.n_eq + self.n_in)
+        n, n_eq = self.n, self.n_eq
+        return _finish(
+            problem,
+            np.asarray(x, dtype=float) if found else None,
+            found,
+            _DAQP_STATUS.get(int(flag), f'exitflag_{flag}'),
+            elapsed,
+            int(info.get('iterations', 0)),
+            self.active_tol,
+            y=lam[n : n + n_eq] if n_eq else None,  # views of DAQP's fresh array
+            z=lam[n + n_eq :],
+            z_box=lam[:n],
+        )
+
+
+class SoftRowsExpansion(QpSolverBackend):
+    """Soft rows for a backend without them: one slack variable s_j per soft row r_j.
+
+    The inner backend solves, over (x, s), ½xᵀPx + qᵀx + ½ Σ soft_r s_j² with the soft rows
+    as l_r ≤ C_r x − s_j ≤ u_r (all else unchanged); its minimiser in x is the soft
+    problem's, and s_j is the row's violation. The expanded problem is preallocated for
+    the ``soft_rows`` given at construction; a problem whose soft rows differ is refused.
+    """
+
+    native_soft = True
+
+    def __init__(self, inner: QpSolverBackend, n: int, n_eq: int, n_in: int, soft_rows: Any):
+        super().__init__(n, n_eq, n_in, inner.active_tol)
+        self.inner = inner
+        self.name = inner.name
+        self.rows = np.asarray(soft_rows, dtype=np.int64)
+        ns = self.rows.size
+        if inner.n != n + ns or inner.n_eq != n_eq or inner.n_in != n_in:
+            raise ConfigError('inner backend of the wrong size for the soft-row expansion')
+        big = QpProblem.allocate(n + ns, n_eq, n_in)
+        big.C[self.rows, n + np.arange(ns)] = -1.0
+        self.expanded = big
+        self._is_soft = np.zeros(n_in, dtype=bool)
+        self._is_soft[self.rows] = True
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def _solve(self, problem: QpProblem) -> QpResult:
+        n, rows = self.n, self.rows
+        soft = problem.soft if problem.soft is not None else np.zeros(self.n_in)
+        if np.any((soft > 0.0) != self._is_soft):
+            return _finish(problem, None, False, 'soft_rows_changed', 0.0, 0, self.active_tol)
+        big = self.expanded
+        big.P[:n, :n] = problem.P
+        big.P[n + np.arange(rows.size), n + np.arange(rows.size)] = soft[rows]
+        big.q[:n] = problem.q
+        big.A_eq[:, :n] = problem.A_eq
+        big.b_eq[:] = problem.b_eq
+        big.C[:, :n] = problem.C
+        big.l[:] = problem.l
+        big.u[:] = problem.u
+        big.lb[:n] = problem.lb
+        big.ub[:n] = problem.ub
+        result = self.inner.solve(big, check=False)
+        x = result.x[:n].copy() if result.found else None
+        return _finish(
+            problem,
+            x,
+            result.found,
+            result.status,
+            result.solve_time,
+            result.iterations,
+            self.active_tol,
+            y=result.y,
+            z=result.z,
+            z_box=None if result.z_box is None else result.z_box[:n].copy(),
+        )
+
+
 def make_backend(
-    name: str, n: int, n_eq: int = 0, n_in: int = 0, **options: Any
+    name: str,
+    n: int,
+    n_eq: int = 0,
+    n_in: int = 0,
+    soft_rows: Any = None,
+    **options: Any,
 ) -> QpSolverBackend:
     """The backend called ``name`` for a problem of the given size.
 
-    :param name: ``'proxsuite'`` (preallocated, warm started) or a qpsolvers solver name.
+    :param name: ``'proxsuite'`` or ``'daqp'`` (preallocated, warm started), or another
+        qpsolvers solver name.
+    :param soft_rows: indices of the rows of C that the problems will have soft (DAQP takes
+        them natively; other solvers are wrapped in :class:`SoftRowsExpansion`).
     :param options: passed to the backend (solver settings).
     :raises ConfigError: unknown solver.
     """
+    if name == 'daqp':
+        return DaqpBackend(n, n_eq, n_in, **options)
+    ns = 0 if soft_rows is None else len(soft_rows)
     if name == 'proxsuite':
-        return ProxsuiteBackend(n, n_eq, n_in, **options)
-    return QpsolversBackend(name, n, n_eq, n_in, **options)
+        inner: QpSolverBackend = ProxsuiteBackend(n + ns, n_eq, n_in, **options)
+    else:
+        inner = QpsolversBackend(name, n + ns, n_eq, n_in, **options)
+    return inner if not ns else SoftRowsExpansion(inner, n, n_eq, n_in, soft_rows)

@@ -21,6 +21,7 @@ uosc_controller:
     # torque_upper: [...]    # unset: +effort limits of the URDF [N m]
     dynamics_qp_solver: daqp # dynamics_qp: the same choice of solvers
     limit_horizon: 0.05      # [s] dynamics_qp: joint-limit look-ahead
+    velocity_horizon: 0.01   # [s] dynamics_qp: look-ahead of the velocity limits
     braking_acceleration: 30.0  # [rad/s^2] dynamics_qp: deceleration assumed near a joint limit
     slack_weight: 1.0e6      # dynamics_qp: weight of the limit slack
     passive_limit_weight: 1.0   # dynamics_qp: slack weight on a failed joint's limit rows

@@ -32,8 +32,8 @@ AFTER = 0.4  # [s] simulated after each failure
 RAW_TOL = 1e-9  # [N·m] recomputed raw command vs the applied one when nothing was clipped
 
 
-def urdf_limits() -> dict[str, tuple[float, float, float]]:
-    """(lower, upper, effort) per joint, read from the URDF text."""
+def urdf_limits() -> dict[str, tuple[float, float, float, float]]:
+    """(lower, upper, effort, velocity) per joint, read from the URDF text."""
     root = ET.parse(urdf_path()).getroot()
     out = {}
     for joint in root.iter('joint'):
@@ -43,6 +43,7 @@ def urdf_limits() -> dict[str, tuple[float, float, float]]:
                 float(lim.get('lower', 'nan')),
                 float(lim.get('upper', 'nan')),
                 float(lim.get('effort', 'nan')),
+                float(lim.get('velocity', 'nan')),
             )
     return out
 
@@ -143,7 +144,7 @@ def test_dynamics_qp_keeps_actuated_joints_off_the_stops(
     for i, joint in enumerate(COMAN_JOINTS):
         if log.failed[i]:
             continue
-        lo, hi, effort = lim[joint]
+        lo, hi, effort, _ = lim[joint]
         gap = np.minimum(log.q[:, i] - lo, hi - log.q[:, i])
         assert gap.min() > 1e-3, joint
         assert np.abs(log.raw[:, i]).max() <= effort + 1e-6, joint
@@ -155,8 +156,10 @@ def test_dynamics_qp_keeps_actuated_joints_off_the_stops(
 def test_tables_parse_and_match_the_logs(
     spec: CompareSpec, logs: dict[tuple[str, str], CaseLog], tmp_path: Path
 ) -> None:
-    """compare.md and the PNGs are written; each case table has one line per row with 17
-    cells, and its RMS ‖e‖ is the RMS of ‖x − x_d‖ from the failure on, to the 0.01 cm printed."""
+    """compare.md and the PNGs are written; each case table has one line per row with 20
+    cells, its RMS ‖e‖ is the RMS of ‖x − x_d‖ from the failure on, to the 0.01 cm printed,
+    and its over-speed count is that of the logged actuated velocities against the URDF's
+    velocity limits (read from the URDF text)."""
     path = report.write_report(spec, logs, tmp_path, wall_time=1.0)
     text = path.read_text()
     for case in SHORT_CASES:
@@ -169,11 +172,15 @@ def test_tables_parse_and_match_the_logs(
         }
         assert set(table) == {r.label for r in spec.rows}
         for label, cells in table.items():
-            assert len(cells) == 18
+            assert len(cells) == 20
             log = logs[case, label]
             after = log.t >= log.t_fail - 0.5 * log.dt
             rms = np.sqrt(np.mean(np.sum((log.x - log.x_des)[after] ** 2, axis=1)))
             assert float(cells[4]) == pytest.approx(100 * rms, abs=0.006)
+            # Over-speed ticks of actuated joints, from the logged velocities and the URDF.
+            v_max = np.array([urdf_limits()[j][3] for j in log.joints])[~log.failed]
+            fast = (np.abs(log.v[:, ~log.failed]) > v_max + report.SPEED_TOL).any(axis=1)
+            assert int(cells[13]) == int(fast.sum())
     assert (tmp_path / 'summary.png').is_file()
     assert re.search(
         r'\| zero actuated-joint limit contacts in every case \| (yes|\*\*no\*\*) \|', text

@@ -403,8 +403,8 @@ def test_equality_shortcut_is_the_solvers_optimum(model, config, osc):
 
 
 def test_passive_joint_on_its_stop_is_held_by_the_stop(model, config, osc):
-    """A failed ShP resting on a hard stop (moving into it at 0.5 rad/s), for references the
-    free model answers by driving it further in: the QP is solved again with the stop
+    """A failed ShP resting on a hard stop (q̇ = 0), for references the free model answers by
+    driving it further in: the QP is solved again with the stop
     holding it (status ':stop_contact'), its q̈ is 0, the stop's torque (A q̈ + b + g)_ShP
     only pushes out of the limit, and the command on ShP is still exactly 0 N·m. 5 mrad off
     the stop the joint is free (no contact model)."""
@@ -416,8 +416,7 @@ def test_passive_joint_on_its_stop_is_held_by_the_stop(model, config, osc):
         for _ in range(6):
             q = Q0.copy()
             q[SHP] = limit
-            v = np.zeros(model.nv)
-            v[SHP] = 0.5 * side
+            v = np.zeros(model.nv)  # resting: moving in, its braking row pushes it out
             state = state_at(model, q, v)
             x_dd_ref = rng.normal(0.0, 20.0, 3)
             sol, _ = solve(dqp, osc, state, act, x_dd_ref)
@@ -431,7 +430,7 @@ def test_passive_joint_on_its_stop_is_held_by_the_stop(model, config, osc):
             q[SHP] = limit - side * 5e-3
             free, _ = solve(dqp, osc, state_at(model, q, v), act, x_dd_ref)
             assert 'stop_contact' not in free.status
-    assert contacts >= 1
+    assert contacts >= 4
 
 
 # -- the problem data -------------------------------------------------------------------------
@@ -456,16 +455,17 @@ def test_objective_is_the_stated_cost(model, config, osc):
         q_dd_null = rng.normal(0.0, 3.0, k)
         p = dqp.build(state, act, x_dd_ref, q_dd_null)
         # Position row i: the tighter of q + h q̇ + ½h²q̈ at the limit and the braking bound
-        # q̇ + Δ q̈ ≤ √(2 a d); velocity row |q̇ + h q̈| ≤ q̇_max.
+        # q̇ + Δ q̈ ≤ √(2 a d); velocity row |q̇ + h_v q̈| ≤ q̇_max.
         horizon_up = 2.0 * (upper - state.q - h * state.v) / h**2
         a = config.braking_acceleration
         braking_up = (np.sqrt(2 * a * np.maximum(upper - state.q, 0.0)) - state.v) / 0.002
         np.testing.assert_allclose(p.u[:k], np.minimum(horizon_up, braking_up), rtol=1e-12)
-        np.testing.assert_allclose(state.v + h * p.u[k : 2 * k], model.limits.velocity)
+        h_v = config.velocity_horizon
+        np.testing.assert_allclose(state.v + h_v * p.u[k : 2 * k], model.limits.velocity)
         np.testing.assert_array_equal(p.A_eq, state.A[[SHP]])
         np.testing.assert_array_equal(p.b_eq, -state.h[[SHP]])
         for _ in range(3):
-            q_dd = rng.normal(0.0, 1000.0, k)  # large enough to violate some limit rows
+            q_dd = rng.normal(0.0, 5000.0, k)  # large enough to violate some limit rows
             rows = np.r_[q_dd, q_dd]
             s = np.maximum(rows - p.u[: 2 * k], 0.0) - np.maximum(p.l[: 2 * k] - rows, 0.0)
             assert np.any(s != 0.0)

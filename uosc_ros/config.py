@@ -61,7 +61,8 @@ class ControllerConfig:
     torque_upper: tuple[float, ...] = ()  # empty: +effort limit of the URDF
     # dynamics_qp (beyond the paper): horizon of the joint-limit bounds and weights.
     dynamics_qp_solver: str = 'daqp'  # the dynamics QP: same backends, default DAQP
-    limit_horizon: float = 0.05  # [s]
+    limit_horizon: float = 0.05  # [s] of the position rows
+    velocity_horizon: float = 0.01  # [s] of the velocity rows
     braking_acceleration: float = 30.0  # [rad/s²] deceleration the joint-limit bound assumes
     slack_weight: float = 1e6
     passive_limit_weight: float = 1.0  # slack weight of an un-actuated joint's limit rows

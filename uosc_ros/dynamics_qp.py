@@ -31,7 +31,10 @@ bounds of TSID, each softened by its own slack):
   q̈ ≤ (√(2 a d_up) − q̇)/Δ and q̈ ≥ (−√(2 a d_lo) − q̇)/Δ. Re-solved every tick, the
   horizon bound alone behaves like an under-damped spring and lets a fast joint overshoot
   into its stop; the braking bound makes it arrive with the speed it can still shed;
-- velocity: |q̇ + h q̈| ≤ q̇_max ⇔ q̈ ∈ [(−q̇_max − q̇)/h, (q̇_max − q̇)/h].
+- velocity: |q̇ + h_v q̈| ≤ q̇_max ⇔ q̈ ∈ [(−q̇_max − q̇)/h_v, (q̇_max − q̇)/h_v], over its own
+  horizon h_v = ``velocity_horizon`` (shorter: re-solved every tick the velocity approaches
+  q̇_max with time constant h_v and cannot pass it; with h_v = h = 0.05 s a joint was slowed
+  long before its limit, and reg-wide of the compare experiment lost 0.04 cm RMS to it).
 
 The limit rows of un-actuated joints carry the low slack weight ``passive_limit_weight``
 instead of w_s: a free-swinging joint can be kept off its stop only through the others,
@@ -174,7 +177,8 @@ class _Slot:
 class DynamicsQp:
     """The dynamics QP of the module docstring for one arm.
 
-    :param config: ``h_a`` (H), ``limit_horizon``, ``slack_weight``, ``regularisation``,
+    :param config: ``h_a`` (H), ``limit_horizon``, ``velocity_horizon``, ``slack_weight``,
+        ``regularisation``,
         ``posture_weight``, ``dynamics_qp_solver``.
     :param model: the controller's model (joint position and velocity limits, k).
     :param torque_lower: Γ_lb [N·m] (k,), as resolved by ``ControllerCore``.
@@ -208,8 +212,9 @@ class DynamicsQp:
         if self.h_a.shape != (N_TASK,) or model.task_dim != N_TASK:
             raise ConfigError('the dynamics QP is for the 3-D position task')
         self.horizon = float(config.limit_horizon)
-        if not self.horizon > 0.0:
-            raise ConfigError('limit_horizon must be positive')
+        self.velocity_horizon = float(config.velocity_horizon)
+        if not (self.horizon > 0.0 and self.velocity_horizon > 0.0):
+            raise ConfigError('limit_horizon and velocity_horizon must be positive')
         self.braking_acceleration = float(config.braking_acceleration)
         if not self.braking_acceleration > 0.0:
             raise ConfigError('braking_acceleration must be positive')
@@ -273,7 +278,8 @@ class DynamicsQp:
             _build_kernel(
                 np.zeros(k), np.zeros(k), eye, np.zeros(k), np.zeros((N_TASK, k)),
                 np.zeros(N_TASK), np.zeros(N_TASK), np.zeros(k), self.h_a, self.posture_weight,
-                self.regularisation, self.horizon, self.braking_acceleration, self.cost_scale,
+                self.regularisation, self.horizon, self.velocity_horizon,
+                self.braking_acceleration, self.cost_scale,
                 slot.q_lower, slot.q_upper, self.v_max, self.torque_lower, self.torque_upper,
                 una, locked if una.size else self._free, p.P, p.q, p.C, p.l, p.u, p.A_eq,
                 p.b_eq,
@@ -348,6 +354,7 @@ class DynamicsQp:
             self.posture_weight,
             self.regularisation,
             self.horizon,
+            self.velocity_horizon,
             self.braking_acceleration,
             self.cost_scale,
             slot.q_lower,
@@ -661,6 +668,7 @@ def _build_kernel(
     w_p: float,
     w_r: float,
     horizon: float,
+    velocity_horizon: float,
     braking: float,
     scale: float,
     q_lower: np.ndarray,
@@ -739,8 +747,8 @@ def _build_kernel(
                 lo[i] = up[i] - 1.0
             else:
                 up[i] = lo[i] + 1.0
-        lo[k + i] = -(v_max[i] + v[i]) / horizon
-        up[k + i] = (v_max[i] - v[i]) / horizon
+        lo[k + i] = -(v_max[i] + v[i]) / velocity_horizon
+        up[k + i] = (v_max[i] - v[i]) / velocity_horizon
         lo[2 * k + i] = tau_lower[i] - h[i]
         up[2 * k + i] = tau_upper[i] - h[i]
         for j in range(k):

@@ -250,6 +250,7 @@ class CaseLog:
     joints: tuple[str, ...]
     torque_lower: np.ndarray  # (k,)
     torque_upper: np.ndarray
+    velocity_limit: np.ndarray  # (k,) q̇_max of the URDF [rad/s]
     t: np.ndarray  # (N,)
     q: np.ndarray  # true joint positions before the step (N, k)
     v: np.ndarray  # true joint velocities before the step (N, k)
@@ -339,6 +340,7 @@ def run_case(
         joints=joints,
         torque_lower=np.array(lower, dtype=float),
         torque_upper=np.array(upper, dtype=float),
+        velocity_limit=np.array(model.limits.velocity, dtype=float),
         t=np.arange(n) * sc.dt,
         q=np.zeros((n, k)),
         v=np.zeros((n, k)),

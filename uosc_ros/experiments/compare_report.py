@@ -5,6 +5,8 @@ Per (case, row), over the ticks from the failure on (the whole run of the triang
 - position error e = x − x_d of the true hand: RMS and peak per axis, RMS and peak of ‖e‖;
 - joint-limit contact ticks (the emulator's ``joint_limit_contacts`` after the step), of
   actuated joints and of the failed joint apart, and the joints that touched;
+- over-speed ticks: some actuated joint faster than its URDF velocity limit (by more than
+  ``SPEED_TOL``), and the largest |q̇_i|/q̇_max,i of an actuated joint;
 - clipped ticks: some actuated joint's raw command beyond its limit by more than
   ``CLIP_TOL`` (see :mod:`uosc_ros.experiments.compare`), and the largest excess [N·m];
 - slack ticks of the dynamics QP (some |s| > ``SLACK_TOL``), actuated and failed rows apart;
@@ -37,6 +39,7 @@ from uosc_ros.experiments.compare import (
     run_compare,
 )
 
+SPEED_TOL = 1e-3  # [rad/s] beyond the velocity limit before a tick counts as over-speed
 CM = 100.0  # [cm/m]
 US = 1e6  # [µs/s]
 DPI = 100
@@ -57,6 +60,8 @@ class CaseMetrics:
     contact_actuated: int  # ticks with some actuated joint at a stop
     contact_failed: int  # ticks with the failed joint at a stop
     contact_joints: tuple[str, ...]
+    overspeed: int  # ticks with some actuated joint beyond its velocity limit
+    max_speed_ratio: float  # max |q̇_i| / q̇_max,i over actuated joints and ticks
     clipped: int  # ticks with a raw command beyond a limit (actuated joints)
     max_excess: float  # [N·m]
     failed_torque: float  # max |τ| sent to the failed joint after the failure [N·m]
@@ -80,6 +85,8 @@ def case_metrics(log: CaseLog) -> CaseMetrics:
     worst = excess.max(axis=1)
     rp = log.compute_replay
     touched = np.asarray(log.contact.any(axis=0)).tolist()
+    speed = np.abs(log.v[:, act])
+    v_max = log.velocity_limit[act]
     return CaseMetrics(
         case=log.case,
         row=log.row,
@@ -91,6 +98,8 @@ def case_metrics(log: CaseLog) -> CaseMetrics:
         contact_actuated=int(log.contact[:, act].any(axis=1).sum()),
         contact_failed=int(log.contact[:, log.failed].any(axis=1).sum()),
         contact_joints=tuple(j for j, c in zip(log.joints, touched, strict=True) if c),
+        overspeed=int((speed > v_max + SPEED_TOL).any(axis=1).sum()),
+        max_speed_ratio=float((speed / v_max).max(initial=0.0)),
         clipped=int((worst > CLIP_TOL).sum()),
         max_excess=float(max(worst.max(), 0.0)),
         failed_torque=float(np.abs(log.tau[after][:, log.failed]).max(initial=0.0)),
@@ -220,9 +229,10 @@ def case_table(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics], case: s
     """The Markdown table of one case (one line per row)."""
     lines = [
         '| row | RMS x | RMS y | RMS z | RMS ‖e‖ | peak x | peak y | peak z | peak ‖e‖ '
-        '| final ‖e‖ | contacts actuated | contacts failed | joints at a stop | clipped '
+        '| final ‖e‖ | contacts actuated | contacts failed | joints at a stop '
+        '| over q̇_max [ticks] | max q̇/q̇_max | clipped '
         '| slack act./failed | not ok | compute p50 / p99 / max [µs] | replayed p50 / p99 [µs] |',
-        '| --- |' + ' ---: |' * 12 + ' --- | ---: | ---: | ---: | ---: | ---: |',
+        '| --- |' + ' ---: |' * 12 + ' --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |',
     ]
     for row in _rows(spec, m):
         r = m[case, row]
@@ -233,7 +243,8 @@ def case_table(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics], case: s
             + f' | {CM * r.rms_norm:.2f} | '
             + ' | '.join(f'{CM * v:.2f}' for v in r.peak)
             + f' | {CM * r.peak_norm:.2f} | {CM * r.final_norm:.2f} | {r.contact_actuated} '
-            f'| {r.contact_failed} | {", ".join(r.contact_joints) or "none"} | {r.clipped} '
+            f'| {r.contact_failed} | {", ".join(r.contact_joints) or "none"} | {r.overspeed} '
+            f'| {r.max_speed_ratio:.2f} | {r.clipped} '
             f'| {slack} | {r.not_ok} | {US * r.compute_p50:.0f} / {US * r.compute_p99:.0f} / '
             f'{US * r.compute_max:.0f} | {_replay(r)} |'
         )
@@ -251,8 +262,9 @@ def summary_table(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics]) -> l
     lines = [
         f'| row | mean RMS ‖e‖ [cm] | ratio to `{spec.reference}` | cases best | worst actuated '
         'contacts [ticks] | cases with actuated contact | worst failed-joint contacts [ticks] '
+        '| over-speed ticks (all cases) | worst max q̇/q̇_max '
         '| clipped ticks (all cases) | worst p99 in the loop [µs] | worst p99 replayed [µs] |',
-        '| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |',
+        '| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |',
     ]
     rows = _rows(spec, m)
     cases = [c.name for c in spec.cases]
@@ -266,6 +278,7 @@ def summary_table(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics]) -> l
             f'| {sum(b == row for b in best.values())} '
             f'| {worst.contact_actuated} ({worst.case if worst.contact_actuated else "-"}) '
             f'| {sum(r.contact_actuated > 0 for r in rs)} | {max(r.contact_failed for r in rs)} '
+            f'| {sum(r.overspeed for r in rs)} | {max(r.max_speed_ratio for r in rs):.2f} '
             f'| {sum(r.clipped for r in rs)} | {US * max(r.compute_p99 for r in rs):.0f} '
             f'| {_worst_replay(rs)} |'
         )
@@ -412,15 +425,27 @@ def losses(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics]) -> list[str
             continue
         facts = [
             f'{label} {CM * x.rms_norm:.2f} cm (actuated contacts {x.contact_actuated}, '
-            f'failed-joint contacts {x.contact_failed}, not ok {x.not_ok})'
+            f'failed-joint contacts {x.contact_failed}, over-speed ticks {x.overspeed}, '
+            f'not ok {x.not_ok})'
             for label, x in beaten
         ]
         why = []
+        fast = [(label, x) for label, x in beaten if x.overspeed > a.overspeed]
+        if fast:
+            why.append(
+                '; '.join(
+                    f'{label} drives actuated joints past their velocity limits in '
+                    f'{x.overspeed} ticks (up to {x.max_speed_ratio:.1f}× q̇_max)'
+                    for label, x in fast
+                )
+                + f', the dynamics QP in {a.overspeed} (its velocity rows are part of its '
+                'limit rows)'
+            )
         if a.slack_failed and any(x.contact_failed for _, x in beaten):
             why.append(
-                'the others let the failed joint rest on its stop, while the dynamics QP '
-                f"spends slack on the failed joint's limit rows ({a.slack_failed} ticks) to "
-                'keep it off: with slack weight 1e6 that limit outweighs the task'
+                'the others let the failed joint fall onto its stop, while the dynamics QP '
+                f"spends some task accuracy on the failed joint's soft limit rows "
+                f'({a.slack_failed} ticks with slack, weight passive_limit_weight) to brake it'
             )
         if not a.contact_actuated and any(x.contact_actuated for _, x in beaten):
             why.append(

@@ -569,12 +569,15 @@ def qp_result(
     """A QP solver's primal x projected onto [lb, ub], C x, the active flags of C x and of
     the box (within ``tol`` of a finite bound or beyond it), and ½xᵀPx + qᵀx + the soft
     rows' ½·soft_r·violation² (``soft`` empty: none) at the projected x
-    (``uosc_ros.qp_backend``)."""
+    (``uosc_ros.qp_backend``). The objective is NaN when x is not finite."""
     n = x.shape[0]
     m = C.shape[0]
     xp = np.empty(n)
     active_box = np.zeros(n, dtype=np.bool_)
+    finite = True
     for i in range(n):
+        if not np.isfinite(x[i]):
+            finite = False
         xp[i] = min(max(x[i], lb[i]), ub[i])
         active_box[i] = ub[i] - xp[i] <= tol or xp[i] - lb[i] <= tol
     cx = np.empty(m)
@@ -595,6 +598,8 @@ def qp_result(
         for j in range(i + 1, n):
             acc += P[i, j] * xp[j]  # P symmetric: the upper triangle counts twice
         objective += xp[i] * (acc + q[i])
+    if not finite:
+        objective = np.nan
     return xp, cx, active_in, active_box, objective
 
 

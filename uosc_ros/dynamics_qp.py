@@ -123,6 +123,7 @@ N_TASK = 3  # the paper's 3-D position task
 POSITION_MARGIN = 0.02  # [rad] distance kept from each position limit
 VIABILITY_STEP = 0.002  # [s] time within which the braking bound restores the velocity
 STOP_TOL = 2e-3  # [rad] a passive joint this close to a limit may be resting on its stop
+SHORTCUT_RETRY = 10  # [ticks] between attempts of the equality shortcut after one failed
 STOP_FORCE_TOL = 1e-9  # [N·m] a held stop whose torque is not beyond this lets go
 SLACK_TOL = 1e-9  # [rad/s²] |slack| above which a limit row counts as violated
 # proxsuite settings for this problem (benchmarks/bench_dynamics_qp.py): warm started from
@@ -256,6 +257,7 @@ class DynamicsQp:
         self._free = np.zeros(k, dtype=np.int8)  # no un-actuated joint held by a stop
         self._last_result: QpResult | None = None
         self._held: np.ndarray | None = None  # the stop contacts of the last tick
+        self._skip_shortcut = 0  # ticks before the equality shortcut is tried again
         self._z_free = np.zeros(k)
         self.slot(Actuation.full(k))
         self._warm_up()
@@ -288,8 +290,11 @@ class DynamicsQp:
             _kernels_shortcut(p, z)
             slot.backend.solve(p, check=False)
             slot.backend.reset()
+        self._skip_shortcut = 0
+        self._held = None
         _still_held(locked.copy(), np.ones(k, dtype=np.bool_), z, self.hard_lower, self.hard_upper)
         _stops_push(locked, eye, np.zeros(k), z)
+        _driven_into_stops(locked.copy(), slots[0].actuation.unactuated_idx, z, z, z, z)
         _finish_kernel(
             z, slots[0].problem.l, slots[0].problem.u, eye, np.zeros(k), np.zeros(k, np.bool_),
             self.torque_lower, self.torque_upper, np.zeros((k, N_TASK)), np.zeros(N_TASK),
@@ -473,7 +478,11 @@ class DynamicsQp:
         self, problem: QpProblem, actuation: Actuation, t0: float, build_time: float
     ) -> tuple[np.ndarray, str, int, float, float, np.ndarray, str] | None:
         """(z, status, iterations, objective, solve time, active rows, solver) or None."""
-        if self.equality_shortcut and _kernels_shortcut(problem, self._z_free):
+        # After the shortcut failed, it is tried again only every SHORTCUT_RETRY ticks: while
+        # limits are active it rarely holds and would add its cost to the solver's.
+        attempt = self.equality_shortcut and self._skip_shortcut == 0
+        self._skip_shortcut = max(self._skip_shortcut - 1, 0)
+        if attempt and _kernels_shortcut(problem, self._z_free):
             # No inequality active at the equality-constrained optimum: it is the optimum.
             z = self._z_free.copy()
             assert problem.soft is not None  # every slot's problem has its soft limit rows
@@ -499,6 +508,8 @@ class DynamicsQp:
                 'kkt',
             )
         backend = self.slot(actuation).backend
+        if attempt:
+            self._skip_shortcut = SHORTCUT_RETRY - 1
         result = backend.solve(problem, check=False)  # the kernel checked the inputs
         self._last_result = result
         if not result.found:
@@ -534,18 +545,12 @@ class DynamicsQp:
     ) -> np.ndarray | None:
         """+1/−1 for each un-actuated joint within STOP_TOL of its upper/lower hard stop
         whose q̈ in solution ``z`` points further into it; None when there is none."""
-        locked = None
-        for i in actuation.unactuated_idx:
-            side = 0
-            if state.q[i] >= self.hard_upper[i] - STOP_TOL and z[i] > 0.0:
-                side = 1
-            elif state.q[i] <= self.hard_lower[i] + STOP_TOL and z[i] < 0.0:
-                side = -1
-            if side:
-                if locked is None:
-                    locked = np.zeros(self.k, dtype=np.int8)
-                locked[i] = side
-        return locked
+        locked = np.zeros(self.k, dtype=np.int8)
+        if _driven_into_stops(
+            locked, actuation.unactuated_idx, state.q, z, self.hard_lower, self.hard_upper
+        ):
+            return locked
+        return None
 
     def _fallback(
         self,
@@ -604,6 +609,29 @@ class DynamicsQp:
             fallback=True,
             solver=self.slot(terms.actuation).backend.name,
         )
+
+
+@numba.njit(cache=True, nogil=True)
+def _driven_into_stops(
+    locked: np.ndarray,
+    unactuated: np.ndarray,
+    q: np.ndarray,
+    q_dd: np.ndarray,
+    hard_lower: np.ndarray,
+    hard_upper: np.ndarray,
+) -> bool:
+    """Set ``locked`` to +1/−1 for each un-actuated joint (indices) within STOP_TOL of its
+    upper/lower hard stop that ``q_dd`` drives further in; whether there is any."""
+    found = False
+    for e in range(unactuated.shape[0]):
+        i = unactuated[e]
+        if q[i] >= hard_upper[i] - STOP_TOL and q_dd[i] > 0.0:
+            locked[i] = 1
+            found = True
+        elif q[i] <= hard_lower[i] + STOP_TOL and q_dd[i] < 0.0:
+            locked[i] = -1
+            found = True
+    return found
 
 
 @numba.njit(cache=True, nogil=True)

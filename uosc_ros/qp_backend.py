@@ -192,45 +192,46 @@ def _finish(
 ) -> QpResult:
     """The result for primal ``x``: projected onto the box (it may overshoot a bound by
     the solver's tolerance), constraint values, active flags and objective."""
-    if x is None or x.shape != problem.q.shape or not math.isfinite(x.sum()):
-        if found:
-            status = 'non_finite_solution'
-        return QpResult(
-            x=np.zeros(problem.n),
-            found=False,
-            status=status,
-            objective=float('inf'),
-            solve_time=solve_time,
-            iterations=iterations,
-            constraint_values=np.zeros(problem.n_in),
-            active_in=np.zeros(problem.n_in, dtype=bool),
-            active_box=np.zeros(problem.n, dtype=bool),
+    if x is not None and x.shape == problem.q.shape:
+        x, cx, active_in, active_box, objective = _kernels.qp_result(
+            np.ascontiguousarray(x, dtype=float),
+            problem.P,
+            problem.q,
+            problem.C,
+            problem.l,
+            problem.u,
+            problem.lb,
+            problem.ub,
+            _NO_SOFT if problem.soft is None else problem.soft,
+            tol,
         )
-    x, cx, active_in, active_box, objective = _kernels.qp_result(
-        np.ascontiguousarray(x, dtype=float),
-        problem.P,
-        problem.q,
-        problem.C,
-        problem.l,
-        problem.u,
-        problem.lb,
-        problem.ub,
-        _NO_SOFT if problem.soft is None else problem.soft,
-        tol,
-    )
+        if math.isfinite(objective):  # also: x finite (the kernel sums it in)
+            return QpResult(
+                x=x,
+                found=found,
+                status=status,
+                objective=objective + problem.constant if found else float('inf'),
+                solve_time=solve_time,
+                iterations=iterations,
+                y=y,
+                z=z,
+                z_box=z_box,
+                constraint_values=cx,
+                active_in=active_in,
+                active_box=active_box,
+            )
+    if found:
+        status = 'non_finite_solution'
     return QpResult(
-        x=x,
-        found=found,
+        x=np.zeros(problem.n),
+        found=False,
         status=status,
-        objective=objective + problem.constant if found else float('inf'),
+        objective=float('inf'),
         solve_time=solve_time,
         iterations=iterations,
-        y=y,
-        z=z,
-        z_box=z_box,
-        constraint_values=cx,
-        active_in=active_in,
-        active_box=active_box,
+        constraint_values=np.zeros(problem.n_in),
+        active_in=np.zeros(problem.n_in, dtype=bool),
+        active_box=np.zeros(problem.n, dtype=bool),
     )
 
 

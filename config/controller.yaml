@@ -24,6 +24,8 @@ uosc_controller:
     velocity_horizon: 0.01   # [s] dynamics_qp: look-ahead of the velocity limits
     braking_acceleration: 30.0  # [rad/s^2] dynamics_qp: deceleration assumed near a joint limit
     slack_weight: 1.0e6      # dynamics_qp: weight of the limit slack
-    passive_limit_weight: 1.0   # dynamics_qp: slack weight on a failed joint's limit rows
+    passive_limit_weight: 1.0   # dynamics_qp: slack weight on a failed joint's position rows
+    passive_speed_weight: 1000.0  # dynamics_qp: slack weight of a failed joint's speed cap
+    passive_speed_fraction: 0.8   # dynamics_qp: cap = 0.8 x the speed the others can compensate
     regularisation: 1.0e-6   # dynamics_qp: weight on q_dd
     posture_weight: 1.0e-4   # dynamics_qp: weight of the null-space posture/damping task

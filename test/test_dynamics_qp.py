@@ -440,8 +440,9 @@ def test_objective_is_the_stated_cost(model, config, osc):
     """problem.objective(q̈) equals cost_scale × (‖H^½(Jq̈ + J̇q̇ − ẍ*)‖² + w_p‖q̈ − q̈₀‖²
     + w_r‖q̈‖² + w_s‖s‖²) evaluated directly, for random q̈, with s the violation of each
     limit row (the optimal slack for that q̈); the limit rows are the stated horizon bounds
-    (at the margin for actuated joints, at the hard stop for the failed one) and the
-    equality is the ShP row of A q̈ = −(b + g)."""
+    (at the margin for actuated joints, at the hard stop for the failed one), the failed
+    joint's velocity rows its speed cap, and the equality is the ShP row of
+    A q̈ = −(b + g)."""
     dqp = make_dqp(model, config)
     act = actuation(model.nv, SHP)
     k = model.nv
@@ -449,7 +450,10 @@ def test_objective_is_the_stated_cost(model, config, osc):
     upper = model.limits.upper - POSITION_MARGIN
     upper[SHP] = model.limits.upper[SHP]
     w_s = np.full(k, config.slack_weight)
-    w_s[SHP] = config.passive_limit_weight  # the failed joint's rows
+    w_v = w_s.copy()
+    w_s[SHP] = config.passive_limit_weight  # the failed joint's position rows
+    w_v[SHP] = config.passive_speed_weight  # and its speed cap
+    caps: list[float] = []
     for state, rng in random_states(model, 5, seed=11):
         x_dd_ref = rng.normal(0.0, 3.0, 3)
         q_dd_null = rng.normal(0.0, 3.0, k)
@@ -460,8 +464,18 @@ def test_objective_is_the_stated_cost(model, config, osc):
         a = config.braking_acceleration
         braking_up = (np.sqrt(2 * a * np.maximum(upper - state.q, 0.0)) - state.v) / 0.002
         np.testing.assert_allclose(p.u[:k], np.minimum(horizon_up, braking_up), rtol=1e-12)
+        # Velocity rows: the URDF limit for actuated joints; for the failed one the speed
+        # cap β·min_j q̇_max,j/|(J_a⁺ J_i)_j| (pseudo-inverse by numpy's SVD here).
         h_v = config.velocity_horizon
-        np.testing.assert_allclose(state.v + h_v * p.u[k : 2 * k], model.limits.velocity)
+        v_max = model.limits.velocity.copy()
+        act_j = np.arange(k) != SHP
+        c = np.linalg.pinv(state.J[:, act_j]) @ state.J[:, SHP]
+        moves = np.abs(c) > 1e-12  # RWrj2 does not move the hand point: c_j = 0
+        cap = config.passive_speed_fraction * np.min(v_max[act_j][moves] / np.abs(c[moves]))
+        v_max[SHP] = min(cap, v_max[SHP])
+        np.testing.assert_allclose(state.v + h_v * p.u[k : 2 * k], v_max, rtol=1e-6)
+        np.testing.assert_allclose(state.v + h_v * p.l[k : 2 * k], -v_max, rtol=1e-6)
+        caps.append(v_max[SHP])
         np.testing.assert_array_equal(p.A_eq, state.A[[SHP]])
         np.testing.assert_array_equal(p.b_eq, -state.h[[SHP]])
         for _ in range(3):
@@ -474,9 +488,10 @@ def test_objective_is_the_stated_cost(model, config, osc):
                 e @ (np.array(config.h_a) * e)
                 + config.posture_weight * np.sum((q_dd - q_dd_null) ** 2)
                 + config.regularisation * q_dd @ q_dd
-                + np.r_[w_s, w_s] @ (s * s)
+                + np.r_[w_s, w_v] @ (s * s)
             )
             assert p.objective(q_dd) == pytest.approx(dqp.cost_scale * cost, rel=1e-12)
+    assert min(caps) < model.limits.velocity[SHP]  # the cap does bind somewhere
 
 
 # -- in the controller and in closed loop ------------------------------------------------------

@@ -65,7 +65,9 @@ class ControllerConfig:
     velocity_horizon: float = 0.01  # [s] of the velocity rows
     braking_acceleration: float = 30.0  # [rad/s²] deceleration the joint-limit bound assumes
     slack_weight: float = 1e6
-    passive_limit_weight: float = 1.0  # slack weight of an un-actuated joint's limit rows
+    passive_limit_weight: float = 1.0  # slack weight of an un-actuated joint's position rows
+    passive_speed_weight: float = 1e3  # slack weight of its speed cap (velocity rows)
+    passive_speed_fraction: float = 0.8  # β of the speed cap (0: the URDF velocity limit)
     regularisation: float = 1e-6
     posture_weight: float = 1e-4
     extra: Mapping[str, Any] = field(default_factory=dict)

@@ -36,7 +36,15 @@ bounds of TSID, each softened by its own slack):
   q̇_max with time constant h_v and cannot pass it; with h_v = h = 0.05 s a joint was slowed
   long before its limit, and reg-wide of the compare experiment lost 0.04 cm RMS to it).
 
-The limit rows of un-actuated joints carry the low slack weight ``passive_limit_weight``
+A free-swinging joint's velocity rows are a speed cap instead of its URDF limit: the
+hand motion J_i q̇_i it causes must stay compensable by the actuated joints within their
+velocity limits, so with the least-squares compensation q̇_a = −J_a⁺ J_i q̇_i (J_a⁺ =
+J_aᵀ(J_a J_aᵀ)⁻¹) the cap is |q̇_i| ≤ β·min_j q̇_max,j/|(J_a⁺ J_i)_j| (β =
+``passive_speed_fraction``, at most its own q̇_max), with slack weight
+``passive_speed_weight``. The QP brakes the swing through the coupling before it outruns
+the joints that hold the hand (reg-wide of the compare experiment: 0.04 → 0.02 cm RMS).
+
+The position rows of un-actuated joints carry the low slack weight ``passive_limit_weight``
 instead of w_s: a free-swinging joint can be kept off its stop only through the others,
 and a high-weight slack on it would sacrifice the task for a limit that the hardware stop
 enforces anyway (TSID leaves such joints out of its bounds altogether). Their position
@@ -221,11 +229,15 @@ class DynamicsQp:
             raise ConfigError('braking_acceleration must be positive')
         self.slack_weight = float(config.slack_weight)
         self.passive_limit_weight = float(config.passive_limit_weight)
+        self.passive_speed_weight = float(config.passive_speed_weight)
+        self.passive_speed_fraction = float(config.passive_speed_fraction)
+        if not 0.0 <= self.passive_speed_fraction <= 1.0:
+            raise ConfigError('passive_speed_fraction must be within [0, 1]')
         self.regularisation = float(config.regularisation)
         self.posture_weight = float(config.posture_weight)
         self.cost_scale = float(cost_scale or 1.0 / np.max(self.h_a))
         if (
-            min(self.slack_weight, self.passive_limit_weight) <= 0.0
+            min(self.slack_weight, self.passive_limit_weight, self.passive_speed_weight) <= 0.0
             or min(self.regularisation, self.posture_weight) < 0.0
         ):
             raise ConfigError('slack weights must be > 0, the other weights >= 0')
@@ -281,7 +293,7 @@ class DynamicsQp:
                 np.zeros(k), np.zeros(k), eye, np.zeros(k), np.zeros((N_TASK, k)),
                 np.zeros(N_TASK), np.zeros(N_TASK), np.zeros(k), self.h_a, self.posture_weight,
                 self.regularisation, self.horizon, self.velocity_horizon,
-                self.braking_acceleration, self.cost_scale,
+                self.passive_speed_fraction, self.braking_acceleration, self.cost_scale,
                 slot.q_lower, slot.q_upper, self.v_max, self.torque_lower, self.torque_upper,
                 una, locked if una.size else self._free, p.P, p.q, p.C, p.l, p.u, p.A_eq,
                 p.b_eq,
@@ -314,8 +326,10 @@ class DynamicsQp:
             eye = np.eye(k)
             # Constant: the limit rows q̈ (position, velocity), soft with the slack weights
             # (½·soft·s² in the scaled objective is cost_scale·w_s·s²); torque rows hard.
-            weights = np.where(actuation.unactuated, self.passive_limit_weight, self.slack_weight)
-            problem.soft = np.r_[2.0 * self.cost_scale * np.r_[weights, weights], np.zeros(k)]
+            una = actuation.unactuated
+            w_pos = np.where(una, self.passive_limit_weight, self.slack_weight)
+            w_vel = np.where(una, self.passive_speed_weight, self.slack_weight)
+            problem.soft = np.r_[2.0 * self.cost_scale * np.r_[w_pos, w_vel], np.zeros(k)]
             problem.C[:k] = eye
             problem.C[k : 2 * k] = eye
             backend = make_backend(
@@ -360,6 +374,7 @@ class DynamicsQp:
             self.regularisation,
             self.horizon,
             self.velocity_horizon,
+            self.passive_speed_fraction,
             self.braking_acceleration,
             self.cost_scale,
             slot.q_lower,
@@ -697,6 +712,7 @@ def _build_kernel(
     w_r: float,
     horizon: float,
     velocity_horizon: float,
+    passive_fraction: float,
     braking: float,
     scale: float,
     q_lower: np.ndarray,
@@ -784,8 +800,36 @@ def _build_kernel(
     # Un-actuated joints: (A q̈ + b + g)_i = 0 as equalities; their torque rows unbounded.
     # One resting on its hard stop (locked = +1 upper, −1 lower) is held by the stop instead:
     # q̈_i = 0, with the stop's torque (A q̈ + b + g)_i only pushing out of the limit.
+    actuated = np.ones(k, dtype=np.bool_)
+    for e in range(unactuated.shape[0]):
+        actuated[unactuated[e]] = False
     for e in range(unactuated.shape[0]):
         i = unactuated[e]
+        if passive_fraction > 0.0:
+            # Speed cap: the hand motion J_i q̇_i of the passive joint must stay compensable
+            # by the actuated joints within their velocity limits: with the least-squares
+            # compensation q̇_a = −J_aᵀ(J_a J_aᵀ)⁻¹ J_i q̇_i, |q̇_i| ≤ β·min_j q̇_max,j/|c_j|.
+            G = np.zeros((n, n))
+            for r in range(n):
+                for c2 in range(n):
+                    acc = 0.0
+                    for j in range(k):
+                        if actuated[j]:
+                            acc += J[r, j] * J[c2, j]
+                    G[r, c2] = acc
+                G[r, r] += 1e-9
+            y = np.zeros(n)
+            cap = v_max[i]
+            solved = _kernels.spd_solve_small(G, J[:, i].copy(), y)
+            for j in range(k):
+                if solved and actuated[j]:
+                    cj = 0.0
+                    for r in range(n):
+                        cj += J[r, j] * y[r]
+                    if abs(cj) > 1e-12:
+                        cap = min(cap, passive_fraction * v_max[j] / abs(cj))
+            lo[k + i] = -(cap + v[i]) / velocity_horizon
+            up[k + i] = (cap - v[i]) / velocity_horizon
         lo[2 * k + i] = -np.inf
         up[2 * k + i] = np.inf
         if locked[i] == 0:

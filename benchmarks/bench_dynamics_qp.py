@@ -10,14 +10,14 @@ of states for each:
 
 ẍ* ~ N(0, 5 m/s²) per axis (walk: a slowly varying one), q̈₀ = −k_vj q̇ (the package's
 null-space damping). States and OSC terms are computed first; then the same sequence
-goes through ``DynamicsQp.solve`` (the default proxsuite backend, warm started, and
-optionally other solvers). Reported [µs]: build (the QP into matrices), solve (the
+goes through ``DynamicsQp.solve`` (the default DAQP backend and proxsuite, both warm
+started, and optionally other solvers). Reported [µs]: build (the QP into matrices), solve (the
 backend's update + solve), build+solve, total (the whole ``DynamicsQp.solve``: build,
 backend call with its result processing, torque, prediction) as wall and CPU (thread)
-time, p50/p99/max; proxsuite's iterations; the fraction solved; how many needed slack
+time, p50/p99/max; the solver's iterations; the fraction solved; how many needed slack
 (some |s_i| > SLACK_TOL).
 
-    python benchmarks/bench_dynamics_qp.py [--n 5000] [--solvers proxsuite osqp ...]
+    python benchmarks/bench_dynamics_qp.py [--n 5000] [--solvers daqp proxsuite osqp ...]
     python benchmarks/bench_dynamics_qp.py --closed-loop   # osc / qp / dynamics_qp runs
     python benchmarks/bench_dynamics_qp.py --closed-loop --q0 -0.5 -0.3 0 -1.3 0 0 0
 
@@ -147,13 +147,13 @@ def timing(args: argparse.Namespace) -> int:
             samples = make_samples(model, actuation, args.n, args.seed, walk)
             seq = 'walk' if walk else 'random'
             for solver in args.solvers:
-                c = load_controller_config(mode='dynamics_qp', qp_solver=solver)
+                c = load_controller_config(mode='dynamics_qp', dynamics_qp_solver=solver)
                 dqp = DynamicsQp(c, model, -effort, effort)
                 dqp.solve(
                     samples[0].state, samples[0].terms, samples[0].x_dd_ref, samples[0].q_dd_null
                 )
                 rows.append(run(f'{solver} | {act_name} | {seq}', dqp, samples))
-    print(f'{args.n} states per row, k = {k}, 3k = {3 * k} variables\n')
+    print(f'{args.n} states per row, k = {k} variables (soft limit rows; + 2k slacks but DAQP)\n')
     print(
         '| solver | failed | states | build p50 / p99 / max [µs] | solve p50 / p99 / max [µs] '
         '| build+solve p99 [µs] | total p50 / p99 / max [µs] | total CPU p50 / p99 / max [µs] '
@@ -267,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--n', type=int, default=5000, help='QPs per row')
     parser.add_argument('--seed', type=int, default=0)
-    parser.add_argument('--solvers', nargs='+', default=['proxsuite'])
+    parser.add_argument('--solvers', nargs='+', default=['daqp', 'proxsuite'])
     parser.add_argument('--closed-loop', action='store_true', help='osc / qp / dynamics_qp runs')
     parser.add_argument(
         '--q0', nargs=7, type=float, default=list(Q0), help='closed-loop start posture [rad]'

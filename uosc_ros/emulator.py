@@ -581,7 +581,14 @@ class ArmEmulator:
 
     def joint_limit_contacts(self, tolerance: float = LIMIT_CONTACT_TOLERANCE) -> BoolArray:
         """Per joint: within ``tolerance`` [rad] of (or beyond) a position limit."""
-        return (self._q <= self.lower + tolerance) | (self._q >= self.upper - tolerance)
+        return self.limit_contacts(self._q, tolerance)
+
+    def limit_contacts(
+        self, q: ArrayLike, tolerance: float = LIMIT_CONTACT_TOLERANCE
+    ) -> BoolArray:
+        """``joint_limit_contacts`` for given joint positions q (k,) or (N, k) [rad]."""
+        q = np.asarray(q, dtype=float)
+        return (q <= self.lower + tolerance) | (q >= self.upper - tolerance)
 
     def link_masses(self) -> FloatArray:
         """Masses of all links of the emulated body [kg], in pybullet link order."""

@@ -148,15 +148,18 @@ def eq28_cost(
     x_u1: np.ndarray,
     x_u2: np.ndarray,
     jdot_qdot: np.ndarray,
-) -> float:
+) -> np.ndarray:
     """½(χ_aᵀ H_a χ_a + χ_uᵀ H_u χ_u), eq. 28, in the package's convention (uosc_ros.osc).
 
     χ_a = ẍ* − (ẍ′_a + J̇q̇) and χ_u = ẍ′_u1 + ẍ_u2, with ẍ′_a = J SᵀS J̄ ẍ′ and
     ẍ′_u1 = J(I − SᵀS) J̄ ẍ′ for the reference ẍ′ actually used (ẍ′ = ẍ* without the QP).
+    The vectors may be (3,) or stacked (N, 3): one cost per row (a 0-d array for one).
     """
     chi_a = x_dd_ref - x_a - jdot_qdot
     chi_u = x_u1 + x_u2
-    return 0.5 * float(chi_a @ (h_a * chi_a) + chi_u @ (h_u * chi_u))
+    return np.asarray(
+        0.5 * (np.sum(h_a * chi_a * chi_a, axis=-1) + np.sum(h_u * chi_u * chi_u, axis=-1))
+    )
 
 
 def make_trajectory(scenario: Scenario, x0: np.ndarray) -> Trajectory:
@@ -297,12 +300,12 @@ def run(
             m = emu.measure()
             out = core.step(m.q, m.v, traj.sample(t), stamp=t)
             # Measured task acceleration from the true state (module docstring): the core's
-            # J, J̇q̇ and x when it saw the truth, else a separate update.
-            if (m.q == q_true).all() and (m.v == v_true).all():
-                truth = core.state
-            else:
+            # J, J̇q̇ and x when it saw the truth (no sensor noise), else a separate update.
+            if noisy:
                 model.update(meas_state, q_true, v_true, t)
                 truth = meas_state
+            else:
+                truth = core.state
             emu.set_command(out.tau)
             if noisy:
                 emu.step()  # its measurement draws noise: keep the random stream as it was
@@ -324,14 +327,20 @@ def run(
             log.jdot_qdot[i] = d.jdot_qdot
             log.x_a[i] = d.x_a
             log.x_u1[i] = d.x_u1
-            log.qp_cost[i] = eq28_cost(h_a, h_u, out.x_dd_ref, d.x_a, d.x_u1, d.x_u2, d.jdot_qdot)
             log.force[i] = force
-            log.limits[i] = emu.joint_limit_contacts()
             log.saturated[i] = out.saturated
             log.status[i] = out.status
             q_true, v_true = q_next, v_next
             if bar is not None:
                 bar.update(1)
+        # After the loop, vectorised: the eq. 28 cost of every tick, and the joints at a
+        # limit after each step (the state the next row starts from; the last: the final).
+        log.qp_cost[:] = eq28_cost(
+            h_a, h_u, log.x_dd_ref, log.x_a, log.x_u1, log.x_u2, log.jdot_qdot
+        )
+        if n:
+            log.limits[:-1] = emu.limit_contacts(log.q[1:])
+            log.limits[-1] = emu.limit_contacts(q_true)
     finally:
         emu.close()
         if bar is not None and bar is not progress:

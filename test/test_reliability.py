@@ -659,11 +659,15 @@ def lockstep_rig(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iter
     probe.clear()
     probe.record_states = True
     rig.start('emulator', EMULATOR, '-p', 'clock_mode:=lockstep')
-    # Staleness is wall-clock based; lockstep is not 1 kHz: keep it out of the way.
-    rig.start('controller', CONTROLLER, '-p', 'stale_ticks:=1000',
-              '-p', 'diagnostics_period:=0.05')  # fmt: skip
     try:
         rig.wait_up(probe, 'emulator')
+        # The loop starts as soon as the controller and the emulator discover each other;
+        # the probe must already hear the emulator (its idle re-publishing of the first
+        # state) or it may miss the start-up ramp, which the ramp test reads.
+        assert probe.pump(30.0, until=lambda: bool(probe.states)), rig.log('emulator')
+        # Staleness is wall-clock based; lockstep is not 1 kHz: keep it out of the way.
+        rig.start('controller', CONTROLLER, '-p', 'stale_ticks:=1000',
+                  '-p', 'diagnostics_period:=0.05')  # fmt: skip
         rig.wait_up(probe, 'controller')
         yield rig
     finally:

@@ -4,6 +4,11 @@ The arm has k ≈ 7 joints and a 3-row task: every matrix is tiny, so NumPy's pe
 overhead (≈1 µs) would dominate. These kernels are the only implementation of the
 equations they carry; ``uosc_ros.osc`` documents the conventions and wraps them.
 Compiled on first use and cached on disk (``NUMBA_CACHE_DIR`` overrides where).
+
+The kernels keep the GIL (no ``nogil``): each lasts a few µs, and releasing the GIL on entry
+only to take it back on return costs a thread hand-over whenever another Python thread is
+waiting for it. Measured with one other thread waking every 0.2 ms: an ``osc`` tick took
+p50 145 µs with ``nogil=True`` kernels and 46 µs without.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ import numba  # noqa: E402
 import numpy as np  # noqa: E402
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def damped_spd_inverse(m: np.ndarray, rcond: float) -> tuple[np.ndarray, float, bool]:
     """Inverse of symmetric PSD ``m`` damped below ``rcond`` × its largest eigenvalue.
 
@@ -58,7 +63,7 @@ def damped_spd_inverse(m: np.ndarray, rcond: float) -> tuple[np.ndarray, float, 
     return inv, condition, damped
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def osc_terms(
     A: np.ndarray,
     J: np.ndarray,
@@ -158,7 +163,7 @@ def osc_terms(
     return lam_cond, task_cond, lam_damped or task_damped
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def null_space_torque(
     null_proj: np.ndarray, w_inv: np.ndarray, act: np.ndarray, q_dd_null: np.ndarray, k: int
 ) -> np.ndarray:
@@ -176,7 +181,7 @@ def null_space_torque(
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def all_finite(a: np.ndarray, b: np.ndarray) -> bool:
     """True when every entry of both vectors is finite."""
     for x in a:
@@ -188,7 +193,7 @@ def all_finite(a: np.ndarray, b: np.ndarray) -> bool:
     return True
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def fill_dynamics(
     m_upper: np.ndarray,
     nle: np.ndarray,
@@ -221,7 +226,7 @@ def fill_dynamics(
         xd[r] = s
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def spd_solve_small(P: np.ndarray, rhs: np.ndarray, x: np.ndarray) -> bool:
     """Solve P x = rhs for a small symmetric positive definite P by Cholesky, in place.
 
@@ -254,7 +259,7 @@ def spd_solve_small(P: np.ndarray, rhs: np.ndarray, x: np.ndarray) -> bool:
     return True
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def task_qp_build(
     m_a: np.ndarray,
     m_u: np.ndarray,
@@ -325,7 +330,7 @@ def task_qp_build(
     return c, True
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def references(
     kp: float,
     kv: float,
@@ -349,7 +354,7 @@ def references(
         q_dd_null[i] = kpj * (posture[i] - q[i]) - kvj * v[i]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def osc_torque(
     task_map: np.ndarray,
     null_proj: np.ndarray,
@@ -383,7 +388,7 @@ def osc_torque(
         tau[act[i]] += s
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def decompose(
     m_a: np.ndarray,
     m_u: np.ndarray,
@@ -415,7 +420,7 @@ def decompose(
         out[5, i] = pred
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def clip_torque(
     raw: np.ndarray,
     lower: np.ndarray,
@@ -443,7 +448,7 @@ def clip_torque(
     return True, saturated
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def equality_qp_solve(
     P: np.ndarray,
     q: np.ndarray,
@@ -487,7 +492,7 @@ def equality_qp_solve(
     return True
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def ramp_torque(
     target: np.ndarray,
     last: np.ndarray,
@@ -553,7 +558,7 @@ def ramp_torque(
     return ramping, changed
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def qp_result(
     x: np.ndarray,
     P: np.ndarray,
@@ -603,7 +608,7 @@ def qp_result(
     return xp, cx, active_in, active_box, objective
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def daqp_fill(
     A_eq: np.ndarray,
     b_eq: np.ndarray,

@@ -626,7 +626,7 @@ class DynamicsQp:
         )
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def _driven_into_stops(
     locked: np.ndarray,
     unactuated: np.ndarray,
@@ -649,7 +649,7 @@ def _driven_into_stops(
     return found
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def _still_held(
     held: np.ndarray,
     unactuated: np.ndarray,
@@ -674,7 +674,7 @@ def _still_held(
     return left
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def _stops_push(held: np.ndarray, A: np.ndarray, h: np.ndarray, q_dd: np.ndarray) -> bool:
     """Every held stop's torque (A q̈ + b + g)_i strictly out of its limit (see
     ``DynamicsQp._stop_pushes``)."""
@@ -697,7 +697,7 @@ def _kernels_shortcut(problem: QpProblem, z: np.ndarray) -> bool:
     )
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def _build_kernel(
     q: np.ndarray,
     v: np.ndarray,
@@ -848,7 +848,7 @@ def _build_kernel(
     return True, scale * constant
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True)
 def _finish_kernel(
     q_dd: np.ndarray,
     lo: np.ndarray,

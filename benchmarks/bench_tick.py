@@ -8,7 +8,11 @@ the joint limits, q̇ ~ U(−2, 2) rad/s, ẍ* ~ U(−5, 5) m/s², q̈₀ ~ U(�
 (compilation of the numba kernels, caches) is excluded. Reported [µs]: p50 / p99 / max, for
 all joints actuated and with the shoulder pitch (RShSag) failed.
 
-    python benchmarks/bench_tick.py [--n 10000] [--seed 0]
+``--idle-us D`` waits D µs between ticks, as the controller node does between two joint
+states (``--idle sleep``, the core may go idle) or spinning (``--idle busy``): on this VM a
+tick after a 1 ms sleep takes about twice as long as one right after the previous.
+
+    python benchmarks/bench_tick.py [--n 10000] [--seed 0] [--idle-us 900 --idle sleep]
 """
 
 from __future__ import annotations
@@ -38,7 +42,13 @@ def percentiles(ns: np.ndarray) -> tuple[float, float, float]:
 
 
 def run(
-    model: RobotModel, osc: UnderactuatedOsc, actuation: Actuation, n: int, seed: int
+    model: RobotModel,
+    osc: UnderactuatedOsc,
+    actuation: Actuation,
+    n: int,
+    seed: int,
+    idle_us: float = 0.0,
+    idle: str = 'sleep',
 ) -> dict[str, np.ndarray]:
     """Time n ticks; per tick durations [ns] of update, OSC (terms + torque + decompose), total."""
     rng = np.random.default_rng(seed)
@@ -52,6 +62,13 @@ def run(
     control = np.empty(n, dtype=np.int64)
     clock = time.perf_counter_ns
     for i in range(n + WARMUP):
+        if idle_us > 0.0:
+            if idle == 'sleep':
+                time.sleep(idle_us * 1e-6)
+            else:
+                until = clock() + int(idle_us * 1e3)
+                while clock() < until:
+                    pass
         t0 = clock()
         model.update(state, q[i], v[i], 0.0)
         t1 = clock()
@@ -69,6 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--n', type=int, default=10000, help='timed ticks per case')
     parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--idle-us', type=float, default=0.0, help='[µs] between ticks')
+    parser.add_argument('--idle', choices=['sleep', 'busy'], default='sleep')
     args = parser.parse_args(argv)
     cfg = load_controller_config()
     model = RobotModel(cfg.resolved_urdf(), cfg.ee_frame, list(cfg.joints))
@@ -81,12 +100,13 @@ def main(argv: list[str] | None = None) -> int:
         'RShSag failed': Actuation.from_mask(failed, k),
     }
     load = ', '.join(f'{x:.2f}' for x in os.getloadavg())
-    print(f'{args.n} random COMAN+ states per case, {WARMUP} warm-up ticks excluded')
+    print(f'{args.n} random COMAN+ states per case, {WARMUP} warm-up ticks excluded', end='')
+    print(f'; {args.idle} {args.idle_us:.0f} µs between ticks' if args.idle_us else '')
     print(f'load average {load} on {os.cpu_count()} CPUs (p99 and max include preemption)\n')
     print('| case | part | p50 [µs] | p99 [µs] | max [µs] |')
     print('| --- | --- | --- | --- | --- |')
     for name, actuation in cases.items():
-        times = run(model, osc, actuation, args.n, args.seed)
+        times = run(model, osc, actuation, args.n, args.seed, args.idle_us, args.idle)
         for part, label in (
             ('tick', 'tick (update + OSC)'),
             ('update', 'RobotModel.update'),

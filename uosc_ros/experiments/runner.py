@@ -34,7 +34,7 @@ import numpy as np
 from tqdm import tqdm
 
 from uosc_ros.config import ControllerConfig, load_controller_config
-from uosc_ros.controller import ControllerCore
+from uosc_ros.controller import ControllerCore, ControlOutput
 from uosc_ros.emulator import ArmEmulator, EmulatorConfig, ModelMismatch
 from uosc_ros.experiments.scenarios import PushSpec, RunSpec, Scenario
 from uosc_ros.model import RobotModel
@@ -282,6 +282,7 @@ def run(
     force, push = no_force, -1  # what the emulator applies (set again only on a change)
     emu.set_external_force(force)
     noisy = emu.has_sensor_noise
+    outputs: list[ControlOutput] = []
     t0 = time.perf_counter()
     try:
         q_true, v_true = emu.true_q_v()  # copies
@@ -312,29 +313,31 @@ def run(
             else:
                 emu.advance()  # the state is read below; no measurement to build
             q_next, v_next = emu.true_q_v()
-            d = out.decomposition
             log.x_dd_meas[i] = truth.J @ ((v_next - v_true) / dt) + truth.jdot_qdot
             log.x[i] = truth.x
             log.q[i] = q_true
             log.v[i] = v_true
-            log.tau[i] = out.tau
-            log.x_des[i] = out.x_des
-            log.x_dd_ref[i] = out.x_dd_ref
-            log.x_dd_cmd[i] = out.x_dd_cmd
-            log.x_dd_pred[i] = d.x_dd_predicted
-            log.x_dd_eq25[i] = d.x_dd_eq25
-            log.x_u2[i] = d.x_u2
-            log.jdot_qdot[i] = d.jdot_qdot
-            log.x_a[i] = d.x_a
-            log.x_u1[i] = d.x_u1
             log.force[i] = force
             log.saturated[i] = out.saturated
             log.status[i] = out.status
+            outputs.append(out)  # its arrays are fresh every tick: stacked after the loop
             q_true, v_true = q_next, v_next
             if bar is not None:
                 bar.update(1)
-        # After the loop, vectorised: the eq. 28 cost of every tick, and the joints at a
-        # limit after each step (the state the next row starts from; the last: the final).
+        # After the loop: the outputs' series, the eq. 28 cost of every tick (vectorised),
+        # and the joints at a limit after each step (the next row's state; last: the final).
+        if n:
+            log.tau[:] = [o.tau for o in outputs]
+            log.x_des[:] = [o.x_des for o in outputs]
+            log.x_dd_ref[:] = [o.x_dd_ref for o in outputs]
+            log.x_dd_cmd[:] = [o.x_dd_cmd for o in outputs]
+            decomposition = [o.decomposition for o in outputs]
+            log.x_dd_pred[:] = [d.x_dd_predicted for d in decomposition]
+            log.x_dd_eq25[:] = [d.x_dd_eq25 for d in decomposition]
+            log.x_u2[:] = [d.x_u2 for d in decomposition]
+            log.jdot_qdot[:] = [d.jdot_qdot for d in decomposition]
+            log.x_a[:] = [d.x_a for d in decomposition]
+            log.x_u1[:] = [d.x_u1 for d in decomposition]
         log.qp_cost[:] = eq28_cost(
             h_a, h_u, log.x_dd_ref, log.x_a, log.x_u1, log.x_u2, log.jdot_qdot
         )

@@ -29,6 +29,7 @@ setup(
         'scipy>=1.11',
         'pin>=3.0',
         'proxsuite>=0.6',
+        'daqp>=0.11',  # its Model API with soft constraints (the dynamics QP)
         'qpsolvers>=4.3',
         'pybullet>=3.2.6',
         'pyyaml>=6',

@@ -15,6 +15,7 @@ import pytest
 from uosc_ros.config import ControllerConfig, load_controller_config
 from uosc_ros.controller import ControllerCore, TaskTarget, safe_torque
 from uosc_ros.dynamics_qp import POSITION_MARGIN, DynamicsQp, DynamicsQpSolution
+from uosc_ros.errors import ConfigError
 from uosc_ros.model import RobotModel, RobotState
 from uosc_ros.osc import Actuation, OscTerms, UnderactuatedOsc, null_space_acceleration
 from uosc_ros.qp_backend import make_backend
@@ -299,6 +300,22 @@ def test_large_slack_state_solves_within_the_iteration_cap(model, config, osc):
     assert sol.cost == pytest.approx(ref.cost, rel=1e-9)
     np.testing.assert_allclose(sol.tau, ref.tau, rtol=1e-4, atol=1e-2)
     np.testing.assert_allclose(sol.slack, ref.slack, rtol=1e-4, atol=1e-2)
+
+
+@pytest.mark.parametrize(
+    'overrides',
+    [
+        {'posture_weight': 1e-10, 'regularisation': 1e-10},  # DAQP cannot factorise P
+        {'passive_speed_fraction': 1.5},
+        {'velocity_horizon': 0.0},
+        {'passive_speed_weight': 0.0},
+    ],
+)
+def test_bad_settings_are_config_errors(model, config, overrides):
+    """Settings the dynamics QP cannot work with fail at construction with a ConfigError
+    (so a node refuses to start) instead of falling back to the safe torque every tick."""
+    with pytest.raises(ConfigError):
+        make_dqp(model, config, **overrides)
 
 
 @pytest.mark.parametrize('where', ['x_dd_ref', 'q_dd_null', 'state'])

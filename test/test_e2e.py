@@ -215,17 +215,22 @@ def _check_common(node: Recorder, t_fail: float) -> None:
         assert np.all(np.isfinite(values)), name
 
 
+@pytest.mark.parametrize('mode', ['osc', 'dynamics_qp'])
 def test_lockstep_failure_prediction_matches_measurement(
-    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path
+    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path, mode: str
 ) -> None:
-    """Lockstep, perfect model: after RShSag fails its effort is exactly 0, every eq. 25
-    term is finite, and x_dd_predicted(t_k) equals the finite-difference acceleration of
-    states k, k+1 to 1e-6 relative (|error| ≤ 1e-6·max|ẍ| + 1e-6 m/s²) while no joint is
-    within 1 mrad of a stop; there are pairs both before and after the failure."""
+    """Lockstep, perfect model, eq. 16 (``osc``) and the dynamics QP: after RShSag fails its
+    effort is exactly 0, every eq. 25 term is finite, every effort is inside the URDF's
+    limits, and x_dd_predicted(t_k) equals the finite-difference acceleration of states
+    k, k+1 to 1e-6 relative (|error| ≤ 1e-6·max|ẍ| + 1e-6 m/s²) while no joint is within
+    1 mrad of a stop; there are pairs both before and after the failure."""
     node, t_fail, logs = _run_failure_scenario(
-        ros, tmp_path, 'lockstep', ('-p', 'stale_ticks:=1000'), hold=1.0, after=2.0
-    )
+        ros, tmp_path, 'lockstep', ('-p', 'stale_ticks:=1000', '-p', f'mode:={mode}'),
+        hold=1.0, after=2.0,
+    )  # fmt: skip
     _check_common(node, t_fail)
+    effort_limit = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS)).limits.effort
+    assert all(np.all(np.abs(row[4]) <= effort_limit) for row in node.js)
     stamps, pred, meas, appl, misaligned = _measured_vs_predicted(node, exact_pairs=True)
     assert len(stamps) > 100, logs
     assert misaligned <= max(5, len(stamps) // 100), misaligned
@@ -234,7 +239,7 @@ def test_lockstep_failure_prediction_matches_measurement(
     scale = np.abs(meas).max()
     err = np.abs(pred - meas).max(axis=1)
     worst = float(err.max())
-    print(f'lockstep: {len(stamps)} pairs, max |ẍ_pred − ẍ_meas| = {worst:.3e} m/s², '
+    print(f'lockstep {mode}: {len(stamps)} pairs, max |ẍ_pred − ẍ_meas| = {worst:.3e} m/s², '
           f'max |ẍ| = {scale:.3f} m/s², misaligned pairs {misaligned}')  # fmt: skip
     assert worst <= 1e-6 * scale + 1e-6, (worst, scale)
     # Pairs from both sides of the failure: the mask-0 and mask-1 laws were both checked.
@@ -242,15 +247,18 @@ def test_lockstep_failure_prediction_matches_measurement(
     assert stamps.min() < min(js_fail) < stamps.max()
 
 
+@pytest.mark.parametrize('mode', ['osc', 'dynamics_qp'])
 def test_realtime_failure_prediction_and_loop_rate(
-    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path
+    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path, mode: str
 ) -> None:
     """Realtime (1 kHz wall clock): the failed joint gets exactly 0 N·m, the terms are
     finite, and the prediction agrees with the measured acceleration loosely — a command
     may be applied a step late or twice, so only the median error over all pairs is bounded
     (below 20 % of the RMS acceleration plus 0.05 m/s²). Reports the achieved loop rate and
     the share of steps that used the command computed from their own state."""
-    node, t_fail, logs = _run_failure_scenario(ros, tmp_path, 'realtime', (), hold=1.0, after=2.0)
+    node, t_fail, logs = _run_failure_scenario(
+        ros, tmp_path, 'realtime', ('-p', f'mode:={mode}'), hold=1.0, after=2.0
+    )
     _check_common(node, t_fail)
     stamps, pred, meas, appl, misaligned = _measured_vs_predicted(
         node, exact_pairs=False, drop_misaligned=False
@@ -263,8 +271,9 @@ def test_realtime_failure_prediction_and_loop_rate(
     rate_js = len(node.js) / wall
     rate_pred = len(node.terms['x_dd_predicted']) / wall
     loop = node.loop[-1]
-    print(f'realtime: controller loop {loop["rate_hz"]} Hz (compute p50 {loop["compute_p50_us"]} '
-          f'µs, p99 {loop["compute_p99_us"]} µs); recorder got joint states {rate_js:.0f} Hz, '
+    print(f'realtime {mode}: controller loop {loop["rate_hz"]} Hz '
+          f'(compute p50 {loop["compute_p50_us"]} µs, p99 {loop["compute_p99_us"]} µs); '
+          f'recorder got joint states {rate_js:.0f} Hz, '
           f'predictions {rate_pred:.0f} Hz, '
           f'{len(stamps)} pairs, median error {np.median(err):.3e} m/s², '
           f'RMS ẍ {rms:.3f} m/s², aligned {1 - misaligned / len(stamps):.1%}')  # fmt: skip

@@ -450,6 +450,31 @@ def test_passive_joint_on_its_stop_is_held_by_the_stop(model, config, osc):
     assert contacts >= 4
 
 
+def test_no_resting_passive_joint_is_driven_into_its_stop(model, config, osc):
+    """Two failed joints (ShP, ShR) resting on their upper stops, solved tick after tick with
+    changing references (so a held contact is tried first and sometimes let go): in every
+    solution no failed joint on its stop has q̈ pointing further in (beyond 1e-9 rad/s²),
+    the commands on both are exactly 0 N·m, and contacts were held on both, alone and
+    together."""
+    shr = 1
+    dqp = make_dqp(model, config)
+    act = actuation(model.nv, SHP, shr)
+    q = Q0.copy()
+    q[SHP] = model.limits.upper[SHP]
+    q[shr] = model.limits.upper[shr]
+    state = state_at(model, q, np.zeros(model.nv))
+    rng = np.random.default_rng(3)
+    held_sets = set()
+    for _ in range(60):
+        sol, _ = solve(dqp, osc, state, act, rng.normal(0.0, 30.0, 3))
+        assert sol.found and sol.tau[SHP] == 0.0 and sol.tau[shr] == 0.0
+        for i in (SHP, shr):
+            assert sol.q_dd[i] <= 1e-9, (i, sol.q_dd[i], sol.status)
+        if 'stop_contact' in sol.status:
+            held_sets.add(tuple(i for i in (SHP, shr) if abs(sol.q_dd[i]) < 1e-9))
+    assert (SHP, shr) in held_sets and len(held_sets) >= 2, held_sets
+
+
 # -- the problem data -------------------------------------------------------------------------
 
 

@@ -65,8 +65,12 @@ moving into its stop, whose q̈ the equality ties to the others. A solution with
 A free-swinging joint resting on its hard stop (within ``STOP_TOL``) that the solution
 drives further in is not free: the stop holds it. The tick is then solved again with that
 joint's equality replaced by q̈_i = 0 and its torque row bounded so the stop only pushes
-out of the limit (status ``…:stop_contact``); the command on it stays exactly 0 N·m. This
-is the complementarity of a unilateral stop resolved in one pass.
+out of the limit (status ``…:stop_contact``); the command on it stays exactly 0 N·m.
+Holding one joint can drive another into its stop, so contacts are added until none is
+(at most one more solve per failed joint). A contact held on the previous tick is tried
+first, and let go when its stop would have to pull (then the joint is free again). This
+resolves the complementarity of the unilateral stops for the cases that occur here (one or
+two failed joints); it is not a general LCP solver.
 
 Convention of the task acceleration (compare ``uosc_ros.osc``): the QP targets the full
 task acceleration, J q̈ + J̇q̇ = ẍ*, so J̇q̇ and the drift ẍ_u2 are compensated. Eq. 16
@@ -120,11 +124,11 @@ from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.model import RobotModel, RobotState
 from uosc_ros.osc import Actuation, OscTerms, predict_task_acceleration
 from uosc_ros.qp_backend import (
-    ACTIVE_TOL,
     QpProblem,
     QpResult,
     QpSolverBackend,
     make_backend,
+    result_for,
 )
 
 N_TASK = 3  # the paper's 3-D position task
@@ -335,7 +339,6 @@ class DynamicsQp:
             backend = make_backend(
                 self.solver_name, k, u, 3 * k, soft_rows=np.arange(2 * k), **self.solver_options
             )
-            una = actuation.unactuated
             q_lower = np.where(una, self.hard_lower, self.q_lower)
             q_upper = np.where(una, self.hard_upper, self.q_upper)
             slot = _Slot(actuation, problem, backend, q_lower, q_upper)
@@ -422,27 +425,35 @@ class DynamicsQp:
             return self._fallback(state, terms, x_dd_ref, reason, t0, None, 0.0)
         build_time = time.perf_counter() - t0
         solved = self._solve_problem(problem, actuation, t0, build_time)
-        if held is not None and solved is not None and self._stop_pushes(state, held, solved[0]):
-            self._held = held
-            solved = (solved[0], solved[1] + ':stop_contact', *solved[2:])
-        else:
-            if held is not None:  # the stop would pull: the joint is free this tick
-                problem = self.build(state, actuation, x_dd_ref, q_dd_null)
-                solved = self._solve_problem(problem, actuation, t0, build_time)
+        if held is not None and (solved is None or not self._stop_pushes(state, held, solved[0])):
+            # The stop would pull (or that problem failed): the joint is free this tick.
+            held = None
+            problem = self.build(state, actuation, x_dd_ref, q_dd_null)
+            solved = self._solve_problem(problem, actuation, t0, build_time)
+        if solved is None:
             self._held = None
-            if solved is None:
-                result = self._last_result
-                status = result.status if result is not None else 'not_found'
-                return self._fallback(state, terms, x_dd_ref, status, t0, result, build_time)
+            result = self._last_result
+            status = result.status if result is not None else 'not_found'
+            return self._fallback(state, terms, x_dd_ref, status, t0, result, build_time)
+        # A free-swinging joint on its hard stop that the solution drives further in: the stop
+        # holds it (q̈_i = 0), so solve again with that contact and those already held. Holding
+        # one joint can drive another into its stop: repeat, adding contacts only (at most
+        # one solve per failed joint).
+        for _ in range(actuation.unactuated_idx.size):
             locked = self._stop_contacts(state, actuation, solved[0])
-            if locked is not None:
-                # A free-swinging joint on its hard stop that the free model drives further
-                # in: the stop holds it (q̈_i = 0), so solve again with that contact.
-                problem = self.build(state, actuation, x_dd_ref, q_dd_null, locked)
-                again = self._solve_problem(problem, actuation, t0, build_time)
-                if again is not None:
-                    self._held = locked
-                    solved = (again[0], again[1] + ':stop_contact', *again[2:])
+            if locked is not None and held is not None:
+                locked[held != 0] = 0  # held already (its q̈_i is 0 up to round-off)
+                locked = locked + held if locked.any() else None
+            if locked is None:
+                break
+            problem = self.build(state, actuation, x_dd_ref, q_dd_null, locked)
+            again = self._solve_problem(problem, actuation, t0, build_time)
+            if again is None:
+                break
+            solved, held = again, locked
+        self._held = held
+        if held is not None:
+            solved = (solved[0], solved[1] + ':stop_contact', *solved[2:])
         z, status, iterations, objective, solve_time, active_in, solver_name = solved
         (
             tau,
@@ -499,29 +510,11 @@ class DynamicsQp:
         self._skip_shortcut = max(self._skip_shortcut - 1, 0)
         if attempt and _kernels_shortcut(problem, self._z_free):
             # No inequality active at the equality-constrained optimum: it is the optimum.
-            z = self._z_free.copy()
-            assert problem.soft is not None  # every slot's problem has its soft limit rows
-            _, _, active_in, _, objective = _kernels.qp_result(
-                z,
-                problem.P,
-                problem.q,
-                problem.C,
-                problem.l,
-                problem.u,
-                problem.lb,
-                problem.ub,
-                problem.soft,
-                ACTIVE_TOL,
+            elapsed = time.perf_counter() - t0 - build_time
+            kkt = result_for(
+                problem, self._z_free.copy(), True, 'solved:no_limit_active', elapsed, 0
             )
-            return (
-                z,
-                'solved:no_limit_active',
-                0,
-                objective + problem.constant,
-                time.perf_counter() - t0 - build_time,
-                active_in,
-                'kkt',
-            )
+            return (kkt.x, kkt.status, 0, kkt.objective, elapsed, kkt.active_in, 'kkt')
         backend = self.slot(actuation).backend
         if attempt:
             self._skip_shortcut = SHORTCUT_RETRY - 1

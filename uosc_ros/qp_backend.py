@@ -178,20 +178,23 @@ class QpResult:
     active_box: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
 
-def _finish(
+def result_for(
     problem: QpProblem,
     x: np.ndarray | None,
     found: bool,
     status: str,
     solve_time: float,
     iterations: int,
-    tol: float,
+    tol: float = ACTIVE_TOL,
     y: np.ndarray | None = None,
     z: np.ndarray | None = None,
     z_box: np.ndarray | None = None,
 ) -> QpResult:
     """The result for primal ``x``: projected onto the box (it may overshoot a bound by
-    the solver's tolerance), constraint values, active flags and objective."""
+    the solver's tolerance), constraint values, active flags and objective (soft rows'
+    penalties included). Every backend builds its result here, and so does a caller that
+    found x by other means (the dynamics QP's equality shortcut). A missing or non-finite
+    x gives ``found=False`` with zeros."""
     if x is not None and x.shape == problem.q.shape:
         x, cx, active_in, active_box, objective = _kernels.qp_result(
             np.ascontiguousarray(x, dtype=float),
@@ -258,12 +261,12 @@ class QpSolverBackend:
             reason = 'soft_rows_unsupported'  # make_backend(..., soft_rows=...) expands them
         if reason:
             self.reset()
-            return _finish(problem, None, False, reason, 0.0, 0, self.active_tol)
+            return result_for(problem, None, False, reason, 0.0, 0, self.active_tol)
         try:
             return self._solve(problem)
         except Exception as exc:  # a solver failure must not take the controller down
             self.reset()
-            return _finish(
+            return result_for(
                 problem, None, False, f'solver_error:{type(exc).__name__}', 0.0, 0, self.active_tol
             )
 
@@ -408,7 +411,7 @@ class ProxsuiteBackend(QpSolverBackend):
         if not found:
             self._initialised = False  # cold start next time
         z = res.z.copy()
-        return _finish(
+        return result_for(
             problem,
             res.x,
             found,
@@ -490,7 +493,7 @@ class QpsolversBackend(QpSolverBackend):
         t0 = time.perf_counter()
         converted = self.to_qpsolvers(problem)
         if converted is None:
-            return _finish(problem, None, False, 'primal_infeasible', 0.0, 0, self.active_tol)
+            return result_for(problem, None, False, 'primal_infeasible', 0.0, 0, self.active_tol)
         qp, rows = converted
         with warnings.catch_warnings():
             warnings.simplefilter('ignore')
@@ -502,7 +505,7 @@ class QpsolversBackend(QpSolverBackend):
         if extra and not found:
             status = f'not_found:{extra}'
         z, z_box = rows.duals(problem, sol.z, sol.z_box)
-        return _finish(
+        return result_for(
             problem,
             None if sol.x is None else np.asarray(sol.x, dtype=float),
             found,
@@ -684,7 +687,7 @@ class DaqpBackend(QpSolverBackend):
         t0 = time.perf_counter()
         if not self._fill(problem):
             self.reset()
-            return _finish(problem, None, False, 'primal_infeasible', 0.0, 0, self.active_tol)
+            return result_for(problem, None, False, 'primal_infeasible', 0.0, 0, self.active_tol)
         soft_changed = self._set_soft(problem)
         if self._model is None or soft_changed:
             model = self._daqp.Model()
@@ -695,7 +698,7 @@ class DaqpBackend(QpSolverBackend):
             if flag < 0:
                 self.reset()
                 reason = f'setup_failed:{flag}'
-                return _finish(problem, None, False, reason, 0.0, 0, self.active_tol)
+                return result_for(problem, None, False, reason, 0.0, 0, self.active_tol)
             if self._soft.any():
                 model.soft_weights(rho_l=self._rho, rho_u=self._rho)
             self._model = model
@@ -710,7 +713,7 @@ class DaqpBackend(QpSolverBackend):
         if lam is None:
             lam = np.zeros(self.n + self.n_eq + self.n_in)
         n, n_eq = self.n, self.n_eq
-        return _finish(
+        return result_for(
             problem,
             np.asarray(x, dtype=float) if found else None,
             found,
@@ -756,7 +759,7 @@ class SoftRowsExpansion(QpSolverBackend):
         n, rows = self.n, self.rows
         soft = problem.soft if problem.soft is not None else np.zeros(self.n_in)
         if np.any((soft > 0.0) != self._is_soft):
-            return _finish(problem, None, False, 'soft_rows_changed', 0.0, 0, self.active_tol)
+            return result_for(problem, None, False, 'soft_rows_changed', 0.0, 0, self.active_tol)
         big = self.expanded
         big.P[:n, :n] = problem.P
         big.P[n + np.arange(rows.size), n + np.arange(rows.size)] = soft[rows]
@@ -770,7 +773,7 @@ class SoftRowsExpansion(QpSolverBackend):
         big.ub[:n] = problem.ub
         result = self.inner.solve(big, check=False)
         x = result.x[:n].copy() if result.found else None
-        return _finish(
+        return result_for(
             problem,
             x,
             result.found,

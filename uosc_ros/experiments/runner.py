@@ -298,8 +298,12 @@ def run(
                 emu.set_external_force(force)
             if i in shots:
                 log.snapshots.append((t, np.asarray(emu.render(*SNAPSHOT_SIZE, **view))))
-            m = emu.measure()
-            out = core.step(m.q, m.v, traj.sample(t), stamp=t)
+            if noisy:
+                m = emu.measure()
+                q_meas, v_meas = m.q, m.v
+            else:  # the measurement is the true state, already read
+                q_meas, v_meas = q_true, v_true
+            out = core.step(q_meas, v_meas, traj.sample(t), stamp=t)
             # Measured task acceleration from the true state (module docstring): the core's
             # J, J̇q̇ and x when it saw the truth (no sensor noise), else a separate update.
             if noisy:

@@ -747,7 +747,8 @@ class SoftRowsExpansion(QpSolverBackend):
         if inner.n != n + ns or inner.n_eq != n_eq or inner.n_in != n_in:
             raise ConfigError('inner backend of the wrong size for the soft-row expansion')
         big = QpProblem.allocate(n + ns, n_eq, n_in)
-        big.C[self.rows, n + np.arange(ns)] = -1.0
+        self._slack = n + np.arange(ns)  # the slack variables' indices in the expanded x
+        big.C[self.rows, self._slack] = -1.0
         self.expanded = big
         self._is_soft = np.zeros(n_in, dtype=bool)
         self._is_soft[self.rows] = True
@@ -762,7 +763,7 @@ class SoftRowsExpansion(QpSolverBackend):
             return result_for(problem, None, False, 'soft_rows_changed', 0.0, 0, self.active_tol)
         big = self.expanded
         big.P[:n, :n] = problem.P
-        big.P[n + np.arange(rows.size), n + np.arange(rows.size)] = soft[rows]
+        big.P[self._slack, self._slack] = soft[rows]
         big.q[:n] = problem.q
         big.A_eq[:, :n] = problem.A_eq
         big.b_eq[:] = problem.b_eq

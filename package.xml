@@ -29,6 +29,7 @@
   <exec_depend>python3-proxsuite-pip</exec_depend>
   <exec_depend>python3-qpsolvers-pip</exec_depend>
   <exec_depend>python3-daqp-pip</exec_depend>
+  <exec_depend>crocoddyl</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

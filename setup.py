@@ -30,6 +30,7 @@ setup(
         'pin>=3.0',
         'proxsuite>=0.6',
         'daqp>=0.11',  # its Model API with soft constraints (the dynamics QP)
+        'crocoddyl>=3.2',  # the fault plan of dynamics_qp (box-FDDP)
         'qpsolvers>=4.3',
         'pybullet>=3.2.6',
         'pyyaml>=6',

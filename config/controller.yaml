@@ -29,3 +29,17 @@ uosc_controller:
     passive_speed_fraction: 0.8   # dynamics_qp: cap = 0.8 x the speed the others can compensate
     regularisation: 1.0e-6   # dynamics_qp: weight on q_dd
     posture_weight: 1.0e-4   # dynamics_qp: weight of the null-space posture/damping task
+    # dynamics_qp's reaction to a failure (uosc_ros.fault_plan): an optimal-control plan
+    # (Crocoddyl box-FDDP over the horizon) tracked as the QP's posture task, kept only if
+    # rollouts on the model predict it beats the QP alone by fault_plan_gain. The node
+    # computes it in a worker process, ahead of time while the arm rests.
+    fault_plan: true
+    fault_plan_select: true
+    fault_plan_gain: 0.8     # keep the plan if predicted RMS(plan) < 0.8 x RMS(QP alone)
+    fault_plan_horizon: 1.5  # [s]
+    fault_plan_dt: 0.01      # [s] step of the plan
+    fault_plan_integrator: rk4  # rk4 | rk3 | rk2 | euler
+    fault_plan_iterations: 200
+    fault_plan_kp: 100.0     # [1/s^2] tracking of the plan's posture
+    fault_plan_kd: 20.0      # [1/s]
+    fault_plan_weight: 1.0e-2  # posture weight of the QP while the plan is tracked

@@ -70,6 +70,18 @@ class ControllerConfig:
     passive_speed_fraction: float = 0.8  # β of the speed cap (0: the URDF velocity limit)
     regularisation: float = 1e-6
     posture_weight: float = 1e-4
+    # dynamics_qp's fault plan (uosc_ros.fault_plan): solved once when a joint fails, then
+    # tracked as the QP's posture task q̈₀ = q̈_k + k_p(q_k − q) + k_d(q̇_k − q̇).
+    fault_plan: bool = True
+    fault_plan_select: bool = True  # keep the plan only if a model rollout predicts it helps
+    fault_plan_gain: float = 0.8  # ... by this factor: predicted RMS(plan) < gain × RMS(QP)
+    fault_plan_horizon: float = 1.5  # [s]
+    fault_plan_dt: float = 0.01  # [s]
+    fault_plan_integrator: str = 'rk4'  # rk4 | rk3 | rk2 | euler (semi-implicit)
+    fault_plan_iterations: int = 200
+    fault_plan_kp: float = 100.0  # [1/s²]
+    fault_plan_kd: float = 20.0  # [1/s]
+    fault_plan_weight: float = 1e-2  # posture weight of the QP while a plan is tracked
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     def resolved_urdf(self) -> Path:
@@ -95,6 +107,10 @@ class ControllerConfig:
             raise ConfigError(f'posture must be empty or have {len(self.joints)} entries')
         if min(self.kp, self.kv, self.kvj, self.kpj) < 0.0:
             raise ConfigError('gains must be non-negative')
+        if min(self.fault_plan_kp, self.fault_plan_kd, self.fault_plan_weight) < 0.0:
+            raise ConfigError('fault_plan_kp, fault_plan_kd and fault_plan_weight must be >= 0')
+        if not 0.0 < self.fault_plan_gain <= 1.0:
+            raise ConfigError('fault_plan_gain must be in (0, 1]')
         return self
 
 

@@ -16,8 +16,9 @@ zero on un-actuated joints.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -26,6 +27,10 @@ from uosc_ros.config import MODES, ControllerConfig
 from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.model import RobotModel, RobotState
 from uosc_ros.osc import Actuation, Decomposition, OscTerms, UnderactuatedOsc
+
+if TYPE_CHECKING:
+    from uosc_ros.fault_plan import FaultPlanner, JointPlan, ReactionChoice
+    from uosc_ros.reaction_worker import Reaction, ReactionWorker
 
 SAFE_DAMPING = 10.0  # [1/s] acceleration-level joint damping of the safe torque
 
@@ -75,6 +80,7 @@ class ControlOutput:
     solution: Any = None  # the QP solution object in qp / dynamics_qp modes
     task_condition: float = 1.0
     compute_time: float = 0.0  # [s]
+    plan_active: bool = False  # dynamics_qp tracked a fault plan this tick
 
 
 def safe_torque(
@@ -113,6 +119,21 @@ class ControllerCore:
         self.mode = config.mode
         self._solvers: dict[str, TaskSolver] = {}
         self._terms: OscTerms | None = None  # per-actuation workspace of the OSC terms
+        # The fault plan (dynamics_qp with fault_plan): planned once per new set of failed
+        # joints; ``target_preview`` gives the target at a future time when the caller knows
+        # the reference ahead (the runner), else the current target is held.
+        self.plan: JointPlan | None = None
+        self.choice: ReactionChoice | None = None  # how the last fault's reaction was chosen
+        self.reaction_time: float | None = None  # [s] wall time of the last plan_fault
+        self.target_preview: Callable[[float], TaskTarget] | None = None
+        self._planner: FaultPlanner | None = None
+        self._rollout_core: ControllerCore | None = None
+        self._planned_for: bytes | None = None
+        # The live node's source of reactions (a worker process, see uosc_ros.reaction_worker);
+        # None: plan_fault runs here, in the tick that sees the failure (the offline runner).
+        self.reaction_source: ReactionWorker | None = None
+        self._awaiting = False  # a requested reaction has not come yet
+        self._plan_ref = np.zeros((3, k))  # q, q̇, q̈ of the plan at this tick
         self.warm_up()
 
     # -- configuration at run time -------------------------------------------------------
@@ -214,6 +235,15 @@ class ControllerCore:
         status = 'ok'
         solution = None
         x_dd_cmd = x_dd_ref
+        plan = self._fault_plan(state, target, stamp) if cfg.fault_plan else None
+        if plan is not None:
+            ref = self._plan_ref
+            plan.sample(stamp, ref[0], ref[1], ref[2])
+            q_dd_null[:] = (
+                ref[2]
+                + cfg.fault_plan_kp * (ref[0] - state.q)
+                + cfg.fault_plan_kd * (ref[1] - state.v)
+            )
         if actuation.n_actuated < self.model.task_dim:
             # Too few actuated joints for the task: drop it, hold what can be held.
             x_dd_ref[:] = 0.0
@@ -225,7 +255,15 @@ class ControllerCore:
         elif self.mode == 'osc':
             raw = self.osc.torque(terms, x_dd_ref, q_dd_null)
         else:
-            solution = self.solver(self.mode).solve(state, terms, x_dd_ref, q_dd_null)
+            solver = self.solver(self.mode)
+            if self.mode == 'dynamics_qp':
+                weight = cfg.fault_plan_weight if plan is not None else cfg.posture_weight
+                solver.posture_weight = weight  # type: ignore[attr-defined]
+            solution = solver.solve(state, terms, x_dd_ref, q_dd_null)
+            if plan is not None and str(solution.status).endswith(':stop_contact'):
+                # A failed joint rests on its stop, which holds it: the plan (made without
+                # stops) is over; the QP's own posture task takes the arm from here.
+                self.plan = None
             raw = np.asarray(solution.tau, dtype=float)
             if getattr(solution, 'x_dd', None) is not None:
                 x_dd_cmd = np.asarray(solution.x_dd, dtype=float)
@@ -255,7 +293,102 @@ class ControllerCore:
             solution=solution,
             task_condition=terms.task_condition,
             compute_time=time.perf_counter() - t0,
+            plan_active=plan is not None,
         )
+
+    def _fault_plan(self, state: RobotState, target: TaskTarget, stamp: float) -> JointPlan | None:
+        """The plan to track this tick: chosen on the first tick of a new failure (here, or
+        by ``reaction_source`` as soon as it answers)."""
+        una = self.actuation.unactuated
+        source = self.reaction_source
+        if self.mode != 'dynamics_qp' or not una.any():
+            self.plan, self._planned_for, self._awaiting = None, None, False
+            if source is not None and self.mode == 'dynamics_qp':
+                source.observe(state.q, state.v, target.x, self.posture, stamp)
+            return None
+        key = una.tobytes()
+        if key != self._planned_for:
+            self._planned_for = key
+            self.plan, self.choice = None, None
+            if source is None:
+                start = time.perf_counter()
+                self.plan = self.plan_fault(state.q, state.v, target, stamp)
+                self.reaction_time = time.perf_counter() - start
+                return self.plan
+            self._awaiting = True
+            self._take(source.request(state.q, state.v, target.x, self.posture, una, stamp))
+        elif self._awaiting and source is not None:
+            self._take(source.poll(state.q, state.v, target.x, self.posture, una, stamp))
+        return self.plan
+
+    @property
+    def reaction_pending(self) -> bool:
+        """A failure's reaction was asked of ``reaction_source`` and has not come yet."""
+        return self._awaiting
+
+    def _take(self, reaction: Reaction | None) -> None:
+        if reaction is not None:
+            self.plan, self.choice = reaction.plan, reaction.choice
+            self.reaction_time = reaction.compute_time
+            self._awaiting = False
+
+    def plan_fault(
+        self, q: np.ndarray, v: np.ndarray, target: TaskTarget, stamp: float
+    ) -> JointPlan | None:
+        """Plan the reaction to the current failure from (q, q̇) at ``stamp``.
+
+        Solves the fault plan; then, with ``fault_plan_select``, rolls out both reactions
+        on the model for the plan's horizon — the QP tracking the plan, and the QP alone —
+        and keeps the plan only if its predicted RMS hand error is below ``fault_plan_gain``
+        times the QP's (``self.choice`` records both): the QP alone is the default, and the
+        plan, from a coarser model of the dynamics, has to earn its place. Returns None, the
+        QP alone, when that wins or the solve fails.
+        """
+        from uosc_ros.fault_plan import (
+            FaultPlanner,
+            FaultPlanSettings,
+            ReactionChoice,
+            rollout_error,
+        )
+
+        cfg = self.config
+        if self._planner is None:
+            settings = FaultPlanSettings(
+                horizon=cfg.fault_plan_horizon,
+                dt=cfg.fault_plan_dt,
+                integrator=cfg.fault_plan_integrator,
+                max_iterations=int(cfg.fault_plan_iterations),
+            )
+            self._planner = FaultPlanner(self.model, settings)
+        planner = self._planner
+        held = TaskTarget(target.x)
+        preview = self.target_preview or (lambda t: held)
+        times = stamp + planner.settings.dt * np.arange(planner.n_knots + 1)
+        targets = np.array([preview(float(t)).x for t in times])
+        self.choice = None
+        try:
+            plan = planner.plan(q, v, targets, self.actuation.unactuated, t0=stamp)
+        except (ValueError, RuntimeError):
+            return None
+        if not cfg.fault_plan_select:
+            return plan
+        start = time.perf_counter()
+        if self._rollout_core is None:
+            self._rollout_core = ControllerCore(replace(cfg, mode='dynamics_qp'), self.model)
+        rollout = self._rollout_core
+        rollout.set_fault_mask(self.actuation.as_mask())
+        rollout.posture = None if self.posture is None else self.posture.copy()
+        errors = []
+        for candidate in (plan, None):
+            rollout.plan, rollout._planned_for = candidate, self.actuation.unactuated.tobytes()
+            errors.append(rollout_error(rollout, q, v, preview, stamp, planner.settings.horizon))
+        self.choice = ReactionChoice(
+            errors[0] < cfg.fault_plan_gain * errors[1],
+            errors[0],
+            errors[1],
+            time.perf_counter() - start,
+        )
+        return plan if self.choice.use_plan else None
 
     def safe_torque(self) -> np.ndarray:
         """The safe command for the last state (see :func:`safe_torque`)."""

@@ -199,6 +199,10 @@ class RobotModel:
         """Joint acceleration q̈ [rad/s²] of the model under torque tau (Pinocchio's ABA)."""
         return np.array(pin.aba(self.model, self.data, q, v, tau))
 
+    def gravity_torque(self, q: np.ndarray) -> np.ndarray:
+        """Gravity torque g(q) [N·m] (Pinocchio's RNEA with q̇ = q̈ = 0)."""
+        return np.array(pin.computeGeneralizedGravity(self.model, self.data, q))
+
     def ee_position(self, q: np.ndarray) -> np.ndarray:
         """End-effector position [m] at configuration q."""
         pin.framesForwardKinematics(self.model, self.data, q)

@@ -235,6 +235,7 @@ def run(
         fail_mask[fail_idx] = 1.0
     x0 = model.ee_position(np.array(scenario.start_q))
     traj = make_trajectory(scenario, x0)
+    core.target_preview = traj.sample
     pushes = push_schedule(scenario.pushes, scenario.fail_time, scenario.duration)
     shots = _snapshot_ticks(scenario, n) if snapshots else {}
     view = snapshot_view(model, np.array(scenario.start_q))

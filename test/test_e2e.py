@@ -278,3 +278,69 @@ def test_realtime_failure_prediction_and_loop_rate(
           f'{len(stamps)} pairs, median error {np.median(err):.3e} m/s², '
           f'RMS ẍ {rms:.3f} m/s², aligned {1 - misaligned / len(stamps):.1%}')  # fmt: skip
     assert np.median(err) < 0.2 * rms + 0.05, (np.median(err), rms)
+
+
+@pytest.mark.timeout(300)
+def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
+    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path
+) -> None:
+    """Realtime, ``dynamics_qp`` with the fault plan: the controller's worker precomputes
+    the reaction to each joint's failure while the arm rests (diagnostics: 7/7 ready);
+    RShYaw then fails and the precomputed plan is tracked at once. The hand, measured from
+    the joint states with this test's own model, stays within an RMS error of 1 cm of the
+    point held at the failure over the next 1.5 s (the one-step QP alone loses it: 29 cm
+    in the offline comparison), the yaw's effort is exactly 0 and every effort is inside
+    the URDF's limits."""
+    node, executor = ros
+    fail = node.create_client(SetBool, '/arm_emulator/fail/RShYaw')
+    args = (
+        '-p',
+        'mode:=dynamics_qp',
+        '-p',
+        'fault_plan:=true',
+        '-p',
+        'h_a:=[100.0, 100.0, 100.0]',
+    )
+    procs = [
+        start_node('uosc_ros.nodes.emulator_node', log=tmp_path / 'emulator.log'),
+        start_node('uosc_ros.nodes.controller_node', *args, log=tmp_path / 'ctl.log'),
+    ]
+    try:
+
+        def ready() -> bool:
+            return bool(node.loop) and node.loop[-1].get('fault_reactions_ready') == '7/7'
+
+        assert spin_until(executor, ready, 240.0), (
+            node.loop[-1:],
+            (tmp_path / 'ctl.log').read_text(),
+        )
+        assert fail.wait_for_service(timeout_sec=10.0)
+        future = fail.call_async(SetBool.Request(data=True))
+        assert spin_until(executor, future.done, 10.0)
+        assert future.result() is not None and future.result().success
+        t_fail = time.monotonic()
+        spin_until(executor, lambda: False, 2.0)
+    finally:
+        for proc in procs:
+            stop_node(proc)
+    model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
+    rows = sorted(node.js, key=lambda row: row[0])
+    # The failure as the arm saw it: the first state whose yaw effort is exactly 0.
+    controlled = [row for row in rows if np.any(row[4] != 0.0)]
+    first = next(i for i, row in enumerate(controlled) if row[4][2] == 0.0)
+    t0 = controlled[first][0]
+    after = [row for row in controlled[first:] if row[0] - t0 <= 1.5e9]
+    assert after[-1][0] - t0 > 1.4e9, 'fewer than 1.4 s recorded after the failure'
+    assert all(row[4][2] == 0.0 for row in after)
+    assert all(np.all(np.abs(row[4]) <= model.limits.effort) for row in controlled)
+    hold = model.ee_position(controlled[first - 1][2])
+    err = np.array([np.linalg.norm(model.ee_position(row[2]) - hold) for row in after])
+    rms = float(np.sqrt(np.mean(err**2)))
+    print('error [cm] every 0.1 s:', np.round(100 * err[::100], 2))
+    reaction = [d for d in node.loop if 'fault_reaction' in d]
+    print(f'realtime fail-ShY with the fault reaction: RMS {100 * rms:.2f} cm, '
+          f'peak {100 * err.max():.2f} cm, {len(after)} states, '
+          f'reaction {reaction[-1] if reaction else None}, '
+          f'wall {time.monotonic() - t_fail:.1f} s')  # fmt: skip
+    assert reaction and reaction[-1]['fault_reaction'] == 'plan'
+    assert rms < 0.01, rms

@@ -54,6 +54,7 @@ from uosc_ros.nodes.ros_util import (
     time_to_seconds,
     trace_from_env,
 )
+from uosc_ros.reaction_worker import ReactionWorker
 from uosc_ros.supervisor import Command, ControllerSupervisor, SupervisorConfig
 
 NODE_NAME = 'uosc_controller'
@@ -115,6 +116,10 @@ class ControllerNode(Node):
         self._triangle = (float(own['triangle_side']), float(own['triangle_duration']))
         self.supervisor = ControllerSupervisor(config, supervisor)
         self.supervisor.warm_up()  # load the compiled kernels before the first joint state
+        # dynamics_qp's fault reactions come from a worker process (a plan takes ~2 s),
+        # started with the first dynamics_qp tick (at start, or on a switch to the mode).
+        self._reactions: ReactionWorker | None = None
+        self._ensure_reactions()
         self._tick = 0
         self._last_stamp = Time()
         # Preallocated messages.
@@ -181,6 +186,12 @@ class ControllerNode(Node):
             params[name] = [] if value is None else value
         return controller_config_from_mapping(params)
 
+    def _ensure_reactions(self) -> None:
+        core = self.supervisor.core
+        if core.config.fault_plan and core.mode == 'dynamics_qp' and self._reactions is None:
+            self._reactions = ReactionWorker(core.config)
+            core.reaction_source = self._reactions
+
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for param in params:
             if param.name == 'mode':
@@ -188,6 +199,7 @@ class ControllerNode(Node):
                     self.supervisor.set_mode(str(param.value))
                 except Exception as exc:  # unknown mode, or its QP solver cannot be built
                     return SetParametersResult(successful=False, reason=str(exc))
+                self._ensure_reactions()
                 self.get_logger().info(f'mode switched to {param.value}')
         return SetParametersResult(successful=True)
 
@@ -345,11 +357,35 @@ class ControllerNode(Node):
             'ticks': str(stats.ticks),
             'executor': self.executor_kind,
         }
+        core = sup.core
+        if self._reactions is not None:
+            ready = sum(s.tobytes() in self._reactions.ready for s in self._reactions.singles())
+            values['fault_reactions_ready'] = f'{ready}/{len(sup.joints)}'
+            values['fault_reaction_worker'] = 'alive' if self._reactions.alive else 'dead'
+            values['fault_reaction_batches'] = str(self._reactions.batches)
+            if self._reactions.last_miss:
+                values['fault_reaction_miss'] = self._reactions.last_miss
+        if (
+            core.actuation.unactuated.any()
+            and core.mode == 'dynamics_qp'
+            and core.config.fault_plan
+        ):
+            chosen = 'plan' if core.choice is not None and core.choice.use_plan else 'QP'
+            values['fault_reaction'] = 'pending' if core.reaction_pending else chosen
+            values['fault_plan_tracked'] = str(core.plan is not None)
+            if core.choice is not None:
+                values['fault_reaction_rms_plan_mm'] = f'{1e3 * core.choice.rms_plan:.3f}'
+                values['fault_reaction_rms_qp_mm'] = f'{1e3 * core.choice.rms_qp:.3f}'
         values.update({f'rejected.{k}': str(v) for k, v in sorted(stats.rejected.items())})
         status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         diag = DiagnosticArray(status=[status])
         diag.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(diag)
+
+    def destroy_node(self) -> None:
+        if self._reactions is not None:
+            self._reactions.close()
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:

@@ -1,0 +1,104 @@
+"""Tests of the fault-reaction worker process (uosc_ros.reaction_worker), for real.
+
+The worker is a spawned process running Crocoddyl and the rollouts; the tests drive it
+through its pipe as the controller node does, and compare its answers with the same
+computation done here, in-process.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from uosc_ros.config import ControllerConfig, load_controller_config
+from uosc_ros.controller import ControllerCore, TaskTarget
+from uosc_ros.reaction_worker import OBSERVE_EVERY, Reaction, ReactionWorker
+
+Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # [rad]
+SHY = np.eye(7, dtype=bool)[2]
+ZERO = np.zeros(7)
+TIMEOUT = 180.0  # [s] seven reactions on a loaded 2-core machine, at nice 10
+
+
+@pytest.fixture(scope='module')
+def config() -> ControllerConfig:
+    return load_controller_config(mode='dynamics_qp', fault_plan=True, h_a=(100.0, 100.0, 100.0))
+
+
+@pytest.fixture(scope='module')
+def worker(config: ControllerConfig) -> Iterator[ReactionWorker]:
+    w = ReactionWorker(config)
+    yield w
+    w.close()
+
+
+def x0(config: ControllerConfig) -> np.ndarray:
+    core = ControllerCore(config)
+    return core.model.ee_position(Q0)
+
+
+def test_precomputes_every_single_failure_while_at_rest(
+    worker: ReactionWorker, config: ControllerConfig
+) -> None:
+    """Healthy ticks at rest make the worker compute the reaction of each joint's failure
+    from that state; the ShY one equals the in-process plan_fault of the same state."""
+    x = x0(config)
+    deadline = time.monotonic() + TIMEOUT
+    stamp = 0.0
+    while len(worker.ready) < 7 and time.monotonic() < deadline:
+        for _ in range(OBSERVE_EVERY):
+            stamp += 1e-3
+            worker.observe(Q0, ZERO, x, Q0, stamp)
+        time.sleep(0.05)
+    assert len(worker.ready) == 7, f'{len(worker.ready)} of 7 after {TIMEOUT} s'
+    assert all(np.array_equal(r.q, Q0) for r in worker.ready.values())
+    shy = worker.ready[SHY.tobytes()]
+    core = ControllerCore(config)
+    core.posture = Q0.copy()
+    core.set_fault_mask(SHY.astype(float))
+    plan = core.plan_fault(Q0, ZERO, TaskTarget(x), shy.stamp)
+    assert shy.plan is not None and plan is not None and shy.choice is not None
+    assert shy.choice.use_plan
+    np.testing.assert_allclose(shy.plan.q, plan.q, atol=1e-9)
+
+
+def test_failure_at_the_precomputed_state_is_answered_at_once(
+    worker: ReactionWorker, config: ControllerConfig
+) -> None:
+    """A failure within the tolerances of the precomputed state gets its reaction in the
+    same call, its plan re-timed to start at the failure."""
+    r = worker.ready.get(SHY.tobytes())
+    if r is None:
+        pytest.skip('needs the precomputed reactions of the previous test')
+    q = Q0 + 0.5 * worker.q_tol
+    got = worker.request(q, ZERO, x0(config), Q0, SHY, 42.0)
+    assert got is not None and got.plan is not None and r.plan is not None
+    assert got.plan.t0 == 42.0
+    np.testing.assert_array_equal(got.plan.q, r.plan.q)
+
+
+def test_failure_elsewhere_is_computed_on_demand(
+    worker: ReactionWorker, config: ControllerConfig
+) -> None:
+    """From a state outside the tolerances the answer comes later, from that state."""
+    q = Q0.copy()
+    q[3] -= 0.1  # elbow
+    x = x0(config)
+    assert worker.request(q, ZERO, x, Q0, SHY, 50.0) is None
+    deadline = time.monotonic() + TIMEOUT
+    got: Reaction | None = None
+    while got is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+        got = worker.poll(q, ZERO, x, Q0, SHY, 50.0)  # the arm has not moved (late_tol)
+    assert got is not None, 'no answer'
+    assert got.stamp == 50.0 and np.array_equal(got.q, q)
+
+
+def test_worker_ends_with_close(config: ControllerConfig) -> None:
+    w = ReactionWorker(config)
+    assert w.alive
+    w.close()
+    assert not w.alive

@@ -1,0 +1,259 @@
+"""Fault reactions computed in a separate process, so the 1 kHz loop never waits for them.
+
+Choosing the reaction to a failure (``ControllerCore.plan_fault``: the fault plan and the
+rollouts that decide whether to track it) takes 0.1–1 s of CPU and holds the GIL. The
+offline runner simply waits for it; a live controller cannot. ``ReactionWorker`` runs the
+same core code in a child process (``multiprocessing`` spawn, niced) and works ahead:
+
+- while the arm is healthy and at rest, it computes the reaction to the failure of each
+  single joint from the current state, target and posture (refreshed when they move);
+- on a failure, a precomputed reaction whose start state is within ``q_tol``,
+  ``v_tol_fault`` and ``x_tol`` of the state at the failure is used at once, its plan
+  re-timed to start at the failure (the velocity tolerance is wide because the failed
+  joint has been swinging for the few milliseconds it took the mask to arrive);
+- otherwise (a moving arm, two joints at once) it is computed on demand from the state
+  at the failure, while the QP runs alone; a plan that arrives late is taken only if the
+  arm is still within ``late_tol`` of where the plan says it should be by then, and asked
+  for again from the new state otherwise.
+
+Nothing here depends on ROS.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing as mp
+import os
+import time
+from collections import deque
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+
+from uosc_ros.config import ControllerConfig
+from uosc_ros.fault_plan import JointPlan, ReactionChoice
+
+OBSERVE_EVERY = 50  # healthy ticks between two looks at the worker's pipe
+
+
+@dataclass(frozen=True)
+class Reaction:
+    """The worker's answer for one set of failed joints, from one state."""
+
+    key: bytes  # ``unactuated.tobytes()``
+    q: np.ndarray  # [rad] the state it was computed from
+    v: np.ndarray  # [rad/s]
+    x: np.ndarray  # [m] the hand target held
+    stamp: float  # [s] time of that state
+    plan: JointPlan | None  # None: the QP alone was chosen (or the plan failed)
+    choice: ReactionChoice | None
+    compute_time: float  # [s] in the worker
+
+
+def _serve(conn: Connection, config: ControllerConfig, nice: int) -> None:  # pragma: no cover
+    """The child process (coverage does not follow it; the tests drive it for real)."""
+    from uosc_ros.controller import ControllerCore, TaskTarget
+
+    try:
+        os.nice(nice)
+    except OSError:
+        pass
+    core = ControllerCore(dataclasses.replace(config, mode='dynamics_qp', fault_plan=True))
+    jobs: deque[tuple[Any, ...]] = deque()
+    while True:
+        try:
+            if not jobs or conn.poll():
+                msg = conn.recv()
+                if msg is None:
+                    return
+                if msg[0] == 'batch':  # a new batch replaces what is left of the old one
+                    jobs = deque(j for j in jobs if j[-1]) + deque(msg[1])
+                else:
+                    jobs.appendleft(msg[1])  # urgent first
+                continue
+            key, una, q, v, x, posture, stamp, _urgent = jobs.popleft()
+            start = time.perf_counter()
+            core.posture = None if posture is None else np.array(posture)
+            core.set_fault_mask(una.astype(float))
+            plan = core.plan_fault(q, v, TaskTarget(x), stamp)
+            conn.send(
+                Reaction(key, q, v, x, stamp, plan, core.choice, time.perf_counter() - start)
+            )
+        except (EOFError, OSError, BrokenPipeError):
+            return  # the controller is gone
+
+
+class ReactionWorker:
+    """The parent side: non-blocking requests and answers (see the module docstring)."""
+
+    def __init__(
+        self,
+        config: ControllerConfig,
+        refresh_period: float = 2.0,
+        q_tol: float = 0.02,
+        v_tol: float = 0.05,
+        v_tol_fault: float = 0.5,
+        x_tol: float = 0.002,
+        late_tol: float = 0.1,
+        nice: int = 10,
+    ) -> None:
+        self.q_tol, self.v_tol, self.x_tol, self.late_tol = q_tol, v_tol, x_tol, late_tol
+        self.v_tol_fault = v_tol_fault
+        self.refresh_period = refresh_period
+        ctx = mp.get_context('spawn')
+        self._conn, child = ctx.Pipe()
+        self._process = ctx.Process(
+            target=_serve, args=(child, config, nice), name='uosc-fault-reactions', daemon=True
+        )
+        self._process.start()
+        child.close()
+        self.k = len(config.joints)
+        self.ready: dict[bytes, Reaction] = {}
+        self._pending: dict[bytes, float] = {}  # key → stamp of the outstanding request
+        self._batch_stamp = -np.inf
+        self._ticks = 0
+        self.batches = 0  # precompute batches sent
+        self.last_miss = ''  # why the last failure found no usable precomputed reaction
+
+    # -- the pipe --------------------------------------------------------------------------
+
+    def _drain(self) -> None:
+        try:
+            while self._conn.poll():
+                r: Reaction = self._conn.recv()
+                self.ready[r.key] = r
+                if self._pending.get(r.key, np.inf) <= r.stamp:
+                    del self._pending[r.key]
+        except (EOFError, OSError):
+            pass  # the worker died: no more plans, the QP alone runs
+
+    def _send(self, msg: tuple[Any, ...] | None) -> None:
+        try:
+            self._conn.send(msg)
+        except (OSError, BrokenPipeError):
+            pass
+
+    @property
+    def alive(self) -> bool:
+        return self._process.is_alive()
+
+    # -- what the controller calls ---------------------------------------------------------
+
+    def _valid(
+        self, r: Reaction, q: np.ndarray, v: np.ndarray, x: np.ndarray, v_tol: float
+    ) -> bool:
+        return bool(
+            np.max(np.abs(r.q - q)) <= self.q_tol
+            and np.max(np.abs(r.v - v)) <= v_tol
+            and np.linalg.norm(r.x - x) <= self.x_tol
+        )
+
+    def singles(self) -> list[np.ndarray]:
+        """The single-joint failures precomputed while healthy."""
+        return [np.eye(self.k, dtype=bool)[i] for i in range(self.k)]
+
+    def observe(
+        self, q: np.ndarray, v: np.ndarray, x: np.ndarray, posture: np.ndarray | None, stamp: float
+    ) -> None:
+        """A healthy tick: now and then, precompute the reactions of the current state."""
+        self._ticks += 1
+        if self._ticks % OBSERVE_EVERY:
+            return
+        self._drain()
+        if self._pending or stamp - self._batch_stamp < self.refresh_period:
+            return
+        if np.max(np.abs(v)) > self.v_tol:
+            return  # moving: a plan from here would be stale by the failure
+        stale = [u for u in self.singles() if not self._fresh(u.tobytes(), q, v, x)]
+        if not stale:
+            return
+        self._batch_stamp = stamp
+        self.batches += 1
+        jobs = [self._job(u, q, v, x, posture, stamp, False) for u in stale]
+        for job in jobs:
+            self._pending[job[0]] = stamp
+        self._send(('batch', jobs))
+
+    def _fresh(self, key: bytes, q: np.ndarray, v: np.ndarray, x: np.ndarray) -> bool:
+        r = self.ready.get(key)
+        return r is not None and self._valid(r, q, v, x, self.v_tol)
+
+    def _job(
+        self,
+        una: np.ndarray,
+        q: np.ndarray,
+        v: np.ndarray,
+        x: np.ndarray,
+        posture: np.ndarray | None,
+        stamp: float,
+        urgent: bool,
+    ) -> tuple[Any, ...]:
+        p = None if posture is None else np.array(posture)
+        return (una.tobytes(), una.copy(), q.copy(), v.copy(), x.copy(), p, stamp, urgent)
+
+    def request(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        x: np.ndarray,
+        posture: np.ndarray | None,
+        unactuated: np.ndarray,
+        stamp: float,
+    ) -> Reaction | None:
+        """At a failure: a precomputed reaction re-timed to ``stamp``, or None (computing)."""
+        self._drain()
+        key = unactuated.tobytes()
+        r = self.ready.get(key)
+        if r is not None and self._valid(r, q, v, x, self.v_tol_fault):
+            plan = None if r.plan is None else dataclasses.replace(r.plan, t0=stamp)
+            self.last_miss = ''
+            return dataclasses.replace(r, plan=plan)
+        self.last_miss = (
+            'none precomputed'
+            if r is None
+            else f'moved since: |dq| {np.max(np.abs(r.q - q)):.3g} rad, '
+            f'|dv| {np.max(np.abs(r.v - v)):.3g} rad/s, |dx| {np.linalg.norm(r.x - x):.3g} m'
+        )
+        self._pending[key] = stamp
+        self._send(('urgent', self._job(unactuated, q, v, x, posture, stamp, True)))
+        return None
+
+    def poll(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        x: np.ndarray,
+        posture: np.ndarray | None,
+        unactuated: np.ndarray,
+        stamp: float,
+    ) -> Reaction | None:
+        """While a requested reaction is outstanding: it, once it came and still fits."""
+        key = unactuated.tobytes()
+        asked = self._pending.get(key)
+        if asked is not None:
+            self._drain()
+            if key in self._pending:
+                return None
+        r = self.ready.get(key)
+        if r is None or (asked is not None and r.stamp < asked):
+            return None
+        if r.plan is None:
+            return r
+        ref = np.zeros((3, self.k))
+        r.plan.sample(stamp, ref[0], ref[1], ref[2])
+        if np.max(np.abs(ref[0] - q)) <= self.late_tol:
+            return r
+        # Too late for this plan: the arm has moved off it. Ask again from here.
+        self._pending[key] = stamp
+        self._send(('urgent', self._job(unactuated, q, v, x, posture, stamp, True)))
+        return None
+
+    def close(self, timeout: float = 2.0) -> None:
+        self._send(None)
+        self._process.join(timeout)
+        if self._process.is_alive():
+            self._process.terminate()
+            self._process.join(timeout)
+        self._conn.close()

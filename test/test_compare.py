@@ -156,8 +156,8 @@ def test_dynamics_qp_keeps_actuated_joints_off_the_stops(
 def test_tables_parse_and_match_the_logs(
     spec: CompareSpec, logs: dict[tuple[str, str], CaseLog], tmp_path: Path
 ) -> None:
-    """compare.md and the PNGs are written; each case table has one line per row with 20
-    cells, its RMS ‖e‖ is the RMS of ‖x − x_d‖ from the failure on, to the 0.01 cm printed,
+    """compare.md and the PNGs are written; each case table has one line per row with 21
+    cells (the last the fault reaction, for the rows that plan), its RMS ‖e‖ is the RMS of ‖x − x_d‖ from the failure on, to the 0.01 cm printed,
     and its over-speed count is that of the logged actuated velocities against the URDF's
     velocity limits (read from the URDF text)."""
     path = report.write_report(spec, logs, tmp_path, wall_time=1.0)
@@ -172,8 +172,9 @@ def test_tables_parse_and_match_the_logs(
         }
         assert set(table) == {r.label for r in spec.rows}
         for label, cells in table.items():
-            assert len(cells) == 20
+            assert len(cells) == 21
             log = logs[case, label]
+            assert cells[20].split(',')[0] == (log.reaction or '–')
             after = log.t >= log.t_fail - 0.5 * log.dt
             rms = np.sqrt(np.mean(np.sum((log.x - log.x_des)[after] ** 2, axis=1)))
             assert float(cells[4]) == pytest.approx(100 * rms, abs=0.006)

@@ -34,12 +34,12 @@ rows:
     note: eq. 28-31 with H_a = H_u = diag(1, 100, 100), the weighting of Fig. 5 (config default)
   - label: dynamics_qp
     mode: dynamics_qp
-    controller: {h_a: [100.0, 100.0, 100.0]}
-    note: one QP over joint accelerations, H = diag(100, 100, 100) as the reference QP, posture weight 1e-4
-  - label: dynamics_qp-h1
+    controller: {h_a: [100.0, 100.0, 100.0], fault_plan: true}
+    note: one QP over joint accelerations, H = diag(100, 100, 100) as the reference QP, tracking the fault plan (Crocoddyl, 1.5 s, solved at the failure)
+  - label: dynamics_qp-1step
     mode: dynamics_qp
-    controller: {h_a: [1.0, 100.0, 100.0]}
-    note: the same with the config default H = diag(1, 100, 100)
+    controller: {h_a: [100.0, 100.0, 100.0], fault_plan: false}
+    note: the same QP alone (no fault plan), posture weight 1e-4
   - label: tsid
     mode: tsid
     tsid: {posture_weight: 1.0e-5, bounds: posvelacc}

@@ -265,6 +265,8 @@ class CaseLog:
     status: list[str]
     compute_replay: np.ndarray | None = None  # [s] (N,) see ``replay_compute``
     wall_time: float = 0.0  # [s]
+    reaction_time: float | None = None  # [s] fault plan + rollouts, one tick of ``compute``
+    reaction: str = ''  # 'plan' or 'QP' (the reaction the rollouts chose), '' without plan
 
 
 class _RawTorque:
@@ -325,6 +327,8 @@ def run_case(
     upper = core.torque_upper if core is not None else effort
     q0 = np.array(sc.start_q)
     traj = make_trajectory(sc, model.ee_position(q0))
+    if core is not None:
+        core.target_preview = traj.sample
     n = int(round(sc.duration / sc.dt))
     fail = np.zeros(k)
     assert sc.fail_joint is not None
@@ -399,6 +403,9 @@ def run_case(
             if on_tick is not None:
                 on_tick()
     log.wall_time = time.perf_counter() - t_wall
+    if core is not None and core.reaction_time is not None:
+        log.reaction_time = core.reaction_time
+        log.reaction = 'plan' if core.choice is None or core.choice.use_plan else 'QP'
     return log
 
 
@@ -439,6 +446,8 @@ def replay_compute(case: CaseSpec, row: RowSpec, log: CaseLog, repeats: int = 3)
                 else None
             )
             core = None if row.is_peer else ControllerCore(config)
+            if core is not None:
+                core.target_preview = traj.sample
             mask = np.zeros_like(fail)
             for i in range(n):
                 t = log.t[i]

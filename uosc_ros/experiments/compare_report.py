@@ -73,6 +73,8 @@ class CaseMetrics:
     compute_max: float
     replay_p50: float | None = None  # [s] of ``CaseLog.compute_replay``
     replay_p99: float | None = None
+    reaction_time: float | None = None  # [s] the fault reaction's choice, one tick of compute
+    reaction: str = ''
 
 
 def case_metrics(log: CaseLog) -> CaseMetrics:
@@ -111,6 +113,8 @@ def case_metrics(log: CaseLog) -> CaseMetrics:
         compute_max=float(log.compute.max()),
         replay_p50=None if rp is None else float(np.percentile(rp, 50)),
         replay_p99=None if rp is None else float(np.percentile(rp, 99)),
+        reaction_time=log.reaction_time,
+        reaction=log.reaction,
     )
 
 
@@ -225,14 +229,23 @@ def _replay(r: CaseMetrics) -> str:
     return f'{US * r.replay_p50:.0f} / {US * r.replay_p99:.0f}'
 
 
+def _reaction(r: CaseMetrics) -> str:
+    if r.reaction_time is None:
+        return '–'
+    return f'{r.reaction}, {1e3 * r.reaction_time:.0f}'
+
+
 def case_table(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics], case: str) -> list[str]:
     """The Markdown table of one case (one line per row)."""
     lines = [
         '| row | RMS x | RMS y | RMS z | RMS ‖e‖ | peak x | peak y | peak z | peak ‖e‖ '
         '| final ‖e‖ | contacts actuated | contacts failed | joints at a stop '
         '| over q̇_max [ticks] | max q̇/q̇_max | clipped '
-        '| slack act./failed | not ok | compute p50 / p99 / max [µs] | replayed p50 / p99 [µs] |',
-        '| --- |' + ' ---: |' * 12 + ' --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |',
+        '| slack act./failed | not ok | compute p50 / p99 / max [µs] | replayed p50 / p99 [µs] '
+        '| fault reaction [ms] |',
+        '| --- |'
+        + ' ---: |' * 12
+        + ' --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |',
     ]
     for row in _rows(spec, m):
         r = m[case, row]
@@ -246,7 +259,8 @@ def case_table(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics], case: s
             f'| {r.contact_failed} | {", ".join(r.contact_joints) or "none"} | {r.overspeed} '
             f'| {r.max_speed_ratio:.2f} | {r.clipped} '
             f'| {slack} | {r.not_ok} | {US * r.compute_p50:.0f} / {US * r.compute_p99:.0f} / '
-            f'{US * r.compute_max:.0f} | {_replay(r)} |'
+            f'{US * r.compute_max:.0f} | {_replay(r)} '
+            f'| {_reaction(r)} |'
         )
     return lines
 
@@ -322,8 +336,12 @@ def write_report(
         '(no pipe), in the loop; "replayed": the logged states sent again through a fresh '
         'controller (or TSID server) several times, whole sequence each time, keeping the '
         'per-tick minimum, which takes out the preemptions of a shared 2-core machine (the '
-        'in-loop p99 there is mostly other processes). Trajectories are deterministic, '
-        'compute times are not.',
+        'in-loop p99 there is mostly other processes). "fault reaction": what the '
+        'dynamics QP does after the failure, tracking the fault plan ("plan") or alone '
+        '("QP"), as chosen by rollouts on its model, and the wall time of the plan and the '
+        'rollouts [ms], which the simulated clock waits for (as if they had been ready at '
+        'the failure; one tick of the compute time, its max, not of its p99). Trajectories '
+        'are deterministic, compute times are not.',
         '',
         '## Rows',
         '',

@@ -157,9 +157,10 @@ def test_tables_parse_and_match_the_logs(
     spec: CompareSpec, logs: dict[tuple[str, str], CaseLog], tmp_path: Path
 ) -> None:
     """compare.md and the PNGs are written; each case table has one line per row with 21
-    cells (the last the fault reaction, for the rows that plan), its RMS ‖e‖ is the RMS of ‖x − x_d‖ from the failure on, to the 0.01 cm printed,
-    and its over-speed count is that of the logged actuated velocities against the URDF's
-    velocity limits (read from the URDF text)."""
+    cells (the last the fault reaction, for the rows that plan), its RMS ‖e‖ is the RMS of
+    ‖x − x_d‖ from the failure on, to the 0.01 cm printed, and its over-speed count is that
+    of the logged actuated velocities against the URDF's velocity limits (read from the
+    URDF text)."""
     path = report.write_report(spec, logs, tmp_path, wall_time=1.0)
     text = path.read_text()
     for case in SHORT_CASES:

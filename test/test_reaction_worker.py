@@ -102,3 +102,23 @@ def test_worker_ends_with_close(config: ControllerConfig) -> None:
     assert w.alive
     w.close()
     assert not w.alive
+
+
+def test_a_dead_worker_leaves_the_qp_alone(config: ControllerConfig) -> None:
+    """Killed, the worker answers nothing and raises nothing: the core runs the QP alone
+    (its failed joint still gets exactly 0 N·m)."""
+    w = ReactionWorker(config)
+    w._process.kill()  # what an OOM kill or a crash in a native library would do
+    w._process.join(10.0)
+    assert not w.alive
+    assert w.request(Q0, ZERO, x0(config), Q0, SHY, 1.0) is None
+    assert w.poll(Q0, ZERO, x0(config), Q0, SHY, 1.1) is None
+    core = ControllerCore(config)
+    core.reaction_source = w
+    target = TaskTarget(core.model.ee_position(Q0))
+    core.set_fault_mask(SHY.astype(float))
+    for i in range(3):
+        out = core.step(Q0, ZERO, target, stamp=1.0 + 1e-3 * i)
+        assert out.tau[2] == 0.0 and np.all(np.isfinite(out.tau)) and not out.plan_active
+    assert core.reaction_pending
+    w.close()

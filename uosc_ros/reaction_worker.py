@@ -75,12 +75,13 @@ def _serve(conn: Connection, config: ControllerConfig, nice: int) -> None:  # pr
                 continue
             key, una, q, v, x, posture, stamp, _urgent = jobs.popleft()
             start = time.perf_counter()
-            core.posture = None if posture is None else np.array(posture)
-            core.set_fault_mask(una.astype(float))
-            plan = core.plan_fault(q, v, TaskTarget(x), stamp)
-            conn.send(
-                Reaction(key, q, v, x, stamp, plan, core.choice, time.perf_counter() - start)
-            )
+            try:
+                core.posture = None if posture is None else np.array(posture)
+                core.set_fault_mask(una.astype(float))
+                plan, choice = core.plan_fault(q, v, TaskTarget(x), stamp), core.choice
+            except Exception:  # a failed reaction is the QP alone, not a dead worker
+                plan, choice = None, None
+            conn.send(Reaction(key, q, v, x, stamp, plan, choice, time.perf_counter() - start))
         except (EOFError, OSError, BrokenPipeError):
             return  # the controller is gone
 

@@ -361,7 +361,13 @@ class ControllerNode(Node):
         if self._reactions is not None:
             ready = sum(s.tobytes() in self._reactions.ready for s in self._reactions.singles())
             values['fault_reactions_ready'] = f'{ready}/{len(sup.joints)}'
-            values['fault_reaction_worker'] = 'alive' if self._reactions.alive else 'dead'
+            alive = self._reactions.alive
+            values['fault_reaction_worker'] = 'alive' if alive else 'dead'
+            if not alive:
+                self.get_logger().error(
+                    'fault-reaction worker is dead: dynamics_qp reacts with the QP alone',
+                    throttle_duration_sec=10.0,
+                )
             values['fault_reaction_batches'] = str(self._reactions.batches)
             if self._reactions.last_miss:
                 values['fault_reaction_miss'] = self._reactions.last_miss

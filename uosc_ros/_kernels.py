@@ -652,3 +652,45 @@ def daqp_fill(
             bu[k] = min(max(up[r], -inf), inf)
             bl[k] = min(max(lo[r], -inf), inf)
     return feasible
+
+
+@numba.njit(cache=True)
+def plan_reference(
+    t: float,
+    t0: float,
+    dt: float,
+    plan_q: np.ndarray,
+    plan_v: np.ndarray,
+    plan_a: np.ndarray,
+    q: np.ndarray,
+    v: np.ndarray,
+    kp: float,
+    kd: float,
+    ref_q: np.ndarray,
+    ref_v: np.ndarray,
+    ref_a: np.ndarray,
+    q_dd_null: np.ndarray,
+) -> None:
+    """A joint plan sampled at t (``fault_plan.JointPlan``) and the posture task tracking it.
+
+    (q_k, q̇_k) linear between knots, q̈_k held over a step; before t0 the first knot, after
+    the last the final posture at rest. q̈₀ = q̈_k + k_p(q_k − q) + k_d(q̇_k − q̇).
+    """
+    n = plan_a.shape[0]
+    s = (t - t0) / dt
+    if s >= n:
+        for j in range(q.shape[0]):
+            ref_q[j] = plan_q[n, j]
+            ref_v[j] = 0.0
+            ref_a[j] = 0.0
+    else:
+        if s < 0.0:
+            s = 0.0
+        i = int(s)
+        f = s - i
+        for j in range(q.shape[0]):
+            ref_q[j] = (1.0 - f) * plan_q[i, j] + f * plan_q[i + 1, j]
+            ref_v[j] = (1.0 - f) * plan_v[i, j] + f * plan_v[i + 1, j]
+            ref_a[j] = plan_a[i, j]
+    for j in range(q.shape[0]):
+        q_dd_null[j] = ref_a[j] + kp * (ref_q[j] - q[j]) + kd * (ref_v[j] - v[j])

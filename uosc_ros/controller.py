@@ -185,6 +185,11 @@ class ControllerCore:
         posture, mode = self.posture, self.mode
         modes = list(MODES)  # all of them: a mode switch at run time must not stall either
         try:
+            k = self.model.nv
+            knots = np.zeros((2, k))
+            _kernels.plan_reference(  # the fault plan's kernel, first used at a failure
+                0.0, 0.0, 1.0, knots, knots, knots[:1], q, q, 0.0, 0.0, *np.zeros((4, k))
+            )
             for warm_mode in modes:
                 self.mode = warm_mode
                 self.step(q, np.zeros(self.model.nv), TaskTarget(self.model.ee_position(q)))
@@ -238,12 +243,10 @@ class ControllerCore:
         plan = self._fault_plan(state, target, stamp) if cfg.fault_plan else None
         if plan is not None:
             ref = self._plan_ref
-            plan.sample(stamp, ref[0], ref[1], ref[2])
-            q_dd_null[:] = (
-                ref[2]
-                + cfg.fault_plan_kp * (ref[0] - state.q)
-                + cfg.fault_plan_kd * (ref[1] - state.v)
-            )
+            _kernels.plan_reference(
+                stamp, plan.t0, plan.dt, plan.q, plan.v, plan.a, state.q, state.v,
+                cfg.fault_plan_kp, cfg.fault_plan_kd, ref[0], ref[1], ref[2], q_dd_null,
+            )  # fmt: skip
         if actuation.n_actuated < self.model.task_dim:
             # Too few actuated joints for the task: drop it, hold what can be held.
             x_dd_ref[:] = 0.0

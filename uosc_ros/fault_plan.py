@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from uosc_ros import _kernels
 from uosc_ros.errors import ConfigError
 from uosc_ros.model import RobotModel
 
@@ -72,19 +73,11 @@ class JointPlan:
 
         Before t0 the first sample; after the end the last posture at rest.
         """
-        n = self.a.shape[0]
-        s = (t - self.t0) / self.dt
-        if s >= n:
-            q[:] = self.q[-1]
-            v[:] = 0.0
-            a[:] = 0.0
-            return
-        s = max(s, 0.0)
-        i = int(s)
-        f = s - i
-        q[:] = (1.0 - f) * self.q[i] + f * self.q[i + 1]
-        v[:] = (1.0 - f) * self.v[i] + f * self.v[i + 1]
-        a[:] = self.a[i]
+        scratch = np.zeros(q.shape[0])
+        _kernels.plan_reference(
+            t, self.t0, self.dt, self.q, self.v, self.a, scratch, scratch, 0.0, 0.0, q, v, a,
+            np.zeros(q.shape[0]),
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ from uosc_ros.osc import Actuation, Decomposition, OscTerms, UnderactuatedOsc
 
 if TYPE_CHECKING:
     from uosc_ros.fault_plan import FaultPlanner, JointPlan, ReactionChoice
-    from uosc_ros.reaction_worker import Reaction, ReactionWorker
+    from uosc_ros.reaction_worker import Reaction
 
 SAFE_DAMPING = 10.0  # [1/s] acceleration-level joint damping of the safe torque
 
@@ -50,6 +50,36 @@ class TaskTarget:
             if value.shape != (3,):
                 raise MalformedInputError(f'target {name} must have 3 entries, got {value.shape}')
             object.__setattr__(self, name, value)
+
+
+class ReactionSource(Protocol):
+    """Where a core gets its fault reactions from when it must not compute them in the
+    tick (``uosc_ros.reaction_worker.ReactionWorker`` in the node); none of the calls may
+    block."""
+
+    def observe(
+        self, q: np.ndarray, v: np.ndarray, x: np.ndarray, posture: np.ndarray | None, stamp: float
+    ) -> None: ...
+
+    def request(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        x: np.ndarray,
+        posture: np.ndarray | None,
+        unactuated: np.ndarray,
+        stamp: float,
+    ) -> Reaction | None: ...
+
+    def poll(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        x: np.ndarray,
+        posture: np.ndarray | None,
+        unactuated: np.ndarray,
+        stamp: float,
+    ) -> Reaction | None: ...
 
 
 class TaskSolver(Protocol):
@@ -131,7 +161,9 @@ class ControllerCore:
         self._planned_for: bytes | None = None
         # The live node's source of reactions (a worker process, see uosc_ros.reaction_worker);
         # None: plan_fault runs here, in the tick that sees the failure (the offline runner).
-        self.reaction_source: ReactionWorker | None = None
+        self.reaction_source: ReactionSource | None = None
+        self.chosen: JointPlan | None = None  # the plan chosen for this failure (``plan``
+        # is the one tracked this tick: it ends when a failed joint rests on its stop)
         self._awaiting = False  # a requested reaction has not come yet
         self._plan_ref = np.zeros((3, k))  # q, q̇, q̈ of the plan at this tick
         self.warm_up()
@@ -305,17 +337,17 @@ class ControllerCore:
         una = self.actuation.unactuated
         source = self.reaction_source
         if self.mode != 'dynamics_qp' or not una.any():
-            self.plan, self._planned_for, self._awaiting = None, None, False
+            self.plan, self.chosen, self._planned_for, self._awaiting = None, None, None, False
             if source is not None and self.mode == 'dynamics_qp':
                 source.observe(state.q, state.v, target.x, self.posture, stamp)
             return None
         key = una.tobytes()
         if key != self._planned_for:
             self._planned_for = key
-            self.plan, self.choice = None, None
+            self.plan, self.chosen, self.choice = None, None, None
             if source is None:
                 start = time.perf_counter()
-                self.plan = self.plan_fault(state.q, state.v, target, stamp)
+                self.plan = self.chosen = self.plan_fault(state.q, state.v, target, stamp)
                 self.reaction_time = time.perf_counter() - start
                 return self.plan
             self._awaiting = True
@@ -331,7 +363,8 @@ class ControllerCore:
 
     def _take(self, reaction: Reaction | None) -> None:
         if reaction is not None:
-            self.plan, self.choice = reaction.plan, reaction.choice
+            self.plan = self.chosen = reaction.plan
+            self.choice = reaction.choice
             self.reaction_time = reaction.compute_time
             self._awaiting = False
 

@@ -111,6 +111,7 @@ class ReactionWorker:
         self._process.start()
         child.close()
         self.k = len(config.joints)
+        self._singles = [np.eye(self.k, dtype=bool)[i] for i in range(self.k)]
         self.ready: dict[bytes, Reaction] = {}
         self._pending: dict[bytes, float] = {}  # key → stamp of the outstanding request
         self._batch_stamp = -np.inf
@@ -153,7 +154,7 @@ class ReactionWorker:
 
     def singles(self) -> list[np.ndarray]:
         """The single-joint failures precomputed while healthy."""
-        return [np.eye(self.k, dtype=bool)[i] for i in range(self.k)]
+        return self._singles
 
     def observe(
         self, q: np.ndarray, v: np.ndarray, x: np.ndarray, posture: np.ndarray | None, stamp: float
@@ -217,9 +218,21 @@ class ReactionWorker:
             else f'moved since: |dq| {np.max(np.abs(r.q - q)):.3g} rad, '
             f'|dv| {np.max(np.abs(r.v - v)):.3g} rad/s, |dx| {np.linalg.norm(r.x - x):.3g} m'
         )
-        self._pending[key] = stamp
-        self._send(('urgent', self._job(unactuated, q, v, x, posture, stamp, True)))
+        self._ask(q, v, x, posture, unactuated, stamp)
         return None
+
+    def _ask(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        x: np.ndarray,
+        posture: np.ndarray | None,
+        unactuated: np.ndarray,
+        stamp: float,
+    ) -> None:
+        """An urgent reaction from this state (ahead of any precomputation)."""
+        self._pending[unactuated.tobytes()] = stamp
+        self._send(('urgent', self._job(unactuated, q, v, x, posture, stamp, True)))
 
     def poll(
         self,
@@ -247,8 +260,7 @@ class ReactionWorker:
         if np.max(np.abs(ref[0] - q)) <= self.late_tol:
             return r
         # Too late for this plan: the arm has moved off it. Ask again from here.
-        self._pending[key] = stamp
-        self._send(('urgent', self._job(unactuated, q, v, x, posture, stamp, True)))
+        self._ask(q, v, x, posture, unactuated, stamp)
         return None
 
     def close(self, timeout: float = 2.0) -> None:

@@ -52,6 +52,7 @@ from uosc_ros.experiments.runner import controller_config, make_emulator, make_t
 from uosc_ros.experiments.scenarios import RunSpec, Scenario, scenario_from_mapping
 from uosc_ros.model import RobotModel
 from uosc_ros.osc import OscTerms, UnderactuatedOsc, null_space_acceleration
+from uosc_ros.reaction_worker import Reaction
 from uosc_ros.resources import config_path, urdf_path
 
 CLIP_TOL = 1e-6  # [N·m] raw torque beyond a limit by more than this counts as clipped
@@ -267,6 +268,7 @@ class CaseLog:
     wall_time: float = 0.0  # [s]
     reaction_time: float | None = None  # [s] fault plan + rollouts, one tick of ``compute``
     reaction: str = ''  # 'plan' or 'QP' (the reaction the rollouts chose), '' without plan
+    reaction_taken: Reaction | None = None  # what the core chose, for ``replay_compute``
 
 
 class _RawTorque:
@@ -406,6 +408,12 @@ def run_case(
     if core is not None and core.reaction_time is not None:
         log.reaction_time = core.reaction_time
         log.reaction = 'plan' if core.choice is None or core.choice.use_plan else 'QP'
+        i = int(np.argmax(log.t >= sc.fail_time - 0.5 * sc.dt))
+        key = core.actuation.unactuated.tobytes()
+        log.reaction_taken = Reaction(
+            key, log.q[i], log.v[i], log.x_des[i], sc.fail_time, core.chosen, core.choice,
+            core.reaction_time,
+        )  # fmt: skip
     return log
 
 
@@ -425,11 +433,29 @@ def _start_peer(config: Any, row: RowSpec, q0: np.ndarray, dt: float) -> Any:
     )
 
 
+class _Logged:
+    """A reaction source that answers a failure with the reaction a run logged."""
+
+    def __init__(self, reaction: Reaction) -> None:
+        self.reaction = reaction
+
+    def observe(self, *_: Any) -> None:
+        pass
+
+    def request(self, *_: Any) -> Reaction:
+        return self.reaction
+
+    def poll(self, *_: Any) -> Reaction:
+        return self.reaction
+
+
 def replay_compute(case: CaseSpec, row: RowSpec, log: CaseLog, repeats: int = 3) -> np.ndarray:
     """Compute time per tick [s] with the scheduler's noise taken out: the logged states
     (q, q̇, target, fault mask) go ``repeats`` times through a fresh controller (or TSID
     server), the whole sequence each time so that warm starts see the same history, and
-    the per-tick minimum is kept. Nothing is applied to an arm."""
+    the per-tick minimum is kept. Nothing is applied to an arm. A fault reaction is the one
+    the run chose (its plan and rollouts are not solved again: they are not a tick's work,
+    see ``CaseLog.reaction_time``)."""
     sc = case.scenario
     config = controller_config(
         sc, RunSpec(row.label, 'osc' if row.is_peer else row.mode, row.controller)
@@ -446,8 +472,9 @@ def replay_compute(case: CaseSpec, row: RowSpec, log: CaseLog, repeats: int = 3)
                 else None
             )
             core = None if row.is_peer else ControllerCore(config)
-            if core is not None:
-                core.target_preview = traj.sample
+            if core is not None and log.reaction_taken is not None:
+                # The reaction the run chose, not solved again: the replay times ticks.
+                core.reaction_source = _Logged(log.reaction_taken)
             mask = np.zeros_like(fail)
             for i in range(n):
                 t = log.t[i]

@@ -35,6 +35,7 @@ specification gives the same trajectories, bit for bit; only compute times vary.
 
 from __future__ import annotations
 
+import gc
 import time
 from collections.abc import Callable, Mapping, Sequence
 from contextlib import ExitStack
@@ -462,33 +463,40 @@ def replay_compute(case: CaseSpec, row: RowSpec, log: CaseLog, repeats: int = 3)
     )
     traj = make_trajectory(sc, log.x[0])  # the hand at q₀, as in run_case
     n = log.t.shape[0]
-    best = np.full(n, np.inf)
-    fail = log.failed.astype(float)
-    for _ in range(repeats):
-        with ExitStack() as stack:
-            peer = (
-                stack.enter_context(_start_peer(config, row, np.array(sc.start_q), sc.dt))
-                if row.is_peer
-                else None
-            )
-            core = None if row.is_peer else ControllerCore(config)
-            if core is not None and log.reaction_taken is not None:
-                # The reaction the run chose, not solved again: the replay times ticks.
-                core.reaction_source = _Logged(log.reaction_taken)
-            mask = np.zeros_like(fail)
-            for i in range(n):
-                t = log.t[i]
-                if not mask.any() and t >= sc.fail_time - 0.5 * sc.dt:
-                    mask = fail
+    # The logs of the runs so far out of the collector's reach, as the nodes do with their
+    # start-up objects: a full collection over them is not a tick's work.
+    gc.collect()
+    gc.freeze()
+    try:
+        best = np.full(n, np.inf)
+        fail = log.failed.astype(float)
+        for _ in range(repeats):
+            with ExitStack() as stack:
+                peer = (
+                    stack.enter_context(_start_peer(config, row, np.array(sc.start_q), sc.dt))
+                    if row.is_peer
+                    else None
+                )
+                core = None if row.is_peer else ControllerCore(config)
+                if core is not None and log.reaction_taken is not None:
+                    # The reaction the run chose, not solved again: the replay times ticks.
+                    core.reaction_source = _Logged(log.reaction_taken)
+                mask = np.zeros_like(fail)
+                for i in range(n):
+                    t = log.t[i]
+                    if not mask.any() and t >= sc.fail_time - 0.5 * sc.dt:
+                        mask = fail
+                        if core is not None:
+                            core.set_fault_mask(mask)
+                    target = traj.sample(t)
                     if core is not None:
-                        core.set_fault_mask(mask)
-                target = traj.sample(t)
-                if core is not None:
-                    spent = core.step(log.q[i], log.v[i], target, stamp=t).compute_time
-                else:
-                    assert peer is not None
-                    spent = peer.step(log.q[i], log.v[i], target, mask, t)[1]
-                best[i] = min(best[i], spent)
+                        spent = core.step(log.q[i], log.v[i], target, stamp=t).compute_time
+                    else:
+                        assert peer is not None
+                        spent = peer.step(log.q[i], log.v[i], target, mask, t)[1]
+                    best[i] = min(best[i], spent)
+    finally:
+        gc.unfreeze()
     return best
 
 

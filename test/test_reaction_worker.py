@@ -40,12 +40,8 @@ def x0(config: ControllerConfig) -> np.ndarray:
     return core.model.ee_position(Q0)
 
 
-def test_precomputes_every_single_failure_while_at_rest(
-    worker: ReactionWorker, config: ControllerConfig
-) -> None:
-    """Healthy ticks at rest make the worker compute the reaction of each joint's failure
-    from that state; the ShY one equals the in-process plan_fault of the same state."""
-    x = x0(config)
+def precompute_at_rest(worker: ReactionWorker, x: np.ndarray) -> None:
+    """Healthy ticks at rest at q₀ until the worker has all 7 reactions (or TIMEOUT)."""
     deadline = time.monotonic() + TIMEOUT
     stamp = 0.0
     while len(worker.ready) < 7 and time.monotonic() < deadline:
@@ -53,6 +49,15 @@ def test_precomputes_every_single_failure_while_at_rest(
             stamp += 1e-3
             worker.observe(Q0, ZERO, x, Q0, stamp)
         time.sleep(0.05)
+
+
+def test_precomputes_every_single_failure_while_at_rest(
+    worker: ReactionWorker, config: ControllerConfig
+) -> None:
+    """Healthy ticks at rest make the worker compute the reaction of each joint's failure
+    from that state; the ShY one equals the in-process plan_fault of the same state."""
+    x = x0(config)
+    precompute_at_rest(worker, x)
     assert len(worker.ready) == 7, f'{len(worker.ready)} of 7 after {TIMEOUT} s'
     assert all(np.array_equal(r.q, Q0) for r in worker.ready.values())
     shy = worker.ready[SHY.tobytes()]
@@ -70,9 +75,9 @@ def test_failure_at_the_precomputed_state_is_answered_at_once(
 ) -> None:
     """A failure within the tolerances of the precomputed state gets its reaction in the
     same call, its plan re-timed to start at the failure."""
+    precompute_at_rest(worker, x0(config))  # at once if the previous test did it
     r = worker.ready.get(SHY.tobytes())
-    if r is None:
-        pytest.skip('needs the precomputed reactions of the previous test')
+    assert r is not None
     q = Q0 + 0.5 * worker.q_tol
     got = worker.request(q, ZERO, x0(config), Q0, SHY, 42.0)
     assert got is not None and got.plan is not None and r.plan is not None

@@ -74,10 +74,11 @@ def main() -> int:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
+    from uosc_ros.nodes.processes import claim_domain_id
     from uosc_ros.nodes.ros_util import command_qos, make_executor, sensor_qos
 
     env = dict(os.environ)
-    env.setdefault('ROS_DOMAIN_ID', str(40 + os.getpid() % 50))
+    env.setdefault('ROS_DOMAIN_ID', str(claim_domain_id()))
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')})
     child = subprocess.Popen(

@@ -52,7 +52,7 @@ REPO = Path(__file__).resolve().parents[1]
 if __package__ in (None, ''):  # run as a script from a source checkout
     sys.path.insert(0, str(REPO))
 
-from uosc_ros.nodes.processes import stop_process_group  # noqa: E402
+from uosc_ros.nodes.processes import claim_domain_id, stop_process_group  # noqa: E402
 from uosc_ros.nodes.ros_util import TRACE_DIR_ENV  # noqa: E402
 
 STEP_NS = 1_000_000  # [ns] physics step of the emulator (1 kHz)
@@ -67,7 +67,7 @@ TARGETS = {
 def ros_environment(trace_dir: Path) -> dict[str, str]:
     """This process's environment for the nodes: own domain, localhost only, traces on."""
     env = dict(os.environ)
-    env.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+    env.setdefault('ROS_DOMAIN_ID', str(claim_domain_id()))
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import random
 import re
 import signal
 import subprocess
@@ -44,6 +43,8 @@ import psutil
 REPO = Path(__file__).resolve().parents[1]
 if __package__ in (None, ''):  # run as a script from a source checkout
     sys.path.insert(0, str(REPO))
+
+from uosc_ros.nodes.processes import claim_domain_id  # noqa: E402
 
 SETTLE = 10.0  # [s] before the first RSS sample counts as the baseline
 SAMPLE_PERIOD = 5.0  # [s] psutil sampling
@@ -107,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--joint', default='RShSag')
     args = parser.parse_args(argv)
 
-    os.environ.setdefault('ROS_DOMAIN_ID', str(random.randint(150, 200)))
+    os.environ.setdefault('ROS_DOMAIN_ID', str(claim_domain_id()))
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     import rclpy

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import os
 
-# Set before anything imports rclpy. Domain IDs 0..101 are valid; derive one from the pid so
-# parallel pytest processes (and CI next to a developer's session) never hear each other.
-os.environ['ROS_DOMAIN_ID'] = os.environ.get('UOSC_TEST_DOMAIN_ID', str(1 + os.getpid() % 100))
+from uosc_ros.nodes.processes import claim_domain_id
+
+# Set before anything imports rclpy. The ID is claimed with a lock file held for the life of
+# this process (uosc_ros.nodes.processes.claim_domain_id), so parallel pytest processes,
+# benchmarks and a developer's demo never share a domain.
+os.environ['ROS_DOMAIN_ID'] = os.environ.get('UOSC_TEST_DOMAIN_ID') or str(claim_domain_id())
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')

@@ -11,7 +11,6 @@ effort limits (the independent reference: the limits pybullet reads from the URD
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterator
 from typing import Any
 
@@ -26,6 +25,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from uosc_ros.config import COMAN_JOINTS
+from uosc_ros.nodes.processes import claim_domain_id
 
 JOINTS = list(COMAN_JOINTS)
 K = len(JOINTS)
@@ -51,7 +51,7 @@ class Recorder:
 @pytest.fixture(scope='module')
 def nodes() -> Iterator[tuple[Any, Any]]:
     """An EmulatorNode (lockstep) and a ControllerNode on a private domain, not spun."""
-    domain = (int(os.environ.get('ROS_DOMAIN_ID', '0')) + 120) % 232
+    domain = claim_domain_id()  # a second private domain: the module's nodes alone on it
     rclpy.init(args=['--ros-args', '-p', 'clock_mode:=lockstep'], domain_id=domain)
     from uosc_ros.nodes.controller_node import ControllerNode
     from uosc_ros.nodes.emulator_node import EmulatorNode

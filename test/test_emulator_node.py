@@ -27,6 +27,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from uosc_ros.config import COMAN_JOINTS
+from uosc_ros.nodes.processes import claim_domain_id
 from uosc_ros.nodes.ros_util import (
     array_to_float64_multiarray,
     command_qos,
@@ -217,10 +218,10 @@ def test_realtime_rate_watchdog_and_clean_shutdown(
     """Realtime mode steps at about 1 kHz (> 500 Hz by its stamps and its diagnostics), the
     watchdog brakes the arm when no controller sends, and SIGINT exits cleanly (code 0).
 
-    Runs on its own ROS domain (the conftest's + 101, beyond the 1..100 the conftest hands
-    out), so the module's lockstep emulator cannot be heard.
+    Runs on a second ROS domain of this process's own, so the module's lockstep emulator
+    cannot be heard.
     """
-    domain_id = int(os.environ['ROS_DOMAIN_ID']) + 101
+    domain_id = claim_domain_id()
     context = Context()
     rclpy.init(context=context, domain_id=domain_id)
     process = _start_emulator('realtime', tmp_path / 'realtime.log', domain_id)

@@ -43,10 +43,13 @@ if __package__ in (None, ''):  # run as a script from a source checkout
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from uosc_ros.config import load_controller_config
-from uosc_ros.controller import ControllerCore, TaskTarget
-from uosc_ros.dynamics_qp import SLACK_TOL, DynamicsQp
+from uosc_ros.dynamics_qp.problem import SLACK_TOL
+from uosc_ros.dynamics_qp.solver import DynamicsQp, DynamicsQpSolution
+from uosc_ros.factory import build_core
 from uosc_ros.model import RobotModel, RobotState
-from uosc_ros.osc import Actuation, OscTerms, UnderactuatedOsc, null_space_acceleration
+from uosc_ros.osc.reference import null_space_acceleration
+from uosc_ros.osc.terms import OscTerms, UnderactuatedOsc
+from uosc_ros.types import Actuation, TaskTarget
 
 Q0 = (0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0)  # [rad] paper-notes' recoverable start
 T_FAIL = 0.3  # [s]
@@ -66,7 +69,7 @@ def make_samples(
 ) -> list[Sample]:
     """n states (independent, or a 1 kHz random walk) and their OSC terms."""
     cfg = load_controller_config()
-    osc = UnderactuatedOsc(cfg.rcond)
+    osc = UnderactuatedOsc(cfg.osc.rcond)
     rng = np.random.default_rng(seed)
     lo, hi = model.limits.lower, model.limits.upper
     q = np.array(Q0)
@@ -89,7 +92,7 @@ def make_samples(
                 state,
                 osc.terms(state, actuation),
                 x_dd.copy(),
-                null_space_acceleration(cfg.kpj, cfg.kvj, q, v, q),
+                null_space_acceleration(cfg.osc.kpj, cfg.osc.kvj, q, v, q),
             )
         )
     return samples
@@ -119,7 +122,7 @@ def run(name: str, dqp: DynamicsQp, samples: list[Sample]) -> dict[str, Any]:
         solve[i] = sol.solve_time
         found += sol.found
         slack += bool(np.any(np.abs(sol.slack) > SLACK_TOL))
-        statuses[sol.status.split(':')[0]] += 1
+        statuses[sol.detail.split(':')[0] if sol.found else 'fallback'] += 1
     return {
         'name': name,
         'build': percentiles(build),
@@ -147,8 +150,8 @@ def timing(args: argparse.Namespace) -> int:
             samples = make_samples(model, actuation, args.n, args.seed, walk)
             seq = 'walk' if walk else 'random'
             for solver in args.solvers:
-                c = load_controller_config(mode='dynamics_qp', dynamics_qp_solver=solver)
-                dqp = DynamicsQp(c, model, -effort, effort)
+                c = load_controller_config(mode='dynamics_qp', dynamics_qp={'solver': solver})
+                dqp = DynamicsQp(c.dynamics_qp, model, -effort, effort)
                 dqp.solve(
                     samples[0].state, samples[0].terms, samples[0].x_dd_ref, samples[0].q_dd_null
                 )
@@ -185,9 +188,10 @@ def closed_loop(
 
     Compute times leave out tick 0 (numba compilation in a fresh process).
     """
-    from uosc_ros.emulator import ArmEmulator, EmulatorConfig
+    from uosc_ros.emulator.arm import ArmEmulator
+    from uosc_ros.emulator.config import EmulatorConfig
 
-    core = ControllerCore(load_controller_config(mode=mode, **overrides))
+    core = build_core(load_controller_config(mode=mode, **overrides))
     k = core.model.nv
     mask = np.zeros(k)
     mask[0] = 1.0
@@ -209,9 +213,9 @@ def closed_loop(
             compute[i] = out.compute_time
             err[i] = out.x - x0
             saturated += out.saturated
-            fallbacks += out.status != 'ok'
+            fallbacks += out.status_text != 'ok'
             sol = out.solution
-            if sol is not None and np.any(np.abs(getattr(sol, 'slack', 0.0)) > SLACK_TOL):
+            if isinstance(sol, DynamicsQpSolution) and np.any(np.abs(sol.slack) > SLACK_TOL):
                 slack_ticks += 1
             emu.set_command(out.tau)
             emu.step()
@@ -247,8 +251,8 @@ def closed_loops(args: argparse.Namespace) -> int:
         ('osc', {}),
         ('qp', {}),
         ('dynamics_qp', {}),
-        ('dynamics_qp', {'posture_weight': 1e-4}),
-        ('dynamics_qp', {'h_a': (100.0, 100.0, 100.0)}),
+        ('dynamics_qp', {'dynamics_qp': {'posture_weight': 1e-4}}),
+        ('dynamics_qp', {'dynamics_qp': {'task_weight': (100.0, 100.0, 100.0)}}),
     ]
     for mode, overrides in runs:
         r = closed_loop(mode, q0, **overrides)

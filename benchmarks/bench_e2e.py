@@ -25,7 +25,7 @@ read CLOCK_REALTIME), and a physics step "used the preceding state" when it appl
 fresh command computed from the state published by the step before it.
 
     python benchmarks/bench_e2e.py [--seconds 30] [--fail-at 10] [--pin]
-        [--controller-args '-p executor:=events'] [--json out.json]
+        [--controller-args '-p node.executor:=events'] [--json out.json]
 
 Targets (issue 6): ≥ 99 % of steps use the preceding state's command, latency p99 ≤ 700 µs,
 no gap > 5 ms without a fresh command, resident memory growth < 1 MB.
@@ -368,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--fail-at', type=float, default=10.0, help='RShSag fails at [s]')
     parser.add_argument('--warmup', type=float, default=2.0, help='running before the window')
     parser.add_argument('--pin', action='store_true', help='emulator on CPU 0, controller on 1')
-    parser.add_argument('--controller-args', default='', help="e.g. '-p executor:=events'")
+    parser.add_argument('--controller-args', default='', help="e.g. '-p node.executor:=events'")
     parser.add_argument('--emulator-args', default='')
     parser.add_argument('--json', type=Path, help='also write the figures here')
     parser.add_argument('--keep', type=Path, help='keep traces and logs in this directory')

@@ -21,8 +21,9 @@ if __package__ in (None, ''):  # run as a script from a source checkout
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from uosc_ros.config import COMAN_JOINTS, load_controller_config
-from uosc_ros.emulator import ArmEmulator
-from uosc_ros.supervisor import ControllerSupervisor
+from uosc_ros.core.controller import ControllerCore
+from uosc_ros.emulator.arm import ArmEmulator
+from uosc_ros.supervision.supervisor import ControllerSupervisor
 
 WARMUP = 500  # ticks left out of the percentiles
 
@@ -32,8 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--n', type=int, default=5000, help='ticks (500 of them warm-up)')
     args = parser.parse_args(argv)
     emu = ArmEmulator()
-    sup = ControllerSupervisor(load_controller_config())
-    sup.warm_up()
+    sup = ControllerSupervisor(ControllerCore(load_controller_config()))
     names = list(COMAN_JOINTS)
     n = max(args.n, WARMUP + 10)
     t_emu, t_sup = np.zeros(n), np.zeros(n)

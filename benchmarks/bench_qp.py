@@ -30,9 +30,11 @@ if __package__ in (None, ''):  # run as a script from a source checkout
 
 from uosc_ros.config import load_controller_config
 from uosc_ros.model import RobotModel, RobotState
-from uosc_ros.osc import Actuation, OscTerms, UnderactuatedOsc, null_space_acceleration
-from uosc_ros.qp import TaskQp
-from uosc_ros.qp_backend import ProxsuiteBackend
+from uosc_ros.osc.reference import null_space_acceleration
+from uosc_ros.osc.terms import OscTerms, UnderactuatedOsc
+from uosc_ros.qp.proxsuite_backend import ProxsuiteBackend
+from uosc_ros.task_qp.solver import TaskQp
+from uosc_ros.types import Actuation
 
 SOLVERS = ('proxsuite', 'osqp', 'quadprog', 'daqp', 'clarabel')
 
@@ -49,7 +51,7 @@ def make_samples(n: int, seed: int) -> tuple[list[Sample], RobotModel]:
     """n random states with the shoulder pitch failed, and their OSC terms."""
     cfg = load_controller_config()
     model = RobotModel(cfg.resolved_urdf(), cfg.ee_frame, list(cfg.joints))
-    osc = UnderactuatedOsc(cfg.rcond)
+    osc = UnderactuatedOsc(cfg.osc.rcond)
     mask = np.zeros(model.nv)
     mask[list(cfg.joints).index('RShSag')] = 1.0
     actuation = Actuation.from_mask(mask, model.nv)
@@ -66,7 +68,7 @@ def make_samples(n: int, seed: int) -> tuple[list[Sample], RobotModel]:
                 state,
                 osc.terms(state, actuation),
                 rng.normal(0.0, 5.0, 3),
-                null_space_acceleration(cfg.kpj, cfg.kvj, q, v, q),
+                null_space_acceleration(cfg.osc.kpj, cfg.osc.kvj, q, v, q),
             )
         )
     return samples, model
@@ -79,7 +81,8 @@ def make_sequence(ticks: int) -> list[Sample]:
     equilibrium), the task QP (proxsuite) holds the start point, and the model's forward
     dynamics is integrated with semi-implicit Euler. Each tick's inputs are recorded.
     """
-    from uosc_ros.controller import ControllerCore, TaskTarget
+    from uosc_ros.core.controller import ControllerCore
+    from uosc_ros.types import TaskTarget
 
     cfg = load_controller_config(mode='qp')
     core = ControllerCore(cfg)
@@ -102,7 +105,7 @@ def make_sequence(ticks: int) -> list[Sample]:
                 state,
                 osc.terms(state, core.actuation),
                 out.x_dd_ref.copy(),
-                null_space_acceleration(cfg.kpj, cfg.kvj, q, v, core.posture),
+                null_space_acceleration(cfg.osc.kpj, cfg.osc.kvj, q, v, core.posture),
             )
         )
         v = v + dt * model.forward_dynamics(q, v, out.tau)
@@ -144,7 +147,7 @@ def run(name: str, qp: TaskQp, samples: list[Sample]) -> dict[str, Any]:
         build[i] = sol.build_time
         solve[i] = sol.solve_time
         found += sol.found
-        statuses[sol.status.split(':')[0]] += 1
+        statuses[sol.detail.split(':')[0] if sol.found else 'fallback'] += 1
     return {
         'name': name,
         'build': percentiles(build),
@@ -195,13 +198,13 @@ def main(argv: list[str] | None = None) -> int:
             continue
         rows = []
         for name in args.solvers:
-            cfg = load_controller_config(mode='qp', qp_solver=name)
-            variants: list[tuple[str, TaskQp]] = [(name, TaskQp(cfg, model.nv, -effort, effort))]
+            cfg = load_controller_config(mode='qp', task_qp={'solver': name}).task_qp
+            variants: list[tuple[str, TaskQp]] = [(name, TaskQp(cfg, -effort, effort))]
             if name == 'proxsuite':
                 for guess in ('cold_previous', 'none'):
                     backend = ProxsuiteBackend(3, 0, model.nv, initial_guess=guess)
                     variants.append(
-                        (f'proxsuite ({guess})', TaskQp(cfg, model.nv, -effort, effort, backend))
+                        (f'proxsuite ({guess})', TaskQp(cfg, -effort, effort, backend))
                     )
             for label, qp in variants:
                 with quiet_stdout():

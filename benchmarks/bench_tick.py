@@ -30,7 +30,8 @@ if __package__ in (None, ''):  # run as a script from a source checkout
 
 from uosc_ros.config import load_controller_config
 from uosc_ros.model import RobotModel
-from uosc_ros.osc import Actuation, UnderactuatedOsc
+from uosc_ros.osc.terms import UnderactuatedOsc
+from uosc_ros.types import Actuation
 
 WARMUP = 500  # ticks run before timing
 
@@ -91,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     cfg = load_controller_config()
     model = RobotModel(cfg.resolved_urdf(), cfg.ee_frame, list(cfg.joints))
-    osc = UnderactuatedOsc(cfg.rcond)
+    osc = UnderactuatedOsc(cfg.osc.rcond)
     k = model.nv
     failed = np.zeros(k)
     failed[list(cfg.joints).index('RShSag')] = 1.0

@@ -10,7 +10,7 @@ instead). Each row then runs open loop over the same states, with the mask given
   ``ControllerCore.step`` (model update, eq. 4–16, eq. 25, clipping), wall time outside;
 - ``tsid``: TSID 1.7.1 in ``.venv-tsid``, time measured inside the server around
   computeProblemData + solve + getActuatorForces (``tsid round trip`` adds the pipes);
-- ``naive numpy``: ``uosc_ros.peers.naive_osc.NaiveOsc.step``.
+- ``naive numpy``: ``uosc_ros.peers.naive_osc.NaiveOsc.compute``.
 
 The ratio column is each row's p50 over TSID's p50 for the same mask. The TSID env is
 built on first use (``scripts/setup_tsid_env.sh``).
@@ -34,9 +34,10 @@ if __package__ in (None, ''):  # run as a script from a source checkout
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from uosc_ros.config import COMAN_JOINTS, load_controller_config
-from uosc_ros.controller import ControllerCore, TaskTarget
+from uosc_ros.core.controller import ControllerCore
 from uosc_ros.peers.naive_osc import NaiveOsc
-from uosc_ros.peers.tsid_client import TsidPeer, ensure_tsid_env
+from uosc_ros.peers.tsid_client import TsidPeer, TsidSettings, ensure_tsid_env
+from uosc_ros.types import TaskTarget
 
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # [rad] RShSag … RWrj2
 FAILED_JOINT = 'RShSag'
@@ -46,9 +47,10 @@ WARMUP = 200  # calls per row not counted
 
 def record_states(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(q, q̇) of n ticks of the failure run on the emulator, and the held point x₀."""
-    from uosc_ros.emulator import ArmEmulator, EmulatorConfig
+    from uosc_ros.emulator.arm import ArmEmulator
+    from uosc_ros.emulator.config import EmulatorConfig
 
-    core = ControllerCore(load_controller_config(mode='osc', posture=tuple(Q0)))
+    core = ControllerCore(load_controller_config(mode='osc', osc={'posture': tuple(Q0)}))
     qs, vs = np.zeros((n, Q0.size)), np.zeros((n, Q0.size))
     with ArmEmulator(EmulatorConfig(initial_q=tuple(Q0))) as emu:
         meas = emu.reset(Q0)
@@ -90,7 +92,7 @@ def core_row(
     mode: str, mask: np.ndarray, qs: np.ndarray, vs: np.ndarray, target: TaskTarget
 ) -> np.ndarray:
     """Wall time of ``ControllerCore.step`` in ``mode`` over the states."""
-    core = ControllerCore(load_controller_config(mode=mode, posture=tuple(Q0)))
+    core = ControllerCore(load_controller_config(mode=mode, osc={'posture': tuple(Q0)}))
     core.set_fault_mask(mask)
 
     def call(i: int) -> None:
@@ -104,7 +106,7 @@ def naive_row(mask: np.ndarray, qs: np.ndarray, vs: np.ndarray, target: TaskTarg
     naive = NaiveOsc(posture=Q0)
 
     def call(i: int) -> None:
-        naive.step(qs[i], vs[i], target, mask)
+        naive.compute(qs[i], vs[i], target, mask)
 
     return time_row(call, qs.shape[0])
 
@@ -116,10 +118,10 @@ def tsid_row(
     n = qs.shape[0]
     round_trip = np.zeros(n)
     statuses: dict[str, int] = {}
-    with TsidPeer(joints=COMAN_JOINTS, posture=Q0) as peer:
+    with TsidPeer(TsidSettings(joints=COMAN_JOINTS, posture=tuple(Q0))) as peer:
 
         def call(i: int) -> float:
-            _, inner = peer.step(qs[i], vs[i], target, mask)
+            _, inner = peer.solve(qs[i], vs[i], target, mask)
             round_trip[i] = peer.round_trip_time
             statuses[peer.status] = statuses.get(peer.status, 0) + 1
             return inner

@@ -125,11 +125,11 @@ def main(argv: list[str] | None = None) -> int:
     logs = Path(tempfile.mkdtemp(prefix='uosc_soak_'))
     emulator = start(
         'uosc_ros.nodes.emulator_node', logs / 'emulator.log',
-        '-p', 'clock_mode:=realtime', '-p', 'diagnostics_period:=0.1',
+        '-p', 'clock_mode:=realtime', '-p', 'node.diagnostics_period:=0.1',
     )  # fmt: skip
     controller = start(
         'uosc_ros.nodes.controller_node', logs / 'controller.log',
-        '-p', 'diagnostics_period:=0.1',
+        '-p', 'node.diagnostics_period:=0.1',
     )  # fmt: skip
     rclpy.init()
     node = Node('soak_probe')

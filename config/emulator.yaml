@@ -4,9 +4,11 @@
 arm_emulator:
   ros__parameters:
     clock_mode: realtime        # realtime: 1 kHz on the wall clock | lockstep: one step per command
-    idle_publish_period: 0.1    # [s] lockstep: republish /joint_states while no command arrives
-    fault_mask_period: 0.1      # [s] /fault_mask is also published on every change
-    diagnostics_period: 0.5     # [s] /diagnostics
+    node:                       # the ROS node itself
+      executor: events          # events (rclpy's EventsExecutor) | single
+      idle_publish_period: 0.1  # [s] lockstep: republish /joint_states while no command arrives
+      fault_mask_period: 0.1    # [s] /fault_mask is also published on every change
+      diagnostics_period: 0.5   # [s] /diagnostics
     urdf: ''                    # empty: the packaged urdf/coman_plus_right_arm.urdf
     joints: [RShSag, RShLat, RShYaw, RElbj, RForearmPlate, RWrj1, RWrj2]
     ee_link: RBall

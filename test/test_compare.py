@@ -17,15 +17,13 @@ import pytest
 
 from uosc_ros.config import COMAN_JOINTS
 from uosc_ros.errors import ConfigError
+from uosc_ros.experiments import compare_metrics as metrics
 from uosc_ros.experiments import compare_report as report
-from uosc_ros.experiments.compare import (
-    CaseLog,
-    CompareSpec,
-    load_compare_spec,
-    run_case,
-    run_compare,
-)
+from uosc_ros.experiments.compare import CaseLog, run_case, run_compare
+from uosc_ros.experiments.compare_spec import CompareSpec, load_compare_spec
 from uosc_ros.resources import urdf_path
+
+pytestmark = [pytest.mark.slow]
 
 SHORT_CASES = ('reg-q0', 'triangle')
 AFTER = 0.4  # [s] simulated after each failure
@@ -148,7 +146,7 @@ def test_dynamics_qp_keeps_actuated_joints_off_the_stops(
         gap = np.minimum(log.q[:, i] - lo, hi - log.q[:, i])
         assert gap.min() > 1e-3, joint
         assert np.abs(log.raw[:, i]).max() <= effort + 1e-6, joint
-    m = report.case_metrics(log)
+    m = metrics.case_metrics(log)
     assert m.contact_actuated == 0 and m.clipped == 0
     assert log.compute_replay is not None and np.all(log.compute_replay > 0.0)
 
@@ -181,7 +179,7 @@ def test_tables_parse_and_match_the_logs(
             assert float(cells[4]) == pytest.approx(100 * rms, abs=0.006)
             # Over-speed ticks of actuated joints, from the logged velocities and the URDF.
             v_max = np.array([urdf_limits()[j][3] for j in log.joints])[~log.failed]
-            fast = (np.abs(log.v[:, ~log.failed]) > v_max + report.SPEED_TOL).any(axis=1)
+            fast = (np.abs(log.v[:, ~log.failed]) > v_max + metrics.SPEED_TOL).any(axis=1)
             assert int(cells[13]) == int(fast.sum())
     assert (tmp_path / 'summary.png').is_file()
     assert re.search(
@@ -192,7 +190,7 @@ def test_tables_parse_and_match_the_logs(
 def test_targets_can_fail(spec: CompareSpec, logs: dict[tuple[str, str], CaseLog]) -> None:
     """The target checks react: one actuated contact, one clipped tick or a slow p99 given to
     the candidate turns the corresponding target to not met."""
-    m = report.all_metrics(spec, logs)
+    m = metrics.all_metrics(spec, logs)
     key = ('reg-q0', spec.candidate)
     for change, name in (
         ({'contact_actuated': 1}, 'contacts'),
@@ -200,7 +198,7 @@ def test_targets_can_fail(spec: CompareSpec, logs: dict[tuple[str, str], CaseLog
         ({'compute_p99': 1.0, 'replay_p99': 1.0}, 'compute p99'),
     ):
         changed = {**m, key: dataclasses.replace(m[key], **change)}
-        (target,) = [t for t in report.targets(spec, changed) if name in t.name]
+        (target,) = [t for t in metrics.targets(spec, changed) if name in t.name]
         assert not target.met
 
 

@@ -21,16 +21,15 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from uosc_ros.config import COMAN_JOINTS
+from uosc_ros.config import COMAN_JOINTS, SupervisorConfig
 from uosc_ros.model import RobotModel
 from uosc_ros.nodes.controller_node import DISTURBANCE_TERMS, ControllerNode
 from uosc_ros.nodes.ros_util import fault_mask_qos, sensor_qos
 from uosc_ros.resources import urdf_path
-from uosc_ros.supervisor import SupervisorConfig
 
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])
 V0 = np.array([0.1, -0.2, 0.05, 0.3, -0.1, 0.2, 0.0])
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.timeout(60), pytest.mark.ros]
 
 
 class Driver(Node):

@@ -13,12 +13,15 @@ import numpy as np
 import pytest
 
 from uosc_ros.config import ControllerConfig, load_controller_config
-from uosc_ros.controller import ControllerCore, TaskTarget, safe_torque
-from uosc_ros.dynamics_qp import POSITION_MARGIN, DynamicsQp, DynamicsQpSolution
+from uosc_ros.core.controller import ControllerCore
+from uosc_ros.dynamics_qp.solver import POSITION_MARGIN, DynamicsQp, DynamicsQpSolution
 from uosc_ros.errors import ConfigError
 from uosc_ros.model import RobotModel, RobotState
-from uosc_ros.osc import Actuation, OscTerms, UnderactuatedOsc, null_space_acceleration
-from uosc_ros.qp_backend import make_backend
+from uosc_ros.osc.reference import null_space_acceleration
+from uosc_ros.osc.terms import OscTerms, UnderactuatedOsc
+from uosc_ros.qp.factory import make_backend
+from uosc_ros.safe import safe_torque
+from uosc_ros.types import Actuation, SolveStatus, TaskTarget, TickStatus
 
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # [rad] paper-notes' start posture
 SHP = 0  # RShSag, the paper's failed shoulder pitch
@@ -36,7 +39,7 @@ def model(config: ControllerConfig) -> RobotModel:
 
 @pytest.fixture(scope='module')
 def osc(config: ControllerConfig) -> UnderactuatedOsc:
-    return UnderactuatedOsc(config.rcond)
+    return UnderactuatedOsc(config.osc.rcond)
 
 
 def actuation(k: int, *failed: int) -> Actuation:
@@ -62,8 +65,8 @@ def make_dqp(
             if key in ('max_iter', 'eps_abs', 'equality_shortcut')
         }
     )
-    cfg = replace(config, **overrides)  # type: ignore[arg-type]
-    if cfg.dynamics_qp_solver == 'daqp':
+    cfg = replace(config.dynamics_qp, **overrides)  # type: ignore[arg-type]
+    if cfg.solver == 'daqp':
         # DAQP (active set) is exact on its active rows: no accuracy setting; its cap is
         # on active-set changes.
         solver_options.pop('eps_abs', None)
@@ -192,7 +195,7 @@ def test_task_residual_vanishes_with_the_regularisation(
             posture_weight=eps,
             max_iter=1000,
             eps_abs=1e-11,
-            dynamics_qp_solver=solver,
+            solver=solver,
         )
         sol, terms = solve(dqp, osc, state, act, x_dd_ref, q_dd_null)
         assert sol.found and sol.slack_norm < 1e-9 and not sol.active_torque.any()
@@ -220,7 +223,7 @@ def test_full_actuation_agrees_with_standard_osc(model, config, osc):
         regularisation=1e-10,
         posture_weight=1e-10,
         max_iter=1000,
-        dynamics_qp_solver='proxsuite',  # weights below DAQP_MIN_WEIGHT
+        solver='proxsuite',  # weights below DAQP_MIN_WEIGHT
     )
     for state, rng in random_states(model, 5, seed=6, speed=0.5):
         assert np.linalg.norm(state.jdot_qdot) > 1e-2  # the comparison needs J̇q̇ ≠ 0
@@ -290,7 +293,7 @@ def test_large_slack_state_solves_within_the_iteration_cap(model, config, osc):
     act = actuation(model.nv, SHP)
     x_dd_ref = np.array([148.9, 11.7, -26.7])  # eq. 11 towards the start point [m/s²]
     sol, _ = solve(make_dqp(model, config), osc, state, act, x_dd_ref)
-    clarabel = make_dqp(model, config, CLARABEL_TIGHT, dynamics_qp_solver='clarabel')
+    clarabel = make_dqp(model, config, CLARABEL_TIGHT, solver='clarabel')
     ref, _ = solve(clarabel, osc, state, act, x_dd_ref)
     assert sol.found and ref.found, (sol.status, ref.status)
     assert sol.slack_norm > 1.0
@@ -338,7 +341,7 @@ def test_nan_input_falls_back_to_the_safe_torque(model, config, osc, where):
         bad_state = state_at(model, Q0, np.full(model.nv, 0.1))
         bad_state.A[1, 1] = np.nan
     sol = dqp.solve(bad_state, terms, x_dd_ref, q_dd_null)
-    assert not sol.found and sol.fallback and sol.status.startswith('non_finite_input')
+    assert sol.status is SolveStatus.FALLBACK and sol.detail.startswith('non_finite_input')
     for field in ('tau', 'q_dd', 'x_dd_predicted', 'task_error', 'slack'):
         assert np.all(np.isfinite(getattr(sol, field))), field
     assert sol.tau[SHP] == 0.0
@@ -365,12 +368,10 @@ def test_solvers_agree_with_proxsuite(model, config, osc, solver):
         config,
         eps_abs=1e-12,
         equality_shortcut=False,
-        dynamics_qp_solver='proxsuite',
+        solver='proxsuite',
         **weights,
     )
-    other = make_dqp(
-        model, config, tight, dynamics_qp_solver=solver, equality_shortcut=False, **weights
-    )
+    other = make_dqp(model, config, tight, solver=solver, equality_shortcut=False, **weights)
     assert other.slot(actuation(model.nv)).backend.name == solver
     q_stop = Q0.copy()
     q_stop[SHP] = model.limits.upper[SHP] - 0.005
@@ -422,7 +423,7 @@ def test_equality_shortcut_is_the_solvers_optimum(model, config, osc):
 def test_passive_joint_on_its_stop_is_held_by_the_stop(model, config, osc):
     """A failed ShP resting on a hard stop (q̇ = 0), for references the free model answers by
     driving it further in: the QP is solved again with the stop
-    holding it (status ':stop_contact'), its q̈ is 0, the stop's torque (A q̈ + b + g)_ShP
+    holding it (``stop_contact``), its q̈ is 0, the stop's torque (A q̈ + b + g)_ShP
     only pushes out of the limit, and the command on ShP is still exactly 0 N·m. 5 mrad off
     the stop the joint is free (no contact model)."""
     dqp = make_dqp(model, config)
@@ -438,7 +439,7 @@ def test_passive_joint_on_its_stop_is_held_by_the_stop(model, config, osc):
             x_dd_ref = rng.normal(0.0, 20.0, 3)
             sol, _ = solve(dqp, osc, state, act, x_dd_ref)
             assert sol.found and sol.tau[SHP] == 0.0
-            if 'stop_contact' not in sol.status:
+            if not sol.stop_contact:
                 continue
             contacts += 1
             assert abs(sol.q_dd[SHP]) < 1e-6
@@ -446,7 +447,7 @@ def test_passive_joint_on_its_stop_is_held_by_the_stop(model, config, osc):
             assert side * stop_torque <= 1e-6, (side, stop_torque)
             q[SHP] = limit - side * 5e-3
             free, _ = solve(dqp, osc, state_at(model, q, v), act, x_dd_ref)
-            assert 'stop_contact' not in free.status
+            assert not free.stop_contact
     assert contacts >= 4
 
 
@@ -470,7 +471,7 @@ def test_no_resting_passive_joint_is_driven_into_its_stop(model, config, osc):
         assert sol.found and sol.tau[SHP] == 0.0 and sol.tau[shr] == 0.0
         for i in (SHP, shr):
             assert sol.q_dd[i] <= 1e-9, (i, sol.q_dd[i], sol.status)
-        if 'stop_contact' in sol.status:
+        if sol.stop_contact:
             held_sets.add(tuple(i for i in (SHP, shr) if abs(sol.q_dd[i]) < 1e-9))
     assert (SHP, shr) in held_sets and len(held_sets) >= 2, held_sets
 
@@ -488,13 +489,13 @@ def test_objective_is_the_stated_cost(model, config, osc):
     dqp = make_dqp(model, config)
     act = actuation(model.nv, SHP)
     k = model.nv
-    h = config.limit_horizon
+    h = config.dynamics_qp.limit_horizon
     upper = model.limits.upper - POSITION_MARGIN
     upper[SHP] = model.limits.upper[SHP]
-    w_s = np.full(k, config.slack_weight)
+    w_s = np.full(k, config.dynamics_qp.slack_weight)
     w_v = w_s.copy()
-    w_s[SHP] = config.passive_limit_weight  # the failed joint's position rows
-    w_v[SHP] = config.passive_speed_weight  # and its speed cap
+    w_s[SHP] = config.dynamics_qp.passive_limit_weight  # the failed joint's position rows
+    w_v[SHP] = config.dynamics_qp.passive_speed_weight  # and its speed cap
     caps: list[float] = []
     for state, rng in random_states(model, 5, seed=11):
         x_dd_ref = rng.normal(0.0, 3.0, 3)
@@ -503,17 +504,18 @@ def test_objective_is_the_stated_cost(model, config, osc):
         # Position row i: the tighter of q + h q̇ + ½h²q̈ at the limit and the braking bound
         # q̇ + Δ q̈ ≤ √(2 a d); velocity row |q̇ + h_v q̈| ≤ q̇_max.
         horizon_up = 2.0 * (upper - state.q - h * state.v) / h**2
-        a = config.braking_acceleration
+        a = config.dynamics_qp.braking_acceleration
         braking_up = (np.sqrt(2 * a * np.maximum(upper - state.q, 0.0)) - state.v) / 0.002
         np.testing.assert_allclose(p.u[:k], np.minimum(horizon_up, braking_up), rtol=1e-12)
         # Velocity rows: the URDF limit for actuated joints; for the failed one the speed
         # cap β·min_j q̇_max,j/|(J_a⁺ J_i)_j| (pseudo-inverse by numpy's SVD here).
-        h_v = config.velocity_horizon
+        h_v = config.dynamics_qp.velocity_horizon
         v_max = model.limits.velocity.copy()
         act_j = np.arange(k) != SHP
         c = np.linalg.pinv(state.J[:, act_j]) @ state.J[:, SHP]
         moves = np.abs(c) > 1e-12  # RWrj2 does not move the hand point: c_j = 0
-        cap = config.passive_speed_fraction * np.min(v_max[act_j][moves] / np.abs(c[moves]))
+        beta = config.dynamics_qp.passive_speed_fraction
+        cap = beta * np.min(v_max[act_j][moves] / np.abs(c[moves]))
         v_max[SHP] = min(cap, v_max[SHP])
         np.testing.assert_allclose(state.v + h_v * p.u[k : 2 * k], v_max, rtol=1e-6)
         np.testing.assert_allclose(state.v + h_v * p.l[k : 2 * k], -v_max, rtol=1e-6)
@@ -527,9 +529,9 @@ def test_objective_is_the_stated_cost(model, config, osc):
             assert np.any(s != 0.0)
             e = state.J @ q_dd + state.jdot_qdot - x_dd_ref
             cost = (
-                e @ (np.array(config.h_a) * e)
-                + config.posture_weight * np.sum((q_dd - q_dd_null) ** 2)
-                + config.regularisation * q_dd @ q_dd
+                e @ (np.array(config.dynamics_qp.task_weight) * e)
+                + config.dynamics_qp.posture_weight * np.sum((q_dd - q_dd_null) ** 2)
+                + config.dynamics_qp.regularisation * q_dd @ q_dd
                 + np.r_[w_s, w_v] @ (s * s)
             )
             assert p.objective(q_dd) == pytest.approx(dqp.cost_scale * cost, rel=1e-12)
@@ -548,7 +550,7 @@ def test_controller_core_runs_dynamics_qp_mode():
     for mask in (np.zeros(7), np.eye(7)[SHP]):
         core.set_fault_mask(mask)
         out = core.step(Q0, v, TaskTarget(x0 + 0.01))
-        assert out.status == 'ok' and out.mode == 'dynamics_qp'
+        assert out.status is TickStatus.OK and out.mode == 'dynamics_qp'
         sol = out.solution
         assert isinstance(sol, DynamicsQpSolution) and sol.found
         np.testing.assert_array_equal(out.tau, sol.tau)
@@ -560,9 +562,10 @@ def test_controller_core_runs_dynamics_qp_mode():
 
 def closed_loop(mode: str, **overrides: object) -> dict[str, object]:
     """Hold the start point on the pybullet arm, RShSag fails at 0.3 s, 1.5 s after it."""
-    from uosc_ros.emulator import ArmEmulator, EmulatorConfig
+    from uosc_ros.emulator.arm import ArmEmulator
+    from uosc_ros.emulator.config import EmulatorConfig
 
-    core = ControllerCore(load_controller_config(mode=mode, **overrides))
+    core = ControllerCore(load_controller_config(mode=mode, dynamics_qp=overrides))
     model = core.model
     x0 = model.ee_position(Q0)
     mask = np.eye(model.nv)[SHP]
@@ -577,7 +580,7 @@ def closed_loop(mode: str, **overrides: object) -> dict[str, object]:
                 core.set_fault_mask(mask)
             m = emu.measure()
             out = core.step(m.q, m.v, TaskTarget(x0), stamp=m.time)
-            statuses.add(out.status)
+            statuses.add(out.status_text)
             emu.set_command(out.tau)
             emu.step()
             q1, v1 = emu.true_q_v()

@@ -35,7 +35,7 @@ from uosc_ros.resources import urdf_path
 DT = 1e-3  # [s] physics step of the emulator
 LIMIT_MARGIN = 1e-3  # [rad] distance from a joint stop that counts as "no limit active"
 TERMS = ('x_a', 'x_u1', 'x_u2', 'jdot_qdot', 'x_dd_predicted')
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.timeout(120), pytest.mark.ros, pytest.mark.slow]
 
 
 def _ns(stamp: Any) -> int:
@@ -225,7 +225,7 @@ def test_lockstep_failure_prediction_matches_measurement(
     k, k+1 to 1e-6 relative (|error| ≤ 1e-6·max|ẍ| + 1e-6 m/s²) while no joint is within
     1 mrad of a stop; there are pairs both before and after the failure."""
     node, t_fail, logs = _run_failure_scenario(
-        ros, tmp_path, 'lockstep', ('-p', 'stale_ticks:=1000', '-p', f'mode:={mode}'),
+        ros, tmp_path, 'lockstep', ('-p', 'supervisor.stale_ticks:=1000', '-p', f'mode:={mode}'),
         hold=1.0, after=2.0,
     )  # fmt: skip
     _check_common(node, t_fail)
@@ -297,9 +297,9 @@ def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
         '-p',
         'mode:=dynamics_qp',
         '-p',
-        'fault_plan:=true',
+        'fault_plan.enabled:=true',
         '-p',
-        'h_a:=[100.0, 100.0, 100.0]',
+        'dynamics_qp.task_weight:=[100.0, 100.0, 100.0]',
     )
     procs = [
         start_node('uosc_ros.nodes.emulator_node', log=tmp_path / 'emulator.log'),

@@ -14,11 +14,10 @@ import numpy as np
 import pytest
 
 from uosc_ros.config import COMAN_JOINTS
-from uosc_ros.emulator import (
-    ArmEmulator,
+from uosc_ros.emulator.arm import ArmEmulator, UnknownJointError
+from uosc_ros.emulator.config import (
     EmulatorConfig,
     ModelMismatch,
-    UnknownJointError,
     emulator_config_from_mapping,
     load_emulator_config,
 )

@@ -31,7 +31,7 @@ JOINTS = list(COMAN_JOINTS)
 K = len(JOINTS)
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])
 TOL = 1e-6  # [N·m] pybullet's reported brake torque may exceed its force bound by round-off
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.timeout(300), pytest.mark.ros]
 
 
 class Recorder:
@@ -232,7 +232,7 @@ def test_fuzz_controller_node_callbacks(nodes: tuple[Any, Any], op: tuple[Any, .
         msg.header.frame_id = op[1]
         msg.point.x, msg.point.y, msg.point.z = op[2], op[3], op[4]
         node._on_target(msg)
-        hold = sup.hold_point
+        hold = sup.reference.hold_point
         assert hold is None or np.all(np.isfinite(hold))
     elif kind == 'timer':
         node._on_staleness_timer()

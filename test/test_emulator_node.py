@@ -35,6 +35,8 @@ from uosc_ros.nodes.ros_util import (
     sensor_qos,
 )
 
+pytestmark = [pytest.mark.ros]
+
 REPO = Path(__file__).resolve().parent.parent
 STEP_NS = 1_000_000  # 1 ms physics step
 

@@ -15,11 +15,12 @@ import numpy as np
 import pytest
 
 from uosc_ros.config import COMAN_JOINTS
-from uosc_ros.controller import ControllerCore, TaskTarget
+from uosc_ros.core.controller import ControllerCore
 from uosc_ros.errors import ConfigError
 from uosc_ros.experiments import metrics, runner
 from uosc_ros.experiments.__main__ import main
 from uosc_ros.experiments.csvio import columns, read_csv, write_csv
+from uosc_ros.experiments.pushes import push_schedule
 from uosc_ros.experiments.scenarios import (
     PushSpec,
     load_scenario,
@@ -28,6 +29,7 @@ from uosc_ros.experiments.scenarios import (
     scenario_from_mapping,
 )
 from uosc_ros.experiments.suite import ALL_SCENARIOS, run_experiment
+from uosc_ros.types import TaskTarget
 
 PREDICTION_RTOL = 1e-6  # relative residual allowed before any joint-limit contact
 ACC_FLOOR = 1e-2  # [m/s²] denominator floor of the relative residual
@@ -126,7 +128,13 @@ def test_eq28_cost_agrees_with_the_task_qp() -> None:
     out = core.step(q, v, TaskTarget(x0 + [0.01, -0.02, 0.01]))
     d = out.decomposition
     cost = runner.eq28_cost(
-        np.array(cfg.h_a), np.array(cfg.h_u), out.x_dd_ref, d.x_a, d.x_u1, d.x_u2, d.jdot_qdot
+        np.array(cfg.task_qp.h_a),
+        np.array(cfg.task_qp.h_u),
+        out.x_dd_ref,
+        d.x_a,
+        d.x_u1,
+        d.x_u2,
+        d.jdot_qdot,
     )
     assert out.solution is not None and out.solution.found
     assert cost == pytest.approx(out.solution.cost, rel=1e-9)
@@ -155,8 +163,8 @@ def test_push_schedule_is_seeded_and_in_range() -> None:
     """Same seed, same pushes; magnitudes inside the range; none before start, the last
     one ending a period before the end."""
     spec = PushSpec(seed=5, magnitude=(20.0, 40.0), duration=0.2, period=1.0, start=0.5)
-    a = runner.push_schedule(spec, 0.3, 6.0)
-    b = runner.push_schedule(spec, 0.3, 6.0)
+    a = push_schedule(spec, 0.3, 6.0)
+    b = push_schedule(spec, 0.3, 6.0)
     assert len(a) >= 4
     for p, p2 in zip(a, b, strict=True):
         assert p.t_on == p2.t_on and np.array_equal(p.force, p2.force)

@@ -1,4 +1,4 @@
-"""Tests of the fault plan (uosc_ros.fault_plan) and of dynamics_qp tracking it.
+"""Tests of the fault plan (uosc_ros.reactions) and of dynamics_qp tracking it.
 
 Independent references: Pinocchio's ABA integrated here (the plan comes from Crocoddyl's
 solver), the URDF limits, and the pybullet emulator for the closed loop.
@@ -12,14 +12,19 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from uosc_ros.config import ControllerConfig, load_controller_config
-from uosc_ros.controller import ControllerCore, TaskTarget
+from uosc_ros.config import ControllerConfig, FaultPlanConfig, load_controller_config
+from uosc_ros.core.reaction import JointPlan
 from uosc_ros.errors import ConfigError
-from uosc_ros.experiments.compare import load_compare_spec, run_case
+from uosc_ros.experiments.compare import run_case
+from uosc_ros.experiments.compare_spec import load_compare_spec
 from uosc_ros.experiments.runner import controller_config
 from uosc_ros.experiments.scenarios import RunSpec
-from uosc_ros.fault_plan import FaultPlanner, FaultPlanSettings, JointPlan
+from uosc_ros.factory import build_core
 from uosc_ros.model import RobotModel
+from uosc_ros.reactions.planner import FaultPlanner
+from uosc_ros.types import TaskTarget
+
+pytestmark = [pytest.mark.slow]
 
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # [rad] paper-notes' start posture
 SHY = 2  # RShYaw
@@ -27,7 +32,7 @@ SHY = 2  # RShYaw
 
 @pytest.fixture(scope='module')
 def config() -> ControllerConfig:
-    return load_controller_config(mode='dynamics_qp', fault_plan=True)
+    return load_controller_config(mode='dynamics_qp', fault_plan={'enabled': True})
 
 
 @pytest.fixture(scope='module')
@@ -69,9 +74,7 @@ def test_plan_is_a_rollout_of_its_torques(model: RobotModel, integrator: str) ->
     una = np.zeros(model.nv, dtype=bool)
     una[SHY] = True
     # (the Euler plan converges over the 1.5 s horizon, not over 0.5 s)
-    settings = FaultPlanSettings(
-        horizon=0.5 if integrator == 'rk4' else 1.5, integrator=integrator
-    )
+    settings = FaultPlanConfig(horizon=0.5 if integrator == 'rk4' else 1.5, integrator=integrator)
     plan = FaultPlanner(model, settings).plan(Q0, np.zeros(7), model.ee_position(Q0), una)
     assert plan.converged
     assert np.all(plan.tau[:, SHY] == 0.0)
@@ -119,17 +122,18 @@ def test_sample_interpolates_and_holds_the_end() -> None:
 @pytest.mark.parametrize(
     'settings',
     [
-        FaultPlanSettings(horizon=0.0),
-        FaultPlanSettings(dt=2.0, horizon=1.0),
-        FaultPlanSettings(max_iterations=0),
-        FaultPlanSettings(task_weight=-1.0),
-        FaultPlanSettings(speed_fraction=1.5),
-        FaultPlanSettings(integrator='rk5'),
+        {'horizon': 0.0},
+        {'dt': 2.0, 'horizon': 1.0},
+        {'iterations': 0},
+        {'task_weight': -1.0},
+        {'speed_fraction': 1.5},
+        {'integrator': 'rk5'},
     ],
 )
-def test_bad_settings_are_config_errors(model: RobotModel, settings: FaultPlanSettings) -> None:
-    with pytest.raises(ConfigError):
-        FaultPlanner(model, settings)
+def test_bad_settings_are_config_errors(settings: dict[str, object]) -> None:
+    """Each invalid plan setting is refused when the configuration is built."""
+    with pytest.raises(ConfigError, match='fault_plan'):
+        FaultPlanConfig(**settings)  # type: ignore[arg-type]
 
 
 def test_non_finite_state_is_refused(model: RobotModel) -> None:
@@ -138,38 +142,45 @@ def test_non_finite_state_is_refused(model: RobotModel) -> None:
     q = Q0.copy()
     q[1] = np.nan
     with pytest.raises(ValueError, match='non-finite'):
-        FaultPlanner(model, FaultPlanSettings(horizon=0.1)).plan(q, np.zeros(7), np.zeros(3), una)
+        FaultPlanner(model, FaultPlanConfig(horizon=0.1)).plan(q, np.zeros(7), np.zeros(3), una)
 
 
 def test_core_plans_once_per_failure_and_tracks_it(config: ControllerConfig) -> None:
     """A new fault mask triggers one plan (same mask: no new plan), the failed joint gets
     exactly 0 N·m while the plan is tracked, a second failure re-plans, and a healthy arm
     has no plan."""
-    core = ControllerCore(replace(config, fault_plan_horizon=0.3, fault_plan_select=False))
+    plan = replace(config.fault_plan, horizon=0.3, select=False)
+    core = build_core(replace(config, fault_plan=plan))
+
+    def tracked() -> JointPlan | None:
+        reaction = core.reaction_status.reaction
+        return None if reaction is None else reaction.plan
+
     target = TaskTarget(core.model.ee_position(Q0))
     zero = np.zeros(7)
     out = core.step(Q0, zero, target, stamp=0.0)
-    assert core.plan is None and not out.plan_active
+    assert tracked() is None and not out.plan_active
     core.set_fault_mask([0, 0, 1, 0, 0, 0, 0])
     out = core.step(Q0, zero, target, stamp=0.1)
-    first = core.plan
+    first = tracked()
     assert first is not None and out.plan_active and first.t0 == 0.1
     assert out.tau[SHY] == 0.0
     core.step(Q0, zero, target, stamp=0.101)
-    assert core.plan is first
+    assert tracked() is first
     core.set_fault_mask([0, 0, 1, 0, 0, 0, 1])
     out = core.step(Q0, zero, target, stamp=0.2)
-    assert core.plan is not first and core.plan is not None
-    assert core.plan.unactuated[[SHY, 6]].all()
+    second = tracked()
+    assert second is not first and second is not None
+    assert second.unactuated[[SHY, 6]].all()
     assert out.tau[SHY] == 0.0 and out.tau[6] == 0.0
     core.set_fault_mask(zero)
     out = core.step(Q0, zero, target, stamp=0.3)
-    assert core.plan is None and not out.plan_active
+    assert tracked() is None and not out.plan_active
 
 
 def test_config_refuses_negative_plan_gains() -> None:
     with pytest.raises(ConfigError, match='fault_plan'):
-        load_controller_config(mode='dynamics_qp', fault_plan=True, fault_plan_kp=-1.0)
+        load_controller_config(mode='dynamics_qp', fault_plan={'kp': -1.0})
 
 
 def test_closed_loop_shoulder_yaw_failure_is_held_with_the_plan() -> None:
@@ -181,7 +192,8 @@ def test_closed_loop_shoulder_yaw_failure_is_held_with_the_plan() -> None:
     row = next(r for r in spec.rows if r.label == 'dynamics_qp')
     rms = {}
     for plan in (True, False):
-        log = run_case(case, replace(row, controller={**row.controller, 'fault_plan': plan}))
+        controller = {**row.controller, 'fault_plan': {'enabled': plan}}
+        log = run_case(case, replace(row, controller=controller))
         after = log.t >= log.t_fail
         err = np.linalg.norm(log.x - log.x_des, axis=1)[after]
         rms[plan] = float(np.sqrt(np.mean(err**2)))
@@ -208,14 +220,16 @@ def test_rollouts_choose_the_reaction_and_predict_the_physics() -> None:
     choices = {}
     for name, mask in (('fail-ShY', [0, 0, 1, 0, 0, 0, 0]), ('reg-q0', [1, 0, 0, 0, 0, 0, 0])):
         sc = next(c for c in spec.cases if c.name == name).scenario
-        core = ControllerCore(controller_config(sc, RunSpec(row.label, row.mode, row.controller)))
+        core = build_core(controller_config(sc, RunSpec(row.label, row.mode, row.controller)))
         q0 = np.array(sc.start_q)
         target = TaskTarget(core.model.ee_position(q0))
         core.step(q0, np.zeros(7), target, stamp=0.0)
         core.set_fault_mask(mask)
         core.step(q0, np.zeros(7), target, stamp=sc.fail_time)
-        choices[name] = core.choice
-        assert core.choice is not None and (core.plan is not None) == core.choice.use_plan
+        reaction = core.reaction_status.reaction
+        assert reaction is not None and reaction.choice is not None
+        choices[name] = reaction.choice
+        assert (reaction.plan is not None) == reaction.choice.use_plan
     shy, reg = choices['fail-ShY'], choices['reg-q0']
     assert shy is not None and shy.use_plan and shy.rms_qp > 10 * shy.rms_plan
     assert reg is not None and not reg.use_plan

@@ -10,29 +10,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE_DIR = ROOT / 'uosc_ros'
-
-# Always present.
-CORE = [
-    'uosc_ros',
-    'uosc_ros.errors',
-    'uosc_ros.resources',
-    'uosc_ros._kernels',
-    'uosc_ros.model',
-    'uosc_ros.osc',
-    'uosc_ros.config',
-    'uosc_ros.trajectory',
-    'uosc_ros.controller',
-]
-# ROS-free by design, checked when the module exists.
-OPTIONAL = [
-    'uosc_ros.qp',
-    'uosc_ros.qp_backend',
-    'uosc_ros.dynamics_qp',
-    'uosc_ros.emulator',
-    'uosc_ros.supervisor',
-    'uosc_ros.experiments.scenarios',
-    'uosc_ros.experiments.metrics',
-]
+ROS_PACKAGES = ('uosc_ros.nodes',)  # the only place rclpy may be imported
+# Runs under the TSID environment's interpreter only (Pinocchio 3.4), never imported here.
+OTHER_ENVIRONMENT = ('uosc_ros.peers.tsid_server',)
 
 PROBE = """
 import importlib, json, sys
@@ -44,11 +24,17 @@ print(json.dumps(found))
 """
 
 
-def module_exists(name: str) -> bool:
-    relative = Path(*name.split('.')[1:])
-    return (PACKAGE_DIR / relative).with_suffix('.py').is_file() or (
-        PACKAGE_DIR / relative / '__init__.py'
-    ).is_file()
+def core_modules() -> list[str]:
+    """Every module of the package outside ``uosc_ros.nodes``, from the source tree."""
+    names = []
+    for path in sorted(PACKAGE_DIR.rglob('*.py')):
+        parts = path.relative_to(ROOT).with_suffix('').parts
+        name = '.'.join(parts[:-1] if parts[-1] == '__init__' else parts)
+        if name == '__main__' or name.endswith('.__main__'):
+            continue
+        if not name.startswith(ROS_PACKAGES) and name not in OTHER_ENVIRONMENT:
+            names.append(name)
+    return names
 
 
 def probe(modules: list[str], cwd: Path) -> dict[str, list[str]]:
@@ -61,7 +47,7 @@ def probe(modules: list[str], cwd: Path) -> dict[str, list[str]]:
         env=env,
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=300,
         check=False,
     )
     assert result.returncode == 0, result.stderr
@@ -69,8 +55,10 @@ def probe(modules: list[str], cwd: Path) -> dict[str, list[str]]:
 
 
 def test_core_does_not_import_rclpy(tmp_path: Path) -> None:
-    """Each core module (and each present optional one) imports without loading rclpy."""
-    modules = CORE + [m for m in OPTIONAL if module_exists(m)]
+    """Each module outside ``uosc_ros.nodes`` (found in the tree, so a new one is covered
+    without editing this test) imports without loading rclpy."""
+    modules = core_modules()
+    assert 'uosc_ros.core.controller' in modules and 'uosc_ros.experiments.compare' in modules
     found = probe(modules, tmp_path)
     assert list(found) == modules
     culprits = {name: loaded for name, loaded in found.items() if loaded}

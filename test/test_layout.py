@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = [pytest.mark.slow]
+
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = 'uosc_ros'
 EXECUTABLES = ('controller', 'emulator', 'demo')

@@ -1,10 +1,11 @@
 """Under-actuated OSC (eq. 4–16, 25) on the COMAN+ right arm and the Franka Panda.
 
-Every check compares the code with an independent computation built here from explicit
-matrices (``np.linalg.inv`` of A, W, Λ⁻¹ and Ĵ W⁻¹ Ĵᵀ; the paper's formulas read literally),
-never with the code's own Cholesky / Schur-complement path. Random states cover the joint
-ranges, |q̇| ≤ 2 rad/s and random fault masks: 0 … k−3 failed joints (where Ĵ W⁻¹ Ĵᵀ is
-invertible and the paper's properties hold) and separately k−2 … k failed joints.
+Every check compares the code with an independent computation from explicit matrices
+(``uosc_ros.osc.reference``: ``np.linalg.inv`` of A, W, Λ⁻¹ and Ĵ W⁻¹ Ĵᵀ, the paper's
+formulas read literally), never with the code's own Cholesky / Schur-complement path.
+Random states cover the joint ranges, |q̇| ≤ 2 rad/s and random fault masks: 0 … k−3
+failed joints (where Ĵ W⁻¹ Ĵᵀ is invertible and the paper's properties hold) and
+separately k−2 … k failed joints.
 
 Tolerances are relative to the size of the quantities compared (Frobenius norms): 1e-9 for
 matrix identities and predictions against Pinocchio's ABA (worst seen: 2e-11 for eq. 25,
@@ -28,8 +29,10 @@ from scipy.optimize import minimize
 
 from uosc_ros.errors import MalformedInputError
 from uosc_ros.model import RobotModel, RobotState
-from uosc_ros.osc import Actuation, OscTerms, UnderactuatedOsc
+from uosc_ros.osc.reference import ExplicitTerms
+from uosc_ros.osc.terms import OscTerms, UnderactuatedOsc
 from uosc_ros.resources import urdf_path
+from uosc_ros.types import Actuation
 
 COMAN_JOINTS = ['RShSag', 'RShLat', 'RShYaw', 'RElbj', 'RForearmPlate', 'RWrj1', 'RWrj2']
 PANDA_JOINTS = [f'panda_joint{i}' for i in range(1, 8)]
@@ -81,42 +84,17 @@ def osc() -> UnderactuatedOsc:
 # -- the independent computation -------------------------------------------------------------
 
 
-@dataclass
-class Explicit:
-    """The paper's matrices from explicit inverses (eq. 2, 4, 6, 7, 12, 13, 14, 20)."""
+def explicit(state: RobotState, mask: np.ndarray) -> ExplicitTerms:
+    """The paper's matrices from explicit inverses (uosc_ros.osc.reference)."""
+    return ExplicitTerms.of(state.A, state.J, mask == 1.0, RCOND)
 
-    S: np.ndarray  # (k−u, k) eq. 2
-    a_inv: np.ndarray
-    w: np.ndarray  # S A⁻¹ Sᵀ, eq. 12
-    w_inv: np.ndarray
-    sbar_t: np.ndarray  # S̄ᵀ = W⁻¹ S A⁻¹, eq. 4  (k−u, k)
-    lam: np.ndarray  # eq. 6
-    jbar_t: np.ndarray  # J̄ᵀ = Λ J A⁻¹, eq. 7  (n, k)
-    jhat: np.ndarray  # J̄ᵀ Sᵀ
-    p_a: np.ndarray  # Sᵀ S̄ᵀ, eq. 20
 
-    @classmethod
-    def of(cls, state: RobotState, mask: np.ndarray) -> Explicit:
-        k = state.nv
-        S = np.eye(k)[mask == 0.0]
-        a_inv = np.linalg.inv(state.A)
-        w = S @ a_inv @ S.T
-        w_inv = np.linalg.inv(w) if w.size else w
-        sbar_t = w_inv @ S @ a_inv
-        lam = np.linalg.inv(state.J @ a_inv @ state.J.T)
-        jbar_t = lam @ state.J @ a_inv
-        return cls(S, a_inv, w, w_inv, sbar_t, lam, jbar_t, jbar_t @ S.T, S.T @ sbar_t)
-
-    def jhat_pinv(self) -> np.ndarray:
-        """Eq. 13: W⁻¹ Ĵᵀ (Ĵ W⁻¹ Ĵᵀ)⁻¹."""
-        return self.w_inv @ self.jhat.T @ np.linalg.inv(self.jhat @ self.w_inv @ self.jhat.T)
-
-    def p_o(self) -> np.ndarray:
-        """P_o = (J̄ᵀ)^# J̄ᵀ, (J̄ᵀ)^# = W_s⁺ J̄ (J̄ᵀ W_s⁺ J̄)⁻¹ with W_s⁺ = Sᵀ W⁻¹ S (Property 1)."""
-        ws_plus = self.S.T @ self.w_inv @ self.S
-        jbar = self.jbar_t.T
-        weighted = ws_plus @ jbar @ np.linalg.inv(self.jbar_t @ ws_plus @ jbar)
-        return weighted @ self.jbar_t
+def p_o_of(ref: ExplicitTerms) -> np.ndarray:
+    """P_o = (J̄ᵀ)^# J̄ᵀ, (J̄ᵀ)^# = W_s⁺ J̄ (J̄ᵀ W_s⁺ J̄)⁻¹ with W_s⁺ = Sᵀ W⁻¹ S (Property 1)."""
+    ws_plus = ref.S.T @ ref.w_inv @ ref.S
+    jbar = ref.jbar_t.T
+    weighted = ws_plus @ jbar @ np.linalg.inv(ref.jbar_t @ ws_plus @ jbar)
+    return weighted @ ref.jbar_t
 
 
 @dataclass
@@ -124,7 +102,7 @@ class Case:
     state: RobotState
     mask: np.ndarray
     terms: OscTerms
-    ref: Explicit
+    ref: ExplicitTerms
     x_dd_ref: np.ndarray  # ẍ* [m/s²]
     q_dd_null: np.ndarray  # q̈₀ [rad/s²]
 
@@ -137,7 +115,7 @@ def random_mask(rng: np.random.Generator, k: int, failed: int) -> np.ndarray:
 
 def task_condition(state: RobotState, mask: np.ndarray) -> float:
     """Eigenvalue ratio of Ĵ W⁻¹ Ĵᵀ from explicit inverses (inf when fewer than 3 actuated)."""
-    ref = Explicit.of(state, mask)
+    ref = explicit(state, mask)
     e = np.linalg.eigvalsh(ref.jhat @ ref.w_inv @ ref.jhat.T)
     return float(e[-1] / e[0]) if e[0] > 0.0 else float('inf')
 
@@ -174,7 +152,7 @@ def make_cases(
                 state,
                 mask,
                 terms,
-                Explicit.of(state, mask),
+                explicit(state, mask),
                 rng.uniform(-5.0, 5.0, model.task_dim),
                 rng.uniform(-5.0, 5.0, model.nv),
             )
@@ -244,9 +222,9 @@ def test_terms_match_explicit_definitions(cases: list[Case]) -> None:
             'a_inv_jt': rel(t.a_inv_jt, r.a_inv @ c.state.J.T),
             'a_inv_h': rel(t.a_inv_h, r.a_inv @ h),
             'jhat': rel(t.jhat, r.jhat),
-            'jhat_pinv': rel(t.jhat_pinv, r.jhat_pinv()),
-            'null_proj': rel(t.null_proj, np.eye(act.size) - r.jhat_pinv() @ r.jhat, 1.0),
-            'task_map': rel(t.task_map, r.S.T @ r.jhat_pinv() @ r.lam),
+            'jhat_pinv': rel(t.jhat_pinv, r.jhat_pinv),
+            'null_proj': rel(t.null_proj, np.eye(act.size) - r.jhat_pinv @ r.jhat, 1.0),
+            'task_map': rel(t.task_map, r.S.T @ r.jhat_pinv @ r.lam),
             'bias_torque': rel(t.bias_torque, r.p_a @ h),
             'x_u2': rel(
                 t.x_u2,
@@ -295,7 +273,7 @@ def p_o_code(c: Case) -> np.ndarray:
 
 def test_property_1(cases: list[Case]) -> None:
     """Property 1: Sᵀ Ĵ⁺ J̄ᵀ = P_o = (J̄ᵀ)^# J̄ᵀ, (J̄ᵀ)^# the W_s⁺-weighted pseudo-inverse."""
-    err = worst(rel(p_o_code(c), c.ref.p_o()) for c in cases)
+    err = worst(rel(p_o_code(c), p_o_of(c.ref)) for c in cases)
     assert err < REL
 
 

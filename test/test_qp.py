@@ -14,13 +14,16 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from uosc_ros.config import load_controller_config
-from uosc_ros.controller import ControllerCore, TaskTarget
+from uosc_ros.config import TaskQpConfig, load_controller_config
+from uosc_ros.core.controller import ControllerCore
 from uosc_ros.errors import ConfigError
 from uosc_ros.model import RobotModel, RobotState
-from uosc_ros.osc import Actuation, OscTerms, UnderactuatedOsc
-from uosc_ros.qp import TaskQp, TaskQpSolution
-from uosc_ros.qp_backend import ProxsuiteBackend, QpProblem, make_backend
+from uosc_ros.osc.terms import OscTerms, UnderactuatedOsc
+from uosc_ros.qp.factory import make_backend
+from uosc_ros.qp.problem import QpProblem
+from uosc_ros.qp.proxsuite_backend import ProxsuiteBackend
+from uosc_ros.task_qp.solver import TaskQp, TaskQpSolution
+from uosc_ros.types import Actuation, SolveStatus, TaskTarget, TickStatus
 
 SOLVERS = ['proxsuite', 'osqp', 'quadprog', 'daqp', 'clarabel']
 K = 7
@@ -102,17 +105,15 @@ def normal_equations(case: Case, h_a: np.ndarray, h_u: np.ndarray) -> np.ndarray
 
 
 def wide_qp(solver: str = 'proxsuite', shortcut: bool = True, **overrides: object) -> TaskQp:
-    cfg = load_controller_config(
-        qp_solver=solver, x_dd_lower=[-1e4] * 3, x_dd_upper=[1e4] * 3, **overrides
-    )
-    return TaskQp(cfg, K, np.full(K, -1e6), np.full(K, 1e6), unconstrained_shortcut=shortcut)
+    cfg = TaskQpConfig(solver=solver, x_dd_lower=(-1e4,) * 3, x_dd_upper=(1e4,) * 3, **overrides)
+    return TaskQp(cfg, np.full(K, -1e6), np.full(K, 1e6), unconstrained_shortcut=shortcut)
 
 
 def tight_qp(model: RobotModel, solver: str = 'proxsuite', shortcut: bool = True) -> TaskQp:
     """Torque limits at 40 % of the URDF's and |ẍ′| ≤ 20 m/s²: constraints become active."""
-    cfg = load_controller_config(qp_solver=solver, x_dd_lower=[-20.0] * 3, x_dd_upper=[20.0] * 3)
+    cfg = TaskQpConfig(solver=solver, x_dd_lower=(-20.0,) * 3, x_dd_upper=(20.0,) * 3)
     effort = model.limits.effort
-    return TaskQp(cfg, K, -0.4 * effort, 0.4 * effort, unconstrained_shortcut=shortcut)
+    return TaskQp(cfg, -0.4 * effort, 0.4 * effort, unconstrained_shortcut=shortcut)
 
 
 def solve(qp: TaskQp, case: Case, ref_gain: float = 1.0) -> TaskQpSolution:
@@ -147,7 +148,7 @@ def test_unconstrained_minimiser_matches_normal_equations(cases: list[Case]) -> 
     for case in cases:
         sol = solve(qp, case)
         expected = normal_equations(case, qp.h_a, qp.h_u)
-        assert sol.found and not sol.fallback, sol.status
+        assert sol.status is SolveStatus.SOLVED or sol.status is SolveStatus.SHORTCUT, sol.detail
         np.testing.assert_allclose(sol.x_dd, expected, rtol=0, atol=1e-8)
         assert sol.cost == pytest.approx(eq28(case, expected, qp.h_a, qp.h_u), rel=1e-9)
         assert not sol.active_torque.any() and not sol.active_bounds.any()
@@ -208,9 +209,9 @@ def test_paper_weights_load_from_config(
 ) -> None:
     """The weights of Fig. 5 and the four of Fig. 7 load from config overrides and reach the
     built cost: P equals M_aᵀH_aM_a + M_uᵀH_uM_u built independently, to 1e-9 relative."""
-    cfg = load_controller_config(mode='qp', h_a=list(weights), h_u=list(weights))
-    assert cfg.h_a == weights and cfg.h_u == weights
-    qp = TaskQp(cfg, K, -np.ones(K), np.ones(K))
+    cfg = load_controller_config(mode='qp', task_qp={'h_a': list(weights), 'h_u': list(weights)})
+    assert cfg.task_qp.h_a == weights and cfg.task_qp.h_u == weights
+    qp = TaskQp(cfg.task_qp, -np.ones(K), np.ones(K))
     case = cases[0]
     problem = qp.build(case.state, case.terms, case.x_dd_ref, case.q_dd_null)
     m_a, m_u, _ = independent_maps(case)
@@ -221,10 +222,10 @@ def test_paper_weights_load_from_config(
 def test_default_weights_are_the_papers_and_bad_weights_rejected() -> None:
     """config/controller.yaml gives H_a = H_u = diag(1, 100, 100) (Fig. 5); non-positive
     weights raise ConfigError."""
-    cfg = load_controller_config()
+    cfg = load_controller_config().task_qp
     assert cfg.h_a == (1.0, 100.0, 100.0) and cfg.h_u == (1.0, 100.0, 100.0)
     with pytest.raises(ConfigError):
-        load_controller_config(h_a=[0.0, 1.0, 1.0])
+        load_controller_config(task_qp={'h_a': [0.0, 1.0, 1.0]})
 
 
 # -- solvers ----------------------------------------------------------------------------------
@@ -273,15 +274,15 @@ def test_infeasible_gives_fallback(solver: str, cases: list[Case]) -> None:
     """Torque limits of ±0.05 N·m cannot hold the arm (certified by linprog): found=False,
     fallback=True, Γ = clip(T clip(ẍ*) + τ₀) within limits, Γ_ShP = 0, all finite; the next
     feasible problem is solved again."""
-    cfg = load_controller_config(qp_solver=solver)
-    qp = TaskQp(cfg, K, np.full(K, -0.05), np.full(K, 0.05))
+    cfg = TaskQpConfig(solver=solver)
+    qp = TaskQp(cfg, np.full(K, -0.05), np.full(K, 0.05))
     checked = 0
     for case in cases[:4]:
         if torque_feasible(case, qp):
             continue
         checked += 1
         sol = solve(qp, case)
-        assert not sol.found and sol.fallback and sol.status
+        assert sol.status is SolveStatus.FALLBACK and not sol.found and sol.detail
         x_fb = np.clip(case.x_dd_ref, qp.problem.lb, qp.problem.ub)
         np.testing.assert_array_equal(sol.x_dd, x_fb)
         tau0 = UnderactuatedOsc.null_space_torque(case.terms, case.q_dd_null)
@@ -291,7 +292,7 @@ def test_infeasible_gives_fallback(solver: str, cases: list[Case]) -> None:
         assert all(np.all(np.isfinite(a)) for a in (sol.tau, sol.x_dd, sol.chi_a, sol.chi_u))
         assert np.isfinite(sol.cost)
     assert checked >= 2
-    wide = TaskQp(cfg, K, np.full(K, -1e6), np.full(K, 1e6), qp.backend)
+    wide = TaskQp(cfg, np.full(K, -1e6), np.full(K, 1e6), qp.backend)
     again = solve(wide, cases[5])
     assert again.found, again.status
     np.testing.assert_allclose(again.x_dd, solve(wide_qp(), cases[5]).x_dd, atol=1e-6)
@@ -305,11 +306,11 @@ def test_nan_inputs_give_fallback(cases: list[Case]) -> None:
     ref = case.x_dd_ref.copy()
     ref[1] = np.nan
     sol = qp.solve(case.state, case.terms, ref, case.q_dd_null)
-    assert not sol.found and sol.fallback and 'non_finite' in sol.status
+    assert sol.status is SolveStatus.FALLBACK and 'non_finite' in sol.detail
     np.testing.assert_array_equal(sol.x_dd, [ref[0], 0.0, ref[2]])
     bad_terms = dataclasses.replace(case.terms, task_map=np.full((K, 3), np.nan))
     sol2 = qp.solve(case.state, bad_terms, case.x_dd_ref, case.q_dd_null)
-    assert not sol2.found and 'safe_torque' in sol2.status
+    assert not sol2.found and 'safe_torque' in sol2.detail
     for s in (sol, sol2):
         assert all(np.all(np.isfinite(a)) for a in (s.tau, s.x_dd, s.chi_a, s.chi_u))
         assert not np.isnan(s.cost) and s.tau[SHP] == 0.0
@@ -332,9 +333,7 @@ def test_proxsuite_warm_start_really_happens(cases: list[Case]) -> None:
     third = solve(qp, cases[2])
     assert third.found and qp.backend.cold_solves == 1
     cold_backend = ProxsuiteBackend(3, 0, K, initial_guess='none')
-    cold = TaskQp(
-        load_controller_config(), K, np.full(K, -1e6), np.full(K, 1e6), cold_backend, False
-    )
+    cold = TaskQp(TaskQpConfig(), np.full(K, -1e6), np.full(K, 1e6), cold_backend, False)
     a, b = solve(cold, cases[1]), solve(cold, cases[1])
     assert a.iterations > 0 and b.iterations == a.iterations
     np.testing.assert_allclose(b.x_dd, second.x_dd, atol=1e-8)
@@ -348,7 +347,7 @@ def test_unconstrained_shortcut_is_the_solvers_optimum(
     shortcut, solver = wide_qp(), wide_qp(shortcut=False)
     for case in cases[:6]:
         fast, ref = solve(shortcut, case), solve(solver, case)
-        assert fast.status == 'solved:unconstrained' and fast.iterations == 0
+        assert fast.status is SolveStatus.SHORTCUT and fast.iterations == 0
         np.testing.assert_allclose(fast.x_dd, ref.x_dd, rtol=0, atol=1e-8)
         np.testing.assert_allclose(fast.tau, ref.tau, rtol=0, atol=1e-6)
     tight, tight_ref = tight_qp(model), tight_qp(model, shortcut=False)
@@ -357,7 +356,7 @@ def test_unconstrained_shortcut_is_the_solvers_optimum(
         fast, ref = solve(tight, case, 20.0), solve(tight_ref, case, 20.0)
         np.testing.assert_allclose(fast.x_dd, ref.x_dd, rtol=0, atol=1e-6)
         if ref.active_torque.any() or ref.active_bounds.any():
-            assert fast.status != 'solved:unconstrained'
+            assert fast.status is not SolveStatus.SHORTCUT
             n_solver += 1
     assert n_solver > 0
 
@@ -541,7 +540,7 @@ def test_daqp_warm_start_follows_a_changing_problem() -> None:
 def test_unknown_solver_is_a_config_error() -> None:
     """An unknown qp_solver fails at construction (ConfigError), not at the first tick."""
     with pytest.raises(ConfigError):
-        TaskQp(load_controller_config(qp_solver='nope'), K, -np.ones(K), np.ones(K))
+        TaskQp(TaskQpConfig(solver='nope'), -np.ones(K), np.ones(K))
 
 
 # -- plug-in ----------------------------------------------------------------------------------
@@ -559,7 +558,7 @@ def test_controller_qp_mode_closed_loop(model: RobotModel) -> None:
     x0 = model.ee_position(q)
     out = core.step(q, v, TaskTarget(x0 + np.array([0.0, 0.01, -0.01])))
     sol = out.solution
-    assert isinstance(sol, TaskQpSolution) and sol.found and out.status == 'ok'
+    assert isinstance(sol, TaskQpSolution) and sol.found and out.status is TickStatus.OK
     assert not sol.active_torque.any() and not out.saturated
     np.testing.assert_array_equal(out.tau, sol.tau)
     np.testing.assert_array_equal(out.x_dd_cmd, sol.x_dd)

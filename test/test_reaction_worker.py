@@ -1,4 +1,4 @@
-"""Tests of the fault-reaction worker process (uosc_ros.reaction_worker), for real.
+"""Tests of the fault-reaction worker process (uosc_ros.reactions.worker), for real.
 
 The worker is a spawned process running Crocoddyl and the rollouts; the tests drive it
 through its pipe as the controller node does, and compare its answers with the same
@@ -14,8 +14,14 @@ import numpy as np
 import pytest
 
 from uosc_ros.config import ControllerConfig, load_controller_config
-from uosc_ros.controller import ControllerCore, TaskTarget
-from uosc_ros.reaction_worker import OBSERVE_EVERY, Reaction, ReactionWorker
+from uosc_ros.core.controller import ControllerCore
+from uosc_ros.core.reaction import Reaction, ReactionQuery
+from uosc_ros.model import RobotModel
+from uosc_ros.reactions.policy import ReactionPolicy
+from uosc_ros.reactions.worker import OBSERVE_EVERY, ReactionWorker
+from uosc_ros.types import TaskTarget
+
+pytestmark = [pytest.mark.slow]
 
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # [rad]
 SHY = np.eye(7, dtype=bool)[2]
@@ -25,7 +31,11 @@ TIMEOUT = 180.0  # [s] seven reactions on a loaded 2-core machine, at nice 10
 
 @pytest.fixture(scope='module')
 def config() -> ControllerConfig:
-    return load_controller_config(mode='dynamics_qp', fault_plan=True, h_a=(100.0, 100.0, 100.0))
+    return load_controller_config(
+        mode='dynamics_qp',
+        fault_plan={'enabled': True},
+        dynamics_qp={'task_weight': (100.0, 100.0, 100.0)},
+    )
 
 
 @pytest.fixture(scope='module')
@@ -36,8 +46,14 @@ def worker(config: ControllerConfig) -> Iterator[ReactionWorker]:
 
 
 def x0(config: ControllerConfig) -> np.ndarray:
-    core = ControllerCore(config)
-    return core.model.ee_position(Q0)
+    return RobotModel(config.resolved_urdf(), config.ee_frame, list(config.joints)).ee_position(Q0)
+
+
+def query(
+    q: np.ndarray, x: np.ndarray, stamp: float, unactuated: np.ndarray = ~SHY & SHY
+) -> ReactionQuery:
+    """What the core tells its reaction source at one tick (posture q₀, at rest)."""
+    return ReactionQuery(q, ZERO, x, Q0, unactuated, stamp)
 
 
 def precompute_at_rest(worker: ReactionWorker, x: np.ndarray) -> None:
@@ -47,7 +63,7 @@ def precompute_at_rest(worker: ReactionWorker, x: np.ndarray) -> None:
     while len(worker.ready) < 7 and time.monotonic() < deadline:
         for _ in range(OBSERVE_EVERY):
             stamp += 1e-3
-            worker.observe(Q0, ZERO, x, Q0, stamp)
+            worker.observe(query(Q0, x, stamp))
         time.sleep(0.05)
 
 
@@ -55,18 +71,16 @@ def test_precomputes_every_single_failure_while_at_rest(
     worker: ReactionWorker, config: ControllerConfig
 ) -> None:
     """Healthy ticks at rest make the worker compute the reaction of each joint's failure
-    from that state; the ShY one equals the in-process plan_fault of the same state."""
+    from that state; the ShY one equals the in-process policy's reaction from that state."""
     x = x0(config)
     precompute_at_rest(worker, x)
     assert len(worker.ready) == 7, f'{len(worker.ready)} of 7 after {TIMEOUT} s'
     assert all(np.array_equal(r.q, Q0) for r in worker.ready.values())
     shy = worker.ready[SHY.tobytes()]
-    core = ControllerCore(config)
-    core.posture = Q0.copy()
-    core.set_fault_mask(SHY.astype(float))
-    plan = core.plan_fault(Q0, ZERO, TaskTarget(x), shy.stamp)
+    reaction = ReactionPolicy(config).react(query(Q0, x, shy.stamp, SHY))
+    plan = reaction.plan
     assert shy.plan is not None and plan is not None and shy.choice is not None
-    assert shy.choice.use_plan
+    assert shy.choice.use_plan and reaction.choice is not None and reaction.choice.use_plan
     np.testing.assert_allclose(shy.plan.q, plan.q, atol=1e-9)
 
 
@@ -79,7 +93,7 @@ def test_failure_at_the_precomputed_state_is_answered_at_once(
     r = worker.ready.get(SHY.tobytes())
     assert r is not None
     q = Q0 + 0.5 * worker.q_tol
-    got = worker.request(q, ZERO, x0(config), Q0, SHY, 42.0)
+    got = worker.request(query(q, x0(config), 42.0, SHY))
     assert got is not None and got.plan is not None and r.plan is not None
     assert got.plan.t0 == 42.0
     np.testing.assert_array_equal(got.plan.q, r.plan.q)
@@ -92,12 +106,12 @@ def test_failure_elsewhere_is_computed_on_demand(
     q = Q0.copy()
     q[3] -= 0.1  # elbow
     x = x0(config)
-    assert worker.request(q, ZERO, x, Q0, SHY, 50.0) is None
+    assert worker.request(query(q, x, 50.0, SHY)) is None
     deadline = time.monotonic() + TIMEOUT
     got: Reaction | None = None
     while got is None and time.monotonic() < deadline:
         time.sleep(0.05)
-        got = worker.poll(q, ZERO, x, Q0, SHY, 50.0)  # the arm has not moved (late_tol)
+        got = worker.poll(query(q, x, 50.0, SHY))  # the arm has not moved (late_tol)
     assert got is not None, 'no answer'
     assert got.stamp == 50.0 and np.array_equal(got.q, q)
 
@@ -116,14 +130,14 @@ def test_a_dead_worker_leaves_the_qp_alone(config: ControllerConfig) -> None:
     w._process.kill()  # what an OOM kill or a crash in a native library would do
     w._process.join(10.0)
     assert not w.alive
-    assert w.request(Q0, ZERO, x0(config), Q0, SHY, 1.0) is None
-    assert w.poll(Q0, ZERO, x0(config), Q0, SHY, 1.1) is None
-    core = ControllerCore(config)
-    core.reaction_source = w
+    assert w.request(query(Q0, x0(config), 1.0, SHY)) is None
+    assert w.poll(query(Q0, x0(config), 1.1, SHY)) is None
+    assert w.diagnostics()['fault_reaction_worker'] == 'dead'
+    core = ControllerCore(config, reactions=w)
     target = TaskTarget(core.model.ee_position(Q0))
     core.set_fault_mask(SHY.astype(float))
     for i in range(3):
         out = core.step(Q0, ZERO, target, stamp=1.0 + 1e-3 * i)
         assert out.tau[2] == 0.0 and np.all(np.isfinite(out.tau)) and not out.plan_active
-    assert core.reaction_pending
+    assert core.reaction_status.pending and core.reaction_status.chosen == 'pending'
     w.close()

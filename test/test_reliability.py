@@ -42,10 +42,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
-from uosc_ros.config import COMAN_JOINTS
+from uosc_ros.config import COMAN_JOINTS, SupervisorConfig
 from uosc_ros.nodes.ros_util import command_qos, fault_mask_qos, sensor_qos
 from uosc_ros.resources import urdf_path
-from uosc_ros.supervisor import SupervisorConfig
 
 JOINTS = list(COMAN_JOINTS)
 K = len(JOINTS)
@@ -62,7 +61,7 @@ EMULATOR = 'uosc_ros.nodes.emulator_node'
 UP_LINE = re.compile(
     rb'\[(\d+)\.(\d+)\] \[(?:uosc_controller|arm_emulator)\]: \w+ (?:emulator )?up'
 )
-pytestmark = pytest.mark.timeout(180)
+pytestmark = [pytest.mark.timeout(180), pytest.mark.ros, pytest.mark.slow]
 
 
 def _pin_model() -> tuple[Any, Any, np.ndarray]:
@@ -379,8 +378,8 @@ def test_slow_tick_is_not_staleness() -> None:
     control law) is not counted as missing input: the poll right after it publishes
     nothing, and the next command is the ramp's next 1 N·m step, not a 50 N·m jump."""
     from uosc_ros.config import load_controller_config
-    from uosc_ros.controller import ControllerCore
-    from uosc_ros.supervisor import ControllerSupervisor
+    from uosc_ros.core.controller import ControllerCore
+    from uosc_ros.supervision.supervisor import ControllerSupervisor
 
     clock = [100.0]
     core = ControllerCore(load_controller_config())
@@ -391,7 +390,7 @@ def test_slow_tick_is_not_staleness() -> None:
         return step(*args, **kwargs)
 
     core.step = slow_step  # type: ignore[method-assign]
-    sup = ControllerSupervisor(core.config, core=core, clock=lambda: clock[0])
+    sup = ControllerSupervisor(core, clock=lambda: clock[0])
     first = sup.on_joint_state(JOINTS, Q0, np.zeros(K), 0.0)
     assert first is not None and np.abs(first.tau).max() == pytest.approx(STEP)
     assert sup.poll() is None and sup.safe_reason == ''
@@ -401,22 +400,26 @@ def test_slow_tick_is_not_staleness() -> None:
 
 
 def test_warm_up_changes_nothing() -> None:
-    """``warm_up`` leaves the supervisor as it was: the commands of a warmed-up supervisor
-    equal, bit for bit, those of a fresh one on the same joint states (the hold point and
-    posture come from the first real state, the ramp starts from 0)."""
+    """Warming up again leaves a controller as it was: the commands of a supervisor whose
+    core ran ``warm_up`` (every kernel called on example data, every solver reset) equal,
+    bit for bit, those of a fresh one on the same joint states (the hold point and posture
+    come from the first real state, the ramp starts from 0), in every mode."""
     from uosc_ros.config import load_controller_config
-    from uosc_ros.supervisor import ControllerSupervisor
+    from uosc_ros.core.controller import ControllerCore
+    from uosc_ros.supervision.supervisor import ControllerSupervisor
 
-    warm = ControllerSupervisor(load_controller_config(), clock=lambda: 0.0)
-    cold = ControllerSupervisor(load_controller_config(), clock=lambda: 0.0)
-    assert warm.warm_up() > 0.0
     v = np.array([0.1, -0.2, 0.05, 0.3, -0.1, 0.2, 0.0])
-    for i in range(30):
-        a = warm.on_joint_state(JOINTS, Q0 + 1e-3 * i, v, i * DT)
-        b = cold.on_joint_state(JOINTS, Q0 + 1e-3 * i, v, i * DT)
-        assert a is not None and b is not None
-        np.testing.assert_array_equal(a.tau, b.tau)
-    np.testing.assert_array_equal(warm.hold_point, cold.hold_point)
+    for mode in ('osc', 'qp', 'dynamics_qp'):
+        config = load_controller_config(mode=mode)
+        warm = ControllerSupervisor(ControllerCore(config), clock=lambda: 0.0)
+        cold = ControllerSupervisor(ControllerCore(config), clock=lambda: 0.0)
+        assert warm.core.warm_up().kernels > 20
+        for i in range(30):
+            a = warm.on_joint_state(JOINTS, Q0 + 1e-3 * i, v, i * DT)
+            b = cold.on_joint_state(JOINTS, Q0 + 1e-3 * i, v, i * DT)
+            assert a is not None and b is not None
+            np.testing.assert_array_equal(a.tau, b.tau)
+        np.testing.assert_array_equal(warm.reference.hold_point, cold.reference.hold_point)
 
 
 # =========================================================================================
@@ -457,7 +460,7 @@ def _bad_state(case: str, probe: Probe) -> tuple[JointState, str]:
 @pytest.fixture(scope='class')
 def controller_alone(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     rig = Rig(tmp_path_factory.mktemp('ctl'))
-    rig.start('controller', CONTROLLER, '-p', 'diagnostics_period:=0.05')
+    rig.start('controller', CONTROLLER, '-p', 'node.diagnostics_period:=0.05')
     try:
         rig.wait_up(probe, 'controller')
         assert probe.pump(20.0, probe.send_good, until=lambda: len(probe.commands) > 50)
@@ -595,7 +598,7 @@ def latching_controller(probe: Probe, tmp_path_factory: pytest.TempPathFactory) 
     rig = Rig(tmp_path_factory.mktemp('latch'))
     upper = '[' + ', '.join(['0.01'] * K) + ']'
     lower = '[' + ', '.join(['-0.01'] * K) + ']'
-    rig.start('controller', CONTROLLER, '-p', 'diagnostics_period:=0.05', '-p', 'mode:=qp',
+    rig.start('controller', CONTROLLER, '-p', 'node.diagnostics_period:=0.05', '-p', 'mode:=qp',
               '-p', f'torque_upper:={upper}', '-p', f'torque_lower:={lower}')  # fmt: skip
     try:
         rig.wait_up(probe, 'controller')
@@ -666,8 +669,8 @@ def lockstep_rig(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iter
         # state) or it may miss the start-up ramp, which the ramp test reads.
         assert probe.pump(30.0, until=lambda: bool(probe.states)), rig.log('emulator')
         # Staleness is wall-clock based; lockstep is not 1 kHz: keep it out of the way.
-        rig.start('controller', CONTROLLER, '-p', 'stale_ticks:=1000',
-                  '-p', 'diagnostics_period:=0.05')  # fmt: skip
+        rig.start('controller', CONTROLLER, '-p', 'supervisor.stale_ticks:=1000',
+                  '-p', 'node.diagnostics_period:=0.05')  # fmt: skip
         rig.wait_up(probe, 'controller')
         yield rig
     finally:
@@ -801,11 +804,11 @@ def realtime_rig(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iter
 class TestRealtime:
     def _start_emulator(self, rig: Rig, probe: Probe) -> int:
         rig.start('emulator', EMULATOR, '-p', 'clock_mode:=realtime',
-                  '-p', 'diagnostics_period:=0.02')  # fmt: skip
+                  '-p', 'node.diagnostics_period:=0.02')  # fmt: skip
         return rig.wait_up(probe, 'emulator')
 
     def _start_controller(self, rig: Rig, probe: Probe) -> int:
-        rig.start('controller', CONTROLLER, '-p', 'diagnostics_period:=0.05')
+        rig.start('controller', CONTROLLER, '-p', 'node.diagnostics_period:=0.05')
         return rig.wait_up(probe, 'controller')
 
     def _ensure_flowing(self, rig: Rig, probe: Probe) -> None:

@@ -6,6 +6,7 @@ predicted acceleration and the safe torque, a second ``ControllerCore`` for the 
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -14,10 +15,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from uosc_ros.config import COMAN_JOINTS, load_controller_config
-from uosc_ros.controller import ControllerCore, TaskTarget
-from uosc_ros.supervisor import ControllerSupervisor, SupervisorConfig
+from uosc_ros.config import COMAN_JOINTS, SupervisorConfig, load_controller_config
+from uosc_ros.core.controller import ControllerCore
+from uosc_ros.supervision.supervisor import ControllerSupervisor
 from uosc_ros.trajectory import TriangleTrajectory
+from uosc_ros.types import SolveStatus, TaskTarget, TickStatus
 
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # recoverable start (paper-notes)
 V0 = np.array([0.1, -0.2, 0.05, 0.3, -0.1, 0.2, 0.0])
@@ -37,9 +39,8 @@ class FakeClock:
 
 
 def make(**settings_: Any) -> ControllerSupervisor:
-    return ControllerSupervisor(
-        load_controller_config(), SupervisorConfig(**settings_), clock=FakeClock()
-    )
+    core = ControllerCore(load_controller_config())
+    return ControllerSupervisor(core, SupervisorConfig(**settings_), clock=FakeClock())
 
 
 def settle(sup: ControllerSupervisor, q: np.ndarray = Q0, v: np.ndarray = V0, n: int = 200):
@@ -276,7 +277,10 @@ def test_persistent_qp_failure_latches(monkeypatch: pytest.MonkeyPatch) -> None:
 
     def failing(*args: Any, **kwargs: Any) -> Any:
         out = real_step(*args, **kwargs)
-        out.status = 'qp_fallback:max_iter'
+        out.status = TickStatus.SOLVER_FALLBACK
+        out.solution = dataclasses.replace(
+            out.solution, status=SolveStatus.FALLBACK, detail='max_iter'
+        )
         return out
 
     monkeypatch.setattr(sup.core, 'step', failing)
@@ -313,15 +317,16 @@ def test_targets_regulation_and_triangle() -> None:
     Fig. 5 triangle from the hold point, sampled at the joint-state stamps."""
     sup = make()
     settle(sup, n=3)
-    hold = sup.hold_point
+    ref = sup.reference
+    hold = ref.hold_point
     assert hold is not None
-    assert not sup.set_target([0.1, np.nan, 0.0]) and not sup.set_target([1.0, 2.0])
+    assert not ref.set_target([0.1, np.nan, 0.0]) and not ref.set_target([1.0, 2.0])
     goal = hold + [0.0, 0.01, 0.0]
-    assert sup.set_target(goal)
+    assert ref.set_target(goal)
     cmd = sup.on_joint_state(JOINTS, Q0, V0, 0.01)
     assert cmd is not None and cmd.output is not None
     np.testing.assert_array_equal(cmd.output.x_des, goal)
-    assert sup.start_triangle(1.0)
+    assert ref.start_triangle(1.0)
     reference = TriangleTrajectory(goal, t_start=1.0)
     for t in (0.5, 1.7, 2.9, 3.9, 4.5):
         cmd = sup.on_joint_state(JOINTS, Q0, V0, t)

@@ -16,12 +16,22 @@ import numpy as np
 import pytest
 
 from uosc_ros.config import COMAN_JOINTS, load_controller_config
-from uosc_ros.controller import ControllerCore, TaskTarget
+from uosc_ros.core.controller import ControllerCore
 from uosc_ros.model import RobotModel, RobotState
-from uosc_ros.osc import Actuation, UnderactuatedOsc, null_space_acceleration, task_reference
-from uosc_ros.peers.naive_osc import NaiveOsc
-from uosc_ros.peers.tsid_client import SERVER, TsidPeer, TsidUnavailableError, ensure_tsid_env
+from uosc_ros.osc.reference import null_space_acceleration, task_reference
+from uosc_ros.osc.terms import UnderactuatedOsc
+from uosc_ros.peers.naive_osc import NaiveGains, NaiveOsc
+from uosc_ros.peers.tsid_client import (
+    SERVER,
+    TsidPeer,
+    TsidSettings,
+    TsidUnavailableError,
+    ensure_tsid_env,
+)
 from uosc_ros.resources import urdf_path
+from uosc_ros.types import Actuation, TaskTarget
+
+pytestmark = [pytest.mark.slow]
 
 KP, KV, KVJ = 400.0, 40.0, 40.0  # the gains given to TSID (its defaults, ours too)
 POSTURE_WEIGHT = 1e-5  # TSID posture-task weight against 1.0 for the end effector
@@ -40,7 +50,10 @@ def tsid_python() -> str:
 
 @pytest.fixture(scope='module')
 def peer(tsid_python: str) -> Iterator[TsidPeer]:
-    with TsidPeer(posture=Q_MID, kp=KP, kv=KV, kvj=KVJ, posture_weight=POSTURE_WEIGHT) as p:
+    settings = TsidSettings(
+        posture=tuple(Q_MID), kp=KP, kv=KV, kvj=KVJ, posture_weight=POSTURE_WEIGHT
+    )
+    with TsidPeer(settings) as p:
         yield p
 
 
@@ -67,7 +80,7 @@ def random_case(
 
 def x_dd_star(state: RobotState, target: TaskTarget) -> np.ndarray:
     """ẍ* of eq. 11 from the package's model."""
-    return task_reference(KP, KV, state.x, state.xd, target.x, target.xd, target.xdd)
+    return task_reference(KP, KV, state.x, state.xd, target)
 
 
 def test_tsid_tracks_task_acceleration_without_failure(peer: TsidPeer, model: RobotModel) -> None:
@@ -78,7 +91,7 @@ def test_tsid_tracks_task_acceleration_without_failure(peer: TsidPeer, model: Ro
     rng = np.random.default_rng(11)
     for _ in range(6):
         q, v, target, state = random_case(model, rng)
-        tau, compute_time = peer.step(q, v, target, np.zeros(K))
+        tau, compute_time = peer.solve(q, v, target, np.zeros(K))
         assert peer.status == 'ok'
         assert np.all(np.abs(tau) < model.limits.effort)
         assert 0.0 < compute_time < 0.1
@@ -102,7 +115,7 @@ def test_tsid_failed_joint_gets_zero_torque(peer: TsidPeer, model: RobotModel) -
     S = np.eye(K)[1:]
     for _ in range(6):
         q, v, target, state = random_case(model, rng)
-        tau, _ = peer.step(q, v, target, FAIL_SHSAG)
+        tau, _ = peer.solve(q, v, target, FAIL_SHSAG)
         assert peer.status == 'ok'
         assert abs(tau[0]) <= 1e-9
         a_inv_st = np.linalg.solve(state.A, S.T)
@@ -125,7 +138,7 @@ def test_tsid_survives_mask_changes(peer: TsidPeer, model: RobotModel) -> None:
     masks = [np.zeros(K), FAIL_SHSAG, np.zeros(K), np.eye(K)[6], FAIL_SHSAG, np.zeros(K)]
     first: dict[bytes, np.ndarray] = {}
     for mask in masks:
-        tau, _ = peer.step(q, v, target, mask)
+        tau, _ = peer.solve(q, v, target, mask)
         assert peer.status == 'ok'
         assert np.all(np.abs(tau[mask == 1.0]) <= 1e-9)
         assert np.all(tau[mask == 0.0] != 0.0)
@@ -144,7 +157,7 @@ def test_tsid_state_outside_limits_is_answered_finite(peer: TsidPeer, model: Rob
     q[1] = 0.2  # RShLat above its upper limit 0
     state = model.new_state()
     model.update(state, q, np.zeros(K))
-    tau, _ = peer.step(q, np.zeros(K), TaskTarget(state.x), FAIL_SHSAG)
+    tau, _ = peer.solve(q, np.zeros(K), TaskTarget(state.x), FAIL_SHSAG)
     assert peer.status == 'relaxed'
     assert np.all(np.isfinite(tau)) and abs(tau[0]) <= 1e-9
 
@@ -180,14 +193,15 @@ def test_tsid_missing_env_and_bad_joints(
         TsidPeer()
     monkeypatch.undo()
     with pytest.raises(TsidUnavailableError, match='differ'):
-        TsidPeer(joints=list(reversed(COMAN_JOINTS)))
+        TsidPeer(TsidSettings(joints=tuple(reversed(COMAN_JOINTS))))
 
 
 def test_tsid_closed_loop_with_emulator_and_failure(peer: TsidPeer) -> None:
     """Closed loop on the pybullet emulator, RShSag failed at 0.3 s (recoverable posture):
     TSID answers every tick ('ok'), never commands the failed joint (≤ 1e-9 N·m), and holds
     the hand within 2 mm of the start (measured about 0.2 mm over 3 s)."""
-    from uosc_ros.emulator import ArmEmulator, EmulatorConfig
+    from uosc_ros.emulator.arm import ArmEmulator
+    from uosc_ros.emulator.config import EmulatorConfig
 
     with ArmEmulator(EmulatorConfig(initial_q=tuple(Q_RECOVERABLE))) as emu:
         meas = emu.reset(Q_RECOVERABLE)
@@ -196,7 +210,7 @@ def test_tsid_closed_loop_with_emulator_and_failure(peer: TsidPeer) -> None:
         for i in range(800):
             if i == 300:
                 emu.fail_joint('RShSag')
-            tau, _ = peer.step(meas.q, meas.v, target, emu.fault_mask, meas.time)
+            tau, _ = peer.solve(meas.q, meas.v, target, emu.fault_mask, meas.time)
             assert peer.status == 'ok' and np.all(np.isfinite(tau))
             assert np.all(np.abs(tau[emu.fault_mask == 1.0]) <= 1e-9)
             emu.set_command(tau)
@@ -218,7 +232,7 @@ def test_naive_osc_equals_underactuated_osc(model: RobotModel) -> None:
     osc = UnderactuatedOsc(rcond=1e-6)
     state = model.new_state()
     posture = Q_MID
-    naive = NaiveOsc(kp=KP, kv=KV, kvj=KVJ, kpj=5.0, posture=posture)
+    naive = NaiveOsc(gains=NaiveGains(KP, KV, KVJ, 5.0), posture=posture)
     for mask in naive_cases():
         actuation = Actuation.from_mask(mask, K)
         for _ in range(10):
@@ -228,13 +242,13 @@ def test_naive_osc_equals_underactuated_osc(model: RobotModel) -> None:
             target = TaskTarget(state.x + rng.uniform(-0.05, 0.05, 3), rng.uniform(-0.1, 0.1, 3))
             terms = osc.terms(state, actuation)
             assert not terms.damped
-            ref = task_reference(KP, KV, state.x, state.xd, target.x, target.xd, target.xdd)
+            ref = task_reference(KP, KV, state.x, state.xd, target)
             q_dd_null = null_space_acceleration(5.0, KVJ, state.q, state.v, posture)
             tau = osc.torque(terms, ref, q_dd_null)
-            out = naive.step(q, v, target, mask)
+            out = naive.compute(q, v, target, mask)
             scale = max(1.0, float(np.max(np.abs(tau))))
             assert np.max(np.abs(out.tau_raw - tau)) <= 1e-8 * scale
-            assert np.max(np.abs(out.x_u2 - terms.x_u2)) <= 1e-8 * max(
+            assert np.max(np.abs(out.decomposition.x_u2 - terms.x_u2)) <= 1e-8 * max(
                 1.0, float(np.max(np.abs(terms.x_u2)))
             )
             assert np.all(out.tau_raw[mask == 1.0] == 0.0)
@@ -243,7 +257,7 @@ def test_naive_osc_equals_underactuated_osc(model: RobotModel) -> None:
 def test_naive_osc_equals_controller_core_step() -> None:
     """The naive controller's clipped torque equals ControllerCore.step in 'osc' mode (1e-8
     relative), with RShSag failed, on 20 states of a near-posture neighbourhood."""
-    core = ControllerCore(load_controller_config(mode='osc', posture=tuple(Q_MID)))
+    core = ControllerCore(load_controller_config(mode='osc', osc={'posture': tuple(Q_MID)}))
     core.set_fault_mask(FAIL_SHSAG)
     naive = NaiveOsc(posture=Q_MID)
     rng = np.random.default_rng(22)
@@ -252,5 +266,5 @@ def test_naive_osc_equals_controller_core_step() -> None:
         v = rng.uniform(-1.0, 1.0, K)
         target = TaskTarget(core.model.ee_position(Q_MID))
         expected = core.step(q, v, target).tau
-        got = naive.step(q, v, target, FAIL_SHSAG).tau
+        got = naive.compute(q, v, target, FAIL_SHSAG).tau
         assert np.max(np.abs(got - expected)) <= 1e-8 * max(1.0, float(np.max(np.abs(expected))))

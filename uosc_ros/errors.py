@@ -13,7 +13,3 @@ class MalformedInputError(UoscError, ValueError):
 
 class ConfigError(UoscError, ValueError):
     """A configuration file or parameter is invalid."""
-
-
-class SolverError(UoscError, RuntimeError):
-    """A QP solver failed; the caller is expected to fall back to a safe command."""

@@ -9,55 +9,18 @@ velocity. Nothing in here depends on ROS.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 import pinocchio as pin
 
-from uosc_ros import _kernels
 from uosc_ros.errors import ConfigError, MalformedInputError
+from uosc_ros.jit import kernel
+from uosc_ros.types import JointLimits, RobotState
 
 TaskKind = Literal['position', 'pose']
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-
-
-@dataclass(frozen=True)
-class JointLimits:
-    """Limits of the controlled joints, in joint order [rad, rad/s, N·m]."""
-
-    lower: np.ndarray
-    upper: np.ndarray
-    velocity: np.ndarray
-    effort: np.ndarray
-
-
-@dataclass
-class RobotState:
-    """Configuration-dependent quantities of one tick, computed once by ``RobotModel.update``.
-
-    Shapes: k joints, n task rows (3 for a position task, 6 for a pose task, linear rows
-    first). Arrays are preallocated and overwritten in place every tick.
-    """
-
-    q: np.ndarray  # [rad] (k,)
-    v: np.ndarray  # [rad/s] (k,)
-    A: np.ndarray  # joint-space inertia, symmetric (k, k)
-    b: np.ndarray  # Coriolis/centrifugal torque [N·m] (k,)
-    g: np.ndarray  # gravity torque [N·m] (k,)
-    h: np.ndarray  # b + g [N·m] (k,)
-    J: np.ndarray  # task Jacobian in the base frame (n, k)
-    jdot_qdot: np.ndarray  # J̇q̇, the task bias acceleration [m/s²] (n,)
-    x: np.ndarray  # end-effector position in the base frame [m] (3,)
-    rotation: np.ndarray  # end-effector orientation in the base frame (3, 3)
-    xd: np.ndarray  # task velocity J q̇ (n,)
-    stamp: float = 0.0  # [s] time of the measurement the state was computed from
-    extras: dict[str, np.ndarray] = field(default_factory=dict)
-
-    @property
-    def nv(self) -> int:
-        return int(self.q.shape[0])
 
 
 class RobotModel:
@@ -121,20 +84,7 @@ class RobotModel:
 
     def new_state(self) -> RobotState:
         """Allocate a state to be filled by :meth:`update`."""
-        k, n = self.nv, self.task_dim
-        return RobotState(
-            q=np.zeros(k),
-            v=np.zeros(k),
-            A=np.eye(k),
-            b=np.zeros(k),
-            g=np.zeros(k),
-            h=np.zeros(k),
-            J=np.zeros((n, k)),
-            jdot_qdot=np.zeros(n),
-            x=np.zeros(3),
-            rotation=np.eye(3),
-            xd=np.zeros(n),
-        )
+        return RobotState.allocate(self.nv, self.task_dim)
 
     def check_joint_vectors(self, q: np.ndarray, v: np.ndarray) -> None:
         """Raise ``MalformedInputError`` unless q and v are finite vectors of length k."""
@@ -161,7 +111,7 @@ class RobotModel:
             np.copyto(self._v_in, v, casting='same_kind')
         except (TypeError, ValueError) as exc:
             raise MalformedInputError(f'q and v must be real vectors: {exc}') from exc
-        if not _kernels.all_finite(self._q_in, self._v_in):
+        if not all_finite(self._q_in, self._v_in):
             self.check_joint_vectors(q, v)
         np.copyto(state.q, self._q_in)
         np.copyto(state.v, self._v_in)
@@ -176,18 +126,8 @@ class RobotModel:
         placement = pin.updateFramePlacement(model, data, self.ee_frame_id)
         jac = pin.getFrameJacobian(model, data, self.ee_frame_id, _LWA)
         acc = pin.getFrameClassicalAcceleration(model, data, self.ee_frame_id, _LWA)
-        _kernels.fill_dynamics(
-            m_upper,
-            nle,
-            grav,
-            jac,
-            state.v,
-            state.A,
-            state.b,
-            state.g,
-            state.h,
-            state.J,
-            state.xd,
+        fill_dynamics(
+            m_upper, nle, grav, jac, state.v, state.A, state.b, state.g, state.h, state.J, state.xd
         )
         state.x[:] = placement.translation
         state.rotation[:] = placement.rotation
@@ -207,3 +147,57 @@ class RobotModel:
         """End-effector position [m] at configuration q."""
         pin.framesForwardKinematics(self.model, self.data, q)
         return np.array(self.data.oMf[self.ee_frame_id].translation)
+
+
+def _vectors(k: int = 7) -> tuple[np.ndarray, np.ndarray]:
+    return np.zeros(k), np.zeros(k)
+
+
+@kernel(example=_vectors)
+def all_finite(a: np.ndarray, b: np.ndarray) -> bool:
+    """True when every entry of both vectors is finite."""
+    for x in a:
+        if not np.isfinite(x):
+            return False
+    for x in b:
+        if not np.isfinite(x):
+            return False
+    return True
+
+
+def _fill_example(k: int = 7, n: int = 3) -> tuple[np.ndarray, ...]:
+    return (np.eye(k), np.zeros(k), np.zeros(k), np.zeros((6, k)), np.zeros(k), np.eye(k),
+            np.zeros(k), np.zeros(k), np.zeros(k), np.zeros((n, k)), np.zeros(n))  # fmt: skip
+
+
+@kernel(example=_fill_example)
+def fill_dynamics(
+    m_upper: np.ndarray,
+    nle: np.ndarray,
+    grav: np.ndarray,
+    jac6: np.ndarray,
+    v: np.ndarray,
+    A: np.ndarray,
+    b: np.ndarray,
+    g: np.ndarray,
+    h: np.ndarray,
+    J: np.ndarray,
+    xd: np.ndarray,
+) -> None:
+    """Copy Pinocchio's outputs into a state: A symmetric from CRBA's upper triangle,
+    b = nle − g, J = the first n rows of the 6×k frame Jacobian, ẋ = J q̇."""
+    k = A.shape[0]
+    for i in range(k):
+        for j in range(i, k):
+            A[i, j] = m_upper[i, j]
+            A[j, i] = m_upper[i, j]
+        h[i] = nle[i]
+        g[i] = grav[i]
+        b[i] = nle[i] - grav[i]
+    n = J.shape[0]
+    for r in range(n):
+        s = 0.0
+        for c in range(k):
+            J[r, c] = jac6[r, c]
+            s += jac6[r, c] * v[c]
+        xd[r] = s

@@ -8,7 +8,7 @@ from typing import Protocol
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from uosc_ros.controller import TaskTarget
+from uosc_ros.types import TaskTarget
 
 
 class Trajectory(Protocol):

@@ -9,10 +9,11 @@ description: >
   on 1.5 s. The tracking case draws the 3 s triangle of Fig. 5 with ShP failed at t = 0.
 dt: 0.001                      # [s]
 controller:                    # ControllerConfig overrides shared by the core rows (and the
-  kp: 400.0                    # gains given to TSID): [1/s^2] eq. 11
-  kv: 40.0                     # [1/s]
-  kvj: 40.0                    # [1/s] acceleration-level null-space damping
-  kpj: 0.0                     # [1/s^2]
+  osc:                         # gains given to TSID)
+    kp: 400.0                  # [1/s^2] eq. 11
+    kv: 40.0                   # [1/s]
+    kvj: 40.0                  # [1/s] acceleration-level null-space damping
+    kpj: 0.0                   # [1/s^2]
 start_margin: 0.1              # [rad] every start posture keeps this far from each joint limit
 reference: qp                  # the paper's QP row the targets compare with
 candidate: dynamics_qp         # the row the targets are about
@@ -26,19 +27,19 @@ rows:
     note: eq. 16 with the reference of eq. 11
   - label: qp
     mode: qp
-    controller: {h_a: [100.0, 100.0, 100.0], h_u: [100.0, 100.0, 100.0]}
+    controller: {task_qp: {h_a: [100.0, 100.0, 100.0], h_u: [100.0, 100.0, 100.0]}}
     note: eq. 28-31 with H_a = H_u = diag(100, 100, 100), the paper's best regulation weighting (Fig. 7)
   - label: qp-fig5
     mode: qp
-    controller: {h_a: [1.0, 100.0, 100.0], h_u: [1.0, 100.0, 100.0]}
+    controller: {task_qp: {h_a: [1.0, 100.0, 100.0], h_u: [1.0, 100.0, 100.0]}}
     note: eq. 28-31 with H_a = H_u = diag(1, 100, 100), the weighting of Fig. 5 (config default)
   - label: dynamics_qp
     mode: dynamics_qp
-    controller: {h_a: [100.0, 100.0, 100.0], fault_plan: true}
+    controller: {dynamics_qp: {task_weight: [100.0, 100.0, 100.0]}, fault_plan: {enabled: true}}
     note: one QP over joint accelerations, H = diag(100, 100, 100) as the reference QP, tracking the fault plan (Crocoddyl, 1.5 s, solved at the failure)
   - label: dynamics_qp-1step
     mode: dynamics_qp
-    controller: {h_a: [100.0, 100.0, 100.0], fault_plan: false}
+    controller: {dynamics_qp: {task_weight: [100.0, 100.0, 100.0]}, fault_plan: {enabled: false}}
     note: the same QP alone (no fault plan), posture weight 1e-4
   - label: tsid
     mode: tsid

@@ -19,9 +19,10 @@ duration: 2.5                 # [s] simulated
 dt: 0.001                     # [s] control and physics step (1 kHz)
 controller:                   # ControllerConfig overrides shared by the runs
   mode: osc
-  kp: 400.0                   # [1/s^2]
-  kv: 40.0                    # [1/s]
-  kvj: 40.0                   # [1/s] acceleration-level null-space damping
+  osc:
+    kp: 400.0                 # [1/s^2]
+    kv: 40.0                  # [1/s]
+    kvj: 40.0                 # [1/s] acceleration-level null-space damping
 trajectory:
   kind: hold                  # hold | triangle (side [m], duration [s], t_start [s])
 runs:

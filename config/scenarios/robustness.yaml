@@ -14,11 +14,8 @@ failure:
 duration: 6.0
 dt: 0.001
 controller:
-  kp: 400.0
-  kv: 40.0
-  kvj: 40.0
-  h_a: [100.0, 100.0, 100.0]
-  h_u: [100.0, 100.0, 100.0]
+  osc: {kp: 400.0, kv: 40.0, kvj: 40.0}
+  task_qp: {h_a: [100.0, 100.0, 100.0], h_u: [100.0, 100.0, 100.0]}
 runs:
   - label: qp
     mode: qp

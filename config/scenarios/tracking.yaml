@@ -14,11 +14,8 @@ failure:
 duration: 3.5
 dt: 0.001
 controller:
-  kp: 400.0
-  kv: 40.0
-  kvj: 40.0
-  h_a: [1.0, 100.0, 100.0]
-  h_u: [1.0, 100.0, 100.0]
+  osc: {kp: 400.0, kv: 40.0, kvj: 40.0}
+  task_qp: {h_a: [1.0, 100.0, 100.0], h_u: [1.0, 100.0, 100.0]}
 trajectory:
   kind: triangle
   side: 0.1

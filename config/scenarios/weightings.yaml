@@ -14,22 +14,20 @@ failure:
 duration: 2.0
 dt: 0.001
 controller:
-  kp: 400.0
-  kv: 40.0
-  kvj: 40.0
+  osc: {kp: 400.0, kv: 40.0, kvj: 40.0}
 runs:
   - label: w100-100-100
     mode: qp
-    controller: {h_a: [100.0, 100.0, 100.0], h_u: [100.0, 100.0, 100.0]}
+    controller: {task_qp: {h_a: [100.0, 100.0, 100.0], h_u: [100.0, 100.0, 100.0]}}
   - label: w1-100-100
     mode: qp
-    controller: {h_a: [1.0, 100.0, 100.0], h_u: [1.0, 100.0, 100.0]}
+    controller: {task_qp: {h_a: [1.0, 100.0, 100.0], h_u: [1.0, 100.0, 100.0]}}
   - label: w100-1-100
     mode: qp
-    controller: {h_a: [100.0, 1.0, 100.0], h_u: [100.0, 1.0, 100.0]}
+    controller: {task_qp: {h_a: [100.0, 1.0, 100.0], h_u: [100.0, 1.0, 100.0]}}
   - label: w100-100-1
     mode: qp
-    controller: {h_a: [100.0, 100.0, 1.0], h_u: [100.0, 100.0, 1.0]}
+    controller: {task_qp: {h_a: [100.0, 100.0, 1.0], h_u: [100.0, 100.0, 1.0]}}
 mismatch_default: both
 mismatch:
   mass_scale_spread: 0.1

@@ -1,242 +1,60 @@
-"""The comparison of issue 8: eq. 16, the paper's QP, the dynamics QP and TSID side by side.
+"""The comparison: eq. 16, the paper's QP, the dynamics QP and TSID side by side.
 
-Every row drives the same pybullet arm (``ArmEmulator``, perfect model) through the same
-cases of ``config/scenarios/compare.yaml``: regulation after an RShSag (ShP) failure from
-several start postures, ShR and ShY failures, and the triangle of Fig. 5. A row is either
-``ControllerCore`` in one mode (``osc`` = eq. 16, ``qp`` = eq. 28–31, ``dynamics_qp``) or
-the TSID peer (:class:`~uosc_ros.peers.tsid_client.TsidPeer`, its own process), whose
-failed joint is the actuation bound [0, 0].
-
-One tick k (t = k·dt), the order of ``uosc_ros.experiments.runner``::
-
-    at t ≥ t_f: emu.fail_joint(j); core.set_fault_mask(m)  (the peer gets m per request)
-    m = emu.measure()
-    τ_raw = controller(m.q, m.q̇, traj.sample(t))
-    τ = clip(τ_raw, τ_lb, τ_ub), τ_j = 0 on failed joints
-    emu.set_command(τ); emu.step()
+Every row drives the same pybullet arm (perfect model) through the same cases of
+``config/scenarios/compare.yaml`` (:mod:`uosc_ros.experiments.compare_spec`), in the one
+experiment loop (:func:`uosc_ros.experiments.simulate.simulate`). A row is the core in one
+mode (``osc`` = eq. 16, ``qp`` = eq. 28–31, ``dynamics_qp``, with its fault reaction
+computed inline) or the TSID peer (:class:`~uosc_ros.peers.tsid_client.TsidPeer`, its own
+process), whose failed joint is the actuation bound [0, 0].
 
 What is logged beside the true hand position (so the metrics do not trust the controllers):
 
-- ``raw``: the command before any clipping, recomputed outside the timed step: eq. 16 with
-  the reference the core used (ẍ* for ``osc``, ẍ′ for ``qp``: eq. 29 is eq. 16 at ẍ′),
-  Γ = A q̈ + b + g of the QP's q̈ for ``dynamics_qp`` (its own clip hidden), TSID's reply.
-  A tick is *clipped* when some actuated joint's raw torque leaves its limit by more than
+- ``raw``: each controller's command before any clipping (``ControlOutput.tau_raw``: eq. 16
+  at the reference the core used, Γ = A q̈ + b + g of the dynamics QP; TSID's reply). A
+  tick is *clipped* when some actuated joint's raw torque leaves its limit by more than
   ``CLIP_TOL``;
-- ``contact``: the emulator's joint-limit contacts after the step, actuated and failed
-  joints apart (a free-swinging joint may reach its stop whatever a controller does);
+- ``contact``: the emulator's joint-limit contacts after the step;
 - ``slack``: the dynamics QP's limit slack (rows of actuated and of failed joints apart);
 - ``compute``: ``ControlOutput.compute_time`` (the whole core step), or the time TSID's
   server measures around ``computeProblemData``, ``solve`` and ``getActuatorForces``.
 
-Metrics and the targets of the issue are in :mod:`uosc_ros.experiments.compare_report`.
-There is no random number anywhere (perfect model, no noise, no pushes): the same
-specification gives the same trajectories, bit for bit; only compute times vary.
+Metrics and targets: :mod:`uosc_ros.experiments.compare_report`. There is no random number
+anywhere: the same specification gives the same trajectories, bit for bit; only compute
+times vary.
 """
 
 from __future__ import annotations
 
 import gc
-import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from contextlib import ExitStack
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
-import yaml
 
-from uosc_ros.config import COMAN_JOINTS, MODES
-from uosc_ros.controller import ControllerCore, ControlOutput
+from uosc_ros.config import COMAN_JOINTS, ControllerConfig
+from uosc_ros.core.controller import ControllerCore
+from uosc_ros.core.reaction import Reaction
+from uosc_ros.dynamics_qp.solver import DynamicsQpSolution
+from uosc_ros.emulator.arm import ArmEmulator
 from uosc_ros.errors import ConfigError
-from uosc_ros.experiments.runner import controller_config, make_emulator, make_trajectory
-from uosc_ros.experiments.scenarios import RunSpec, Scenario, scenario_from_mapping
+from uosc_ros.experiments.compare_spec import (
+    CaseSpec,
+    CompareSpec,
+    RowSpec,
+    start_posture_violations,
+)
+from uosc_ros.experiments.controllers import Controller, CoreController
+from uosc_ros.experiments.runner import controller_config, make_trajectory
+from uosc_ros.experiments.scenarios import RunSpec
+from uosc_ros.experiments.simulate import Setup, Tick, simulate
+from uosc_ros.factory import build_core
 from uosc_ros.model import RobotModel
-from uosc_ros.osc import OscTerms, UnderactuatedOsc, null_space_acceleration
-from uosc_ros.reaction_worker import Reaction
-from uosc_ros.resources import config_path, urdf_path
+from uosc_ros.peers.tsid_client import TsidPeer, TsidSettings
+from uosc_ros.reactions.sources import LoggedReactions
+from uosc_ros.resources import urdf_path
 
 CLIP_TOL = 1e-6  # [N·m] raw torque beyond a limit by more than this counts as clipped
-GROUPS = ('regulation', 'failure', 'tracking')
-TSID_OPTIONS = {'posture_weight', 'bounds', 'kpj'}  # TsidPeer keywords a row may set
-
-
-@dataclass(frozen=True)
-class RowSpec:
-    """One controller of the comparison: a ``ControllerCore`` mode or the TSID peer."""
-
-    label: str
-    mode: str  # a ControllerCore mode, or 'tsid'
-    controller: Mapping[str, Any] = field(default_factory=dict)  # ControllerConfig overrides
-    tsid: Mapping[str, Any] = field(default_factory=dict)  # TsidPeer keywords (mode tsid)
-    note: str = ''
-
-    @property
-    def is_peer(self) -> bool:
-        """Whether the row is the TSID peer."""
-        return self.mode == 'tsid'
-
-
-@dataclass(frozen=True)
-class CaseSpec:
-    """One scenario of the comparison, as a runner ``Scenario`` plus its group."""
-
-    scenario: Scenario
-    group: str  # 'regulation' | 'failure' | 'tracking'
-    note: str = ''
-
-    @property
-    def name(self) -> str:
-        """The case's name (file stem of its figure)."""
-        return self.scenario.name
-
-
-@dataclass(frozen=True)
-class CompareSpec:
-    """The whole comparison: rows, cases and the issue's targets."""
-
-    title: str
-    description: str
-    dt: float  # [s]
-    controller: Mapping[str, Any]  # ControllerConfig overrides shared by every core row
-    rows: tuple[RowSpec, ...]
-    cases: tuple[CaseSpec, ...]
-    reference: str  # label of the paper's QP row
-    candidate: str  # label of the row the targets are about (dynamics_qp)
-    peer: str  # label of the TSID row
-    start_margin: float  # [rad] each start posture keeps this far from every limit
-    rms_ratio: float  # the candidate's mean RMS must be this many times below the reference's
-    p99_budget: float  # [s] compute time p99 of the candidate
-    source: str = ''
-
-    def without_peer(self) -> CompareSpec:
-        """The same comparison without the TSID row (``--no-tsid``)."""
-        from dataclasses import replace
-
-        return replace(self, rows=tuple(r for r in self.rows if not r.is_peer))
-
-    def shortened(self, after: float, cases: Sequence[str] | None = None) -> CompareSpec:
-        """At most ``after`` seconds after each failure, optionally only some cases (tests)."""
-        from dataclasses import replace
-
-        picked = [c for c in self.cases if cases is None or c.name in cases]
-        if cases is not None and len(picked) != len(cases):
-            known = [c.name for c in self.cases]
-            raise ConfigError(f'unknown cases in {list(cases)}; known: {known}')
-        short = tuple(
-            replace(
-                c,
-                scenario=replace(
-                    c.scenario,
-                    duration=min(c.scenario.duration, c.scenario.fail_time + after),
-                ),
-            )
-            for c in picked
-        )
-        return replace(self, cases=short)
-
-
-def _row(data: Mapping[str, Any], source: str) -> RowSpec:
-    label = str(data.get('label', data.get('mode', '')))
-    mode = str(data.get('mode', label))
-    if mode not in MODES + ('tsid',):
-        raise ConfigError(f'{source}: row {label!r} has mode {mode!r}, not one of {MODES}, tsid')
-    tsid = dict(data.get('tsid') or {})
-    unknown = sorted(set(tsid) - TSID_OPTIONS)
-    if unknown:
-        raise ConfigError(f'{source}: row {label!r}: unknown tsid options {unknown}')
-    return RowSpec(
-        label, mode, dict(data.get('controller') or {}), tsid, str(data.get('note', ''))
-    )
-
-
-def _case(data: Mapping[str, Any], shared: Mapping[str, Any], dt: float, source: str) -> CaseSpec:
-    data = dict(data)
-    group = str(data.pop('group', 'regulation'))
-    note = str(data.pop('note', ''))
-    if group not in GROUPS:
-        raise ConfigError(f'{source}: case group must be one of {GROUPS}, got {group!r}')
-    after = data.pop('after', None)
-    failure = data.get('failure') or {}
-    if not failure.get('joint'):
-        raise ConfigError(f'{source}: case {data.get("name")!r} needs a failure joint')
-    if after is not None:  # duration = time of the failure + the time after it
-        data['duration'] = float(failure.get('time', 0.0)) + float(after)
-    data.setdefault('dt', dt)
-    data['controller'] = {**shared, **dict(data.get('controller') or {})}
-    data['runs'] = [{'label': 'core', 'mode': 'osc'}]  # the rows come from the spec
-    return CaseSpec(
-        scenario_from_mapping(data, source=f'{source}:{data.get("name")}'), group, note
-    )
-
-
-def compare_spec_from_mapping(data: Mapping[str, Any], source: str = '') -> CompareSpec:
-    """Validate a parsed ``compare.yaml``.
-
-    :raises ConfigError: a missing or invalid key.
-    """
-    known = {
-        'name', 'title', 'description', 'dt', 'controller', 'rows', 'cases', 'reference',
-        'candidate', 'peer', 'start_margin', 'targets',
-    }  # fmt: skip
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ConfigError(f'{source}: unknown keys {unknown}; known: {sorted(known)}')
-    dt = float(data.get('dt', 1e-3))
-    shared = dict(data.get('controller') or {})
-    rows = tuple(_row(r, source) for r in data.get('rows') or ())
-    cases = tuple(_case(c, shared, dt, source) for c in data.get('cases') or ())
-    if not rows or not cases:
-        raise ConfigError(f'{source}: a comparison needs rows and cases')
-    labels = [r.label for r in rows]
-    if len(set(labels)) != len(labels) or len({c.name for c in cases}) != len(cases):
-        raise ConfigError(f'{source}: row labels and case names must be unique')
-    targets = dict(data.get('targets') or {})
-    spec = CompareSpec(
-        title=str(data.get('title', 'comparison')),
-        description=str(data.get('description', '')).strip(),
-        dt=dt,
-        controller=shared,
-        rows=rows,
-        cases=cases,
-        reference=str(data.get('reference', 'qp')),
-        candidate=str(data.get('candidate', 'dynamics_qp')),
-        peer=str(data.get('peer', 'tsid')),
-        start_margin=float(data.get('start_margin', 0.1)),
-        rms_ratio=float(targets.get('rms_ratio', 2.0)),
-        p99_budget=1e-6 * float(targets.get('p99_us', 150.0)),
-        source=source,
-    )
-    for label in (spec.reference, spec.candidate):
-        if label not in labels:
-            raise ConfigError(f'{source}: no row labelled {label!r}')
-    return spec
-
-
-def load_compare_spec(path: str | Path | None = None) -> CompareSpec:
-    """Load ``config/scenarios/compare.yaml`` (or ``path``)."""
-    p = Path(path) if path is not None else config_path('scenarios') / 'compare.yaml'
-    if not p.is_file():
-        raise ConfigError(f'no comparison file {p}')
-    data = yaml.safe_load(p.read_text()) or {}
-    if not isinstance(data, Mapping):
-        raise ConfigError(f'{p}: a comparison file must hold a mapping')
-    return compare_spec_from_mapping(data, source=str(p))
-
-
-def start_posture_violations(spec: CompareSpec, model: RobotModel) -> list[str]:
-    """Cases whose start posture comes closer than ``start_margin`` to a joint limit."""
-    lim = model.limits
-    bad = []
-    for case in spec.cases:
-        q = np.array(case.scenario.start_q)
-        gap = np.minimum(q - lim.lower, lim.upper - q)
-        if q.shape != lim.lower.shape or np.any(gap < spec.start_margin):
-            bad.append(f'{case.name}: distance to the limits {np.round(gap, 3).tolist()} rad')
-    return bad
-
-
-# --------------------------------------------------------------------------- the loop
 
 
 @dataclass
@@ -271,39 +89,88 @@ class CaseLog:
     reaction: str = ''  # 'plan' or 'QP' (the reaction the rollouts chose), '' without plan
     reaction_taken: Reaction | None = None  # what the core chose, for ``replay_compute``
 
+    @classmethod
+    def allocate(
+        cls, case: CaseSpec, row: RowSpec, model: RobotModel, limits: tuple[np.ndarray, ...]
+    ) -> CaseLog:
+        """An empty log of the right size for ``row`` on ``case``."""
+        sc = case.scenario
+        n, k = int(round(sc.duration / sc.dt)), model.nv
+        joints = tuple(model.joint_names)
+        assert sc.fail_joint is not None
+        return cls(
+            case=sc.name,
+            row=row.label,
+            mode=row.mode,
+            dt=sc.dt,
+            t_fail=sc.fail_time,
+            failed=np.array(joints) == sc.fail_joint,
+            joints=joints,
+            torque_lower=np.array(limits[0], dtype=float),
+            torque_upper=np.array(limits[1], dtype=float),
+            velocity_limit=np.array(model.limits.velocity, dtype=float),
+            t=np.arange(n) * sc.dt,
+            q=np.zeros((n, k)),
+            v=np.zeros((n, k)),
+            x=np.zeros((n, 3)),
+            x_des=np.zeros((n, 3)),
+            tau=np.zeros((n, k)),
+            raw=np.zeros((n, k)),
+            contact=np.zeros((n, k), dtype=bool),
+            slack_actuated=np.zeros(n),
+            slack_failed=np.zeros(n),
+            compute=np.zeros(n),
+            status=[''] * n,
+        )
 
-class _RawTorque:
-    """The command of a core row before ``ControllerCore``'s (and the QPs' own) clipping."""
 
-    def __init__(self, core: ControllerCore) -> None:
-        self.core = core
-        self.osc = UnderactuatedOsc(rcond=core.config.rcond)
-        self._terms: OscTerms | None = None
+class CaseRecorder:
+    """Fills a :class:`CaseLog` from the experiment loop (a ``TickRecorder``)."""
 
-    def __call__(self, out: ControlOutput) -> np.ndarray:
-        core, state = self.core, self.core.state
-        sol = out.solution
-        if out.status in ('task_dropped', 'non_finite_torque'):
-            return out.tau.copy()  # the safe torque, clipped by construction
-        if core.mode == 'dynamics_qp' and sol is not None:
-            if not sol.found:
-                return out.tau.copy()
-            raw = state.A @ sol.q_dd + state.h  # Γ = A q̈ + b + g, eq. 1
-            raw[core.actuation.unactuated] = 0.0  # the equality's residual is reported apart
-            return np.asarray(raw)
-        self._terms = self.osc.terms(state, core.actuation, self._terms)
-        if core.mode == 'gravity':
-            return self._terms.bias_torque.copy()
-        assert core.posture is not None
-        cfg = core.config
-        q_dd_null = null_space_acceleration(cfg.kpj, cfg.kvj, state.q, state.v, core.posture)
-        return np.asarray(self.osc.torque(self._terms, out.x_dd_cmd, q_dd_null))
+    def __init__(self, log: CaseLog, model: RobotModel, on_tick: Callable[[], object] | None):
+        self.log, self.model, self.on_tick = log, model, on_tick
+        self._emulator: ArmEmulator | None = None
+
+    def begin(self, emulator: ArmEmulator) -> None:
+        self._emulator = emulator
+
+    def record(self, i: int, tick: Tick) -> None:
+        log, step = self.log, tick.step
+        log.q[i] = tick.q
+        log.v[i] = tick.v
+        log.x[i] = self.model.ee_position(tick.q)
+        log.x_des[i] = tick.target.x
+        log.tau[i] = step.tau
+        log.raw[i] = step.tau_raw
+        assert self._emulator is not None
+        log.contact[i] = self._emulator.limit_contacts(tick.q_next)
+        log.compute[i] = step.compute_time
+        log.status[i] = step.status
+        solution = None if step.output is None else step.output.solution
+        if isinstance(solution, DynamicsQpSolution) and solution.slack.size:
+            s = np.abs(solution.slack).reshape(2, -1).max(axis=0)
+            failed = tick.mask.astype(bool)
+            log.slack_actuated[i] = s[~failed].max(initial=0.0)
+            log.slack_failed[i] = s[failed].max(initial=0.0)
+        if self.on_tick is not None:
+            self.on_tick()
+
+    def snapshot(self, t: float, image: np.ndarray) -> None:
+        pass
+
+    def end(self, emulator: ArmEmulator) -> None:
+        pass
 
 
-def _clip(raw: np.ndarray, lower: np.ndarray, upper: np.ndarray, failed: np.ndarray) -> np.ndarray:
-    tau = np.clip(raw, lower, upper)
-    tau[failed] = 0.0
-    return tau
+def _peer(config: ControllerConfig, row: RowSpec, q0: np.ndarray, dt: float) -> TsidPeer:
+
+    osc = config.osc
+    options = {'posture_weight': 1e-5, 'bounds': 'posvelacc', 'kpj': osc.kpj, **row.tsid}
+    settings = TsidSettings(
+        joints=tuple(config.joints), ee_frame=config.ee_frame, kp=osc.kp, kv=osc.kv,
+        kvj=osc.kvj, posture=tuple(float(v) for v in q0), dt=dt, **options,
+    )  # fmt: skip
+    return TsidPeer(settings)
 
 
 def run_case(
@@ -312,142 +179,39 @@ def run_case(
     model: RobotModel | None = None,
     on_tick: Callable[[], object] | None = None,
 ) -> CaseLog:
-    """Simulate one row on one case (see the module docstring for the tick)."""
+    """Simulate one row on one case (see the module docstring)."""
     sc = case.scenario
     config = controller_config(
         sc, RunSpec(row.label, 'osc' if row.is_peer else row.mode, row.controller)
     )
-    core = None if row.is_peer else ControllerCore(config, model)
-    model = (
-        core.model
-        if core is not None
-        else (model or RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS)))
-    )
-    k = model.nv
-    joints = tuple(config.joints)
-    effort = model.limits.effort
-    lower = core.torque_lower if core is not None else -effort
-    upper = core.torque_upper if core is not None else effort
+    model = model or RobotModel(urdf_path(), config.ee_frame, list(config.joints))
     q0 = np.array(sc.start_q)
-    traj = make_trajectory(sc, model.ee_position(q0))
-    if core is not None:
-        core.target_preview = traj.sample
-    n = int(round(sc.duration / sc.dt))
-    fail = np.zeros(k)
-    assert sc.fail_joint is not None
-    fail[joints.index(sc.fail_joint)] = 1.0
-    fail_bool = fail == 1.0
-    log = CaseLog(
-        case=sc.name,
-        row=row.label,
-        mode=row.mode,
-        dt=sc.dt,
-        t_fail=sc.fail_time,
-        failed=fail_bool,
-        joints=joints,
-        torque_lower=np.array(lower, dtype=float),
-        torque_upper=np.array(upper, dtype=float),
-        velocity_limit=np.array(model.limits.velocity, dtype=float),
-        t=np.arange(n) * sc.dt,
-        q=np.zeros((n, k)),
-        v=np.zeros((n, k)),
-        x=np.zeros((n, 3)),
-        x_des=np.zeros((n, 3)),
-        tau=np.zeros((n, k)),
-        raw=np.zeros((n, k)),
-        contact=np.zeros((n, k), dtype=bool),
-        slack_actuated=np.zeros(n),
-        slack_failed=np.zeros(n),
-        compute=np.zeros(n),
-        status=[''] * n,
-    )
-    raw_of = _RawTorque(core) if core is not None else None
-    mask = np.zeros(k)
-    t_wall = time.perf_counter()
+    trajectory = make_trajectory(sc, model.ee_position(q0))
+    core = None if row.is_peer else build_core(config, model, preview=trajectory.sample)
+    effort = model.limits.effort
+    limits = (core.torque_lower, core.torque_upper) if core is not None else (-effort, effort)
+    log = CaseLog.allocate(case, row, model, limits)
     with ExitStack() as stack:
-        peer = stack.enter_context(_start_peer(config, row, q0, sc.dt)) if row.is_peer else None
-        emu = make_emulator(sc, False)
-        stack.callback(emu.close)
-        for i in range(n):
-            t = i * sc.dt
-            if not mask.any() and t >= sc.fail_time - 0.5 * sc.dt:
-                emu.fail_joint(sc.fail_joint)
-                mask = fail
-                if core is not None:
-                    core.set_fault_mask(mask)
-            m = emu.measure()
-            q_true, v_true = emu.true_q_v()
-            target = traj.sample(t)
-            if core is not None and raw_of is not None:
-                out = core.step(np.asarray(m.q), np.asarray(m.v), target, stamp=t)
-                raw = raw_of(out)
-                tau = out.tau
-                log.compute[i] = out.compute_time
-                log.status[i] = out.status
-                slack = getattr(out.solution, 'slack', None)
-                if slack is not None:
-                    s = np.abs(np.asarray(slack)).reshape(2, k).max(axis=0)
-                    log.slack_actuated[i] = s[~mask.astype(bool)].max(initial=0.0)
-                    log.slack_failed[i] = s[mask.astype(bool)].max(initial=0.0)
-            else:
-                assert peer is not None
-                raw, log.compute[i] = peer.step(np.asarray(m.q), np.asarray(m.v), target, mask, t)
-                tau = _clip(raw, lower, upper, mask.astype(bool))
-                log.status[i] = peer.status
-            emu.set_command(tau)
-            emu.step()
-            log.q[i] = q_true
-            log.v[i] = v_true
-            log.x[i] = model.ee_position(q_true)
-            log.x_des[i] = target.x
-            log.tau[i] = tau
-            log.raw[i] = raw
-            log.contact[i] = emu.joint_limit_contacts()
-            if on_tick is not None:
-                on_tick()
-    log.wall_time = time.perf_counter() - t_wall
-    if core is not None and core.reaction_time is not None:
-        log.reaction_time = core.reaction_time
-        log.reaction = 'plan' if core.choice is None or core.choice.use_plan else 'QP'
+        controller: Controller
+        if core is not None:
+            controller = CoreController(core)
+        else:
+            controller = stack.enter_context(_peer(config, row, q0, sc.dt))
+        recorder = CaseRecorder(log, model, on_tick)
+        log.wall_time = simulate(Setup(sc, trajectory), controller, recorder)
+    reaction = None if core is None else core.tracker.last
+    if reaction is not None and core is not None and core.config.fault_plan.enabled:
+        choice = reaction.choice
+        log.reaction_time = reaction.compute_time
+        log.reaction = 'plan' if reaction.plan is not None else 'QP'
+        if choice is not None and not choice.use_plan:
+            log.reaction = 'QP'
         i = int(np.argmax(log.t >= sc.fail_time - 0.5 * sc.dt))
-        key = core.actuation.unactuated.tobytes()
         log.reaction_taken = Reaction(
-            key, log.q[i], log.v[i], log.x_des[i], sc.fail_time, core.chosen, core.choice,
-            core.reaction_time,
+            reaction.key, log.q[i], log.v[i], log.x_des[i], sc.fail_time, reaction.plan,
+            choice, reaction.compute_time,
         )  # fmt: skip
     return log
-
-
-def _start_peer(config: Any, row: RowSpec, q0: np.ndarray, dt: float) -> Any:
-    from uosc_ros.peers.tsid_client import TsidPeer
-
-    options = {'posture_weight': 1e-5, 'bounds': 'posvelacc', 'kpj': config.kpj, **row.tsid}
-    return TsidPeer(
-        joints=config.joints,
-        ee_frame=config.ee_frame,
-        kp=config.kp,
-        kv=config.kv,
-        kvj=config.kvj,
-        posture=[float(v) for v in q0],
-        dt=dt,
-        **options,
-    )
-
-
-class _Logged:
-    """A reaction source that answers a failure with the reaction a run logged."""
-
-    def __init__(self, reaction: Reaction) -> None:
-        self.reaction = reaction
-
-    def observe(self, *_: Any) -> None:
-        pass
-
-    def request(self, *_: Any) -> Reaction:
-        return self.reaction
-
-    def poll(self, *_: Any) -> Reaction:
-        return self.reaction
 
 
 def replay_compute(case: CaseSpec, row: RowSpec, log: CaseLog, repeats: int = 3) -> np.ndarray:
@@ -461,7 +225,7 @@ def replay_compute(case: CaseSpec, row: RowSpec, log: CaseLog, repeats: int = 3)
     config = controller_config(
         sc, RunSpec(row.label, 'osc' if row.is_peer else row.mode, row.controller)
     )
-    traj = make_trajectory(sc, log.x[0])  # the hand at q₀, as in run_case
+    trajectory = make_trajectory(sc, log.x[0])  # the hand at q₀, as in run_case
     n = log.t.shape[0]
     # The logs of the runs so far out of the collector's reach, as the nodes do with their
     # start-up objects: a full collection over them is not a tick's work.
@@ -472,29 +236,22 @@ def replay_compute(case: CaseSpec, row: RowSpec, log: CaseLog, repeats: int = 3)
         fail = log.failed.astype(float)
         for _ in range(repeats):
             with ExitStack() as stack:
-                peer = (
-                    stack.enter_context(_start_peer(config, row, np.array(sc.start_q), sc.dt))
-                    if row.is_peer
-                    else None
-                )
-                core = None if row.is_peer else ControllerCore(config)
-                if core is not None and log.reaction_taken is not None:
-                    # The reaction the run chose, not solved again: the replay times ticks.
-                    core.reaction_source = _Logged(log.reaction_taken)
+                controller: Controller
+                if row.is_peer:
+                    q0 = np.array(sc.start_q)
+                    controller = stack.enter_context(_peer(config, row, q0, sc.dt))
+                else:
+                    core = ControllerCore(config)
+                    if log.reaction_taken is not None:
+                        core.set_reaction_source(LoggedReactions(log.reaction_taken))
+                    controller = CoreController(core)
                 mask = np.zeros_like(fail)
                 for i in range(n):
                     t = log.t[i]
                     if not mask.any() and t >= sc.fail_time - 0.5 * sc.dt:
                         mask = fail
-                        if core is not None:
-                            core.set_fault_mask(mask)
-                    target = traj.sample(t)
-                    if core is not None:
-                        spent = core.step(log.q[i], log.v[i], target, stamp=t).compute_time
-                    else:
-                        assert peer is not None
-                        spent = peer.step(log.q[i], log.v[i], target, mask, t)[1]
-                    best[i] = min(best[i], spent)
+                    step = controller.step(log.q[i], log.v[i], trajectory.sample(t), mask, t)
+                    best[i] = min(best[i], step.compute_time)
     finally:
         gc.unfreeze()
     return best

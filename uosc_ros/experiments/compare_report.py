@@ -1,22 +1,6 @@
-"""Metrics, targets, Markdown and figures of the comparison (``uosc-experiments compare``).
+"""Markdown and figures of the comparison, and the ``uosc-experiments compare`` command.
 
-Per (case, row), over the ticks from the failure on (the whole run of the triangle):
-
-- position error e = x − x_d of the true hand: RMS and peak per axis, RMS and peak of ‖e‖;
-- joint-limit contact ticks (the emulator's ``joint_limit_contacts`` after the step), of
-  actuated joints and of the failed joint apart, and the joints that touched;
-- over-speed ticks: some actuated joint faster than its URDF velocity limit (by more than
-  ``SPEED_TOL``), and the largest |q̇_i|/q̇_max,i of an actuated joint;
-- clipped ticks: some actuated joint's raw command beyond its limit by more than
-  ``CLIP_TOL`` (see :mod:`uosc_ros.experiments.compare`), and the largest excess [N·m];
-- slack ticks of the dynamics QP (some |s| > ``SLACK_TOL``), actuated and failed rows apart;
-- ticks whose status is not ``ok`` (QP fallback, TSID's relaxed formulation...);
-- compute time per tick, p50/p99/max [µs], over the whole run.
-
-Targets (issue 8), checked on the candidate row (``dynamics_qp``): no actuated-joint limit
-contact and no clipped command in any case; mean RMS ‖e‖ over the cases at least
-``rms_ratio`` times below the reference (the paper's QP); RMS ‖e‖ no worse than the peer
-(TSID) in any case; compute p99 within ``p99_budget`` in every case.
+Metrics and targets: :mod:`uosc_ros.experiments.compare_metrics`.
 """
 
 from __future__ import annotations
@@ -24,201 +8,23 @@ from __future__ import annotations
 import argparse
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from uosc_ros.dynamics_qp import SLACK_TOL
-from uosc_ros.experiments.compare import (
-    CLIP_TOL,
-    CaseLog,
-    CompareSpec,
-    load_compare_spec,
-    run_compare,
+from uosc_ros.experiments.compare import CLIP_TOL, CaseLog, run_compare
+from uosc_ros.experiments.compare_metrics import (
+    CM,
+    DPI,
+    US,
+    CaseMetrics,
+    all_metrics,
+    mean_rms,
+    row_labels,
+    targets,
 )
-
-SPEED_TOL = 1e-3  # [rad/s] beyond the velocity limit before a tick counts as over-speed
-CM = 100.0  # [cm/m]
-US = 1e6  # [µs/s]
-DPI = 100
-AXES = ('x', 'y', 'z')
-
-
-@dataclass
-class CaseMetrics:
-    """The table row of one controller on one case (SI units)."""
-
-    case: str
-    row: str
-    rms: np.ndarray  # per axis (3,) [m]
-    peak: np.ndarray  # (3,) [m]
-    rms_norm: float
-    peak_norm: float
-    final_norm: float
-    contact_actuated: int  # ticks with some actuated joint at a stop
-    contact_failed: int  # ticks with the failed joint at a stop
-    contact_joints: tuple[str, ...]
-    overspeed: int  # ticks with some actuated joint beyond its velocity limit
-    max_speed_ratio: float  # max |q̇_i| / q̇_max,i over actuated joints and ticks
-    clipped: int  # ticks with a raw command beyond a limit (actuated joints)
-    max_excess: float  # [N·m]
-    failed_torque: float  # max |τ| sent to the failed joint after the failure [N·m]
-    slack_actuated: int
-    slack_failed: int
-    not_ok: int
-    compute_p50: float  # [s]
-    compute_p99: float
-    compute_max: float
-    replay_p50: float | None = None  # [s] of ``CaseLog.compute_replay``
-    replay_p99: float | None = None
-    reaction_time: float | None = None  # [s] the fault reaction's choice, one tick of compute
-    reaction: str = ''
-
-
-def case_metrics(log: CaseLog) -> CaseMetrics:
-    """The metrics of the module docstring for one log."""
-    after = log.t >= log.t_fail - 0.5 * log.dt
-    err = (log.x - log.x_des)[after]
-    norm = np.linalg.norm(err, axis=1)
-    act = ~log.failed
-    excess = np.maximum(log.raw - log.torque_upper, log.torque_lower - log.raw)[:, act]
-    worst = excess.max(axis=1)
-    rp = log.compute_replay
-    touched = np.asarray(log.contact.any(axis=0)).tolist()
-    speed = np.abs(log.v[:, act])
-    v_max = log.velocity_limit[act]
-    return CaseMetrics(
-        case=log.case,
-        row=log.row,
-        rms=np.sqrt(np.mean(err**2, axis=0)),
-        peak=np.max(np.abs(err), axis=0),
-        rms_norm=float(np.sqrt(np.mean(norm**2))),
-        peak_norm=float(norm.max()),
-        final_norm=float(norm[-1]),
-        contact_actuated=int(log.contact[:, act].any(axis=1).sum()),
-        contact_failed=int(log.contact[:, log.failed].any(axis=1).sum()),
-        contact_joints=tuple(j for j, c in zip(log.joints, touched, strict=True) if c),
-        overspeed=int((speed > v_max + SPEED_TOL).any(axis=1).sum()),
-        max_speed_ratio=float((speed / v_max).max(initial=0.0)),
-        clipped=int((worst > CLIP_TOL).sum()),
-        max_excess=float(max(worst.max(), 0.0)),
-        failed_torque=float(np.abs(log.tau[after][:, log.failed]).max(initial=0.0)),
-        slack_actuated=int((log.slack_actuated > SLACK_TOL).sum()),
-        slack_failed=int((log.slack_failed > SLACK_TOL).sum()),
-        not_ok=sum(s != 'ok' for s in log.status),
-        compute_p50=float(np.percentile(log.compute, 50)),
-        compute_p99=float(np.percentile(log.compute, 99)),
-        compute_max=float(log.compute.max()),
-        replay_p50=None if rp is None else float(np.percentile(rp, 50)),
-        replay_p99=None if rp is None else float(np.percentile(rp, 99)),
-        reaction_time=log.reaction_time,
-        reaction=log.reaction,
-    )
-
-
-@dataclass
-class Target:
-    """One of the issue's targets and whether the candidate meets it."""
-
-    name: str
-    met: bool
-    detail: str
-
-
-def all_metrics(
-    spec: CompareSpec, logs: dict[tuple[str, str], CaseLog]
-) -> dict[tuple[str, str], CaseMetrics]:
-    """``case_metrics`` of every log, in the spec's order."""
-    return {
-        (c.name, r.label): case_metrics(logs[c.name, r.label])
-        for c in spec.cases
-        for r in spec.rows
-        if (c.name, r.label) in logs
-    }
-
-
-def _rows(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics]) -> list[str]:
-    return [r.label for r in spec.rows if any(key[1] == r.label for key in m)]
-
-
-def mean_rms(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics], row: str) -> float:
-    """Mean over the cases of the row's RMS ‖e‖ [m]."""
-    return float(np.mean([m[c.name, row].rms_norm for c in spec.cases]))
-
-
-def _p99(r: CaseMetrics) -> float:
-    return r.compute_p99 if r.replay_p99 is None else r.replay_p99
-
-
-def targets(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics]) -> list[Target]:
-    """The issue's targets for the candidate row (see the module docstring)."""
-    cand = spec.candidate
-    cases = [c.name for c in spec.cases]
-    out = []
-    bad = [
-        f'{c} ({m[c, cand].contact_actuated} ticks)' for c in cases if m[c, cand].contact_actuated
-    ]
-    out.append(
-        Target(
-            'zero actuated-joint limit contacts in every case',
-            not bad,
-            'contacts in ' + ', '.join(bad) if bad else 'none in any case',
-        )
-    )
-    bad = [f'{c} ({m[c, cand].clipped} ticks)' for c in cases if m[c, cand].clipped]
-    worst = max(m[c, cand].max_excess for c in cases)
-    out.append(
-        Target(
-            'zero torque commands outside the limits in every case',
-            not bad,
-            ('clipped in ' + ', '.join(bad) if bad else 'none')
-            + (
-                f'; largest excess of the raw command {worst:.1e} N·m'
-                if worst > 0.0
-                else '; every raw command inside its limits'
-            ),
-        )
-    )
-    ref, mine = mean_rms(spec, m, spec.reference), mean_rms(spec, m, cand)
-    ratio = ref / max(mine, 1e-12)
-    out.append(
-        Target(
-            f'mean RMS ‖e‖ at least {spec.rms_ratio:g}× below `{spec.reference}`',
-            ratio >= spec.rms_ratio,
-            f'{CM * mine:.2f} cm vs {CM * ref:.2f} cm: {ratio:.2f}×',
-        )
-    )
-    if any(key[1] == spec.peer for key in m):
-        worse = [
-            f'{c} ({CM * m[c, cand].rms_norm:.2f} vs {CM * m[c, spec.peer].rms_norm:.2f} cm)'
-            for c in cases
-            if m[c, cand].rms_norm > m[c, spec.peer].rms_norm
-        ]
-        out.append(
-            Target(
-                f'RMS ‖e‖ no worse than `{spec.peer}` in any case',
-                not worse,
-                ('worse in ' + '; '.join(worse)) if worse else 'not worse in any case',
-            )
-        )
-    replayed = all(m[c, cand].replay_p99 is not None for c in cases)
-    p99 = {c: _p99(m[c, cand]) for c in cases}
-    loop = max(m[c, cand].compute_p99 for c in cases)
-    over = [f'{c} ({US * v:.0f} µs)' for c, v in p99.items() if v > spec.p99_budget]
-    what = 'replayed, per-tick minimum of the repeats' if replayed else 'in the loop'
-    out.append(
-        Target(
-            f'compute p99 ≤ {US * spec.p99_budget:.0f} µs in every case',
-            not over,
-            f'worst p99 {US * max(p99.values()):.0f} µs ({what})'
-            + ('; over in ' + ', '.join(over) if over else '')
-            + (f'; in the loop (shared machine) {US * loop:.0f} µs' if replayed else ''),
-        )
-    )
-    return out
-
+from uosc_ros.experiments.compare_spec import CompareSpec, load_compare_spec
 
 # --------------------------------------------------------------------------- Markdown
 
@@ -247,7 +53,7 @@ def case_table(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics], case: s
         + ' ---: |' * 12
         + ' --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |',
     ]
-    for row in _rows(spec, m):
+    for row in row_labels(spec, m):
         r = m[case, row]
         slack = f'{r.slack_actuated} / {r.slack_failed}' if row.startswith('dynamics') else '–'
         lines.append(
@@ -280,7 +86,7 @@ def summary_table(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics]) -> l
         '| clipped ticks (all cases) | worst p99 in the loop [µs] | worst p99 replayed [µs] |',
         '| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |',
     ]
-    rows = _rows(spec, m)
+    rows = row_labels(spec, m)
     cases = [c.name for c in spec.cases]
     best = {c: min(rows, key=lambda r: m[c, r].rms_norm) for c in cases}
     for row in rows:
@@ -301,7 +107,7 @@ def summary_table(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics]) -> l
 
 def rms_matrix(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics]) -> list[str]:
     """RMS ‖e‖ [cm] of every row (columns) on every case (lines)."""
-    rows = _rows(spec, m)
+    rows = row_labels(spec, m)
     lines = ['| case | ' + ' | '.join(rows) + ' |', '| --- |' + ' ---: |' * len(rows)]
     for c in spec.cases:
         lines.append(
@@ -406,7 +212,7 @@ def plot_case(
 
 def plot_summary(spec: CompareSpec, m: dict[tuple[str, str], CaseMetrics], out_dir: Path) -> Path:
     """Grouped bars of RMS ‖e‖ per case and row (log scale), with the mean over cases."""
-    rows = _rows(spec, m)
+    rows = row_labels(spec, m)
     names = [c.name for c in spec.cases] + ['mean']
     fig = Figure(figsize=(12, 4.2), dpi=DPI)
     ax = fig.subplots()

@@ -146,8 +146,8 @@ def experiment_markdown(result: ExperimentResult, out_dir: Path) -> Path:
         f'- Scenario file: `{Path(sc.source).name}`; {fail}; {sc.duration:.2f} s simulated at '
         f'dt = {1e3 * sc.dt:.1f} ms.',
         f'- Start posture q₀ = {list(sc.start_q)} rad ({", ".join(log0.joints)}).',
-        f'- Gains k_p = {cfg.kp:g}, k_v = {cfg.kv:g}, k_vj = {cfg.kvj:g} (acceleration level), '
-        f'k_pj = {cfg.kpj:g}; runs: '
+        f'- Gains k_p = {cfg.osc.kp:g}, k_v = {cfg.osc.kv:g}, k_vj = {cfg.osc.kvj:g} '
+        f'(acceleration level), k_pj = {cfg.osc.kpj:g}; runs: '
         + ', '.join(f'`{r.label}` ({r.mode}, {dict(r.controller) or "-"})' for r in sc.runs)
         + '.',
         f'- Model: perfect and/or mismatch ({dict(sc.mismatch)}); the window of the error '

@@ -1,7 +1,9 @@
 """ROS 2 node ``uosc_controller``: the supervised controller core behind ROS topics.
 
 One command per received joint state, computed and published inside the ``joint_states``
-callback (the 1 kHz rate comes from the arm); no timer in the control loop.
+callback (the 1 kHz rate comes from the arm); no timer in the control loop. The node only
+converts messages: the controller stack (core, reactions, reference, supervisor) is built
+by :func:`uosc_ros.factory.build_stack`.
 
 Interfaces (``~`` is ``/uosc_controller``):
 
@@ -9,24 +11,22 @@ Interfaces (``~`` is ``/uosc_controller``):
   (std_msgs/Float64MultiArray, 1.0 = un-actuated, transient local) and ``~/target``
   (geometry_msgs/PointStamped, frame 'world': a regulation goal);
 * publishes ``effort_controller/commands`` (std_msgs/Float64MultiArray, torque per joint in
-  joint order) and, every tick and stamped with the joint state they come from, the terms of
-  eq. 25 ``~/disturbance/{x_a,x_u1,x_u2,jdot_qdot,x_dd_predicted}``
+  joint order) and, after each command and stamped with the joint state they come from, the
+  terms of eq. 25 ``~/disturbance/{x_a,x_u1,x_u2,jdot_qdot,x_dd_predicted}``
   (geometry_msgs/Vector3Stamped, frame 'world'), ``~/ee_position``, ``~/ee_reference``
   (geometry_msgs/PointStamped), ``~/qp/cost`` (std_msgs/Float64, qp modes), and
-  ``/diagnostics`` at ``diagnostics_period``;
+  ``/diagnostics`` at ``node.diagnostics_period``;
 * services ``~/start_triangle`` and ``~/reset`` (std_srvs/Trigger: the Fig. 5 triangle from
   the hold point; clear a latched fault).
 
-Parameters: every field of :class:`uosc_ros.config.ControllerConfig` (read-only except
-``mode``, which switches the law at run time), the :class:`SupervisorConfig` fields, and the
-node's own (``staleness_period``, ``diagnostics_period``, ``publish_terms_every``,
-``triangle_side``, ``triangle_duration``, ``executor``). A separate timer polls the
-supervisor's staleness logic and keeps publishing the safe command while the input is stale.
+Parameters: every field of :class:`uosc_ros.config.ControllerConfig` under its dotted name
+(``osc.kp``, ``dynamics_qp.slack_weight``; read-only except ``mode``, which switches the law
+at run time), and the node's own under ``node.`` (:class:`NodeSettings`). A parameter of
+the old flat form, or an unknown one, is an error at start that names its new key.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import gc
 import time
 from typing import Any
@@ -34,9 +34,9 @@ from typing import Any
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, Vector3Stamped
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -44,9 +44,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from uosc_ros.config import ControllerConfig, controller_config_from_mapping
+from uosc_ros.config import NODE_NAME, ControllerConfig
+from uosc_ros.errors import ConfigError
+from uosc_ros.factory import build_stack
+from uosc_ros.nodes.controller_params import declare_controller_parameters
 from uosc_ros.nodes.ros_util import (
     command_qos,
+    diagnostic_status,
     fault_mask_qos,
     make_executor,
     sensor_qos,
@@ -54,38 +58,9 @@ from uosc_ros.nodes.ros_util import (
     time_to_seconds,
     trace_from_env,
 )
-from uosc_ros.reaction_worker import ReactionWorker
-from uosc_ros.supervisor import Command, ControllerSupervisor, SupervisorConfig
+from uosc_ros.supervision.supervisor import Command
 
-NODE_NAME = 'uosc_controller'
 DISTURBANCE_TERMS = ('x_a', 'x_u1', 'x_u2', 'jdot_qdot', 'x_dd_predicted')
-NODE_DEFAULTS: dict[str, Any] = {
-    'staleness_period': 0.01,  # [s] staleness poll (and safe-command) period
-    'diagnostics_period': 0.5,  # [s] /diagnostics (~2 Hz)
-    'publish_terms_every': 1,  # publish the eq. 25 terms every n-th tick
-    'triangle_side': 0.1,  # [m] Fig. 5 triangle
-    'triangle_duration': 3.0,  # [s]
-    # events (rclpy's experimental EventsExecutor, spun by spin_once: about half the CPU per
-    # tick of the Python one; see uosc_ros.nodes.ros_util.spin_executor) | single
-    'executor': 'events',
-}
-_ARRAY_TYPES = {float: Parameter.Type.DOUBLE_ARRAY, str: Parameter.Type.STRING_ARRAY}
-
-
-def _config_parameters() -> dict[str, tuple[Any, Parameter.Type | None]]:
-    """Name → (default, static type for empty lists) of every ControllerConfig field."""
-    defaults = ControllerConfig()
-    out: dict[str, tuple[Any, Parameter.Type | None]] = {}
-    for f in dataclasses.fields(ControllerConfig):
-        if f.name == 'extra':
-            continue
-        value = getattr(defaults, f.name)
-        if isinstance(value, tuple):
-            kind = str if value and isinstance(value[0], str) else float
-            out[f.name] = (list(value), _ARRAY_TYPES[kind])
-        else:
-            out[f.name] = (value, None)
-    return out
 
 
 def _set_vector(msg: Vector3Stamped, stamp: Time, v: np.ndarray) -> None:
@@ -103,23 +78,12 @@ class ControllerNode(Node):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
-        config = self._declare_controller_config()
-        supervisor = SupervisorConfig(
-            **{
-                f.name: self._declare(f.name, f.default).value
-                for f in dataclasses.fields(SupervisorConfig)
-            }
-        )
-        own = {name: self._declare(name, value).value for name, value in NODE_DEFAULTS.items()}
-        self.executor_kind = str(own['executor'])
-        self._terms_every = max(int(own['publish_terms_every']), 1)
-        self._triangle = (float(own['triangle_side']), float(own['triangle_duration']))
-        self.supervisor = ControllerSupervisor(config, supervisor)
-        self.supervisor.warm_up()  # load the compiled kernels before the first joint state
-        # dynamics_qp's fault reactions come from a worker process (a plan takes ~2 s),
-        # started with the first dynamics_qp tick (at start, or on a switch to the mode).
-        self._reactions: ReactionWorker | None = None
-        self._ensure_reactions()
+        config, self.settings = declare_controller_parameters(self)
+        self.executor_kind = self.settings.executor
+        self._terms_every = self.settings.publish_terms_every
+        self.stack = build_stack(config)
+        self.supervisor = self.stack.supervisor
+        self.get_logger().info(self.stack.core.warm_up_report.summary)
         self._tick = 0
         self._last_stamp = Time()
         # Preallocated messages.
@@ -136,7 +100,6 @@ class ControllerNode(Node):
             {'stamp_ns': 0, 'rx_ns': 0, 'cmd_ns': 0, 'done_ns': 0},
             {'tau': len(config.joints)},
         )
-        # Interfaces.
         self._cmd_pub = self.create_publisher(
             Float64MultiArray, 'effort_controller/commands', command_qos()
         )
@@ -156,8 +119,8 @@ class ControllerNode(Node):
         self.create_subscription(PointStamped, '~/target', self._on_target, 10)
         self.create_service(Trigger, '~/start_triangle', self._on_start_triangle)
         self.create_service(Trigger, '~/reset', self._on_reset)
-        self.create_timer(float(own['staleness_period']), self._on_staleness_timer)
-        self.create_timer(float(own['diagnostics_period']), self._publish_diagnostics)
+        self.create_timer(self.settings.staleness_period, self._on_staleness_timer)
+        self.create_timer(self.settings.diagnostics_period, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # Start-up made ~10⁵ long-lived objects (numba, pinocchio, scipy): move them out of
         # the collector's reach so that a full collection cannot stall a tick. Done before
@@ -165,41 +128,23 @@ class ControllerNode(Node):
         gc.collect()
         gc.freeze()
         self._up_time: float | None = time.monotonic()  # until the first joint state
+        sup = config.supervisor
         self.get_logger().info(
             f'controller up: mode={config.mode}, {len(config.joints)} joints, '
-            f'stale after {supervisor.stale_ticks} ticks of {supervisor.tick_period} s'
+            f'stale after {sup.stale_ticks} ticks of {sup.tick_period} s'
         )
 
-    # -- parameters ---------------------------------------------------------------------
-
-    def _declare(self, name: str, default: Any, static: Parameter.Type | None = None) -> Any:
-        read_only = name != 'mode'
-        descriptor = ParameterDescriptor(read_only=read_only)
-        if static is not None and not default:
-            return self.declare_parameter(name, static, descriptor)
-        return self.declare_parameter(name, default, descriptor)
-
-    def _declare_controller_config(self) -> ControllerConfig:
-        params = {}
-        for name, (default, static) in _config_parameters().items():
-            value = self._declare(name, default, static).value
-            params[name] = [] if value is None else value
-        return controller_config_from_mapping(params)
-
-    def _ensure_reactions(self) -> None:
-        core = self.supervisor.core
-        if core.config.fault_plan and core.mode == 'dynamics_qp' and self._reactions is None:
-            self._reactions = ReactionWorker(core.config)
-            core.reaction_source = self._reactions
+    @property
+    def config(self) -> ControllerConfig:
+        return self.stack.core.config
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for param in params:
             if param.name == 'mode':
                 try:
-                    self.supervisor.set_mode(str(param.value))
-                except Exception as exc:  # unknown mode, or its QP solver cannot be built
+                    self.stack.set_mode(str(param.value))
+                except ConfigError as exc:
                     return SetParametersResult(successful=False, reason=str(exc))
-                self._ensure_reactions()
                 self.get_logger().info(f'mode switched to {param.value}')
         return SetParametersResult(successful=True)
 
@@ -245,9 +190,8 @@ class ControllerNode(Node):
     def _publish_terms(self, command: Command, stamp: Time) -> None:
         """The eq. 25 terms, positions and QP cost of a tick, after its command.
 
-        A topic nobody subscribes to is skipped (a sub-µs check against ~5–15 µs of
-        serialisation per publish): a late subscriber gets the next tick, as with any
-        volatile topic.
+        A topic nobody subscribes to is skipped (the check is far cheaper than serialising
+        a message): a late subscriber gets the next tick, as with any volatile topic.
         """
         out = command.output
         if out is not None:
@@ -268,10 +212,11 @@ class ControllerNode(Node):
             if self._ref_pub.get_subscription_count():
                 _set_point(self._ref_msg, stamp, out.x_des)
                 self._ref_pub.publish(self._ref_msg)
-            cost = getattr(out.solution, 'cost', None)
-            if cost is not None and np.isfinite(cost) and self._cost_pub.get_subscription_count():
-                self._cost_msg.data = float(cost)
-                self._cost_pub.publish(self._cost_msg)
+            cost = out.solution.cost
+            if out.mode in ('qp', 'dynamics_qp') and np.isfinite(cost):
+                if self._cost_pub.get_subscription_count():
+                    self._cost_msg.data = float(cost)
+                    self._cost_pub.publish(self._cost_msg)
         pub = self._vec_pubs['x_dd_predicted']
         if command.x_dd_predicted is not None and pub.get_subscription_count():
             msg = self._vec_msgs['x_dd_predicted']
@@ -302,15 +247,16 @@ class ControllerNode(Node):
             )
             return
         p = msg.point
-        if not self.supervisor.set_target([p.x, p.y, p.z]):
+        if not self.stack.reference.set_target([p.x, p.y, p.z]):
             self.get_logger().warn('rejected target (not finite)', throttle_duration_sec=1.0)
 
     def _on_start_triangle(self, request: Trigger.Request, response: Trigger.Response) -> Any:
-        side, duration = self._triangle
         t_now = time_to_seconds(self._last_stamp)
-        response.success = self.supervisor.start_triangle(t_now, side, duration)
+        response.success = self.stack.reference.start_triangle(t_now)
+        ref = self.config.reference
         response.message = (
-            f'triangle of {side} m over {duration} s from t={t_now:.3f} s'
+            f'triangle of {ref.triangle_side} m over {ref.triangle_duration} s '
+            f'from t={t_now:.3f} s'
             if response.success
             else 'no joint state yet'
         )
@@ -331,66 +277,23 @@ class ControllerNode(Node):
     # -- diagnostics --------------------------------------------------------------------
 
     def _publish_diagnostics(self) -> None:
-        sup = self.supervisor
-        stats = sup.statistics()
-        reason = sup.safe_reason
-        mask = sup.fault_mask
-        status = DiagnosticStatus(name=f'{self.get_name()}: control loop', hardware_id='')
-        if reason:
-            status.level, status.message = DiagnosticStatus.ERROR, f'safe mode: {reason}'
-        elif sup.status != 'ok' or np.any(mask):
-            status.level, status.message = DiagnosticStatus.WARN, f'{sup.status}'
-        else:
-            status.level, status.message = DiagnosticStatus.OK, 'running'
-        failed = [j for j, m in zip(sup.joints, mask, strict=True) if m]
-        values = {
-            'mode': sup.mode,
-            'status': sup.status,
-            'safe_mode_reason': reason,
-            'fault_mask': str(mask.tolist()),
-            'failed_joints': ','.join(failed),
-            'actuated_joints': str(len(mask) - len(failed)),
-            'rate_hz': f'{stats.rate:.1f}',
-            'compute_p50_us': f'{stats.compute_p50 * 1e6:.1f}',
-            'compute_p99_us': f'{stats.compute_p99 * 1e6:.1f}',
-            'compute_max_us': f'{stats.compute_max * 1e6:.1f}',
-            'ticks': str(stats.ticks),
-            'executor': self.executor_kind,
-        }
-        core = sup.core
-        if self._reactions is not None:
-            ready = sum(s.tobytes() in self._reactions.ready for s in self._reactions.singles())
-            values['fault_reactions_ready'] = f'{ready}/{len(sup.joints)}'
-            alive = self._reactions.alive
-            values['fault_reaction_worker'] = 'alive' if alive else 'dead'
-            if not alive:
-                self.get_logger().error(
-                    'fault-reaction worker is dead: dynamics_qp reacts with the QP alone',
-                    throttle_duration_sec=10.0,
-                )
-            values['fault_reaction_batches'] = str(self._reactions.batches)
-            if self._reactions.last_miss:
-                values['fault_reaction_miss'] = self._reactions.last_miss
-        if (
-            core.actuation.unactuated.any()
-            and core.mode == 'dynamics_qp'
-            and core.config.fault_plan
-        ):
-            chosen = 'plan' if core.choice is not None and core.choice.use_plan else 'QP'
-            values['fault_reaction'] = 'pending' if core.reaction_pending else chosen
-            values['fault_plan_tracked'] = str(core.plan is not None)
-            if core.choice is not None:
-                values['fault_reaction_rms_plan_mm'] = f'{1e3 * core.choice.rms_plan:.3f}'
-                values['fault_reaction_rms_qp_mm'] = f'{1e3 * core.choice.rms_qp:.3f}'
-        values.update({f'rejected.{k}': str(v) for k, v in sorted(stats.rejected.items())})
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        diagnostics = self.supervisor.diagnostics()
+        values = diagnostics.key_values()
+        values['executor'] = self.executor_kind
+        if values.get('fault_reaction_worker') == 'dead':
+            self.get_logger().error(
+                'fault-reaction worker is dead: dynamics_qp reacts with the QP alone',
+                throttle_duration_sec=10.0,
+            )
+        status = diagnostic_status(
+            f'{self.get_name()}: control loop', '', diagnostics.level, diagnostics.message, values
+        )
         diag = DiagnosticArray(status=[status])
         diag.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(diag)
 
     def destroy_node(self) -> None:
-        if self._reactions is not None:
-            self._reactions.close()
+        self.stack.close()
         super().destroy_node()
 
 
@@ -405,6 +308,9 @@ def main(args: list[str] | None = None) -> None:
         spin_executor(executor, node.context)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except ConfigError as exc:
+        rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid configuration: {exc}')
+        raise SystemExit(1) from exc
     except Exception:
         if rclpy.ok():  # a callback that was running when SIGINT shut the context down
             raise

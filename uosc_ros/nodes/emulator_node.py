@@ -38,13 +38,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
-from uosc_ros.emulator import (
+from uosc_ros.emulator.arm import ArmEmulator
+from uosc_ros.emulator.config import (
     NODE_NAME,
-    ArmEmulator,
-    Measurement,
     emulator_config_from_mapping,
     emulator_parameter_defaults,
 )
+from uosc_ros.emulator.measurement import Measurement
 from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.nodes.ros_util import (
     EXECUTORS,
@@ -64,16 +64,16 @@ from uosc_ros.resources import config_path
 CLOCK_MODES = ('realtime', 'lockstep')
 NODE_DEFAULTS: dict[str, Any] = {
     'clock_mode': 'realtime',
-    'executor': 'events',  # events | single (see uosc_ros.nodes.ros_util.make_executor)
-    'idle_publish_period': 0.1,  # [s]
-    'fault_mask_period': 0.1,  # [s]
-    'diagnostics_period': 0.5,  # [s]
+    'node.executor': 'events',  # events | single (see uosc_ros.nodes.ros_util.make_executor)
+    'node.idle_publish_period': 0.1,  # [s]
+    'node.fault_mask_period': 0.1,  # [s]
+    'node.diagnostics_period': 0.5,  # [s]
 }
 PERIODS = ('idle_publish_period', 'fault_mask_period', 'diagnostics_period')
 RATE_WINDOW = 1.0  # [s] window of the measured physics rate
-# [s] before a deadline: stop sleeping, poll with time.sleep(0) (releases the GIL). 100 µs
-# cost about 55 µs of CPU per step and gained nothing measurable with 1 ns timer slack
-# (docs/performance.md), so it is off; the poll still covers an early wake-up.
+# [s] before a deadline: stop sleeping, poll with time.sleep(0) (releases the GIL). Off:
+# with 1 ns timer slack a margin cost CPU per step and gained nothing (docs/performance.md);
+# the poll still covers an early wake-up.
 SPIN_MARGIN = 0.0
 _PR_SET_TIMERSLACK = 29  # prctl(2) option
 
@@ -95,10 +95,11 @@ MAX_EXTERNAL_FORCE = 1e6  # [N] per axis; pybullet's state turns NaN near 1e308 
 def _file_defaults() -> dict[str, Any]:
     """Defaults: the backend's, overridden by the packaged config/emulator.yaml if present."""
     from uosc_ros.config import read_ros_parameters
+    from uosc_ros.config.mapping import dotted
 
     defaults = {**NODE_DEFAULTS, **emulator_parameter_defaults()}
     try:
-        from_file = read_ros_parameters(config_path('emulator.yaml'), NODE_NAME)
+        from_file = dotted(read_ros_parameters(config_path('emulator.yaml'), NODE_NAME))
     except (FileNotFoundError, ConfigError):
         return defaults
     defaults.update({k: v for k, v in from_file.items() if k in defaults})
@@ -115,10 +116,12 @@ class EmulatorNode(Node):
         self.clock_mode = str(params.pop('clock_mode'))
         if self.clock_mode not in CLOCK_MODES:
             raise ConfigError(f'clock_mode must be one of {CLOCK_MODES}, not {self.clock_mode!r}')
-        self.executor_kind = str(params.pop('executor'))
+        self.executor_kind = str(params.pop('node.executor'))
         if self.executor_kind not in EXECUTORS:
-            raise ConfigError(f'executor must be one of {EXECUTORS}, not {self.executor_kind!r}')
-        periods = {name: float(params.pop(name)) for name in PERIODS}
+            raise ConfigError(
+                f'node.executor must be one of {EXECUTORS}, not {self.executor_kind!r}'
+            )
+        periods = {name: float(params.pop('node.' + name)) for name in PERIODS}
         self.emulator = ArmEmulator(emulator_config_from_mapping(params))
         self._lock = threading.Lock()  # guards self.emulator and the counters below
         self._rejected = 0

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from numpy.typing import ArrayLike, NDArray
 from rclpy.qos import (
     DurabilityPolicy,
@@ -63,6 +64,23 @@ def command_qos() -> QoSProfile:
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.VOLATILE,
     )
+
+
+_LEVELS = {
+    'ok': DiagnosticStatus.OK,
+    'warn': DiagnosticStatus.WARN,
+    'error': DiagnosticStatus.ERROR,
+}
+
+
+def diagnostic_status(
+    name: str, hardware_id: str, level: str, message: str, values: dict[str, str]
+) -> DiagnosticStatus:
+    """A ``DiagnosticStatus`` with ``level`` 'ok', 'warn' or 'error' and key/value pairs."""
+    status = DiagnosticStatus(name=name, hardware_id=hardware_id, message=message)
+    status.level = _LEVELS[level]
+    status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+    return status
 
 
 def float64_array(values: ArrayLike, length: int | None = None, name: str = 'array') -> FloatArray:

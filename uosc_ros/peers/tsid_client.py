@@ -15,7 +15,7 @@ import select
 import subprocess
 import tempfile
 import time
-from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import cast
@@ -23,9 +23,11 @@ from typing import cast
 import numpy as np
 
 from uosc_ros.config import COMAN_JOINTS
-from uosc_ros.controller import TaskTarget
 from uosc_ros.errors import MalformedInputError, UoscError
+from uosc_ros.experiments.controllers import ControllerStep
+from uosc_ros.model import RobotModel
 from uosc_ros.resources import urdf_path
+from uosc_ros.types import TaskTarget
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SERVER = Path(__file__).resolve().with_name('tsid_server.py')
@@ -72,55 +74,67 @@ def ensure_tsid_env(timeout: float = 900.0) -> Path:
     return tsid_python()
 
 
-class TsidPeer:
-    """TSID solving the end-effector task of the package, one :meth:`step` per tick.
+@dataclass(frozen=True)
+class TsidSettings:
+    """What the TSID peer solves: the package's end-effector task with the same gains.
 
-    :param urdf: URDF of the arm (default: the packaged COMAN+ right arm).
+    :param urdf: URDF of the arm (empty: the packaged COMAN+ right arm).
     :param joints: joint order of every array; must be the URDF's moving joints in order.
-    :param ee_frame: end-effector frame.
     :param kp: [1/s²], ``kv`` [1/s]: gains of the task reference, eq. 11.
     :param kvj: [1/s], ``kpj`` [1/s²]: posture-task gains (acceleration level).
-    :param posture: posture reference; None means the first measured q.
+    :param posture: posture reference; empty means the first measured q.
     :param posture_weight: weight of the posture task against 1.0 for the end effector.
     :param bounds: ``'posvelacc'`` adds TSID's joint position/velocity/acceleration
         bounds on actuated joints, ``'none'`` only the torque bounds.
     :param dt: control period [s], used by the joint bounds.
+    """
+
+    urdf: str = ''
+    joints: tuple[str, ...] = COMAN_JOINTS
+    ee_frame: str = 'RBall'
+    kp: float = 400.0
+    kv: float = 40.0
+    kvj: float = 40.0
+    kpj: float = 0.0
+    posture: tuple[float, ...] = ()
+    posture_weight: float = 1e-5
+    bounds: str = 'posvelacc'
+    dt: float = 1e-3
+
+
+class TsidPeer:
+    """TSID solving the end-effector task of the package, one :meth:`step` per tick.
+
+    :param settings: the task, gains and bounds.
     :param python: interpreter to run the server with (default: ``.venv-tsid``).
     :param timeout: seconds to wait for the server to start.
     """
 
     def __init__(
         self,
-        urdf: str | Path | None = None,
-        joints: Sequence[str] = COMAN_JOINTS,
-        ee_frame: str = 'RBall',
-        kp: float = 400.0,
-        kv: float = 40.0,
-        kvj: float = 40.0,
-        kpj: float = 0.0,
-        posture: Sequence[float] | None = None,
-        posture_weight: float = 1e-5,
-        bounds: str = 'posvelacc',
-        dt: float = 1e-3,
+        settings: TsidSettings | None = None,
         python: str | Path | None = None,
         timeout: float = 60.0,
     ) -> None:
+        s = self.settings = settings or TsidSettings()
+        joints = s.joints
+        urdf = s.urdf or str(urdf_path())
         self.k = k = len(joints)
         interpreter = Path(python) if python is not None else tsid_python()
         options = {
-            'urdf': str(urdf or urdf_path()),
-            'ee-frame': ee_frame,
+            'urdf': urdf,
+            'ee-frame': s.ee_frame,
             'joints': ','.join(joints),
-            'kp': repr(kp),
-            'kv': repr(kv),
-            'kvj': repr(kvj),
-            'kpj': repr(kpj),
-            'posture-weight': repr(posture_weight),
-            'bounds': bounds,
-            'dt': repr(dt),
+            'kp': repr(float(s.kp)),
+            'kv': repr(float(s.kv)),
+            'kvj': repr(float(s.kvj)),
+            'kpj': repr(float(s.kpj)),
+            'posture-weight': repr(float(s.posture_weight)),
+            'bounds': s.bounds,
+            'dt': repr(float(s.dt)),
         }
-        if posture is not None:
-            options['posture'] = ','.join(repr(float(p)) for p in posture)
+        if s.posture:
+            options['posture'] = ','.join(repr(float(p)) for p in s.posture)
         # --name=value: a value starting with '-' must not read as an option.
         cmd = [str(interpreter), str(SERVER)] + [
             f'--{name}={value}' for name, value in options.items()
@@ -139,6 +153,8 @@ class TsidPeer:
         if header is None or int(np.frombuffer(header, dtype='<f8')[0]) != k:
             self.close()
             raise TsidUnavailableError(f'TSID server did not start: {self.server_log()}')
+        # The server accepted the arm: the same joints, so the model builds too.
+        self.effort = RobotModel(urdf, s.ee_frame, list(joints)).limits.effort
 
     def _read(self, n: int, timeout: float | None = None) -> bytes | None:
         """Exactly ``n`` bytes of the server's stdout, or None at EOF or after ``timeout``."""
@@ -161,20 +177,25 @@ class TsidPeer:
         return self._stderr.read().decode(errors='replace')[-4000:]
 
     def step(
-        self,
-        q: np.ndarray,
-        v: np.ndarray,
-        target: TaskTarget,
-        mask: np.ndarray | Sequence[float],
-        t: float = 0.0,
-    ) -> tuple[np.ndarray, float]:
-        """TSID's torque [N·m] for measured (q, q̇), a task target and a fault mask.
+        self, q: np.ndarray, v: np.ndarray, target: TaskTarget, mask: np.ndarray, t: float
+    ) -> ControllerStep:
+        """TSID's torque for measured (q, q̇), a task target and a fault mask, as a
+        :class:`~uosc_ros.experiments.controllers.Controller`: ``tau`` clipped to the effort
+        limits and 0 on failed joints, ``tau_raw`` TSID's reply, the compute time measured
+        inside the server, ``status`` how it answered (``'ok'``, ``'relaxed'``, ...).
 
-        :returns: (tau (k,), compute time [s] measured inside the server); ``status``
-            tells how the server answered (``'ok'``, ``'relaxed'``, ``'qp_failed'``...).
         :raises MalformedInputError: wrong shapes or non-finite inputs.
         :raises TsidUnavailableError: the server died.
         """
+        raw, compute = self.solve(q, v, target, mask, t)
+        tau = np.clip(raw, -self.effort, self.effort)
+        tau[np.asarray(mask) != 0.0] = 0.0
+        return ControllerStep(tau, raw, compute, self.status)
+
+    def solve(
+        self, q: np.ndarray, v: np.ndarray, target: TaskTarget, mask: np.ndarray, t: float = 0.0
+    ) -> tuple[np.ndarray, float]:
+        """TSID's raw torque [N·m] (k,) and its compute time [s] (see :meth:`step`)."""
         k = self.k
         req = self._request
         try:

@@ -1,4 +1,4 @@
-"""A reaction plan for a joint failure: an optimal-control problem solved once, at the fault.
+"""A reaction plan for a joint failure: an optimal-control problem solved from the fault.
 
 Beyond the paper. A one-step QP (``dynamics_qp``) sees neither the velocity limits coming
 nor which way a free-swinging joint should be let go: after a shoulder-yaw failure it
@@ -14,7 +14,7 @@ x = (q, q̇) and the torque Γ, from the measured state at the fault:
 ::
 
     min  Σ_k  w_x ‖x_ee(q_k) − x*_k‖² + w_l B(q_k, q̇_k) + w_d ‖q̇_k‖² + w_u ‖Γ_k‖²
-    s.t. q̈_k = FD(q_k, q̇_k, Γ_k)          (eq. 1, Pinocchio's ABA), Euler step dt
+    s.t. q̈_k = FD(q_k, q̇_k, Γ_k)          (eq. 1, Pinocchio's ABA), RK or Euler step dt
          Γ_lb ≤ Γ_k ≤ Γ_ub,  Γ_k,i = 0 for every un-actuated joint i   (eq. 2)
 
 where B is a quadratic barrier that is zero inside [q_lower + m, q_upper − m] and
@@ -23,93 +23,24 @@ ones, which only the arm's own stops limit). It is solved with Crocoddyl's box-F
 (controls boxed, states penalised), warm-started from gravity compensation.
 
 The plan is not sent to the motors: it is a joint-space reference (q_k, q̇_k, q̈_k) that
-``ControllerCore`` gives the dynamics QP as its posture task, q̈₀ = q̈_k + k_p(q_k − q) +
+the core gives the dynamics QP as its posture task, q̈₀ = q̈_k + k_p(q_k − q) +
 k_d(q̇_k − q̇), while the QP keeps the hand task, the exact under-actuation and every limit.
-The model error of the coarse Euler step and of the plan is the QP's to absorb.
+The model error of the plan's integration step is the QP's to absorb.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from uosc_ros import _kernels
+from uosc_ros.config import FaultPlanConfig
+from uosc_ros.core.reaction import JointPlan
 from uosc_ros.errors import ConfigError
 from uosc_ros.model import RobotModel
 
-if TYPE_CHECKING:
-    from uosc_ros.controller import ControllerCore, TaskTarget
-
 RK_TYPES = {'rk2': 'two', 'rk3': 'three', 'rk4': 'four'}  # Crocoddyl's Runge-Kutta
-ROLLOUT_DT = 1e-3  # [s] control tick of the rollouts that choose the reaction
-
-
-@dataclass(frozen=True)
-class JointPlan:
-    """A joint trajectory sampled every ``dt`` from ``t0``: q (N+1, k), v (N+1, k), a (N, k)."""
-
-    t0: float  # [s] time of the state it starts from
-    dt: float  # [s]
-    q: np.ndarray  # [rad]
-    v: np.ndarray  # [rad/s]
-    a: np.ndarray  # [rad/s²]
-    tau: np.ndarray  # [N·m] (N, k) the planned torque (exactly 0 on the failed joints)
-    unactuated: np.ndarray  # bool (k,), the failed joints it was planned for
-    cost: float
-    iterations: int
-    solve_time: float  # [s] wall time of the solve
-    converged: bool
-
-    @property
-    def t_end(self) -> float:
-        return self.t0 + self.dt * (self.q.shape[0] - 1)
-
-    def sample(self, t: float, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> None:
-        """Write the reference at time t into q, v, a (linear in q and v, a held per step).
-
-        Before t0 the first sample; after the end the last posture at rest.
-        """
-        scratch = np.zeros(q.shape[0])
-        _kernels.plan_reference(
-            t, self.t0, self.dt, self.q, self.v, self.a, scratch, scratch, 0.0, 0.0, q, v, a,
-            np.zeros(q.shape[0]),
-        )  # fmt: skip
-
-
-@dataclass(frozen=True)
-class FaultPlanSettings:
-    """Horizon, step and weights of the fault plan (``ControllerConfig.fault_plan_*``)."""
-
-    horizon: float = 1.5  # [s]
-    dt: float = 0.01  # [s] step of the plan
-    integrator: str = 'rk4'  # rk4 | rk3 | rk2 | euler (semi-implicit)
-    max_iterations: int = 200
-    task_weight: float = 1e4  # w_x [1/m²]
-    limit_weight: float = 1e5  # w_l of the barrier
-    damping_weight: float = 1e-4  # w_d [s²/rad²]
-    torque_weight: float = 1e-7  # w_u [1/(N·m)²]
-    position_margin: float = 0.02  # [rad] m of the barrier (actuated joints)
-    speed_fraction: float = 0.95  # β of the barrier (actuated joints)
-    passive_speed: float = 1e3  # bound of failed joints' |q̇| in the barrier [× q̇_max]
-    passive_margin: float = 0.0  # [rad] m of the barrier on failed joints (0: their stops)
-
-    def validate(self) -> FaultPlanSettings:
-        if not (self.horizon > 0.0 and 0.0 < self.dt <= self.horizon):
-            raise ConfigError('fault plan: need 0 < fault_plan_dt <= fault_plan_horizon')
-        if self.integrator not in ('euler', *RK_TYPES):
-            raise ConfigError(
-                f'fault plan: integrator must be euler, rk2, rk3 or rk4, not {self.integrator!r}'
-            )
-        if self.max_iterations < 1:
-            raise ConfigError('fault plan: fault_plan_iterations must be at least 1')
-        weights = (self.task_weight, self.limit_weight, self.damping_weight, self.torque_weight)
-        if min(weights) < 0.0 or not 0.0 < self.speed_fraction <= 1.0:
-            raise ConfigError('fault plan: weights must be >= 0 and 0 < speed fraction <= 1')
-        return self
 
 
 def _crocoddyl() -> Any:
@@ -130,8 +61,8 @@ class FaultPlanner:
     the warm start.
     """
 
-    def __init__(self, model: RobotModel, settings: FaultPlanSettings | None = None) -> None:
-        self.settings = (settings or FaultPlanSettings()).validate()
+    def __init__(self, model: RobotModel, settings: FaultPlanConfig | None = None) -> None:
+        self.settings = settings or FaultPlanConfig()
         self.model = model
         self._croc = _crocoddyl()
         self._problems: dict[bytes, tuple[Any, Any, list[Any]]] = {}
@@ -215,7 +146,7 @@ class FaultPlanner:
         g = self.model.gravity_torque(q)
         u0 = np.where(una, 0.0, np.clip(g, -self.model.limits.effort, self.model.limits.effort))
         start = time.perf_counter()
-        converged = bool(solver.solve([x0] * (n + 1), [u0] * n, self.settings.max_iterations))
+        converged = bool(solver.solve([x0] * (n + 1), [u0] * n, self.settings.iterations))
         elapsed = time.perf_counter() - start
         xs = np.array(solver.xs)
         us = np.array(solver.us)
@@ -233,59 +164,3 @@ class FaultPlanner:
             solve_time=elapsed,
             converged=converged,
         )
-
-
-@dataclass(frozen=True)
-class ReactionChoice:
-    """Which reaction a fault got, from rollouts of both on the controller's own model."""
-
-    use_plan: bool
-    rms_plan: float  # [m] predicted RMS hand error tracking the plan
-    rms_qp: float  # [m] predicted RMS hand error of the one-step QP alone
-    rollout_time: float  # [s] wall time of both rollouts
-
-
-def rollout_error(
-    core: ControllerCore,
-    q: np.ndarray,
-    v: np.ndarray,
-    targets: Callable[[float], TaskTarget],
-    t0: float,
-    duration: float,
-    dt: float = ROLLOUT_DT,
-) -> float:
-    """RMS hand error [m] of ``core`` closing the loop on its own model for ``duration``.
-
-    The arm is Pinocchio's ABA under the core's torque, integrated with semi-implicit Euler
-    at ``dt``. A joint that reaches a position limit is put on it and stopped by an
-    inelastic impact (each step, before the positions move, while it rests there): the
-    joint-space impulse e_i λ with λ = −q̇_i/(A⁻¹)_ii, so the whole arm's velocity changes
-    by A⁻¹e_i λ (the stop's reaction through the inertia coupling), not the joint's alone.
-    ``core`` must already hold its fault mask and plan (or none); its state is overwritten.
-    """
-    model = core.model
-    lower, upper = model.limits.lower, model.limits.upper
-    q, v = np.array(q, dtype=float), np.array(v, dtype=float)
-    n = max(int(round(duration / dt)), 1)
-    total = 0.0
-    for i in range(n):
-        t = t0 + i * dt
-        target = targets(t)
-        out = core.step(q, v, target, stamp=t)
-        total += float(np.sum((out.x - target.x) ** 2))
-        v += dt * model.forward_dynamics(q, v, out.tau)
-        _stop_impacts(core.state.A, q, v, lower, upper)  # resting on a stop: before q moves
-        q += dt * v
-        if np.any(q < lower) or np.any(q > upper):  # arriving at a stop
-            np.clip(q, lower, upper, out=q)
-            _stop_impacts(core.state.A, q, v, lower, upper)
-    return float(np.sqrt(total / n))
-
-
-def _stop_impacts(
-    A: np.ndarray, q: np.ndarray, v: np.ndarray, lower: np.ndarray, upper: np.ndarray
-) -> None:
-    """Inelastic impacts of the joints on a stop and moving into it, in place on v."""
-    for j in np.flatnonzero(((q <= lower) & (v < 0.0)) | ((q >= upper) & (v > 0.0))):
-        column = np.linalg.solve(A, np.eye(q.shape[0])[j])
-        v -= column * (v[j] / column[j])

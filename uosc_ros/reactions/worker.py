@@ -1,9 +1,10 @@
 """Fault reactions computed in a separate process, so the 1 kHz loop never waits for them.
 
-Choosing the reaction to a failure (``ControllerCore.plan_fault``: the fault plan and the
-rollouts that decide whether to track it) takes 0.1–1 s of CPU and holds the GIL. The
-offline runner simply waits for it; a live controller cannot. ``ReactionWorker`` runs the
-same core code in a child process (``multiprocessing`` spawn, niced) and works ahead:
+Choosing the reaction to a failure (:class:`~uosc_ros.reactions.policy.ReactionPolicy`:
+the fault plan and the rollouts that decide whether to track it) takes seconds of CPU and
+holds the GIL. The offline runner simply waits for it (:class:`InlineReactions`); a live
+controller cannot. :class:`ReactionWorker` runs the same policy in a child process
+(``multiprocessing`` spawn, niced) and works ahead:
 
 - while the arm is healthy and at rest, it computes the reaction to the failure of each
   single joint from the current state, target and posture (refreshed when they move);
@@ -26,41 +27,26 @@ import multiprocessing as mp
 import os
 import time
 from collections import deque
-from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
 
 from uosc_ros.config import ControllerConfig
-from uosc_ros.fault_plan import JointPlan, ReactionChoice
+from uosc_ros.core.reaction import Reaction, ReactionQuery
 
 OBSERVE_EVERY = 50  # healthy ticks between two looks at the worker's pipe
 
 
-@dataclass(frozen=True)
-class Reaction:
-    """The worker's answer for one set of failed joints, from one state."""
-
-    key: bytes  # ``unactuated.tobytes()``
-    q: np.ndarray  # [rad] the state it was computed from
-    v: np.ndarray  # [rad/s]
-    x: np.ndarray  # [m] the hand target held
-    stamp: float  # [s] time of that state
-    plan: JointPlan | None  # None: the QP alone was chosen (or the plan failed)
-    choice: ReactionChoice | None
-    compute_time: float  # [s] in the worker
-
-
 def _serve(conn: Connection, config: ControllerConfig, nice: int) -> None:  # pragma: no cover
     """The child process (coverage does not follow it; the tests drive it for real)."""
-    from uosc_ros.controller import ControllerCore, TaskTarget
+    from uosc_ros.reactions.policy import ReactionPolicy
 
     try:
         os.nice(nice)
     except OSError:
         pass
-    core = ControllerCore(dataclasses.replace(config, mode='dynamics_qp', fault_plan=True))
+    policy = ReactionPolicy(config)
     jobs: deque[tuple[Any, ...]] = deque()
     while True:
         try:
@@ -76,12 +62,10 @@ def _serve(conn: Connection, config: ControllerConfig, nice: int) -> None:  # pr
             key, una, q, v, x, posture, stamp, _urgent = jobs.popleft()
             start = time.perf_counter()
             try:
-                core.posture = None if posture is None else np.array(posture)
-                core.set_fault_mask(una.astype(float))
-                plan, choice = core.plan_fault(q, v, TaskTarget(x), stamp), core.choice
+                reaction = policy.react(ReactionQuery(q, v, x, posture, una, stamp))
             except Exception:  # a failed reaction is the QP alone, not a dead worker
-                plan, choice = None, None
-            conn.send(Reaction(key, q, v, x, stamp, plan, choice, time.perf_counter() - start))
+                reaction = Reaction(key, q, v, x, stamp, None, None, time.perf_counter() - start)
+            conn.send(reaction)
         except (EOFError, OSError, BrokenPipeError):
             return  # the controller is gone
 
@@ -156,60 +140,45 @@ class ReactionWorker:
         """The single-joint failures precomputed while healthy."""
         return self._singles
 
-    def observe(
-        self, q: np.ndarray, v: np.ndarray, x: np.ndarray, posture: np.ndarray | None, stamp: float
-    ) -> None:
+    def observe(self, query: ReactionQuery) -> None:
         """A healthy tick: now and then, precompute the reactions of the current state."""
         self._ticks += 1
         if self._ticks % OBSERVE_EVERY:
             return
         self._drain()
-        if self._pending or stamp - self._batch_stamp < self.refresh_period:
+        if self._pending or query.stamp - self._batch_stamp < self.refresh_period:
             return
-        if np.max(np.abs(v)) > self.v_tol:
+        if np.max(np.abs(query.v)) > self.v_tol:
             return  # moving: a plan from here would be stale by the failure
-        stale = [u for u in self.singles() if not self._fresh(u.tobytes(), q, v, x)]
+        stale = [u for u in self.singles() if not self._fresh(u.tobytes(), query)]
         if not stale:
             return
-        self._batch_stamp = stamp
+        self._batch_stamp = query.stamp
         self.batches += 1
-        jobs = [self._job(u, q, v, x, posture, stamp, False) for u in stale]
+        jobs = [self._job(u, query, False) for u in stale]
         for job in jobs:
-            self._pending[job[0]] = stamp
+            self._pending[job[0]] = query.stamp
         self._send(('batch', jobs))
 
-    def _fresh(self, key: bytes, q: np.ndarray, v: np.ndarray, x: np.ndarray) -> bool:
+    def _fresh(self, key: bytes, query: ReactionQuery) -> bool:
         r = self.ready.get(key)
-        return r is not None and self._valid(r, q, v, x, self.v_tol)
+        return r is not None and self._valid(r, query.q, query.v, query.x, self.v_tol)
 
-    def _job(
-        self,
-        una: np.ndarray,
-        q: np.ndarray,
-        v: np.ndarray,
-        x: np.ndarray,
-        posture: np.ndarray | None,
-        stamp: float,
-        urgent: bool,
-    ) -> tuple[Any, ...]:
-        p = None if posture is None else np.array(posture)
-        return (una.tobytes(), una.copy(), q.copy(), v.copy(), x.copy(), p, stamp, urgent)
+    @staticmethod
+    def _job(una: np.ndarray, query: ReactionQuery, urgent: bool) -> tuple[Any, ...]:
+        """The message of one job: copies of the state it is computed from."""
+        p = None if query.posture is None else np.array(query.posture)
+        return (una.tobytes(), una.copy(), query.q.copy(), query.v.copy(), query.x.copy(), p,
+                query.stamp, urgent)  # fmt: skip
 
-    def request(
-        self,
-        q: np.ndarray,
-        v: np.ndarray,
-        x: np.ndarray,
-        posture: np.ndarray | None,
-        unactuated: np.ndarray,
-        stamp: float,
-    ) -> Reaction | None:
-        """At a failure: a precomputed reaction re-timed to ``stamp``, or None (computing)."""
+    def request(self, query: ReactionQuery) -> Reaction | None:
+        """At a failure: a precomputed reaction re-timed to the failure, or None (computing)."""
         self._drain()
-        key = unactuated.tobytes()
+        q, v, x = query.q, query.v, query.x
+        key = query.unactuated.tobytes()
         r = self.ready.get(key)
         if r is not None and self._valid(r, q, v, x, self.v_tol_fault):
-            plan = None if r.plan is None else dataclasses.replace(r.plan, t0=stamp)
+            plan = None if r.plan is None else dataclasses.replace(r.plan, t0=query.stamp)
             self.last_miss = ''
             return dataclasses.replace(r, plan=plan)
         self.last_miss = (
@@ -218,33 +187,17 @@ class ReactionWorker:
             else f'moved since: |dq| {np.max(np.abs(r.q - q)):.3g} rad, '
             f'|dv| {np.max(np.abs(r.v - v)):.3g} rad/s, |dx| {np.linalg.norm(r.x - x):.3g} m'
         )
-        self._ask(q, v, x, posture, unactuated, stamp)
+        self._ask(query)
         return None
 
-    def _ask(
-        self,
-        q: np.ndarray,
-        v: np.ndarray,
-        x: np.ndarray,
-        posture: np.ndarray | None,
-        unactuated: np.ndarray,
-        stamp: float,
-    ) -> None:
+    def _ask(self, query: ReactionQuery) -> None:
         """An urgent reaction from this state (ahead of any precomputation)."""
-        self._pending[unactuated.tobytes()] = stamp
-        self._send(('urgent', self._job(unactuated, q, v, x, posture, stamp, True)))
+        self._pending[query.unactuated.tobytes()] = query.stamp
+        self._send(('urgent', self._job(query.unactuated, query, True)))
 
-    def poll(
-        self,
-        q: np.ndarray,
-        v: np.ndarray,
-        x: np.ndarray,
-        posture: np.ndarray | None,
-        unactuated: np.ndarray,
-        stamp: float,
-    ) -> Reaction | None:
+    def poll(self, query: ReactionQuery) -> Reaction | None:
         """While a requested reaction is outstanding: it, once it came and still fits."""
-        key = unactuated.tobytes()
+        key = query.unactuated.tobytes()
         asked = self._pending.get(key)
         if asked is not None:
             self._drain()
@@ -256,12 +209,25 @@ class ReactionWorker:
         if r.plan is None:
             return r
         ref = np.zeros((3, self.k))
-        r.plan.sample(stamp, ref[0], ref[1], ref[2])
-        if np.max(np.abs(ref[0] - q)) <= self.late_tol:
+        r.plan.sample(query.stamp, ref[0], ref[1], ref[2])
+        if np.max(np.abs(ref[0] - query.q)) <= self.late_tol:
             return r
         # Too late for this plan: the arm has moved off it. Ask again from here.
-        self._ask(q, v, x, posture, unactuated, stamp)
+        self._ask(query)
         return None
+
+    def diagnostics(self) -> dict[str, str]:
+        """Precomputed reactions, the worker's health, the last miss."""
+        self._drain()
+        ready = sum(s.tobytes() in self.ready for s in self.singles())
+        values = {
+            'fault_reactions_ready': f'{ready}/{self.k}',
+            'fault_reaction_worker': 'alive' if self.alive else 'dead',
+            'fault_reaction_batches': str(self.batches),
+        }
+        if self.last_miss:
+            values['fault_reaction_miss'] = self.last_miss
+        return values
 
     def close(self, timeout: float = 2.0) -> None:
         self._send(None)

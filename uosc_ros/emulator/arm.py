@@ -1,42 +1,24 @@
-"""ROS-free hardware emulator of the arm on pybullet: torque in, encoders out, faults on demand.
-
-The emulator stands in for the real COMAN+ arm of the paper's experiments (section 3.2):
-it applies joint torques, one physics step of ``dt`` at a time, the way the robot's drives
-would, with the things a real arm adds and a controller has to live with:
-
-* torque saturation at the URDF effort limits, reported in the measured effort;
-* joint failures (section 2: an un-actuated joint), which apply exactly zero torque and
-  swing freely (the fault mask uses the convention of ``Actuation``: 1.0 = un-actuated);
-* hard joint stops at the URDF position limits (pybullet's joint-limit constraints);
-* a command watchdog that engages brakes when the controller stops sending;
-* optional model mismatch (masses, viscous and Coulomb joint friction, encoder noise).
-
-Physics: pybullet in DIRECT mode, one client per instance, fixed base, inertia from the
-file, all default damping removed and default velocity motors disabled, so that with no
-limit active one step is exactly semi-implicit Euler on the rigid-body dynamics of eq. 1:
-``v⁺ = v + dt·q̈(q, v, τ)``, ``q⁺ = q + dt·v⁺`` (the tests check q̈ against Pinocchio's ABA).
-
-Nothing in here imports rclpy; ``uosc_ros.nodes.emulator_node`` wraps it for ROS.
-"""
+"""The emulated arm on pybullet: torque in, encoders out, faults on demand (see
+:mod:`uosc_ros.emulator`)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
+from collections.abc import Sequence
 from types import TracebackType
-from typing import Any
 
 import numpy as np
 import pybullet as pb
 from numpy.typing import ArrayLike, NDArray
 
-from uosc_ros.config import COMAN_JOINTS, read_ros_parameters
-from uosc_ros.errors import ConfigError, MalformedInputError
-from uosc_ros.resources import config_path, urdf_path
-
-FloatArray = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
+from uosc_ros.emulator.config import EmulatorConfig
+from uosc_ros.emulator.measurement import (
+    BoolArray,
+    FloatArray,
+    Measurement,
+    joint_vector,
+    per_joint,
+)
+from uosc_ros.errors import ConfigError
 
 FRESH_WINDOW = 100  # [steps] window of ``fresh_share``
 LIMIT_CONTACT_TOLERANCE = 1e-3  # [rad] distance to a stop that counts as contact
@@ -44,199 +26,6 @@ LIMIT_CONTACT_TOLERANCE = 1e-3  # [rad] distance to a stop that counts as contac
 
 class UnknownJointError(ConfigError, KeyError):
     """A joint name that the emulated arm does not have."""
-
-
-@dataclass(frozen=True)
-class ModelMismatch:
-    """Differences between the emulated arm and the controller's nominal model (all off).
-
-    :param mass_scale_spread: s; each link's mass and inertia are scaled by one factor
-        drawn from U(1 − s, 1 + s), 0 ≤ s < 1.
-    :param joint_damping: viscous joint friction [N·m·s/rad], one value or one per joint.
-    :param joint_friction: Coulomb joint friction [N·m], one value or one per joint
-        (emulated by a velocity motor with target 0 and that maximum force).
-    :param encoder_noise: standard deviation of the measured joint positions [rad].
-    :param velocity_noise: standard deviation of the measured velocities [rad/s]; negative
-        means derived from a finite difference of two noisy readings, √2·encoder_noise/dt.
-    :param seed: seed of the mass draw and of the noise (same seed, same numbers).
-    """
-
-    mass_scale_spread: float = 0.0
-    joint_damping: float | tuple[float, ...] = 0.0
-    joint_friction: float | tuple[float, ...] = 0.0
-    encoder_noise: float = 0.0
-    velocity_noise: float = -1.0
-    seed: int = 0
-
-    def validate(self) -> ModelMismatch:
-        """Raise ``ConfigError`` on an invalid value; return self."""
-        if not 0.0 <= self.mass_scale_spread < 1.0:
-            raise ConfigError('mass_scale_spread must be in [0, 1)')
-        if self.encoder_noise < 0.0:
-            raise ConfigError('encoder_noise must be non-negative')
-        for name in ('joint_damping', 'joint_friction'):
-            if np.any(np.asarray(getattr(self, name), dtype=float) < 0.0):
-                raise ConfigError(f'{name} must be non-negative')
-        return self
-
-
-@dataclass(frozen=True)
-class EmulatorConfig:
-    """Settings of the emulated arm.
-
-    :param urdf: URDF path; empty means the packaged COMAN+ right arm.
-    :param joints: the actuated joints, in the order of every array.
-    :param ee_link: link whose frame origin is the end effector.
-    :param dt: physics step [s].
-    :param gravity: magnitude of gravity along −z of the world frame [m/s²].
-    :param initial_q: start configuration [rad]; empty means zeros.
-    :param watchdog_steps: consecutive steps without a fresh command after which the
-        brakes engage; 0 disables the watchdog.
-    :param mismatch: model mismatch (off by default).
-    """
-
-    urdf: str = ''
-    joints: tuple[str, ...] = COMAN_JOINTS
-    ee_link: str = 'RBall'
-    dt: float = 1e-3
-    gravity: float = 9.81
-    initial_q: tuple[float, ...] = ()
-    watchdog_steps: int = 20
-    mismatch: ModelMismatch = field(default_factory=ModelMismatch)
-
-    def resolved_urdf(self) -> Path:
-        """The URDF path, the packaged one when ``urdf`` is empty."""
-        return Path(self.urdf) if self.urdf else urdf_path()
-
-    def validate(self) -> EmulatorConfig:
-        """Raise ``ConfigError`` on an invalid value; return self."""
-        if self.dt <= 0.0:
-            raise ConfigError('dt must be positive')
-        if self.watchdog_steps < 0:
-            raise ConfigError('watchdog_steps must be non-negative')
-        if self.initial_q and len(self.initial_q) != len(self.joints):
-            raise ConfigError(f'initial_q must be empty or have {len(self.joints)} entries')
-        self.mismatch.validate()
-        for name in ('joint_damping', 'joint_friction'):
-            value = getattr(self.mismatch, name)
-            if np.ndim(value) != 0 and len(value) != len(self.joints):
-                raise ConfigError(f'{name} must be one value or {len(self.joints)} values')
-        return self
-
-
-NODE_NAME = 'arm_emulator'
-
-
-def emulator_parameter_defaults(joints: Sequence[str] = COMAN_JOINTS) -> dict[str, Any]:
-    """Flat parameters (ROS parameter names) of a default ``EmulatorConfig``.
-
-    Lists are never empty (ROS cannot type an empty list): ``initial_q`` defaults to zeros.
-    """
-    cfg, mm = EmulatorConfig(joints=tuple(joints)), ModelMismatch()
-    return {
-        'urdf': cfg.urdf,
-        'joints': list(cfg.joints),
-        'ee_link': cfg.ee_link,
-        'dt': cfg.dt,
-        'gravity': cfg.gravity,
-        'initial_q': [0.0] * len(cfg.joints),
-        'watchdog_steps': cfg.watchdog_steps,
-        'mass_scale_spread': mm.mass_scale_spread,
-        'joint_damping': float(mm.joint_damping),  # type: ignore[arg-type]
-        'joint_friction': float(mm.joint_friction),  # type: ignore[arg-type]
-        'encoder_noise': mm.encoder_noise,
-        'velocity_noise': mm.velocity_noise,
-        'mismatch_seed': mm.seed,
-    }
-
-
-def emulator_config_from_mapping(params: Mapping[str, Any]) -> EmulatorConfig:
-    """Build an ``EmulatorConfig`` from flat parameters; unknown keys are an error.
-
-    ``joint_damping`` and ``joint_friction`` may be one value or one per joint.
-    """
-    known = emulator_parameter_defaults()
-    unknown = sorted(set(params) - set(known))
-    if unknown:
-        raise ConfigError(f'unknown emulator parameters {unknown}; known: {sorted(known)}')
-    p = {**known, **params}
-
-    def scalar_or_tuple(value: Any) -> float | tuple[float, ...]:
-        return float(value) if np.ndim(value) == 0 else tuple(float(x) for x in value)
-
-    try:
-        mismatch = ModelMismatch(
-            mass_scale_spread=float(p['mass_scale_spread']),
-            joint_damping=scalar_or_tuple(p['joint_damping']),
-            joint_friction=scalar_or_tuple(p['joint_friction']),
-            encoder_noise=float(p['encoder_noise']),
-            velocity_noise=float(p['velocity_noise']),
-            seed=int(p['mismatch_seed']),
-        )
-        joints = tuple(str(j) for j in p['joints'])
-        initial_q = tuple(float(x) for x in p['initial_q'])
-        config = EmulatorConfig(
-            urdf=str(p['urdf']),
-            joints=joints,
-            ee_link=str(p['ee_link']),
-            dt=float(p['dt']),
-            gravity=float(p['gravity']),
-            initial_q=initial_q if 'initial_q' in params else (),
-            watchdog_steps=int(p['watchdog_steps']),
-            mismatch=mismatch,
-        )
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f'invalid emulator parameter: {exc}') from exc
-    return config.validate()
-
-
-def load_emulator_config(path: str | Path | None = None, **overrides: Any) -> EmulatorConfig:
-    """Load ``config/emulator.yaml`` (or ``path``), keep the backend's keys, apply overrides.
-
-    Node-only keys of the file (``clock_mode``, publishing periods) are ignored here.
-    """
-    params = read_ros_parameters(path or config_path('emulator.yaml'), NODE_NAME)
-    known = emulator_parameter_defaults()
-    params = {k: v for k, v in params.items() if k in known}
-    params.update(overrides)
-    return emulator_config_from_mapping(params)
-
-
-@dataclass
-class Measurement:
-    """What the arm's sensors report after a step (arrays in joint order, owned copies)."""
-
-    q: FloatArray  # [rad]
-    v: FloatArray  # [rad/s]
-    effort: FloatArray  # motor torque [N·m]: saturated, 0 on failed joints, brake torque if braked
-    time: float  # [s] simulated time
-    step: int  # number of physics steps since reset
-    fresh: bool  # a fresh command was applied at the last step
-    brakes: bool = False  # the watchdog brakes held the arm during the last step
-    saturated: BoolArray = field(default_factory=lambda: np.zeros(0, dtype=bool))
-
-
-def _vector(values: ArrayLike, length: int, name: str) -> FloatArray:
-    """Return ``values`` as a finite float vector of ``length`` or raise MalformedInputError."""
-    try:
-        array = np.asarray(values, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise MalformedInputError(f'{name}: not numeric ({exc})') from exc
-    if array.shape != (length,):
-        raise MalformedInputError(f'{name}: expected shape ({length},), got {array.shape}')
-    if not np.isfinite(array).all():  # the method, not np.all: no Python-level wrapper
-        raise MalformedInputError(f'{name}: contains NaN or inf')
-    return array
-
-
-def _per_joint(value: float | Sequence[float], k: int, name: str) -> FloatArray:
-    """Broadcast one value to k joints, or check that there are k values."""
-    array = np.asarray(value, dtype=np.float64)
-    if array.ndim == 0:
-        return np.full(k, float(array))
-    if array.shape != (k,):
-        raise ConfigError(f'{name} must be one value or {k} values')
-    return array.copy()
 
 
 class ArmEmulator:
@@ -288,8 +77,8 @@ class ArmEmulator:
         # Pybullet enforces the URDF limits of revolute joints itself (a unilateral
         # joint-limit constraint per joint, created at load); test_emulator checks it.
         mm = cfg.mismatch
-        self._damping = _per_joint(mm.joint_damping, k, 'joint_damping')
-        self._friction = _per_joint(mm.joint_friction, k, 'joint_friction')
+        self._damping = per_joint(mm.joint_damping, k, 'joint_damping')
+        self._friction = per_joint(mm.joint_friction, k, 'joint_friction')
         mass_rng = np.random.default_rng([mm.seed, 0])
         self._noise_rng = np.random.default_rng([mm.seed, 1])
         self.mass_scales = (
@@ -357,8 +146,8 @@ class ArmEmulator:
 
         Faults are kept (they belong to the hardware); the external force is cleared.
         """
-        q_arr = _vector(q, self.nv, 'q')
-        v_arr = np.zeros(self.nv) if v is None else _vector(v, self.nv, 'v')
+        q_arr = joint_vector(q, self.nv, 'q')
+        v_arr = np.zeros(self.nv) if v is None else joint_vector(v, self.nv, 'v')
         for joint, qi, vi in zip(self._joint_ids, q_arr, v_arr, strict=True):
             pb.resetJointState(
                 self._body, joint, float(qi), float(vi), physicsClientId=self._client
@@ -383,7 +172,7 @@ class ArmEmulator:
         :raises MalformedInputError: wrong length or a non-finite entry; the previous
             command is kept and is not marked fresh.
         """
-        np.copyto(self._command, _vector(tau, self.nv, 'tau'))
+        np.copyto(self._command, joint_vector(tau, self.nv, 'tau'))
         self._fresh_pending = True
 
     def step(self) -> Measurement:
@@ -603,7 +392,7 @@ class ArmEmulator:
 
         A zero vector removes it.
         """
-        np.copyto(self._force, _vector(force_xyz, 3, 'force'))
+        np.copyto(self._force, joint_vector(force_xyz, 3, 'force'))
         self._has_force = bool(self._force.any())
 
     @property

@@ -1,0 +1,186 @@
+"""The house rules of docs/architecture.md, checked on the sources (no import is executed).
+
+- the import graph of ``uosc_ros`` (every ``import``, module level or inside a function or
+  a ``TYPE_CHECKING`` block) has no cycle;
+- no import goes up the layers of :data:`LAYERS` (the layer of a module is that of its
+  longest listed prefix);
+- no module is longer than ``MAX_LINES``, no function takes more than ``MAX_PARAMETERS``.
+
+The checks are run on synthetic inputs too, so that a checker that always passes fails here.
+"""
+
+from __future__ import annotations
+
+import ast
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGE = ROOT / 'uosc_ros'
+MAX_LINES = 500
+MAX_PARAMETERS = 12  # self and cls not counted
+# Bottom first: a module may import its own layer and those below (docs/architecture.md).
+LAYERS: tuple[tuple[str, ...], ...] = (
+    ('uosc_ros.errors', 'uosc_ros.resources', 'uosc_ros.jit'),
+    ('uosc_ros.types', 'uosc_ros.config'),
+    ('uosc_ros.model', 'uosc_ros.safe', 'uosc_ros.trajectory', 'uosc_ros.emulator'),
+    ('uosc_ros.osc', 'uosc_ros.qp'),
+    ('uosc_ros.task_qp', 'uosc_ros.dynamics_qp'),
+    ('uosc_ros.core',),
+    ('uosc_ros.reactions', 'uosc_ros.references', 'uosc_ros.supervision'),
+    ('uosc_ros.factory',),
+    ('uosc_ros.experiments', 'uosc_ros.peers'),
+    ('uosc_ros.nodes',),
+)
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix('').parts
+    return '.'.join(parts[:-1] if parts[-1] == '__init__' else parts)
+
+
+def sources() -> dict[str, Path]:
+    return {module_name(p): p for p in sorted(PACKAGE.rglob('*.py'))}
+
+
+def imports_of(tree: ast.AST, modules: Iterable[str]) -> set[str]:
+    """The package modules a module's source imports (``from a import b`` is ``a.b`` when
+    that is a module, else ``a``)."""
+    known = set(modules)
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names if a.name in known)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            if node.module not in known:
+                continue
+            for alias in node.names:
+                sub = f'{node.module}.{alias.name}'
+                found.add(sub if sub in known else node.module)
+    return found
+
+
+def import_graph() -> dict[str, set[str]]:
+    files = sources()
+    return {
+        name: imports_of(ast.parse(path.read_text()), files) - {name}
+        for name, path in files.items()
+    }
+
+
+def cycles(graph: Mapping[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                out.append(sorted(component))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def layer(module: str) -> int:
+    """The layer of ``module`` (its longest listed prefix); KeyError when it has none."""
+    best, depth = -1, -1
+    for i, prefixes in enumerate(LAYERS):
+        for prefix in prefixes:
+            if (module == prefix or module.startswith(prefix + '.')) and len(prefix) > depth:
+                best, depth = i, len(prefix)
+    if best < 0:
+        raise KeyError(module)
+    return best
+
+
+def upward_imports(graph: Mapping[str, set[str]]) -> list[str]:
+    return sorted(
+        f'{a} (layer {layer(a)}) imports {b} (layer {layer(b)})'
+        for a, targets in graph.items()
+        if a != 'uosc_ros'
+        for b in targets
+        if b != 'uosc_ros' and layer(b) > layer(a)
+    )
+
+
+def parameter_count(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> int:
+    a = fn.args
+    names = [x.arg for x in a.posonlyargs + a.args + a.kwonlyargs]
+    names += [x.arg for x in (a.vararg, a.kwarg) if x is not None]
+    return len([n for n in names if n not in ('self', 'cls')])
+
+
+def test_the_import_graph_has_no_cycle() -> None:
+    """Every import edge of the package, lazy ones included, forms no cycle."""
+    graph = import_graph()
+    assert len(graph) > 50 and graph['uosc_ros.core.controller']
+    assert cycles(graph) == []
+
+
+def test_the_cycle_finder_finds_cycles() -> None:
+    """Control: a three-module circle and a two-module one are reported, a chain is not."""
+    graph = {'a': {'b'}, 'b': {'c'}, 'c': {'a'}, 'd': {'e'}, 'e': {'d'}, 'f': {'a'}}
+    assert sorted(cycles(graph)) == [['a', 'b', 'c'], ['d', 'e']]
+    assert cycles({'a': {'b'}, 'b': {'c'}, 'c': set()}) == []
+
+
+def test_every_module_has_a_layer_and_no_import_goes_up() -> None:
+    """Shared types at the bottom, the tick above them, reactions and supervision above
+    that, experiments and nodes on top: no module imports a higher layer."""
+    graph = import_graph()
+    for name in graph:
+        if name != 'uosc_ros':
+            layer(name)  # KeyError: a new top-level module needs its place in LAYERS
+    assert upward_imports(graph) == []
+
+
+def test_the_layer_check_sees_an_upward_import() -> None:
+    """Control: the core importing the reaction layer is reported."""
+    graph = {'uosc_ros.core.controller': {'uosc_ros.reactions.policy'}}
+    assert upward_imports(graph) == [
+        'uosc_ros.core.controller (layer 5) imports uosc_ros.reactions.policy (layer 6)'
+    ]
+
+
+@pytest.mark.parametrize('name', sorted(sources()))
+def test_module_size_and_parameters(name: str) -> None:
+    """A module holds one concept (≤ MAX_LINES lines); a function takes named structures,
+    not dozens of positionals (≤ MAX_PARAMETERS)."""
+    path = sources()[name]
+    text = path.read_text()
+    assert len(text.splitlines()) <= MAX_LINES, f'{name}: {len(text.splitlines())} lines'
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            count = parameter_count(node)
+            assert count <= MAX_PARAMETERS, f'{name}.{node.name}: {count} parameters'
+
+
+def test_the_parameter_count_is_right() -> None:
+    """Control: self is not counted, keyword-only and ``*args``/``**kwargs`` are."""
+    fn = ast.parse('def f(self, a, /, b, *c, d, **e): pass').body[0]
+    assert isinstance(fn, ast.FunctionDef)
+    assert parameter_count(fn) == 5

@@ -1,0 +1,44 @@
+"""Configuration of the controller: nested frozen dataclasses, built from YAML or ROS parameters.
+
+``ControllerConfig`` holds the arm, the mode and the torque limits, and one part per layer
+(``osc``, ``task_qp``, ``dynamics_qp``, ``fault_plan``, ``supervisor``, ``reference``), each
+validating itself. ROS parameter names are the dotted paths (``dynamics_qp.slack_weight``).
+"""
+
+from uosc_ros.config.controller import COMAN_JOINTS, MODES, ControllerConfig
+from uosc_ros.config.mapping import (
+    LEGACY_KEYS,
+    NODE_GROUP,
+    NODE_NAME,
+    controller_config_from_mapping,
+    flatten,
+    load_controller_config,
+    read_ros_parameters,
+)
+from uosc_ros.config.parts import (
+    DynamicsQpConfig,
+    FaultPlanConfig,
+    OscConfig,
+    ReferenceConfig,
+    SupervisorConfig,
+    TaskQpConfig,
+)
+
+__all__ = [
+    'COMAN_JOINTS',
+    'LEGACY_KEYS',
+    'MODES',
+    'NODE_GROUP',
+    'NODE_NAME',
+    'ControllerConfig',
+    'DynamicsQpConfig',
+    'FaultPlanConfig',
+    'OscConfig',
+    'ReferenceConfig',
+    'SupervisorConfig',
+    'TaskQpConfig',
+    'controller_config_from_mapping',
+    'flatten',
+    'load_controller_config',
+    'read_ros_parameters',
+]

@@ -1,0 +1,71 @@
+"""The controller's whole configuration: the arm, the mode, the torque limits, and its parts."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from uosc_ros.config.parts import (
+    DynamicsQpConfig,
+    FaultPlanConfig,
+    OscConfig,
+    ReferenceConfig,
+    SupervisorConfig,
+    TaskQpConfig,
+)
+from uosc_ros.errors import ConfigError
+from uosc_ros.resources import urdf_path
+
+MODES: tuple[str, ...] = ('gravity', 'osc', 'qp', 'dynamics_qp')
+COMAN_JOINTS: tuple[str, ...] = (
+    'RShSag',
+    'RShLat',
+    'RShYaw',
+    'RElbj',
+    'RForearmPlate',
+    'RWrj1',
+    'RWrj2',
+)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Every setting of the controller: YAML → (ROS parameters) → this → the core.
+
+    Modes: ``gravity`` (Γ = Sᵀ S̄ᵀ(b̂ + ĝ), Fig. 2), ``osc`` (eq. 16), ``qp`` (eq. 28–31),
+    ``dynamics_qp`` (beyond the paper). Empty torque limits mean the URDF's effort limits.
+    """
+
+    urdf: str = ''  # empty: the packaged COMAN+ right arm
+    joints: tuple[str, ...] = COMAN_JOINTS
+    ee_frame: str = 'RBall'
+    mode: str = 'osc'
+    torque_lower: tuple[float, ...] = ()  # [N·m] empty: −effort limit of the URDF
+    torque_upper: tuple[float, ...] = ()  # [N·m] empty: +effort limit of the URDF
+    osc: OscConfig = field(default_factory=OscConfig)
+    task_qp: TaskQpConfig = field(default_factory=TaskQpConfig)
+    dynamics_qp: DynamicsQpConfig = field(default_factory=DynamicsQpConfig)
+    fault_plan: FaultPlanConfig = field(default_factory=FaultPlanConfig)
+    supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError(f'mode must be one of {MODES}, got {self.mode!r}')
+        if not self.joints or len(set(self.joints)) != len(self.joints):
+            raise ConfigError(f'joints must be non-empty and unique, got {list(self.joints)}')
+        k = len(self.joints)
+        for name in ('torque_lower', 'torque_upper'):
+            value = getattr(self, name)
+            if value and len(value) != k:
+                raise ConfigError(f'{name} must be empty or have {k} entries')
+        if self.torque_lower and max(self.torque_lower) > 0.0:
+            raise ConfigError('torque_lower must be <= 0 (a failed joint gets 0 N·m)')
+        if self.torque_upper and min(self.torque_upper) < 0.0:
+            raise ConfigError('torque_upper must be >= 0 (a failed joint gets 0 N·m)')
+        if self.osc.posture and len(self.osc.posture) != k:
+            raise ConfigError(f'osc.posture must be empty or have {k} entries')
+
+    def resolved_urdf(self) -> Path:
+        """The URDF path, the packaged one when ``urdf`` is empty."""
+        return Path(self.urdf) if self.urdf else urdf_path()

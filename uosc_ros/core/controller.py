@@ -1,0 +1,232 @@
+"""The controller core: one call per tick from measured (q, q̇) to a safe torque command.
+
+Both the ROS node and the offline experiments drive this class, so what is tested offline
+is what runs on the robot. One tick (:meth:`ControllerCore.step`)::
+
+    RobotModel.update        A, b, g, J, J̇q̇, x (Pinocchio)
+    UnderactuatedOsc.terms   eq. 4–14 and ẍ_u2
+    references               ẍ* (eq. 11), q̈₀ (null space), or a fault plan's q̈₀
+    law.solve                gravity | osc (eq. 16) | qp (eq. 28–31) | dynamics_qp
+    guard_torque             finite, within limits, exactly 0 on un-actuated joints
+    decompose                eq. 25 for the reference used and the torque sent
+
+Whatever the mode, the returned torque is finite, inside the torque limits, and exactly
+zero on un-actuated joints. Fault reactions (``dynamics_qp`` with ``fault_plan.enabled``)
+come from the :class:`~uosc_ros.core.reaction.ReactionSource` the core holds.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from uosc_ros import jit
+from uosc_ros.config import MODES, ControllerConfig
+from uosc_ros.core.guard import guard_torque
+from uosc_ros.core.laws import ControlLaw, Eq16Law, GravityLaw
+from uosc_ros.core.reaction import NoReactions, ReactionQuery, ReactionSource, plan_reference
+from uosc_ros.core.tracker import ReactionStatus, ReactionTracker
+from uosc_ros.dynamics_qp.solver import DynamicsQp, DynamicsQpSolution
+from uosc_ros.errors import ConfigError
+from uosc_ros.model import RobotModel
+from uosc_ros.osc.kernels import references
+from uosc_ros.osc.terms import OscTerms, UnderactuatedOsc
+from uosc_ros.safe import safe_torque
+from uosc_ros.task_qp.solver import TaskQp
+from uosc_ros.types import (
+    Actuation,
+    ControlOutput,
+    RobotState,
+    SolveResult,
+    SolveStatus,
+    TaskTarget,
+    TickStatus,
+)
+
+
+class ControllerCore:
+    """Model, actuation and control laws of one arm; call :meth:`step` once per tick.
+
+    :param config: the controller's configuration.
+    :param model: an existing model of the same arm (shared, e.g. by rollouts); built from
+        ``config`` otherwise.
+    :param reactions: where fault reactions come from (default: none, the QP alone).
+    """
+
+    def __init__(
+        self,
+        config: ControllerConfig,
+        model: RobotModel | None = None,
+        reactions: ReactionSource | None = None,
+    ) -> None:
+        self.config = config
+        self.model = model or RobotModel(
+            config.resolved_urdf(), config.ee_frame, list(config.joints), task='position'
+        )
+        k = self.model.nv
+        self.state = self.model.new_state()
+        self.osc = UnderactuatedOsc(rcond=config.osc.rcond)
+        self.actuation = Actuation.full(k)
+        effort = self.model.limits.effort
+        self.torque_lower = np.array(config.torque_lower or -effort, dtype=float)
+        self.torque_upper = np.array(config.torque_upper or effort, dtype=float)
+        if np.any(self.torque_lower > 0.0) or np.any(self.torque_upper < 0.0):
+            raise ConfigError('torque limits must contain zero (a failed joint gets 0 N·m)')
+        osc = config.osc
+        self.posture = np.array(osc.posture, dtype=float) if osc.posture else None
+        self.mode = config.mode
+        self.laws: dict[str, ControlLaw] = {
+            'gravity': GravityLaw(),
+            'osc': Eq16Law(self.osc),
+            'qp': TaskQp(config.task_qp, self.torque_lower, self.torque_upper),
+            'dynamics_qp': DynamicsQp(
+                config.dynamics_qp, self.model, self.torque_lower, self.torque_upper
+            ),
+        }
+        self.tracker = ReactionTracker(reactions or NoReactions())
+        # Preallocated per tick: the kernels' grouped arguments and the plan's reference.
+        self._terms: OscTerms | None = None  # per-actuation workspace of the OSC terms
+        self._gains = (float(osc.kp), float(osc.kv), float(osc.kpj), float(osc.kvj))
+        plan = config.fault_plan
+        self._plan_gains = (float(plan.kp), float(plan.kd))
+        self._plan_ref = np.zeros((3, k))  # q, q̇, q̈ of the plan at this tick
+        self._query = ReactionQuery(self.state.q, self.state.v, np.zeros(3), None,
+                                    self.actuation.unactuated, 0.0)  # fmt: skip
+        self.warm_up_report = self.warm_up()
+
+    # -- configuration at run time -------------------------------------------------------
+
+    @property
+    def reactions(self) -> ReactionSource:
+        """Where fault reactions come from."""
+        return self.tracker.source
+
+    def set_reaction_source(self, source: ReactionSource) -> None:
+        """Take reactions from ``source`` from the next tick on (the current one is asked
+        again if a joint has failed)."""
+        self.tracker = ReactionTracker(source)
+
+    def set_fault_mask(self, mask: np.ndarray | list[float]) -> bool:
+        """Apply a fault mask (1.0 = un-actuated); return True when it changed anything.
+
+        :raises MalformedInputError: wrong length or values other than 0 and 1; the
+            current actuation is kept.
+        """
+        new = Actuation.from_mask(mask, self.model.nv)
+        changed = not np.array_equal(new.unactuated, self.actuation.unactuated)
+        self.actuation = new
+        self._query.unactuated = new.unactuated
+        return changed
+
+    def set_mode(self, mode: str) -> None:
+        """Switch the control law (every law is built and warm at construction)."""
+        if mode not in MODES:
+            raise ConfigError(f'mode must be one of {MODES}, got {mode!r}')
+        self.mode = mode
+
+    def warm_up(self) -> jit.WarmUpReport:
+        """Compile (or load) every kernel, then forget every solver's warm start.
+
+        The first call of a compiled kernel compiles it or loads it from the on-disk cache
+        (seconds on a fresh install); doing it here keeps that stall out of the 1 kHz loop.
+        """
+        report = jit.warm_up()
+        for law in self.laws.values():
+            law.reset()
+        return report
+
+    @property
+    def reaction_status(self) -> ReactionStatus:
+        """The current failure's reaction (see :class:`ReactionStatus`)."""
+        return self.tracker.status
+
+    # -- the tick -----------------------------------------------------------------------
+
+    def update_state(self, q: np.ndarray, v: np.ndarray, stamp: float = 0.0) -> RobotState:
+        """Fill the model state from a measurement; raises ``MalformedInputError``."""
+        self.model.update(self.state, q, v, stamp)
+        if self.posture is None:
+            self.posture = np.array(q, dtype=float)
+        return self.state
+
+    def step(
+        self, q: np.ndarray, v: np.ndarray, target: TaskTarget, stamp: float = 0.0
+    ) -> ControlOutput:
+        """Compute the torque for measured (q, q̇) and a task target.
+
+        :raises MalformedInputError: q or q̇ of the wrong length or not finite.
+        """
+        t0 = time.perf_counter()
+        state = self.update_state(q, v, stamp)
+        actuation = self.actuation
+        terms = self._terms = self.osc.terms(state, actuation, self._terms)
+        k = state.nv
+        x_dd_ref, q_dd_null = np.empty(3), np.empty(k)
+        assert self.posture is not None
+        measured = (state.x, state.xd, state.q, state.v)
+        wanted = (target.x, target.xd, target.xdd)
+        references(self._gains, measured, wanted, self.posture, (x_dd_ref, q_dd_null))
+        plan = None
+        if self.config.fault_plan.enabled:
+            query = self._query
+            query.x, query.posture, query.stamp = target.x, self.posture, stamp
+            plan = self.tracker.update(query, self.mode == 'dynamics_qp')
+        if plan is not None:
+            ref = self._plan_ref
+            plan_reference(stamp, plan.kernel_plan, (state.q, state.v), self._plan_gains,
+                           (ref[0], ref[1], ref[2], q_dd_null))  # fmt: skip
+        status = TickStatus.OK
+        if actuation.n_actuated < self.model.task_dim:
+            # Too few actuated joints for the task: drop it, hold what can be held.
+            x_dd_ref[:] = 0.0
+            raw = safe_torque(state, actuation, self.torque_lower, self.torque_upper)
+            solution = SolveResult(raw, raw, x_dd_ref, SolveStatus.FALLBACK, 'task_dropped')
+            status = TickStatus.TASK_DROPPED
+        else:
+            if self.mode == 'gravity':
+                x_dd_ref[:] = 0.0
+            weight = self.config.fault_plan.weight if plan is not None else None
+            solution = self.laws[self.mode].solve(state, terms, x_dd_ref, q_dd_null, weight)
+            if (
+                plan is not None
+                and isinstance(solution, DynamicsQpSolution)
+                and solution.stop_contact
+            ):
+                # A failed joint rests on its stop, which holds it: the plan (made without
+                # stops) is over; the QP's own posture task takes the arm from here.
+                self.tracker.end_plan()
+            if not solution.found:
+                status = TickStatus.SOLVER_FALLBACK
+        tau = np.empty(k)
+        limits = (self.torque_lower, self.torque_upper)
+        finite, saturated = guard_torque(
+            solution.tau, solution.tau_raw, limits, actuation.unactuated, tau
+        )
+        tau_raw = solution.tau_raw
+        if not finite:
+            status = TickStatus.NON_FINITE_TORQUE
+            tau_raw = safe_torque(state, actuation, self.torque_lower, self.torque_upper)
+            _, saturated = guard_torque(tau_raw, tau_raw, limits, actuation.unactuated, tau)
+        x_dd_cmd = solution.x_dd
+        decomposition = self.osc.decompose(state, terms, x_dd_cmd, tau)
+        return ControlOutput(
+            tau=tau,
+            tau_raw=tau if status is TickStatus.TASK_DROPPED else tau_raw,
+            x_dd_ref=x_dd_ref,
+            x_dd_cmd=x_dd_cmd,
+            decomposition=decomposition,
+            x=state.x.copy(),
+            x_des=target.x,
+            mode=self.mode,
+            saturated=saturated,
+            status=status,
+            solution=solution,
+            task_condition=terms.task_condition,
+            compute_time=time.perf_counter() - t0,
+            plan_active=plan is not None,
+        )
+
+    def safe_torque(self) -> np.ndarray:
+        """The safe command for the last state (:func:`uosc_ros.safe.safe_torque`)."""
+        return safe_torque(self.state, self.actuation, self.torque_lower, self.torque_upper)

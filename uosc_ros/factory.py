@@ -1,0 +1,94 @@
+"""Assembly of a controller: core, reaction source, reference and supervisor, in one place.
+
+The offline experiments build a core with :func:`build_core` (fault reactions computed in
+the tick); the node builds the whole stack with :func:`build_stack` (reactions from a
+worker process, started when ``dynamics_qp`` first runs with ``fault_plan.enabled``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from uosc_ros.config import ControllerConfig
+from uosc_ros.core.controller import ControllerCore
+from uosc_ros.core.reaction import NoReactions, ReactionSource
+from uosc_ros.model import RobotModel
+from uosc_ros.reactions.policy import ReactionPolicy, TargetPreview
+from uosc_ros.reactions.sources import InlineReactions
+from uosc_ros.reactions.worker import ReactionWorker
+from uosc_ros.references import ReferenceGenerator
+from uosc_ros.supervision.supervisor import ControllerSupervisor
+
+ReactionKind = Literal['none', 'inline', 'worker']
+
+
+def inline_reactions(
+    config: ControllerConfig, model: RobotModel, preview: TargetPreview | None = None
+) -> ReactionSource:
+    """Reactions computed in the tick that sees the failure, or none if they are off."""
+    if not config.fault_plan.enabled:
+        return NoReactions()
+    return InlineReactions(ReactionPolicy(config, model), preview)
+
+
+def build_core(
+    config: ControllerConfig,
+    model: RobotModel | None = None,
+    reactions: ReactionKind = 'inline',
+    preview: TargetPreview | None = None,
+) -> ControllerCore:
+    """A core whose fault reactions are computed inline (``'inline'``) or not at all.
+
+    :param preview: the task target at future times, for the reaction's plan.
+    """
+    core = ControllerCore(config, model)
+    if reactions == 'inline':
+        core.set_reaction_source(inline_reactions(config, core.model, preview))
+    elif reactions != 'none':
+        raise ValueError(f'build_core makes inline reactions or none, not {reactions!r}')
+    return core
+
+
+@dataclass
+class ControllerStack:
+    """Everything the controller node drives."""
+
+    core: ControllerCore
+    supervisor: ControllerSupervisor
+    reference: ReferenceGenerator
+    worker: ReactionWorker | None = field(default=None)
+
+    def set_mode(self, mode: str) -> None:
+        """Switch the control law; the reaction worker starts with the first ``dynamics_qp``.
+
+        :raises ConfigError: unknown mode.
+        """
+        self.supervisor.set_mode(mode)
+        self._ensure_worker()
+
+    def _ensure_worker(self) -> None:
+        core = self.core
+        if self.worker is None and core.mode == 'dynamics_qp' and core.config.fault_plan.enabled:
+            self.worker = ReactionWorker(core.config)
+            core.set_reaction_source(self.worker)
+
+    def close(self) -> None:
+        """Stop the worker process, if any."""
+        if self.worker is not None:
+            self.worker.close()
+
+
+def build_stack(config: ControllerConfig, reactions: ReactionKind = 'worker') -> ControllerStack:
+    """Core, reference and supervisor of a live controller.
+
+    :param reactions: ``'worker'`` (a child process, the node's choice), ``'inline'`` (in
+        the tick: seconds of stall at a failure, tests only) or ``'none'``.
+    """
+    core = build_core(config, reactions='none' if reactions == 'worker' else reactions)
+    reference = ReferenceGenerator(config.reference, core.model.ee_position)
+    supervisor = ControllerSupervisor(core, config.supervisor, reference)
+    stack = ControllerStack(core, supervisor, reference)
+    if reactions == 'worker':
+        stack._ensure_worker()
+    return stack

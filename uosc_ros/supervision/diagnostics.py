@@ -1,0 +1,107 @@
+"""What the supervisor reports about the loop, as data (the node turns it into messages)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from uosc_ros.core.tracker import ReactionStatus
+
+
+@dataclass(frozen=True)
+class LoopStatistics:
+    """Loop figures over the last ``stats_window`` good ticks."""
+
+    ticks: int  # good joint states answered since start
+    compute_p50: float  # [s]
+    compute_p99: float  # [s]
+    compute_max: float  # [s]
+    rate: float  # [Hz] good joint states per second of wall-clock time
+    rejected: dict[str, int] = field(default_factory=dict)
+
+
+class LoopWindow:
+    """Compute times and arrival times of the last ``size`` good ticks (preallocated)."""
+
+    def __init__(self, size: int) -> None:
+        size = max(int(size), 2)
+        self._compute = np.zeros(size)
+        self._rx_times = np.zeros(size)
+        self._n = 0
+
+    def add(self, compute: float, arrival: float) -> None:
+        """One tick's compute time [s] and arrival time [s] (wall clock)."""
+        i = self._n % self._compute.shape[0]
+        self._compute[i] = compute
+        self._rx_times[i] = arrival
+        self._n += 1
+
+    def statistics(self, rejected: dict[str, int]) -> LoopStatistics:
+        """Percentiles and rate over the window (allocates: call at ~Hz)."""
+        n = min(self._n, self._compute.shape[0])
+        if n == 0:
+            return LoopStatistics(0, 0.0, 0.0, 0.0, 0.0, rejected)
+        times = self._compute[:n]
+        p50, p99 = np.percentile(times, [50.0, 99.0])
+        rate = 0.0
+        if n >= 2:
+            rx = self._rx_times[:n]
+            span = float(rx.max() - rx.min())
+            rate = (n - 1) / span if span > 0.0 else 0.0
+        return LoopStatistics(self._n, float(p50), float(p99), float(times.max()), rate, rejected)
+
+
+@dataclass(frozen=True)
+class SupervisorDiagnostics:
+    """The controller's state for ``/diagnostics``."""
+
+    mode: str
+    status: str  # the last command's ('safe', 'ok', 'qp_fallback:…', 'waiting')
+    safe_reason: str  # '' while the control law runs
+    fault_mask: tuple[float, ...]
+    failed_joints: tuple[str, ...]
+    loop: LoopStatistics
+    reaction: ReactionStatus | None  # None when fault plans are off
+    reaction_source: dict[str, str]  # the reaction source's own figures
+
+    @property
+    def level(self) -> str:
+        """'error' in safe mode, 'warn' after a failure or a fallback, else 'ok'."""
+        if self.safe_reason:
+            return 'error'
+        return 'warn' if self.status != 'ok' or self.failed_joints else 'ok'
+
+    @property
+    def message(self) -> str:
+        if self.safe_reason:
+            return f'safe mode: {self.safe_reason}'
+        return self.status if self.level == 'warn' else 'running'
+
+    def key_values(self) -> dict[str, str]:
+        """Every figure as text, the keys of the node's ``/diagnostics`` status."""
+        loop = self.loop
+        values = {
+            'mode': self.mode,
+            'status': self.status,
+            'safe_mode_reason': self.safe_reason,
+            'fault_mask': str(list(self.fault_mask)),
+            'failed_joints': ','.join(self.failed_joints),
+            'actuated_joints': str(len(self.fault_mask) - len(self.failed_joints)),
+            'rate_hz': f'{loop.rate:.1f}',
+            'compute_p50_us': f'{loop.compute_p50 * 1e6:.1f}',
+            'compute_p99_us': f'{loop.compute_p99 * 1e6:.1f}',
+            'compute_max_us': f'{loop.compute_max * 1e6:.1f}',
+            'ticks': str(loop.ticks),
+        }
+        values.update(self.reaction_source)
+        reaction = self.reaction
+        if reaction is not None and reaction.failed and self.mode == 'dynamics_qp':
+            values['fault_reaction'] = reaction.chosen
+            values['fault_plan_tracked'] = str(reaction.tracking)
+            choice = None if reaction.reaction is None else reaction.reaction.choice
+            if choice is not None:
+                values['fault_reaction_rms_plan_mm'] = f'{1e3 * choice.rms_plan:.3f}'
+                values['fault_reaction_rms_qp_mm'] = f'{1e3 * choice.rms_qp:.3f}'
+        values.update({f'rejected.{k}': str(v) for k, v in sorted(loop.rejected.items())})
+        return values

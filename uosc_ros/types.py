@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Protocol
 
 import numpy as np
 
@@ -219,3 +220,25 @@ class ControlOutput:
         if self.status is TickStatus.SOLVER_FALLBACK:
             return f'{self.status.value}:{self.solution.detail}'
         return self.status.value
+
+
+@dataclass
+class ControllerStep:
+    """One tick of any controller the experiments drive (the core, TSID, the naive OSC)."""
+
+    tau: np.ndarray  # [N·m] (k,) sent to the arm: within limits, 0 on failed joints
+    tau_raw: np.ndarray  # [N·m] (k,) the controller's command before any clipping
+    compute_time: float  # [s] the controller's own time for the tick
+    status: str  # how the tick went, for logs ('ok', 'qp_fallback:…', TSID's 'relaxed'…)
+    output: ControlOutput | None = None  # the core's whole tick (core rows only)
+
+
+class Controller(Protocol):
+    """A controller for the experiment loop (``uosc_ros.experiments.simulate``)."""
+
+    def step(
+        self, q: np.ndarray, v: np.ndarray, target: TaskTarget, mask: np.ndarray, t: float
+    ) -> ControllerStep:
+        """The command for measured (q, q̇) [rad, rad/s], a target and the fault mask
+        (1.0 = un-actuated) at time t [s]."""
+        ...

@@ -44,7 +44,7 @@ from uosc_ros.experiments.compare_spec import (
     RowSpec,
     start_posture_violations,
 )
-from uosc_ros.experiments.controllers import Controller, CoreController
+from uosc_ros.experiments.controllers import CoreController
 from uosc_ros.experiments.runner import controller_config, make_trajectory
 from uosc_ros.experiments.scenarios import RunSpec
 from uosc_ros.experiments.simulate import Setup, Tick, simulate
@@ -53,6 +53,7 @@ from uosc_ros.model import RobotModel
 from uosc_ros.peers.tsid_client import TsidPeer, TsidSettings
 from uosc_ros.reactions.sources import LoggedReactions
 from uosc_ros.resources import urdf_path
+from uosc_ros.types import Controller
 
 CLIP_TOL = 1e-6  # [N·m] raw torque beyond a limit by more than this counts as clipped
 

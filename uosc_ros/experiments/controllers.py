@@ -1,6 +1,6 @@
-"""What the experiment loop drives: a :class:`Controller`, one step per tick.
+"""The package's core as a :class:`~uosc_ros.types.Controller` of the experiment loop.
 
-The package's core (through :class:`CoreController`), the naive NumPy OSC
+The core (through :class:`CoreController`), the naive NumPy OSC
 (:class:`uosc_ros.peers.naive_osc.NaiveOsc`) and TSID
 (:class:`uosc_ros.peers.tsid_client.TsidPeer`) all implement it, so
 :func:`uosc_ros.experiments.simulate.simulate` runs any of them.
@@ -8,35 +8,10 @@ The package's core (through :class:`CoreController`), the naive NumPy OSC
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol
-
 import numpy as np
 
 from uosc_ros.core.controller import ControllerCore
-from uosc_ros.types import ControlOutput, TaskTarget
-
-
-@dataclass
-class ControllerStep:
-    """One tick of a controller."""
-
-    tau: np.ndarray  # [N·m] (k,) sent to the arm: within limits, 0 on failed joints
-    tau_raw: np.ndarray  # [N·m] (k,) the controller's command before any clipping
-    compute_time: float  # [s] the controller's own time for the tick
-    status: str  # how the tick went, for logs ('ok', 'qp_fallback:…', TSID's 'relaxed'…)
-    output: ControlOutput | None = None  # the core's whole tick (core rows only)
-
-
-class Controller(Protocol):
-    """A controller for the experiment loop."""
-
-    def step(
-        self, q: np.ndarray, v: np.ndarray, target: TaskTarget, mask: np.ndarray, t: float
-    ) -> ControllerStep:
-        """The command for measured (q, q̇) [rad, rad/s], a target and the fault mask
-        (1.0 = un-actuated) at time t [s]."""
-        ...
+from uosc_ros.types import ControllerStep, TaskTarget
 
 
 class CoreController:

@@ -26,13 +26,12 @@ from tqdm import tqdm
 
 from uosc_ros.emulator.arm import ArmEmulator
 from uosc_ros.emulator.config import EmulatorConfig, ModelMismatch
-from uosc_ros.experiments.controllers import Controller, ControllerStep
 from uosc_ros.experiments.pushes import Push, active_push
 from uosc_ros.experiments.scenarios import Scenario
 from uosc_ros.model import RobotModel
 from uosc_ros.resources import urdf_path
 from uosc_ros.trajectory import Trajectory
-from uosc_ros.types import TaskTarget
+from uosc_ros.types import Controller, ControllerStep, TaskTarget
 
 SNAPSHOT_SIZE = (240, 240)  # [px] width, height of the arm pictures
 # Side view of the arm (x across the picture: the ShP swing is mostly along x), aimed at

@@ -19,10 +19,9 @@ import pinocchio as pin
 
 from uosc_ros.config import COMAN_JOINTS
 from uosc_ros.errors import ConfigError
-from uosc_ros.experiments.controllers import ControllerStep
 from uosc_ros.osc import reference as eq
 from uosc_ros.resources import urdf_path
-from uosc_ros.types import Decomposition, TaskTarget
+from uosc_ros.types import ControllerStep, Decomposition, TaskTarget
 
 
 @dataclass(frozen=True)

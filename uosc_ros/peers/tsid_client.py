@@ -24,10 +24,9 @@ import numpy as np
 
 from uosc_ros.config import COMAN_JOINTS
 from uosc_ros.errors import MalformedInputError, UoscError
-from uosc_ros.experiments.controllers import ControllerStep
 from uosc_ros.model import RobotModel
 from uosc_ros.resources import urdf_path
-from uosc_ros.types import TaskTarget
+from uosc_ros.types import ControllerStep, TaskTarget
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SERVER = Path(__file__).resolve().with_name('tsid_server.py')

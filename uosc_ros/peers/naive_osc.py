@@ -4,7 +4,7 @@ The package's executable specification (:mod:`uosc_ros.osc.reference`: every inv
 explicit ``np.linalg.inv``, S a dense selection matrix, nothing factorised once and reused)
 on Pinocchio's A, b + g, J and J̇q̇ recomputed from scratch every tick: what a first
 implementation looks like. It is what the benchmark's "naive NumPy" row times, and it is an
-:class:`~uosc_ros.experiments.controllers.Controller` like the core and TSID.
+:class:`~uosc_ros.types.Controller` like the core and TSID.
 """
 
 from __future__ import annotations
@@ -104,7 +104,7 @@ class NaiveOsc:
     def step(
         self, q: np.ndarray, v: np.ndarray, target: TaskTarget, mask: np.ndarray, t: float
     ) -> ControllerStep:
-        """One tick as a :class:`~uosc_ros.experiments.controllers.Controller`."""
+        """One tick as a :class:`~uosc_ros.types.Controller`."""
         start = time.perf_counter()
         out = self.compute(q, v, target, mask)
         return ControllerStep(out.tau, out.tau_raw, time.perf_counter() - start, 'ok')

@@ -179,7 +179,7 @@ class TsidPeer:
         self, q: np.ndarray, v: np.ndarray, target: TaskTarget, mask: np.ndarray, t: float
     ) -> ControllerStep:
         """TSID's torque for measured (q, q̇), a task target and a fault mask, as a
-        :class:`~uosc_ros.experiments.controllers.Controller`: ``tau`` clipped to the effort
+        :class:`~uosc_ros.types.Controller`: ``tau`` clipped to the effort
         limits and 0 on failed joints, ``tau_raw`` TSID's reply, the compute time measured
         inside the server, ``status`` how it answered (``'ok'``, ``'relaxed'``, ...).
 

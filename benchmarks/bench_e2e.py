@@ -24,11 +24,27 @@ then ``receive time at the emulator − stamp of the state``, on one clock (both
 read CLOCK_REALTIME), and a physics step "used the preceding state" when it applied a
 fresh command computed from the state published by the step before it.
 
-    python benchmarks/bench_e2e.py [--seconds 30] [--fail-at 10] [--pin]
-        [--controller-args '-p executor:=events'] [--json out.json]
+    python benchmarks/bench_e2e.py [--seconds 30] [--fail-at 10] [--pin] [--listener]
+        [--floor-seconds 20] [--controller-args '-p mode:=qp'] [--emulator-args ...]
+        [--nodes-from OTHER_CHECKOUT] [--profile DIR] [--json out.json]
 
-Targets (issue 6): ≥ 99 % of steps use the preceding state's command, latency p99 ≤ 700 µs,
-no gap > 5 ms without a fresh command, resident memory growth < 1 MB.
+The same invocation first runs the DDS floor (``bench_dds_floor.run_floor``: two Python
+processes, empty callbacks) and reports each figure beside the floor's, so that the targets
+(issue 15) are ratios that hold on a noisy machine:
+
+* share of steps using the preceding state's command ≥ the floor's share answered within
+  1 ms − 1 point (− 2 points with ``--listener``: one more process subscribed to
+  ``/joint_states`` and the commands for the whole run, as ``ros2 topic echo`` or a
+  recorder, ``benchmarks/listener.py``);
+* state → command latency p99 ≤ 1.3 × the floor's round-trip p99;
+* no gap > 5 ms without a fresh command;
+* CPU ≤ 200 µs per answered state in the controller and ≤ 150 µs per step in the emulator
+  (``osc`` mode);
+* resident memory growth < 1 MB over the window.
+
+``--nodes-from`` runs the nodes of another source tree (e.g. ``git worktree add`` of an
+older commit) with this script, for before/after tables. ``--profile DIR`` records both
+nodes with py-spy (raw collapsed stacks, ``--nonblocking``) over the window.
 """
 
 from __future__ import annotations
@@ -56,21 +72,23 @@ from uosc_ros.nodes.processes import claim_domain_id, stop_process_group  # noqa
 from uosc_ros.nodes.ros_util import TRACE_DIR_ENV  # noqa: E402
 
 STEP_NS = 1_000_000  # [ns] physics step of the emulator (1 kHz)
-TARGETS = {
-    'preceding_share': 0.99,  # ≥
-    'latency_p99_us': 700.0,  # ≤
-    'max_gap_ms': 5.0,  # ≤
-    'rss_growth_mb': 1.0,  # <
-}
+# Targets of issue 15, relative to the DDS floor measured in the same invocation.
+SHARE_MARGIN = 0.01  # preceding-state share ≥ floor's share − this (0.02 with a listener)
+SHARE_MARGIN_LISTENER = 0.02
+LATENCY_RATIO = 1.3  # latency p99 ≤ this × the floor's round-trip p99
+MAX_GAP_MS = 5.0
+CPU_CONTROLLER_US = 200.0  # per answered state
+CPU_EMULATOR_US = 150.0  # per physics step
+RSS_GROWTH_MB = 1.0
 
 
-def ros_environment(trace_dir: Path) -> dict[str, str]:
+def ros_environment(trace_dir: Path, nodes_repo: Path = REPO) -> dict[str, str]:
     """This process's environment for the nodes: own domain, localhost only, traces on."""
     env = dict(os.environ)
     env.setdefault('ROS_DOMAIN_ID', str(claim_domain_id()))
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
-    env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
+    env['PYTHONPATH'] = str(nodes_repo) + os.pathsep + env.get('PYTHONPATH', '')
     env['PYTHONUNBUFFERED'] = '1'
     env[TRACE_DIR_ENV] = str(trace_dir)
     return env
@@ -143,7 +161,7 @@ def run_loop(args: argparse.Namespace, trace_dir: Path) -> dict[str, Any]:
     from rclpy.executors import SingleThreadedExecutor
     from std_srvs.srv import SetBool
 
-    env = ros_environment(trace_dir)
+    env = ros_environment(trace_dir, args.nodes_from)
     os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     cpus = (0, 1) if args.pin else (None, None)
@@ -157,6 +175,11 @@ def run_loop(args: argparse.Namespace, trace_dir: Path) -> dict[str, Any]:
             'uosc_ros.nodes.controller_node', ctl_args, env, trace_dir / 'controller.log', cpus[1]
         ),
     }
+    if args.listener:
+        listener_env = {**env, 'PYTHONPATH': str(REPO) + os.pathsep + env['PYTHONPATH']}
+        procs['listener'] = start_node(
+            'benchmarks.listener', [], listener_env, trace_dir / 'listener.log', None
+        )
     rclpy.init()
     node = rclpy.create_node('bench_e2e')
     executor = SingleThreadedExecutor()
@@ -190,9 +213,10 @@ def run_loop(args: argparse.Namespace, trace_dir: Path) -> dict[str, Any]:
         if not fail.wait_for_service(timeout_sec=10.0):
             raise RuntimeError('no /arm_emulator/fail/RShSag service')
         spin_for(args.warmup)
-        ps = {name: psutil.Process(p.pid) for name, p in procs.items()}
+        ps = {name: psutil.Process(procs[name].pid) for name in NODES}
         start = {name: process_sample(p) for name, p in ps.items()}
         threads0 = {name: thread_sample(p) for name, p in ps.items()}
+        profilers = start_profilers(args.profile, ps, args.seconds) if args.profile else []
         t0_ns, t0 = time.time_ns(), time.monotonic()
         spin_for(args.fail_at)
         future = fail.call_async(SetBool.Request(data=True))
@@ -204,7 +228,9 @@ def run_loop(args: argparse.Namespace, trace_dir: Path) -> dict[str, Any]:
         if not (future.done() and future.result() is not None and future.result().success):
             raise RuntimeError('the fail service call did not succeed')
         wall = t1 - t0
-        for name in procs:
+        for profiler in profilers:
+            profiler.wait(timeout=60.0)
+        for name in NODES:
             out[name] = {
                 'cpu_share': (end[name][0] - start[name][0]) / wall,
                 'rss_start_mb': start[name][1] / 2**20,
@@ -222,9 +248,55 @@ def run_loop(args: argparse.Namespace, trace_dir: Path) -> dict[str, Any]:
         for proc in procs.values():
             stop_node(proc)
         executor.shutdown()
+        if 'listener' in procs:
+            out['listener'] = listener_counts(trace_dir / 'listener.log')
         node.destroy_node()
         rclpy.try_shutdown()
     return out
+
+
+NODES = ('emulator', 'controller')
+
+
+def start_profilers(
+    directory: Path, ps: dict[str, psutil.Process], seconds: float
+) -> list[subprocess.Popen[bytes]]:
+    """py-spy on each node for ``seconds``: raw collapsed stacks per thread, sampled at
+    250 Hz without pausing the process (``--nonblocking``), in ``directory/<node>.txt``."""
+    directory.mkdir(parents=True, exist_ok=True)
+    py_spy = Path(sys.executable).with_name('py-spy')
+    return [
+        subprocess.Popen(
+            [
+                str(py_spy),
+                'record',
+                '--format',
+                'raw',
+                '--rate',
+                '250',
+                '--nonblocking',
+                '--threads',
+                '--duration',
+                str(int(seconds)),
+                '--pid',
+                str(p.pid),
+                '--output',
+                str(directory / f'{name}.txt'),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=(directory / f'{name}.log').open('wb'),
+        )  # fmt: skip
+        for name, p in ps.items()
+    ]
+
+
+def listener_counts(log: Path) -> dict[str, Any]:
+    """The JSON line the listener printed at exit (empty if it printed none)."""
+    for line in reversed(log.read_text(errors='replace').splitlines()):
+        if line.startswith('{'):
+            counts: dict[str, Any] = json.loads(line)
+            return counts
+    return {}
 
 
 def analyse(trace_dir: Path, window_ns: tuple[int, int]) -> dict[str, Any]:
@@ -306,59 +378,118 @@ def analyse(trace_dir: Path, window_ns: tuple[int, int]) -> dict[str, Any]:
     }
 
 
+def verdicts(result: dict[str, Any]) -> dict[str, tuple[float, float, bool]]:
+    """Target name → (value, limit, met) of issue 15, from the loop and the floor."""
+    a, floor = result['analysis'], result.get('floor')
+    per = {'emulator': a['physics_rate_hz'], 'controller': a['controller_rate_hz']}
+    cpu = {n: 1e6 * result[n]['cpu_share'] / max(per[n], 1e-9) for n in NODES}
+    out: dict[str, tuple[float, float, bool]] = {}
+    if floor is not None:
+        margin = SHARE_MARGIN_LISTENER if result['listener'] else SHARE_MARGIN
+        share_min = floor['within_1ms_share'] - margin
+        out['preceding_share'] = (a['preceding_share'], share_min,
+                                  a['preceding_share'] >= share_min)  # fmt: skip
+        p99_max = LATENCY_RATIO * floor['rtt_p99_us']
+        p99 = a['latency_us']['p99']
+        out['latency_p99_us'] = (p99, p99_max, p99 <= p99_max)
+    out['max_gap_ms'] = (a['max_gap_ms'], MAX_GAP_MS, a['max_gap_ms'] <= MAX_GAP_MS)
+    out['cpu_controller_us'] = (cpu['controller'], CPU_CONTROLLER_US,
+                                cpu['controller'] <= CPU_CONTROLLER_US)  # fmt: skip
+    out['cpu_emulator_us'] = (cpu['emulator'], CPU_EMULATOR_US,
+                              cpu['emulator'] <= CPU_EMULATOR_US)  # fmt: skip
+    growth = max(result[n]['rss_growth_mb'] for n in NODES)
+    out['rss_growth_mb'] = (growth, RSS_GROWTH_MB, growth < RSS_GROWTH_MB)
+    return out
+
+
 def report(result: dict[str, Any]) -> str:
-    """The figures as a Markdown block."""
-    a = result['analysis']
+    """The figures as a Markdown block: the loop's, the floor's beside them, the targets."""
+    a, floor = result['analysis'], result.get('floor') or {}
+    met = verdicts(result)
+
+    def mark(key: str) -> str:
+        if key not in met:
+            return ''
+        value, limit, ok = met[key]
+        return f'{"met" if ok else "**not met**"} (limit {limit:.4g})'
+
+    nan = float('nan')
     lines = [
         f'window {a["seconds"]:.1f} s, RShSag failed at {result["fail_at"]:.1f} s; '
         f'load average before {result["load_before"]}, after {result["load_after"]}; '
-        f'pinned: {result["pin"]}; controller args: {result["controller_args"] or "-"}',
+        f'pinned: {result["pin"]}; listener: {result["listener"]}; '
+        f'controller args: {result["controller_args"] or "-"}; '
+        f'emulator args: {result["emulator_args"] or "-"}; nodes from: {result["nodes_from"]}',
         '',
-        '| figure | value | target |',
-        '| --- | --- | --- |',
-        f'| physics rate [Hz] | {a["physics_rate_hz"]:.1f} | 1000 |',
-        f'| controller rate (answered states) [Hz] | {a["controller_rate_hz"]:.1f} | 1000 |',
-        f'| commands received by the emulator [Hz] | {a["commands_rate_hz"]:.1f} | 1000 |',
-        f"| steps using the preceding state's command | {a['preceding_share']:.2%} | ≥ 99 % |",
-        f'| steps applying a fresh command | {a["fresh_share"]:.2%} | |',
-        f'| longest gap without a fresh command [ms] | {a["max_gap_ms"]:.2f} | ≤ 5 |',
-        f'| gaps > 5 ms | {a["gaps_over_5ms"]} | 0 |',
-        f'| longest run of stale steps | {a["longest_stale_steps"]} | |',
-        f'| longest physics step interval [ms] | {a["step_interval_max_ms"]:.2f} | |',
-        f'| physics steps > 1.5 ms after the previous | {a["late_steps"]} | |',
+        '| figure | loop | floor | target |',
+        '| --- | --- | --- | --- |',
+        f'| physics rate [Hz] | {a["physics_rate_hz"]:.1f} | | |',
+        f'| controller rate (answered states) [Hz] | {a["controller_rate_hz"]:.1f} | | |',
+        f'| commands received by the emulator [Hz] | {a["commands_rate_hz"]:.1f} | '
+        f'{1e3 * floor.get("received_share", nan):.1f} | |',
+        f"| steps using the preceding state's command (floor: answered within 1 ms) | "
+        f'{a["preceding_share"]:.2%} | {floor.get("within_1ms_share", nan):.2%} | '
+        f'{mark("preceding_share")} |',
+        f'| steps applying a fresh command | {a["fresh_share"]:.2%} | | |',
+        f'| longest gap without a fresh command [ms] | {a["max_gap_ms"]:.2f} | | '
+        f'{mark("max_gap_ms")} |',
+        f'| gaps > 5 ms | {a["gaps_over_5ms"]} | | |',
+        f'| longest run of stale steps | {a["longest_stale_steps"]} | | |',
+        f'| longest physics step interval [ms] | {a["step_interval_max_ms"]:.2f} | | |',
+        f'| physics steps > 1.5 ms after the previous | {a["late_steps"]} | | |',
         f'| unmatched / ambiguous commands | {a["unmatched_commands"]} / '
-        f'{a["ambiguous_torques"]} | |',
+        f'{a["ambiguous_torques"]} | | |',
     ]
     for label, key in (
-        ('state → command at the emulator', 'latency_us'),
+        ('state → command at the emulator (floor: round trip)', 'latency_us'),
         ('  joint-state delivery', 'js_delivery_us'),
         ('  controller: receive → command published', 'compute_us'),
         ('  command delivery', 'cmd_delivery_us'),
-        ('controller: eq. 25 topics after the command', 'terms_us'),
+        ('controller: after the command (eq. 25 topics, ...)', 'terms_us'),
         ('controller: whole callback', 'callback_us'),
         ('emulator: joint-state publish', 'js_publish_us'),
     ):
         q = a[key]
-        target = ' (target p99 ≤ 700)' if key == 'latency_us' else ''
-        lines.append(
-            f'| {label} p50 / p99 / max [µs]{target} | '
-            f'{q["p50"]:.0f} / {q["p99"]:.0f} / {q["max"]:.0f} | |'
+        ref = (
+            f'{floor.get("rtt_p50_us", nan):.0f} / {floor.get("rtt_p99_us", nan):.0f} / '
+            f'{floor.get("rtt_max_us", nan):.0f}'
+            if key == 'latency_us'
+            else ''
         )
-    per = {'emulator': a['physics_rate_hz'], 'controller': a['controller_rate_hz']}
-    for name in ('emulator', 'controller'):
+        target = f' {mark("latency_p99_us")} (p99)' if key == 'latency_us' else ''
+        lines.append(
+            f'| {label} p50 / p99 / max [µs] | '
+            f'{q["p50"]:.0f} / {q["p99"]:.0f} / {q["max"]:.0f} | {ref} |{target} |'
+        )
+    floor_cpu = {
+        'emulator': floor.get('cpu_publisher', nan),
+        'controller': floor.get('cpu_echo', nan),
+    }
+    for name in NODES:
         p = result[name]
-        lines.append(f'| {name} CPU [% of one core] | {100 * p["cpu_share"]:.0f} | |')
+        key = f'cpu_{name}_us'
         unit = 'step' if name == 'emulator' else 'answered state'
-        lines.append(
-            f'| {name} CPU per {unit} [µs] | {1e6 * p["cpu_share"] / max(per[name], 1e-9):.0f} | |'
-        )
-        lines.append(
+        lines += [
+            f'| {name} CPU [% of one core] | {100 * p["cpu_share"]:.0f} | '
+            f'{100 * floor_cpu[name]:.0f} | |',
+            f'| {name} CPU per {unit} [µs] | {met[key][0]:.0f} | '
+            f'{1e3 * floor_cpu[name]:.0f} | {mark(key)} |',
             f'| {name} RSS start → end [MB] (growth) | {p["rss_start_mb"]:.1f} → '
-            f'{p["rss_end_mb"]:.1f} ({p["rss_growth_mb"]:+.2f}) | < +1 |'
+            f'{p["rss_end_mb"]:.1f} ({p["rss_growth_mb"]:+.2f}) | | < +{RSS_GROWTH_MB:g} |',
+        ]
+    if result.get('listener_counts'):
+        c = result['listener_counts']
+        seconds = max(float(c.get('seconds', 0.0)), 1e-9)
+        lines.append(
+            f'| listener: joint states / commands received [Hz] | '
+            f'{c.get("joint_states", 0) / seconds:.0f} / '
+            f'{c.get("commands", 0) / seconds:.0f} | | |'
         )
-    for name in ('emulator', 'controller'):
+    for name in NODES:
         busy = [f'{t} {100 * c:.0f}' for t, c in result[name]['threads'].items() if c >= 0.005]
         lines.append(f'\n{name} threads [% of one core]: ' + ', '.join(busy))
+    n_met = sum(ok for _, _, ok in met.values())
+    lines.append(f'\ntargets met: {n_met} of {len(met)}')
     return '\n'.join(lines)
 
 
@@ -368,11 +499,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--fail-at', type=float, default=10.0, help='RShSag fails at [s]')
     parser.add_argument('--warmup', type=float, default=2.0, help='running before the window')
     parser.add_argument('--pin', action='store_true', help='emulator on CPU 0, controller on 1')
-    parser.add_argument('--controller-args', default='', help="e.g. '-p executor:=events'")
+    parser.add_argument('--listener', action='store_true',
+                        help='one more process on the states and the commands')  # fmt: skip
+    parser.add_argument('--floor-seconds', type=float, default=20.0,
+                        help='DDS floor run before the loop [s]; 0 skips it')  # fmt: skip
+    parser.add_argument('--controller-args', default='', help="e.g. '-p mode:=qp'")
     parser.add_argument('--emulator-args', default='')
+    parser.add_argument('--nodes-from', type=Path, default=REPO,
+                        help='source tree whose nodes run (default: this one)')  # fmt: skip
+    parser.add_argument('--profile', type=Path, help='py-spy both nodes into this directory')
     parser.add_argument('--json', type=Path, help='also write the figures here')
     parser.add_argument('--keep', type=Path, help='keep traces and logs in this directory')
     args = parser.parse_args(argv)
+    args.nodes_from = args.nodes_from.resolve()
+    floor = None
+    if args.floor_seconds > 0:
+        from benchmarks.bench_dds_floor import run_floor
+
+        floor = run_floor(args.floor_seconds)
     load = ', '.join(f'{x:.2f}' for x in os.getloadavg())
     with tempfile.TemporaryDirectory(prefix='bench_e2e_') as tmp:
         trace_dir = args.keep or Path(tmp)
@@ -381,12 +525,18 @@ def main(argv: list[str] | None = None) -> int:
         result = {
             **loop,
             'analysis': analyse(trace_dir, loop['window_ns']),
+            'floor': floor,
             'fail_at': args.fail_at,
             'pin': args.pin,
+            'listener': args.listener,
+            'listener_counts': loop.get('listener'),
             'controller_args': args.controller_args,
+            'emulator_args': args.emulator_args,
+            'nodes_from': str(args.nodes_from),
             'load_before': load,
             'load_after': ', '.join(f'{x:.2f}' for x in os.getloadavg()),
         }
+    result['verdicts'] = verdicts(result)
     print(report(result))
     if args.json:
         args.json.write_text(json.dumps(result, indent=2, default=str))

@@ -45,6 +45,9 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from uosc_ros.config import ControllerConfig, controller_config_from_mapping
+from uosc_ros.errors import MalformedInputError
+from uosc_ros.nodes.cdr import Float64ArrayEncoder, JointStateDecoder
+from uosc_ros.nodes.realtime import DEFAULT_PRIORITY, make_loop_realtime, request_from_parameters
 from uosc_ros.nodes.ros_util import (
     command_qos,
     fault_mask_qos,
@@ -68,6 +71,10 @@ NODE_DEFAULTS: dict[str, Any] = {
     # events (rclpy's experimental EventsExecutor, spun by spin_once: about half the CPU per
     # tick of the Python one; see uosc_ros.nodes.ros_util.spin_executor) | single
     'executor': 'events',
+    # SCHED_FIFO priority of the thread that answers the joint states (DDS receive threads
+    # one less), 0 = normal scheduling; CPU of those threads, -1 = any (uosc_ros.nodes.realtime)
+    'realtime_priority': DEFAULT_PRIORITY,
+    'realtime_cpu': -1,
 }
 _ARRAY_TYPES = {float: Parameter.Type.DOUBLE_ARRAY, str: Parameter.Type.STRING_ARRAY}
 
@@ -112,6 +119,7 @@ class ControllerNode(Node):
         )
         own = {name: self._declare(name, value).value for name, value in NODE_DEFAULTS.items()}
         self.executor_kind = str(own['executor'])
+        self.realtime = request_from_parameters(own['realtime_priority'], own['realtime_cpu'])
         self._terms_every = max(int(own['publish_terms_every']), 1)
         self._triangle = (float(own['triangle_side']), float(own['triangle_duration']))
         self.supervisor = ControllerSupervisor(config, supervisor)
@@ -122,8 +130,9 @@ class ControllerNode(Node):
         self._ensure_reactions()
         self._tick = 0
         self._last_stamp = Time()
-        # Preallocated messages.
-        self._cmd_msg = Float64MultiArray()
+        # Preallocated messages; the 1 kHz topics in serialized form (uosc_ros.nodes.cdr).
+        self._js_decoder = JointStateDecoder(self.supervisor.joints)
+        self._cmd_encoder = Float64ArrayEncoder(len(self.supervisor.joints))
         self._vec_msgs = {name: Vector3Stamped() for name in DISTURBANCE_TERMS}
         for msg in self._vec_msgs.values():
             msg.header.frame_id = 'world'
@@ -149,7 +158,9 @@ class ControllerNode(Node):
         self._ref_pub = self.create_publisher(PointStamped, '~/ee_reference', qos)
         self._cost_pub = self.create_publisher(Float64, '~/qp/cost', qos)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(JointState, 'joint_states', self._on_joint_state, sensor_qos())
+        self.create_subscription(
+            JointState, 'joint_states', self._on_joint_state, sensor_qos(), raw=True
+        )
         self.create_subscription(
             Float64MultiArray, 'fault_mask', self._on_fault_mask, fault_mask_qos()
         )
@@ -205,16 +216,20 @@ class ControllerNode(Node):
 
     # -- the tick -----------------------------------------------------------------------
 
-    def _on_joint_state(self, msg: JointState) -> None:
+    def _on_joint_state(self, raw: bytes) -> None:
         if self._up_time is not None:  # once: how long discovery kept the data away
             waited = time.monotonic() - self._up_time
             self._up_time = None
             self.get_logger().info(f'first joint state {1e3 * waited:.0f} ms after up')
         trace = self._trace
         rx_ns = time.time_ns() if trace is not None else 0
-        stamp = msg.header.stamp
+        try:
+            msg = self._js_decoder.decode(raw)
+        except MalformedInputError as exc:  # what a typed subscription could not deserialize
+            self.get_logger().warn(f'rejected joint state: {exc}', throttle_duration_sec=1.0)
+            return
         command = self.supervisor.on_joint_state(
-            msg.name, msg.position, msg.velocity, time_to_seconds(stamp)
+            msg.name, msg.position, msg.velocity, msg.stamp_seconds
         )
         if command is None:
             self.get_logger().warn(
@@ -222,7 +237,8 @@ class ControllerNode(Node):
                 throttle_duration_sec=1.0,
             )
             return
-        self._last_stamp = stamp
+        stamp = self._last_stamp  # one preallocated Time: the stamp of the last good state
+        stamp.sec, stamp.nanosec = msg.stamp_sec, msg.stamp_nanosec
         self._publish_command(command)
         cmd_ns = time.time_ns() if trace is not None else 0
         self._tick += 1
@@ -239,8 +255,7 @@ class ControllerNode(Node):
                 c['tau'][i] = command.tau
 
     def _publish_command(self, command: Command) -> None:
-        self._cmd_msg.data = command.tau.tolist()
-        self._cmd_pub.publish(self._cmd_msg)
+        self._cmd_pub.publish(self._cmd_encoder.encode(command.tau))
 
     def _publish_terms(self, command: Command, stamp: Time) -> None:
         """The eq. 25 terms, positions and QP cost of a tick, after its command.
@@ -402,6 +417,7 @@ def main(args: list[str] | None = None) -> None:
         node = ControllerNode()
         executor = make_executor(node.executor_kind)
         executor.add_node(node)
+        make_loop_realtime(node.realtime, 'receive', node.get_logger().info)
         spin_executor(executor, node.context)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -11,6 +11,11 @@ Interfaces (relative names, so namespaces and remapping work; ``~`` is ``/arm_em
   force applied at the end effector until a zero wrench arrives);
 * services ``~/fail/<joint>`` (std_srvs/SetBool) and ``~/restore_all`` (std_srvs/Trigger).
 
+The two 1 kHz topics are published and taken in serialized form
+(:mod:`uosc_ros.nodes.cdr`: a preallocated JointState buffer of which only the stamp and the
+floats change; commands read through a view of the received bytes); their types and QoS
+are the ordinary ones, so any subscriber or publisher sees ordinary messages.
+
 ``clock_mode``: ``realtime`` runs the physics at 1/dt on fixed wall-clock deadlines in a
 dedicated thread (after an overrun it skips the missed deadlines instead of bursting);
 ``lockstep`` runs exactly one physics step per valid command, inside the command callback.
@@ -26,7 +31,6 @@ import time
 from functools import partial
 from typing import Any
 
-import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
@@ -46,13 +50,19 @@ from uosc_ros.emulator import (
     emulator_parameter_defaults,
 )
 from uosc_ros.errors import ConfigError, MalformedInputError
+from uosc_ros.nodes.cdr import Float64ArrayDecoder, JointStateEncoder
+from uosc_ros.nodes.realtime import (
+    DEFAULT_PRIORITY,
+    describe_all,
+    make_loop_realtime,
+    make_realtime,
+    request_from_parameters,
+)
 from uosc_ros.nodes.ros_util import (
     EXECUTORS,
     array_to_float64_multiarray,
-    arrays_to_joint_state,
     command_qos,
     fault_mask_qos,
-    float64_array,
     make_executor,
     seconds_to_time,
     sensor_qos,
@@ -68,6 +78,10 @@ NODE_DEFAULTS: dict[str, Any] = {
     'idle_publish_period': 0.1,  # [s]
     'fault_mask_period': 0.1,  # [s]
     'diagnostics_period': 0.5,  # [s]
+    # SCHED_FIFO priority of the physics thread (the executor and the DDS receive threads
+    # get one less), 0 = normal scheduling; what is granted is logged at start
+    'realtime_priority': DEFAULT_PRIORITY,
+    'realtime_cpu': -1,  # CPU of those threads, -1 = any
 }
 PERIODS = ('idle_publish_period', 'fault_mask_period', 'diagnostics_period')
 RATE_WINDOW = 1.0  # [s] window of the measured physics rate
@@ -119,6 +133,12 @@ class EmulatorNode(Node):
         if self.executor_kind not in EXECUTORS:
             raise ConfigError(f'executor must be one of {EXECUTORS}, not {self.executor_kind!r}')
         periods = {name: float(params.pop(name)) for name in PERIODS}
+        try:
+            self._realtime = request_from_parameters(
+                int(params.pop('realtime_priority')), int(params.pop('realtime_cpu'))
+            )
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from exc
         self.emulator = ArmEmulator(emulator_config_from_mapping(params))
         self._lock = threading.Lock()  # guards self.emulator and the counters below
         self._rejected = 0
@@ -140,7 +160,9 @@ class EmulatorNode(Node):
         self._cmd_trace = trace_from_env(
             NODE_NAME + '_commands', {'rx_ns': 0}, {'tau': len(names)}
         )
-        self._joint_msg = arrays_to_joint_state(names, np.zeros(len(names)))
+        self._js_encoder = JointStateEncoder(names)
+        self._cmd_decoder = Float64ArrayDecoder(len(names))
+        self._js_stamp_ns = 0  # stamp of the last published joint state [ns]
         self._js_pub = self.create_publisher(JointState, 'joint_states', sensor_qos())
         self._mask_pub = self.create_publisher(Float64MultiArray, 'fault_mask', fault_mask_qos())
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
@@ -150,7 +172,11 @@ class EmulatorNode(Node):
             else None
         )
         self.create_subscription(
-            Float64MultiArray, 'effort_controller/commands', self._on_command, command_qos()
+            Float64MultiArray,
+            'effort_controller/commands',
+            self._on_command,
+            command_qos(),
+            raw=True,
         )
         self.create_subscription(WrenchStamped, '~/external_force', self._on_wrench, 10)
         for name in names:
@@ -185,6 +211,7 @@ class EmulatorNode(Node):
         executor thread can take a command in the meantime.
         """
         _reduce_timer_slack()
+        make_loop_realtime(self._realtime, 'physics', self.get_logger().info)
         period = self.emulator.config.dt
         monotonic, sleep = time.monotonic, time.sleep
         clock = self.get_clock()
@@ -232,39 +259,40 @@ class EmulatorNode(Node):
 
     def _publish_measurement(self, measurement: Measurement, stamp_ns: int | None = None) -> None:
         """Publish the joint state, stamped ``stamp_ns`` [ns] or the simulated time."""
-        msg = self._joint_msg
-        stamp = msg.header.stamp
         if stamp_ns is None:
-            t = seconds_to_time(measurement.time)
-            stamp.sec, stamp.nanosec = t.sec, t.nanosec
-        else:
-            stamp.sec, stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-        msg.position = measurement.q.tolist()
-        msg.velocity = measurement.v.tolist()
-        msg.effort = measurement.effort.tolist()
-        self._js_pub.publish(msg)
+            stamp_ns = int(round(measurement.time * 1e9))
+        self._js_stamp_ns = stamp_ns
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        self._js_pub.publish(
+            self._js_encoder.encode(sec, nanosec, measurement.q, measurement.v, measurement.effort)
+        )
         if self._clock_pub is not None:
             self._clock_pub.publish(Clock(clock=seconds_to_time(measurement.time)))
 
     # ------------------------------------------------------------ callbacks
-    def _on_command(self, msg: Float64MultiArray) -> None:
+    def _on_command(self, raw: bytes) -> None:
+        """A serialized Float64MultiArray: its data, checked by ``set_command`` (length,
+        finiteness), is the next command; a buffer that does not parse is rejected too."""
         if self._up_time is not None:  # once: how long discovery kept the commands away
             waited = time.monotonic() - self._up_time
             self._up_time = None
             self.get_logger().info(f'first command {1e3 * waited:.0f} ms after up')
-        try:
-            tau = float64_array(msg.data, self.emulator.nv, 'effort command')
-        except MalformedInputError as exc:
-            with self._lock:
-                self._rejected += 1
-            self.get_logger().warn(f'rejected command: {exc}', throttle_duration_sec=1.0)
-            return
         with self._lock:
-            self.emulator.set_command(tau)
-            self._last_command_wall = time.monotonic()
-            self._n_commands += 1
-            commands = self._n_commands
-            measurement = self.emulator.step() if self.clock_mode == 'lockstep' else None
+            try:
+                tau = self._cmd_decoder.decode(raw).data
+                self.emulator.set_command(tau)
+            except MalformedInputError as exc:
+                self._rejected += 1
+                rejected: MalformedInputError | None = exc
+            else:
+                rejected = None
+                self._last_command_wall = time.monotonic()
+                self._n_commands += 1
+                commands = self._n_commands
+                measurement = self.emulator.step() if self.clock_mode == 'lockstep' else None
+        if rejected is not None:
+            self.get_logger().warn(f'rejected command: {rejected}', throttle_duration_sec=1.0)
+            return
         trace = self._cmd_trace
         if trace is not None:
             i = trace.next_row()
@@ -273,8 +301,7 @@ class EmulatorNode(Node):
                 trace.columns['tau'][i] = tau
         if measurement is not None:
             self._publish_measurement(measurement)
-            stamp = self._joint_msg.header.stamp
-            self._trace_step(stamp.sec * 1_000_000_000 + stamp.nanosec, commands, True)
+            self._trace_step(self._js_stamp_ns, commands, True)
 
     def _on_idle(self) -> None:
         """Lockstep: republish the current state while no command arrives (late starters)."""
@@ -368,6 +395,15 @@ class EmulatorNode(Node):
         diag.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(diag)
 
+    def make_executor_realtime(self) -> None:
+        """Real-time scheduling for the calling (executor) thread: the physics thread's
+        priority in lockstep, where it steps the physics, one less in realtime mode."""
+        log = self.get_logger().info
+        if self.clock_mode == 'lockstep':
+            make_loop_realtime(self._realtime, 'executor', log)
+        else:
+            log(describe_all([make_realtime(self._realtime.lower(), label='executor')]))
+
     def shutdown(self) -> None:
         """Stop the physics thread, write the timing traces if recorded, release pybullet."""
         self._stop.set()
@@ -390,6 +426,7 @@ def main(args: list[str] | None = None) -> None:
         executor.add_node(node)
         gc.collect()  # (again, for lockstep, which has no physics thread)
         gc.freeze()
+        node.make_executor_realtime()
         spin_executor(executor, node.context)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -262,32 +262,19 @@ def start_profilers(
     directory: Path, ps: dict[str, psutil.Process], seconds: float
 ) -> list[subprocess.Popen[bytes]]:
     """py-spy on each node for ``seconds``: raw collapsed stacks per thread, sampled at
-    250 Hz without pausing the process (``--nonblocking``), in ``directory/<node>.txt``."""
+    250 Hz without pausing the process (``--nonblocking``), in ``directory/<node>.txt``;
+    ``UOSC_PY_SPY_ARGS`` adds options (``--native`` for the C/C++ frames)."""
     directory.mkdir(parents=True, exist_ok=True)
     py_spy = Path(sys.executable).with_name('py-spy')
-    return [
-        subprocess.Popen(
-            [
-                str(py_spy),
-                'record',
-                '--format',
-                'raw',
-                '--rate',
-                '250',
-                '--nonblocking',
-                '--threads',
-                '--duration',
-                str(int(seconds)),
-                '--pid',
-                str(p.pid),
-                '--output',
-                str(directory / f'{name}.txt'),
-            ],
-            stdout=subprocess.DEVNULL,
-            stderr=(directory / f'{name}.log').open('wb'),
-        )  # fmt: skip
-        for name, p in ps.items()
-    ]
+    extra = shlex.split(os.environ.get('UOSC_PY_SPY_ARGS', ''))  # e.g. '--native'
+    procs = []
+    for name, p in ps.items():
+        cmd = [str(py_spy), 'record', '--format', 'raw', '--rate', '250', '--nonblocking',
+               '--threads', '--duration', str(int(seconds)), '--pid', str(p.pid),
+               '--output', str(directory / f'{name}.txt'), *extra]  # fmt: skip
+        log = (directory / f'{name}.log').open('wb')
+        procs.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log))
+    return procs
 
 
 def listener_counts(log: Path) -> dict[str, Any]:

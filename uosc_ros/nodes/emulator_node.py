@@ -119,6 +119,20 @@ def _file_defaults() -> dict[str, Any]:
     return defaults
 
 
+def _detach(node: Node, subscription: Any) -> bool:
+    """Take ``subscription`` out of what an executor sees of ``node`` (it stays the node's
+    in the ROS graph, with its topic, type and QoS), so that its owner takes its messages
+    itself; False (and nothing changed) where this rclpy keeps its subscriptions otherwise.
+    The owner destroys it (:meth:`EmulatorNode.shutdown`)."""
+    subscriptions = getattr(node, '_subscriptions', None)
+    if not isinstance(subscriptions, list) or subscription not in subscriptions:
+        return False
+    if not hasattr(subscription.handle, 'take_message'):
+        return False
+    subscriptions.remove(subscription)
+    return True
+
+
 class EmulatorNode(Node):
     """Publishes the emulated arm's joint states and applies the torque commands it gets."""
 
@@ -171,13 +185,16 @@ class EmulatorNode(Node):
             if self.clock_mode == 'lockstep'
             else None
         )
-        self.create_subscription(
+        self._cmd_sub = self.create_subscription(
             Float64MultiArray,
             'effort_controller/commands',
             self._on_command,
             command_qos(),
             raw=True,
         )
+        # Realtime: the physics thread takes the newest command itself at each deadline, so
+        # the executor thread never wakes at 1 kHz (no GIL hand-over, no callback dispatch).
+        self._cmd_polled = self.clock_mode == 'realtime' and _detach(self, self._cmd_sub)
         self.create_subscription(WrenchStamped, '~/external_force', self._on_wrench, 10)
         for name in names:
             self.create_service(SetBool, f'~/fail/{name}', partial(self._on_fail, name))
@@ -229,6 +246,13 @@ class EmulatorNode(Node):
                 with self._lock:
                     self._overruns += 1
                     self._skipped += missed
+            try:
+                if self._cmd_polled:
+                    self._take_commands()
+            except Exception:  # the context is shutting down (SIGINT/SIGTERM): stop quietly
+                if rclpy.ok(context=self.context):
+                    raise
+                break
             with self._lock:
                 measurement = self.emulator.step()
                 commands = self._n_commands
@@ -271,8 +295,24 @@ class EmulatorNode(Node):
 
     # ------------------------------------------------------------ callbacks
     def _on_command(self, raw: bytes) -> None:
-        """A serialized Float64MultiArray: its data, checked by ``set_command`` (length,
-        finiteness), is the next command; a buffer that does not parse is rejected too."""
+        """Executor callback of a command (lockstep, or when it cannot be polled)."""
+        self._apply_command(raw, time.time_ns())
+
+    def _take_commands(self) -> None:
+        """Physics thread, before a step: apply the commands that arrived since the last."""
+        sub = self._cmd_sub
+        while True:
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, True)
+            if taken is None:
+                return
+            raw, info = taken
+            self._apply_command(raw, int(info.get('received_timestamp') or time.time_ns()))
+
+    def _apply_command(self, raw: bytes, rx_ns: int) -> None:
+        """A serialized Float64MultiArray, received at ``rx_ns`` (system clock): its data,
+        checked by ``set_command`` (length, finiteness), is the next command; a buffer that
+        does not parse is rejected too. In lockstep, one physics step follows."""
         if self._up_time is not None:  # once: how long discovery kept the commands away
             waited = time.monotonic() - self._up_time
             self._up_time = None
@@ -297,7 +337,7 @@ class EmulatorNode(Node):
         if trace is not None:
             i = trace.next_row()
             if i >= 0:
-                trace.columns['rx_ns'][i] = time.time_ns()
+                trace.columns['rx_ns'][i] = rx_ns
                 trace.columns['tau'][i] = tau
         if measurement is not None:
             self._publish_measurement(measurement)
@@ -412,6 +452,8 @@ class EmulatorNode(Node):
         for trace in (self._step_trace, self._cmd_trace):
             if trace is not None:
                 trace.save()
+        if self._cmd_polled:
+            self._cmd_sub.destroy()
         with self._lock:
             self.emulator.close()
 

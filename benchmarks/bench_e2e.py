@@ -42,6 +42,10 @@ processes, empty callbacks) and reports each figure beside the floor's, so that 
   (``osc`` mode);
 * resident memory growth < 1 MB over the window.
 
+A wake-up probe (``benchmarks/wakeup_probe.py``) runs through the window: a thread at the
+nodes' SCHED_FIFO priority doing nothing but sleeping to 1 ms deadlines. Its longest
+lateness is the machine's own floor under the longest-gap figure.
+
 ``--nodes-from`` runs the nodes of another source tree (e.g. ``git worktree add`` of an
 older commit) with this script, for before/after tables. ``--profile DIR`` records both
 nodes with py-spy (raw collapsed stacks, ``--nonblocking``) over the window.
@@ -95,13 +99,18 @@ def ros_environment(trace_dir: Path, nodes_repo: Path = REPO) -> dict[str, str]:
 
 
 def start_node(
-    module: str, ros_args: Sequence[str], env: dict[str, str], log: Path, cpu: int | None
+    module: str,
+    ros_args: Sequence[str],
+    env: dict[str, str],
+    log: Path,
+    cpu: int | None,
+    extra: Sequence[str] = (),
 ) -> subprocess.Popen[bytes]:
     """``python -m module --ros-args ...`` in its own session, optionally pinned to ``cpu``.
 
     The affinity is set before the interpreter starts, so every thread inherits it.
     """
-    args = [sys.executable, '-m', module]
+    args = [sys.executable, '-m', module, *extra]
     if ros_args:
         args += ['--ros-args', *ros_args]
 
@@ -175,10 +184,14 @@ def run_loop(args: argparse.Namespace, trace_dir: Path) -> dict[str, Any]:
             'uosc_ros.nodes.controller_node', ctl_args, env, trace_dir / 'controller.log', cpus[1]
         ),
     }
-    if args.listener:
+    if args.listener or args.listen_side:
         listener_env = {**env, 'PYTHONPATH': str(REPO) + os.pathsep + env['PYTHONPATH']}
-        procs['listener'] = start_node(
-            'benchmarks.listener', [], listener_env, trace_dir / 'listener.log', None
+        module = 'benchmarks.listener'
+        log = trace_dir / 'listener.log'
+        procs['listener'] = (
+            start_node(module, [], listener_env, log, None, ['--side'])
+            if args.listen_side
+            else start_node(module, [], listener_env, log, None)
         )
     rclpy.init()
     node = rclpy.create_node('bench_e2e')
@@ -217,6 +230,11 @@ def run_loop(args: argparse.Namespace, trace_dir: Path) -> dict[str, Any]:
         start = {name: process_sample(p) for name, p in ps.items()}
         threads0 = {name: thread_sample(p) for name, p in ps.items()}
         profilers = start_profilers(args.profile, ps, args.seconds) if args.profile else []
+        probe = subprocess.Popen(
+            [sys.executable, str(REPO / 'benchmarks' / 'wakeup_probe.py'),
+             '--seconds', str(args.seconds)],
+            stdout=subprocess.PIPE,
+        )  # fmt: skip
         t0_ns, t0 = time.time_ns(), time.monotonic()
         spin_for(args.fail_at)
         future = fail.call_async(SetBool.Request(data=True))
@@ -230,6 +248,8 @@ def run_loop(args: argparse.Namespace, trace_dir: Path) -> dict[str, Any]:
         wall = t1 - t0
         for profiler in profilers:
             profiler.wait(timeout=60.0)
+        probe_out, _ = probe.communicate(timeout=60.0)
+        out['probe'] = json.loads(probe_out.decode().strip().splitlines()[-1])
         for name in NODES:
             out[name] = {
                 'cpu_share': (end[name][0] - start[name][0]) / wall,
@@ -404,7 +424,8 @@ def report(result: dict[str, Any]) -> str:
     lines = [
         f'window {a["seconds"]:.1f} s, RShSag failed at {result["fail_at"]:.1f} s; '
         f'load average before {result["load_before"]}, after {result["load_after"]}; '
-        f'pinned: {result["pin"]}; listener: {result["listener"]}; '
+        f'pinned: {result["pin"]}; listener: {result["listener"]} '
+        f'(optional topics: {result.get("listen_side", False)}); '
         f'controller args: {result["controller_args"] or "-"}; '
         f'emulator args: {result["emulator_args"] or "-"}; nodes from: {result["nodes_from"]}',
         '',
@@ -468,13 +489,21 @@ def report(result: dict[str, Any]) -> str:
         c = result['listener_counts']
         seconds = max(float(c.get('seconds', 0.0)), 1e-9)
         lines.append(
-            f'| listener: joint states / commands received [Hz] | '
+            f'| listener: joint states / commands / optional topics received [Hz] | '
             f'{c.get("joint_states", 0) / seconds:.0f} / '
-            f'{c.get("commands", 0) / seconds:.0f} | | |'
+            f'{c.get("commands", 0) / seconds:.0f} / {c.get("side", 0) / seconds:.0f} | | |'
         )
     for name in NODES:
         busy = [f'{t} {100 * c:.0f}' for t, c in result[name]['threads'].items() if c >= 0.005]
         lines.append(f'\n{name} threads [% of one core]: ' + ', '.join(busy))
+    if result.get('probe'):
+        p = result['probe']
+        lines.append(
+            f'\nwake-up probe (a thread at SCHED_FIFO: {p["fifo"]} sleeping to 1 ms deadlines '
+            f'through the window): lateness p50 / p99 / max {p["p50_us"]:.0f} / '
+            f'{p["p99_us"]:.0f} / {p["max_us"]:.0f} µs, {p["over_2ms"]} wake-ups > 2 ms, '
+            f'{p["over_5ms"]} > 5 ms'
+        )
     n_met = sum(ok for _, _, ok in met.values())
     lines.append(f'\ntargets met: {n_met} of {len(met)}')
     return '\n'.join(lines)
@@ -488,6 +517,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--pin', action='store_true', help='emulator on CPU 0, controller on 1')
     parser.add_argument('--listener', action='store_true',
                         help='one more process on the states and the commands')  # fmt: skip
+    parser.add_argument('--listen-side', action='store_true',
+                        help='the listener also takes the optional topics')  # fmt: skip
     parser.add_argument('--floor-seconds', type=float, default=20.0,
                         help='DDS floor run before the loop [s]; 0 skips it')  # fmt: skip
     parser.add_argument('--controller-args', default='', help="e.g. '-p mode:=qp'")
@@ -515,7 +546,8 @@ def main(argv: list[str] | None = None) -> int:
             'floor': floor,
             'fail_at': args.fail_at,
             'pin': args.pin,
-            'listener': args.listener,
+            'listener': args.listener or args.listen_side,
+            'listen_side': args.listen_side,
             'listener_counts': loop.get('listener'),
             'controller_args': args.controller_args,
             'emulator_args': args.emulator_args,

@@ -49,6 +49,7 @@ from uosc_ros.errors import MalformedInputError
 from uosc_ros.nodes.cdr import Float64ArrayEncoder, JointStateDecoder
 from uosc_ros.nodes.realtime import DEFAULT_PRIORITY, make_loop_realtime, request_from_parameters
 from uosc_ros.nodes.ros_util import (
+    SidePublisher,
     command_qos,
     fault_mask_qos,
     make_executor,
@@ -65,7 +66,9 @@ DISTURBANCE_TERMS = ('x_a', 'x_u1', 'x_u2', 'jdot_qdot', 'x_dd_predicted')
 NODE_DEFAULTS: dict[str, Any] = {
     'staleness_period': 0.01,  # [s] staleness poll (and safe-command) period
     'diagnostics_period': 0.5,  # [s] /diagnostics (~2 Hz)
-    'publish_terms_every': 1,  # publish the eq. 25 terms every n-th tick
+    # publish each optional topic (eq. 25 terms, hand position and reference, QP cost)
+    # every n-th tick, the topics spread over those n ticks (ros_util.SidePublisher)
+    'publish_terms_every': 1,
     'triangle_side': 0.1,  # [m] Fig. 5 triangle
     'triangle_duration': 3.0,  # [s]
     # events (rclpy's experimental EventsExecutor, spun by spin_once: about half the CPU per
@@ -158,6 +161,12 @@ class ControllerNode(Node):
         self._ref_pub = self.create_publisher(PointStamped, '~/ee_reference', qos)
         self._cost_pub = self.create_publisher(Float64, '~/qp/cost', qos)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        optional = {**self._vec_pubs, 'ee_position': self._ee_pub,
+                    'ee_reference': self._ref_pub, 'cost': self._cost_pub}  # fmt: skip
+        self._side = {
+            name: SidePublisher(pub, every=self._terms_every, phase=i)
+            for i, (name, pub) in enumerate(optional.items())
+        }
         self.create_subscription(
             JointState, 'joint_states', self._on_joint_state, sensor_qos(), raw=True
         )
@@ -242,8 +251,7 @@ class ControllerNode(Node):
         self._publish_command(command)
         cmd_ns = time.time_ns() if trace is not None else 0
         self._tick += 1
-        if self._tick % self._terms_every == 0:
-            self._publish_terms(command, stamp)
+        self._publish_terms(command, stamp)
         if trace is not None:
             i = trace.next_row()
             if i >= 0:
@@ -260,11 +268,11 @@ class ControllerNode(Node):
     def _publish_terms(self, command: Command, stamp: Time) -> None:
         """The eq. 25 terms, positions and QP cost of a tick, after its command.
 
-        A topic nobody subscribes to is skipped (a sub-µs check against ~5–15 µs of
-        serialisation per publish): a late subscriber gets the next tick, as with any
-        volatile topic.
+        Each topic is a :class:`SidePublisher`: published every ``publish_terms_every``-th
+        tick, the topics spread over those ticks, and only while it has subscribers.
         """
         out = command.output
+        side = self._side
         if out is not None:
             d = out.decomposition
             for name, value in (
@@ -273,25 +281,23 @@ class ControllerNode(Node):
                 ('x_u2', d.x_u2),
                 ('jdot_qdot', d.jdot_qdot),
             ):
-                pub = self._vec_pubs[name]
-                if pub.get_subscription_count() and np.isfinite(value).all():
+                if side[name].due() and np.isfinite(value).all():
                     _set_vector(self._vec_msgs[name], stamp, value)
-                    pub.publish(self._vec_msgs[name])
-            if self._ee_pub.get_subscription_count():
+                    side[name].publish(self._vec_msgs[name])
+            if side['ee_position'].due():
                 _set_point(self._ee_msg, stamp, out.x)
-                self._ee_pub.publish(self._ee_msg)
-            if self._ref_pub.get_subscription_count():
+                side['ee_position'].publish(self._ee_msg)
+            if side['ee_reference'].due():
                 _set_point(self._ref_msg, stamp, out.x_des)
-                self._ref_pub.publish(self._ref_msg)
+                side['ee_reference'].publish(self._ref_msg)
             cost = getattr(out.solution, 'cost', None)
-            if cost is not None and np.isfinite(cost) and self._cost_pub.get_subscription_count():
+            if side['cost'].due() and cost is not None and np.isfinite(cost):
                 self._cost_msg.data = float(cost)
-                self._cost_pub.publish(self._cost_msg)
-        pub = self._vec_pubs['x_dd_predicted']
-        if command.x_dd_predicted is not None and pub.get_subscription_count():
+                side['cost'].publish(self._cost_msg)
+        if side['x_dd_predicted'].due() and command.x_dd_predicted is not None:
             msg = self._vec_msgs['x_dd_predicted']
             _set_vector(msg, stamp, command.x_dd_predicted)
-            pub.publish(msg)
+            side['x_dd_predicted'].publish(msg)
 
     def _on_staleness_timer(self) -> None:
         command = self.supervisor.poll()

@@ -78,8 +78,8 @@ NODE_DEFAULTS: dict[str, Any] = {
     'idle_publish_period': 0.1,  # [s]
     'fault_mask_period': 0.1,  # [s]
     'diagnostics_period': 0.5,  # [s]
-    # SCHED_FIFO priority of the physics thread (the executor and the DDS receive threads
-    # get one less), 0 = normal scheduling; what is granted is logged at start
+    # realtime clock mode: SCHED_FIFO priority of the physics thread (the executor and the
+    # DDS receive threads get one less), 0 = normal scheduling; what is granted is logged
     'realtime_priority': DEFAULT_PRIORITY,
     'realtime_cpu': -1,  # CPU of those threads, -1 = any
 }
@@ -436,13 +436,12 @@ class EmulatorNode(Node):
         self._diag_pub.publish(diag)
 
     def make_executor_realtime(self) -> None:
-        """Real-time scheduling for the calling (executor) thread: the physics thread's
-        priority in lockstep, where it steps the physics, one less in realtime mode."""
-        log = self.get_logger().info
-        if self.clock_mode == 'lockstep':
-            make_loop_realtime(self._realtime, 'executor', log)
-        else:
-            log(describe_all([make_realtime(self._realtime.lower(), label='executor')]))
+        """Realtime mode: real-time scheduling for the calling (executor) thread, one
+        priority below the physics thread. Lockstep has no deadlines, and a lockstep loop
+        at real-time priority would take the CPUs from everything else: left as it is."""
+        if self.clock_mode == 'realtime':
+            grant = make_realtime(self._realtime.lower(), label='executor')
+            self.get_logger().info(describe_all([grant]))
 
     def shutdown(self) -> None:
         """Stop the physics thread, write the timing traces if recorded, release pybullet."""

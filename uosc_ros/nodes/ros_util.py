@@ -268,3 +268,45 @@ def spin_executor(executor: Any, context: Any) -> None:
 
     while rclpy.ok(context=context):
         executor.spin_once(timeout_sec=0.1)
+
+
+class SidePublisher:
+    """An optional topic of a 1 kHz loop (monitoring, visualisation), kept off its path.
+
+    The loop publishes its command first, then offers each side topic: :meth:`due` says
+    whether this tick's offer should be built and published. It is due every ``every``-th
+    offer, at ``phase`` (topics with phases ``0 .. every-1`` spread their publishes over
+    the ticks instead of all landing on one), and only while the topic has subscribers; the
+    subscriber count (a call into the middleware) is read again every ``recheck`` offers,
+    not per tick, so a late subscriber starts receiving within ``recheck`` ticks.
+
+    :param publisher: an rclpy publisher (anything with ``publish`` and
+        ``get_subscription_count``).
+    :param every: publish every n-th offer (1 = every tick).
+    :param phase: offer index (mod ``every``) at which it publishes.
+    :param recheck: offers between two reads of the subscriber count.
+    """
+
+    def __init__(self, publisher: Any, every: int = 1, phase: int = 0, recheck: int = 100):
+        if every < 1 or recheck < 1:
+            raise ValueError('every and recheck must be ≥ 1')
+        self.publisher = publisher
+        self.every = int(every)
+        self.phase = int(phase) % self.every
+        self.recheck = int(recheck)
+        self._offers = 0
+        self._listened = False
+        self.published = 0
+
+    def due(self) -> bool:
+        """Count one offer; True when this one is to be published."""
+        n = self._offers
+        self._offers = n + 1
+        if n % self.recheck == 0:
+            self._listened = self.publisher.get_subscription_count() > 0
+        return self._listened and n % self.every == self.phase
+
+    def publish(self, msg: Any) -> None:
+        """Publish ``msg`` (a message or its serialized bytes)."""
+        self.publisher.publish(msg)
+        self.published += 1

@@ -665,9 +665,11 @@ def lockstep_rig(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iter
         # the probe must already hear the emulator (its idle re-publishing of the first
         # state) or it may miss the start-up ramp, which the ramp test reads.
         assert probe.pump(30.0, until=lambda: bool(probe.states)), rig.log('emulator')
-        # Staleness is wall-clock based; lockstep is not 1 kHz: keep it out of the way.
+        # Staleness is wall-clock based; lockstep is not 1 kHz: keep it out of the way. Nor
+        # is it a real-time loop: at SCHED_FIFO the free-running lockstep loop would take
+        # the CPUs from this probe, so the controller keeps normal scheduling.
         rig.start('controller', CONTROLLER, '-p', 'stale_ticks:=1000',
-                  '-p', 'diagnostics_period:=0.05')  # fmt: skip
+                  '-p', 'diagnostics_period:=0.05', '-p', 'realtime_priority:=0')  # fmt: skip
         rig.wait_up(probe, 'controller')
         yield rig
     finally:

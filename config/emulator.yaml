@@ -7,6 +7,8 @@ arm_emulator:
     idle_publish_period: 0.1    # [s] lockstep: republish /joint_states while no command arrives
     fault_mask_period: 0.1      # [s] /fault_mask is also published on every change
     diagnostics_period: 0.5     # [s] /diagnostics
+    realtime_priority: 80       # realtime mode: SCHED_FIFO of the physics thread (0: normal)
+    realtime_cpu: -1            # CPU of the physics, executor and DDS receive threads (-1: any)
     urdf: ''                    # empty: the packaged urdf/coman_plus_right_arm.urdf
     joints: [RShSag, RShLat, RShYaw, RElbj, RForearmPlate, RWrj1, RWrj2]
     ee_link: RBall

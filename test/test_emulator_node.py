@@ -178,6 +178,30 @@ def test_invalid_command_rejected(lockstep: Probe) -> None:
     assert int(lockstep.last_diagnostic()['rejected_commands']) >= 2
 
 
+def test_unparsable_command_buffer_rejected(lockstep: Probe) -> None:
+    """Serialized commands that do not parse (cut short, an unknown encapsulation) do not step
+    the arm and are counted as rejected, like a wrong-length command; a well-formed
+    serialized command of the codec steps it once."""
+    from uosc_ros.nodes.cdr import Float64ArrayEncoder
+
+    lockstep.spin_until(lambda: False, 0.05)
+    lockstep.diagnostics.clear()
+    assert lockstep.spin_until(lambda: bool(lockstep.diagnostics), 3.0)
+    rejected = int(lockstep.last_diagnostic()['rejected_commands'])
+    before = max(_stamp_ns(m) for m in lockstep.states)
+    good = Float64ArrayEncoder(7).encode(np.full(7, 0.5))
+    for bad in (good[:30], b'\x00\x06' + good[2:]):  # spaced: the command queue is depth 1
+        lockstep.commands.publish(bad)
+        lockstep.spin_until(lambda: False, 0.2)
+    assert max(_stamp_ns(m) for m in lockstep.states) == before
+    lockstep.diagnostics.clear()
+    assert lockstep.spin_until(lambda: bool(lockstep.diagnostics), 3.0)
+    assert int(lockstep.last_diagnostic()['rejected_commands']) == rejected + 2
+    lockstep.commands.publish(good)
+    assert lockstep.spin_until(lambda: _stamp_ns(lockstep.states[-1]) > before, 5.0)
+    np.testing.assert_array_equal(lockstep.states[-1].effort, np.full(7, 0.5))
+
+
 def test_fail_service_mask_and_zero_effort(lockstep: Probe) -> None:
     """fail/RElbj sets the mask (seen by a late transient-local subscriber) and that joint's
     effort is exactly 0 under a nonzero command; calls are idempotent; restore_all restores."""

@@ -21,6 +21,8 @@ import threading
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 
+from uosc_ros.errors import ConfigError
+
 DEFAULT_PRIORITY = 80  # SCHED_FIFO priority of the 1 kHz threads (1-99); 0 = do not ask
 DEFAULT_SWITCH_INTERVAL = 2e-4  # [s] GIL switch interval while a real-time thread runs
 
@@ -40,11 +42,11 @@ class RealtimeRequest:
 
     def __post_init__(self) -> None:
         if not 0 <= self.priority <= 99:
-            raise ValueError(f'SCHED_FIFO priority must be in 0..99, not {self.priority}')
+            raise ConfigError(f'SCHED_FIFO priority must be in 0..99, not {self.priority}')
         if any(cpu < 0 for cpu in self.cpus):
-            raise ValueError(f'CPU numbers must be ≥ 0, not {self.cpus}')
+            raise ConfigError(f'CPU numbers must be ≥ 0, not {self.cpus}')
         if self.switch_interval < 0.0:
-            raise ValueError('the switch interval must be ≥ 0')
+            raise ConfigError('the switch interval must be ≥ 0')
 
     def lower(self, by: int = 1) -> RealtimeRequest:
         """The same request ``by`` priority levels lower (at least 1; off stays off)."""
@@ -192,9 +194,9 @@ def request_from_parameters(
     """A request from node parameters: ``realtime_priority`` (0 = off) and ``realtime_cpu``
     (-1 = any CPU).
 
-    :raises ValueError: a priority outside 0..99 or a CPU below -1.
+    :raises ConfigError: a priority outside 0..99 or a CPU below -1.
     """
     if int(cpu) < -1:
-        raise ValueError(f'realtime_cpu must be -1 (any) or a CPU number, not {cpu}')
+        raise ConfigError(f'realtime_cpu must be -1 (any) or a CPU number, not {cpu}')
     cpus = () if int(cpu) == -1 else (int(cpu),)
     return RealtimeRequest(int(priority), cpus, float(switch_interval) if priority else 0.0)

@@ -20,6 +20,7 @@ import rclpy
 from geometry_msgs.msg import PointStamped, WrenchStamped
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
@@ -35,12 +36,16 @@ pytestmark = [pytest.mark.timeout(300), pytest.mark.ros]
 
 
 class Recorder:
-    """Stands in for a publisher: keeps copies of what would have been published."""
+    """Stands in for a publisher: keeps what would have been published, deserialized when
+    the node published serialized bytes (its 1 kHz topics go through uosc_ros.nodes.cdr)."""
 
-    def __init__(self) -> None:
+    def __init__(self, kind: Any = None) -> None:
+        self.kind = kind
         self.messages: list[Any] = []
 
     def publish(self, msg: Any) -> None:
+        if isinstance(msg, bytes | bytearray | memoryview):
+            msg = deserialize_message(bytes(msg), self.kind)
         self.messages.append(msg)
 
     def take(self) -> list[Any]:
@@ -58,9 +63,9 @@ def nodes() -> Iterator[tuple[Any, Any]]:
 
     emulator = EmulatorNode()
     controller = ControllerNode()
-    emulator._js_pub = Recorder()
-    emulator._mask_pub = Recorder()
-    controller._cmd_pub = Recorder()
+    emulator._js_pub = Recorder(JointState)
+    emulator._mask_pub = Recorder(Float64MultiArray)
+    controller._cmd_pub = Recorder(Float64MultiArray)
     try:
         yield emulator, controller
     finally:
@@ -114,7 +119,7 @@ def test_fuzz_emulator_handlers(nodes: tuple[Any, Any], op: tuple[Any, ...]) -> 
     kind = op[0]
     stepped = False  # the failed-joint zeros hold for a step taken under the current mask
     if kind == 'command':
-        node._on_command(Float64MultiArray(data=[float(x) for x in op[1]]))
+        node._on_command(serialize_message(Float64MultiArray(data=[float(x) for x in op[1]])))
         valid = stepped = len(op[1]) == K and bool(np.all(np.isfinite(op[1])))
         assert emu.step_count == steps + (1 if valid else 0)
         assert node._rejected == rejected + (0 if valid else 1)
@@ -223,7 +228,7 @@ def test_fuzz_controller_node_callbacks(nodes: tuple[Any, Any], op: tuple[Any, .
         msg.position = [float(x) for x in q]
         msg.velocity = [float(x) for x in v]
         before = sum(sup.rejected.values())
-        node._on_joint_state(msg)
+        node._on_joint_state(serialize_message(msg))
         CONTROLLER_STATS['rejected'] += sum(sup.rejected.values()) - before
     elif kind == 'mask':
         node._on_fault_mask(Float64MultiArray(data=[float(x) for x in op[1]]))

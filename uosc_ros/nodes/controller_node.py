@@ -45,10 +45,13 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from uosc_ros.config import NODE_NAME, ControllerConfig
-from uosc_ros.errors import ConfigError
+from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.factory import build_stack
+from uosc_ros.nodes.cdr import Float64ArrayEncoder, JointStateDecoder
 from uosc_ros.nodes.controller_params import declare_controller_parameters
+from uosc_ros.nodes.realtime import make_loop_realtime, request_from_parameters
 from uosc_ros.nodes.ros_util import (
+    SidePublisher,
     command_qos,
     diagnostic_status,
     fault_mask_qos,
@@ -80,14 +83,18 @@ class ControllerNode(Node):
         super().__init__(NODE_NAME)
         config, self.settings = declare_controller_parameters(self)
         self.executor_kind = self.settings.executor
+        self.realtime = request_from_parameters(
+            self.settings.realtime_priority, self.settings.realtime_cpu
+        )
         self._terms_every = self.settings.publish_terms_every
         self.stack = build_stack(config)
         self.supervisor = self.stack.supervisor
         self.get_logger().info(self.stack.core.warm_up_report.summary)
         self._tick = 0
         self._last_stamp = Time()
-        # Preallocated messages.
-        self._cmd_msg = Float64MultiArray()
+        # Preallocated messages; the 1 kHz topics in serialized form (uosc_ros.nodes.cdr).
+        self._js_decoder = JointStateDecoder(self.supervisor.joints)
+        self._cmd_encoder = Float64ArrayEncoder(len(self.supervisor.joints))
         self._vec_msgs = {name: Vector3Stamped() for name in DISTURBANCE_TERMS}
         for msg in self._vec_msgs.values():
             msg.header.frame_id = 'world'
@@ -112,7 +119,15 @@ class ControllerNode(Node):
         self._ref_pub = self.create_publisher(PointStamped, '~/ee_reference', qos)
         self._cost_pub = self.create_publisher(Float64, '~/qp/cost', qos)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(JointState, 'joint_states', self._on_joint_state, sensor_qos())
+        optional = {**self._vec_pubs, 'ee_position': self._ee_pub,
+                    'ee_reference': self._ref_pub, 'cost': self._cost_pub}  # fmt: skip
+        self._side = {
+            name: SidePublisher(pub, every=self._terms_every, phase=i)
+            for i, (name, pub) in enumerate(optional.items())
+        }
+        self.create_subscription(
+            JointState, 'joint_states', self._on_joint_state, sensor_qos(), raw=True
+        )
         self.create_subscription(
             Float64MultiArray, 'fault_mask', self._on_fault_mask, fault_mask_qos()
         )
@@ -150,16 +165,21 @@ class ControllerNode(Node):
 
     # -- the tick -----------------------------------------------------------------------
 
-    def _on_joint_state(self, msg: JointState) -> None:
+    def _on_joint_state(self, raw: bytes) -> None:
         if self._up_time is not None:  # once: how long discovery kept the data away
             waited = time.monotonic() - self._up_time
             self._up_time = None
             self.get_logger().info(f'first joint state {1e3 * waited:.0f} ms after up')
         trace = self._trace
         rx_ns = time.time_ns() if trace is not None else 0
-        stamp = msg.header.stamp
+        try:
+            msg = self._js_decoder.decode(raw)
+        except MalformedInputError as exc:  # what a typed subscription could not deserialize
+            self.supervisor.reject('malformed')
+            self.get_logger().warn(f'rejected joint state: {exc}', throttle_duration_sec=1.0)
+            return
         command = self.supervisor.on_joint_state(
-            msg.name, msg.position, msg.velocity, time_to_seconds(stamp)
+            msg.name, msg.position, msg.velocity, msg.stamp_seconds
         )
         if command is None:
             self.get_logger().warn(
@@ -167,12 +187,12 @@ class ControllerNode(Node):
                 throttle_duration_sec=1.0,
             )
             return
-        self._last_stamp = stamp
+        stamp = self._last_stamp  # one preallocated Time: the stamp of the last good state
+        stamp.sec, stamp.nanosec = msg.stamp_sec, msg.stamp_nanosec
         self._publish_command(command)
         cmd_ns = time.time_ns() if trace is not None else 0
         self._tick += 1
-        if self._tick % self._terms_every == 0:
-            self._publish_terms(command, stamp)
+        self._publish_terms(command, stamp)
         if trace is not None:
             i = trace.next_row()
             if i >= 0:
@@ -184,15 +204,17 @@ class ControllerNode(Node):
                 c['tau'][i] = command.tau
 
     def _publish_command(self, command: Command) -> None:
-        self._cmd_msg.data = command.tau.tolist()
-        self._cmd_pub.publish(self._cmd_msg)
+        self._cmd_pub.publish(self._cmd_encoder.encode(command.tau))
 
     def _publish_terms(self, command: Command, stamp: Time) -> None:
         """The eq. 25 terms, positions and QP cost of a tick, after its command.
 
-        A topic nobody subscribes to is skipped (the check is far cheaper than serialising
-        a message): a late subscriber gets the next tick, as with any volatile topic.
+        Each topic is a :class:`~uosc_ros.nodes.ros_util.SidePublisher`: published every
+        ``node.publish_terms_every``-th tick, the topics spread over those ticks, and only
+        while it has subscribers (a late subscriber gets a later tick, as with any volatile
+        topic).
         """
+        side = self._side
         out = command.output
         if out is not None:
             d = out.decomposition
@@ -202,26 +224,23 @@ class ControllerNode(Node):
                 ('x_u2', d.x_u2),
                 ('jdot_qdot', d.jdot_qdot),
             ):
-                pub = self._vec_pubs[name]
-                if pub.get_subscription_count() and np.isfinite(value).all():
+                if side[name].due() and np.isfinite(value).all():
                     _set_vector(self._vec_msgs[name], stamp, value)
-                    pub.publish(self._vec_msgs[name])
-            if self._ee_pub.get_subscription_count():
+                    side[name].publish(self._vec_msgs[name])
+            if side['ee_position'].due():
                 _set_point(self._ee_msg, stamp, out.x)
-                self._ee_pub.publish(self._ee_msg)
-            if self._ref_pub.get_subscription_count():
+                side['ee_position'].publish(self._ee_msg)
+            if side['ee_reference'].due():
                 _set_point(self._ref_msg, stamp, out.x_des)
-                self._ref_pub.publish(self._ref_msg)
+                side['ee_reference'].publish(self._ref_msg)
             cost = out.solution.cost
-            if out.mode in ('qp', 'dynamics_qp') and np.isfinite(cost):
-                if self._cost_pub.get_subscription_count():
-                    self._cost_msg.data = float(cost)
-                    self._cost_pub.publish(self._cost_msg)
-        pub = self._vec_pubs['x_dd_predicted']
-        if command.x_dd_predicted is not None and pub.get_subscription_count():
+            if side['cost'].due() and out.mode in ('qp', 'dynamics_qp') and np.isfinite(cost):
+                self._cost_msg.data = float(cost)
+                side['cost'].publish(self._cost_msg)
+        if side['x_dd_predicted'].due() and command.x_dd_predicted is not None:
             msg = self._vec_msgs['x_dd_predicted']
             _set_vector(msg, stamp, command.x_dd_predicted)
-            pub.publish(msg)
+            side['x_dd_predicted'].publish(msg)
 
     def _on_staleness_timer(self) -> None:
         command = self.supervisor.poll()
@@ -305,6 +324,7 @@ def main(args: list[str] | None = None) -> None:
         node = ControllerNode()
         executor = make_executor(node.executor_kind)
         executor.add_node(node)
+        make_loop_realtime(node.realtime, 'receive', node.get_logger().info)
         spin_executor(executor, node.context)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

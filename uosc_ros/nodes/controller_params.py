@@ -13,6 +13,7 @@ from rclpy.parameter import Parameter
 from uosc_ros.config import NODE_GROUP, ControllerConfig, controller_config_from_mapping, flatten
 from uosc_ros.config.mapping import LEGACY_KEYS, build
 from uosc_ros.errors import ConfigError
+from uosc_ros.nodes.realtime import DEFAULT_PRIORITY
 from uosc_ros.nodes.ros_util import EXECUTORS
 
 RUNTIME = ('mode',)  # parameters that may change while the node runs
@@ -28,7 +29,13 @@ class NodeSettings:
     executor: str = 'events'
     staleness_period: float = 0.01  # [s] staleness poll (and safe-command) period
     diagnostics_period: float = 0.5  # [s] /diagnostics (~2 Hz)
-    publish_terms_every: int = 1  # publish the eq. 25 terms every n-th tick
+    # publish each optional topic (eq. 25 terms, hand position and reference, QP cost) every
+    # n-th tick, the topics spread over those n ticks (ros_util.SidePublisher)
+    publish_terms_every: int = 1
+    # SCHED_FIFO priority of the thread that answers the joint states (the DDS receive threads
+    # one less), 0 = normal scheduling; its CPU, -1 = any (uosc_ros.nodes.realtime)
+    realtime_priority: int = DEFAULT_PRIORITY
+    realtime_cpu: int = -1
 
     def __post_init__(self) -> None:
         if self.executor not in EXECUTORS:
@@ -37,6 +44,10 @@ class NodeSettings:
             raise ConfigError('node.staleness_period and node.diagnostics_period must be > 0')
         if self.publish_terms_every < 1:
             raise ConfigError('node.publish_terms_every must be >= 1')
+        if not 0 <= self.realtime_priority <= 99:
+            raise ConfigError('node.realtime_priority must be in 0..99 (0: normal scheduling)')
+        if self.realtime_cpu < -1:
+            raise ConfigError('node.realtime_cpu must be -1 (any) or a CPU number')
 
 
 def _array_type(default: tuple[Any, ...], name: str) -> Parameter.Type:

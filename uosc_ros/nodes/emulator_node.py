@@ -11,6 +11,11 @@ Interfaces (relative names, so namespaces and remapping work; ``~`` is ``/arm_em
   force applied at the end effector until a zero wrench arrives);
 * services ``~/fail/<joint>`` (std_srvs/SetBool) and ``~/restore_all`` (std_srvs/Trigger).
 
+The two 1 kHz topics are published and taken in serialized form
+(:mod:`uosc_ros.nodes.cdr`: a preallocated JointState buffer of which only the stamp and the
+floats change; commands read through a view of the received bytes); their types and QoS
+are the ordinary ones, so any subscriber or publisher sees ordinary messages.
+
 ``clock_mode``: ``realtime`` runs the physics at 1/dt on fixed wall-clock deadlines in a
 dedicated thread (after an overrun it skips the missed deadlines instead of bursting);
 ``lockstep`` runs exactly one physics step per valid command, inside the command callback.
@@ -26,7 +31,6 @@ import time
 from functools import partial
 from typing import Any
 
-import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
@@ -46,13 +50,19 @@ from uosc_ros.emulator.config import (
 )
 from uosc_ros.emulator.measurement import Measurement
 from uosc_ros.errors import ConfigError, MalformedInputError
+from uosc_ros.nodes.cdr import Float64ArrayDecoder, JointStateEncoder
+from uosc_ros.nodes.realtime import (
+    DEFAULT_PRIORITY,
+    describe_all,
+    make_loop_realtime,
+    make_realtime,
+    request_from_parameters,
+)
 from uosc_ros.nodes.ros_util import (
     EXECUTORS,
     array_to_float64_multiarray,
-    arrays_to_joint_state,
     command_qos,
     fault_mask_qos,
-    float64_array,
     make_executor,
     seconds_to_time,
     sensor_qos,
@@ -68,6 +78,10 @@ NODE_DEFAULTS: dict[str, Any] = {
     'node.idle_publish_period': 0.1,  # [s]
     'node.fault_mask_period': 0.1,  # [s]
     'node.diagnostics_period': 0.5,  # [s]
+    # realtime clock mode: SCHED_FIFO priority of the physics thread (the executor and the
+    # DDS receive threads get one less), 0 = normal scheduling; what is granted is logged
+    'node.realtime_priority': DEFAULT_PRIORITY,
+    'node.realtime_cpu': -1,  # CPU of those threads, -1 = any
 }
 PERIODS = ('idle_publish_period', 'fault_mask_period', 'diagnostics_period')
 RATE_WINDOW = 1.0  # [s] window of the measured physics rate
@@ -106,6 +120,20 @@ def _file_defaults() -> dict[str, Any]:
     return defaults
 
 
+def _detach(node: Node, subscription: Any) -> bool:
+    """Take ``subscription`` out of what an executor sees of ``node`` (it stays the node's
+    in the ROS graph, with its topic, type and QoS), so that its owner takes its messages
+    itself; False (and nothing changed) where this rclpy keeps its subscriptions otherwise.
+    The owner destroys it (:meth:`EmulatorNode.shutdown`)."""
+    subscriptions = getattr(node, '_subscriptions', None)
+    if not isinstance(subscriptions, list) or subscription not in subscriptions:
+        return False
+    if not hasattr(subscription.handle, 'take_message'):
+        return False
+    subscriptions.remove(subscription)
+    return True
+
+
 class EmulatorNode(Node):
     """Publishes the emulated arm's joint states and applies the torque commands it gets."""
 
@@ -122,6 +150,12 @@ class EmulatorNode(Node):
                 f'node.executor must be one of {EXECUTORS}, not {self.executor_kind!r}'
             )
         periods = {name: float(params.pop('node.' + name)) for name in PERIODS}
+        try:
+            self._realtime = request_from_parameters(
+                int(params.pop('node.realtime_priority')), int(params.pop('node.realtime_cpu'))
+            )
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from exc
         self.emulator = ArmEmulator(emulator_config_from_mapping(params))
         self._lock = threading.Lock()  # guards self.emulator and the counters below
         self._rejected = 0
@@ -143,7 +177,9 @@ class EmulatorNode(Node):
         self._cmd_trace = trace_from_env(
             NODE_NAME + '_commands', {'rx_ns': 0}, {'tau': len(names)}
         )
-        self._joint_msg = arrays_to_joint_state(names, np.zeros(len(names)))
+        self._js_encoder = JointStateEncoder(names)
+        self._cmd_decoder = Float64ArrayDecoder(len(names))
+        self._js_stamp_ns = 0  # stamp of the last published joint state [ns]
         self._js_pub = self.create_publisher(JointState, 'joint_states', sensor_qos())
         self._mask_pub = self.create_publisher(Float64MultiArray, 'fault_mask', fault_mask_qos())
         self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
@@ -152,9 +188,16 @@ class EmulatorNode(Node):
             if self.clock_mode == 'lockstep'
             else None
         )
-        self.create_subscription(
-            Float64MultiArray, 'effort_controller/commands', self._on_command, command_qos()
+        self._cmd_sub = self.create_subscription(
+            Float64MultiArray,
+            'effort_controller/commands',
+            self._on_command,
+            command_qos(),
+            raw=True,
         )
+        # Realtime: the physics thread takes the newest command itself at each deadline, so
+        # the executor thread never wakes at 1 kHz (no GIL hand-over, no callback dispatch).
+        self._cmd_polled = self.clock_mode == 'realtime' and _detach(self, self._cmd_sub)
         self.create_subscription(WrenchStamped, '~/external_force', self._on_wrench, 10)
         for name in names:
             self.create_service(SetBool, f'~/fail/{name}', partial(self._on_fail, name))
@@ -188,6 +231,7 @@ class EmulatorNode(Node):
         executor thread can take a command in the meantime.
         """
         _reduce_timer_slack()
+        make_loop_realtime(self._realtime, 'physics', self.get_logger().info)
         period = self.emulator.config.dt
         monotonic, sleep = time.monotonic, time.sleep
         clock = self.get_clock()
@@ -205,6 +249,13 @@ class EmulatorNode(Node):
                 with self._lock:
                     self._overruns += 1
                     self._skipped += missed
+            try:
+                if self._cmd_polled:
+                    self._take_commands()
+            except Exception:  # the context is shutting down (SIGINT/SIGTERM): stop quietly
+                if rclpy.ok(context=self.context):
+                    raise
+                break
             with self._lock:
                 measurement = self.emulator.step()
                 commands = self._n_commands
@@ -235,49 +286,65 @@ class EmulatorNode(Node):
 
     def _publish_measurement(self, measurement: Measurement, stamp_ns: int | None = None) -> None:
         """Publish the joint state, stamped ``stamp_ns`` [ns] or the simulated time."""
-        msg = self._joint_msg
-        stamp = msg.header.stamp
         if stamp_ns is None:
-            t = seconds_to_time(measurement.time)
-            stamp.sec, stamp.nanosec = t.sec, t.nanosec
-        else:
-            stamp.sec, stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-        msg.position = measurement.q.tolist()
-        msg.velocity = measurement.v.tolist()
-        msg.effort = measurement.effort.tolist()
-        self._js_pub.publish(msg)
+            stamp_ns = int(round(measurement.time * 1e9))
+        self._js_stamp_ns = stamp_ns
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        self._js_pub.publish(
+            self._js_encoder.encode(sec, nanosec, measurement.q, measurement.v, measurement.effort)
+        )
         if self._clock_pub is not None:
             self._clock_pub.publish(Clock(clock=seconds_to_time(measurement.time)))
 
     # ------------------------------------------------------------ callbacks
-    def _on_command(self, msg: Float64MultiArray) -> None:
+    def _on_command(self, raw: bytes) -> None:
+        """Executor callback of a command (lockstep, or when it cannot be polled)."""
+        self._apply_command(raw, time.time_ns())
+
+    def _take_commands(self) -> None:
+        """Physics thread, before a step: apply the commands that arrived since the last."""
+        sub = self._cmd_sub
+        while True:
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, True)
+            if taken is None:
+                return
+            raw, info = taken
+            self._apply_command(raw, int(info.get('received_timestamp') or time.time_ns()))
+
+    def _apply_command(self, raw: bytes, rx_ns: int) -> None:
+        """A serialized Float64MultiArray, received at ``rx_ns`` (system clock): its data,
+        checked by ``set_command`` (length, finiteness), is the next command; a buffer that
+        does not parse is rejected too. In lockstep, one physics step follows."""
         if self._up_time is not None:  # once: how long discovery kept the commands away
             waited = time.monotonic() - self._up_time
             self._up_time = None
             self.get_logger().info(f'first command {1e3 * waited:.0f} ms after up')
-        try:
-            tau = float64_array(msg.data, self.emulator.nv, 'effort command')
-        except MalformedInputError as exc:
-            with self._lock:
-                self._rejected += 1
-            self.get_logger().warn(f'rejected command: {exc}', throttle_duration_sec=1.0)
-            return
         with self._lock:
-            self.emulator.set_command(tau)
-            self._last_command_wall = time.monotonic()
-            self._n_commands += 1
-            commands = self._n_commands
-            measurement = self.emulator.step() if self.clock_mode == 'lockstep' else None
+            try:
+                tau = self._cmd_decoder.decode(raw).data
+                self.emulator.set_command(tau)
+            except MalformedInputError as exc:
+                self._rejected += 1
+                rejected: MalformedInputError | None = exc
+            else:
+                rejected = None
+                self._last_command_wall = time.monotonic()
+                self._n_commands += 1
+                commands = self._n_commands
+                measurement = self.emulator.step() if self.clock_mode == 'lockstep' else None
+        if rejected is not None:
+            self.get_logger().warn(f'rejected command: {rejected}', throttle_duration_sec=1.0)
+            return
         trace = self._cmd_trace
         if trace is not None:
             i = trace.next_row()
             if i >= 0:
-                trace.columns['rx_ns'][i] = time.time_ns()
+                trace.columns['rx_ns'][i] = rx_ns
                 trace.columns['tau'][i] = tau
         if measurement is not None:
             self._publish_measurement(measurement)
-            stamp = self._joint_msg.header.stamp
-            self._trace_step(stamp.sec * 1_000_000_000 + stamp.nanosec, commands, True)
+            self._trace_step(self._js_stamp_ns, commands, True)
 
     def _on_idle(self) -> None:
         """Lockstep: republish the current state while no command arrives (late starters)."""
@@ -371,6 +438,14 @@ class EmulatorNode(Node):
         diag.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(diag)
 
+    def make_executor_realtime(self) -> None:
+        """Realtime mode: real-time scheduling for the calling (executor) thread, one
+        priority below the physics thread. Lockstep has no deadlines, and a lockstep loop
+        at real-time priority would take the CPUs from everything else: left as it is."""
+        if self.clock_mode == 'realtime':
+            grant = make_realtime(self._realtime.lower(), label='executor')
+            self.get_logger().info(describe_all([grant]))
+
     def shutdown(self) -> None:
         """Stop the physics thread, write the timing traces if recorded, release pybullet."""
         self._stop.set()
@@ -379,6 +454,8 @@ class EmulatorNode(Node):
         for trace in (self._step_trace, self._cmd_trace):
             if trace is not None:
                 trace.save()
+        if self._cmd_polled:
+            self._cmd_sub.destroy()
         with self._lock:
             self.emulator.close()
 
@@ -393,6 +470,7 @@ def main(args: list[str] | None = None) -> None:
         executor.add_node(node)
         gc.collect()  # (again, for lockstep, which has no physics thread)
         gc.freeze()
+        node.make_executor_realtime()
         spin_executor(executor, node.context)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -266,6 +266,11 @@ class ControllerSupervisor:
 
     # -- internals ----------------------------------------------------------------------
 
+    def reject(self, reason: str) -> None:
+        """Count an input rejected before it reached the supervisor (a buffer the node
+        could not decode, ``reason`` 'malformed'), as its own rejections are counted."""
+        self._reject(reason)
+
     def _reject(self, reason: str) -> None:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
         self.last_rejection = reason

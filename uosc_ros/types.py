@@ -142,7 +142,7 @@ class TaskTarget:
             object.__setattr__(self, name, value)
 
 
-@dataclass
+@dataclass(slots=True)
 class Decomposition:
     """The terms of eq. 25 [m/s²] and the model's prediction of the task acceleration."""
 
@@ -162,7 +162,7 @@ class SolveStatus(Enum):
     FALLBACK = 'fallback'  # no solution: the torque is the law's fallback command
 
 
-@dataclass
+@dataclass(slots=True)
 class SolveResult:
     """One tick of a control law (``gravity``, ``osc``, ``qp``, ``dynamics_qp``).
 
@@ -195,7 +195,7 @@ class TickStatus(Enum):
     NON_FINITE_TORQUE = 'non_finite_torque'  # the law's torque was not finite: safe torque
 
 
-@dataclass
+@dataclass(slots=True)
 class ControlOutput:
     """Everything one tick produced; ``tau`` is what may be sent to the arm."""
 
@@ -222,7 +222,7 @@ class ControlOutput:
         return self.status.value
 
 
-@dataclass
+@dataclass(slots=True)
 class ControllerStep:
     """One tick of any controller the experiments drive (the core, TSID, the naive OSC)."""
 

@@ -91,6 +91,8 @@ class ControllerCore:
         plan = config.fault_plan
         self._plan_gains = (float(plan.kp), float(plan.kd))
         self._plan_ref = np.zeros((3, k))  # q, q̇, q̈ of the plan at this tick
+        self._measured = (self.state.x, self.state.xd, self.state.q, self.state.v)
+        self._reactions_on = config.fault_plan.enabled
         self._query = ReactionQuery(self.state.q, self.state.v, np.zeros(3), None,
                                     self.actuation.unactuated, 0.0)  # fmt: skip
         self.warm_up_report = self.warm_up()
@@ -164,11 +166,10 @@ class ControllerCore:
         k = state.nv
         x_dd_ref, q_dd_null = np.empty(3), np.empty(k)
         assert self.posture is not None
-        measured = (state.x, state.xd, state.q, state.v)
         wanted = (target.x, target.xd, target.xdd)
-        references(self._gains, measured, wanted, self.posture, (x_dd_ref, q_dd_null))
+        references(self._gains, self._measured, wanted, self.posture, (x_dd_ref, q_dd_null))
         plan = None
-        if self.config.fault_plan.enabled:
+        if self._reactions_on:
             query = self._query
             query.x, query.posture, query.stamp = target.x, self.posture, stamp
             plan = self.tracker.update(query, self.mode == 'dynamics_qp')

@@ -34,7 +34,7 @@ def _zeros(k: int = 0, dtype: type = float) -> np.ndarray:
     return np.zeros(k, dtype=dtype)
 
 
-@dataclass
+@dataclass(slots=True)
 class DynamicsQpSolution(SolveResult):
     """One tick of the dynamics QP; every array finite. ``x_dd`` is ẍ*; ``cost`` the cost of
     :mod:`uosc_ros.dynamics_qp`, unscaled (inf in a fallback)."""

@@ -62,6 +62,8 @@ class OscTerms:
     task_condition: float  # condition number of Ĵ W⁻¹ Ĵᵀ
     damped: bool  # a damped inverse was used (singular or under-actuated task)
     kernel_out: tuple[np.ndarray, ...] = field(init=False, repr=False)  # for osc_terms
+    kernel_in: tuple[np.ndarray, ...] = field(init=False, repr=False)
+    state: RobotState | None = field(init=False, repr=False, default=None)  # of kernel_in
 
     def __post_init__(self) -> None:
         self.kernel_out = (
@@ -118,8 +120,11 @@ class UnderactuatedOsc:
             )
         if out is None or out.actuation is not actuation:
             out = OscTerms.allocate(actuation, state.J.shape[0])
-        inputs = (state.A, state.J, state.h, actuation.actuated_idx, actuation.unactuated_idx)
-        lam_cond, task_cond, damped = kernels.osc_terms(inputs, self.rcond, out.kernel_out)
+        if out.state is not state:  # the state's arrays are filled in place: tuple them once
+            out.state = state
+            out.kernel_in = (state.A, state.J, state.h, actuation.actuated_idx,
+                             actuation.unactuated_idx)  # fmt: skip
+        lam_cond, task_cond, damped = kernels.osc_terms(out.kernel_in, self.rcond, out.kernel_out)
         out.lambda_condition = float(lam_cond)
         out.task_condition = float(task_cond)
         out.damped = bool(damped)

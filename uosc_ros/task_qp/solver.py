@@ -21,7 +21,7 @@ from uosc_ros.types import Actuation, RobotState, SolveResult, SolveStatus
 UNACTUATED_ROW_BOUND = 1.0  # |bound| on the identically-zero rows of failed joints
 
 
-@dataclass
+@dataclass(slots=True)
 class TaskQpSolution(SolveResult):
     """One tick of the task QP; every array finite. ``x_dd`` is ẍ′ (the fallback's clip(ẍ*)
     when not found), ``cost`` eq. 28 at ẍ′ with its constant (Fig. 6)."""

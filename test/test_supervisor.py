@@ -7,6 +7,8 @@ predicted acceleration and the safe torque, a second ``ControllerCore`` for the 
 from __future__ import annotations
 
 import dataclasses
+import time
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -17,6 +19,9 @@ from hypothesis import strategies as st
 
 from uosc_ros.config import COMAN_JOINTS, SupervisorConfig, load_controller_config
 from uosc_ros.core.controller import ControllerCore
+from uosc_ros.errors import ConfigError
+from uosc_ros.safe import SAFE_DAMPING
+from uosc_ros.supervision import supervisor as supervisor_module
 from uosc_ros.supervision.supervisor import ControllerSupervisor
 from uosc_ros.trajectory import TriangleTrajectory
 from uosc_ros.types import SolveStatus, TaskTarget, TickStatus
@@ -26,6 +31,8 @@ V0 = np.array([0.1, -0.2, 0.05, 0.3, -0.1, 0.2, 0.0])
 DT = 1e-3
 JOINTS = list(COMAN_JOINTS)
 TOL = 1e-9  # [N·m] round-off allowance on the ramp bound
+DEFAULTS = SupervisorConfig()
+RAMP_STEP = DEFAULTS.torque_rate_limit * DEFAULTS.tick_period  # [N·m] per tick
 
 
 class FakeClock:
@@ -86,15 +93,16 @@ def test_command_is_the_control_law_after_the_start_ramp(pin_model: ControllerCo
 
 
 def test_start_up_ramp_respects_the_rate_limit() -> None:
-    """From zero torque, consecutive commands differ by at most 1 N·m (1000 N·m/s · 1 ms)
-    until they reach the control law, which takes more than one tick."""
+    """From zero torque, consecutive commands differ by at most torque_rate_limit ·
+    tick_period (1 N·m by default) until they reach the control law, which takes more than
+    one tick."""
     sup = make()
     last = np.zeros(7)
     ramp_ticks = 0
     for i in range(200):
         cmd = sup.on_joint_state(JOINTS, Q0, V0, i * DT)
         assert cmd is not None
-        assert np.max(np.abs(cmd.tau - last)) <= 1.0 + TOL
+        assert np.max(np.abs(cmd.tau - last)) <= RAMP_STEP + TOL
         ramp_ticks += cmd.ramping
         last = cmd.tau
     assert ramp_ticks > 1
@@ -178,14 +186,15 @@ def test_restarted_source_with_an_earlier_clock_is_accepted_once_stale() -> None
 
 
 def test_staleness_enters_safe_mode_and_good_data_leave_it() -> None:
-    """19 missed ticks keep control; the 20th gives the safe command (gravity of the last
-    state from Pinocchio, zero on failed joints, ramped); a good state resumes control."""
+    """stale_ticks − 1 missed ticks keep control; the next gives the safe command (gravity of
+    the last state from Pinocchio, zero on failed joints, ramped); a good state resumes
+    control."""
     sup = make()
     settle(sup)
     sup.on_fault_mask([1.0, 0, 0, 0, 0, 0, 0])
     cmd = sup.on_joint_state(JOINTS, Q0, V0, 0.2)
     assert cmd is not None and cmd.tau[0] == 0.0
-    for _ in range(19):
+    for _ in range(DEFAULTS.stale_ticks - 1):
         assert sup.tick_missed() is None
     assert sup.safe_reason == ''
     last = cmd.tau
@@ -197,12 +206,12 @@ def test_staleness_enters_safe_mode_and_good_data_leave_it() -> None:
         safe = sup.tick_missed()
         assert safe is not None and safe.safe_reason == 'stale' and safe.output is None
         check_command(sup, safe.tau)
-        assert np.max(np.abs(safe.tau - last)) <= 1.0 + TOL
+        assert np.max(np.abs(safe.tau - last)) <= RAMP_STEP + TOL
         last = safe.tau
     np.testing.assert_allclose(last, g_safe, rtol=1e-12, atol=1e-12)
     back = sup.on_joint_state(JOINTS, Q0, V0, 0.3)
     assert back is not None and back.safe_reason == '' and back.ramping
-    assert np.max(np.abs(back.tau - last)) <= 1.0 + TOL
+    assert np.max(np.abs(back.tau - last)) <= RAMP_STEP + TOL
 
 
 def test_bad_input_is_reported_as_such_and_clears_by_itself() -> None:
@@ -220,18 +229,20 @@ def test_bad_input_is_reported_as_such_and_clears_by_itself() -> None:
 
 
 def test_poll_counts_wall_clock_ticks() -> None:
-    """poll() turns elapsed wall-clock time into missed ticks: 19 ms is fine, 20 ms stale."""
+    """poll() turns elapsed wall-clock time into missed ticks: half a tick short of
+    stale_ticks · tick_period (19.5 ms by default) is fine, half a tick past it stale."""
     sup = make()
     clock = sup.clock
     assert isinstance(clock, FakeClock)
     settle(sup, n=3)
     t0 = clock.t
-    clock.t = t0 + 0.0195
+    limit = DEFAULTS.stale_ticks * DEFAULTS.tick_period
+    clock.t = t0 + limit - 0.5 * DEFAULTS.tick_period
     assert sup.poll() is None
-    clock.t = t0 + 0.0205
+    clock.t = t0 + limit + 0.5 * DEFAULTS.tick_period
     cmd = sup.poll()
     assert cmd is not None and cmd.safe_reason == 'stale'
-    clock.t = t0 + 0.0305  # later polls keep publishing the safe command
+    clock.t = t0 + limit + 10.5 * DEFAULTS.tick_period  # later polls keep publishing it
     assert sup.poll() is not None
 
 
@@ -254,12 +265,12 @@ def test_core_exception_latches_until_reset(monkeypatch: pytest.MonkeyPatch) -> 
     for i in range(300):
         cmd = sup.on_joint_state(JOINTS, Q0, V0, 1.0 + i * DT)
         assert cmd is not None and cmd.safe_reason.startswith('latched:')
-        assert np.max(np.abs(cmd.tau - last)) <= 1.0 + TOL
+        assert np.max(np.abs(cmd.tau - last)) <= RAMP_STEP + TOL
         last = cmd.tau
     model = sup.core.model
     state = model.new_state()
     model.update(state, Q0, V0)
-    expected = state.g - np.diag(state.A) * 10.0 * V0
+    expected = state.g - np.diag(state.A) * SAFE_DAMPING * V0
     np.testing.assert_allclose(
         cmd.tau, np.clip(expected, -model.limits.effort, model.limits.effort)
     )
@@ -334,24 +345,181 @@ def test_targets_regulation_and_triangle() -> None:
         np.testing.assert_allclose(cmd.output.x_des, reference.sample(t).x, atol=1e-15)
 
 
-def test_mode_switch_ramps_and_statistics() -> None:
-    """Switching to gravity mode starts a ramp; statistics count ticks, rejections and the
-    rate measured on the (fake) clock."""
+class FakePerfCounter:
+    """Stands in for ``time.perf_counter`` in the supervisor module: the k-th tick's two
+    calls (start, end) are ``durations[k]`` apart, so its compute time is known."""
+
+    def __init__(self, durations: np.ndarray) -> None:
+        self.durations = durations
+        self.calls = 0
+
+    def __call__(self) -> float:
+        tick, end = divmod(self.calls, 2)
+        self.calls += 1
+        return 10.0 * tick + (float(self.durations[tick]) if end else 0.0)
+
+
+def test_mode_switch_ramps_and_statistics(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Switching to gravity mode starts a ramp; statistics count ticks and rejections, the
+    rate is the one of the (fake) wall clock, and the compute-time percentiles are those of
+    the tick durations the supervisor measured (a fake perf_counter gives known ones, so
+    no wall-clock figure is judged here)."""
+    n = 301
+    durations = 1e-4 * (1.0 + np.arange(n) % 17)  # [s]
+    perf = FakePerfCounter(durations)
+    monkeypatch.setattr(
+        supervisor_module, 'time', SimpleNamespace(perf_counter=perf, monotonic=time.monotonic)
+    )
     sup = make()
     clock = sup.clock
     assert isinstance(clock, FakeClock)
-    for i in range(300):
+    for i in range(n - 1):
         clock.t += 0.002
         sup.on_joint_state(JOINTS, Q0, V0, i * DT)
     sup.set_mode('gravity')
+    clock.t += 0.002
     cmd = sup.on_joint_state(JOINTS, Q0, V0, 1.0)
     assert cmd is not None and cmd.ramping and sup.mode == 'gravity'
-    sup.on_joint_state(['x'], [0.0], [0.0], 2.0)
+    sup.on_joint_state(['x'], [0.0], [0.0], 2.0)  # rejected: not timed, not counted
+    assert perf.calls == 2 * n
     stats = sup.statistics()
-    assert stats.ticks == 301
+    assert stats.ticks == n
     assert stats.rejected == {'unknown_joints': 1}
-    assert 0.0 < stats.compute_p50 <= stats.compute_p99 <= stats.compute_max < 0.1
-    assert stats.rate == pytest.approx(500.0, rel=0.01)
+    p50, p99 = np.percentile(durations, [50.0, 99.0])
+    assert stats.compute_p50 == pytest.approx(p50, rel=1e-12)
+    assert stats.compute_p99 == pytest.approx(p99, rel=1e-12)
+    assert stats.compute_max == pytest.approx(durations.max(), rel=1e-12)
+    assert stats.rate == pytest.approx(500.0, rel=1e-9)
+
+
+def test_unknown_mode_is_refused_and_the_law_kept() -> None:
+    """set_mode with an unknown name raises ConfigError and changes nothing: the mode, the
+    finished start-up ramp, and the command (still eq. 16 of an independent core); a solver
+    the QPs cannot build fails when the core is built, not at the switch."""
+    sup = make()
+    settle(sup)
+    with pytest.raises(ConfigError):
+        sup.set_mode('nope')
+    assert sup.mode == 'osc'
+    cmd = sup.on_joint_state(JOINTS, Q0, V0, 1.0)
+    assert cmd is not None and not cmd.ramping and cmd.safe_reason == ''
+    ref_core = ControllerCore(load_controller_config())
+    out = ref_core.step(Q0, V0, TaskTarget(ref_core.model.ee_position(Q0)))
+    np.testing.assert_allclose(cmd.tau, out.tau, rtol=1e-12, atol=1e-12)
+    for part in ('task_qp', 'dynamics_qp'):
+        with pytest.raises(ConfigError):
+            ControllerCore(load_controller_config(**{part: {'solver': 'no_such_solver'}}))
+
+
+def test_ramped_command_has_the_prediction_of_the_ramped_torque(
+    pin_model: ControllerCore,
+) -> None:
+    """During the start-up ramp the command differs from the control law's torque, and its
+    published prediction is that of the torque actually sent: J·ABA(q, q̇, τ_cmd) + J̇q̇ to
+    1e-9, not the law's. (Without the J A⁻¹ΔΓ correction the prediction would be the
+    law's, off by metres per second squared.)"""
+    sup = make()
+    model = pin_model.model
+    state = model.new_state()
+    model.update(state, Q0, V0)
+    corrected = 0
+    for i in range(5):
+        cmd = sup.on_joint_state(JOINTS, Q0, V0, i * DT)
+        assert cmd is not None and cmd.ramping and cmd.output is not None
+        assert cmd.x_dd_predicted is not None
+        xdd = state.J @ model.forward_dynamics(Q0, V0, cmd.tau) + state.jdot_qdot
+        np.testing.assert_allclose(cmd.x_dd_predicted, xdd, rtol=0, atol=1e-9 * np.abs(xdd).max())
+        law = cmd.output.decomposition.x_dd_predicted
+        corrected += bool(np.linalg.norm(law - xdd) > 1e-3)
+    assert corrected == 5  # the ramp did change the torque, and so the prediction
+
+
+def test_non_finite_torque_latches_until_reset(pin_model: ControllerCore) -> None:
+    """A finite but absurd velocity (1e160 rad/s passes the input checks) overflows eq. 16
+    to a non-finite torque: that tick's command is finite and within limits, and safe mode
+    latches ('latched:non_finite_torque'); later good states get the safe torque of their
+    own state (gravity − A_ii·SAFE_DAMPING·q̇_i, Pinocchio's), with the prediction
+    J·ABA(q, q̇, τ) + J̇q̇ of that torque, until reset() resumes control. (Without the latch
+    the next good state would be answered by the control law.)"""
+    sup = make()
+    settle(sup)
+    huge = np.full(7, 1e160)
+    cmd = sup.on_joint_state(JOINTS, Q0, huge, 1.0)
+    assert cmd is not None and cmd.safe_reason == 'latched:non_finite_torque'
+    check_command(sup, cmd.tau)
+    model = pin_model.model
+    state = model.new_state()
+    model.update(state, Q0, V0)
+    effort = model.limits.effort
+    expected = np.clip(state.g - np.diag(state.A) * SAFE_DAMPING * V0, -effort, effort)
+    for i in range(300):
+        cmd = sup.on_joint_state(JOINTS, Q0, V0, 1.0 + (i + 1) * DT)
+        assert cmd is not None and cmd.safe_reason == 'latched:non_finite_torque'
+        assert cmd.output is None and cmd.status == 'safe'
+        check_command(sup, cmd.tau)
+    assert not cmd.ramping
+    np.testing.assert_allclose(cmd.tau, expected, rtol=1e-12, atol=1e-12)
+    assert cmd.x_dd_predicted is not None
+    xdd = state.J @ model.forward_dynamics(Q0, V0, cmd.tau) + state.jdot_qdot
+    np.testing.assert_allclose(cmd.x_dd_predicted, xdd, rtol=0, atol=1e-9 * np.abs(xdd).max())
+    assert sup.reset() is True
+    cmd = sup.on_joint_state(JOINTS, Q0, V0, 2.0)
+    assert cmd is not None and cmd.safe_reason == '' and cmd.status == 'ok'
+
+
+def test_exception_while_stale_latches_the_safe_command() -> None:
+    """An exception inside tick_missed (here a NaN tick count from a broken timer) is
+    answered, not raised: a safe command ramped from the last command towards the safe
+    torque, and a latched 'exception:ValueError' that good states do not clear (they get
+    gravity − A_ii·SAFE_DAMPING·q̇_i of their state). (Without its handler the ValueError
+    would reach the node's timer.)"""
+    sup = make()
+    settle(sup)
+    last = sup.last_tau
+    cmd = sup.tick_missed(float('nan'))  # type: ignore[arg-type]
+    assert cmd is not None and cmd.safe_reason.startswith('latched:exception:ValueError')
+    assert cmd.output is None and cmd.status == 'safe'
+    check_command(sup, cmd.tau)
+    assert np.max(np.abs(cmd.tau - last)) <= RAMP_STEP + TOL
+    assert not np.array_equal(cmd.tau, last)  # moving towards the safe torque
+    for i in range(300):
+        cmd = sup.on_joint_state(JOINTS, Q0, V0, 1.0 + i * DT)
+        assert cmd is not None and cmd.safe_reason.startswith('latched:exception:ValueError')
+    model = sup.core.model
+    state = model.new_state()
+    model.update(state, Q0, V0)
+    effort = model.limits.effort
+    expected = np.clip(state.g - np.diag(state.A) * SAFE_DAMPING * V0, -effort, effort)
+    np.testing.assert_allclose(cmd.tau, expected, rtol=1e-12, atol=1e-12)
+
+
+def test_safe_fallback_survives_its_own_failures(monkeypatch: pytest.MonkeyPatch) -> None:
+    """When even the fallback's parts raise, the answer is still a finite command: with the
+    safe torque failing (a narrow monkeypatch: no real state makes it raise) the command
+    ramps from the last one towards 0 N·m; with the ramp kernel failing too, it is exactly
+    0 N·m and the ramp restarts from 0. No exception leaves on_joint_state. (Without the
+    inner handlers the second exception would propagate to the node.)"""
+    sup = make()
+    settle(sup)
+    last = sup.last_tau
+    assert np.max(np.abs(last)) > 2 * RAMP_STEP
+
+    def boom(*args: Any, **kwargs: Any) -> Any:
+        raise RuntimeError('boom')
+
+    monkeypatch.setattr(sup.core, 'step', boom)
+    monkeypatch.setattr(sup.core, 'safe_torque', boom)
+    cmd = sup.on_joint_state(JOINTS, Q0, V0, 1.0)
+    assert cmd is not None and cmd.safe_reason.startswith('latched:exception:RuntimeError')
+    check_command(sup, cmd.tau)
+    # One ramp step from ``last`` towards zero on every joint.
+    expected = last - np.clip(last, -RAMP_STEP, RAMP_STEP)
+    np.testing.assert_allclose(cmd.tau, expected, rtol=0, atol=1e-12)
+    monkeypatch.setattr(supervisor_module, 'ramp_torque', boom)
+    cmd = sup.tick_missed(float('nan'))  # type: ignore[arg-type]
+    assert cmd is not None and cmd.status == 'safe'
+    np.testing.assert_array_equal(cmd.tau, np.zeros(7))
+    np.testing.assert_array_equal(sup.last_tau, np.zeros(7))
 
 
 # -- fuzz -----------------------------------------------------------------------------
@@ -379,48 +547,47 @@ OPS = st.one_of(
     st.tuples(st.just('reset')),
     st.tuples(st.just('mode'), st.sampled_from(['gravity', 'osc'])),
 )
-FUZZ = make()
-FUZZ_STAMP = [0.0]
 
 
-@settings(
-    max_examples=2000,
-    deadline=None,
-    derandomize=True,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-)
-@given(OPS)
-def test_fuzz_every_command_is_finite_and_within_limits(op: tuple[Any, ...]) -> None:
-    """Under any sequence of malformed, extreme or valid inputs (one supervisor for all
-    2000 examples), every command is finite, within the effort limits, zero on failed
-    joints, and never raises."""
-    sup = FUZZ
-    cmd = None
-    if op[0] == 'js':
-        _, names, q, v, step = op
-        FUZZ_STAMP[0] += step if np.isfinite(step) else 0.0
-        cmd = sup.on_joint_state(names, q, v, FUZZ_STAMP[0] if np.isfinite(step) else step)
-    elif op[0] == 'mask':
-        sup.on_fault_mask(op[1])
-    elif op[0] == 'miss':
-        cmd = sup.tick_missed(op[1])
-    elif op[0] == 'reset':
-        sup.reset()
-    else:
-        sup.set_mode(op[1])
-    if cmd is not None:
-        check_command(sup, cmd.tau)
-        if cmd.x_dd_predicted is not None:
-            assert np.all(np.isfinite(cmd.x_dd_predicted))
-    last = sup.last_tau  # published under the mask of its tick: finite and within limits
-    assert np.all(np.isfinite(last))
-    assert np.all(last >= sup.core.torque_lower) and np.all(last <= sup.core.torque_upper)
+def test_fuzz_every_command_is_finite_and_within_limits() -> None:
+    """Under any sequence of malformed, extreme or valid inputs (2000 examples applied in
+    turn to one supervisor built by this test), every command is finite, within the effort
+    limits, zero on failed joints, and nothing raises; and the sequence was not vacuous: it
+    answered more than 50 good states and rejected more than 50 bad ones."""
+    sup = make()
+    stamp = [0.0]
 
+    @settings(
+        max_examples=2000,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+    )
+    @given(OPS)
+    def apply(op: tuple[Any, ...]) -> None:
+        cmd = None
+        if op[0] == 'js':
+            _, names, q, v, step = op
+            stamp[0] += step if np.isfinite(step) else 0.0
+            cmd = sup.on_joint_state(names, q, v, stamp[0] if np.isfinite(step) else step)
+        elif op[0] == 'mask':
+            sup.on_fault_mask(op[1])
+        elif op[0] == 'miss':
+            cmd = sup.tick_missed(op[1])
+        elif op[0] == 'reset':
+            sup.reset()
+        else:
+            sup.set_mode(op[1])
+        if cmd is not None:
+            check_command(sup, cmd.tau)
+            if cmd.x_dd_predicted is not None:
+                assert np.all(np.isfinite(cmd.x_dd_predicted))
+        last = sup.last_tau  # published under the mask of its tick: finite, within limits
+        assert np.all(np.isfinite(last))
+        assert np.all(last >= sup.core.torque_lower) and np.all(last <= sup.core.torque_upper)
 
-def test_fuzz_reached_the_control_law() -> None:
-    """The fuzz above was not vacuous: it answered good states and rejected bad ones
-    (runs after it in file order; alone it only checks the counters are consistent)."""
-    stats = FUZZ.statistics()
-    if stats.ticks or stats.rejected:
-        assert stats.ticks > 50
-        assert sum(stats.rejected.values()) > 50
+    apply()
+    stats = sup.statistics()
+    assert stats.ticks > 50
+    assert sum(stats.rejected.values()) > 50

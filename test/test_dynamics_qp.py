@@ -7,20 +7,28 @@ emulator for the closed loop.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import replace
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
-from uosc_ros.config import ControllerConfig, load_controller_config
+from uosc_ros.config import ControllerConfig, DynamicsQpConfig, load_controller_config
+from uosc_ros.config.parts import DAQP_MIN_WEIGHT
 from uosc_ros.core.controller import ControllerCore
-from uosc_ros.dynamics_qp.solver import POSITION_MARGIN, DynamicsQp, DynamicsQpSolution
-from uosc_ros.errors import ConfigError
+from uosc_ros.dynamics_qp.solver import (
+    POSITION_MARGIN,
+    SHORTCUT_RETRY,
+    DynamicsQp,
+    DynamicsQpSolution,
+)
+from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.model import RobotModel, RobotState
-from uosc_ros.osc.reference import null_space_acceleration
+from uosc_ros.osc.reference import null_space_acceleration, task_reference
 from uosc_ros.osc.terms import OscTerms, UnderactuatedOsc
 from uosc_ros.qp.factory import make_backend
-from uosc_ros.safe import safe_torque
+from uosc_ros.safe import SAFE_DAMPING, safe_torque
 from uosc_ros.types import Actuation, SolveStatus, TaskTarget, TickStatus
 
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # [rad] paper-notes' start posture
@@ -306,19 +314,32 @@ def test_large_slack_state_solves_within_the_iteration_cap(model, config, osc):
 
 
 @pytest.mark.parametrize(
-    'overrides',
+    ('overrides', 'message'),
     [
-        {'posture_weight': 1e-10, 'regularisation': 1e-10},  # DAQP cannot factorise P
-        {'passive_speed_fraction': 1.5},
-        {'velocity_horizon': 0.0},
-        {'passive_speed_weight': 0.0},
+        ({'posture_weight': 0.4 * DAQP_MIN_WEIGHT, 'regularisation': 0.4 * DAQP_MIN_WEIGHT},
+         'daqp'),  # DAQP cannot factorise P
+        ({'task_weight': (1.0, 1.0)}, 'task_weight must have 3'),
+        ({'task_weight': (1.0, 0.0, 1.0)}, 'task_weight must be positive'),
+        ({'limit_horizon': 0.0}, 'horizon'),
+        ({'velocity_horizon': 0.0}, 'horizon'),
+        ({'braking_acceleration': 0.0}, 'braking_acceleration'),
+        ({'slack_weight': 0.0}, 'slack weights'),
+        ({'passive_limit_weight': 0.0}, 'slack weights'),
+        ({'passive_speed_weight': 0.0}, 'slack weights'),
+        ({'regularisation': -1e-6}, 'regularisation'),
+        ({'posture_weight': -1e-6}, 'posture_weight'),
+        ({'passive_speed_fraction': 1.5}, 'passive_speed_fraction'),
+        ({'passive_speed_fraction': -0.1}, 'passive_speed_fraction'),
     ],
-)
-def test_bad_settings_are_config_errors(model, config, overrides):
-    """Settings the dynamics QP cannot work with fail at construction with a ConfigError
-    (so a node refuses to start) instead of falling back to the safe torque every tick."""
-    with pytest.raises(ConfigError):
-        make_dqp(model, config, **overrides)
+)  # fmt: skip
+def test_bad_settings_are_config_errors(model, config, overrides, message):
+    """Each setting the dynamics QP cannot work with fails when its configuration part is
+    built (so a node refuses to start), with a message naming it, instead of falling back
+    to the safe torque every tick."""
+    with pytest.raises(ConfigError, match=message):
+        replace(config.dynamics_qp, **overrides)
+    with pytest.raises(ConfigError, match=message):
+        DynamicsQpConfig(**overrides)
 
 
 @pytest.mark.parametrize('where', ['x_dd_ref', 'q_dd_null', 'state'])
@@ -350,6 +371,178 @@ def test_nan_input_falls_back_to_the_safe_torque(model, config, osc, where):
         np.testing.assert_array_equal(sol.tau, safe_torque(state, act, -effort, effort))
     good = dqp.solve(state, terms, np.ones(3), -40.0 * state.v)
     assert good.found, good.status
+
+
+def independent_safe_torque(model: RobotModel, q: np.ndarray, v: np.ndarray, failed: int):
+    """Γ_i = g_i − A_ii·SAFE_DAMPING·q̇_i clipped to the effort limits, 0 on ``failed``,
+    from Pinocchio's gravity and CRBA directly (not the package's state)."""
+    data = model.model.createData()
+    g = pin.computeGeneralizedGravity(model.model, data, q)
+    a = pin.crba(model.model, data, q)
+    effort = model.limits.effort
+    tau = np.clip(g - np.diag(a) * SAFE_DAMPING * v, -effort, effort)
+    tau[failed] = 0.0
+    return tau
+
+
+def check_fallback(model: RobotModel, state: RobotState, sol: DynamicsQpSolution) -> None:
+    """The fallback's contract: FALLBACK, infinite cost, nothing non-finite."""
+    assert sol.status is SolveStatus.FALLBACK and not sol.found
+    assert sol.cost == float('inf')
+    for name in ('tau', 'q_dd', 'x_dd', 'x_dd_predicted', 'task_error', 'slack'):
+        assert np.all(np.isfinite(getattr(sol, name))), name
+
+
+@pytest.mark.parametrize(
+    ('solver', 'cap', 'reason'),
+    [('daqp', {'iter_limit': 1}, 'iteration_limit'), ('proxsuite', {'max_iter': 1},
+     'max_iter_reached')],
+)  # fmt: skip
+def test_solver_failure_falls_back_to_the_safe_torque(model, config, osc, solver, cap, reason):
+    """A solver stopped by an iteration cap of 1 on a problem with active limits (ShP failed
+    1 mrad from its upper stop, moving in at 5 rad/s, ẍ* = 50 m/s² per axis): FALLBACK with
+    the solver's reason, the safe torque of the state (computed here from Pinocchio's
+    gravity and CRBA), the prediction J·ABA(Γ) + J̇q̇ of that torque, infinite cost; the
+    same problem solves with the solver's default cap. (Were the unconverged iterate used,
+    the status would be SOLVED with another torque.)"""
+    q = Q0.copy()
+    q[SHP] = model.limits.upper[SHP] - 1e-3
+    v = np.zeros(model.nv)
+    v[SHP] = 5.0
+    state = state_at(model, q, v)
+    act = actuation(model.nv, SHP)
+    x_dd_ref = np.full(3, 50.0)
+    capped = make_dqp(model, config, cap, solver=solver, equality_shortcut=False)
+    sol, _ = solve(capped, osc, state, act, x_dd_ref)
+    check_fallback(model, state, sol)
+    assert sol.detail == reason and sol.solver == solver
+    np.testing.assert_allclose(sol.tau, independent_safe_torque(model, q, v, SHP), atol=1e-9)
+    xdd = task_acceleration(model, state, sol.tau)
+    np.testing.assert_allclose(sol.x_dd_predicted, xdd, rtol=0, atol=1e-9 * np.abs(xdd).max())
+    full, _ = solve(make_dqp(model, config, solver=solver), osc, state, act, x_dd_ref)
+    assert full.found and full.detail != reason
+
+
+@pytest.mark.parametrize(
+    ('x_dd_ref', 'q_dd_null', 'detail'),
+    [
+        (np.ones(2), np.zeros(7), 'wrong_shape'),
+        (np.ones(3), np.zeros(6), 'wrong_shape'),
+        (np.ones((3, 1)), np.zeros(7), 'wrong_shape'),
+        (None, np.zeros(7), 'wrong_shape'),
+        (['a', 'b', 'c'], np.zeros(7), 'malformed_input'),
+        (np.ones(3), [object()] * 7, 'malformed_input'),
+    ],
+)
+def test_malformed_references_fall_back_without_raising(
+    model, config, osc, x_dd_ref, q_dd_null, detail
+):
+    """ẍ* or q̈₀ of the wrong shape, or not numbers at all: no exception, FALLBACK with the
+    reason, the safe torque of the state (Pinocchio's, computed here), ẍ* and the task error
+    reported as zeros unless ẍ* itself is well formed; the next well-formed tick solves.
+    (Without the shape check the compiled kernel would read past the arrays; without the
+    conversion guard a ValueError would reach the controller.)"""
+    dqp = make_dqp(model, config)
+    v = np.full(model.nv, 0.1)
+    state = state_at(model, Q0, v)
+    act = actuation(model.nv, SHP)
+    terms = osc.terms(state, act)
+    sol = dqp.solve(state, terms, x_dd_ref, q_dd_null)
+    check_fallback(model, state, sol)
+    assert sol.detail == detail
+    np.testing.assert_allclose(sol.tau, independent_safe_torque(model, Q0, v, SHP), atol=1e-9)
+    shaped = np.shape(x_dd_ref) == (3,) and detail == 'wrong_shape'
+    reported = np.asarray(x_dd_ref, dtype=float) if shaped else np.zeros(3)
+    np.testing.assert_array_equal(sol.x_dd, reported)
+    expected_error = sol.x_dd_predicted - reported if shaped else np.zeros(3)
+    np.testing.assert_allclose(sol.task_error, expected_error, rtol=0, atol=1e-12)
+    good = dqp.solve(state, terms, np.ones(3), -40.0 * state.v)
+    assert good.found, good.status
+
+
+def test_build_error_falls_back_to_the_safe_torque(model, config, osc):
+    """A state the problem cannot be built from (its Jacobian missing: None, as a caller's
+    half-filled RobotState would have it) makes the compiled assembly raise (numba's
+    TypingError): FALLBACK 'build_error:TypingError' with the safe torque of the state's
+    q, q̇ (Pinocchio's, computed here), no exception; the intact state then solves.
+    (Without the catch-all the TypingError would reach the controller.)"""
+    dqp = make_dqp(model, config)
+    v = np.full(model.nv, 0.1)
+    state = state_at(model, Q0, v)
+    act = actuation(model.nv, SHP)
+    terms = osc.terms(state, act)
+    broken = copy.copy(state)
+    broken.J = None  # type: ignore[assignment]
+    sol = dqp.solve(broken, terms, np.ones(3), -40.0 * v)
+    check_fallback(model, state, sol)
+    assert sol.detail == 'build_error:TypingError'
+    np.testing.assert_allclose(sol.tau, independent_safe_torque(model, Q0, v, SHP), atol=1e-9)
+    assert dqp.solve(state, terms, np.ones(3), -40.0 * v).found
+
+
+def test_non_finite_safe_torque_becomes_zero_torque(model, config, osc):
+    """A state whose inertia has a NaN (A_11): the problem is refused and even the safe
+    torque is not finite (it uses A_ii), so the answer is exactly 0 N·m on every joint with
+    the reason 'non_finite_input;zero_torque', and nothing returned is NaN. (Without the
+    zero-torque guard the NaN would be the command.)"""
+    dqp = make_dqp(model, config)
+    state = state_at(model, Q0, np.full(model.nv, 0.1))
+    act = actuation(model.nv, SHP)
+    terms = osc.terms(state, act)
+    broken = state_at(model, Q0, np.full(model.nv, 0.1))
+    broken.A[1, 1] = np.nan
+    sol = dqp.solve(broken, terms, np.ones(3), -40.0 * state.v)
+    check_fallback(model, state, sol)
+    assert sol.detail == 'non_finite_input;zero_torque'
+    np.testing.assert_array_equal(sol.tau, np.zeros(model.nv))
+    np.testing.assert_array_equal(sol.tau_raw, np.zeros(model.nv))
+
+
+def test_shortcut_backs_off_after_a_failure_and_reset_clears_it(model, config, osc):
+    """After the equality shortcut fails once (a limit active at the KKT point: ShP driven at
+    its stop), it is not tried for SHORTCUT_RETRY − 1 ticks — problems it would solve (a
+    fresh QP answers them with the shortcut) go to the solver, with the same torque to
+    1e-6 N·m — and is tried again on the SHORTCUT_RETRY-th; reset() ends the back-off at
+    once. (Without the back-off the second tick would already be 'kkt'.)"""
+    full = actuation(model.nv)
+    q_stop = Q0.copy()
+    q_stop[SHP] = model.limits.upper[SHP] - 0.005
+    v_stop = np.zeros(model.nv)
+    v_stop[SHP] = 2.0
+    at_stop = state_at(model, q_stop, v_stop)
+    free = state_at(model, Q0, np.zeros(model.nv))
+    x_dd_ref = np.array([0.1, -0.2, 0.1])
+    fresh, _ = solve(make_dqp(model, config), osc, free, full, x_dd_ref)
+    assert fresh.solver == 'kkt'  # the shortcut holds on this problem
+    dqp = make_dqp(model, config)
+    for reset in (False, True):
+        first, _ = solve(dqp, osc, at_stop, full, np.ones(3))
+        assert first.found and first.solver == 'daqp'  # the shortcut was tried and failed
+        if reset:
+            dqp.reset()
+            again, _ = solve(dqp, osc, free, full, x_dd_ref)
+            assert again.solver == 'kkt'
+            continue
+        for tick in range(1, SHORTCUT_RETRY):
+            sol, _ = solve(dqp, osc, free, full, x_dd_ref)
+            assert sol.found and sol.solver == 'daqp', tick
+            np.testing.assert_allclose(sol.tau, fresh.tau, rtol=0, atol=1e-6)
+        sol, _ = solve(dqp, osc, free, full, x_dd_ref)
+        assert sol.solver == 'kkt'
+
+
+def test_constructor_errors(model, config):
+    """The dynamics QP refuses, at construction: a model whose task is not the 3-D position
+    (ConfigError), torque limits of the wrong length (MalformedInputError), a solver that
+    does not exist (ConfigError)."""
+    effort = model.limits.effort
+    pose = RobotModel(config.resolved_urdf(), config.ee_frame, list(config.joints), task='pose')
+    with pytest.raises(ConfigError, match='3-D position'):
+        DynamicsQp(config.dynamics_qp, pose, -effort, effort)
+    with pytest.raises(MalformedInputError, match='7 entries'):
+        DynamicsQp(config.dynamics_qp, model, -effort[:6], effort[:6])
+    with pytest.raises(ConfigError):
+        DynamicsQp(replace(config.dynamics_qp, solver='no_such_solver'), model, -effort, effort)
 
 
 @pytest.mark.parametrize('solver', ['daqp', 'osqp', 'clarabel'])
@@ -541,23 +734,33 @@ def test_objective_is_the_stated_cost(model, config, osc):
 # -- in the controller and in closed loop ------------------------------------------------------
 
 
-def test_controller_core_runs_dynamics_qp_mode():
-    """ControllerCore(mode='dynamics_qp').step returns the QP's torque (zero on ShP after the
-    fault) and publishes the QP's own prediction as the decomposition's prediction."""
-    core = ControllerCore(load_controller_config(mode='dynamics_qp'))
-    x0 = core.model.ee_position(Q0)
+def test_controller_core_runs_dynamics_qp_mode(model, osc):
+    """ControllerCore(mode='dynamics_qp').step, healthy and with ShP failed: its torque is the
+    optimum of the dynamics QP for ẍ* of eq. 11 and q̈₀ = −k_vj q̇ computed here (the plain
+    NumPy reference), found again by another solver (clarabel, to 1e-4 N·m); 0 N·m on ShP;
+    and the published prediction is the arm's acceleration under that torque,
+    J·ABA(q, q̇, Γ) + J̇q̇ (Pinocchio, to 1e-9 m/s²)."""
+    config = load_controller_config(mode='dynamics_qp')
+    core = ControllerCore(config)
     v = np.full(core.model.nv, 0.05)
+    state = state_at(model, Q0, v)
+    target = TaskTarget(state.x + 0.01)
+    gains = config.osc
+    x_dd_ref = task_reference(gains.kp, gains.kv, state.x, state.xd, target)
+    q_dd_null = null_space_acceleration(gains.kpj, gains.kvj, Q0, v, Q0)  # posture: first q
+    clarabel = make_dqp(model, config, CLARABEL_TIGHT, solver='clarabel')
     for mask in (np.zeros(7), np.eye(7)[SHP]):
         core.set_fault_mask(mask)
-        out = core.step(Q0, v, TaskTarget(x0 + 0.01))
+        out = core.step(Q0, v, target)
         assert out.status is TickStatus.OK and out.mode == 'dynamics_qp'
-        sol = out.solution
-        assert isinstance(sol, DynamicsQpSolution) and sol.found
-        np.testing.assert_array_equal(out.tau, sol.tau)
-        np.testing.assert_allclose(
-            out.decomposition.x_dd_predicted, sol.x_dd_predicted, atol=1e-12
-        )
+        np.testing.assert_allclose(out.x_dd_ref, x_dd_ref, rtol=1e-12, atol=1e-12)
+        act = Actuation.from_mask(mask, model.nv)
+        ref, _ = solve(clarabel, osc, state, act, x_dd_ref, q_dd_null)
+        assert ref.found
+        np.testing.assert_allclose(out.tau, ref.tau, rtol=0, atol=1e-4)
         assert np.all(out.tau[mask == 1.0] == 0.0)
+        xdd = task_acceleration(model, state, out.tau)
+        np.testing.assert_allclose(out.decomposition.x_dd_predicted, xdd, rtol=0, atol=1e-9)
 
 
 def closed_loop(mode: str, **overrides: object) -> dict[str, object]:

@@ -55,8 +55,8 @@ task acceleration, J q̈ + J̇q̇ = ẍ*, so J̇q̇ and the drift ẍ_u2 are com
 ``x_dd_predicted`` = J A⁻¹(Γ − b − g) + J̇q̇ for the returned Γ, what Pinocchio's ABA gives
 for Γ to round-off whatever the active set; the real arm follows it until a hard stop acts.
 
-Fallback (``status`` FALLBACK): non-finite input or a solver failure give the package's safe
-torque (:func:`uosc_ros.safe.safe_torque`; zero if even that is not finite). Nothing
-returned is ever NaN. Measured effects of these choices: docs/compare/compare.md; speed:
-docs/performance.md.
+Fallback (``status`` FALLBACK): malformed or non-finite input or a solver failure give the
+package's safe torque (:func:`uosc_ros.safe.safe_torque`; zero if even that is not finite).
+Nothing returned is ever NaN. Measured effects of these choices: docs/compare/compare.md;
+speed: docs/performance.md.
 """

@@ -242,8 +242,11 @@ class DynamicsQp:
         """
         t0 = time.perf_counter()
         actuation = terms.actuation
-        x_dd_ref = np.ascontiguousarray(x_dd_ref, dtype=float)
-        q_dd_null = np.ascontiguousarray(q_dd_null, dtype=float)
+        try:
+            x_dd_ref = np.ascontiguousarray(x_dd_ref, dtype=float)
+            q_dd_null = np.ascontiguousarray(q_dd_null, dtype=float)
+        except (TypeError, ValueError):  # not numbers at all
+            return self._fallback(state, terms, np.zeros(0), 'malformed_input', None, 0.0)
         if x_dd_ref.shape != (N_TASK,) or q_dd_null.shape != (self.k,):
             return self._fallback(state, terms, x_dd_ref, 'wrong_shape', None, 0.0)
 

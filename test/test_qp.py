@@ -18,6 +18,12 @@ from uosc_ros.config import TaskQpConfig, load_controller_config
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.errors import ConfigError
 from uosc_ros.model import RobotModel, RobotState
+from uosc_ros.osc.reference import (
+    ExplicitTerms,
+    null_space_acceleration,
+    osc_torque,
+    task_reference,
+)
 from uosc_ros.osc.terms import OscTerms, UnderactuatedOsc
 from uosc_ros.qp.factory import make_backend
 from uosc_ros.qp.problem import QpProblem
@@ -547,25 +553,38 @@ def test_unknown_solver_is_a_config_error() -> None:
 
 
 def test_controller_qp_mode_closed_loop(model: RobotModel) -> None:
-    """ControllerCore in qp mode with RShSag failed returns the QP's torque, and the arm's
-    acceleration under it (Pinocchio ABA, independent of the QP) is ẍ′ + ẍ_u2 + J̇q̇ to 1e-8
-    m/s², the closed loop stated in uosc_ros.qp, while no torque limit is active."""
-    core = ControllerCore(load_controller_config(mode='qp'))
+    """ControllerCore in qp mode with RShSag failed (no limit active): its ẍ′ is the minimiser
+    of eq. 28 from the normal equations with dense inverses, for ẍ* of eq. 11 and
+    q̈₀ = −k_vj q̇ computed here (1e-8 m/s²); its torque is eq. 16 of the plain NumPy
+    reference at that ẍ′ (1e-9 N·m), 0 on RShSag; and the arm's acceleration under it
+    (Pinocchio's ABA) is ẍ′ + ẍ_u2 + J̇q̇ to 1e-8 m/s², the closed loop stated in
+    uosc_ros.task_qp, and the published prediction."""
+    config = load_controller_config(mode='qp')
+    core = ControllerCore(config)
     mask = np.zeros(K)
     mask[SHP] = 1.0
     core.set_fault_mask(mask)
     q, v = Q_NEAR_EQUILIBRIUM, np.full(K, 0.1)
-    x0 = model.ee_position(q)
-    out = core.step(q, v, TaskTarget(x0 + np.array([0.0, 0.01, -0.01])))
+    state = model.new_state()
+    model.update(state, q, v)
+    target = TaskTarget(state.x + np.array([0.0, 0.01, -0.01]))
+    out = core.step(q, v, target)
     sol = out.solution
     assert isinstance(sol, TaskQpSolution) and sol.found and out.status is TickStatus.OK
     assert not sol.active_torque.any() and not out.saturated
-    np.testing.assert_array_equal(out.tau, sol.tau)
-    np.testing.assert_array_equal(out.x_dd_cmd, sol.x_dd)
+    gains = config.osc
+    x_dd_ref = task_reference(gains.kp, gains.kv, state.x, state.xd, target)
+    q_dd_null = null_space_acceleration(gains.kpj, gains.kvj, q, v, q)  # posture: first q
+    actuation = Actuation.from_mask(mask, K)
+    terms = UnderactuatedOsc(1e-6).terms(state, actuation)
+    case = Case(state, terms, x_dd_ref, q_dd_null)
+    h_a, h_u = np.array(config.task_qp.h_a), np.array(config.task_qp.h_u)
+    x_dd = normal_equations(case, h_a, h_u)
+    np.testing.assert_allclose(out.x_dd_cmd, x_dd, rtol=0, atol=1e-8)
+    explicit = ExplicitTerms.of(state.A, state.J, actuation.unactuated)
+    tau16 = osc_torque(explicit, state.A, state.h, out.x_dd_cmd, q_dd_null)
+    np.testing.assert_allclose(out.tau, tau16, rtol=0, atol=1e-9)
     assert out.tau[SHP] == 0.0
-    state = model.new_state()
-    model.update(state, q, v)
     measured = state.J @ model.forward_dynamics(q, v, out.tau) + state.jdot_qdot
-    terms = UnderactuatedOsc(1e-6).terms(state, Actuation.from_mask(mask, K))
-    np.testing.assert_allclose(measured, sol.x_dd + terms.x_u2 + state.jdot_qdot, atol=1e-8)
+    np.testing.assert_allclose(measured, x_dd + terms.x_u2 + state.jdot_qdot, atol=1e-8)
     np.testing.assert_allclose(out.decomposition.x_dd_predicted, measured, atol=1e-8)

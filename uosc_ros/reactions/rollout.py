@@ -10,6 +10,7 @@ from uosc_ros.core.controller import ControllerCore
 from uosc_ros.types import TaskTarget
 
 ROLLOUT_DT = 1e-3  # [s] control tick of the rollouts that choose the reaction
+IMPACT_TOL = 1e-12  # [rad/s] speed into a stop left after an impact, as round-off
 
 
 def rollout_error(
@@ -25,9 +26,10 @@ def rollout_error(
 
     The arm is Pinocchio's ABA under the core's torque, integrated with semi-implicit Euler
     at ``dt``. A joint that reaches a position limit is put on it and stopped by an
-    inelastic impact (each step, before the positions move, while it rests there): the
-    joint-space impulse e_i λ with λ = −q̇_i/(A⁻¹)_ii, so the whole arm's velocity changes
-    by A⁻¹e_i λ (the stop's reaction through the inertia coupling), not the joint's alone.
+    inelastic impact (each step, before the positions move, while it rests there): a
+    joint-space impulse e_i λ, so the whole arm's velocity changes by A⁻¹e_i λ (the stop's
+    reaction through the inertia coupling), not the joint's alone; stops reached together
+    act together (:func:`stop_impacts`).
     ``core`` must already hold its fault mask and its reaction source; its state and its
     solvers' warm starts are overwritten.
     """
@@ -42,18 +44,47 @@ def rollout_error(
         out = core.step(q, v, target, stamp=t)
         total += float(np.sum((out.x - target.x) ** 2))
         v += dt * model.forward_dynamics(q, v, out.tau)
-        _stop_impacts(core.state.A, q, v, lower, upper)  # resting on a stop: before q moves
+        stop_impacts(core.state.A, q, v, lower, upper)  # resting on a stop: before q moves
         q += dt * v
         if np.any(q < lower) or np.any(q > upper):  # arriving at a stop
             np.clip(q, lower, upper, out=q)
-            _stop_impacts(core.state.A, q, v, lower, upper)
+            stop_impacts(core.state.A, q, v, lower, upper)
     return float(np.sqrt(total / n))
 
 
-def _stop_impacts(
+def stop_impacts(
     A: np.ndarray, q: np.ndarray, v: np.ndarray, lower: np.ndarray, upper: np.ndarray
 ) -> None:
-    """Inelastic impacts of the joints on a stop and moving into it, in place on v."""
-    for j in np.flatnonzero(((q <= lower) & (v < 0.0)) | ((q >= upper) & (v > 0.0))):
-        column = np.linalg.solve(A, np.eye(q.shape[0])[j])
-        v -= column * (v[j] / column[j])
+    """Inelastic impact of the joints on a stop and moving into it, in place on v.
+
+    The stops act together: the set C of joints they hold gets v⁺_C = 0 through the
+    impulse E_Cᵀλ, λ = −(E_C A⁻¹ E_Cᵀ)⁻¹ E_C q̇, so v⁺ = q̇ + A⁻¹E_Cᵀλ, with every λ_i
+    pushing its joint out of its stop and no joint outside C left moving into its stop
+    (the linear complementarity problem of an inelastic impact). C starts as the joints
+    moving in and changes one joint at a time (the most pulling out, the fastest entering
+    in) until both conditions hold. One joint alone: λ = −q̇_i/(A⁻¹)_ii.
+    """
+    side = (q >= upper).astype(float) - (q <= lower).astype(float)  # +1 upper, −1 lower
+    held = [int(j) for j in np.flatnonzero(side * v > 0.0)]
+    if not held:
+        return
+    k = q.shape[0]
+    eye = np.eye(k)
+    after = v
+    for _ in range(4 * k):  # a handful of joints: a few changes of C at most
+        columns = np.linalg.solve(A, eye[:, held])  # A⁻¹ E_Cᵀ
+        lam = np.linalg.solve(columns[held], -v[held])
+        after = v + columns @ lam
+        pull = side[held] * lam
+        if pull.max() > 0.0:  # a stop would pull: let that joint go
+            held.pop(int(np.argmax(pull)))
+            if not held:
+                return
+            continue
+        entering = side * after
+        entering[held] = 0.0
+        if entering.max() <= IMPACT_TOL:
+            break
+        held.append(int(np.argmax(entering)))
+    v[:] = after
+    v[held] = 0.0

@@ -9,9 +9,11 @@ from __future__ import annotations
 import subprocess
 import sys
 from collections.abc import Iterator
+from dataclasses import replace
 
 import numpy as np
 import pytest
+import yaml
 
 from uosc_ros.config import COMAN_JOINTS
 from uosc_ros.emulator.arm import ArmEmulator, UnknownJointError
@@ -23,7 +25,7 @@ from uosc_ros.emulator.config import (
 )
 from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.model import RobotModel
-from uosc_ros.resources import urdf_path
+from uosc_ros.resources import config_path, urdf_path
 
 DT = 1e-3
 Q_START = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # paper-notes posture
@@ -137,16 +139,19 @@ def test_failed_joint_gets_exactly_zero(emu: ArmEmulator) -> None:
 
 
 def test_watchdog_brakes_after_stale_steps_and_release(emu: ArmEmulator) -> None:
-    """After 20 consecutive steps without a fresh command the brakes engage and hold the arm;
-    the next fresh command releases them and is applied at once."""
+    """After watchdog_steps (20 by default) consecutive steps without a fresh command the
+    brakes engage and hold the arm; the next fresh command releases them and is applied at
+    once."""
     command = np.array([2.0, -1.0, 0.5, 1.0, 0.2, -0.1, 0.05])
+    stale_limit = emu.config.watchdog_steps
+    assert stale_limit == EmulatorConfig().watchdog_steps > 1
     emu.set_command(command)
     assert emu.step().fresh
-    for i in range(19):
+    for i in range(stale_limit - 1):
         meas = emu.step()
         assert not meas.fresh and not emu.brakes_engaged, i
         np.testing.assert_array_equal(meas.effort, command)  # stale command reused
-    emu.step()  # 20th stale step
+    emu.step()  # the watchdog_steps-th stale step
     assert emu.brakes_engaged
     held = []
     for _ in range(200):
@@ -160,6 +165,53 @@ def test_watchdog_brakes_after_stale_steps_and_release(emu: ArmEmulator) -> None
     assert meas.fresh and not meas.brakes and not emu.brakes_engaged
     np.testing.assert_array_equal(meas.effort, command)
     assert emu.fresh_share == pytest.approx(0.01)
+
+
+def test_watchdog_off_reuses_the_last_command_forever() -> None:
+    """watchdog_steps = 0 disables the watchdog: 500 steps after the last fresh command the
+    brakes have never engaged, the stale command is applied on every step, and the arm moves
+    exactly (bit for bit) as one fed that command fresh every step. (A watchdog left on
+    would brake after watchdog_steps.)"""
+    command = np.array([2.0, -1.0, 0.5, 1.0, 0.2, -0.1, 0.05])
+    config = EmulatorConfig(initial_q=tuple(Q_START), watchdog_steps=0)
+    with ArmEmulator(config) as stale, ArmEmulator(config) as fed:
+        stale.set_command(command)
+        for _ in range(500):
+            fed.set_command(command)
+            a, b = stale.step(), fed.step()
+            assert not a.brakes and not stale.brakes_engaged
+            np.testing.assert_array_equal(a.effort, command)
+            np.testing.assert_array_equal(a.q, b.q)
+        assert stale.stale_steps == 499
+        assert np.linalg.norm(a.q - Q_START) > 1e-2  # it moved: nothing held it
+
+
+def test_failed_joint_swings_free_under_the_brakes(model: RobotModel) -> None:
+    """With the brakes engaged a failed joint is not braked: it reports 0 N·m and
+    accelerates as the arm with every other joint locked predicts, q̈_f = −h_f/A_ff (A and
+    h = b + g from Pinocchio at the measured state, 1e-5 relative), while the braked joints
+    stay still (|q̈| < 1e-3 rad/s²) and report their brake torque. (Braking the failed joint
+    too would hold it still.)"""
+    failed = 2  # RShYaw
+    with ArmEmulator(EmulatorConfig(initial_q=tuple(Q_START))) as emu:
+        emu.fail_joint(COMAN_JOINTS[failed])
+        emu.set_command(model.gravity_torque(Q_START))
+        emu.step()
+        for _ in range(emu.config.watchdog_steps + 5):
+            emu.step()
+        assert emu.brakes_engaged
+        q0, v0 = emu.true_q_v()
+        meas = emu.step()
+        assert meas.brakes
+    state = model.new_state()
+    model.update(state, q0, v0)
+    qdd = _qdd(v0, meas.v)
+    expected = -state.h[failed] / state.A[failed, failed]
+    assert abs(expected) > 1.0  # gravity does pull the yaw
+    assert qdd[failed] == pytest.approx(expected, rel=1e-5)
+    held = np.arange(emu.nv) != failed
+    assert np.max(np.abs(qdd[held])) < 1e-3
+    assert meas.effort[failed] == 0.0 and np.any(meas.effort[held] != 0.0)
 
 
 def test_invalid_command_rejected_and_previous_kept(emu: ArmEmulator) -> None:
@@ -258,23 +310,53 @@ def test_joint_damping_and_friction(model: RobotModel) -> None:
     np.testing.assert_allclose(meas.q, Q_START, atol=1e-3)
 
 
+def noise_samples(mismatch: ModelMismatch, n: int = 400) -> tuple[np.ndarray, np.ndarray]:
+    """n measurements at rest: (position noise, velocity noise), (n, 7) each."""
+    with ArmEmulator(EmulatorConfig(initial_q=tuple(Q_START), mismatch=mismatch)) as emu:
+        true_q, true_v = emu.true_q_v()
+        np.testing.assert_array_equal(true_q, Q_START)  # noise never touches the true state
+        readings = [emu.measure() for _ in range(n)]
+        np.testing.assert_array_equal(emu.true_q_v()[0], true_q)
+    q = np.array([m.q for m in readings]) - true_q
+    v = np.array([m.v for m in readings]) - true_v
+    return q, v
+
+
 def test_encoder_noise_seeded() -> None:
     """Encoder noise has the configured std (within 20 % over 7×400 samples), does not touch
     the true state, and is the same for the same seed."""
     sigma = 1e-3
 
-    def samples(seed: int) -> tuple[np.ndarray, np.ndarray]:
-        mm = ModelMismatch(encoder_noise=sigma, velocity_noise=0.01, seed=seed)
-        with ArmEmulator(EmulatorConfig(initial_q=tuple(Q_START), mismatch=mm)) as emu:
-            true_q = emu.true_q_v()[0]
-            noisy = np.array([emu.measure().q for _ in range(400)])
-        return noisy - true_q, true_q
+    def samples(seed: int) -> np.ndarray:
+        return noise_samples(ModelMismatch(encoder_noise=sigma, velocity_noise=0.01, seed=seed))[0]
 
-    noise, true_q = samples(1)
-    np.testing.assert_array_equal(true_q, Q_START)
+    noise = samples(1)
     assert 0.8 * sigma < noise.std() < 1.2 * sigma
-    np.testing.assert_array_equal(noise, samples(1)[0])
-    assert not np.array_equal(noise, samples(2)[0])
+    np.testing.assert_array_equal(noise, samples(1))
+    assert not np.array_equal(noise, samples(2))
+
+
+@pytest.mark.parametrize(
+    ('encoder', 'velocity', 'expected'),
+    [
+        (1e-3, 0.01, 0.01),  # its own std [rad/s]
+        (1e-4, -1.0, np.sqrt(2.0) * 1e-4 / DT),  # negative: a finite difference of encoders
+        (1e-3, 0.0, 0.0),  # off, whatever the encoders do
+    ],
+)
+def test_velocity_noise_has_its_std(encoder: float, velocity: float, expected: float) -> None:
+    """The measured velocity's noise has the configured std (within 20 % over 7×400
+    samples): the given one, √2·encoder_noise/dt when negative (the std of a finite
+    difference of two independent encoder readings), none when 0; it is independent of
+    the position noise (|correlation| < 0.1). (Velocity noise left out, or derived with
+    another factor, misses the std.)"""
+    q_noise, v_noise = noise_samples(ModelMismatch(encoder_noise=encoder, velocity_noise=velocity))
+    if expected == 0.0:
+        np.testing.assert_array_equal(v_noise, 0.0)
+        assert q_noise.std() > 0.5 * encoder
+        return
+    assert 0.8 * expected < v_noise.std() < 1.2 * expected
+    assert abs(np.corrcoef(q_noise.ravel(), v_noise.ravel())[0, 1]) < 0.1
 
 
 def test_deterministic_runs_are_identical() -> None:
@@ -302,16 +384,44 @@ def test_render_snapshot(emu: ArmEmulator) -> None:
 
 
 def test_config_loading() -> None:
-    """config/emulator.yaml loads into EmulatorConfig; unknown or invalid keys raise."""
+    """config/emulator.yaml loads into EmulatorConfig with the file's values (read here with
+    PyYAML), which are also the dataclass defaults; unknown keys raise."""
     cfg = load_emulator_config()
-    assert cfg.joints == COMAN_JOINTS and cfg.dt == DT and cfg.watchdog_steps == 20
-    assert len(cfg.initial_q) == 7 and cfg.mismatch == ModelMismatch()
-    with pytest.raises(ConfigError):
+    text = yaml.safe_load(config_path('emulator.yaml').read_text())
+    params = text['arm_emulator']['ros__parameters']
+    assert cfg.joints == tuple(params['joints']) == COMAN_JOINTS
+    assert cfg.dt == params['dt'] and cfg.watchdog_steps == params['watchdog_steps']
+    assert cfg.initial_q == tuple(params['initial_q'])
+    assert replace(cfg, initial_q=()) == EmulatorConfig()
+    assert cfg.mismatch == ModelMismatch()
+    with pytest.raises(ConfigError, match='unknown emulator parameters'):
         emulator_config_from_mapping({'nope': 1})
-    with pytest.raises(ConfigError):
-        emulator_config_from_mapping({'mass_scale_spread': 1.5})
-    with pytest.raises(ConfigError):
-        emulator_config_from_mapping({'joint_friction': [1.0, 2.0]})
+
+
+@pytest.mark.parametrize(
+    ('params', 'message'),
+    [
+        ({'dt': 0.0}, 'dt must be positive'),
+        ({'dt': 'fast'}, 'invalid emulator parameter'),
+        ({'watchdog_steps': -1}, 'watchdog_steps'),
+        ({'initial_q': [0.0, 0.0]}, 'initial_q'),
+        ({'mass_scale_spread': 1.5}, 'mass_scale_spread'),
+        ({'mass_scale_spread': -0.1}, 'mass_scale_spread'),
+        ({'encoder_noise': -1e-3}, 'encoder_noise'),
+        ({'joint_damping': -0.5}, 'joint_damping'),
+        ({'joint_friction': [1.0, 2.0]}, 'joint_friction'),
+        ({'joint_damping': [0.1] * 6 + [-0.1]}, 'joint_damping'),
+        ({'joints': ['RShSag', 'nope']}, 'not in'),
+        ({'ee_link': 'nowhere'}, 'not in'),
+        ({'urdf': '/nonexistent/arm.urdf'}, 'does not exist'),
+    ],
+)
+def test_bad_emulator_settings_are_config_errors(params: dict, message: str) -> None:
+    """Each invalid emulator setting is refused with a ConfigError naming it: by the
+    parameter mapping and validation, or when the arm is built (URDF, joints, end-effector
+    link)."""
+    with pytest.raises(ConfigError, match=message):
+        ArmEmulator(emulator_config_from_mapping(params))
 
 
 def test_backend_does_not_import_rclpy() -> None:

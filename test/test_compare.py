@@ -1,8 +1,9 @@
 """The comparison of issue 8 (``uosc-experiments compare``), on a short version.
 
 Two cases (the documented regulation and the triangle), 0.4 s after the failure, every row
-of ``config/scenarios/compare.yaml`` — TSID included when ``.venv-tsid`` builds. The checks
-use the logs' raw arrays and the URDF itself, not the metrics code they test.
+of ``config/scenarios/compare.yaml``, TSID included: the suite builds ``.venv-tsid`` itself,
+so a TSID that does not set up or start fails the tests with its log. The checks use the
+logs' raw arrays and the URDF itself, not the metrics code they test.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from uosc_ros.experiments import compare_metrics as metrics
 from uosc_ros.experiments import compare_report as report
 from uosc_ros.experiments.compare import CaseLog, run_case, run_compare
 from uosc_ros.experiments.compare_spec import CompareSpec, load_compare_spec
+from uosc_ros.peers.tsid_client import TsidUnavailableError, ensure_tsid_env
 from uosc_ros.resources import urdf_path
 
 pytestmark = [pytest.mark.slow]
@@ -48,21 +50,23 @@ def urdf_limits() -> dict[str, tuple[float, float, float, float]]:
 
 @pytest.fixture(scope='module')
 def spec() -> CompareSpec:
-    """The short comparison, with the TSID row only if its environment builds."""
-    full = load_compare_spec()
-    short = full.shortened(AFTER, SHORT_CASES)
+    """The short comparison with every row; .venv-tsid is built here if it is missing (the
+    set-up script's output is in the failure)."""
     try:
-        from uosc_ros.peers.tsid_client import ensure_tsid_env
-
         ensure_tsid_env()
-    except Exception:  # no TSID here: the core rows are still compared
-        short = short.without_peer()
-    return short
+    except TsidUnavailableError as exc:
+        pytest.fail(f'the TSID row cannot run: {exc}')
+    return load_compare_spec().shortened(AFTER, SHORT_CASES)
 
 
 @pytest.fixture(scope='module')
 def logs(spec: CompareSpec) -> dict[tuple[str, str], CaseLog]:
-    return run_compare(spec, progress=False, replay=(spec.candidate,), repeats=1)
+    """Every case and row simulated once; a TSID server that does not start or dies fails
+    here with its log."""
+    try:
+        return run_compare(spec, progress=False, replay=(spec.candidate,), repeats=1)
+    except TsidUnavailableError as exc:
+        pytest.fail(f'the TSID row failed: {exc}')
 
 
 def test_spec_cases_and_start_postures() -> None:
@@ -101,9 +105,14 @@ def test_spec_cases_and_start_postures() -> None:
         run_compare(dataclasses.replace(spec, cases=(bad,)), progress=False)
 
 
-def test_failed_joint_torque_is_exactly_zero(logs: dict[tuple[str, str], CaseLog]) -> None:
-    """Every row sends exactly 0.0 N·m to the failed joint from the failure tick on (TSID's
-    [0, 0] bound included), and something else before it where there is a before."""
+def test_failed_joint_torque_is_exactly_zero(
+    spec: CompareSpec, logs: dict[tuple[str, str], CaseLog]
+) -> None:
+    """Every case was run by every row, the TSID peer included; every row sends exactly
+    0.0 N·m to the failed joint from the failure tick on (TSID's [0, 0] bound included), and
+    something else before it where there is a before."""
+    assert set(logs) == {(c, r.label) for c in SHORT_CASES for r in spec.rows}
+    assert spec.peer in {r.label for r in spec.rows}
     for (case, row), log in logs.items():
         after = log.t >= log.t_fail - 0.5 * log.dt
         assert np.all(log.tau[after][:, log.failed] == 0.0), (case, row)

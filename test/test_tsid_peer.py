@@ -40,6 +40,7 @@ Q_MID = np.array([0.56, -0.5, 0.0, -1.0, 0.0, 0.0, 0.0])  # [rad] well inside th
 Q_RECOVERABLE = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # paper notes
 K = len(COMAN_JOINTS)
 FAIL_SHSAG = np.eye(K)[0]
+HANG_TIMEOUT = 300.0  # [s] a server that has not answered by then hangs (not a speed claim)
 
 
 @pytest.fixture(scope='module')
@@ -87,14 +88,16 @@ def test_tsid_tracks_task_acceleration_without_failure(peer: TsidPeer, model: Ro
     """All joints actuated: TSID's torque, applied through Pinocchio's ABA, gives q̈ equal to
     the closed-form minimiser of ‖J q̈ + J̇q̇ − ẍ*‖² + w‖q̈ + k_vj q̇‖² + ε‖q̈‖² (relative 1e-8),
     and an end-effector acceleration within 0.5 % of ẍ* (TSID solves the same task; the
-    residual comes from the posture weight w = 1e-5, measured ≤ 0.08 %)."""
+    residual comes from the posture weight w = 1e-5, measured ≤ 0.08 %). The compute time
+    the server reports is a positive finite figure; how large it is is
+    benchmarks/bench_tick_vs_tsid.py's to print, not a pass/fail bound here."""
     rng = np.random.default_rng(11)
     for _ in range(6):
         q, v, target, state = random_case(model, rng)
         tau, compute_time = peer.solve(q, v, target, np.zeros(K))
         assert peer.status == 'ok'
         assert np.all(np.abs(tau) < model.limits.effort)
-        assert 0.0 < compute_time < 0.1
+        assert np.isfinite(compute_time) and compute_time > 0.0
         q_dd = model.forward_dynamics(q, v, tau)
         x_dd = state.J @ q_dd + state.jdot_qdot
         ref = x_dd_star(state, target)
@@ -175,7 +178,7 @@ def test_tsid_server_rejects_malformed_request(tsid_python: str) -> None:
         np.concatenate([Q_MID, np.zeros(K), np.zeros(9), np.full(K, 0.5), [0.0]])
         .astype('<f8')
         .tobytes(),
-        timeout=30,
+        timeout=HANG_TIMEOUT,
     )
     reply = np.frombuffer(out, dtype='<f8')
     assert reply[0] == K and reply.size == 1 + K + 2

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from uosc_ros import jit
-from uosc_ros.config import load_controller_config
+from uosc_ros.config import COMAN_JOINTS, load_controller_config
 from uosc_ros.core.guard import guard_torque
 from uosc_ros.core.reaction import JointPlan, plan_reference
 from uosc_ros.factory import build_core
@@ -34,7 +34,7 @@ from uosc_ros.types import Actuation, RobotState, TaskTarget
 RCOND = 1e-6
 REL = 1e-9
 N_STATES = 40  # per arm and number of failed joints
-COMAN = ['RShSag', 'RShLat', 'RShYaw', 'RElbj', 'RForearmPlate', 'RWrj1', 'RWrj2']
+COMAN = list(COMAN_JOINTS)
 PANDA = [f'panda_joint{i}' for i in range(1, 8)]
 
 

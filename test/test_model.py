@@ -16,11 +16,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from uosc_ros.config import COMAN_JOINTS
 from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.model import RobotModel, RobotState
 from uosc_ros.resources import urdf_path
 
-COMAN_JOINTS = ['RShSag', 'RShLat', 'RShYaw', 'RElbj', 'RForearmPlate', 'RWrj1', 'RWrj2']
 PANDA_JOINTS = [f'panda_joint{i}' for i in range(1, 8)]
 N_STATES = 40
 EPS = 1e-6  # [rad] finite-difference step

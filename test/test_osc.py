@@ -27,6 +27,7 @@ import pybullet as pb
 import pytest
 from scipy.optimize import minimize
 
+from uosc_ros.config import COMAN_JOINTS
 from uosc_ros.errors import MalformedInputError
 from uosc_ros.model import RobotModel, RobotState
 from uosc_ros.osc.reference import ExplicitTerms
@@ -34,7 +35,6 @@ from uosc_ros.osc.terms import OscTerms, UnderactuatedOsc
 from uosc_ros.resources import urdf_path
 from uosc_ros.types import Actuation
 
-COMAN_JOINTS = ['RShSag', 'RShLat', 'RShYaw', 'RElbj', 'RForearmPlate', 'RWrj1', 'RWrj2']
 PANDA_JOINTS = [f'panda_joint{i}' for i in range(1, 8)]
 RCOND = 1e-6
 N_CASES = 200  # random (state, mask) pairs per arm with 0 … k−3 failed joints

@@ -1,4 +1,4 @@
-"""Tests of the task QP (eq. 26–31, uosc_ros.qp) and the QP backends (uosc_ros.qp_backend).
+"""Tests of the task QP (eq. 26–31, uosc_ros.task_qp) and the QP backends (uosc_ros.qp).
 
 Reference values are computed here independently: M_a, M_u, ẍ_u2 and Λ from A, J with
 dense inverses (not the package's factorisations), minimisers from the normal equations,

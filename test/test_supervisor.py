@@ -1,4 +1,4 @@
-"""Tests of the ROS-free supervision layer (uosc_ros.supervisor).
+"""Tests of the ROS-free supervision layer (uosc_ros.supervision).
 
 Independent references: Pinocchio's ABA (``model.forward_dynamics``) and gravity for the
 predicted acceleration and the safe torque, a second ``ControllerCore`` for the control law.

@@ -246,6 +246,17 @@ def test_poll_counts_wall_clock_ticks() -> None:
     assert sup.poll() is not None
 
 
+@pytest.mark.parametrize('reading', [np.nan, np.inf, -np.inf])
+def test_poll_with_a_broken_clock_is_stale(reading: float) -> None:
+    """A clock reading that is not a finite number gives the safe command, never raises."""
+    sup = make()
+    settle(sup, n=3)
+    cmd = sup.poll(now=reading)
+    assert cmd is not None and cmd.safe_reason == 'stale'
+    assert np.all(np.isfinite(cmd.tau))
+    assert sup.poll(now=reading) is not None  # and stays so
+
+
 def test_core_exception_latches_until_reset(monkeypatch: pytest.MonkeyPatch) -> None:
     """An exception inside the core is answered with the safe command (gravity + damping of
     the fresh state) and latches: good data do not clear it, reset() does."""

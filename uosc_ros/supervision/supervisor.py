@@ -190,12 +190,16 @@ class ControllerSupervisor:
             return self._safe_fallback(self._input.last_stamp)
 
     def poll(self, now: float | None = None) -> Command | None:
-        """Staleness check from a timer: count the ticks elapsed since the last good state."""
+        """Staleness check from a timer: count the ticks elapsed since the last good state.
+
+        A clock reading that is not a finite number counts as stale (the safe command)."""
         now = self.clock() if now is None else now
         if not self._have_state:
             return None
-        elapsed = int((now - self._last_good_time) / self.settings.tick_period)
-        return self.tick_missed(elapsed - self._missed)
+        ticks = (now - self._last_good_time) / self.settings.tick_period
+        if not np.isfinite(ticks):
+            return self.tick_missed(max(self.settings.stale_ticks - self._missed, 1))
+        return self.tick_missed(int(ticks) - self._missed)
 
     # -- commands from the operator -------------------------------------------------------
 

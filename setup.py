@@ -38,6 +38,8 @@ setup(
         'tqdm>=4.66',
         'psutil>=5.9',
         'numba>=0.59',
+        'mcap>=1.6',  # the recorder's MCAP files
+        'mcap-ros2-support>=0.6',  # their ROS 2 (CDR) encoding, without rclpy
     ],
     zip_safe=True,
     maintainer='uosc_ros maintainers',

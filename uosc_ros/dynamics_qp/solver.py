@@ -13,7 +13,7 @@ from uosc_ros.dynamics_qp.stops import driven_into_stops, still_held, stops_push
 from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.model import RobotModel
 from uosc_ros.osc.terms import OscTerms
-from uosc_ros.qp.factory import make_backend
+from uosc_ros.qp.factory import make_backend, resolve_solver
 from uosc_ros.qp.kernels import equality_qp_solve
 from uosc_ros.qp.problem import QpProblem, QpResult, result_for
 from uosc_ros.safe import safe_torque
@@ -105,7 +105,9 @@ class DynamicsQp:
             raise ConfigError('the dynamics QP is for the 3-D position task')
         self.cost_scale = float(cost_scale or 1.0 / np.max(self.h_a))
         self.solver_options = dict(solver_options)
-        if config.solver == 'proxsuite':
+        # daqp when it is installed, else proxsuite (logged once), tuned as below.
+        self.solver_name = resolve_solver(config.solver)
+        if self.solver_name == 'proxsuite':
             for key, value in PROXSUITE_OPTIONS.items():
                 self.solver_options.setdefault(key, value)
             rho = 0.1 * (config.posture_weight + config.regularisation)
@@ -174,7 +176,7 @@ class DynamicsQp:
             problem.C[:k] = eye
             problem.C[k : 2 * k] = eye
             backend = make_backend(
-                cfg.solver, k, u, 3 * k, soft_rows=np.arange(2 * k), **self.solver_options
+                self.solver_name, k, u, 3 * k, soft_rows=np.arange(2 * k), **self.solver_options
             )
             limits = LimitSettings(
                 q_lower=np.where(una, self.hard_lower, self.q_lower),

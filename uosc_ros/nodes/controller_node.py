@@ -27,7 +27,6 @@ the old flat form, or an unknown one, is an error at start that names its new ke
 
 from __future__ import annotations
 
-import gc
 import time
 from typing import Any
 
@@ -47,6 +46,7 @@ from std_srvs.srv import Trigger
 from uosc_ros.config import NODE_NAME, ControllerConfig
 from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.factory import build_stack
+from uosc_ros.frozen_gc import freeze_startup_objects
 from uosc_ros.nodes.cdr import Float64ArrayEncoder, JointStateDecoder
 from uosc_ros.nodes.controller_params import declare_controller_parameters
 from uosc_ros.nodes.realtime import make_loop_realtime, request_from_parameters
@@ -140,8 +140,7 @@ class ControllerNode(Node):
         # Start-up made ~10⁵ long-lived objects (numba, pinocchio, scipy): move them out of
         # the collector's reach so that a full collection cannot stall a tick. Done before
         # announcing the node up, so the first state after "up" is answered at once.
-        gc.collect()
-        gc.freeze()
+        freeze_startup_objects()  # released at exit (no nanobind leak report)
         self._up_time: float | None = time.monotonic()  # until the first joint state
         sup = config.supervisor
         self.get_logger().info(

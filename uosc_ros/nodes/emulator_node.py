@@ -24,7 +24,6 @@ dedicated thread (after an overrun it skips the missed deadlines instead of burs
 from __future__ import annotations
 
 import ctypes
-import gc
 import sys
 import threading
 import time
@@ -50,6 +49,7 @@ from uosc_ros.emulator.config import (
 )
 from uosc_ros.emulator.measurement import Measurement
 from uosc_ros.errors import ConfigError, MalformedInputError
+from uosc_ros.frozen_gc import freeze_startup_objects
 from uosc_ros.nodes.cdr import Float64ArrayDecoder, JointStateEncoder
 from uosc_ros.nodes.realtime import (
     DEFAULT_PRIORITY,
@@ -211,8 +211,7 @@ class EmulatorNode(Node):
             self.create_timer(self._idle_period, self._on_idle)
             self._publish_measurement(self.emulator.measure())
         else:
-            gc.collect()  # start-up objects out of the collector's reach (no stalled step)
-            gc.freeze()
+            freeze_startup_objects()  # out of the collector's reach (no stalled step)
             self._thread = threading.Thread(target=self._run_realtime, name='physics', daemon=True)
             self._thread.start()
         self._publish_fault_mask()
@@ -468,8 +467,7 @@ def main(args: list[str] | None = None) -> None:
         node = EmulatorNode()
         executor = make_executor(node.executor_kind)
         executor.add_node(node)
-        gc.collect()  # (again, for lockstep, which has no physics thread)
-        gc.freeze()
+        freeze_startup_objects()  # (again, for lockstep, which has no physics thread)
         node.make_executor_realtime()
         spin_executor(executor, node.context)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -22,11 +22,14 @@ Nothing here depends on ROS.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import multiprocessing as mp
 import os
+import signal
 import time
 from collections import deque
+from collections.abc import Iterator
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -38,10 +41,30 @@ from uosc_ros.core.reaction import Reaction, ReactionQuery
 OBSERVE_EVERY = 50  # healthy ticks between two looks at the worker's pipe
 
 
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """Ignore SIGINT in this process while a child is spawned: the child inherits the
+    disposition through exec, and Python installs its KeyboardInterrupt handler only where
+    SIGINT is not ignored, so a Ctrl-C while the child still imports is no traceback.
+    Outside the main thread (where handlers cannot be set) nothing changes."""
+    try:
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def _serve(conn: Connection, config: ControllerConfig, nice: int) -> None:  # pragma: no cover
     """The child process (coverage does not follow it; the tests drive it for real)."""
     from uosc_ros.reactions.policy import ReactionPolicy
 
+    # Ctrl-C in a terminal reaches the whole process group: the controller ends this process
+    # (close(), or EOF on the pipe when it is gone), so a SIGINT here is not a traceback.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         os.nice(nice)
     except OSError:
@@ -92,7 +115,8 @@ class ReactionWorker:
         self._process = ctx.Process(
             target=_serve, args=(child, config, nice), name='uosc-fault-reactions', daemon=True
         )
-        self._process.start()
+        with _sigint_ignored():
+            self._process.start()
         child.close()
         self.k = len(config.joints)
         self._singles = [np.eye(self.k, dtype=bool)[i] for i in range(self.k)]

@@ -23,6 +23,7 @@ import tempfile
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from enum import Enum
 from pathlib import Path
 from typing import Any, TypeVar, cast
 
@@ -80,23 +81,84 @@ def kernels() -> Iterator[Kernel]:
     return iter(list(_REGISTRY.values()))
 
 
+class WarmUpOutcome(Enum):
+    """Where a warm-up got the machine code from."""
+
+    COMPILED = 'compiled'  # at least one signature was compiled (no usable cache entry)
+    LOADED = 'loaded'  # every new signature came from numba's on-disk cache
+    IN_MEMORY = 'in memory'  # nothing new: already compiled or loaded in this process
+
+
+@dataclass(frozen=True)
+class KernelWarmUp:
+    """One kernel's signatures obtained by a warm-up (numba's own per-signature counters,
+    ``Dispatcher.stats.cache_misses`` / ``cache_hits``)."""
+
+    name: str  # module.qualname
+    compiled: int  # signatures compiled now (cache misses)
+    loaded: int  # signatures loaded from the on-disk cache (cache hits)
+
+    @property
+    def outcome(self) -> WarmUpOutcome:
+        if self.compiled:
+            return WarmUpOutcome.COMPILED
+        return WarmUpOutcome.LOADED if self.loaded else WarmUpOutcome.IN_MEMORY
+
+
 @dataclass(frozen=True)
 class WarmUpReport:
-    """What :func:`warm_up` did."""
+    """What :func:`warm_up` did: per kernel, signatures compiled or loaded, and how long."""
 
-    kernels: int  # kernels called
-    compiled: int  # of them compiled now (not in the on-disk cache yet)
-    loaded: int  # of them loaded from the on-disk cache
-    seconds: float  # wall time of the whole warm-up
+    seconds: float  # [s] wall time of the whole warm-up
+    entries: tuple[KernelWarmUp, ...]  # one per kernel called
+    cache_dir: str  # numba's on-disk cache directory
+
+    @property
+    def kernels(self) -> int:
+        """Kernels called."""
+        return len(self.entries)
+
+    @property
+    def compiled(self) -> int:
+        """Kernels that compiled at least one signature now."""
+        return sum(e.outcome is WarmUpOutcome.COMPILED for e in self.entries)
+
+    @property
+    def loaded(self) -> int:
+        """Kernels whose new signatures all came from the on-disk cache."""
+        return sum(e.outcome is WarmUpOutcome.LOADED for e in self.entries)
+
+    @property
+    def outcome(self) -> WarmUpOutcome:
+        """COMPILED if any kernel compiled, else LOADED if any loaded, else IN_MEMORY."""
+        if self.compiled:
+            return WarmUpOutcome.COMPILED
+        return WarmUpOutcome.LOADED if self.loaded else WarmUpOutcome.IN_MEMORY
 
     @property
     def summary(self) -> str:
-        """One log line."""
-        ready = self.kernels - self.compiled - self.loaded
+        """One log line, e.g. ``32 numba kernels compiled in 19.8 s (first start: 32
+        compiled, 0 loaded from the cache in ~/.cache/uosc_ros/numba)``."""
+        n, compiled, loaded = self.kernels, self.compiled, self.loaded
+        ready = n - compiled - loaded
+        if self.outcome is WarmUpOutcome.IN_MEMORY:
+            return f'{n} numba kernels already in memory ({self.seconds:.1f} s)'
+        verb = 'compiled' if compiled else 'loaded from the cache'
+        why = 'first start or changed code: ' if compiled else ''
         return (
-            f'{self.kernels} compiled kernels ready in {self.seconds:.1f} s ({self.compiled} '
-            f'compiled now, {self.loaded} loaded from the cache, {ready} already loaded)'
+            f'{n} numba kernels {verb} in {self.seconds:.1f} s ({why}{compiled} compiled, '
+            f'{loaded} loaded from the cache in {self.cache_dir}, {ready} already in memory)'
         )
+
+
+def _counts(dispatcher: Any) -> tuple[int, int]:
+    stats = dispatcher.stats
+    return sum(stats.cache_misses.values()), sum(stats.cache_hits.values())
+
+
+def cache_dir() -> str:
+    """numba's on-disk cache directory in use (``NUMBA_CACHE_DIR`` or the default)."""
+    return str(_numba_config.CACHE_DIR)  # type: ignore[attr-defined]
 
 
 def warm_up() -> WarmUpReport:
@@ -104,16 +166,14 @@ def warm_up() -> WarmUpReport:
 
     Import the modules whose kernels are needed first (``uosc_ros.core`` imports all of the
     controller's). A kernel already compiled in this process costs a dispatch only, so
-    calling this again is cheap.
+    calling this again is cheap. The report reads numba's counters per kernel: a cache miss
+    is a signature compiled now, a hit one loaded from the on-disk cache.
     """
     start = time.perf_counter()
-    compiled = loaded = 0
-    entries = list(_REGISTRY.values())
-    for entry in entries:
-        stats = entry.dispatcher.stats
-        misses, hits = sum(stats.cache_misses.values()), sum(stats.cache_hits.values())
+    entries = []
+    for entry in list(_REGISTRY.values()):
+        misses, hits = _counts(entry.dispatcher)
         entry.dispatcher(*entry.example())
-        stats = entry.dispatcher.stats
-        compiled += sum(stats.cache_misses.values()) > misses
-        loaded += sum(stats.cache_hits.values()) > hits
-    return WarmUpReport(len(entries), compiled, loaded, time.perf_counter() - start)
+        misses_now, hits_now = _counts(entry.dispatcher)
+        entries.append(KernelWarmUp(entry.name, misses_now - misses, hits_now - hits))
+    return WarmUpReport(time.perf_counter() - start, tuple(entries), cache_dir())

@@ -21,6 +21,7 @@ setup(
         ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
         ('share/' + PACKAGE + '/config/scenarios', glob('config/scenarios/*.yaml')),
         ('share/' + PACKAGE + '/urdf', glob('urdf/*.urdf')),
+        ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
     ],
     python_requires='>=3.10',
     install_requires=[
@@ -51,6 +52,7 @@ setup(
             'controller = uosc_ros.nodes.controller_node:main',
             'emulator = uosc_ros.nodes.emulator_node:main',
             'demo = uosc_ros.nodes.demo:main',
+            'recorder = uosc_ros.nodes.recorder_node:main',
             'uosc-experiments = uosc_ros.experiments.__main__:main',
         ],
     },

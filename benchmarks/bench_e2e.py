@@ -26,7 +26,11 @@ fresh command computed from the state published by the step before it.
 
     python benchmarks/bench_e2e.py [--seconds 30] [--fail-at 10] [--pin] [--listener]
         [--floor-seconds 20] [--controller-args '-p mode:=qp'] [--emulator-args ...]
-        [--nodes-from OTHER_CHECKOUT] [--profile DIR] [--json out.json]
+        [--nodes-from OTHER_CHECKOUT] [--profile DIR] [--record] [--json out.json]
+
+``--record`` runs the MCAP recorder (``uosc_ros.nodes.recorder_node``, default topics) beside
+the nodes, writing into the trace directory, and reports its CPU and the file: the same
+command with and without it gives the recorder's cost on the loop.
 
 The same invocation first runs the DDS floor (``bench_dds_floor.run_floor``: two Python
 processes, empty callbacks) and reports each figure beside the floor's, so that the targets
@@ -193,6 +197,12 @@ def run_loop(args: argparse.Namespace, trace_dir: Path) -> dict[str, Any]:
             if args.listen_side
             else start_node(module, [], listener_env, log, None)
         )
+    if args.record:
+        rec_args = ['-p', f'output:={trace_dir / "recording.mcap"}',
+                    *shlex.split(args.recorder_args)]  # fmt: skip
+        procs['recorder'] = start_node(
+            'uosc_ros.nodes.recorder_node', rec_args, env, trace_dir / 'recorder.log', None
+        )
     rclpy.init()
     node = rclpy.create_node('bench_e2e')
     executor = SingleThreadedExecutor()
@@ -226,7 +236,8 @@ def run_loop(args: argparse.Namespace, trace_dir: Path) -> dict[str, Any]:
         if not fail.wait_for_service(timeout_sec=10.0):
             raise RuntimeError('no /arm_emulator/fail/RShSag service')
         spin_for(args.warmup)
-        ps = {name: psutil.Process(procs[name].pid) for name in NODES}
+        ps = {name: psutil.Process(procs[name].pid) for name in (*NODES, 'recorder')
+              if name in procs}  # fmt: skip
         start = {name: process_sample(p) for name, p in ps.items()}
         threads0 = {name: thread_sample(p) for name, p in ps.items()}
         profilers = start_profilers(args.profile, ps, args.seconds) if args.profile else []
@@ -250,7 +261,7 @@ def run_loop(args: argparse.Namespace, trace_dir: Path) -> dict[str, Any]:
             profiler.wait(timeout=60.0)
         probe_out, _ = probe.communicate(timeout=60.0)
         out['probe'] = json.loads(probe_out.decode().strip().splitlines()[-1])
-        for name in NODES:
+        for name in ps:
             out[name] = {
                 'cpu_share': (end[name][0] - start[name][0]) / wall,
                 'rss_start_mb': start[name][1] / 2**20,
@@ -485,6 +496,14 @@ def report(result: dict[str, Any]) -> str:
             f'| {name} RSS start → end [MB] (growth) | {p["rss_start_mb"]:.1f} → '
             f'{p["rss_end_mb"]:.1f} ({p["rss_growth_mb"]:+.2f}) | | < +{RSS_GROWTH_MB:g} |',
         ]
+    if 'recorder' in result:
+        p = result['recorder']
+        lines += [
+            f'| recorder CPU [% of one core] | {100 * p["cpu_share"]:.0f} | | |',
+            f'| recorder RSS start → end [MB] (growth) | {p["rss_start_mb"]:.1f} → '
+            f'{p["rss_end_mb"]:.1f} ({p["rss_growth_mb"]:+.2f}) | | |',
+            f'| recording: messages, size [MB] | {result["recording"]} | | |',
+        ]
     if result.get('listener_counts'):
         c = result['listener_counts']
         seconds = max(float(c.get('seconds', 0.0)), 1e-9)
@@ -528,6 +547,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--profile', type=Path, help='py-spy both nodes into this directory')
     parser.add_argument('--json', type=Path, help='also write the figures here')
     parser.add_argument('--keep', type=Path, help='keep traces and logs in this directory')
+    parser.add_argument('--record', action='store_true', help='run the MCAP recorder beside')
+    parser.add_argument('--recorder-args', default='', help="e.g. '-p compression:=none'")
     args = parser.parse_args(argv)
     args.nodes_from = args.nodes_from.resolve()
     floor = None
@@ -540,8 +561,19 @@ def main(argv: list[str] | None = None) -> int:
         trace_dir = args.keep or Path(tmp)
         trace_dir.mkdir(parents=True, exist_ok=True)
         loop = run_loop(args, trace_dir)
+        recording = ''
+        if args.record:
+            from uosc_ros.recording.mcap_read import read_messages
+
+            mcap_file = trace_dir / 'recording.mcap'
+            contents = read_messages(mcap_file, decode=False)
+            recording = (
+                f'{len(contents.messages)}, {mcap_file.stat().st_size / 2**20:.1f}'
+                f'{"" if contents.complete else " (not finished)"}'
+            )
         result = {
             **loop,
+            'recording': recording,
             'analysis': analyse(trace_dir, loop['window_ns']),
             'floor': floor,
             'fail_at': args.fail_at,

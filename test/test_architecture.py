@@ -24,7 +24,7 @@ MAX_PARAMETERS = 12  # self and cls not counted
 # Bottom first: a module may import its own layer and those below (docs/architecture.md).
 LAYERS: tuple[tuple[str, ...], ...] = (
     ('uosc_ros.errors', 'uosc_ros.resources', 'uosc_ros.jit', 'uosc_ros.frozen_gc'),
-    ('uosc_ros.types', 'uosc_ros.config'),
+    ('uosc_ros.types', 'uosc_ros.config', 'uosc_ros.recording'),
     ('uosc_ros.model', 'uosc_ros.safe', 'uosc_ros.trajectory', 'uosc_ros.emulator'),
     ('uosc_ros.osc', 'uosc_ros.qp'),
     ('uosc_ros.task_qp', 'uosc_ros.dynamics_qp'),

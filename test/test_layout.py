@@ -19,7 +19,7 @@ pytestmark = [pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = 'uosc_ros'
-EXECUTABLES = ('controller', 'emulator', 'demo')
+EXECUTABLES = ('controller', 'emulator', 'demo', 'recorder')
 BIN = Path(sys.executable).parent
 
 
@@ -82,18 +82,24 @@ def sourced(install: Path, command: str, cwd: Path) -> subprocess.CompletedProce
 
 
 def test_ament_index_and_share_files(install: Path) -> None:
-    """The ament index marker, package.xml, config and URDF are installed, byte-identical."""
+    """The ament index marker, package.xml, config, URDF and launch file are installed,
+    byte-identical."""
     prefix = install / PACKAGE
     assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / PACKAGE).is_file()
     share = prefix / 'share' / PACKAGE
-    for relative in ('package.xml', 'config/controller.yaml', 'urdf/coman_plus_right_arm.urdf'):
+    for relative in (
+        'package.xml',
+        'config/controller.yaml',
+        'urdf/coman_plus_right_arm.urdf',
+        'launch/uosc.launch.py',
+    ):
         installed = share / relative
         assert installed.is_file(), relative
         assert installed.read_bytes() == (ROOT / relative).read_bytes(), relative
 
 
 def test_executables_installed(install: Path) -> None:
-    """lib/uosc_ros holds the controller, emulator and demo entry points, executable."""
+    """lib/uosc_ros holds the controller, emulator, demo and recorder entry points, executable."""
     lib = install / PACKAGE / 'lib' / PACKAGE
     for name in EXECUTABLES:
         path = lib / name

@@ -26,7 +26,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ('uosc_ros.errors', 'uosc_ros.resources', 'uosc_ros.jit', 'uosc_ros.frozen_gc'),
     ('uosc_ros.types', 'uosc_ros.config', 'uosc_ros.recording'),
     ('uosc_ros.model', 'uosc_ros.safe', 'uosc_ros.trajectory', 'uosc_ros.emulator'),
-    ('uosc_ros.osc', 'uosc_ros.qp'),
+    ('uosc_ros.osc', 'uosc_ros.qp', 'uosc_ros.visualization'),
     ('uosc_ros.task_qp', 'uosc_ros.dynamics_qp'),
     ('uosc_ros.core',),
     ('uosc_ros.reactions', 'uosc_ros.references', 'uosc_ros.supervision'),

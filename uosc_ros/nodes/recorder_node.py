@@ -1,9 +1,12 @@
 """ROS 2 node ``uosc_recorder`` (``ros2 run uosc_ros recorder``): chosen topics to MCAP.
 
-Subscriptions are serialized (``raw=True``): the CDR bytes go to the file as they arrive,
-never deserialized, so recording costs the publishers nothing beyond one more DDS reader and
-this process little. Each message is stamped with the middleware's reception time
-(``log_time``) and the publisher's source time (``publish_time``), both system time [ns].
+Subscriptions are serialized (``raw=True``): the CDR bytes go to the file as received, never
+deserialized, so recording costs the publishers nothing beyond one more DDS reader. They are
+not dispatched by the executor one message at a time (about 60 µs of Python per message,
+over half a core at the ~9 kHz a run publishes): every ``drain_period`` a timer takes all
+that has arrived on every subscription (up to ``queue_depth`` each). Each message is
+stamped with the middleware's reception time (``log_time``) and the publisher's source
+time (``publish_time``), both system time [ns].
 
 Topics are found as they appear (the graph is polled every ``discovery_period``); each is
 subscribed with its publishers' QoS where all of them agree (reliable and transient local
@@ -17,18 +20,18 @@ Parameters: ``output`` (file path; empty: ``uosc_<date>_<time>.mcap`` in the wor
 directory; an existing file is never overwritten), ``topics`` (absolute names or shell
 patterns; default ``uosc_ros.recording.topics.DEFAULT_TOPICS``), ``max_file_bytes`` (split
 size, 0: one file), ``chunk_bytes``, ``compression`` (zstd | lz4 | none),
-``flush_period`` [s], ``discovery_period`` [s], ``queue_depth``.
+``flush_period`` [s], ``discovery_period`` [s], ``drain_period`` [s], ``queue_depth``.
 """
 
 from __future__ import annotations
 
 import importlib
-from functools import partial
 from pathlib import Path
 from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.callback_groups import CallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -46,7 +49,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     'compression': ('zstd', 'chunk compression: zstd, lz4 or none'),
     'flush_period': (1.0, '[s] write the chunk in progress to the file this often'),
     'discovery_period': (0.5, '[s] look for new matching topics this often'),
-    'queue_depth': (100, 'messages kept per subscription while the recorder is busy'),
+    'drain_period': (0.005, '[s] take the arrived messages of every topic this often'),
+    'queue_depth': (100, 'messages kept per subscription between two drains'),
 }
 
 
@@ -67,6 +71,23 @@ def subscription_qos(publisher_profiles: list[QoSProfile], depth: int) -> QoSPro
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )
+
+
+class PolledGroup(CallbackGroup):
+    """Entities the executor never waits on or runs: the recorder takes their messages."""
+
+    def can_execute(self, entity: object) -> bool:
+        return False
+
+    def beginning_execution(self, entity: object) -> bool:
+        return False
+
+    def ending_execution(self, entity: object) -> None:
+        pass
+
+
+def _never_called(data: bytes) -> None:  # pragma: no cover
+    raise AssertionError('polled subscriptions are not dispatched')
 
 
 class RecorderNode(Node):
@@ -93,16 +114,19 @@ class RecorderNode(Node):
             raise ConfigError(str(exc)) from exc
         if config.path.exists():
             raise ConfigError(f'{config.path} exists; not overwriting it')
-        if min(values['flush_period'], values['discovery_period']) <= 0.0:
-            raise ConfigError('flush_period and discovery_period must be positive')
+        periods = ('flush_period', 'discovery_period', 'drain_period')
+        if min(float(values[name]) for name in periods) <= 0.0:
+            raise ConfigError(f'{", ".join(periods)} must be positive')
         self.depth = int(values['queue_depth'])
         if self.depth < 1:
             raise ConfigError('queue_depth must be at least 1')
         self.recording = McapRecording(config)
         self.received: dict[str, int] = {}  # topic -> messages received
-        self._recorded: dict[str, Any] = {}
+        self._recorded: dict[str, tuple[str, Any]] = {}  # topic -> (type name, subscription)
         self._failed: set[str] = set()  # topics whose type cannot be recorded
-        self.create_timer(float(values['flush_period']), self.recording.flush)
+        self._polled = PolledGroup()
+        self.create_timer(float(values['drain_period']), self._drain)
+        self.create_timer(float(values['flush_period']), self._flush)
         self.create_timer(float(values['discovery_period']), self._discover)
         self.get_logger().info(f'recording {self.entries} to {config.path}')
         self._discover()
@@ -124,34 +148,48 @@ class RecorderNode(Node):
                 self.get_logger().error(f'not recording {topic}: no type {type_name} ({exc})')
                 continue
             qos = subscription_qos([p.qos_profile for p in publishers], self.depth)
-            self._recorded[topic] = self.create_subscription(
-                msg_type, topic, partial(self._on_message, topic, type_name), qos, raw=True
+            subscription = self.create_subscription(
+                msg_type, topic, _never_called, qos, callback_group=self._polled, raw=True
             )
+            self._recorded[topic] = (type_name, subscription)
             self.received[topic] = 0
             self.get_logger().info(
                 f'recording {topic} [{type_name}] ({qos.reliability.name.lower()}, '
                 f'{qos.durability.name.lower()})'
             )
 
-    def _on_message(self, topic: str, type_name: str, data: bytes, info: dict[str, int]) -> None:
-        received = int(info['received_timestamp'])
-        source = int(info.get('source_timestamp') or received)
-        try:
-            self.recording.write_cdr(topic, type_name, received, data, source)
-        except UoscError as exc:  # e.g. no .msg file for the type: stop recording it
-            self._stop_topic(topic, f'{exc}')
-            return
-        self.received[topic] += 1
+    def _drain(self) -> None:
+        """Take and write what arrived on every subscription (at most ``depth`` each)."""
+        for topic, (type_name, subscription) in list(self._recorded.items()):
+            with subscription.handle:
+                for _ in range(self.depth):
+                    taken = subscription.handle.take_message(subscription.msg_type, True)
+                    if taken is None:
+                        break
+                    data, info = taken
+                    received = int(info['received_timestamp'])
+                    source = int(info.get('source_timestamp') or received)
+                    try:
+                        self.recording.write_cdr(topic, type_name, received, data, source)
+                    except UoscError as exc:  # e.g. no .msg file for the type
+                        self._stop_topic(topic, str(exc))
+                        break
+                    self.received[topic] += 1
+
+    def _flush(self) -> None:
+        self._drain()
+        self.recording.flush()
 
     def _stop_topic(self, topic: str, reason: str) -> None:
         self._failed.add(topic)
-        subscription = self._recorded.pop(topic, None)
-        if subscription is not None:
-            self.destroy_subscription(subscription)
+        entry = self._recorded.pop(topic, None)
+        if entry is not None:
+            self.destroy_subscription(entry[1])
         self.get_logger().error(f'stopped recording {topic}: {reason}')
 
     def close(self) -> str:
-        """Finish the file(s); return what was written, for the last log line."""
+        """Take what is left, finish the file(s); return what was written, for the log."""
+        self._drain()
         self.recording.close()
         files = ', '.join(str(p) for p in self.recording.files) or 'no file (nothing received)'
         return f'wrote {self.recording.message_count} messages to {files}'

@@ -145,6 +145,7 @@ class McapRecording:
         self.message_count = 0
         self.types: dict[str, str] = {}  # topic -> type name
         self._encoders: dict[str, Callable[[Any], bytes]] = {}
+        self._names: dict[str, str] = {}  # type name as given -> pkg/msg/Type
         self._file: _OpenFile | None = None
         self._closed = False
 
@@ -159,7 +160,7 @@ class McapRecording:
         """
         if self._closed:
             raise RecordingClosedError('the recording is closed')
-        type_name = normalise_type_name(sample.type_name)
+        type_name = self._names.get(sample.type_name) or self._name(sample.type_name)
         known = self.types.setdefault(sample.topic, type_name)
         if known != type_name:
             raise ValueError(f'{sample.topic} is recorded as {known}, not {type_name}')
@@ -220,6 +221,10 @@ class McapRecording:
         self.close()
 
     # -- internals ----------------------------------------------------------------------
+
+    def _name(self, given: str) -> str:
+        name = self._names[given] = normalise_type_name(given)
+        return name
 
     def _encoder(self, type_name: str) -> Callable[[Any], bytes]:
         encoder = self._encoders.get(type_name)

@@ -204,3 +204,51 @@ def test_topic_selection_and_default_name(tmp_path: Path) -> None:
         validate_entries([])
     when = datetime(2026, 8, 22, 9, 5, 7)
     assert default_output(when, tmp_path) == tmp_path / 'uosc_20260822_090507.mcap'
+
+
+def test_runner_samples_decode_to_the_arrays_given(tmp_path: Path) -> None:
+    """The offline runner's samples (built from NumPy arrays and a simulated time) come back
+    through rclpy's deserializer as the messages the nodes publish, with the same values and
+    stamps, in a file the mcap reader indexes."""
+    from geometry_msgs.msg import PointStamped, PoseStamped
+    from std_msgs.msg import Float64
+
+    from uosc_ros.recording import samples
+
+    rng = np.random.default_rng(3)
+    q, v, tau, cmd = (rng.normal(size=7) for _ in range(4))
+    a, x = rng.normal(size=3), rng.normal(size=3)
+    stamp = 12 * 10**9 + 345_678_901  # [ns] simulated time
+    names = ['RShSag', 'RShLat', 'RShYaw', 'RElbj', 'RForearmPlate', 'RWrj1', 'RWrj2']
+    written = [
+        samples.joint_state('/joint_states', stamp, names, q, v, tau),
+        samples.float64_array('/effort_controller/commands', stamp, cmd),
+        samples.vector3_stamped('/uosc_controller/disturbance/x_u2', stamp, a),
+        samples.point_stamped('/uosc_controller/ee_position', stamp, x),
+        samples.pose_stamped('/uosc_controller/ee_pose', stamp, x),
+        samples.float64('/uosc_controller/qp/cost', stamp, 0.25),
+    ]
+    path = tmp_path / 'runner.mcap'
+    with McapRecording(RecordingConfig(path)) as rec:
+        for sample in written:
+            rec.write(sample)
+    got = {m.topic: m for m in read_messages(path).messages}
+    js = deserialize_message(got['/joint_states'].data, JointState)
+    assert list(js.name) == names
+    assert js.position.tolist() == q.tolist() and js.effort.tolist() == tau.tolist()
+    assert (js.header.stamp.sec, js.header.stamp.nanosec) == (12, 345_678_901)
+    assert got['/joint_states'].log_time_ns == stamp
+    commands = deserialize_message(got['/effort_controller/commands'].data, Float64MultiArray)
+    assert commands.data.tolist() == cmd.tolist()
+    vec = deserialize_message(got['/uosc_controller/disturbance/x_u2'].data, Vector3Stamped)
+    assert [vec.vector.x, vec.vector.y, vec.vector.z] == a.tolist()
+    assert vec.header.frame_id == 'world'
+    point = deserialize_message(got['/uosc_controller/ee_position'].data, PointStamped)
+    assert [point.point.x, point.point.y, point.point.z] == x.tolist()
+    pose = deserialize_message(got['/uosc_controller/ee_pose'].data, PoseStamped)
+    assert pose.pose.orientation.w == 1.0 and pose.pose.position.z == x[2]
+    assert deserialize_message(got['/uosc_controller/qp/cost'].data, Float64).data == 0.25
+    with path.open('rb') as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count == len(written)

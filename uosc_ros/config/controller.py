@@ -13,6 +13,7 @@ from uosc_ros.config.parts import (
     SupervisorConfig,
     TaskQpConfig,
 )
+from uosc_ros.config.spec import spec
 from uosc_ros.errors import ConfigError
 from uosc_ros.resources import urdf_path
 
@@ -36,12 +37,18 @@ class ControllerConfig:
     ``dynamics_qp`` (beyond the paper). Empty torque limits mean the URDF's effort limits.
     """
 
-    urdf: str = ''  # empty: the packaged COMAN+ right arm
-    joints: tuple[str, ...] = COMAN_JOINTS
-    ee_frame: str = 'RBall'
-    mode: str = 'osc'
-    torque_lower: tuple[float, ...] = ()  # [N·m] empty: −effort limit of the URDF
-    torque_upper: tuple[float, ...] = ()  # [N·m] empty: +effort limit of the URDF
+    urdf: str = spec('', 'URDF file; empty: the packaged COMAN+ right arm')
+    joints: tuple[str, ...] = spec(COMAN_JOINTS, 'the controlled joints, in the order of arrays')
+    ee_frame: str = spec('RBall', 'the hand frame of the 3-D position task')
+    mode: str = spec('osc', 'control law', choices=MODES, runtime=True)
+    torque_lower: tuple[float, ...] = spec(
+        (), 'lower torque limit per joint; empty: −effort limit of the URDF', 'N·m', high=0.0,
+        runtime=True,
+    )  # fmt: skip
+    torque_upper: tuple[float, ...] = spec(
+        (), 'upper torque limit per joint; empty: +effort limit of the URDF', 'N·m', low=0.0,
+        runtime=True,
+    )  # fmt: skip
     osc: OscConfig = field(default_factory=OscConfig)
     task_qp: TaskQpConfig = field(default_factory=TaskQpConfig)
     dynamics_qp: DynamicsQpConfig = field(default_factory=DynamicsQpConfig)

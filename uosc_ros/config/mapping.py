@@ -107,7 +107,9 @@ def dotted(params: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     return out
 
 
-def _coerce(kind: Any, value: Any, where: str) -> Any:
+def coerce(kind: Any, value: Any, where: str) -> Any:
+    """``value`` as the field type ``kind`` (a nested part from a mapping); ``where`` names
+    the parameter in errors. :raises ConfigError: a value of the wrong type or invalid."""
     if dataclasses.is_dataclass(kind):
         if not isinstance(value, Mapping):
             hint = " ('fault_plan' alone is now 'fault_plan.enabled')" * (where == 'fault_plan')
@@ -132,7 +134,7 @@ def _coerce(kind: Any, value: Any, where: str) -> Any:
             item = typing.get_args(kind)[0]
             if isinstance(value, str | bytes) or not hasattr(value, '__iter__'):
                 raise ConfigError(f'{where} must be a list, got {value!r}')
-            return tuple(_coerce(item, v, f'{where}[]') for v in value)
+            return tuple(coerce(item, v, f'{where}[]') for v in value)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f'{where}: {exc}') from exc
     raise ConfigError(f'{where}: unsupported parameter type {kind!r}')  # pragma: no cover
@@ -152,7 +154,7 @@ def build(cls: type[T], data: Mapping[str, Any], where: str = '') -> T:
         name = f'{where}.{key}' if where else str(key)
         if key not in fields:
             raise _unknown(str(key), where or cls.__name__, sorted(fields))
-        kwargs[key] = _coerce(hints[key], value, name)
+        kwargs[key] = coerce(hints[key], value, name)
     return cls(**kwargs)
 
 

@@ -1,7 +1,9 @@
 """The parts of the controller's configuration, one frozen dataclass each.
 
 Each part validates itself when it is built (``ConfigError`` on a bad value), so a
-configuration that exists is a valid one. ROS parameter names are ``<part>.<field>``
+configuration that exists is a valid one. Every field is declared with
+:func:`~uosc_ros.config.spec.spec`: its description, unit, range and whether it may change
+at run time, for the nodes' parameter descriptors. ROS parameter names are ``<part>.<field>``
 (``dynamics_qp.slack_weight``); see :mod:`uosc_ros.config.mapping`.
 """
 
@@ -9,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from uosc_ros.config.spec import spec
 from uosc_ros.errors import ConfigError
 
 INTEGRATORS = ('euler', 'rk2', 'rk3', 'rk4')
@@ -32,12 +35,21 @@ class OscConfig:
     package's reading of section 3.2.3). An empty ``posture`` means the posture at start.
     """
 
-    kp: float = 400.0  # [1/s²] eq. 11 (paper: 400)
-    kv: float = 40.0  # [1/s] eq. 11 (paper: 40)
-    kvj: float = 40.0  # [1/s] null-space joint damping (paper: 40)
-    kpj: float = 0.0  # [1/s²] null-space posture stiffness (paper: none)
-    posture: tuple[float, ...] = ()  # [rad] empty: the posture at start
-    rcond: float = 1e-6  # eigenvalue ratio below which the n×n inverses are damped
+    kp: float = spec(400.0, 'eq. 11 position gain (paper: 400)', '1/s²', low=0.0, runtime=True)
+    kv: float = spec(40.0, 'eq. 11 velocity gain (paper: 40)', '1/s', low=0.0, runtime=True)
+    kvj: float = spec(40.0, 'null-space joint damping (paper: 40)', '1/s', low=0.0, runtime=True)
+    kpj: float = spec(
+        0.0, 'null-space posture stiffness (paper: none)', '1/s²', low=0.0, runtime=True
+    )
+    posture: tuple[float, ...] = spec((), 'null-space posture; empty: the posture at start', 'rad')
+    rcond: float = spec(
+        1e-6,
+        'eigenvalue ratio below which the n×n inverses are damped',
+        low=0.0,
+        high=1.0,
+        open_low=True,
+        open_high=True,
+    )
 
     def __post_init__(self) -> None:
         _require(min(self.kp, self.kv, self.kvj, self.kpj) >= 0.0, 'osc gains must be >= 0')
@@ -48,11 +60,23 @@ class OscConfig:
 class TaskQpConfig:
     """The paper's task optimisation, eq. 26–31 (``uosc_ros.task_qp``)."""
 
-    solver: str = 'proxsuite'  # proxsuite, daqp, or any qpsolvers name
-    h_a: tuple[float, ...] = (1.0, 100.0, 100.0)  # eq. 28 diag(H_a) (paper Fig. 5)
-    h_u: tuple[float, ...] = (1.0, 100.0, 100.0)  # eq. 28 diag(H_u)
-    x_dd_lower: tuple[float, ...] = (-100.0, -100.0, -100.0)  # [m/s²] eq. 31
-    x_dd_upper: tuple[float, ...] = (100.0, 100.0, 100.0)  # [m/s²] eq. 31
+    solver: str = spec('proxsuite', 'QP solver: proxsuite, daqp, or any qpsolvers name')
+    h_a: tuple[float, ...] = spec(
+        (1.0, 100.0, 100.0),
+        'eq. 28 diag(H_a), x y z (paper Fig. 5)',
+        low=0.0,
+        open_low=True,
+        runtime=True,
+    )
+    h_u: tuple[float, ...] = spec(
+        (1.0, 100.0, 100.0), 'eq. 28 diag(H_u), x y z', low=0.0, open_low=True, runtime=True
+    )
+    x_dd_lower: tuple[float, ...] = spec(
+        (-100.0, -100.0, -100.0), 'eq. 31 lower bound of ẍ′, x y z', 'm/s²', runtime=True
+    )
+    x_dd_upper: tuple[float, ...] = spec(
+        (100.0, 100.0, 100.0), 'eq. 31 upper bound of ẍ′, x y z', 'm/s²', runtime=True
+    )
 
     def __post_init__(self) -> None:
         for name in ('h_a', 'h_u', 'x_dd_lower', 'x_dd_upper'):
@@ -68,17 +92,36 @@ class TaskQpConfig:
 class DynamicsQpConfig:
     """The limit-aware QP over q̈ (``uosc_ros.dynamics_qp``), beyond the paper."""
 
-    solver: str = 'daqp'  # daqp (default), proxsuite, or any qpsolvers name
-    task_weight: tuple[float, ...] = (1.0, 100.0, 100.0)  # diag(H) of the hand task
-    limit_horizon: float = 0.05  # [s] look-ahead of the position rows
-    velocity_horizon: float = 0.01  # [s] look-ahead of the velocity rows
-    braking_acceleration: float = 30.0  # [rad/s²] deceleration the braking bound assumes
-    slack_weight: float = 1e6  # weight of the limit slacks of actuated joints
-    passive_limit_weight: float = 1.0  # slack weight of a failed joint's position rows
-    passive_speed_weight: float = 1e3  # slack weight of a failed joint's speed cap
-    passive_speed_fraction: float = 0.8  # β of the speed cap (0: the URDF velocity limit)
-    regularisation: float = 1e-6  # weight on ‖q̈‖²
-    posture_weight: float = 1e-4  # weight of the null-space (posture/damping) task
+    solver: str = spec(
+        'daqp', 'QP solver: daqp (proxsuite when not installed), proxsuite, or a qpsolvers name'
+    )
+    task_weight: tuple[float, ...] = spec(
+        (1.0, 100.0, 100.0), 'diag(H) of the hand task, x y z', low=0.0, open_low=True,
+        runtime=True,
+    )  # fmt: skip
+    limit_horizon: float = spec(
+        0.05, 'look-ahead of the position rows', 's', low=0.0, open_low=True
+    )
+    velocity_horizon: float = spec(
+        0.01, 'look-ahead of the velocity rows', 's', low=0.0, open_low=True
+    )
+    braking_acceleration: float = spec(
+        30.0, 'deceleration the braking bound assumes', 'rad/s²', low=0.0, open_low=True
+    )
+    slack_weight: float = spec(
+        1e6, 'weight of the limit slacks of actuated joints', low=0.0, open_low=True
+    )
+    passive_limit_weight: float = spec(
+        1.0, "slack weight of a failed joint's position rows", low=0.0, open_low=True
+    )
+    passive_speed_weight: float = spec(
+        1e3, "slack weight of a failed joint's speed cap", low=0.0, open_low=True
+    )
+    passive_speed_fraction: float = spec(
+        0.8, 'β of the speed cap (0: the URDF velocity limit)', low=0.0, high=1.0
+    )
+    regularisation: float = spec(1e-6, 'weight on ‖q̈‖²', low=0.0)
+    posture_weight: float = spec(1e-4, 'weight of the null-space (posture/damping) task', low=0.0)
 
     def __post_init__(self) -> None:
         _three('dynamics_qp.task_weight', self.task_weight)
@@ -118,24 +161,34 @@ class FaultPlanConfig:
     Σ_k w_x‖x_ee − x*‖² + w_l B(q, q̇) + w_d‖q̇‖² + w_u‖Γ‖², B a quadratic barrier.
     """
 
-    enabled: bool = True
-    select: bool = True  # keep the plan only if the rollouts predict it helps
-    gain: float = 0.8  # ... by this factor: predicted RMS(plan) < gain × RMS(QP alone)
-    horizon: float = 1.5  # [s]
-    dt: float = 0.01  # [s] step of the plan
-    integrator: str = 'rk4'  # rk4 | rk3 | rk2 | euler (semi-implicit)
-    iterations: int = 200  # box-FDDP iteration cap
-    kp: float = 100.0  # [1/s²] tracking of the plan's posture
-    kd: float = 20.0  # [1/s]
-    weight: float = 1e-2  # posture weight of the QP while the plan is tracked
-    task_weight: float = 1e4  # w_x [1/m²]
-    limit_weight: float = 1e5  # w_l of the barrier
-    damping_weight: float = 1e-4  # w_d [s²/rad²]
-    torque_weight: float = 1e-7  # w_u [1/(N·m)²]
-    position_margin: float = 0.02  # [rad] the barrier's margin on actuated joints
-    speed_fraction: float = 0.95  # the barrier's |q̇| bound on actuated joints [× q̇_max]
-    passive_speed: float = 1e3  # the barrier's |q̇| bound on failed joints [× q̇_max]
-    passive_margin: float = 0.0  # [rad] the barrier's margin on failed joints (0: stops)
+    enabled: bool = spec(True, 'dynamics_qp reacts to a failure with a plan')
+    select: bool = spec(True, 'keep the plan only if the rollouts predict it helps')
+    gain: float = spec(
+        0.8, 'keep the plan if predicted RMS(plan) < gain × RMS(QP alone)', low=0.0, high=1.0,
+        open_low=True,
+    )  # fmt: skip
+    horizon: float = spec(1.5, "the plan's horizon", 's', low=0.0, open_low=True)
+    dt: float = spec(0.01, 'step of the plan (at most the horizon)', 's', low=0.0, open_low=True)
+    integrator: str = spec(
+        'rk4', "the plan's integrator (euler: semi-implicit)", choices=INTEGRATORS
+    )
+    iterations: int = spec(200, 'box-FDDP iteration cap', low=1)
+    kp: float = spec(100.0, "tracking stiffness of the plan's posture", '1/s²', low=0.0)
+    kd: float = spec(20.0, "tracking damping of the plan's posture", '1/s', low=0.0)
+    weight: float = spec(1e-2, 'posture weight of the QP while the plan is tracked', low=0.0)
+    task_weight: float = spec(1e4, "w_x, the plan's hand-error weight", '1/m²', low=0.0)
+    limit_weight: float = spec(1e5, "w_l, the plan's joint-limit barrier weight", low=0.0)
+    damping_weight: float = spec(1e-4, "w_d, the plan's joint-velocity weight", 's²/rad²', low=0.0)
+    torque_weight: float = spec(1e-7, "w_u, the plan's torque weight", '1/(N·m)²', low=0.0)
+    position_margin: float = spec(0.02, "the barrier's margin on actuated joints", 'rad')
+    speed_fraction: float = spec(
+        0.95, "the barrier's |q̇| bound on actuated joints, × q̇_max", low=0.0, high=1.0,
+        open_low=True,
+    )  # fmt: skip
+    passive_speed: float = spec(1e3, "the barrier's |q̇| bound on failed joints, × q̇_max")
+    passive_margin: float = spec(
+        0.0, "the barrier's margin on failed joints (0: their stops)", 'rad'
+    )
 
     def __post_init__(self) -> None:
         _require(
@@ -160,11 +213,19 @@ class FaultPlanConfig:
 class SupervisorConfig:
     """Input checks, staleness, latching and ramps (``uosc_ros.supervision``)."""
 
-    stale_ticks: int = 20  # expected ticks without a good joint state before safe mode
-    tick_period: float = 1e-3  # [s] expected period of the joint states (1 kHz)
-    torque_rate_limit: float = 1000.0  # [N·m/s] slope of every transition ramp
-    qp_fail_ticks: int = 20  # consecutive QP fallbacks that latch safe mode
-    stats_window: int = 2000  # ticks kept for the compute-time percentiles and the rate
+    stale_ticks: int = spec(
+        20, 'expected ticks without a good joint state before safe mode', low=1
+    )
+    tick_period: float = spec(
+        1e-3, 'expected period of the joint states (1 kHz)', 's', low=0.0, open_low=True
+    )
+    torque_rate_limit: float = spec(
+        1000.0, 'slope of every transition ramp', 'N·m/s', low=0.0, open_low=True
+    )
+    qp_fail_ticks: int = spec(20, 'consecutive QP fallbacks that latch safe mode', low=1)
+    stats_window: int = spec(
+        2000, 'ticks kept for the compute-time percentiles and the rate', low=2
+    )
 
     def __post_init__(self) -> None:
         _require(self.stale_ticks >= 1, 'supervisor.stale_ticks must be >= 1')
@@ -178,8 +239,12 @@ class SupervisorConfig:
 class ReferenceConfig:
     """The task references an operator can ask for (``uosc_ros.references``)."""
 
-    triangle_side: float = 0.1  # [m] Fig. 5 triangle
-    triangle_duration: float = 3.0  # [s]
+    triangle_side: float = spec(
+        0.1, 'side of the Fig. 5 triangle (~/start_triangle)', 'm', low=0.0, open_low=True
+    )
+    triangle_duration: float = spec(
+        3.0, 'duration of the Fig. 5 triangle', 's', low=0.0, open_low=True
+    )
 
     def __post_init__(self) -> None:
         _require(self.triangle_side > 0.0, 'reference.triangle_side must be > 0')

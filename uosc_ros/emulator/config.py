@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from uosc_ros.config import COMAN_JOINTS, read_ros_parameters
+from uosc_ros.config.spec import FieldSpec, field_spec, spec
 from uosc_ros.errors import ConfigError
 from uosc_ros.resources import config_path, urdf_path
 
@@ -29,12 +30,23 @@ class ModelMismatch:
     :param seed: seed of the mass draw and of the noise (same seed, same numbers).
     """
 
-    mass_scale_spread: float = 0.0
-    joint_damping: float | tuple[float, ...] = 0.0
-    joint_friction: float | tuple[float, ...] = 0.0
-    encoder_noise: float = 0.0
-    velocity_noise: float = -1.0
-    seed: int = 0
+    mass_scale_spread: float = spec(
+        0.0, "spread s of each link's mass scale U(1 − s, 1 + s)", low=0.0, high=1.0,
+        open_high=True,
+    )  # fmt: skip
+    joint_damping: float | tuple[float, ...] = spec(
+        0.0, 'viscous joint friction (one value or one per joint)', 'N·m·s/rad', low=0.0
+    )
+    joint_friction: float | tuple[float, ...] = spec(
+        0.0, 'Coulomb joint friction (one value or one per joint)', 'N·m', low=0.0
+    )
+    encoder_noise: float = spec(
+        0.0, 'standard deviation of the measured joint positions', 'rad', low=0.0
+    )
+    velocity_noise: float = spec(
+        -1.0, 'standard deviation of the measured velocities; < 0: √2·encoder_noise/dt', 'rad/s'
+    )
+    seed: int = spec(0, 'seed of the mass draw and of the noise')
 
     def validate(self) -> ModelMismatch:
         """Raise ``ConfigError`` on an invalid value; return self."""
@@ -63,13 +75,15 @@ class EmulatorConfig:
     :param mismatch: model mismatch (off by default).
     """
 
-    urdf: str = ''
-    joints: tuple[str, ...] = COMAN_JOINTS
-    ee_link: str = 'RBall'
-    dt: float = 1e-3
-    gravity: float = 9.81
-    initial_q: tuple[float, ...] = ()
-    watchdog_steps: int = 20
+    urdf: str = spec('', 'URDF file; empty: the packaged COMAN+ right arm')
+    joints: tuple[str, ...] = spec(COMAN_JOINTS, 'the actuated joints, in the order of arrays')
+    ee_link: str = spec('RBall', 'link whose frame origin is the end effector')
+    dt: float = spec(1e-3, 'physics step', 's', low=0.0, open_low=True)
+    gravity: float = spec(9.81, 'magnitude of gravity along −z of the world frame', 'm/s²')
+    initial_q: tuple[float, ...] = spec((), 'start configuration; zeros: the zero posture', 'rad')
+    watchdog_steps: int = spec(
+        20, 'steps without a fresh command before the brakes engage; 0: no watchdog', low=0
+    )
     mismatch: ModelMismatch = field(default_factory=ModelMismatch)
 
     def resolved_urdf(self) -> Path:
@@ -116,6 +130,22 @@ def emulator_parameter_defaults(joints: Sequence[str] = COMAN_JOINTS) -> dict[st
         'velocity_noise': mm.velocity_noise,
         'mismatch_seed': mm.seed,
     }
+
+
+# The flat parameter names of ModelMismatch's fields (the others are their own names).
+MISMATCH_PARAMETERS = {'seed': 'mismatch_seed'}
+
+
+def emulator_parameter_specs() -> dict[str, FieldSpec]:
+    """Parameter name → :class:`~uosc_ros.config.spec.FieldSpec` of every parameter of
+    :func:`emulator_parameter_defaults`, from the dataclass fields' metadata."""
+    specs: dict[str, FieldSpec] = {}
+    for cls, names in ((EmulatorConfig, {}), (ModelMismatch, MISMATCH_PARAMETERS)):
+        for f in fields(cls):
+            found = field_spec(f)
+            if found is not None:
+                specs[names.get(f.name, f.name)] = found
+    return specs
 
 
 def emulator_config_from_mapping(params: Mapping[str, Any]) -> EmulatorConfig:

@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from uosc_ros.config import ControllerConfig, load_controller_config
+from uosc_ros.config.changes import with_changes
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.core.reaction import Reaction, ReactionQuery
 from uosc_ros.model import RobotModel
@@ -299,3 +300,28 @@ def test_a_dead_worker_leaves_the_qp_alone(config: ControllerConfig, x_hold: np.
         np.testing.assert_array_equal(out.tau, ref.tau)
     assert core.reaction_status.pending and core.reaction_status.chosen == 'pending'
     w.close()
+
+
+def test_a_reconfigured_worker_plans_with_the_new_gains(
+    config: ControllerConfig, x_hold: np.ndarray
+) -> None:
+    """After ``reconfigure`` (what the node does on a gain change) the worker forgets what
+    it had and answers a failure as an in-process policy built with the new gains does
+    (the rollouts' predicted RMS of the QP alone, to 1e-9 m), which differs from the old
+    gains' answer: the child really took the new configuration."""
+    new = with_changes(config, {'osc.kp': 100.0, 'osc.kv': 20.0})
+    w = ReactionWorker(config)
+    try:
+        w.ready[b'stale'] = None  # type: ignore[assignment]  # as if precomputed before
+        w.reconfigure(new)
+        assert w.ready == {} and w.reconfigured == 1
+        assert w.request(query(Q0, x_hold, 7.0, SHY)) is None
+        got = wait_for(w, lambda: w.poll(query(Q0, x_hold, 7.0, SHY)))
+    finally:
+        w.close()
+    assert got.choice is not None
+    expected = ReactionPolicy(new).react(query(Q0, x_hold, 7.0, SHY)).choice
+    before = ReactionPolicy(config).react(query(Q0, x_hold, 7.0, SHY)).choice
+    assert expected is not None and before is not None
+    assert got.choice.rms_qp == pytest.approx(expected.rms_qp, abs=1e-9)
+    assert abs(before.rms_qp - expected.rms_qp) > 1e-6

@@ -67,6 +67,20 @@ class ControllerStack:
         self.supervisor.set_mode(mode)
         self._ensure_worker()
 
+    def reconfigure(self, config: ControllerConfig) -> list[str]:
+        """Apply a configuration changed only in its run-time fields, all at once (see
+        :meth:`ControllerCore.reconfigure`); the reaction worker plans with it from now on.
+        Returns the changed names.
+
+        :raises ConfigError: a read-only field changed or a value does not fit; nothing is
+            changed then.
+        """
+        changed = self.supervisor.reconfigure(config)
+        if changed and self.worker is not None:
+            self.worker.reconfigure(config)
+        self._ensure_worker()
+        return changed
+
     def _ensure_worker(self) -> None:
         core = self.core
         if self.worker is None and core.mode == 'dynamics_qp' and core.config.fault_plan.enabled:

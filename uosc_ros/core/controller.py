@@ -17,12 +17,14 @@ come from the :class:`~uosc_ros.core.reaction.ReactionSource` the core holds.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
 
 from uosc_ros import jit
 from uosc_ros.config import MODES, ControllerConfig
+from uosc_ros.config.changes import check_runtime_changes
 from uosc_ros.core.guard import guard_torque
 from uosc_ros.core.laws import ControlLaw, Eq16Law, GravityLaw
 from uosc_ros.core.reaction import NoReactions, ReactionQuery, ReactionSource, plan_reference
@@ -68,11 +70,7 @@ class ControllerCore:
         self.state = self.model.new_state()
         self.osc = UnderactuatedOsc(rcond=config.osc.rcond)
         self.actuation = Actuation.full(k)
-        effort = self.model.limits.effort
-        self.torque_lower = np.array(config.torque_lower or -effort, dtype=float)
-        self.torque_upper = np.array(config.torque_upper or effort, dtype=float)
-        if np.any(self.torque_lower > 0.0) or np.any(self.torque_upper < 0.0):
-            raise ConfigError('torque limits must contain zero (a failed joint gets 0 N·m)')
+        self.torque_lower, self.torque_upper = self.torque_limits(config)
         osc = config.osc
         self.posture = np.array(osc.posture, dtype=float) if osc.posture else None
         self.mode = config.mode
@@ -121,11 +119,55 @@ class ControllerCore:
         self._query.unactuated = new.unactuated
         return changed
 
+    def torque_limits(self, config: ControllerConfig) -> tuple[np.ndarray, np.ndarray]:
+        """Γ_lb, Γ_ub [N·m] (k,) of ``config`` for this arm (empty: the URDF's effort limits).
+
+        :raises ConfigError: the wrong number of entries, or limits that exclude zero.
+        """
+        effort = self.model.limits.effort
+        lower = np.array(config.torque_lower or -effort, dtype=float)
+        upper = np.array(config.torque_upper or effort, dtype=float)
+        if lower.shape != effort.shape or upper.shape != effort.shape:
+            raise ConfigError(f'torque limits must have {effort.size} entries')
+        if np.any(lower > 0.0) or np.any(upper < 0.0):
+            raise ConfigError('torque limits must contain zero (a failed joint gets 0 N·m)')
+        return lower, upper
+
+    def reconfigure(self, config: ControllerConfig) -> list[str]:
+        """Take ``config`` from the next tick on: it may differ from the current
+        configuration only in the fields marked ``runtime`` (gains of eq. 11 and the null
+        space, task weights, torque limits and the box of eq. 31, the mode).
+
+        Everything is checked before anything changes, so a refused configuration leaves
+        the core as it was; the laws keep their solvers and warm starts (a large change,
+        e.g. of the torque limits, can cost proxsuite a tick or two of fallback while it
+        converges, as at a start). Returns the names of the changed fields.
+
+        :raises ConfigError: a read-only field changed, or limits that do not fit the arm.
+        """
+        changed = check_runtime_changes(self.config, config)
+        lower, upper = self.torque_limits(config)
+        task_qp, dynamics_qp = self.laws['qp'], self.laws['dynamics_qp']
+        assert isinstance(task_qp, TaskQp) and isinstance(dynamics_qp, DynamicsQp)
+        # Nothing below can fail: every value was validated above or by the config itself.
+        task_qp.reconfigure(config.task_qp, lower, upper)
+        dynamics_qp.reconfigure(config.dynamics_qp, lower, upper)
+        np.copyto(self.torque_lower, lower)  # in place: the supervisor holds these arrays
+        np.copyto(self.torque_upper, upper)
+        osc = config.osc
+        self._gains = (float(osc.kp), float(osc.kv), float(osc.kpj), float(osc.kvj))
+        self.mode = config.mode
+        self.config = config
+        return changed
+
     def set_mode(self, mode: str) -> None:
-        """Switch the control law (every law is built and warm at construction)."""
+        """Switch the control law (every law is built and warm at construction); the
+        configuration's ``mode`` follows."""
         if mode not in MODES:
             raise ConfigError(f'mode must be one of {MODES}, got {mode!r}')
         self.mode = mode
+        if self.config.mode != mode:
+            self.config = dataclasses.replace(self.config, mode=mode)
 
     def warm_up(self) -> jit.WarmUpReport:
         """Compile (or load) every kernel, then forget every solver's warm start.

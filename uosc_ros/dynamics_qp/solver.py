@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -103,6 +104,7 @@ class DynamicsQp:
         self.h_a = np.array(config.task_weight, dtype=float)
         if model.task_dim != N_TASK:
             raise ConfigError('the dynamics QP is for the 3-D position task')
+        self._auto_scale = not cost_scale  # 1/max(H), again after a reconfigure
         self.cost_scale = float(cost_scale or 1.0 / np.max(self.h_a))
         self.solver_options = dict(solver_options)
         # daqp when it is installed, else proxsuite (logged once), tuned as below.
@@ -170,9 +172,7 @@ class DynamicsQp:
             # Constant: the limit rows q̈ (position, velocity), soft with the slack weights
             # (½·soft·s² in the scaled objective is cost_scale·w_s·s²); torque rows hard.
             una = actuation.unactuated
-            w_pos = np.where(una, cfg.passive_limit_weight, cfg.slack_weight)
-            w_vel = np.where(una, cfg.passive_speed_weight, cfg.slack_weight)
-            problem.soft = np.r_[2.0 * self.cost_scale * np.r_[w_pos, w_vel], np.zeros(k)]
+            problem.soft = self._soft_weights(actuation)
             problem.C[:k] = eye
             problem.C[k : 2 * k] = eye
             backend = make_backend(
@@ -192,6 +192,40 @@ class DynamicsQp:
             slot = Slot(actuation, problem, backend, limits)
             self._slots[key] = slot
         return slot
+
+    def _soft_weights(self, actuation: Actuation) -> np.ndarray:
+        """``QpProblem.soft`` of the limit rows: the slack weights times the cost scale."""
+        cfg, una = self.config, actuation.unactuated
+        w_pos = np.where(una, cfg.passive_limit_weight, cfg.slack_weight)
+        w_vel = np.where(una, cfg.passive_speed_weight, cfg.slack_weight)
+        return np.r_[2.0 * self.cost_scale * np.r_[w_pos, w_vel], np.zeros(self.k)]
+
+    def reconfigure(
+        self, config: DynamicsQpConfig, torque_lower: np.ndarray, torque_upper: np.ndarray
+    ) -> None:
+        """The hand task's weights and the torque limits from the next tick on.
+
+        Only ``task_weight`` may differ from the current configuration (the other settings
+        shape the problems and backends allocated at start). The default cost scale
+        follows the weights (1/max(H)), and every allocated problem's soft weights with it
+        (a new array, which the backends compare). Solvers and warm starts stay.
+
+        :raises ConfigError: another field changed; :raises MalformedInputError: limits of
+            the wrong size. Nothing is changed then.
+        """
+        if dataclasses.replace(config, task_weight=self.config.task_weight) != self.config:
+            raise ConfigError('the dynamics QP can change only task_weight at run time')
+        lower, upper = np.array(torque_lower, dtype=float), np.array(torque_upper, dtype=float)
+        if lower.shape != (self.k,) or upper.shape != (self.k,):
+            raise MalformedInputError(f'torque limits must have {self.k} entries')
+        self.config = config
+        self.h_a[:] = config.task_weight
+        np.copyto(self.torque_lower, lower)  # in place: every slot's limits hold these
+        np.copyto(self.torque_upper, upper)
+        if self._auto_scale:
+            self.cost_scale = float(1.0 / np.max(self.h_a))
+            for slot in self._slots.values():
+                slot.problem.soft = self._soft_weights(slot.actuation)
 
     def build(
         self,

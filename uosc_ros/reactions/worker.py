@@ -77,6 +77,9 @@ def _serve(conn: Connection, config: ControllerConfig, nice: int) -> None:  # pr
                 msg = conn.recv()
                 if msg is None:
                     return
+                if msg[0] == 'config':  # the controller's gains or weights changed
+                    policy = ReactionPolicy(msg[1])  # the queued jobs are done with it
+                    continue
                 if msg[0] == 'batch':  # a new batch replaces what is left of the old one
                     jobs = deque(j for j in jobs if j[-1]) + deque(msg[1])
                 else:
@@ -126,6 +129,7 @@ class ReactionWorker:
         self._ticks = 0
         self.batches = 0  # precompute batches sent
         self.last_miss = ''  # why the last failure found no usable precomputed reaction
+        self.reconfigured = 0  # configurations sent since start
 
     # -- the pipe --------------------------------------------------------------------------
 
@@ -239,6 +243,17 @@ class ReactionWorker:
         # Too late for this plan: the arm has moved off it. Ask again from here.
         self._ask(query)
         return None
+
+    def reconfigure(self, config: ControllerConfig) -> None:
+        """Plan with ``config`` from now on (the controller's gains or weights changed):
+        the child rebuilds its policy before its next job, and the reactions computed
+        before are forgotten (the next healthy ticks precompute them again). A job the
+        child is working on at that moment still arrives, made with the previous settings."""
+        self._drain()
+        self._send(('config', config))
+        self.ready.clear()
+        self._batch_stamp = -np.inf
+        self.reconfigured += 1
 
     def diagnostics(self) -> dict[str, str]:
         """Precomputed reactions, the worker's health, the last miss."""

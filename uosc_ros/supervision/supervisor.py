@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uosc_ros import jit
-from uosc_ros.config import SupervisorConfig
+from uosc_ros.config import ControllerConfig, SupervisorConfig
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.errors import MalformedInputError
 from uosc_ros.model import all_finite
@@ -104,6 +104,7 @@ class ControllerSupervisor:
         self._ramping = True
         self._source = 'start'
         self._status = 'waiting'
+        self.last_output: ControlOutput | None = None  # the core's last tick (the live view)
         self.rejected: dict[str, int] = {}
         self.last_rejection = ''
         jit.warm_up()  # this layer's kernels too (the core warmed up its own)
@@ -219,6 +220,20 @@ class ControllerSupervisor:
         self._qp_fail = 0
         self._ramping = True
 
+    def reconfigure(self, config: ControllerConfig) -> list[str]:
+        """Give the core a configuration changed in its run-time fields (gains, weights,
+        limits, mode; :meth:`ControllerCore.reconfigure`), ramped like a mode switch.
+        Returns the changed names.
+
+        :raises ConfigError: a read-only field changed or a limit does not fit; nothing is
+            changed then.
+        """
+        changed = self.core.reconfigure(config)
+        if changed:
+            self._qp_fail = 0
+            self._ramping = True
+        return changed
+
     # -- read-outs ----------------------------------------------------------------------
 
     @property
@@ -292,7 +307,7 @@ class ControllerSupervisor:
         if self._latched:
             core.update_state(q, v, stamp)
             return self._latched_command(stamp)
-        output = core.step(q, v, self.reference.target(stamp, q), stamp)
+        output = self.last_output = core.step(q, v, self.reference.target(stamp, q), stamp)
         if output.status is TickStatus.SOLVER_FALLBACK:
             self._qp_fail += 1
             if self._qp_fail >= self.settings.qp_fail_ticks:

@@ -66,28 +66,53 @@ class TaskQp:
         backend: QpSolverBackend | None = None,
         unconstrained_shortcut: bool = True,
     ) -> None:
-        self.torque_lower = np.array(torque_lower, dtype=float)
-        self.torque_upper = np.array(torque_upper, dtype=float)
-        k = self.k = int(self.torque_lower.shape[0])
-        if self.torque_lower.shape != (k,) or self.torque_upper.shape != (k,):
-            raise MalformedInputError(f'torque limits must have {k} entries')
-        if not (np.all(self.torque_lower <= 0.0) and np.all(self.torque_upper >= 0.0)):
-            raise MalformedInputError('torque limits must contain 0 (failed joints get 0 N·m)')
-        self.h_a = np.array(config.h_a, dtype=float)
-        self.h_u = np.array(config.h_u, dtype=float)
+        self.k = k = int(np.shape(torque_lower)[0])
+        self.torque_lower, self.torque_upper = self._checked_limits(torque_lower, torque_upper)
         self.buffers = TaskQpBuffers.allocate(k)
         self.problem = self.buffers.problem
-        self.problem.lb[:] = config.x_dd_lower
-        self.problem.ub[:] = config.x_dd_upper
+        self.h_a, self.h_u = np.zeros(N_TASK), np.zeros(N_TASK)
+        self._set_weights(config)
         self.backend = backend or make_backend(config.solver, N_TASK, 0, k)
         self.unconstrained_shortcut = unconstrained_shortcut
-        sqrt_h = np.sqrt(np.concatenate([self.h_a, self.h_u]))
-        self._weights = (sqrt_h[:N_TASK].copy(), sqrt_h[N_TASK:].copy())
-        self._chi_scale = 1.0 / np.concatenate([-sqrt_h[:N_TASK], sqrt_h[N_TASK:]])
         self._r_a = np.zeros(N_TASK)
         self._tau0 = np.zeros(k)
         self._limits = self._limits_for(Actuation.full(k))
         self._free_feasible = False
+
+    def _checked_limits(
+        self, lower: np.ndarray, upper: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        lower, upper = np.array(lower, dtype=float), np.array(upper, dtype=float)
+        if lower.shape != (self.k,) or upper.shape != (self.k,):
+            raise MalformedInputError(f'torque limits must have {self.k} entries')
+        if not (np.all(lower <= 0.0) and np.all(upper >= 0.0)):
+            raise MalformedInputError('torque limits must contain 0 (failed joints get 0 N·m)')
+        return lower, upper
+
+    def _set_weights(self, config: TaskQpConfig) -> None:
+        """H_a, H_u, their square roots (the residual's weights) and the box of eq. 31."""
+        self.h_a[:] = config.h_a
+        self.h_u[:] = config.h_u
+        sqrt_h = np.sqrt(np.concatenate([self.h_a, self.h_u]))
+        self._weights = (sqrt_h[:N_TASK].copy(), sqrt_h[N_TASK:].copy())
+        self._chi_scale = 1.0 / np.concatenate([-sqrt_h[:N_TASK], sqrt_h[N_TASK:]])
+        self.problem.lb[:] = config.x_dd_lower
+        self.problem.ub[:] = config.x_dd_upper
+
+    def reconfigure(
+        self, config: TaskQpConfig, torque_lower: np.ndarray, torque_upper: np.ndarray
+    ) -> None:
+        """H_a, H_u, the box of eq. 31 and the torque limits from the next tick on (the
+        solver, its warm start and the sizes stay).
+
+        :raises MalformedInputError: limits of the wrong size or not containing 0; nothing
+            is changed then.
+        """
+        lower, upper = self._checked_limits(torque_lower, torque_upper)
+        np.copyto(self.torque_lower, lower)
+        np.copyto(self.torque_upper, upper)
+        self._set_weights(config)
+        self._limits = self._limits_for(self._limits.actuation)
 
     def reset(self) -> None:
         """Forget the solver's warm start."""

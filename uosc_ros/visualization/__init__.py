@@ -1,5 +1,4 @@
-"""Live 3-D view of the arm without TF: marker geometry from forward kinematics (ROS-free).
-
-The nodes turn :class:`uosc_ros.visualization.markers.ArmScene` into
-``visualization_msgs/MarkerArray`` (``uosc_ros.nodes.markers_msg``).
-"""
+"""The live 3-D view's content, without ROS: the arm's marker geometry from forward
+kinematics (:mod:`~uosc_ros.visualization.markers`) and its serialised
+``visualization_msgs/MarkerArray`` (:mod:`~uosc_ros.visualization.marker_cdr`), which the
+controller node publishes and the offline runner records."""

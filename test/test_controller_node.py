@@ -6,10 +6,11 @@ from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PointStamped, Vector3Stamped
+from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -17,6 +18,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosproc import spin_until
+from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -155,7 +157,7 @@ def test_fault_mask_and_staleness(ros) -> None:
 
 def test_mode_parameter_services_and_target(ros) -> None:
     """mode switches at run time through the parameter service, an unknown mode and a
-    read-only gain are refused; ~/target moves the reference; ~/reset and
+    read-only setting are refused; ~/target moves the reference; ~/reset and
     ~/start_triangle answer."""
     driver, controller, executor = ros
     assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
@@ -176,7 +178,7 @@ def test_mode_parameter_services_and_target(ros) -> None:
     assert not set_param('mode', ParameterValue(type=string, string_value='bogus'))
     assert controller.supervisor.mode == 'gravity'
     assert not set_param(
-        'kp', ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=1.0)
+        'osc.rcond', ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=1e-3)
     )
     assert set_param('mode', ParameterValue(type=string, string_value='osc'))
     goal = np.array([0.3, -0.2, 0.1])
@@ -193,3 +195,76 @@ def test_mode_parameter_services_and_target(ros) -> None:
         future = trig.call_async(Trigger.Request())
         assert spin_until(executor, future.done, 5.0)
         assert future.result().success, service
+
+
+def test_cartesian_interfaces_and_frames(ros, capfd: pytest.CaptureFixture[str]) -> None:
+    """~/ee_pose carries the hand frame's position (= ~/ee_position of the same stamp) and
+    orientation (= Pinocchio's forward kinematics of the full URDF, computed here);
+    ~/target_pose moves the reference to its position and warns once that the orientation
+    is ignored; a target or target pose in another frame than world is rejected (the
+    reference stays), counted in /diagnostics with the frame in the reason, logged as an
+    error."""
+    driver, controller, executor = ros
+    poses: dict[int, PoseStamped] = {}
+    points: dict[int, np.ndarray] = {}
+
+    def stamp_of(m: Any) -> int:
+        return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+
+    deep = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+    driver.create_subscription(
+        PoseStamped, '/uosc_controller/ee_pose', lambda m: poses.__setitem__(stamp_of(m), m), deep
+    )
+    driver.create_subscription(
+        PointStamped,
+        '/uosc_controller/ee_position',
+        lambda m: points.__setitem__(stamp_of(m), np.array([m.point.x, m.point.y, m.point.z])),
+        deep,
+    )
+    pose_pub = driver.create_publisher(PoseStamped, '/uosc_controller/target_pose', 10)
+    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
+    spin_until(executor, lambda: False, 0.3)  # the subscriptions above matched
+    stamp = _step(driver, executor, 3)
+    assert spin_until(executor, lambda: stamp in poses and stamp in points, 2.0)
+    pose = poses[stamp]
+    assert pose.header.frame_id == 'world'
+    p, o = pose.pose.position, pose.pose.orientation
+    np.testing.assert_array_equal([p.x, p.y, p.z], points[stamp])
+    full = pin.buildModelFromUrdf(str(urdf_path()))
+    data = full.createData()
+    q = pin.neutral(full)
+    for name, value in zip(COMAN_JOINTS, Q0, strict=True):
+        q[full.idx_qs[full.getJointId(name)]] = value
+    pin.framesForwardKinematics(full, data, q)
+    hand = data.oMf[full.getFrameId('RBall')]
+    np.testing.assert_allclose([p.x, p.y, p.z], hand.translation, atol=1e-9)
+    rotation = Rotation.from_quat([o.x, o.y, o.z, o.w]).as_matrix()
+    np.testing.assert_allclose(rotation, hand.rotation, atol=1e-9)
+
+    def send_pose(frame: str, goal: np.ndarray) -> None:
+        msg = PoseStamped()
+        msg.header.frame_id = frame
+        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = goal.tolist()
+        msg.pose.orientation.z = msg.pose.orientation.w = 0.5**0.5
+        pose_pub.publish(msg)
+        spin_until(executor, lambda: False, 0.2)
+
+    goal = np.array([0.25, -0.15, 0.05])
+    send_pose('world', goal)
+    send_pose('world', goal)
+    _step(driver, executor, 2)
+    assert spin_until(executor, lambda: np.allclose(driver.reference[-1], goal), 2.0)
+    bad = PointStamped()
+    bad.header.frame_id = 'base_link'
+    bad.point.x = 1.0
+    driver.target_pub.publish(bad)
+    send_pose('tool0', np.zeros(3))
+    _step(driver, executor, 2)
+    np.testing.assert_allclose(driver.reference[-1], goal)
+    driver.diags.clear()
+    assert spin_until(executor, lambda: bool(driver.diags), 3.0)
+    assert driver.diags[-1]['rejected_targets'] == '2'
+    assert "'tool0'" in driver.diags[-1]['last_target_rejection']
+    err = capfd.readouterr().err
+    assert err.count('orientation is ignored') == 1, err
+    assert "~/target in frame 'base_link' rejected" in err

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -202,6 +203,33 @@ def test_unparsable_command_buffer_rejected(lockstep: Probe) -> None:
     lockstep.commands.publish(good)
     assert lockstep.spin_until(lambda: _stamp_ns(lockstep.states[-1]) > before, 5.0)
     np.testing.assert_array_equal(lockstep.states[-1].effort, np.full(7, 0.5))
+
+
+def test_a_wrench_in_another_frame_is_rejected(lockstep: Probe) -> None:
+    """~/external_force in frame 'tool0' is not applied (the emulator reports no external
+    force), is counted and its reason names the frame; the same force in 'world' is
+    applied (reported), and a zero wrench removes it."""
+    pub = lockstep.node.create_publisher(WrenchStamped, '/arm_emulator/external_force', 10)
+    assert lockstep.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
+
+    def send(frame: str, fx: float) -> dict[str, str]:
+        msg = WrenchStamped()
+        msg.header.frame_id = frame
+        msg.wrench.force.x = fx
+        pub.publish(msg)
+        lockstep.spin_until(lambda: False, 0.2)
+        lockstep.diagnostics.clear()
+        assert lockstep.spin_until(lambda: bool(lockstep.diagnostics), 3.0)
+        return lockstep.last_diagnostic()
+
+    rejected = send('tool0', 20.0)
+    assert rejected['external_force'] == '[0.0, 0.0, 0.0]'
+    assert rejected['rejected_wrenches'] == '1'
+    assert "'tool0'" in rejected['last_wrench_rejection']
+    assert send('world', 20.0)['external_force'] == '[20.0, 0.0, 0.0]'
+    cleared = send('', 0.0)
+    assert cleared['external_force'] == '[0.0, 0.0, 0.0]' and cleared['rejected_wrenches'] == '1'
+    lockstep.node.destroy_publisher(pub)
 
 
 def test_fail_service_mask_and_zero_effort(lockstep: Probe) -> None:

@@ -83,7 +83,7 @@ def test_launch_file_names_what_the_package_has() -> None:
     assert files and all((ROOT / f).is_file() for f in files), files
     declared = {ast.literal_eval(c.args[0]) for c in calls(tree, 'DeclareLaunchArgument')}
     assert declared == ARGUMENTS
-    from uosc_ros.nodes.emulator_node import CLOCK_MODES
+    from uosc_ros.nodes.emulator_params import CLOCK_MODES
 
     assert module_constant(tree, 'MODES') == list(MODES)
     assert module_constant(tree, 'CLOCK_MODES') == list(CLOCK_MODES)

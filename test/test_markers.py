@@ -1,5 +1,6 @@
 """The live view: marker geometry against Pinocchio's forward kinematics computed here, the
-MarkerArray built from it, and the latched robot_description.
+serialised MarkerArray built from it (against rclpy's own message classes), the latched
+robot_description, and the controller node's ~/markers.
 
 The reference kinematics use a Pinocchio model built in the test from the full URDF (no
 joint locked), so neither RobotModel's reduction nor the marker code is reused.
@@ -16,23 +17,32 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
-from std_msgs.msg import String
+from rosproc import spin_until
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA, Float64MultiArray, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from uosc_ros.errors import MalformedInputError
 from uosc_ros.model import RobotModel
-from uosc_ros.nodes.markers_msg import scene_to_marker_array
+from uosc_ros.nodes.controller_node import ControllerNode
+from uosc_ros.nodes.live_view import markers_qos
 from uosc_ros.nodes.robot_description import publish_robot_description, robot_description_qos
+from uosc_ros.nodes.ros_util import fault_mask_qos, sensor_qos
 from uosc_ros.resources import urdf_path
+from uosc_ros.visualization.marker_cdr import marker_array_cdr
 from uosc_ros.visualization.markers import (
     TERM_NAMES,
     ArmMarkers,
+    ArmScene,
     JointCondition,
     MarkerInput,
     MarkerStyle,
+    Rgba,
 )
 
 COMAN_JOINTS = ['RShSag', 'RShLat', 'RShYaw', 'RElbj', 'RForearmPlate', 'RWrj1', 'RWrj2']
@@ -152,21 +162,98 @@ def test_path_scene_and_input_checks() -> None:
     assert [a.name for a in scene.arrows] == ['x_a']
 
 
+def _color(c: Rgba) -> ColorRGBA:
+    return ColorRGBA(r=float(c.r), g=float(c.g), b=float(c.b), a=float(c.a))
+
+
+def _point(p: np.ndarray) -> Point:
+    return Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+
+
+def reference_marker_array(scene: ArmScene, stamp: Time) -> MarkerArray:
+    """The same markers built with rclpy's message classes, field by field (the independent
+    construction the CDR bytes are compared with)."""
+    style = scene.style
+
+    def marker(ns: str, i: int, kind: int, action: int = Marker.ADD) -> Marker:
+        m = Marker(ns=ns, id=i, type=kind, action=action)
+        m.header.frame_id, m.header.stamp = scene.frame, stamp
+        m.pose.orientation.w = 1.0
+        if action == Marker.DELETE:
+            m.type = Marker.SPHERE
+        return m
+
+    out = []
+    links = marker('links', 0, Marker.LINE_LIST)
+    links.scale.x = style.link_width
+    links.color = _color(style.link_color)
+    links.points = [_point(p) for segment in scene.links for p in segment]
+    joints = marker('joints', 0, Marker.SPHERE_LIST)
+    joints.scale.x = joints.scale.y = joints.scale.z = 2.0 * style.joint_radius
+    joints.color = _color(style.link_color)
+    joints.points = [_point(j.center) for j in scene.joints]
+    joints.colors = [_color(j.color) for j in scene.joints]
+    out += [links, joints]
+    for i, joint in enumerate(scene.joints):
+        if joint.condition is JointCondition.FAILED:
+            label = marker('failed', i, Marker.TEXT_VIEW_FACING)
+            label.pose.position = _point(joint.center)
+            label.pose.position.z += 2.5 * style.joint_radius
+            label.scale.z = 1.5 * style.joint_radius
+            label.color = _color(joint.color)
+            label.text = f'{joint.name} failed'
+            out.append(label)
+        else:
+            out.append(marker('failed', i, Marker.SPHERE, Marker.DELETE))
+    hand = marker('hand', 0, Marker.SPHERE)
+    hand.pose.position = _point(scene.hand)
+    hand.scale.x = hand.scale.y = hand.scale.z = 2.0 * style.hand_radius
+    hand.color = _color(style.hand_color)
+    path = marker('path', 0, Marker.LINE_STRIP)
+    path.scale.x = style.path_width
+    path.color = _color(style.path_color)
+    path.points = [_point(p) for p in scene.path]
+    out += [hand, path]
+    if scene.target is None:
+        out.append(marker('target', 0, Marker.SPHERE, Marker.DELETE))
+    else:
+        target = marker('target', 0, Marker.SPHERE)
+        target.pose.position = _point(scene.target)
+        target.scale.x = target.scale.y = target.scale.z = 2.0 * style.target_radius
+        target.color = _color(style.target_color)
+        out.append(target)
+    arrows = {a.name: a for a in scene.arrows}
+    for i, name in enumerate(TERM_NAMES):
+        if name not in arrows:
+            out.append(marker('eq25', i, Marker.SPHERE, Marker.DELETE))
+            continue
+        m = marker('eq25', i, Marker.ARROW)
+        m.points = [_point(arrows[name].start), _point(arrows[name].end)]
+        m.scale.x, m.scale.y = style.arrow_width, 2.0 * style.arrow_width
+        m.color = _color(arrows[name].color)
+        m.text = name
+        out.append(m)
+    return MarkerArray(markers=out)
+
+
 def test_marker_array_carries_the_scene() -> None:
-    """The MarkerArray: every marker in frame 'world' with the stamp; the link list holds the
-    scene's segment end points, the sphere list the joints with their colours, a label on
-    the failed joint only, arrows for the given terms and DELETE for the others and for a
-    missing target; rclpy's serialization keeps all of it (colours to float32)."""
+    """The serialised MarkerArray, read back by rclpy's deserializer: every marker in frame
+    'world' with the stamp; the link list holds the scene's segment end points, the sphere
+    list the joints with their colours, a label on the failed joint only, arrows for the
+    given terms and DELETE for the others and for a missing target; and the whole message
+    equals the one rclpy's own classes build and serialise from the same scene."""
     model = RobotModel(urdf_path(), 'RBall', COMAN_JOINTS)
     markers = ArmMarkers(model)
     q = np.array([0.5, -0.3, 0.1, -1.2, 0.2, 0.1, 0.0])
     failed = np.zeros(7, dtype=bool)
     failed[0] = True
-    scene = markers.scene(
-        MarkerInput(q, failed, accelerations={'x_u2': np.array([0.0, 0.0, -9.0])})
-    )
-    stamp = rclpy.time.Time(seconds=12, nanoseconds=5).to_msg()
-    array = scene_to_marker_array(scene, stamp)
+    for i in range(4):  # a path of several points
+        scene = markers.scene(
+            MarkerInput(q + 0.01 * i, failed, accelerations={'x_u2': np.array([0.0, 0.0, -9.0])})
+        )
+    stamp_ns = 12 * 10**9 + 5
+    array = deserialize_message(marker_array_cdr(scene, stamp_ns), MarkerArray)
+    stamp = Time(sec=12, nanosec=5)
     assert all(m.header.frame_id == 'world' and m.header.stamp == stamp for m in array.markers)
     keys = [(m.ns, m.id) for m in array.markers]
     assert len(keys) == len(set(keys))
@@ -181,19 +268,17 @@ def test_marker_array_carries_the_scene() -> None:
     assert by_key[('failed', 0)].action == Marker.ADD and 'RShSag' in by_key[('failed', 0)].text
     assert all(by_key[('failed', i)].action == Marker.DELETE for i in range(1, 7))
     assert by_key[('target', 0)].action == Marker.DELETE
+    assert len(by_key[('path', 0)].points) == 4
     x_u2 = by_key[('eq25', TERM_NAMES.index('x_u2'))]
     assert x_u2.type == Marker.ARROW and x_u2.action == Marker.ADD
     end = np.array([x_u2.points[1].x, x_u2.points[1].y, x_u2.points[1].z])
     np.testing.assert_allclose(end - scene.hand, [0.0, 0.0, -9.0 * scene.style.arrow_scale])
     deleted = [m.id for m in array.markers if m.ns == 'eq25' and m.action == Marker.DELETE]
     assert len(deleted) == len(TERM_NAMES) - 1
-    wire = deserialize_message(serialize_message(array), MarkerArray)
-    assert [(m.ns, m.id, m.type, m.action, m.text) for m in wire.markers] == [
-        (m.ns, m.id, m.type, m.action, m.text) for m in array.markers
-    ]
-    assert [m.points for m in wire.markers] == [m.points for m in array.markers]  # float64
-    for sent, got in zip(array.markers, wire.markers, strict=True):  # colours are float32
-        assert got.color.r == pytest.approx(sent.color.r, abs=1e-7)
+    reference = deserialize_message(
+        serialize_message(reference_marker_array(scene, stamp)), MarkerArray
+    )
+    assert array == reference
 
 
 @pytest.fixture(scope='module')
@@ -203,6 +288,7 @@ def ros() -> Iterator[None]:
     rclpy.try_shutdown()
 
 
+@pytest.mark.ros
 def test_robot_description_reaches_a_late_subscriber(ros: None) -> None:
     """The URDF published once, latched, reaches a node that subscribes afterwards (with the
     same transient-local QoS RViz and Foxglove use), unchanged; a non-URDF is refused."""
@@ -228,3 +314,59 @@ def test_robot_description_reaches_a_late_subscriber(ros: None) -> None:
     executor.shutdown()
     late.destroy_node()
     publisher_node.destroy_node()
+
+
+@pytest.mark.ros
+def test_the_controller_node_publishes_its_view(ros: None) -> None:
+    """The controller node: /robot_description (latched) is its URDF; joint-state callbacks
+    alone never build markers; nothing is built while nobody subscribes; a subscriber gets
+    arrays stamped with the last joint state whose joint spheres are the forward kinematics
+    (computed here, full URDF) of that state, the failed joint red after a fault mask."""
+    controller = ControllerNode()
+    driver = Node('view_driver')
+    executor = SingleThreadedExecutor()
+    executor.add_node(controller)
+    executor.add_node(driver)
+    js_pub = driver.create_publisher(JointState, '/joint_states', sensor_qos())
+    mask_pub = driver.create_publisher(Float64MultiArray, '/fault_mask', fault_mask_qos())
+    descriptions: list[str] = []
+    driver.create_subscription(String, '/robot_description', lambda m: descriptions.append(m.data),
+                               robot_description_qos())  # fmt: skip
+    q1 = np.array([0.4, -0.3, 0.2, -1.1, 0.1, 0.2, -0.1])
+    msg = JointState(name=COMAN_JOINTS, position=q1.tolist(), velocity=[0.0] * 7)
+    try:
+        assert spin_until(executor, lambda: bool(descriptions), 10.0)
+        assert descriptions == [urdf_path().read_text()]
+        for i in range(200):  # the callback itself, as the executor calls it (serialized)
+            msg.header.stamp.nanosec = 1_000_000 * (i + 1)
+            controller._on_joint_state(serialize_message(msg))
+        assert controller.live_view.published == 0
+        spin_until(executor, lambda: False, 0.3)  # timers run: no subscriber, nothing built
+        assert controller.live_view.published == 0
+        arrays: list[MarkerArray] = []
+        driver.create_subscription(MarkerArray, '/uosc_controller/markers', arrays.append,
+                                   markers_qos())  # fmt: skip
+        mask_pub.publish(Float64MultiArray(data=[0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0]))
+        assert spin_until(executor, lambda: controller.supervisor.fault_mask[2] == 1.0, 5.0)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 3, 500
+        js_pub.publish(msg)
+        assert spin_until(executor, lambda: controller.stack.core.state.stamp == 3.0 + 5e-7, 5.0)
+
+        def latest() -> dict[tuple[str, int], Marker]:
+            return {(m.ns, m.id): m for m in arrays[-1].markers} if arrays else {}
+
+        assert spin_until(executor, lambda: ('joints', 0) in latest() and
+                          latest()[('joints', 0)].header.stamp.sec == 3, 10.0)  # fmt: skip
+        joints = latest()[('joints', 0)]
+        assert joints.header.stamp.nanosec == 500
+        origins, _ = Reference(urdf_path(), 'RBall', COMAN_JOINTS).placements(q1)
+        got = np.array([[p.x, p.y, p.z] for p in joints.points])
+        np.testing.assert_allclose(got, [origins[n] for n in COMAN_JOINTS], rtol=0, atol=1e-12)
+        assert joints.colors[2].r > 0.8 and joints.colors[2].g < 0.1
+        assert joints.colors[0].r < 0.8
+        assert 'RShYaw failed' in latest()[('failed', 2)].text
+        assert controller.live_view.published >= 1
+    finally:
+        executor.shutdown()
+        driver.destroy_node()
+        controller.destroy_node()

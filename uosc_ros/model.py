@@ -201,3 +201,9 @@ def fill_dynamics(
             J[r, c] = jac6[r, c]
             s += jac6[r, c] * v[c]
         xd[r] = s
+
+
+def quaternion_xyzw(rotation: np.ndarray) -> np.ndarray:
+    """The unit quaternion (x, y, z, w) of a rotation matrix (3, 3), w ≥ 0 (ROS order)."""
+    coeffs = np.array(pin.Quaternion(np.asarray(rotation, dtype=float)).coeffs())
+    return -coeffs if coeffs[3] < 0.0 else coeffs

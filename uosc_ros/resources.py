@@ -37,3 +37,10 @@ def urdf_path(name: str = 'coman_plus_right_arm.urdf') -> Path:
 def config_path(name: str) -> Path:
     """Return the path of a configuration file shipped with the package."""
     return share_dir() / 'config' / name
+
+
+def urdf_robot_name(path: str | Path) -> str:
+    """The ``name`` of the ``<robot>`` element of a URDF file ('' when it has none)."""
+    import xml.etree.ElementTree as ElementTree
+
+    return ElementTree.parse(path).getroot().get('name', '')

@@ -8,21 +8,32 @@ by :func:`uosc_ros.factory.build_stack`.
 Interfaces (``~`` is ``/uosc_controller``):
 
 * subscribes ``joint_states`` (sensor_msgs/JointState, best effort depth 1), ``fault_mask``
-  (std_msgs/Float64MultiArray, 1.0 = un-actuated, transient local) and ``~/target``
-  (geometry_msgs/PointStamped, frame 'world': a regulation goal);
+  (std_msgs/Float64MultiArray, 1.0 = un-actuated, transient local), ``~/target``
+  (geometry_msgs/PointStamped) and ``~/target_pose`` (geometry_msgs/PoseStamped: the
+  position is used, the orientation ignored with a warning given once), both regulation
+  goals in frame ``world`` (an empty frame counts as world; any other is rejected, logged
+  as an error and counted in ``/diagnostics``: no TF transform is done);
 * publishes ``effort_controller/commands`` (std_msgs/Float64MultiArray, torque per joint in
   joint order) and, after each command and stamped with the joint state they come from, the
   terms of eq. 25 ``~/disturbance/{x_a,x_u1,x_u2,jdot_qdot,x_dd_predicted}``
   (geometry_msgs/Vector3Stamped, frame 'world'), ``~/ee_position``, ``~/ee_reference``
-  (geometry_msgs/PointStamped), ``~/qp/cost`` (std_msgs/Float64, qp modes), and
-  ``/diagnostics`` at ``node.diagnostics_period``;
+  (geometry_msgs/PointStamped), ``~/ee_pose`` (geometry_msgs/PoseStamped, the hand frame's
+  position and orientation), ``~/qp/cost`` (std_msgs/Float64, qp modes); ``/diagnostics``
+  at ``node.diagnostics_period`` (hardware_id: the URDF's robot name); the live view
+  (:mod:`uosc_ros.nodes.live_view`): ``/robot_description`` once, latched, and
+  ``~/markers`` at ≤ 30 Hz from a timer, never in the joint-state callback;
 * services ``~/start_triangle`` and ``~/reset`` (std_srvs/Trigger: the Fig. 5 triangle from
   the hold point; clear a latched fault).
 
 Parameters: every field of :class:`uosc_ros.config.ControllerConfig` under its dotted name
-(``osc.kp``, ``dynamics_qp.slack_weight``; read-only except ``mode``, which switches the law
-at run time), and the node's own under ``node.`` (:class:`NodeSettings`). A parameter of
-the old flat form, or an unknown one, is an error at start that names its new key.
+(``osc.kp``, ``dynamics_qp.slack_weight``) and the node's own under ``node.``
+(:class:`NodeSettings`), each described from its field spec (unit, range). The gains
+(``osc.kp``, ``kv``, ``kvj``, ``kpj``), the task weights (``task_qp.h_a``, ``h_u``,
+``dynamics_qp.task_weight``), the limits (``torque_lower``/``upper``,
+``task_qp.x_dd_lower``/``upper``) and ``mode`` change at run time: a change is validated
+whole and applied at once (ramped), or refused with the reason; every other parameter is
+read-only. A parameter of the old flat form, or an unknown one, is an error at start that
+names its new key.
 """
 
 from __future__ import annotations
@@ -34,7 +45,7 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PointStamped, Vector3Stamped
+from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -44,11 +55,14 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from uosc_ros.config import NODE_NAME, ControllerConfig
+from uosc_ros.config.changes import with_changes
 from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.factory import build_stack
 from uosc_ros.frozen_gc import freeze_startup_objects
+from uosc_ros.model import quaternion_xyzw
 from uosc_ros.nodes.cdr import Float64ArrayEncoder, JointStateDecoder
-from uosc_ros.nodes.controller_params import declare_controller_parameters
+from uosc_ros.nodes.controller_params import declare_controller_parameters, parameter_specs
+from uosc_ros.nodes.live_view import LiveView
 from uosc_ros.nodes.realtime import make_loop_realtime, request_from_parameters
 from uosc_ros.nodes.ros_util import (
     SidePublisher,
@@ -61,9 +75,11 @@ from uosc_ros.nodes.ros_util import (
     time_to_seconds,
     trace_from_env,
 )
+from uosc_ros.resources import urdf_robot_name
 from uosc_ros.supervision.supervisor import Command
 
 DISTURBANCE_TERMS = ('x_a', 'x_u1', 'x_u2', 'jdot_qdot', 'x_dd_predicted')
+WORLD = 'world'
 
 
 def _set_vector(msg: Vector3Stamped, stamp: Time, v: np.ndarray) -> None:
@@ -76,20 +92,48 @@ def _set_point(msg: PointStamped, stamp: Time, p: np.ndarray) -> None:
     msg.point.x, msg.point.y, msg.point.z = float(p[0]), float(p[1]), float(p[2])
 
 
+def _set_pose(msg: PoseStamped, stamp: Time, p: np.ndarray, rotation: np.ndarray) -> None:
+    msg.header.stamp = stamp
+    pose = msg.pose
+    pose.position.x, pose.position.y, pose.position.z = float(p[0]), float(p[1]), float(p[2])
+    o = pose.orientation
+    o.x, o.y, o.z, o.w = (float(c) for c in quaternion_xyzw(rotation))
+
+
+def frame_error(frame_id: str, what: str) -> str:
+    """'' for frame ``world`` (or an empty frame, taken as world), else why ``what`` is
+    rejected: without TF nothing here can transform it."""
+    if frame_id in ('', WORLD):
+        return ''
+    return (
+        f'{what} in frame {frame_id!r} rejected: it must be in {WORLD!r}, the base frame of '
+        'the arm (no TF transform is done here)'
+    )
+
+
 class ControllerNode(Node):
     """Answers every joint state with the supervised torque command and its eq. 25 terms."""
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         config, self.settings = declare_controller_parameters(self)
+        self._names = frozenset(parameter_specs())
         self.executor_kind = self.settings.executor
         self.realtime = request_from_parameters(
             self.settings.realtime_priority, self.settings.realtime_cpu
         )
         self._terms_every = self.settings.publish_terms_every
+        self.hardware_id = self.settings.hardware_id or urdf_robot_name(config.resolved_urdf())
+        self.get_logger().info(
+            'building the controller: its numba kernels compile on a first start (tens of '
+            'seconds) and load from the on-disk cache afterwards'
+        )
         self.stack = build_stack(config)
         self.supervisor = self.stack.supervisor
         self.get_logger().info(self.stack.core.warm_up_report.summary)
+        self._target_rejections = 0
+        self._last_target_rejection = ''
+        self._warned_orientation = False
         self._tick = 0
         self._last_stamp = Time()
         # Preallocated messages; the 1 kHz topics in serialized form (uosc_ros.nodes.cdr).
@@ -99,7 +143,9 @@ class ControllerNode(Node):
         for msg in self._vec_msgs.values():
             msg.header.frame_id = 'world'
         self._ee_msg, self._ref_msg = PointStamped(), PointStamped()
-        self._ee_msg.header.frame_id = self._ref_msg.header.frame_id = 'world'
+        self._pose_msg = PoseStamped()
+        for stamped in (self._ee_msg, self._ref_msg, self._pose_msg):
+            stamped.header.frame_id = WORLD
         self._cost_msg = Float64()
         # Optional per-tick timing trace (UOSC_TRACE_DIR, benchmarks/bench_e2e.py).
         self._trace = trace_from_env(
@@ -117,10 +163,11 @@ class ControllerNode(Node):
         }
         self._ee_pub = self.create_publisher(PointStamped, '~/ee_position', qos)
         self._ref_pub = self.create_publisher(PointStamped, '~/ee_reference', qos)
+        self._pose_pub = self.create_publisher(PoseStamped, '~/ee_pose', qos)
         self._cost_pub = self.create_publisher(Float64, '~/qp/cost', qos)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        optional = {**self._vec_pubs, 'ee_position': self._ee_pub,
-                    'ee_reference': self._ref_pub, 'cost': self._cost_pub}  # fmt: skip
+        optional = {**self._vec_pubs, 'ee_position': self._ee_pub, 'ee_reference': self._ref_pub,
+                    'ee_pose': self._pose_pub, 'cost': self._cost_pub}  # fmt: skip
         self._side = {
             name: SidePublisher(pub, every=self._terms_every, phase=i)
             for i, (name, pub) in enumerate(optional.items())
@@ -132,11 +179,13 @@ class ControllerNode(Node):
             Float64MultiArray, 'fault_mask', self._on_fault_mask, fault_mask_qos()
         )
         self.create_subscription(PointStamped, '~/target', self._on_target, 10)
+        self.create_subscription(PoseStamped, '~/target_pose', self._on_target_pose, 10)
         self.create_service(Trigger, '~/start_triangle', self._on_start_triangle)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_timer(self.settings.staleness_period, self._on_staleness_timer)
         self.create_timer(self.settings.diagnostics_period, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.live_view = LiveView(self, self.supervisor, self.settings.marker_period)
         # Start-up made ~10⁵ long-lived objects (numba, pinocchio, scipy): move them out of
         # the collector's reach so that a full collection cannot stall a tick. Done before
         # announcing the node up, so the first state after "up" is answered at once.
@@ -153,13 +202,20 @@ class ControllerNode(Node):
         return self.stack.core.config
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        for param in params:
-            if param.name == 'mode':
-                try:
-                    self.stack.set_mode(str(param.value))
-                except ConfigError as exc:
-                    return SetParametersResult(successful=False, reason=str(exc))
-                self.get_logger().info(f'mode switched to {param.value}')
+        """Run-time changes (rclpy has already refused read-only parameters, wrong types
+        and out-of-range numbers): the new configuration is built and validated whole,
+        then applied to the core at once, or refused with the reason and nothing changed."""
+        changes = {p.name: p.value for p in params if p.name in self._names}
+        if not changes:
+            return SetParametersResult(successful=True)  # ROS's own (use_sim_time)
+        try:
+            changed = self.stack.reconfigure(with_changes(self.config, changes))
+        except ConfigError as exc:
+            self.get_logger().warn(f'parameter change refused: {exc}')
+            return SetParametersResult(successful=False, reason=str(exc))
+        if changed:
+            values = ', '.join(f'{name}={changes[name]}' for name in changed)
+            self.get_logger().info(f'parameters changed: {values}')
         return SetParametersResult(successful=True)
 
     # -- the tick -----------------------------------------------------------------------
@@ -232,6 +288,9 @@ class ControllerNode(Node):
             if side['ee_reference'].due():
                 _set_point(self._ref_msg, stamp, out.x_des)
                 side['ee_reference'].publish(self._ref_msg)
+            if side['ee_pose'].due():
+                _set_pose(self._pose_msg, stamp, out.x, self.stack.core.state.rotation)
+                side['ee_pose'].publish(self._pose_msg)
             cost = out.solution.cost
             if side['cost'].due() and out.mode in ('qp', 'dynamics_qp') and np.isfinite(cost):
                 self._cost_msg.data = float(cost)
@@ -258,15 +317,30 @@ class ControllerNode(Node):
             self.get_logger().info(f'fault mask now {self.supervisor.fault_mask.tolist()}')
 
     def _on_target(self, msg: PointStamped) -> None:
-        if msg.header.frame_id not in ('', 'world'):
-            self.get_logger().warn(
-                f'target must be in frame world, not {msg.header.frame_id!r}',
-                throttle_duration_sec=1.0,
-            )
-            return
         p = msg.point
-        if not self.stack.reference.set_target([p.x, p.y, p.z]):
-            self.get_logger().warn('rejected target (not finite)', throttle_duration_sec=1.0)
+        self._set_target(msg.header.frame_id, (p.x, p.y, p.z), '~/target')
+
+    def _on_target_pose(self, msg: PoseStamped) -> None:
+        p = msg.pose.position
+        if self._set_target(msg.header.frame_id, (p.x, p.y, p.z), '~/target_pose'):
+            if not self._warned_orientation:
+                self._warned_orientation = True
+                self.get_logger().warn(
+                    '~/target_pose: the task is the 3-D hand position; the orientation is '
+                    'ignored (this warning is given once)'
+                )
+
+    def _set_target(self, frame_id: str, position: tuple[float, float, float], what: str) -> bool:
+        """A regulation goal [m] in frame world; a rejection is logged and counted."""
+        reason = frame_error(frame_id, what)
+        if not reason and not self.stack.reference.set_target(list(position)):
+            reason = f'{what} rejected: the position is not finite'
+        if reason:
+            self._target_rejections += 1
+            self._last_target_rejection = reason
+            self.get_logger().error(reason, throttle_duration_sec=1.0)
+            return False
+        return True
 
     def _on_start_triangle(self, request: Trigger.Request, response: Trigger.Response) -> Any:
         t_now = time_to_seconds(self._last_stamp)
@@ -298,13 +372,21 @@ class ControllerNode(Node):
         diagnostics = self.supervisor.diagnostics()
         values = diagnostics.key_values()
         values['executor'] = self.executor_kind
+        values['rejected_targets'] = str(self._target_rejections)
+        if self._last_target_rejection:
+            values['last_target_rejection'] = self._last_target_rejection
+        values['markers_published'] = str(self.live_view.published)
         if values.get('fault_reaction_worker') == 'dead':
             self.get_logger().error(
                 'fault-reaction worker is dead: dynamics_qp reacts with the QP alone',
                 throttle_duration_sec=10.0,
             )
         status = diagnostic_status(
-            f'{self.get_name()}: control loop', '', diagnostics.level, diagnostics.message, values
+            f'{self.get_fully_qualified_name()[1:]}: control loop',
+            self.hardware_id,
+            diagnostics.level,
+            diagnostics.message,
+            values,
         )
         diag = DiagnosticArray(status=[status])
         diag.header.stamp = self.get_clock().now().to_msg()

@@ -1,22 +1,23 @@
 """The controller node's ROS parameters: the core's configuration under dotted names, and
-the node's own settings (``node.*``)."""
+the node's own settings (``node.*``), each declared with the descriptor its field spec
+gives (:mod:`uosc_ros.nodes.parameters`)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 from uosc_ros.config import NODE_GROUP, ControllerConfig, controller_config_from_mapping, flatten
 from uosc_ros.config.mapping import LEGACY_KEYS, build
+from uosc_ros.config.spec import FieldSpec, field_specs, spec
 from uosc_ros.errors import ConfigError
+from uosc_ros.nodes.parameters import declare_described
 from uosc_ros.nodes.realtime import DEFAULT_PRIORITY
 from uosc_ros.nodes.ros_util import EXECUTORS
 
-RUNTIME = ('mode',)  # parameters that may change while the node runs
+MIN_MARKER_PERIOD = 1.0 / 30.0  # [s] the live view at most at 30 Hz, off the 1 kHz path
 ROS_OWN = ('use_sim_time', 'qos_overrides.', 'start_type_description_service')
 
 
@@ -24,24 +25,40 @@ ROS_OWN = ('use_sim_time', 'qos_overrides.', 'start_type_description_service')
 class NodeSettings:
     """The node's own settings (parameters ``node.<field>``)."""
 
-    # events (rclpy's EventsExecutor, spun by spin_once: about half the CPU per tick of the
-    # Python one, see uosc_ros.nodes.ros_util.spin_executor) | single
-    executor: str = 'events'
-    staleness_period: float = 0.01  # [s] staleness poll (and safe-command) period
-    diagnostics_period: float = 0.5  # [s] /diagnostics (~2 Hz)
-    # publish each optional topic (eq. 25 terms, hand position and reference, QP cost) every
-    # n-th tick, the topics spread over those n ticks (ros_util.SidePublisher)
-    publish_terms_every: int = 1
-    # SCHED_FIFO priority of the thread that answers the joint states (the DDS receive threads
-    # one less), 0 = normal scheduling; its CPU, -1 = any (uosc_ros.nodes.realtime)
-    realtime_priority: int = DEFAULT_PRIORITY
-    realtime_cpu: int = -1
+    # events: rclpy's EventsExecutor, spun by spin_once, about half the CPU per tick of the
+    # Python one (uosc_ros.nodes.ros_util.spin_executor)
+    executor: str = spec('events', 'the executor that spins the node', choices=EXECUTORS)
+    staleness_period: float = spec(
+        0.01, 'staleness poll (and safe-command) period', 's', low=0.0, open_low=True
+    )
+    diagnostics_period: float = spec(0.5, 'period of /diagnostics', 's', low=0.0, open_low=True)
+    publish_terms_every: int = spec(
+        1,
+        'publish each optional topic (eq. 25 terms, hand position, pose and reference, QP '
+        'cost) every n-th tick, the topics spread over those n ticks',
+        low=1,
+    )
+    realtime_priority: int = spec(
+        DEFAULT_PRIORITY,
+        'SCHED_FIFO priority of the thread that answers the joint states (the DDS receive '
+        'threads one less); 0: normal scheduling',
+        low=0,
+        high=99,
+    )
+    realtime_cpu: int = spec(-1, 'CPU of that thread; -1: any', low=-1)
+    marker_period: float = spec(
+        MIN_MARKER_PERIOD, 'period of ~/markers (built only while subscribed; ≤ 30 Hz)', 's',
+        low=MIN_MARKER_PERIOD,
+    )  # fmt: skip
+    hardware_id: str = spec('', 'hardware_id of /diagnostics; empty: the URDF robot name')
 
     def __post_init__(self) -> None:
         if self.executor not in EXECUTORS:
             raise ConfigError(f'node.executor must be one of {EXECUTORS}, not {self.executor!r}')
         if not (self.staleness_period > 0.0 and self.diagnostics_period > 0.0):
             raise ConfigError('node.staleness_period and node.diagnostics_period must be > 0')
+        if not self.marker_period >= MIN_MARKER_PERIOD * (1.0 - 1e-9):
+            raise ConfigError(f'node.marker_period must be >= {MIN_MARKER_PERIOD:.4f} s (30 Hz)')
         if self.publish_terms_every < 1:
             raise ConfigError('node.publish_terms_every must be >= 1')
         if not 0 <= self.realtime_priority <= 99:
@@ -50,17 +67,19 @@ class NodeSettings:
             raise ConfigError('node.realtime_cpu must be -1 (any) or a CPU number')
 
 
-def _array_type(default: tuple[Any, ...], name: str) -> Parameter.Type:
-    if name == 'joints':
-        return Parameter.Type.STRING_ARRAY
-    return Parameter.Type.DOUBLE_ARRAY
-
-
 def parameter_defaults() -> dict[str, Any]:
     """Dotted name → default of every parameter the node declares."""
     return {
         **flatten(ControllerConfig()),
         **flatten(NodeSettings(), NODE_GROUP + '.'),
+    }
+
+
+def parameter_specs() -> dict[str, FieldSpec]:
+    """Dotted name → spec of every parameter the node declares."""
+    return {
+        **field_specs(ControllerConfig),
+        **field_specs(NodeSettings, NODE_GROUP + '.'),
     }
 
 
@@ -93,18 +112,7 @@ def declare_controller_parameters(node: Node) -> tuple[ControllerConfig, NodeSet
     unknown = unknown_overrides(list(overrides))
     if unknown:
         node.get_logger().warn(f'ignoring parameters the controller does not have: {unknown}')
-    values: dict[str, Any] = {}
-    for name, default in parameter_defaults().items():
-        descriptor = ParameterDescriptor(read_only=name not in RUNTIME)
-        if isinstance(default, tuple):
-            if default:
-                value = node.declare_parameter(name, list(default), descriptor).value
-            else:
-                kind = _array_type(default, name)
-                value = node.declare_parameter(name, kind, descriptor).value
-            values[name] = [] if value is None else list(value)
-        else:
-            values[name] = node.declare_parameter(name, default, descriptor).value
+    values = declare_described(node, parameter_defaults(), parameter_specs())
     prefix = NODE_GROUP + '.'
     own = {k[len(prefix) :]: v for k, v in values.items() if k.startswith(prefix)}
     core = {k: v for k, v in values.items() if not k.startswith(prefix)}

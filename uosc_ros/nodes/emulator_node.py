@@ -4,11 +4,13 @@ Interfaces (relative names, so namespaces and remapping work; ``~`` is ``/arm_em
 
 * publishes ``joint_states`` (sensor_msgs/JointState, effort = applied motor torque) every
   physics step, ``fault_mask`` (std_msgs/Float64MultiArray, 1.0 = un-actuated, transient
-  local) on change and periodically, ``diagnostics`` (watchdog brakes, fresh-command share,
-  physics rate, overruns), and in lockstep ``/clock`` (simulated time);
+  local) on change and periodically, ``/diagnostics`` (absolute, hardware_id: the URDF's
+  robot name; watchdog brakes, fresh-command share, physics rate, overruns, rejected
+  inputs), and in lockstep ``/clock`` (simulated time);
 * subscribes ``effort_controller/commands`` (std_msgs/Float64MultiArray, one torque per
-  joint in joint order) and ``~/external_force`` (geometry_msgs/WrenchStamped, world frame,
-  force applied at the end effector until a zero wrench arrives);
+  joint in joint order) and ``~/external_force`` (geometry_msgs/WrenchStamped in frame
+  ``world`` (or empty); any other frame is rejected, logged as an error and counted: force
+  applied at the end effector until a zero wrench arrives);
 * services ``~/fail/<joint>`` (std_srvs/SetBool) and ``~/restore_all`` (std_srvs/Trigger).
 
 The two 1 kHz topics are published and taken in serialized form
@@ -16,9 +18,11 @@ The two 1 kHz topics are published and taken in serialized form
 floats change; commands read through a view of the received bytes); their types and QoS
 are the ordinary ones, so any subscriber or publisher sees ordinary messages.
 
-``clock_mode``: ``realtime`` runs the physics at 1/dt on fixed wall-clock deadlines in a
-dedicated thread (after an overrun it skips the missed deadlines instead of bursting);
-``lockstep`` runs exactly one physics step per valid command, inside the command callback.
+Parameters (:mod:`uosc_ros.nodes.emulator_params`): all described and read-only (the arm
+is built at start). ``clock_mode``: ``realtime`` runs the physics at 1/dt on fixed
+wall-clock deadlines in a dedicated thread (after an overrun it skips the missed deadlines
+instead of bursting); ``lockstep`` runs exactly one physics step per valid command, inside
+the command callback.
 """
 
 from __future__ import annotations
@@ -42,24 +46,19 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from uosc_ros.emulator.arm import ArmEmulator
-from uosc_ros.emulator.config import (
-    NODE_NAME,
-    emulator_config_from_mapping,
-    emulator_parameter_defaults,
-)
+from uosc_ros.emulator.config import NODE_NAME
 from uosc_ros.emulator.measurement import Measurement
 from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.frozen_gc import freeze_startup_objects
 from uosc_ros.nodes.cdr import Float64ArrayDecoder, JointStateEncoder
+from uosc_ros.nodes.emulator_params import declare_emulator_parameters
 from uosc_ros.nodes.realtime import (
-    DEFAULT_PRIORITY,
     describe_all,
     make_loop_realtime,
     make_realtime,
     request_from_parameters,
 )
 from uosc_ros.nodes.ros_util import (
-    EXECUTORS,
     array_to_float64_multiarray,
     command_qos,
     fault_mask_qos,
@@ -69,21 +68,8 @@ from uosc_ros.nodes.ros_util import (
     spin_executor,
     trace_from_env,
 )
-from uosc_ros.resources import config_path
+from uosc_ros.resources import urdf_robot_name
 
-CLOCK_MODES = ('realtime', 'lockstep')
-NODE_DEFAULTS: dict[str, Any] = {
-    'clock_mode': 'realtime',
-    'node.executor': 'events',  # events | single (see uosc_ros.nodes.ros_util.make_executor)
-    'node.idle_publish_period': 0.1,  # [s]
-    'node.fault_mask_period': 0.1,  # [s]
-    'node.diagnostics_period': 0.5,  # [s]
-    # realtime clock mode: SCHED_FIFO priority of the physics thread (the executor and the
-    # DDS receive threads get one less), 0 = normal scheduling; what is granted is logged
-    'node.realtime_priority': DEFAULT_PRIORITY,
-    'node.realtime_cpu': -1,  # CPU of those threads, -1 = any
-}
-PERIODS = ('idle_publish_period', 'fault_mask_period', 'diagnostics_period')
 RATE_WINDOW = 1.0  # [s] window of the measured physics rate
 # [s] before a deadline: stop sleeping, poll with time.sleep(0) (releases the GIL). Off:
 # with 1 ns timer slack a margin cost CPU per step and gained nothing (docs/performance.md);
@@ -106,20 +92,6 @@ def _reduce_timer_slack() -> None:
 MAX_EXTERNAL_FORCE = 1e6  # [N] per axis; pybullet's state turns NaN near 1e308 N
 
 
-def _file_defaults() -> dict[str, Any]:
-    """Defaults: the backend's, overridden by the packaged config/emulator.yaml if present."""
-    from uosc_ros.config import read_ros_parameters
-    from uosc_ros.config.mapping import dotted
-
-    defaults = {**NODE_DEFAULTS, **emulator_parameter_defaults()}
-    try:
-        from_file = dotted(read_ros_parameters(config_path('emulator.yaml'), NODE_NAME))
-    except (FileNotFoundError, ConfigError):
-        return defaults
-    defaults.update({k: v for k, v in from_file.items() if k in defaults})
-    return defaults
-
-
 def _detach(node: Node, subscription: Any) -> bool:
     """Take ``subscription`` out of what an executor sees of ``node`` (it stays the node's
     in the ROS graph, with its topic, type and QoS), so that its owner takes its messages
@@ -139,26 +111,20 @@ class EmulatorNode(Node):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
-        params = {name: self.declare_parameter(name, value).value
-                  for name, value in _file_defaults().items()}  # fmt: skip
-        self.clock_mode = str(params.pop('clock_mode'))
-        if self.clock_mode not in CLOCK_MODES:
-            raise ConfigError(f'clock_mode must be one of {CLOCK_MODES}, not {self.clock_mode!r}')
-        self.executor_kind = str(params.pop('node.executor'))
-        if self.executor_kind not in EXECUTORS:
-            raise ConfigError(
-                f'node.executor must be one of {EXECUTORS}, not {self.executor_kind!r}'
-            )
-        periods = {name: float(params.pop('node.' + name)) for name in PERIODS}
+        config, settings, self.clock_mode = declare_emulator_parameters(self)
+        self.executor_kind = settings.executor
         try:
             self._realtime = request_from_parameters(
-                int(params.pop('node.realtime_priority')), int(params.pop('node.realtime_cpu'))
+                settings.realtime_priority, settings.realtime_cpu
             )
         except ValueError as exc:
             raise ConfigError(str(exc)) from exc
-        self.emulator = ArmEmulator(emulator_config_from_mapping(params))
+        self.emulator = ArmEmulator(config)
+        self.hardware_id = settings.hardware_id or urdf_robot_name(config.resolved_urdf())
         self._lock = threading.Lock()  # guards self.emulator and the counters below
         self._rejected = 0
+        self._rejected_wrenches = 0
+        self._last_wrench_rejection = ''
         self._overruns = 0
         self._skipped = 0
         self._steps_without_command = 0  # realtime steps that reused a command (soak)
@@ -182,7 +148,7 @@ class EmulatorNode(Node):
         self._js_stamp_ns = 0  # stamp of the last published joint state [ns]
         self._js_pub = self.create_publisher(JointState, 'joint_states', sensor_qos())
         self._mask_pub = self.create_publisher(Float64MultiArray, 'fault_mask', fault_mask_qos())
-        self._diag_pub = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._clock_pub = (
             self.create_publisher(Clock, '/clock', QoSProfile(depth=1))
             if self.clock_mode == 'lockstep'
@@ -202,11 +168,11 @@ class EmulatorNode(Node):
         for name in names:
             self.create_service(SetBool, f'~/fail/{name}', partial(self._on_fail, name))
         self.create_service(Trigger, '~/restore_all', self._on_restore_all)
-        self.create_timer(periods['fault_mask_period'], self._publish_fault_mask)
-        self.create_timer(periods['diagnostics_period'], self._publish_diagnostics)
+        self.create_timer(settings.fault_mask_period, self._publish_fault_mask)
+        self.create_timer(settings.diagnostics_period, self._publish_diagnostics)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._idle_period = periods['idle_publish_period']
+        self._idle_period = settings.idle_publish_period
         if self.clock_mode == 'lockstep':
             self.create_timer(self._idle_period, self._on_idle)
             self._publish_measurement(self.emulator.measure())
@@ -353,24 +319,26 @@ class EmulatorNode(Node):
             self._publish_measurement(measurement)
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
-        if msg.header.frame_id not in ('', 'world'):
-            self.get_logger().warn(
-                f'external force must be in the world frame, not {msg.header.frame_id!r}',
-                throttle_duration_sec=1.0,
-            )
-            return
         force = msg.wrench.force
-        if not all(abs(f) <= MAX_EXTERNAL_FORCE for f in (force.x, force.y, force.z)):
-            self.get_logger().warn(
-                f'rejected external force: beyond ±{MAX_EXTERNAL_FORCE:g} N or not finite',
-                throttle_duration_sec=1.0,
+        reason = ''
+        if msg.header.frame_id not in ('', 'world'):
+            reason = (
+                f'external force in frame {msg.header.frame_id!r} rejected: it must be in '
+                "'world' (no TF transform is done here)"
             )
-            return
-        try:
+        elif not all(abs(f) <= MAX_EXTERNAL_FORCE for f in (force.x, force.y, force.z)):
+            reason = f'external force rejected: beyond ±{MAX_EXTERNAL_FORCE:g} N or not finite'
+        else:
+            try:
+                with self._lock:
+                    self.emulator.set_external_force([force.x, force.y, force.z])
+            except MalformedInputError as exc:
+                reason = f'external force rejected: {exc}'
+        if reason:
             with self._lock:
-                self.emulator.set_external_force([force.x, force.y, force.z])
-        except MalformedInputError as exc:
-            self.get_logger().warn(f'rejected external force: {exc}', throttle_duration_sec=1.0)
+                self._rejected_wrenches += 1
+                self._last_wrench_rejection = reason
+            self.get_logger().error(reason, throttle_duration_sec=1.0)
 
     def _on_fail(
         self, name: str, request: SetBool.Request, response: SetBool.Response
@@ -418,6 +386,8 @@ class EmulatorNode(Node):
                 'overruns': str(self._overruns),
                 'skipped_steps': str(self._skipped),
                 'rejected_commands': str(self._rejected),
+                'rejected_wrenches': str(self._rejected_wrenches),
+                'external_force': str(emu.external_force.tolist()),
                 'steps': str(emu.step_count),
                 'steps_without_command': str(self._steps_without_command),
                 'longest_stale_run': str(self._longest_stale_run),  # since the last report
@@ -425,9 +395,13 @@ class EmulatorNode(Node):
                 'fault_mask': str(emu.fault_mask.tolist()),
                 'failed_joints': ','.join(emu.failed_joints),
             }
+            if self._last_wrench_rejection:
+                values['last_wrench_rejection'] = self._last_wrench_rejection
             brakes, failed = emu.brakes_engaged, bool(emu.failed_joints)
             self._longest_stale_run = 0
-        status = DiagnosticStatus(name=f'{self.get_name()}: arm', hardware_id='coman_plus_arm')
+        status = DiagnosticStatus(
+            name=f'{self.get_fully_qualified_name()[1:]}: arm', hardware_id=self.hardware_id
+        )
         status.level = DiagnosticStatus.WARN if brakes or failed else DiagnosticStatus.OK
         status.message = 'brakes engaged (no fresh command)' if brakes else 'running'
         if failed:

@@ -7,6 +7,7 @@ Examples::
     uosc-experiments all --out docs/experiments
     uosc-experiments regulation --posture both --duration 1.5
     uosc-experiments tracking --mismatch on --fail-joint ShR
+    uosc-experiments regulation --mcap             # also <out>/regulation/<run>.mcap
     uosc-experiments run my-scenario.yaml          # a copied and edited scenario file
     uosc-experiments compare --out docs/compare    # osc / qp / dynamics_qp / TSID
 """
@@ -54,6 +55,11 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_argument('--no-progress', action='store_true', help='no progress bar')
     common.add_argument('--no-snapshots', action='store_true', help='skip the arm pictures')
     common.add_argument('--no-csv', action='store_true', help='skip the CSV time series')
+    common.add_argument(
+        '--mcap',
+        action='store_true',
+        help="also write each run as an MCAP recording of the nodes' topics, simulated stamps",
+    )
     parser = argparse.ArgumentParser(
         prog='uosc-experiments', description=__doc__.split('\n')[0] if __doc__ else None
     )
@@ -122,12 +128,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 progress=not args.no_progress,
                 snapshots=not args.no_snapshots,
                 csv=not args.no_csv,
+                mcap=args.mcap,
             )
             results[scenario.name] = result
             print(
                 f'{scenario.name}: {result.simulated_time:.1f} simulated s in '
                 f'{result.wall_time:.1f} s ({result.simulated_time / result.wall_time:.2f}x) '
-                f'-> {result.markdown}',
+                f'-> {result.markdown}' + ''.join(f'\n  {path}' for path in result.recordings),
                 flush=True,
             )
     except UoscError as exc:

@@ -25,6 +25,7 @@ class ExperimentResult:
     windows: dict[str, dict[str, RunMetrics]] = field(default_factory=dict)  # extra windows
     figures: list[Path] = field(default_factory=list)
     csvs: list[Path] = field(default_factory=list)
+    recordings: list[Path] = field(default_factory=list)  # MCAP files (--mcap)
     markdown: Path | None = None
     wall_time: float = 0.0  # [s]
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from uosc_ros.experiments import metrics as metrics_mod
 from uosc_ros.experiments.csvio import write_csv
+from uosc_ros.experiments.mcap_export import write_run_mcap
 from uosc_ros.experiments.plots import plot_scenario
 from uosc_ros.experiments.report import ExperimentResult, experiment_markdown, summary_markdown
 from uosc_ros.experiments.runner import run_scenario
@@ -30,8 +31,10 @@ def run_experiment(
     progress: bool = True,
     snapshots: bool = True,
     csv: bool = True,
+    mcap: bool = False,
 ) -> ExperimentResult:
-    """Simulate every run of ``scenario``; write CSVs, PNGs, ``<name>.md`` to ``<out>/<name>/``."""
+    """Simulate every run of ``scenario``; write CSVs, PNGs, ``<name>.md`` to ``<out>/<name>/``
+    (and with ``mcap`` each run as an MCAP recording, :mod:`uosc_ros.experiments.mcap_export`)."""
     t0 = time.perf_counter()
     logs = list(run_scenario(scenario, mismatch, progress=progress, snapshots=snapshots))
     result = ExperimentResult(
@@ -49,6 +52,8 @@ def run_experiment(
     exp_dir.mkdir(parents=True, exist_ok=True)
     if csv:
         result.csvs = [write_csv(log, exp_dir / f'{log.name}.csv') for log in logs]
+    if mcap:
+        result.recordings = [write_run_mcap(log, exp_dir / f'{log.name}.mcap') for log in logs]
     result.figures = plot_scenario(scenario, logs, exp_dir)
     result.wall_time = time.perf_counter() - t0
     result.markdown = experiment_markdown(result, out_dir)

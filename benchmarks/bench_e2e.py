@@ -26,11 +26,14 @@ fresh command computed from the state published by the step before it.
 
     python benchmarks/bench_e2e.py [--seconds 30] [--fail-at 10] [--pin] [--listener]
         [--floor-seconds 20] [--controller-args '-p mode:=qp'] [--emulator-args ...]
-        [--nodes-from OTHER_CHECKOUT] [--profile DIR] [--record] [--json out.json]
+        [--nodes-from OTHER_CHECKOUT] [--profile DIR] [--markers] [--record] [--json out.json]
 
-``--record`` runs the MCAP recorder (``uosc_ros.nodes.recorder_node``, default topics) beside
-the nodes, writing into the trace directory, and reports its CPU and the file: the same
-command with and without it gives the recorder's cost on the loop.
+``--markers`` subscribes this process to ``/uosc_controller/markers`` (serialized, never
+deserialized), so the controller builds and publishes its live view (≤ 30 Hz) and reports
+the time it takes. ``--record`` runs the MCAP recorder (``uosc_ros.nodes.recorder_node``,
+default topics, markers among them) beside the nodes, writing into the trace directory, and
+reports its CPU and the file. The same command with and without each gives its cost on the
+loop (the recorder's includes the topics the controller publishes only when subscribed).
 
 The same invocation first runs the DDS floor (``bench_dds_floor.run_floor``: two Python
 processes, empty callbacks) and reports each figure beside the floor's, so that the targets
@@ -215,6 +218,18 @@ def run_loop(args: argparse.Namespace, trace_dir: Path) -> dict[str, Any]:
             diag[key] = {kv.key: kv.value for kv in status.values}
 
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+    markers = [0]
+    if args.markers:
+        from visualization_msgs.msg import MarkerArray
+
+        from uosc_ros.nodes.live_view import markers_qos
+
+        def on_markers(_: bytes) -> None:
+            markers[0] += 1
+
+        node.create_subscription(
+            MarkerArray, '/uosc_controller/markers', on_markers, markers_qos(), raw=True
+        )
     fail = node.create_client(SetBool, '/arm_emulator/fail/RShSag')
 
     def spin_for(seconds: float) -> None:
@@ -247,6 +262,7 @@ def run_loop(args: argparse.Namespace, trace_dir: Path) -> dict[str, Any]:
             stdout=subprocess.PIPE,
         )  # fmt: skip
         t0_ns, t0 = time.time_ns(), time.monotonic()
+        markers0 = markers[0]
         spin_for(args.fail_at)
         future = fail.call_async(SetBool.Request(data=True))
         fail_ns = time.time_ns()
@@ -273,6 +289,7 @@ def run_loop(args: argparse.Namespace, trace_dir: Path) -> dict[str, Any]:
                 },
             }
         out['window_ns'] = (t0_ns, t1_ns)
+        out['markers_hz'] = (markers[0] - markers0) / wall
         out['fail_ns'] = fail_ns
         out['diagnostics'] = diag
     finally:
@@ -438,7 +455,8 @@ def report(result: dict[str, Any]) -> str:
         f'pinned: {result["pin"]}; listener: {result["listener"]} '
         f'(optional topics: {result.get("listen_side", False)}); '
         f'controller args: {result["controller_args"] or "-"}; '
-        f'emulator args: {result["emulator_args"] or "-"}; nodes from: {result["nodes_from"]}',
+        f'emulator args: {result["emulator_args"] or "-"}; nodes from: {result["nodes_from"]}; '
+        f'markers subscribed here: {result["markers"]}; recorder: {result["record"]}',
         '',
         '| figure | loop | floor | target |',
         '| --- | --- | --- | --- |',
@@ -496,6 +514,12 @@ def report(result: dict[str, Any]) -> str:
             f'| {name} RSS start → end [MB] (growth) | {p["rss_start_mb"]:.1f} → '
             f'{p["rss_end_mb"]:.1f} ({p["rss_growth_mb"]:+.2f}) | | < +{RSS_GROWTH_MB:g} |',
         ]
+    if result['markers'] or result['record']:
+        build = result['diagnostics'].get('controller', {}).get('marker_build_us', '-')
+        lines.append(
+            f'| markers received here [Hz], controller build mean [µs] | '
+            f'{result["markers_hz"]:.1f}, {build} | | ≤ 30 Hz |'
+        )
     if 'recorder' in result:
         p = result['recorder']
         lines += [
@@ -549,6 +573,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--keep', type=Path, help='keep traces and logs in this directory')
     parser.add_argument('--record', action='store_true', help='run the MCAP recorder beside')
     parser.add_argument('--recorder-args', default='', help="e.g. '-p compression:=none'")
+    parser.add_argument('--markers', action='store_true', help='subscribe to ~/markers here')
     args = parser.parse_args(argv)
     args.nodes_from = args.nodes_from.resolve()
     floor = None
@@ -578,6 +603,8 @@ def main(argv: list[str] | None = None) -> int:
             'floor': floor,
             'fail_at': args.fail_at,
             'pin': args.pin,
+            'markers': args.markers,
+            'record': args.record,
             'listener': args.listener or args.listen_side,
             'listen_side': args.listen_side,
             'listener_counts': loop.get('listener'),

@@ -49,7 +49,7 @@ class LiveView:
         self._supervisor = supervisor
         self._markers = ArmMarkers(core.model)  # its own Pinocchio data
         self.published = 0  # marker arrays sent
-        self.build_time = 0.0  # [s] of the last one (scene and serialisation)
+        self.build_seconds = 0.0  # [s] spent building and sending them
         self._timer = node.create_timer(period, self.publish)
 
     @property
@@ -76,5 +76,12 @@ class LiveView:
         data = marker_array_cdr(self._markers.scene(view), round(core.state.stamp * 1e9))
         self._pub.publish(data)
         self.published += 1
-        self.build_time = time.perf_counter() - start
+        self.build_seconds += time.perf_counter() - start
         return True
+
+    def diagnostics(self) -> dict[str, str]:
+        """Marker arrays sent and their mean cost (scene, serialisation, publish)."""
+        values = {'markers_published': str(self.published)}
+        if self.published:
+            values['marker_build_us'] = f'{1e6 * self.build_seconds / self.published:.0f}'
+        return values

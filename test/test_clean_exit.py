@@ -136,3 +136,27 @@ def test_node_ends_on_sigint_with_exit_0_and_no_leak_report(
     assert code == 0, text
     assert leak_lines(text) == [], text
     assert 'Traceback' not in text, text
+
+
+def test_ctrl_c_while_the_loop_runs_interrupts_no_tick(tmp_path: Path) -> None:
+    """The emulator (realtime, 1 kHz) and the controller (dynamics_qp, its worker) exchange
+    states and commands, so a signal nearly always arrives inside a callback; SIGINT to
+    both process groups, twice over (fresh processes), ends each with exit code 0 and no
+    traceback, no failed-callback report and no 'leaked' line (before the stop handlers a
+    KeyboardInterrupt in the tick was logged as 'Exception in ... callback')."""
+    for attempt in range(2):
+        emu_log, ctl_log = tmp_path / f'emu{attempt}.log', tmp_path / f'ctl{attempt}.log'
+        emu = start(['-m', 'uosc_ros.nodes.emulator_node', '--ros-args',
+                     '-p', 'clock_mode:=realtime'], emu_log)  # fmt: skip
+        ctl = start(['-m', 'uosc_ros.nodes.controller_node', '--ros-args',
+                     '-p', 'mode:=dynamics_qp'], ctl_log)  # fmt: skip
+        try:
+            wait_for(ctl_log, 'first joint state', ctl, timeout=240.0)
+            time.sleep(3.0)  # the loop runs, the worker is up
+        finally:
+            codes = (stop_node(ctl, timeout=20.0), stop_node(emu, timeout=20.0))
+        for log in (ctl_log, emu_log):
+            text = log.read_text(errors='replace')
+            assert 'Traceback' not in text and 'Exception in' not in text, text
+            assert leak_lines(text) == [], text
+        assert codes == (0, 0), (ctl_log.read_text(), emu_log.read_text())

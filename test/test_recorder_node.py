@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 import rclpy
 from geometry_msgs.msg import Vector3Stamped
@@ -165,6 +166,31 @@ def test_records_every_published_message_and_exits_cleanly(
     assert all(m.log_time_ns >= m.publish_time_ns > 0 for m in raw)
 
 
+def test_max_rate_keeps_one_message_per_interval(publisher: Publisher, tmp_path: Path) -> None:
+    """With max_rate 100 Hz, of 300 vectors published 2 ms apart the file holds an ordered
+    subset of them (the values as published), kept at least 10 ms apart in reception time;
+    the recorder still received all of them."""
+    output, log = tmp_path / 'rate.mcap', tmp_path / 'recorder.log'
+    proc = start_recorder(output, log, "topics:=['/rec_test/vector']", 'max_rate:=100.0')
+    try:
+        assert publisher.spin_until(
+            lambda: publisher.recorder_subscribed('/rec_test/vector'), 60.0
+        )
+        publisher.publish(0, 300)
+        publisher.spin_until(lambda: False, 1.0)
+    finally:
+        code = stop_node(proc, timeout=20.0)
+    assert code == 0, log.read_text()
+    kept = read_messages(output).on('/rec_test/vector')
+    values = vector_values([m.message for m in kept])
+    everything = expected_vectors(300)
+    assert values == sorted(values, key=everything.index)  # an ordered subset
+    assert set(values) <= set(everything)
+    gaps = np.diff([m.log_time_ns for m in kept])
+    assert len(kept) >= 20 and gaps.min() >= 10_000_000
+    assert len(kept) < 300
+
+
 def test_a_killed_recorder_leaves_its_flushed_messages_readable(
     publisher: Publisher, tmp_path: Path
 ) -> None:
@@ -241,5 +267,7 @@ def test_records_the_emulator_node(ros: None, tmp_path: Path) -> None:
     masks = contents.on('/fault_mask')
     assert masks and list(masks[0].message.data) == [0.0] * 7
     diagnostics = contents.on('/diagnostics')
-    assert any(s.hardware_id == 'coman_plus_arm' for d in diagnostics for s in d.message.status)
+    assert any(
+        s.hardware_id == 'coman_plus_right_arm' for d in diagnostics for s in d.message.status
+    )
     assert str(REPO) and sys.executable  # (the nodes ran from this checkout's sources)

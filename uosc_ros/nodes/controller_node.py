@@ -72,6 +72,7 @@ from uosc_ros.nodes.ros_util import (
     make_executor,
     sensor_qos,
     spin_executor,
+    stop_on_signals,
     time_to_seconds,
     trace_from_env,
 )
@@ -375,7 +376,7 @@ class ControllerNode(Node):
         values['rejected_targets'] = str(self._target_rejections)
         if self._last_target_rejection:
             values['last_target_rejection'] = self._last_target_rejection
-        values['markers_published'] = str(self.live_view.published)
+        values.update(self.live_view.diagnostics())
         if values.get('fault_reaction_worker') == 'dead':
             self.get_logger().error(
                 'fault-reaction worker is dead: dynamics_qp reacts with the QP alone',
@@ -406,7 +407,7 @@ def main(args: list[str] | None = None) -> None:
         executor = make_executor(node.executor_kind)
         executor.add_node(node)
         make_loop_realtime(node.realtime, 'receive', node.get_logger().info)
-        spin_executor(executor, node.context)
+        spin_executor(executor, node.context, stop_on_signals())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigError as exc:

@@ -66,6 +66,7 @@ from uosc_ros.nodes.ros_util import (
     seconds_to_time,
     sensor_qos,
     spin_executor,
+    stop_on_signals,
     trace_from_env,
 )
 from uosc_ros.resources import urdf_robot_name
@@ -443,7 +444,7 @@ def main(args: list[str] | None = None) -> None:
         executor.add_node(node)
         freeze_startup_objects()  # (again, for lockstep, which has no physics thread)
         node.make_executor_realtime()
-        spin_executor(executor, node.context)
+        spin_executor(executor, node.context, stop_on_signals())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigError as exc:

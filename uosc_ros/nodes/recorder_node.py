@@ -20,7 +20,9 @@ Parameters: ``output`` (file path; empty: ``uosc_<date>_<time>.mcap`` in the wor
 directory; an existing file is never overwritten), ``topics`` (absolute names or shell
 patterns; default ``uosc_ros.recording.topics.DEFAULT_TOPICS``), ``max_file_bytes`` (split
 size, 0: one file), ``chunk_bytes``, ``compression`` (zstd | lz4 | none),
-``flush_period`` [s], ``discovery_period`` [s], ``drain_period`` [s], ``queue_depth``.
+``flush_period`` [s], ``discovery_period`` [s], ``drain_period`` [s], ``queue_depth``,
+``max_rate`` [Hz] (per topic, by reception time; 0: every message; 100 keeps a 1 kHz topic
+at 100 Hz).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from uosc_ros.errors import ConfigError, UoscError
+from uosc_ros.nodes.ros_util import spin_executor, stop_on_signals
 from uosc_ros.recording.mcap_writer import Compression, McapRecording, RecordingConfig
 from uosc_ros.recording.topics import DEFAULT_TOPICS, default_output, selected, validate_entries
 
@@ -51,6 +54,11 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     'discovery_period': (0.5, '[s] look for new matching topics this often'),
     'drain_period': (0.005, '[s] take the arrived messages of every topic this often'),
     'queue_depth': (100, 'messages kept per subscription between two drains'),
+    'max_rate': (
+        0.0,
+        '[Hz] per topic: keep a message only 1/max_rate after the last kept '
+        '(reception time); 0: every message',
+    ),
 }
 
 
@@ -120,6 +128,11 @@ class RecorderNode(Node):
         self.depth = int(values['queue_depth'])
         if self.depth < 1:
             raise ConfigError('queue_depth must be at least 1')
+        max_rate = float(values['max_rate'])
+        if max_rate < 0.0:
+            raise ConfigError('max_rate must be >= 0')
+        self._min_interval = round(1e9 / max_rate) if max_rate else 0  # [ns]
+        self._last_kept: dict[str, int] = {}  # topic -> reception time of the last kept [ns]
         self.recording = McapRecording(config)
         self.received: dict[str, int] = {}  # topic -> messages received
         self._recorded: dict[str, tuple[str, Any]] = {}  # topic -> (type name, subscription)
@@ -168,13 +181,19 @@ class RecorderNode(Node):
                         break
                     data, info = taken
                     received = int(info['received_timestamp'])
+                    self.received[topic] += 1
+                    if self._min_interval:
+                        if received - self._last_kept.get(topic, -self._min_interval) < (
+                            self._min_interval
+                        ):
+                            continue
+                        self._last_kept[topic] = received
                     source = int(info.get('source_timestamp') or received)
                     try:
                         self.recording.write_cdr(topic, type_name, received, data, source)
                     except UoscError as exc:  # e.g. no .msg file for the type
                         self._stop_topic(topic, str(exc))
                         break
-                    self.received[topic] += 1
 
     def _flush(self) -> None:
         self._drain()
@@ -203,7 +222,7 @@ def main(args: list[str] | None = None) -> None:
         node = RecorderNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        spin_executor(executor, node.context, stop_on_signals())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigError as exc:

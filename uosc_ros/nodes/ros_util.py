@@ -6,6 +6,8 @@ Only this package's nodes import it, so importing the ROS-free core never import
 from __future__ import annotations
 
 import os
+import signal
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -269,22 +271,39 @@ def make_executor(kind: str, context: Any = None) -> Any:
     return SingleThreadedExecutor(context=context)
 
 
-def spin_executor(executor: Any, context: Any) -> None:
-    """Spin until the context shuts down (SIGINT) or a callback raises.
+def stop_on_signals() -> threading.Event:
+    """Make SIGINT and SIGTERM (Ctrl-C, ``ros2 launch`` stopping the nodes) a request to
+    stop spinning instead of a ``KeyboardInterrupt`` raised inside whatever callback runs.
 
-    ``EventsExecutor.spin()`` of rclpy 7.1 (Jazzy) never runs a callback in these nodes
-    (timers, subscriptions and services all stay silent; it looked like a lockstep stall
-    after a few steps), while ``spin_once`` works, so the events executor is spun by
-    repeated ``spin_once`` calls.
+    Python delivers a signal between two bytecodes of the main thread, which in a node is
+    nearly always inside a callback: the interrupt would end a tick half done and rclpy
+    would log it as a failed callback, with its traceback. With the handlers from here the
+    current callback finishes, :func:`spin_executor` returns at its next turn, and the node
+    shuts down in order. Call from the main thread, after the node is built (a signal
+    during start-up still interrupts it).
     """
-    from rclpy.executors import SingleThreadedExecutor
+    stop = threading.Event()
 
-    if isinstance(executor, SingleThreadedExecutor):
-        executor.spin()
-        return
+    def request_stop(signum: int, frame: object) -> None:
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, request_stop)
+    return stop
+
+
+def spin_executor(executor: Any, context: Any, stop: threading.Event | None = None) -> None:
+    """Spin until ``stop`` is set (:func:`stop_on_signals`), the context shuts down, or a
+    callback raises.
+
+    Both executors are spun by repeated ``spin_once`` calls, so that ``stop`` is seen
+    within 0.1 s. (``EventsExecutor.spin()`` of rclpy 7.1, Jazzy, never runs a callback in
+    these nodes — timers, subscriptions and services all stay silent — while ``spin_once``
+    works.)
+    """
     import rclpy
 
-    while rclpy.ok(context=context):
+    while rclpy.ok(context=context) and not (stop is not None and stop.is_set()):
         executor.spin_once(timeout_sec=0.1)
 
 

@@ -21,7 +21,7 @@ from launch_ros.substitutions import FindPackageShare
 
 PACKAGE = 'uosc_ros'
 MODES = ['gravity', 'osc', 'qp', 'dynamics_qp']  # uosc_ros.config.MODES
-CLOCK_MODES = ['realtime', 'lockstep']  # uosc_ros.nodes.emulator_node.CLOCK_MODES
+CLOCK_MODES = ['realtime', 'lockstep']  # uosc_ros.nodes.emulator_params.CLOCK_MODES
 
 
 def text(name: str) -> ParameterValue:

@@ -118,7 +118,8 @@ def test_node_ends_on_sigint_with_exit_0_and_no_leak_report(
     """The emulator and controller nodes (both freeze through freeze_startup_objects; the
     controller in dynamics_qp with its fault-reaction worker process) stop on SIGINT to
     their process group, as Ctrl-C in a terminal sends it, with exit code 0, no traceback
-    and no 'leaked' line."""
+    and no 'leaked' line; the controller's log says it is building before the kernels'
+    warm-up and then how long that took."""
     log = tmp_path / f'{node}.log'
     if node == 'emulator':
         args = ['-m', 'uosc_ros.nodes.emulator_node', '--ros-args', '-p', 'clock_mode:=lockstep']
@@ -136,6 +137,9 @@ def test_node_ends_on_sigint_with_exit_0_and_no_leak_report(
     assert code == 0, text
     assert leak_lines(text) == [], text
     assert 'Traceback' not in text, text
+    if node == 'controller':  # the start says what it waits for, then how it went
+        assert text.index('building the controller') < text.index('numba kernels')
+        assert 'numba kernels' in text and ' s (' in text.split('numba kernels')[1], text
 
 
 def test_ctrl_c_while_the_loop_runs_interrupts_no_tick(tmp_path: Path) -> None:

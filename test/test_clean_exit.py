@@ -9,6 +9,7 @@ stderr is read whole.
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -16,6 +17,8 @@ from pathlib import Path
 
 import pytest
 from rosproc import REPO, stop_node
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 BUILD_AND_FREEZE = """
 import gc, sys
@@ -138,8 +141,9 @@ def test_node_ends_on_sigint_with_exit_0_and_no_leak_report(
     assert leak_lines(text) == [], text
     assert 'Traceback' not in text, text
     if node == 'controller':  # the start says what it waits for, then how it went
-        assert text.index('building the controller') < text.index('numba kernels')
-        assert 'numba kernels' in text and ' s (' in text.split('numba kernels')[1], text
+        report = re.search(r'\d+ numba kernels (compiled|loaded from the cache) in [\d.]+ s', text)
+        assert report is not None, text
+        assert text.index('building the controller') < report.start()
 
 
 def test_ctrl_c_while_the_loop_runs_interrupts_no_tick(tmp_path: Path) -> None:

@@ -33,6 +33,8 @@ from std_msgs.msg import String
 from uosc_ros.nodes.ros_util import sensor_qos
 from uosc_ros.recording.mcap_read import read_messages, recover
 
+pytestmark = [pytest.mark.ros]
+
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL

@@ -221,3 +221,32 @@ def test_forward_dynamics_inverts_rnea(arm: RobotModel) -> None:
         q_dd = arm.forward_dynamics(q, v, tau)
         residual = state.A @ q_dd + state.h - tau
         assert np.abs(residual).max() < 1e-10 * max(1.0, float(np.abs(tau - state.h).max()))
+
+
+def test_quaternion_is_scipys_and_keeps_no_memory() -> None:
+    """quaternion_xyzw equals SciPy's quaternion of the matrix (up to the sign, fixed by
+    w ≥ 0) for 2000 random rotations and for the four branch cases (180° about x, y, z, and
+    the identity), to 1e-12; 100 000 calls leave the resident memory within 1 MB (the
+    Pinocchio 4.0 quaternion it replaces kept ~7 MB)."""
+    import psutil
+    from scipy.spatial.transform import Rotation
+
+    from uosc_ros.model import quaternion_xyzw
+
+    special = [np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]),
+               np.diag([-1.0, -1.0, 1.0]), np.eye(3)]  # fmt: skip
+    rotations = list(Rotation.random(2000, random_state=4).as_matrix()) + special
+    for r in rotations:
+        q = quaternion_xyzw(r)
+        ref = Rotation.from_matrix(r).as_quat()
+        ref = -ref if ref[3] < 0.0 or (ref[3] == 0.0 and np.dot(ref, q) < 0.0) else ref
+        np.testing.assert_allclose(q, ref, atol=1e-12)
+        assert q[3] >= 0.0
+    proc = psutil.Process()
+    r = rotations[0]
+    for _ in range(1000):
+        quaternion_xyzw(r)
+    before = proc.memory_info().rss
+    for _ in range(100_000):
+        quaternion_xyzw(r)
+    assert proc.memory_info().rss - before < 2**20

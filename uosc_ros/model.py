@@ -8,6 +8,7 @@ velocity. Nothing in here depends on ROS.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Literal
@@ -204,6 +205,28 @@ def fill_dynamics(
 
 
 def quaternion_xyzw(rotation: np.ndarray) -> np.ndarray:
-    """The unit quaternion (x, y, z, w) of a rotation matrix (3, 3), w ≥ 0 (ROS order)."""
-    coeffs = np.array(pin.Quaternion(np.asarray(rotation, dtype=float)).coeffs())
-    return -coeffs if coeffs[3] < 0.0 else coeffs
+    """The unit quaternion (x, y, z, w), w ≥ 0 (ROS order), of a rotation matrix (3, 3).
+
+    Shepperd's method: the square root is taken of the largest of 4w², 4x², 4y², 4z² (from
+    the trace and the diagonal), so no division is by a small number. Plain NumPy:
+    ``pinocchio.Quaternion(R)`` of Pinocchio 4.0 keeps ~76 bytes per call, which at 1 kHz
+    is a leak.
+    """
+    m = np.asarray(rotation, dtype=float)
+    m00, m11, m22 = m[0, 0], m[1, 1], m[2, 2]
+    trace = m00 + m11 + m22
+    if trace >= max(m00, m11, m22):
+        s = 2.0 * math.sqrt(max(1.0 + trace, 0.0))
+        q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s)
+    elif m00 >= m11 and m00 >= m22:
+        s = 2.0 * math.sqrt(max(1.0 + m00 - m11 - m22, 0.0))
+        q = (0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s)
+    elif m11 >= m22:
+        s = 2.0 * math.sqrt(max(1.0 - m00 + m11 - m22, 0.0))
+        q = ((m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s)
+    else:
+        s = 2.0 * math.sqrt(max(1.0 - m00 - m11 + m22, 0.0))
+        q = ((m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s)
+    out = np.array(q)
+    out /= np.linalg.norm(out)
+    return -out if out[3] < 0.0 else out

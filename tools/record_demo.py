@@ -127,8 +127,14 @@ def describe(args: argparse.Namespace) -> int:
     fail_t = (failed[0].log_time_ns - t_first) / NS if failed else None
     pos = {_stamp(p): _xyz(p.point) for p in decoded('/uosc_controller/ee_position')}
     ref = {_stamp(p): _xyz(p.point) for p in decoded('/uosc_controller/ee_reference')}
-    stamps = np.array(sorted(set(pos) & set(ref)))
-    err = np.array([np.linalg.norm(pos[s] - ref[s]) for s in stamps])
+    # The controller publishes its optional topics on staggered ticks (SidePublisher): the
+    # reference of each position is the last one published at or before its stamp.
+    ref_stamps = np.array(sorted(ref))
+    stamps = np.array([s for s in sorted(pos) if s >= ref_stamps[0]])
+    last_ref = ref_stamps[np.searchsorted(ref_stamps, stamps, side='right') - 1]
+    err = np.array(
+        [np.linalg.norm(pos[s] - ref[r]) for s, r in zip(stamps, last_ref, strict=True)]
+    )
     x_u2 = [np.linalg.norm(_xyz(v.vector)) for v in decoded('/uosc_controller/disturbance/x_u2')]
     mode = next(
         kv.value for d in decoded('/diagnostics') for status in d.status
@@ -145,7 +151,8 @@ def describe(args: argparse.Namespace) -> int:
             f"; at {fail_t:.2f} s of the recording RShSag (the paper's ShP) loses actuation "
             '(`/fault_mask` changes; in the markers its sphere turns red and is labelled) and '
             'the controller goes on with six joints. Hand position error |x − x_ref| (from '
-            f'`ee_position` and `ee_reference`): median {1e3 * np.median(before):.2f} mm '
+            '`ee_position` and the latest `ee_reference`): median '
+            f'{1e3 * np.median(before):.2f} mm '
             f'before the failure, largest {1e3 * after.max():.1f} mm after it, '
             f'{1e3 * err[-1]:.1f} mm at the end; largest |ẍ_u2| {max(x_u2):.2f} m/s² (the '
             'disturbance the free joint causes at the hand, eq. 25)'
@@ -169,9 +176,10 @@ def describe(args: argparse.Namespace) -> int:
         f'answered {min(rates):.0f}–{max(rates):.0f} joint states a second, the emulator '
         f'applied a fresh command in {100 * min(fresh):.0f}–{100 * max(fresh):.0f} % of its '
         f'steps, and {safe} of {len(rates)} controller statuses reported safe mode (a joint '
-        'state more than 20 ms late). A quiet machine keeps 99 % of the steps fresh '
-        '(docs/performance.md); the late commands are a likely reason why the live error '
-        'is larger than the offline one.'
+        'state more than 20 ms late). The live error is larger than the offline one; the '
+        'live loop applies each command one physics step after the state it answers (the '
+        'offline loop in the same step) and misses some steps; which of the two accounts '
+        'for the difference was not measured.'
     )
     lines = [
         f'# The demo recording: `{path.name}`',

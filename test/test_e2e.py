@@ -319,7 +319,21 @@ def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
         assert spin_until(executor, future.done, 10.0)
         assert future.result() is not None and future.result().success
         t_fail = time.monotonic()
-        spin_until(executor, lambda: False, 2.0)
+        # 1.5 s of the arm's own stamps after the first state with the yaw's effort at 0:
+        # this process may receive the states late (the nodes' threads run SCHED_FIFO on
+        # the two cores) and drop some (best effort), so the wait is on stamps, not time.
+        seen = {'next': 0, 'fail': 0}
+
+        def failure_recorded_for(span_ns: float) -> bool:
+            for row in node.js[seen['next'] :]:
+                if not seen['fail'] and row[4][2] == 0.0 and np.any(row[4] != 0.0):
+                    seen['fail'] = row[0]
+            seen['next'] = len(node.js)
+            return bool(seen['fail']) and node.js[-1][0] - seen['fail'] > span_ns
+
+        assert spin_until(executor, lambda: failure_recorded_for(1.6e9), 120.0), (
+            'the failure was not seen with 1.6 s after it in the joint states'
+        )
     finally:
         for proc in procs:
             stop_node(proc)
@@ -331,6 +345,7 @@ def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
     t0 = controlled[first][0]
     after = [row for row in controlled[first:] if row[0] - t0 <= 1.5e9]
     assert after[-1][0] - t0 > 1.4e9, 'fewer than 1.4 s recorded after the failure'
+    assert len(after) >= 150, f'{len(after)} states received in 1.5 s: too few to measure'
     assert all(row[4][2] == 0.0 for row in after)
     assert all(np.all(np.abs(row[4]) <= model.limits.effort) for row in controlled)
     hold = model.ee_position(controlled[first - 1][2])

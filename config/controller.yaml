@@ -7,6 +7,7 @@ uosc_controller:
     joints: [RShSag, RShLat, RShYaw, RElbj, RForearmPlate, RWrj1, RWrj2]
     ee_frame: RBall
     mode: osc                # gravity | osc | qp | dynamics_qp
+    fault_source: both       # topic (fault_mask) | observer (detected) | both (the union)
     # torque_lower: [...]    # unset: -effort limits of the URDF [N m]
     # torque_upper: [...]    # unset: +effort limits of the URDF [N m]
     osc:                     # eq. 11 and the null-space task
@@ -66,6 +67,24 @@ uosc_controller:
     reference:
       triangle_side: 0.1     # [m] Fig. 5 triangle (~/start_triangle)
       triangle_duration: 3.0 # [s]
+    detection:               # momentum observer and fault isolation (docs/fault-detection.md)
+      observer_gain: 100.0   # [1/s] K of the momentum residual (K x tick_period <= 1)
+      smoothing_gain: 100.0  # [1/s] the stage the isolation decides on
+      threshold_floor: [0.4] # [N m] friction and unmodelled load, one or one per joint
+      relative_threshold: 0.05  # x |smoothed command|: model error
+      viscous_threshold: 0.1 # [N m s/rad] unmodelled viscous friction
+      velocity_noise: 0.01   # [rad/s] expected velocity noise (std)
+      noise_sigmas: 6.0      # noise standard deviations a residual must exceed
+      persistence: 3         # ticks naming the same joint before it latches
+      max_hand_force: 36.0   # [N] largest push at the hand explained as a push
+      isolation_margin: 0.1  # a failure must fit better than a hand force by this
+      combined_margin: 0.5   # 'force and failure' must fit better than the force alone by this
+      min_separation: 0.2    # residual direction's distance from span(J^T) for 'force and failure'
+      overload: 0.2          # a lost torque may exceed the command by this fraction
+      limit_margin: 0.02     # [rad] joints this close to a limit are not evidence
+      speed_limit_scale: 2.0 # no evidence while a joint is faster than this x its limit
+      fraction_window: 64    # ticks of the delivered-fraction fit
+      max_fraction: 0.9      # largest delivered fraction that still latches
     node:                    # the ROS node itself
       executor: events       # events (rclpy's EventsExecutor) | single
       staleness_period: 0.01 # [s] staleness poll (and safe-command) period

@@ -19,6 +19,7 @@ arm_emulator:
     # [rad] start posture: the paper-notes posture near the passive-shoulder equilibrium.
     initial_q: [0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0]
     watchdog_steps: 20          # stale steps before the brakes engage (0: no watchdog)
+    failed_torque_fraction: 0.0 # torque a failed joint still applies, x its command (0: free swing)
     # Model mismatch, all off by default.
     mass_scale_spread: 0.0      # link mass and inertia x U(1-s, 1+s)
     joint_damping: 0.0          # [N m s/rad] viscous, every joint

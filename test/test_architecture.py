@@ -29,7 +29,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ('uosc_ros.osc', 'uosc_ros.qp', 'uosc_ros.visualization'),
     ('uosc_ros.task_qp', 'uosc_ros.dynamics_qp'),
     ('uosc_ros.core',),
-    ('uosc_ros.reactions', 'uosc_ros.references', 'uosc_ros.supervision'),
+    ('uosc_ros.reactions', 'uosc_ros.references', 'uosc_ros.supervision', 'uosc_ros.detection'),
     ('uosc_ros.factory',),
     ('uosc_ros.experiments', 'uosc_ros.peers'),
     ('uosc_ros.nodes',),

@@ -26,8 +26,9 @@ from uosc_ros.errors import ConfigError
 
 SPECS = field_specs(ControllerConfig)
 EPS = 1e-9  # relative step outside a bound
-# Ranges the checks cannot reach alone: dt ≤ horizon bounds dt from above.
-COUPLED = {'fault_plan.dt'}
+# Ranges the checks cannot reach alone: dt ≤ horizon bounds dt from above, the fraction
+# window's lower bound is 2 × persistence.
+COUPLED = {'fault_plan.dt', 'detection.fraction_window'}
 
 
 def _leaf_type(name: str) -> Any:
@@ -44,14 +45,15 @@ def _value(name: str, x: float) -> Any:
     if kind is int:
         x = int(math.floor(x)) if x < 0 or x == int(x) else int(x)
     if typing.get_origin(kind) is tuple:
-        return [x] * (7 if name.startswith('torque_') else 3)
+        per_joint = name.startswith('torque_') or name == 'detection.threshold_floor'
+        return [x] * (7 if per_joint else 3)
     return x
 
 
 def test_every_field_has_a_description() -> None:
-    """field_specs walks every leaf (53 of them, the same as flatten), none undescribed,
+    """field_specs walks every leaf (71 of them, the same as flatten), none undescribed,
     and refuses a dataclass with an undescribed field."""
-    assert set(SPECS) == set(flatten(ControllerConfig())) and len(SPECS) == 53
+    assert set(SPECS) == set(flatten(ControllerConfig())) and len(SPECS) == 71
     assert all(s.doc for s in SPECS.values())
 
     @dataclasses.dataclass(frozen=True)

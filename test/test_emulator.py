@@ -138,6 +138,41 @@ def test_failed_joint_gets_exactly_zero(emu: ArmEmulator) -> None:
     assert emu.step().effort[3] == 5.0
 
 
+def test_partial_failure_applies_the_fraction(model: RobotModel) -> None:
+    """A failed joint with torque fraction α applies α × its saturated command (reported as
+    effort, +0.0 for α = 0 and a negative command) and the motion matches ABA with that
+    torque; the config's fraction is the default, a per-failure one overrides it, restoring
+    gives the full command back, and a fraction outside [0, 1] is a ConfigError."""
+    config = EmulatorConfig(initial_q=tuple(Q_START), failed_torque_fraction=0.3)
+    with ArmEmulator(config) as emulator:
+        command = np.array([-20.0, 10.0, 5.0, -200.0, 1.0, 0.5, 0.2])  # RElbj saturates
+        assert emulator.fail_joint('RElbj')  # the config's fraction, 0.3
+        assert emulator.fail_joint('RShSag', torque_fraction=0.0)
+        q, v = emulator.true_q_v()
+        emulator.set_command(command)
+        meas = emulator.step()
+        expected = command.copy()
+        expected[3] = 0.3 * -emulator.effort_limits[3]
+        expected[0] = 0.0
+        np.testing.assert_array_equal(meas.effort, expected)
+        assert not np.signbit(meas.effort[0]), 'free swing reports +0.0'
+        assert not meas.saturated[3]
+        reference = model.forward_dynamics(q, v, expected)
+        error = np.linalg.norm(_qdd(v, meas.v) - reference) / np.linalg.norm(reference)
+        assert error < REL_TOL
+        emulator.restore_all()
+        emulator.set_command(command)
+        assert emulator.step().effort[3] == -emulator.effort_limits[3]
+        for bad in (-0.1, 1.5, float('nan')):
+            with pytest.raises(ConfigError):
+                emulator.fail_joint('RElbj', torque_fraction=bad)
+        assert not emulator.failed_joints, 'a rejected fraction fails nothing'
+    with pytest.raises(ConfigError):
+        EmulatorConfig(failed_torque_fraction=2.0).validate()
+    loaded = emulator_config_from_mapping({'failed_torque_fraction': 0.25})
+    assert loaded.failed_torque_fraction == 0.25
+
+
 def test_watchdog_brakes_after_stale_steps_and_release(emu: ArmEmulator) -> None:
     """After watchdog_steps (20 by default) consecutive steps without a fresh command the
     brakes engage and hold the arm; the next fresh command releases them and is applied at

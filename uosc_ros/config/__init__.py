@@ -1,11 +1,13 @@
 """Configuration of the controller: nested frozen dataclasses, built from YAML or ROS parameters.
 
 ``ControllerConfig`` holds the arm, the mode and the torque limits, and one part per layer
-(``osc``, ``task_qp``, ``dynamics_qp``, ``fault_plan``, ``supervisor``, ``reference``), each
+(``osc``, ``task_qp``, ``dynamics_qp``, ``fault_plan``, ``supervisor``, ``reference``,
+``detection``), each
 validating itself. ROS parameter names are the dotted paths (``dynamics_qp.slack_weight``).
 """
 
 from uosc_ros.config.controller import COMAN_JOINTS, MODES, ControllerConfig
+from uosc_ros.config.detection import FAULT_SOURCES, DetectionConfig
 from uosc_ros.config.mapping import (
     LEGACY_KEYS,
     NODE_GROUP,
@@ -26,11 +28,13 @@ from uosc_ros.config.parts import (
 
 __all__ = [
     'COMAN_JOINTS',
+    'FAULT_SOURCES',
     'LEGACY_KEYS',
     'MODES',
     'NODE_GROUP',
     'NODE_NAME',
     'ControllerConfig',
+    'DetectionConfig',
     'DynamicsQpConfig',
     'FaultPlanConfig',
     'OscConfig',

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from uosc_ros.config.detection import FAULT_SOURCES, DetectionConfig
 from uosc_ros.config.parts import (
     DynamicsQpConfig,
     FaultPlanConfig,
@@ -49,12 +50,19 @@ class ControllerConfig:
         (), 'upper torque limit per joint; empty: +effort limit of the URDF', 'N·m', low=0.0,
         runtime=True,
     )  # fmt: skip
+    fault_source: str = spec(
+        'both',
+        'where failed joints come from: the fault_mask topic, the momentum observer, or both '
+        '(the union)',
+        choices=FAULT_SOURCES,
+    )
     osc: OscConfig = field(default_factory=OscConfig)
     task_qp: TaskQpConfig = field(default_factory=TaskQpConfig)
     dynamics_qp: DynamicsQpConfig = field(default_factory=DynamicsQpConfig)
     fault_plan: FaultPlanConfig = field(default_factory=FaultPlanConfig)
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    detection: DetectionConfig = field(default_factory=DetectionConfig)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -70,6 +78,13 @@ class ControllerConfig:
             raise ConfigError('torque_lower must be <= 0 (a failed joint gets 0 N·m)')
         if self.torque_upper and min(self.torque_upper) < 0.0:
             raise ConfigError('torque_upper must be >= 0 (a failed joint gets 0 N·m)')
+        if self.fault_source not in FAULT_SOURCES:
+            raise ConfigError(
+                f'fault_source must be one of {FAULT_SOURCES}, got {self.fault_source!r}'
+            )
+        self.detection.check_period(self.supervisor.tick_period)
+        if len(self.detection.threshold_floor) not in (1, k):
+            raise ConfigError(f'detection.threshold_floor must have 1 or {k} entries')
         if self.osc.posture and len(self.osc.posture) != k:
             raise ConfigError(f'osc.posture must be empty or have {k} entries')
 

@@ -10,7 +10,7 @@ import numpy as np
 import pybullet as pb
 from numpy.typing import ArrayLike, NDArray
 
-from uosc_ros.emulator.config import EmulatorConfig
+from uosc_ros.emulator.config import EmulatorConfig, check_fraction
 from uosc_ros.emulator.measurement import (
     BoolArray,
     FloatArray,
@@ -122,6 +122,7 @@ class ArmEmulator:
         self._applied = np.zeros(k)
         self._saturated = np.zeros(k, dtype=bool)
         self._failed = np.zeros(k, dtype=bool)
+        self._torque_gain = np.ones(k)  # 1 on healthy joints, the fraction on failed ones
         self._motor_force = np.zeros(k)
         self._abs_command = np.zeros(k)
         self._neg_effort = -self.effort_limits
@@ -204,7 +205,8 @@ class ArmEmulator:
         self._last_fresh = fresh
         if self._motors_dirty:
             self._apply_motor_forces()
-        # Motor torque: saturated at the effort limits, zero on failed joints, none when braked.
+        # Motor torque: saturated at the effort limits, scaled by the fraction (0: free
+        # swing) on failed joints, none when braked.
         # (max then min is np.clip for the finite commands set_command lets through.)
         applied, saturated = self._applied, self._saturated
         np.maximum(self._command, self._neg_effort, out=applied)
@@ -212,7 +214,8 @@ class ArmEmulator:
         np.abs(self._command, out=self._abs_command)
         np.greater(self._abs_command, self.effort_limits, out=saturated)
         if self._any_failed:
-            applied[self._failed] = 0.0
+            np.multiply(applied, self._torque_gain, out=applied)
+            applied += 0.0  # 0 × a negative command is −0.0: report +0.0
             saturated[self._failed] = False
         if self._brakes:
             applied[:] = 0.0
@@ -308,18 +311,29 @@ class ArmEmulator:
         return self._step
 
     # ----------------------------------------------------------------- faults
-    def fail_joint(self, name: str, failed: bool = True) -> bool:
-        """Make joint ``name`` un-actuated (free-swinging) from the next step, or restore it.
+    def fail_joint(
+        self, name: str, failed: bool = True, torque_fraction: float | None = None
+    ) -> bool:
+        """Make joint ``name`` fail from the next step, or restore it.
+
+        A failed joint applies ``torque_fraction`` × its saturated command (default: the
+        config's ``failed_torque_fraction``; 0.0 is free-swinging). The fraction of a joint
+        that is already failed is not changed.
 
         :returns: whether the state changed (repeated calls are no-ops).
         :raises UnknownJointError: the arm has no joint ``name``.
+        :raises ConfigError: ``torque_fraction`` outside [0, 1].
         """
         if name not in self._index:
             raise UnknownJointError(f'unknown joint {name!r}; joints are {self.joint_names}')
+        fraction = check_fraction(
+            self.config.failed_torque_fraction if torque_fraction is None else torque_fraction
+        )
         i = self._index[name]
         if bool(self._failed[i]) == failed:
             return False
         self._failed[i] = failed
+        self._torque_gain[i] = fraction if failed else 1.0
         self._any_failed = bool(self._failed.any())
         self._motors_dirty = True
         return True

@@ -60,6 +60,13 @@ class ModelMismatch:
         return self
 
 
+def check_fraction(fraction: float) -> float:
+    """Return ``fraction`` or raise ``ConfigError`` unless it is finite and in [0, 1]."""
+    if not 0.0 <= fraction <= 1.0:  # False for NaN too
+        raise ConfigError(f'failed torque fraction must be in [0, 1], got {fraction}')
+    return float(fraction)
+
+
 @dataclass(frozen=True)
 class EmulatorConfig:
     """Settings of the emulated arm.
@@ -73,6 +80,9 @@ class EmulatorConfig:
     :param watchdog_steps: consecutive steps without a fresh command after which the
         brakes engage; 0 disables the watchdog.
     :param mismatch: model mismatch (off by default).
+    :param failed_torque_fraction: torque a failed joint still applies, as a fraction of its
+        saturated command, in [0, 1]; 0.0 (default) is free-swinging. ``fail_joint`` may
+        override it per failure.
     """
 
     urdf: str = spec('', 'URDF file; empty: the packaged COMAN+ right arm')
@@ -85,6 +95,10 @@ class EmulatorConfig:
         20, 'steps without a fresh command before the brakes engage; 0: no watchdog', low=0
     )
     mismatch: ModelMismatch = field(default_factory=ModelMismatch)
+    failed_torque_fraction: float = spec(
+        0.0, 'torque a failed joint still applies, x its saturated command; 0: free swing',
+        low=0.0, high=1.0,
+    )  # fmt: skip
 
     def resolved_urdf(self) -> Path:
         """The URDF path, the packaged one when ``urdf`` is empty."""
@@ -98,6 +112,7 @@ class EmulatorConfig:
             raise ConfigError('watchdog_steps must be non-negative')
         if self.initial_q and len(self.initial_q) != len(self.joints):
             raise ConfigError(f'initial_q must be empty or have {len(self.joints)} entries')
+        check_fraction(self.failed_torque_fraction)
         self.mismatch.validate()
         for name in ('joint_damping', 'joint_friction'):
             value = getattr(self.mismatch, name)
@@ -123,6 +138,7 @@ def emulator_parameter_defaults(joints: Sequence[str] = COMAN_JOINTS) -> dict[st
         'gravity': cfg.gravity,
         'initial_q': [0.0] * len(cfg.joints),
         'watchdog_steps': cfg.watchdog_steps,
+        'failed_torque_fraction': cfg.failed_torque_fraction,
         'mass_scale_spread': mm.mass_scale_spread,
         'joint_damping': float(mm.joint_damping),  # type: ignore[arg-type]
         'joint_friction': float(mm.joint_friction),  # type: ignore[arg-type]
@@ -181,6 +197,7 @@ def emulator_config_from_mapping(params: Mapping[str, Any]) -> EmulatorConfig:
             gravity=float(p['gravity']),
             initial_q=initial_q if 'initial_q' in params else (),
             watchdog_steps=int(p['watchdog_steps']),
+            failed_torque_fraction=float(p['failed_torque_fraction']),
             mismatch=mismatch,
         )
     except (TypeError, ValueError) as exc:

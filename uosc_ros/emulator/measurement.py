@@ -20,7 +20,7 @@ class Measurement:
 
     q: FloatArray  # [rad]
     v: FloatArray  # [rad/s]
-    effort: FloatArray  # motor torque [N·m]: saturated, 0 on failed joints, brake torque if braked
+    effort: FloatArray  # motor torque [N·m]: saturated, × the fraction if failed, brake if braked
     time: float  # [s] simulated time
     step: int  # number of physics steps since reset
     fresh: bool  # a fresh command was applied at the last step

@@ -1,0 +1,220 @@
+"""Tests of the fault isolation (uosc_ros.detection.isolation, .fraction, .detector).
+
+Closed loop on the real pybullet emulator (test/detection_loop.py): the emulator fails a
+joint (free swing or a delivered fraction α), pushes the hand or adds an unknown torque, and
+the detector only sees the controller's state and command. Each isolation rule has a test
+whose docstring says what breaking the rule would look like. Unit tests use a real
+``RobotState`` of the COMAN+ arm.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from detection_loop import DT, Q0, ROBUSTNESS, YAWED, run_loop
+
+from uosc_ros.config import COMAN_JOINTS
+from uosc_ros.detection import DetectionConfig, FaultDetector, ResidualPattern
+from uosc_ros.detection.fraction import estimate_fraction
+from uosc_ros.detection.isolation import FaultIsolator, noise_gain
+from uosc_ros.errors import ConfigError
+from uosc_ros.model import RobotModel
+from uosc_ros.resources import urdf_path
+
+T_FAIL = 0.3
+SHLAT = COMAN_JOINTS.index('RShLat')
+SHSAG = COMAN_JOINTS.index('RShSag')
+PUSH = (6.0, -12.0, 9.0)  # [N], 16.2 N
+MIMIC = (9.3, 1.06, -19.4)  # [N] at q0: the residual of a lost RShSag holding 4.7 N·m
+
+
+@pytest.mark.parametrize('fraction', [0.0, 0.3])
+def test_lost_actuator_latches_its_joint_with_its_fraction(fraction: float) -> None:
+    """RShLat fails silently (free swing, or 30 % of its command delivered): exactly that joint
+    latches, within 25 ms, as JOINT_FAILURE, with α̂ = α ± 0.01 and the onset at the failure
+    ± 1 ms (the change-point fit). Breaking the single-joint rule: no latch, or another
+    joint; breaking the fraction fit: α̂ off by the filters' lag (≈ 0.4 at latch)."""
+    log = run_loop(YAWED, fail=('RShLat', T_FAIL, fraction))
+    assert [f.joint for f in log.latches] == [SHLAT]
+    failure = log.latches[0]
+    assert 0.0 < failure.time - T_FAIL <= 0.025
+    assert failure.fraction == pytest.approx(fraction, abs=0.01)
+    assert failure.onset == pytest.approx(T_FAIL, abs=1.001e-3)
+    assert log.patterns[int(round(failure.time / DT))] is ResidualPattern.JOINT_FAILURE
+    np.testing.assert_array_equal(log.mask, np.eye(7)[SHLAT])
+
+
+def test_push_at_the_hand_is_a_force_not_a_failure() -> None:
+    """A 16 N push at the hand: EXTERNAL_FORCE from the first tick over threshold to the end
+    of the push, F̂ = F to 0.1 N once settled, nothing latches. Breaking the force rule:
+    the push is UNEXPLAINED, or the joint with the largest residual latches."""
+    log = run_loop(Q0, push=(0.1, 0.4, PUSH), duration=0.45)
+    assert not log.latches
+    during = log.patterns[100:400]
+    first = next(i for i, p in enumerate(during) if p is not ResidualPattern.QUIET)
+    assert all(p is ResidualPattern.EXTERNAL_FORCE for p in during[first:])
+    np.testing.assert_allclose(log.forces[399], PUSH, atol=0.1)
+
+
+def test_a_push_that_looks_like_a_failure_stays_a_push() -> None:
+    """At q0 a lost RShSag and a 21.6 N push along J⁺ᵀe₀ give the same residual pattern: the
+    push makes RShSag alone cross its threshold, opposed to its command (so "joint fails"
+    fits), yet it stays EXTERNAL_FORCE and nothing latches: the push is preferred when both
+    explain z. Breaking the preference: RShSag latches — a false alarm on every such push."""
+    log = run_loop(Q0, push=(0.1, 0.4, MIMIC), duration=0.45)
+    assert not log.latches
+    z, theta = np.array(log.z), np.array(log.thresholds)
+    single = (np.abs(z[:, SHSAG]) > theta[:, SHSAG]) & (
+        np.delete(np.abs(z) <= theta, SHSAG, axis=1).all(axis=1)
+    )
+    assert single.sum() > 100, 'the push must look like a RShSag failure'
+    assert all(log.patterns[i] is ResidualPattern.EXTERNAL_FORCE for i in np.flatnonzero(single))
+
+
+def test_a_failure_that_only_a_large_force_would_explain_latches() -> None:
+    """With the push always preferred when it fits (both margins huge), the lost RShSag at q0
+    first looks like a push (EXTERNAL_FORCE ticks) and latches once the push it would take
+    exceeds max_hand_force (36 N). Breaking the bound (no limit on the force): it passes for
+    an ever larger push until the arm has moved enough for the pattern to change, ≥ 30 ms
+    later."""
+    margins = {'isolation_margin': 100.0, 'combined_margin': 100.0}
+    log = run_loop(Q0, fail=('RShSag', T_FAIL, 0.0), config=DetectionConfig(**margins))
+    assert [f.joint for f in log.latches] == [SHSAG]
+    before = log.patterns[int(T_FAIL / DT) : int(round(log.latches[0].time / DT))]
+    assert ResidualPattern.EXTERNAL_FORCE in before
+    config = DetectionConfig(max_hand_force=1e6, **margins)
+    unbounded = run_loop(Q0, fail=('RShSag', T_FAIL, 0.0), config=config).latches
+    assert not unbounded or unbounded[0].time > log.latches[0].time + 0.030
+
+
+def test_a_failure_that_fits_better_than_a_force_wins() -> None:
+    """Where the hand force also explains a RShLat failure within the thresholds, the failure
+    is chosen when it fits better by isolation_margin: it latches within 20 ms. Breaking the
+    comparison (a force always preferred, both margins huge): no latch within 40 ms."""
+    fast = run_loop(YAWED, fail=('RShLat', T_FAIL, 0.3))
+    assert fast.latches and fast.latches[0].time - T_FAIL <= 0.020
+    config = DetectionConfig(isolation_margin=100.0, combined_margin=100.0)
+    slow = run_loop(YAWED, fail=('RShLat', T_FAIL, 0.3), config=config)
+    assert not slow.latches or slow.latches[0].time - T_FAIL > 0.040
+    assert ResidualPattern.EXTERNAL_FORCE in slow.patterns
+
+
+def test_push_and_failure_are_both_found() -> None:
+    """A 16 N push acts, then RShLat fails: RShLat latches as FAILURE_AND_FORCE with α̂ = 0 ±
+    0.02 and the force estimate at that tick within 1.5 N of the push. Breaking the combined
+    rule: the push explains it (EXTERNAL_FORCE) and the failure never latches."""
+    log = run_loop(Q0, fail=('RShLat', T_FAIL, 0.0), push=(0.05, 0.6, PUSH))
+    assert [f.joint for f in log.latches] == [SHLAT]
+    tick = int(round(log.latches[0].time / DT))
+    assert log.patterns[tick] is ResidualPattern.FAILURE_AND_FORCE
+    assert log.latches[0].fraction == pytest.approx(0.0, abs=0.02)
+    assert np.linalg.norm(log.forces[tick] - PUSH) < 1.5
+
+
+def test_a_torque_helping_the_command_is_not_a_lost_actuator() -> None:
+    """An unknown −3 N·m on RShLat, in the direction of its command (−6 N·m): nothing latches
+    (the delivered-fraction fit says α > 1). The opposite torque (+3 N·m) cannot be told from
+    a drive delivering part of its command and latches with α̂ ≈ 0.5. Breaking the sign rule
+    or the fit's confirmation: the helping torque latches a joint."""
+    helping = run_loop(Q0, inject=(SHLAT, T_FAIL, -3.0))
+    assert not helping.latches
+    assert any(p is not ResidualPattern.QUIET for p in helping.patterns)
+    opposing = run_loop(Q0, inject=(SHLAT, T_FAIL, 3.0))
+    assert [f.joint for f in opposing.latches] == [SHLAT]
+    assert 0.4 < opposing.latches[0].fraction < 0.7
+
+
+def test_mismatch_and_noise_stay_under_the_thresholds() -> None:
+    """The robustness experiment's mismatch and sensor noise, the triangle, no failure: no
+    latch with the default thresholds. Breaking the thresholds (κ = 1, floor 0.05 N·m):
+    latches (the test can fail)."""
+    log = run_loop(Q0, duration=2.0, triangle=True, mismatch=ROBUSTNESS)
+    assert not log.latches
+    low = DetectionConfig(noise_sigmas=1.0, threshold_floor=(0.05,))
+    assert run_loop(Q0, duration=2.0, triangle=True, mismatch=ROBUSTNESS, config=low).latches
+
+
+def test_latched_until_reset_and_announced_failures_are_not_latched() -> None:
+    """A detected failure stays in the mask after the core reacts (the residual is then back
+    under its threshold) until reset(); a failure the drives announce is never latched."""
+    log = run_loop(YAWED, fail=('RShLat', T_FAIL, 0.0), duration=0.6)
+    assert log.latches and log.patterns[-1] is ResidualPattern.QUIET
+    assert log.mask[SHLAT] == 1.0 and log.detector is not None
+    log.detector.reset()
+    assert not log.detector.result.mask.any() and not log.detector.result.failures
+    announced = run_loop(YAWED, fail=('RShLat', T_FAIL, 0.0), announce=True)
+    assert not announced.latches
+
+
+@pytest.fixture(scope='module')
+def model() -> RobotModel:
+    return RobotModel(urdf_path(), 'RBall', COMAN_JOINTS)
+
+
+def test_stops_and_over_speed_block_evidence(model: RobotModel) -> None:
+    """A lost-torque residual on RShLat is JOINT_FAILURE away from its stop, not evidence
+    within limit_margin of it; after leaving the margin it stays blocked until its residual
+    is back under the threshold; any joint faster than speed_limit_scale × its velocity limit
+    blocks every joint. Breaking either rule: a stop's or a speed clamp's torque latches."""
+    config = DetectionConfig()
+    isolator = FaultIsolator(model.nv, config, model.limits, noise_gain(config, DT))
+    state = model.new_state()
+    c = np.array([4.7, -6.0, -2.8, -4.7, 0.1, -1.3, 0.0])  # commands at q0
+    z = np.zeros(model.nv)
+    z[SHLAT] = 5.0  # opposed to the command, below it: a lost-torque signature
+
+    def classify(q_shlat: float, zz: np.ndarray, v: np.ndarray | None = None) -> ResidualPattern:
+        q = np.array(Q0)
+        q[SHLAT] = q_shlat
+        model.update(state, q, np.zeros(model.nv) if v is None else v)
+        return isolator.classify(zz, c, state).pattern
+
+    assert classify(-0.2, z) is ResidualPattern.JOINT_FAILURE
+    assert classify(-0.01, z) is ResidualPattern.QUIET  # on the stop (upper limit 0)
+    assert classify(-0.2, z) is ResidualPattern.QUIET  # off it, residual still carries it
+    assert classify(-0.2, np.zeros(model.nv)) is ResidualPattern.QUIET  # back under: released
+    assert classify(-0.2, z) is ResidualPattern.JOINT_FAILURE
+    fast = np.zeros(model.nv)
+    fast[6] = 2.5 * model.limits.velocity[6]
+    isolator.reset()
+    assert classify(-0.2, z, fast) is ResidualPattern.QUIET
+
+
+def test_change_point_fit_gives_fraction_and_onset() -> None:
+    """Synthetic history (NumPy): a constant disturbance before the onset (a push), then
+    d = (α − 1)τ + that constant: α and the onset are exact to 1e-9; a torque helping the
+    command gives α > 1 unclipped; an onset before the window is found as such (the
+    no-change fit) with the same α."""
+    rng = np.random.default_rng(8)
+    n, onset = 64, 40
+    tau = -6.0 + np.cumsum(rng.normal(0.0, 0.2, n))
+    for alpha in (0.0, 0.3, 0.8):
+        d = 1.5 + np.where(np.arange(n) >= onset, (alpha - 1.0) * tau, 0.0)
+        estimate = estimate_fraction(d, tau)
+        assert estimate.onset_in_window and estimate.onset_ago == n - 1 - onset
+        assert estimate.raw == pytest.approx(alpha, abs=1e-9)
+    helping = estimate_fraction(np.where(np.arange(n) >= onset, 0.5 * tau, 0.0), tau)
+    assert helping.raw == pytest.approx(1.5, abs=1e-9) and helping.fraction == 1.0
+    settled = estimate_fraction(-0.7 * tau, tau)
+    assert not settled.onset_in_window and settled.fraction == pytest.approx(0.3, abs=1e-9)
+
+
+def test_invalid_settings_are_config_errors(model: RobotModel) -> None:
+    """Every invalid setting is a ConfigError at construction; floors need 1 or k values."""
+    bad = [
+        {'threshold_floor': (-0.1,)},
+        {'threshold_floor': ()},
+        {'noise_sigmas': float('nan')},
+        {'persistence': 0},
+        {'fraction_window': 4},
+        {'max_hand_force': 0.0},
+        {'min_separation': 1.5},
+        {'max_fraction': 0.0},
+        {'speed_limit_scale': 0.0},
+        {'noise_sigmas': 0.0, 'threshold_floor': (0.0,)},
+    ]
+    for kwargs in bad:
+        with pytest.raises(ConfigError):
+            DetectionConfig(**kwargs)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError):
+        FaultDetector(model.nv, model.limits, DetectionConfig(threshold_floor=(0.4, 0.4)))

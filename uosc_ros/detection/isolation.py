@@ -1,0 +1,197 @@
+"""Fault isolation: which pattern explains the momentum residual, with thresholds.
+
+The decision signal z is the residual r of ``momentum_observer`` through one more
+first-order stage, and c the commanded torque through the same two stages, so that a joint
+delivering α times its command shows, once the filters settle, as z_i = (α − 1) c_i. With
+per-joint thresholds θ_i (``DetectionConfig``: friction, model error, sensor noise) and the
+normalised residual ζ = z / θ, each tick is one of (``ResidualPattern``), tried in order:
+
+1. ``QUIET``: |ζ_j| ≤ 1 on every joint: friction, model error and noise are below the
+   thresholds (small broadband residuals).
+2. ``JOINT_FAILURE``: joint i alone is above its threshold, its residual has the signature
+   of lost torque — opposed to the command and |z_i| ≤ (1 + overload) |c_i| + θ_i (a drive
+   cannot lose more than it was asked for; a push on one joint need not oppose the command)
+   — and a hand force does not explain z as well (next item).
+3. ``EXTERNAL_FORCE``: z ≈ Jᵀ F, a force at the hand: F̂ is the weighted least-squares force
+   (rows scaled by 1/θ); it explains z when every |ζ_j − (Jᵀ F̂)_j / θ_j| ≤ 1 and |F̂| ≤
+   ``max_hand_force``. When both explain z, the failure of joint i is preferred only if its
+   misfit (the largest |ζ_j|, j ≠ i) is smaller than the force's by ``isolation_margin``:
+   where a joint's residual direction lies (almost) in the span of Jᵀ, a push and that
+   joint's failure look the same, and then only a force larger than any expected push tells
+   them apart.
+4. ``FAILURE_AND_FORCE``: z ≈ Jᵀ F + e_i m_i: joint i's row left out, F̂ fitted to the
+   others, m_i = z_i − (Jᵀ F̂)_i has the signature of lost torque and |m_i| > θ_i; only for
+   joints whose residual direction is at least ``min_separation`` from the span of Jᵀ, and,
+   when the force alone explains z too, only if its misfit is smaller by
+   ``combined_margin`` (tried before 3, decided after it).
+5. ``UNEXPLAINED``: none of these (two failures at once, a contact elsewhere on the arm):
+   no failure is declared.
+
+Joints already detected or announced as failed, and joints within ``limit_margin`` of a
+position limit (whose stop adds an unknown torque), are not evidence: their rows are left
+out of every test; so are all joints while any joint is faster than ``speed_limit_scale``
+times its velocity limit. A joint is evidence again once it is off the stop (and every joint
+is slow enough) and its residual, which still carries what happened through the filters, is
+back under its threshold.
+A failure latches after ``persistence`` consecutive ticks naming the same joint; it stays
+until :meth:`FaultIsolator.reset`.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import lfilter
+
+from uosc_ros.config.detection import DetectionConfig
+from uosc_ros.detection import kernels
+from uosc_ros.types import JointLimits, RobotState
+
+
+class ResidualPattern(enum.Enum):
+    """What explains the residual at one tick (see the module docstring)."""
+
+    QUIET = 'quiet'
+    EXTERNAL_FORCE = 'external_force'
+    JOINT_FAILURE = 'joint_failure'
+    FAILURE_AND_FORCE = 'failure_and_force'
+    UNEXPLAINED = 'unexplained'
+
+
+_PATTERNS = {
+    kernels.QUIET: ResidualPattern.QUIET,
+    kernels.EXTERNAL_FORCE: ResidualPattern.EXTERNAL_FORCE,
+    kernels.JOINT_FAILURE: ResidualPattern.JOINT_FAILURE,
+    kernels.FAILURE_AND_FORCE: ResidualPattern.FAILURE_AND_FORCE,
+    kernels.UNEXPLAINED: ResidualPattern.UNEXPLAINED,
+}
+
+
+@dataclass
+class TickDecision:
+    """The pattern of one tick: the joint named (−1: none), the missing torque estimate
+    m [N·m] (z_i, or z_i − (Jᵀ F̂)_i with a force) and the hand force estimate F̂ [N]."""
+
+    pattern: ResidualPattern
+    joint: int
+    missing: float
+    force: np.ndarray  # (3,), zeros unless the pattern has a force
+
+
+class FaultIsolator:
+    """Per-tick pattern classification with persistence and latching.
+
+    :param nv: number of joints k.
+    :param config: thresholds and isolation settings.
+    :param limits: joint position limits [rad] (``RobotModel.limits``).
+    :param noise_gain: G [1/s], the noise gain of the two filter stages (``noise_gain``).
+    """
+
+    def __init__(
+        self, nv: int, config: DetectionConfig, limits: JointLimits, noise_gain: float
+    ) -> None:
+        self.config = config
+        self.nv = nv
+        self._floor = np.array(config.floors(nv))
+        self._noise = config.noise_sigmas * config.velocity_noise * noise_gain
+        self._lower = np.asarray(limits.lower, dtype=float) + config.limit_margin
+        self._upper = np.asarray(limits.upper, dtype=float) - config.limit_margin
+        self._speed = np.asarray(limits.velocity, dtype=float) * config.speed_limit_scale
+        self.threshold = np.zeros(nv)  # θ(q) of the last tick [N·m]
+        self.latched = np.zeros(nv, dtype=bool)
+        self.announced = np.zeros(nv, dtype=bool)  # failures reported by the drives
+        self.blocked = np.zeros(nv, dtype=bool)  # near a stop, or its residual not yet back
+        self.evidence = np.zeros(nv, dtype=bool)  # rows the last tick's tests used
+        self._excluded = np.zeros(nv, dtype=bool)
+        self._run_joint = -1
+        self._run_length = 0
+        self._none = TickDecision(ResidualPattern.QUIET, -1, 0.0, np.zeros(3))
+        self._force = np.zeros(3)  # the kernel's output
+
+    def reset(self) -> None:
+        """Forget the latched failures and the persistence run."""
+        self.latched[:] = False
+        self.blocked[:] = False
+        self._run_joint, self._run_length = -1, 0
+
+    def screen(self, z: np.ndarray, c: np.ndarray, state: RobotState) -> bool:
+        """Update the thresholds θ_i = floor_i + ρ |c_i| + ν |q̇_i| + κ σ_v G ‖A_i,:(q)‖ [N·m]
+        (``DetectionConfig``) for the smoothed command c, the blocked joints and the evidence
+        rows; return whether an evidence row is over its threshold."""
+        cfg = self.config
+        np.logical_or(self.latched, self.announced, out=self._excluded)
+        return bool(
+            kernels.screen(
+                (z, c, state.A, state.q, state.v),
+                (self._floor, self._noise, cfg.relative_threshold, cfg.viscous_threshold),
+                (self._lower, self._upper, self._speed),
+                (self._excluded, self.blocked),
+                (self.threshold, self.evidence),
+            )
+        )
+
+    def classify(self, z: np.ndarray, c: np.ndarray, state: RobotState) -> TickDecision:
+        """The pattern of this tick for the decision signal z and the smoothed command c."""
+        cfg = self.config
+        if not self.screen(z, c, state):
+            return self._none
+        theta, evidence = self.threshold, self.evidence
+        code, joint, missing = kernels.isolate(
+            z,
+            c,
+            theta,
+            state.J,
+            evidence,
+            cfg.max_hand_force,
+            cfg.isolation_margin,
+            cfg.combined_margin,
+            cfg.min_separation,
+            cfg.overload,
+            self._force,
+        )
+        return TickDecision(_PATTERNS[code], joint, missing, self._force.copy())
+
+    def persist(self, decision: TickDecision) -> int:
+        """Advance the persistence run; return the joint whose run has just reached
+        ``persistence`` ticks (and again every ``persistence`` ticks while it lasts), else
+        −1. The caller confirms it with :meth:`latch`."""
+        joint = decision.joint
+        if joint < 0 or self.latched[joint] or self.announced[joint]:
+            self._run_joint, self._run_length = -1, 0
+            return -1
+        if joint == self._run_joint:
+            self._run_length += 1
+        else:
+            self._run_joint, self._run_length = joint, 1
+        if self._run_length % self.config.persistence == 0:
+            return joint
+        return -1
+
+    def latch(self, joint: int) -> None:
+        """Declare ``joint`` failed (until :meth:`reset`)."""
+        self.latched[joint] = True
+        self._run_joint, self._run_length = -1, 0
+
+
+def _norm3(v: np.ndarray) -> float:
+    return float(np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
+
+
+def noise_gain(config: DetectionConfig, dt: float, taps: int = 20000) -> float:
+    """G [1/s]: std of z per unit std of white velocity noise, per unit inertia, at control
+    period dt [s].
+
+    Velocity noise n enters eq. (1) of ``momentum_observer`` as A (n_{k+1} − n_k) / dt; with
+    h the impulse response of the two first-order stages, var z_i = (σ_v ‖A_i,:‖ / dt)² Σ_j
+    (h_j − h_{j−1})², so G = √(Σ_j (h_j − h_{j−1})²) / dt.
+    """
+    impulse = np.zeros(taps)
+    impulse[0] = 1.0
+    h = impulse
+    for gain in (config.observer_gain, config.smoothing_gain):
+        a = gain * dt  # y_{k+1} = y_k + a (x_k − y_k)
+        h = lfilter([0.0, a], [1.0, a - 1.0], h)
+    dh = np.diff(h, prepend=0.0)
+    return float(np.sqrt(np.sum(dh * dh)) / dt)

@@ -23,6 +23,8 @@ from uosc_ros.detection.isolation import FaultIsolator, ResidualPattern, noise_g
 from uosc_ros.detection.momentum_observer import MomentumObserver
 from uosc_ros.types import Actuation, JointLimits, RobotState
 
+MAX_GAP = 20  # [steps] a longer gap between measurements restarts the residual
+
 
 @dataclass(frozen=True)
 class DetectedFailure:
@@ -99,6 +101,7 @@ class FaultDetector:
         self._tau_hist = np.zeros((window, nv))
         self._filled = 0
         self._head = 0
+        self._last_stamp = 0.0
         self.result = DetectionResult(mask=np.zeros(nv))
 
     def reset(self) -> None:
@@ -128,20 +131,31 @@ class FaultDetector:
         self.z[:] = 0.0
         self.command_smoothed[:] = 0.0
         self._filled = self._head = 0
+        self.isolator.blocked[:] = False
 
     def step(self, state: RobotState, tau_prev: np.ndarray, stamp: float) -> DetectionResult:
         """Advance one tick with the new measurement's state and the previous command.
+
+        The steps since the previous measurement are round((stamp − previous stamp) / dt),
+        at least 1; more than ``MAX_GAP`` steps (or a stamp going back) restart the residual
+        (:meth:`resync`): the torque applied over the gap is unknown.
 
         :raises MalformedInputError: ``tau_prev`` of the wrong shape or not finite.
         """
         result = self.result
         result.new_failure = None
+        steps = max(int(round((stamp - self._last_stamp) / self.dt)), 1)
+        if self.observer.primed and (steps > MAX_GAP or stamp < self._last_stamp):
+            self.resync()
+        self._last_stamp = stamp
         if not self.observer.primed:
             self.observer.update(state, tau_prev)
             self.isolator.screen(self.z, self.command_smoothed, state)
             return result
-        r = self.observer.update(state, tau_prev)
+        r = self.observer.update(state, tau_prev, steps)
         a, tmp = self._a, self._tmp
+        if steps > 1:
+            a = 1.0 - (1.0 - a) ** steps
         np.subtract(r, self.z, out=tmp)
         tmp *= a
         self.z += tmp

@@ -89,12 +89,16 @@ class MomentumObserver:
         self._primed = False
         self.ticks = 0
 
-    def update(self, state: RobotState, tau_prev: np.ndarray) -> np.ndarray:
+    def update(self, state: RobotState, tau_prev: np.ndarray, steps: int = 1) -> np.ndarray:
         """Advance by one tick and return the residual r_{k+1} (the observer's own array).
 
         :param state: the state of the new measurement, filled by ``RobotModel.update``.
         :param tau_prev: the torque commanded at the previous tick, τ_k [N·m] (k,); ignored
             on the first call after a reset, which only stores ``state``.
+        :param steps: physics steps n ≥ 1 since the previous measurement (measurements
+            dropped on the way): eq. (1) over n dt with τ held, d = A_k (v_{k+n} − v_k) /
+            (n dt) − τ_k + h_k (exact for n = 1, O(n dt) otherwise), and eq. (2) for an
+            input held n steps, r ← r + (1 − (1 − K dt)ⁿ)(d − r).
         :raises MalformedInputError: ``tau_prev`` of the wrong shape or not finite (the
             observer is left as it was).
         """
@@ -104,10 +108,11 @@ class MomentumObserver:
                 raise MalformedInputError(
                     f'tau_prev must be {self.nv} finite values, got {np.asarray(tau_prev)}'
                 )
-            a, d, tmp = self._a, self.disturbance, self._tmp
+            d, tmp = self.disturbance, self._tmp
+            a = self._a if steps == 1 else 1.0 - (1.0 - self._a) ** steps
             np.subtract(state.v, self._v, out=self._dv)
             np.dot(self._A, self._dv, out=d)
-            d /= self.dt
+            d /= self.dt * steps
             d -= tau
             d += self._h  # d_k = A_k (v_{k+1} − v_k)/dt − τ_k + h_k, eq. (1)
             np.subtract(d, self.residual, out=tmp)

@@ -53,6 +53,33 @@ class LoopWindow:
 
 
 @dataclass(frozen=True)
+class DetectionDiagnostics:
+    """What the failure detector reports (``uosc_ros.supervision.faults``)."""
+
+    source: str  # fault_source: 'observer' or 'both'
+    detected_joints: tuple[str, ...]  # latched, in order of detection
+    joint: str  # the latest detected joint ('' if none)
+    time: float  # [s] stamp at which it latched (NaN if none)
+    onset: float  # [s] estimated start of the loss (NaN if none)
+    fraction: float  # estimated delivered-torque fraction α, [0, 1] (NaN if none)
+    pattern: str  # the last tick's residual pattern ('quiet', 'external_force', ...)
+
+    def key_values(self) -> dict[str, str]:
+        """The ``/diagnostics`` keys (``detection.*``)."""
+        values = {
+            'detection.fault_source': self.source,
+            'detection.detected_joints': ','.join(self.detected_joints),
+            'detection.residual_pattern': self.pattern,
+        }
+        if self.joint:
+            values['detection.joint'] = self.joint
+            values['detection.time_s'] = f'{self.time:.4f}'
+            values['detection.onset_s'] = f'{self.onset:.4f}'
+            values['detection.torque_fraction'] = f'{self.fraction:.3f}'
+        return values
+
+
+@dataclass(frozen=True)
 class SupervisorDiagnostics:
     """The controller's state for ``/diagnostics``."""
 
@@ -64,6 +91,7 @@ class SupervisorDiagnostics:
     loop: LoopStatistics
     reaction: ReactionStatus | None  # None when fault plans are off
     reaction_source: dict[str, str]  # the reaction source's own figures
+    detection: DetectionDiagnostics | None = None  # None when fault_source is 'topic'
 
     @property
     def level(self) -> str:
@@ -95,6 +123,8 @@ class SupervisorDiagnostics:
             'ticks': str(loop.ticks),
         }
         values.update(self.reaction_source)
+        if self.detection is not None:
+            values.update(self.detection.key_values())
         reaction = self.reaction
         if reaction is not None and reaction.failed and self.mode == 'dynamics_qp':
             values['fault_reaction'] = reaction.chosen

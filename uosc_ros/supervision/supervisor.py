@@ -19,6 +19,11 @@ what it returns, so every safety rule below is testable without ROS:
   ``torque_rate_limit · tick_period`` per tick until it has caught up. Between transitions
   the control law passes through unchanged, so the published prediction of eq. 25 stays
   exact. A joint that has just become un-actuated gets 0 N·m at once, not after a ramp.
+- Failed joints come from the announced ``fault_mask``, the momentum-residual detector, or
+  both (``fault_source``, :class:`~uosc_ros.supervision.faults.FaultSources`): the
+  detector runs after the core's step on the state the core filled and the torque last
+  sent, and a joint it latches is given to the core for the next tick, as an announced
+  failure would be; detected failures latch until :meth:`ControllerSupervisor.reset`.
 - The returned torque is always finite, inside the torque limits and zero on un-actuated
   joints (a final guard after everything else); any exception is answered with the safe
   command.
@@ -38,7 +43,13 @@ from uosc_ros.core.controller import ControllerCore
 from uosc_ros.errors import MalformedInputError
 from uosc_ros.model import all_finite
 from uosc_ros.references import ReferenceGenerator
-from uosc_ros.supervision.diagnostics import LoopStatistics, LoopWindow, SupervisorDiagnostics
+from uosc_ros.supervision.diagnostics import (
+    DetectionDiagnostics,
+    LoopStatistics,
+    LoopWindow,
+    SupervisorDiagnostics,
+)
+from uosc_ros.supervision.faults import FaultSources
 from uosc_ros.supervision.joint_state import JointStateParser
 from uosc_ros.supervision.ramp import ramp_torque
 from uosc_ros.types import ControlOutput, TickStatus
@@ -90,6 +101,7 @@ class ControllerSupervisor:
         self.joints: list[str] = list(core.model.joint_names)
         self.k = len(self.joints)
         self._input = JointStateParser(self.joints)
+        self.faults = FaultSources(core.config, core.model.limits)
         self._limits = (core.torque_lower, core.torque_upper)
         self._target_tau = np.zeros(self.k)
         self._last_tau = np.zeros(self.k)  # the arm starts without command: ramp from 0
@@ -162,10 +174,11 @@ class ControllerSupervisor:
             self._reject('fault_mask_length')
             return False
         try:
-            self.core.set_fault_mask(arr)
+            self.faults.set_announced(arr)
         except MalformedInputError:
             self._reject('fault_mask_values')
             return False
+        self.core.set_fault_mask(self.faults.combined())
         return True
 
     def tick_missed(self, count: int = 1) -> Command | None:
@@ -182,6 +195,7 @@ class ControllerSupervisor:
             if not self._have_state or self._missed < self.settings.stale_ticks:
                 return None
             reason = self.safe_reason
+            self.faults.resync()  # a command no measurement will pair with
             tau = self._finish(self._stale_torque(), int(count), 'safe:' + reason)
             self._status = 'safe'
             stamp = self._input.last_stamp
@@ -205,10 +219,14 @@ class ControllerSupervisor:
     # -- commands from the operator -------------------------------------------------------
 
     def reset(self) -> bool:
-        """Clear a latched fault; return True if one was latched. The torque ramps back."""
+        """Clear a latched fault and the detected failures; return True if either was
+        latched. The torque ramps back; a joint still failing is detected again."""
         was = bool(self._latched)
         self._latched = ''
         self._qp_fail = 0
+        if self.faults.reset():
+            self.core.set_fault_mask(self.faults.combined())
+            was = True
         return was
 
     def set_mode(self, mode: str) -> None:
@@ -281,6 +299,22 @@ class ControllerSupervisor:
             loop=self.statistics(),
             reaction=core.reaction_status if core.config.fault_plan.enabled else None,
             reaction_source=core.reactions.diagnostics(),
+            detection=self._detection_diagnostics(),
+        )
+
+    def _detection_diagnostics(self) -> DetectionDiagnostics | None:
+        faults = self.faults
+        if faults.detector is None:
+            return None
+        latest = faults.failures[-1] if faults.failures else None
+        return DetectionDiagnostics(
+            source=faults.source,
+            detected_joints=tuple(self.joints[f.joint] for f in faults.failures),
+            joint='' if latest is None else self.joints[latest.joint],
+            time=float('nan') if latest is None else latest.time,
+            onset=float('nan') if latest is None else latest.onset,
+            fraction=float('nan') if latest is None else latest.fraction,
+            pattern=faults.detector.result.pattern.value,
         )
 
     # -- internals ----------------------------------------------------------------------
@@ -306,8 +340,10 @@ class ControllerSupervisor:
         core, q, v = self.core, self._input.q, self._input.v
         if self._latched:
             core.update_state(q, v, stamp)
+            self._detect(stamp)
             return self._latched_command(stamp)
         output = self.last_output = core.step(q, v, self.reference.target(stamp, q), stamp)
+        self._detect(stamp)
         if output.status is TickStatus.SOLVER_FALLBACK:
             self._qp_fail += 1
             if self._qp_fail >= self.settings.qp_fail_ticks:
@@ -329,6 +365,12 @@ class ControllerSupervisor:
             pred = np.zeros(3)
         self._status = output.status_text
         return Command(tau, stamp, '', output, pred, self._ramping)
+
+    def _detect(self, stamp: float) -> None:
+        """The detector's tick on the core's fresh state and the torque last sent; a new
+        detected failure goes to the core for the next tick."""
+        if self.faults.observe(self.core.state, self._last_tau, stamp) is not None:
+            self.core.set_fault_mask(self.faults.combined())
 
     def _latched_command(self, stamp: float) -> Command:
         tau = self._finish(self.core.safe_torque(), 1, 'safe:latched')

@@ -90,5 +90,7 @@ uosc_controller:
       staleness_period: 0.01 # [s] staleness poll (and safe-command) period
       diagnostics_period: 0.5  # [s] /diagnostics
       publish_terms_every: 1 # publish the eq. 25 terms every n-th tick
+      residual_every: 10     # publish ~/momentum_residual every n-th tick (while subscribed)
+      detected_mask_period: 0.1  # [s] ~/detected_fault_mask on change and at this period
       marker_period: 0.0333333333333  # [s] ~/markers (>= 1/30 s; built only while subscribed)
       hardware_id: ''        # hardware_id of /diagnostics; empty: the URDF's robot name

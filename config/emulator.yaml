@@ -4,6 +4,7 @@
 arm_emulator:
   ros__parameters:
     clock_mode: realtime        # realtime: 1 kHz on the wall clock | lockstep: one step per command
+    announce_faults: true       # false: failures happen but fault_mask stays all zero (a silent drive)
     node:                       # the ROS node itself
       executor: events          # events (rclpy's EventsExecutor) | single
       idle_publish_period: 0.1  # [s] lockstep: republish /joint_states while no command arrives

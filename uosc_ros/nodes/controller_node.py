@@ -18,12 +18,17 @@ Interfaces (``~`` is ``/uosc_controller``):
   terms of eq. 25 ``~/disturbance/{x_a,x_u1,x_u2,jdot_qdot,x_dd_predicted}``
   (geometry_msgs/Vector3Stamped, frame 'world'), ``~/ee_position``, ``~/ee_reference``
   (geometry_msgs/PointStamped), ``~/ee_pose`` (geometry_msgs/PoseStamped, the hand frame's
-  position and orientation), ``~/qp/cost`` (std_msgs/Float64, qp modes); ``/diagnostics``
-  at ``node.diagnostics_period`` (hardware_id: the URDF's robot name); the live view
+  position and orientation), ``~/qp/cost`` (std_msgs/Float64, qp modes); with the failure
+  detector (``fault_source`` observer or both): ``~/detected_fault_mask``
+  (std_msgs/Float64MultiArray, 1.0 = detected un-actuated, joint order, transient local; on
+  change and every ``node.detected_mask_period``) and ``~/momentum_residual``
+  (std_msgs/Float64MultiArray, N·m per joint, every ``node.residual_every``-th tick while
+  subscribed); ``/diagnostics`` at ``node.diagnostics_period`` (hardware_id: the URDF's
+  robot name; the detected joint, time and torque fraction under ``detection.*``); the live view
   (:mod:`uosc_ros.nodes.live_view`): ``/robot_description`` once, latched, and
   ``~/markers`` at ≤ 30 Hz from a timer, never in the joint-state callback;
 * services ``~/start_triangle`` and ``~/reset`` (std_srvs/Trigger: the Fig. 5 triangle from
-  the hold point; clear a latched fault).
+  the hold point; clear a latched fault and the detected failures).
 
 Parameters: every field of :class:`uosc_ros.config.ControllerConfig` under its dotted name
 (``osc.kp``, ``dynamics_qp.slack_weight``) and the node's own under ``node.``
@@ -66,6 +71,7 @@ from uosc_ros.nodes.live_view import LiveView
 from uosc_ros.nodes.realtime import make_loop_realtime, request_from_parameters
 from uosc_ros.nodes.ros_util import (
     SidePublisher,
+    array_to_float64_multiarray,
     command_qos,
     diagnostic_status,
     fault_mask_qos,
@@ -173,6 +179,19 @@ class ControllerNode(Node):
             name: SidePublisher(pub, every=self._terms_every, phase=i)
             for i, (name, pub) in enumerate(optional.items())
         }
+        faults = self.supervisor.faults
+        self._detected_pub = self._residual_side = None
+        self._detected_sent = np.zeros(len(config.joints))
+        if faults.detector is not None:
+            self._detected_pub = self.create_publisher(
+                Float64MultiArray, '~/detected_fault_mask', fault_mask_qos()
+            )
+            self._residual_encoder = Float64ArrayEncoder(len(config.joints))
+            self._residual_side = SidePublisher(
+                self.create_publisher(Float64MultiArray, '~/momentum_residual', qos),
+                every=self.settings.residual_every,
+            )
+            self.create_timer(self.settings.detected_mask_period, self._publish_detected_mask)
         self.create_subscription(
             JointState, 'joint_states', self._on_joint_state, sensor_qos(), raw=True
         )
@@ -248,6 +267,8 @@ class ControllerNode(Node):
         self._publish_command(command)
         cmd_ns = time.time_ns() if trace is not None else 0
         self._tick += 1
+        if self._detected_pub is not None:
+            self._publish_detection()
         self._publish_terms(command, stamp)
         if trace is not None:
             i = trace.next_row()
@@ -300,6 +321,28 @@ class ControllerNode(Node):
             msg = self._vec_msgs['x_dd_predicted']
             _set_vector(msg, stamp, command.x_dd_predicted)
             side['x_dd_predicted'].publish(msg)
+
+    def _publish_detection(self) -> None:
+        """After a command: the detected mask if it changed, the residual when due."""
+        faults = self.supervisor.faults
+        if not np.array_equal(faults.detected, self._detected_sent):
+            self._publish_detected_mask()
+            latest = faults.failures[-1] if faults.failures else None
+            if latest is not None and self._detected_sent[latest.joint]:
+                name = self.supervisor.joints[latest.joint]
+                self.get_logger().warn(
+                    f'detected failure of {name} at t={latest.time:.4f} s (onset '
+                    f'{latest.onset:.4f} s, delivered fraction {latest.fraction:.2f})'
+                )
+        side, residual = self._residual_side, faults.residual
+        if side is not None and residual is not None and side.due():
+            side.publish(self._residual_encoder.encode(residual))
+
+    def _publish_detected_mask(self) -> None:
+        if self._detected_pub is None:
+            return
+        self._detected_sent[:] = self.supervisor.faults.detected
+        self._detected_pub.publish(array_to_float64_multiarray(self._detected_sent))
 
     def _on_staleness_timer(self) -> None:
         command = self.supervisor.poll()

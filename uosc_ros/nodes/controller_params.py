@@ -38,6 +38,13 @@ class NodeSettings:
         'cost) every n-th tick, the topics spread over those n ticks',
         low=1,
     )
+    residual_every: int = spec(
+        10, 'publish ~/momentum_residual every n-th tick (only while it has subscribers)', low=1
+    )
+    detected_mask_period: float = spec(
+        0.1, '~/detected_fault_mask is published on every change and at this period', 's',
+        low=0.0, open_low=True,
+    )  # fmt: skip
     realtime_priority: int = spec(
         DEFAULT_PRIORITY,
         'SCHED_FIFO priority of the thread that answers the joint states (the DDS receive '
@@ -61,6 +68,10 @@ class NodeSettings:
             raise ConfigError(f'node.marker_period must be >= {MIN_MARKER_PERIOD:.4f} s (30 Hz)')
         if self.publish_terms_every < 1:
             raise ConfigError('node.publish_terms_every must be >= 1')
+        if self.residual_every < 1:
+            raise ConfigError('node.residual_every must be >= 1')
+        if not self.detected_mask_period > 0.0:
+            raise ConfigError('node.detected_mask_period must be > 0')
         if not 0 <= self.realtime_priority <= 99:
             raise ConfigError('node.realtime_priority must be in 0..99 (0: normal scheduling)')
         if self.realtime_cpu < -1:

@@ -4,14 +4,17 @@ Interfaces (relative names, so namespaces and remapping work; ``~`` is ``/arm_em
 
 * publishes ``joint_states`` (sensor_msgs/JointState, effort = applied motor torque) every
   physics step, ``fault_mask`` (std_msgs/Float64MultiArray, 1.0 = un-actuated, transient
-  local) on change and periodically, ``/diagnostics`` (absolute, hardware_id: the URDF's
+  local; all zero while ``announce_faults`` is false, as a drive that does not report) on
+  change and periodically, ``/diagnostics`` (absolute, hardware_id: the URDF's
   robot name; watchdog brakes, fresh-command share, physics rate, overruns, rejected
   inputs), and in lockstep ``/clock`` (simulated time);
 * subscribes ``effort_controller/commands`` (std_msgs/Float64MultiArray, one torque per
   joint in joint order) and ``~/external_force`` (geometry_msgs/WrenchStamped in frame
   ``world`` (or empty); any other frame is rejected, logged as an error and counted: force
   applied at the end effector until a zero wrench arrives);
-* services ``~/fail/<joint>`` (std_srvs/SetBool) and ``~/restore_all`` (std_srvs/Trigger).
+* services ``~/fail/<joint>`` (std_srvs/SetBool: a failed joint applies
+  ``failed_torque_fraction`` × its command, 0 = free swing) and ``~/restore_all``
+  (std_srvs/Trigger).
 
 The two 1 kHz topics are published and taken in serialized form
 (:mod:`uosc_ros.nodes.cdr`: a preallocated JointState buffer of which only the stamp and the
@@ -112,7 +115,7 @@ class EmulatorNode(Node):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
-        config, settings, self.clock_mode = declare_emulator_parameters(self)
+        config, settings, self.clock_mode, self.announce_faults = declare_emulator_parameters(self)
         self.executor_kind = settings.executor
         try:
             self._realtime = request_from_parameters(
@@ -366,8 +369,11 @@ class EmulatorNode(Node):
 
     # ----------------------------------------------------------- reporting
     def _publish_fault_mask(self) -> None:
+        """The failed joints, or all zero when failures are not announced."""
         with self._lock:
             mask = self.emulator.fault_mask
+        if not self.announce_faults:
+            mask[:] = 0.0
         self._mask_pub.publish(array_to_float64_multiarray(mask))
 
     def _publish_diagnostics(self) -> None:
@@ -394,6 +400,7 @@ class EmulatorNode(Node):
                 'longest_stale_run': str(self._longest_stale_run),  # since the last report
                 'sim_time': f'{emu.time:.3f}',
                 'fault_mask': str(emu.fault_mask.tolist()),
+                'announce_faults': str(self.announce_faults),
                 'failed_joints': ','.join(emu.failed_joints),
             }
             if self._last_wrench_rejection:

@@ -1,7 +1,7 @@
 """The emulator node's ROS parameters: the emulated arm's (flat names, see
 :func:`uosc_ros.emulator.config.emulator_parameter_defaults`) and the node's own
-(``clock_mode``, ``node.*``). Every one is described from its field spec and read-only:
-the arm is built once, at start."""
+(``clock_mode``, ``announce_faults``, ``node.*``). Every one is described from its field
+spec and read-only: the arm is built once, at start."""
 
 from __future__ import annotations
 
@@ -69,10 +69,17 @@ CLOCK_MODE = FieldSpec(
 )
 
 
+ANNOUNCE_FAULTS = FieldSpec(
+    'publish failed joints on fault_mask (true), or fail them silently as a drive that does '
+    'not report (false: fault_mask stays all zero)'
+)
+
+
 def parameter_specs() -> dict[str, FieldSpec]:
     """Every parameter's spec (all read-only)."""
     specs = {
         'clock_mode': CLOCK_MODE,
+        'announce_faults': ANNOUNCE_FAULTS,
         **field_specs(EmulatorNodeSettings, GROUP + '.'),
         **emulator_parameter_specs(),
     }
@@ -83,7 +90,12 @@ def parameter_defaults() -> dict[str, Any]:
     """Defaults: the backend's and the node's, overridden by the packaged
     config/emulator.yaml when it is there."""
     own = {f'{GROUP}.{f.name}': f.default for f in dataclasses.fields(EmulatorNodeSettings)}
-    defaults = {'clock_mode': 'realtime', **own, **emulator_parameter_defaults()}
+    defaults = {
+        'clock_mode': 'realtime',
+        'announce_faults': True,
+        **own,
+        **emulator_parameter_defaults(),
+    }
     try:
         from_file = dotted(read_ros_parameters(config_path('emulator.yaml'), NODE_NAME))
     except (FileNotFoundError, ConfigError):
@@ -92,9 +104,11 @@ def parameter_defaults() -> dict[str, Any]:
     return defaults
 
 
-def declare_emulator_parameters(node: Node) -> tuple[EmulatorConfig, EmulatorNodeSettings, str]:
+def declare_emulator_parameters(
+    node: Node,
+) -> tuple[EmulatorConfig, EmulatorNodeSettings, str, bool]:
     """Declare every parameter (described, read-only); the arm's configuration, the node's
-    settings and the clock mode.
+    settings, the clock mode and whether failures are announced on ``fault_mask``.
 
     :raises ConfigError: an invalid value.
     """
@@ -102,7 +116,10 @@ def declare_emulator_parameters(node: Node) -> tuple[EmulatorConfig, EmulatorNod
     clock_mode = str(params.pop('clock_mode'))
     if clock_mode not in CLOCK_MODES:
         raise ConfigError(f'clock_mode must be one of {CLOCK_MODES}, not {clock_mode!r}')
+    announce = params.pop('announce_faults')
+    if not isinstance(announce, bool):
+        raise ConfigError(f'announce_faults must be true or false, not {announce!r}')
     prefix = GROUP + '.'
     own = {k[len(prefix) :]: params.pop(k) for k in list(params) if k.startswith(prefix)}
     settings = build(EmulatorNodeSettings, own, GROUP)
-    return emulator_config_from_mapping(params), settings, clock_mode
+    return emulator_config_from_mapping(params), settings, clock_mode, announce

@@ -344,3 +344,125 @@ def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
           f'wall {time.monotonic() - t_fail:.1f} s')  # fmt: skip
     assert reaction and reaction[-1]['fault_reaction'] == 'plan'
     assert rms < 0.01, rms
+
+
+def _hand_error_after_failure(rows: list[tuple[Any, ...]], model: RobotModel) -> tuple[int, float]:
+    """The stamp [ns] of the last state before RShSag's effort is exactly 0 (the failure as
+    the arm applied it) and the RMS distance [m] of the hand from where it was then, over
+    the next 1.5 s of stamps."""
+    by_stamp = {row[0]: row for row in rows}  # one row per stamp
+    controlled = [by_stamp[k] for k in sorted(by_stamp) if np.any(by_stamp[k][4] != 0.0)]
+    first = next(i for i, row in enumerate(controlled) if row[4][0] == 0.0)
+    t_fail = controlled[first - 1][0]
+    after = [row for row in controlled[first:] if row[0] - t_fail <= 1.5e9]
+    assert after[-1][0] - t_fail > 1.4e9, 'fewer than 1.4 s recorded after the failure'
+    assert all(row[4][0] == 0.0 for row in after), 'RShSag applied torque after failing'
+    hold = model.ee_position(controlled[first - 1][2])
+    err = np.array([np.linalg.norm(model.ee_position(row[2]) - hold) for row in after])
+    return t_fail, float(np.sqrt(np.mean(err**2)))
+
+
+def _run_rshsag(
+    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path, announce: bool
+) -> tuple[Recorder, list[tuple[float, list[float]]], list[tuple[float, list[float]]]]:
+    """Both nodes (realtime, osc, fault_source both), hold 1 s, fail RShSag with the
+    emulator announcing it or not, 2 s more; a recorder of this run only (none of an earlier
+    run's queued messages), the detected masks and the commands, each with its monotonic
+    reception time."""
+    executor = ros[1]
+    node = Recorder()
+    executor.add_node(node)
+    detected: list[tuple[float, list[float]]] = []
+    commands: list[tuple[float, list[float]]] = []
+    node.create_subscription(
+        Float64MultiArray,
+        '/uosc_controller/detected_fault_mask',
+        lambda m: detected.append((time.monotonic(), list(m.data))),
+        fault_mask_qos(),
+    )
+    node.create_subscription(
+        Float64MultiArray,
+        '/effort_controller/commands',
+        lambda m: commands.append((time.monotonic(), list(m.data))),
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT),
+    )
+    flag = 'true' if announce else 'false'
+    procs = [
+        start_node(
+            'uosc_ros.nodes.emulator_node',
+            '-p',
+            f'announce_faults:={flag}',
+            log=tmp_path / f'emulator-{flag}.log',
+        ),
+        start_node('uosc_ros.nodes.controller_node', log=tmp_path / f'ctl-{flag}.log'),
+    ]
+    try:
+
+        def settled() -> bool:  # states flow, the controller answers, the observer is on
+            return len(node.js) > 1000 and bool(detected) and len(commands) > 1000
+
+        assert spin_until(executor, settled, 60.0), (tmp_path / f'ctl-{flag}.log').read_text()
+        assert node.fail.wait_for_service(timeout_sec=10.0)
+        future = node.fail.call_async(SetBool.Request(data=True))
+        assert spin_until(executor, future.done, 10.0)
+        assert future.result() is not None and future.result().success
+        if not announce:
+            assert spin_until(executor, lambda: detected[-1][1][0] == 1.0, 10.0), 'not detected'
+        else:
+            assert spin_until(executor, lambda: any(m[1][0] == 1.0 for m in node.masks), 10.0)
+        # 2 s of stamps after the failure took effect, however far the recorder lags.
+        failed_at: list[int] = []
+
+        def recorded_after() -> bool:
+            if not failed_at:
+                failed_at.extend(r[0] for r in node.js if r[4][0] == 0.0 and np.any(r[4] != 0.0))
+            return bool(failed_at) and node.js[-1][0] - min(failed_at) > 2.0e9
+
+        assert spin_until(executor, recorded_after, 60.0), 'fewer than 2 s after the failure'
+    finally:
+        for proc in procs:
+            stop_node(proc)
+        executor.remove_node(node)
+    return node, detected, commands
+
+
+@pytest.mark.timeout(300)
+def test_silent_shoulder_failure_is_detected_within_50_ms_and_held(
+    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path
+) -> None:
+    """Realtime, ``osc``, ``fault_source`` both. With ``announce_faults:=false`` the
+    emulator fails RShSag but ``/fault_mask`` stays all zero; the controller's momentum
+    observer latches RShSag alone on ``~/detected_fault_mask`` (all zero before: no false
+    alarm while holding), at a joint-state stamp (its ``/diagnostics`` detection time)
+    within 50 ms of the last state before the failure took effect (the first state whose
+    RShSag effort is exactly 0, read from the emulator's joint states); from then on it
+    commands exactly 0 N·m to RShSag, as for an announced failure, and the hand, measured
+    with this test's own model, stays as close to where it was as when the failure is
+    announced: RMS over 1.5 s ≤ 1.5 × the announced run's + 1 mm."""
+    model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
+    node, detected, commands = _run_rshsag(ros, tmp_path, announce=False)
+    assert all(m[1] == [0.0] * 7 for m in node.masks), 'fault_mask announced the failure'
+    first_detected = next(i for i, m in enumerate(detected) if any(m[1]))
+    assert detected[first_detected][1] == [1.0] + [0.0] * 6, detected[first_detected]
+    assert all(m[1] == [0.0] * 7 for m in detected[:first_detected]), 'false alarm'
+    assert all(m[1] == detected[first_detected][1] for m in detected[first_detected:])
+    t_fail, rms_silent = _hand_error_after_failure(node.js, model)
+    report = [d for d in node.loop if d.get('detection.joint')]
+    assert report and report[-1]['detection.joint'] == 'RShSag', node.loop[-1:]
+    assert report[-1]['detection.detected_joints'] == 'RShSag'
+    delay = float(report[-1]['detection.time_s']) - t_fail * 1e-9
+    fraction = float(report[-1]['detection.torque_fraction'])
+    # The core's own mask, as it reports it: RShSag un-actuated (its torque is then exactly
+    # 0, the supervisor's guard, as for an announced failure).
+    assert report[-1]['failed_joints'] == 'RShSag', report[-1]
+    assert any(c[0] != 0.0 for _, c in commands), 'RShSag never commanded'
+    silent_js = len(node.js)
+    node.destroy_node()
+    node, _, _ = _run_rshsag(ros, tmp_path, announce=True)
+    _, rms_announced = _hand_error_after_failure(node.js, model)
+    node.destroy_node()
+    print(f'silent RShSag: detected {1e3 * delay:.1f} ms after the failure (stamps), '
+          f'fraction {fraction:.2f}; hand RMS silent {100 * rms_silent:.2f} cm, announced '
+          f'{100 * rms_announced:.2f} cm; {silent_js} states')  # fmt: skip
+    assert 0.0 < delay <= 0.05, delay
+    assert rms_silent <= 1.5 * rms_announced + 1e-3, (rms_silent, rms_announced)

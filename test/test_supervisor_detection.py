@@ -1,0 +1,174 @@
+"""The supervisor with the failure detector (uosc_ros.supervision.faults), ROS-free, in
+lockstep with the real pybullet emulator: a joint the emulator fails without telling the
+supervisor is found by the momentum observer and then treated as an announced failure;
+``fault_source`` decides which masks the core gets.
+
+Independent side: the emulator decides which joint fails and when (the supervisor is told
+only in the announced runs), and reports the torque it applied.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from uosc_ros.config import COMAN_JOINTS, load_controller_config
+from uosc_ros.core.controller import ControllerCore
+from uosc_ros.emulator.arm import ArmEmulator
+from uosc_ros.emulator.config import EmulatorConfig
+from uosc_ros.errors import ConfigError
+from uosc_ros.supervision.supervisor import ControllerSupervisor
+
+Q0 = (0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0)
+DT = 1e-3
+JOINTS = list(COMAN_JOINTS)
+T_FAIL = 0.3  # [s] the arm has settled, the filters are warm
+SHOULDER = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+
+
+@dataclass
+class Run:
+    """Per tick: stamp [s], command [N·m], detected mask, the core's mask; and the hand [m]."""
+
+    t: list[float] = field(default_factory=list)
+    tau: list[np.ndarray] = field(default_factory=list)
+    detected: list[np.ndarray] = field(default_factory=list)
+    core_mask: list[np.ndarray] = field(default_factory=list)
+    hand: list[np.ndarray] = field(default_factory=list)
+
+    def first(self, mask: list[float], of: str = 'detected') -> float:
+        """The first stamp at which ``of`` equals ``mask`` (inf if never)."""
+        rows = getattr(self, of)
+        return next((t for t, m in zip(self.t, rows, strict=True) if list(m) == mask), np.inf)
+
+
+def run(
+    source: str,
+    fail: tuple[str, float, bool] | None = ('RShSag', T_FAIL, False),
+    duration: float = 0.6,
+    announce_also: tuple[str, float] | None = None,
+    sup: ControllerSupervisor | None = None,
+    t0: float = 0.0,
+) -> tuple[Run, ControllerSupervisor]:
+    """Close the loop; ``fail`` = (joint, time [s], announced on the supervisor's
+    ``on_fault_mask``); ``announce_also`` = (joint, time): another announced failure;
+    stamps start at ``t0`` [s]."""
+    if sup is None:
+        config = load_controller_config(fault_source=source, fault_plan={'enabled': False})
+        sup = ControllerSupervisor(ControllerCore(config))
+    log = Run()
+    with ArmEmulator(EmulatorConfig(initial_q=Q0)) as emu:
+        for i in range(int(round(duration / DT))):
+            t = i * DT
+            for joint, at, announced in [fail] if fail else []:
+                if i == int(round(at / DT)):
+                    emu.fail_joint(joint)
+                    if announced:
+                        assert sup.on_fault_mask(emu.fault_mask)
+            if announce_also is not None and i == int(round(announce_also[1] / DT)):
+                emu.fail_joint(announce_also[0])
+                assert sup.on_fault_mask(emu.fault_mask)
+            q, v = emu.true_q_v()
+            command = sup.on_joint_state(JOINTS, q, v, t0 + t)
+            assert command is not None and not command.safe
+            emu.set_command(command.tau)
+            emu.advance()
+            log.t.append(t)
+            log.tau.append(command.tau.copy())
+            log.detected.append(sup.faults.detected.copy())
+            log.core_mask.append(sup.fault_mask)
+            log.hand.append(emu.ee_position())
+    return log, sup
+
+
+@pytest.fixture(scope='module')
+def silent() -> tuple[Run, ControllerSupervisor]:
+    return run('both')
+
+
+def test_a_silent_failure_is_detected_and_handled_as_an_announced_one(
+    silent: tuple[Run, ControllerSupervisor],
+) -> None:
+    """``both``, RShSag failed by the emulator alone: the detected mask is RShSag only,
+    all zero before the failure, latched within 50 ms of it; the core's mask is RShSag from
+    that tick on and every later command gives it exactly 0 N·m (the supervisor's guard for
+    un-actuated joints), as in the run where the failure is announced; the hand then stays
+    within 1.5 × the announced run's RMS error (+ 1 mm) of where it was at the failure;
+    /diagnostics data name the joint, the time and a delivered fraction near 0."""
+    log, sup = silent
+    t_detect = log.first(SHOULDER)
+    assert T_FAIL < t_detect <= T_FAIL + 0.05, t_detect
+    before = [m for t, m in zip(log.t, log.detected, strict=True) if t < t_detect]
+    assert not np.any(before), 'false alarm before the failure'
+    assert log.first(SHOULDER, 'core_mask') == pytest.approx(t_detect)
+    after = [tau for t, tau in zip(log.t, log.tau, strict=True) if t > t_detect]
+    assert all(tau[0] == 0.0 for tau in after)
+    assert any(tau[0] != 0.0 for t, tau in zip(log.t, log.tau, strict=True) if t > T_FAIL)
+    announced, _ = run('both', ('RShSag', T_FAIL, True))
+    assert announced.first(SHOULDER, 'core_mask') == pytest.approx(T_FAIL)
+
+    def rms(r: Run) -> float:
+        hold = r.hand[int(round(T_FAIL / DT))]
+        err = [np.linalg.norm(h - hold) for t, h in zip(r.t, r.hand, strict=True) if t > T_FAIL]
+        return float(np.sqrt(np.mean(np.square(err))))
+
+    assert rms(log) <= 1.5 * rms(announced) + 1e-3, (rms(log), rms(announced))
+    values = sup.diagnostics().key_values()
+    assert values['detection.joint'] == 'RShSag'
+    assert values['detection.detected_joints'] == 'RShSag'
+    assert float(values['detection.time_s']) == pytest.approx(t_detect)
+    assert float(values['detection.torque_fraction']) < 0.1
+
+
+def test_detected_failures_latch_until_reset(silent: tuple[Run, ControllerSupervisor]) -> None:
+    """A detected failure stays when the joint works again (restored in a new emulator,
+    the supervisor kept), and ``reset`` clears it: the core's mask and the detected mask
+    are all zero afterwards, and reset reports that it cleared something (then nothing)."""
+    _, sup = silent
+    log, sup = run('both', fail=None, duration=0.1, sup=sup, t0=1.0)
+    assert all(list(m) == SHOULDER for m in log.detected)
+    assert all(list(m) == SHOULDER for m in log.core_mask)
+    assert sup.reset()
+    assert not sup.fault_mask.any() and not sup.faults.detected.any()
+    assert not sup.reset()
+
+
+def test_fault_source_topic_runs_no_detector() -> None:
+    """``topic``: a silent failure is never given to the core (its command to RShSag
+    stays nonzero), no detector runs and /diagnostics have no detection keys."""
+    log, sup = run('topic')
+    assert sup.faults.detector is None
+    assert not np.any(log.core_mask)
+    assert all(tau[0] != 0.0 for tau in log.tau[-100:])
+    assert not any(key.startswith('detection.') for key in sup.diagnostics().key_values())
+
+
+def test_fault_source_observer_ignores_the_topic() -> None:
+    """``observer``: an announced mask on a healthy arm changes nothing in the core (the
+    topic is ignored), and the silent failure is still found."""
+    config = load_controller_config(fault_source='observer', fault_plan={'enabled': False})
+    sup = ControllerSupervisor(ControllerCore(config))
+    assert sup.on_fault_mask([0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    log, sup = run('observer', sup=sup)
+    assert log.first(SHOULDER, 'core_mask') <= T_FAIL + 0.05
+    assert all(list(m) in ([0.0] * 7, SHOULDER) for m in log.core_mask)
+
+
+def test_fault_source_both_is_the_union() -> None:
+    """``both``: RWrj2 announced at 0.1 s is in the core's mask at once; RShSag failing
+    silently at 0.3 s is added by the detector (the announced joint is not evidence, so it
+    is never detected itself)."""
+    log, sup = run('both', announce_also=('RWrj2', 0.1))
+    wrist = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+    assert log.first(wrist, 'core_mask') == pytest.approx(0.1)
+    both = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+    assert T_FAIL < log.first(both, 'core_mask') <= T_FAIL + 0.05
+    assert log.first(SHOULDER) < np.inf and not any(m[6] for m in log.detected)
+
+
+def test_fault_source_is_validated() -> None:
+    """An unknown fault_source is a ConfigError naming the choices."""
+    with pytest.raises(ConfigError, match='fault_source'):
+        load_controller_config(fault_source='drives')

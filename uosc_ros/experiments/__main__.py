@@ -22,6 +22,7 @@ from pathlib import Path
 
 from uosc_ros.errors import UoscError
 from uosc_ros.experiments.report import ExperimentResult
+from uosc_ros.experiments.runner import DETECTIONS
 from uosc_ros.experiments.scenarios import MISMATCH_CHOICES, PAPER_JOINT_NAMES, load_scenario
 from uosc_ros.experiments.suite import ALL_SCENARIOS, run_experiment, write_summary
 
@@ -50,6 +51,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="model mismatch: off, on or both; default: the scenario's (off for the "
         'simulations of §3, both for the experiments of §4.2)',
+    )
+    common.add_argument(
+        '--detection',
+        choices=DETECTIONS,
+        default='off',
+        help='off: the core is told of the failure; announced: the failure detector runs '
+        'beside it (fault_source union); silent: the failure is not announced, only the '
+        'detector finds it',
     )
     common.add_argument('--duration', type=float, default=None, help='simulated seconds per run')
     common.add_argument('--no-progress', action='store_true', help='no progress bar')
@@ -129,6 +138,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 snapshots=not args.no_snapshots,
                 csv=not args.no_csv,
                 mcap=args.mcap,
+                detection=args.detection,
             )
             results[scenario.name] = result
             print(

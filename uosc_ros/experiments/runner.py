@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from tqdm import tqdm
@@ -29,7 +29,7 @@ from uosc_ros.config import ControllerConfig, load_controller_config
 from uosc_ros.config.mapping import merge, nest
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.emulator.arm import ArmEmulator
-from uosc_ros.experiments.controllers import CoreController
+from uosc_ros.experiments.controllers import CoreController, DetectingController
 from uosc_ros.experiments.pushes import push_schedule
 from uosc_ros.experiments.scenarios import RunSpec, Scenario
 from uosc_ros.experiments.simulate import Setup, Tick, simulate, snapshot_view
@@ -37,6 +37,9 @@ from uosc_ros.factory import build_core
 from uosc_ros.model import RobotModel
 from uosc_ros.trajectory import HoldPosition, Trajectory, TriangleTrajectory
 from uosc_ros.types import ControlOutput
+
+Detection = Literal['off', 'announced', 'silent']
+DETECTIONS: tuple[str, ...] = ('off', 'announced', 'silent')
 
 
 @dataclass
@@ -188,12 +191,19 @@ def run(
     mismatch: bool = False,
     progress: bool | tqdm = True,
     snapshots: bool = True,
+    detection: Detection = 'off',
 ) -> RunLog:
     """Simulate one run of a scenario and return its time series.
 
     :param progress: show a tqdm bar over the simulated steps, or a bar to advance.
     :param snapshots: render the arm at ``scenario.snapshots`` (offscreen).
+    :param detection: ``off``: the core is told of the failure (as before the detector);
+        ``announced``: the failure detector runs beside the core, the failure is announced
+        too (the node's ``fault_source`` union); ``silent``: the failure is not announced,
+        only the detector can find it (:class:`DetectingController`).
     """
+    if detection not in DETECTIONS:
+        raise ValueError(f'detection must be one of {DETECTIONS}, not {detection!r}')
     config = controller_config(scenario, spec)
     model = RobotModel(config.resolved_urdf(), config.ee_frame, list(config.joints))
     q0 = np.array(scenario.start_q)
@@ -210,7 +220,12 @@ def run(
     n = int(round(scenario.duration / scenario.dt))
     bar = _progress(progress, n, f'{scenario.name}/{log.name}')
     try:
-        log.wall_time = simulate(setup, CoreController(core), RunRecorder(log, core), bar)
+        controller = (
+            CoreController(core)
+            if detection == 'off'
+            else DetectingController(core, announce=detection == 'announced')
+        )
+        log.wall_time = simulate(setup, controller, RunRecorder(log, core), bar)
     finally:
         if bar is not None and bar is not progress:
             bar.close()
@@ -273,8 +288,10 @@ def run_scenario(
     mismatch: str | None = None,
     progress: bool = True,
     snapshots: bool = True,
+    detection: Detection = 'off',
 ) -> Iterator[RunLog]:
-    """Every run of a scenario, for each mismatch setting (``off``/``on``/``both``)."""
+    """Every run of a scenario, for each mismatch setting (``off``/``on``/``both``), with
+    the failure detector as ``detection`` says (:func:`run`)."""
     flags = scenario.mismatch_settings(mismatch)
     n = int(round(scenario.duration / scenario.dt)) * len(flags) * len(scenario.runs)
     bar = tqdm(total=n, desc=scenario.name, unit='step', unit_scale=True) if progress else None
@@ -287,6 +304,7 @@ def run_scenario(
                     flag,
                     progress=bar if bar is not None else False,
                     snapshots=snapshots,
+                    detection=detection,
                 )
     finally:
         if bar is not None:

@@ -10,7 +10,7 @@ from uosc_ros.experiments.csvio import write_csv
 from uosc_ros.experiments.mcap_export import write_run_mcap
 from uosc_ros.experiments.plots import plot_scenario
 from uosc_ros.experiments.report import ExperimentResult, experiment_markdown, summary_markdown
-from uosc_ros.experiments.runner import run_scenario
+from uosc_ros.experiments.runner import Detection, run_scenario
 from uosc_ros.experiments.scenarios import Scenario
 
 # What `all` runs, in order (config/scenarios/<name>.yaml).
@@ -32,11 +32,16 @@ def run_experiment(
     snapshots: bool = True,
     csv: bool = True,
     mcap: bool = False,
+    detection: Detection = 'off',
 ) -> ExperimentResult:
     """Simulate every run of ``scenario``; write CSVs, PNGs, ``<name>.md`` to ``<out>/<name>/``
     (and with ``mcap`` each run as an MCAP recording, :mod:`uosc_ros.experiments.mcap_export`)."""
     t0 = time.perf_counter()
-    logs = list(run_scenario(scenario, mismatch, progress=progress, snapshots=snapshots))
+    logs = list(
+        run_scenario(
+            scenario, mismatch, progress=progress, snapshots=snapshots, detection=detection
+        )
+    )
     result = ExperimentResult(
         scenario=scenario,
         logs=logs,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -20,7 +21,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosproc import spin_until
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from uosc_ros.config import COMAN_JOINTS, SupervisorConfig
@@ -32,6 +33,21 @@ from uosc_ros.resources import urdf_path
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])
 V0 = np.array([0.1, -0.2, 0.05, 0.3, -0.1, 0.2, 0.0])
 pytestmark = [pytest.mark.timeout(60), pytest.mark.ros]
+
+
+def _hand_pinocchio(q_arm: np.ndarray) -> Any:
+    """The hand frame's pose (pin.SE3) by Pinocchio's forward kinematics of the full URDF."""
+    full = pin.buildModelFromUrdf(str(urdf_path()))
+    data = full.createData()
+    q = pin.neutral(full)
+    for name, value in zip(COMAN_JOINTS, q_arm, strict=True):
+        q[full.idx_qs[full.getJointId(name)]] = value
+    pin.framesForwardKinematics(full, data, q)
+    return data.oMf[full.getFrameId('RBall')]
+
+
+def _stamp_of(m: Any) -> int:
+    return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
 
 
 class Driver(Node):
@@ -46,6 +62,8 @@ class Driver(Node):
         self.commands: list[np.ndarray] = []
         self.terms: dict[str, dict[int, np.ndarray]] = {n: {} for n in DISTURBANCE_TERMS}
         self.reference: list[np.ndarray] = []
+        self.stamps: dict[str, list[int]] = {'ee_position': [], 'ee_reference': [], 'ee_pose': []}
+        self.costs: list[float] = []
         self.diags: list[dict[str, str]] = []
         self.create_subscription(
             Float64MultiArray,
@@ -64,15 +82,33 @@ class Driver(Node):
                 deep,
             )
         self.create_subscription(
-            PointStamped,
-            '/uosc_controller/ee_reference',
-            lambda m: self.reference.append(np.array([m.point.x, m.point.y, m.point.z])),
+            PointStamped, '/uosc_controller/ee_reference', self._on_reference, deep
+        )
+        self.positions: dict[int, np.ndarray] = {}  # ~/ee_position by stamp
+        self.create_subscription(
+            PointStamped, '/uosc_controller/ee_position', self._on_position, deep
+        )
+        self.create_subscription(
+            PoseStamped,
+            '/uosc_controller/ee_pose',
+            lambda m: self.stamps['ee_pose'].append(_stamp_of(m)),
             deep,
+        )
+        self.create_subscription(
+            Float64, '/uosc_controller/qp/cost', lambda m: self.costs.append(m.data), deep
         )
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
         self.msg = JointState()
         self.msg.name = list(COMAN_JOINTS)
         self.ticks = 0
+
+    def _on_position(self, m: PointStamped) -> None:
+        self.positions[_stamp_of(m)] = np.array([m.point.x, m.point.y, m.point.z])
+        self.stamps['ee_position'].append(_stamp_of(m))
+
+    def _on_reference(self, m: PointStamped) -> None:
+        self.reference.append(np.array([m.point.x, m.point.y, m.point.z]))
+        self.stamps['ee_reference'].append(_stamp_of(m))
 
     def _on_diag(self, m: DiagnosticArray) -> None:
         for s in m.status:
@@ -91,8 +127,13 @@ class Driver(Node):
 
 
 @pytest.fixture
-def ros() -> Iterator[tuple[Driver, ControllerNode, SingleThreadedExecutor]]:
-    rclpy.init()
+def ros(
+    request: pytest.FixtureRequest,
+) -> Iterator[tuple[Driver, ControllerNode, SingleThreadedExecutor]]:
+    """A controller node and the driver on one executor; ``request.param`` (indirect
+    parametrization) holds extra ``-p name:=value`` arguments of the controller."""
+    params: tuple[str, ...] = getattr(request, 'param', ())
+    rclpy.init(args=['--ros-args', *params] if params else None)
     controller = ControllerNode()
     driver = Driver()
     executor = SingleThreadedExecutor()
@@ -157,9 +198,11 @@ def test_fault_mask_and_staleness(ros) -> None:
 
 def test_mode_parameter_services_and_target(ros) -> None:
     """mode switches at run time through the parameter service, an unknown mode and a
-    read-only setting are refused; ~/target moves the reference; ~/reset and
-    ~/start_triangle answer."""
+    read-only setting are refused; ~/target moves the reference; ~/start_triangle starts
+    the Fig. 5 triangle from there: the reference leaves the goal on the next ticks,
+    travelling at most the triangle's side from it (~/reset: the latched-fault test)."""
     driver, controller, executor = ros
+    controller.supervisor.settings = SupervisorConfig(stale_ticks=10**6)  # not a 1 kHz pace
     assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
     _step(driver, executor, 3)
     client = driver.create_client(SetParameters, '/uosc_controller/set_parameters')
@@ -189,12 +232,85 @@ def test_mode_parameter_services_and_target(ros) -> None:
     spin_until(executor, lambda: False, 0.2)
     _step(driver, executor, 2)
     assert spin_until(executor, lambda: np.allclose(driver.reference[-1], goal), 2.0)
-    for service in ('start_triangle', 'reset'):
-        trig = driver.create_client(Trigger, f'/uosc_controller/{service}')
-        assert trig.wait_for_service(timeout_sec=5.0)
-        future = trig.call_async(Trigger.Request())
+    n = len(driver.reference)
+    _step(driver, executor, 20)
+    assert spin_until(executor, lambda: len(driver.reference) >= n + 20, 2.0)
+    np.testing.assert_allclose(driver.reference[-1], goal)  # held without the triangle
+    trig = driver.create_client(Trigger, '/uosc_controller/start_triangle')
+    assert trig.wait_for_service(timeout_sec=5.0)
+    future = trig.call_async(Trigger.Request())
+    assert spin_until(executor, future.done, 5.0)
+    n = len(driver.reference)
+    _step(driver, executor, 50)
+    assert spin_until(executor, lambda: len(driver.reference) >= n + 50, 2.0)
+    moved = np.array([np.linalg.norm(r - goal) for r in driver.reference[n:]])
+    assert moved[-1] > 1e-6, moved  # the reference travels along the triangle
+    assert (
+        np.all(np.diff(moved) >= -1e-12)
+        and moved.max() <= controller.config.reference.triangle_side
+    )
+
+
+LATCHING = ('-p', 'mode:=qp', '-p', 'node.diagnostics_period:=0.05',
+            '-p', f'torque_upper:={[0.01] * 7}', '-p', f'torque_lower:={[-0.01] * 7}')  # fmt: skip
+
+
+@pytest.mark.parametrize('ros', [LATCHING], indirect=True)
+def test_reset_clears_a_latched_fault_and_control_resumes(ros) -> None:
+    """A QP infeasible on every tick (torque limits ±0.01 N·m, mode qp) latches safe mode:
+    /diagnostics says 'latched:qp_failure', no state is answered by the control law (no
+    ~/ee_reference carries its stamp), and neither more good states nor removing the cause
+    (mode osc) clear it. ~/reset does: the states sent after it are answered by the law
+    again (their stamps on ~/ee_reference), /diagnostics reports no safe mode, and a second
+    reset finds nothing latched. Every command stays within ±0.01 N·m."""
+    driver, controller, executor = ros
+    controller.supervisor.settings = replace(
+        controller.supervisor.settings, stale_ticks=10**6
+    )  # not a 1 kHz pace: keep staleness out of it
+    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
+
+    def reason() -> str:
+        return driver.diags[-1]['safe_mode_reason'] if driver.diags else ''
+
+    for _ in range(200):
+        _step(driver, executor)
+        if reason().startswith('latched:'):
+            break
+    assert reason().startswith('latched:qp_failure'), reason()
+    client = driver.create_client(SetParameters, '/uosc_controller/set_parameters')
+    assert client.wait_for_service(timeout_sec=5.0)
+    value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value='osc')
+    future = client.call_async(
+        SetParameters.Request(parameters=[ParameterMsg(name='mode', value=value)])
+    )
+    assert spin_until(executor, future.done, 5.0) and future.result().results[0].successful
+    first = driver.ticks + 1
+    last = _step(driver, executor, 30)
+    spin_until(executor, lambda: False, 0.2)
+    latched = set(range(first * 1_000_000, last + 1, 1_000_000))
+    assert not latched & set(driver.stamps['ee_reference']), 'the law answered while latched'
+    driver.diags.clear()
+    assert spin_until(executor, lambda: bool(driver.diags), 3.0)
+    assert reason().startswith('latched:qp_failure'), reason()
+    reset = driver.create_client(Trigger, '/uosc_controller/reset')
+    assert reset.wait_for_service(timeout_sec=5.0)
+
+    def call_reset() -> Trigger.Response:
+        future = reset.call_async(Trigger.Request())
         assert spin_until(executor, future.done, 5.0)
-        assert future.result().success, service
+        return future.result()
+
+    assert 'qp_failure' in call_reset().message
+    first = driver.ticks + 1
+    last = _step(driver, executor, 30)
+    after = set(range(first * 1_000_000, last + 1, 1_000_000))
+    assert spin_until(executor, lambda: after <= set(driver.stamps['ee_reference']), 3.0)
+    driver.diags.clear()
+    assert spin_until(executor, lambda: bool(driver.diags), 3.0)
+    assert reason() == '' and driver.diags[-1]['mode'] == 'osc', driver.diags[-1]
+    assert call_reset().message == 'nothing latched'
+    commands = np.array(driver.commands)
+    assert np.all(np.isfinite(commands)) and np.all(np.abs(commands) <= 0.01 + 1e-12)
 
 
 def test_cartesian_interfaces_and_frames(ros, capfd: pytest.CaptureFixture[str]) -> None:
@@ -208,17 +324,14 @@ def test_cartesian_interfaces_and_frames(ros, capfd: pytest.CaptureFixture[str])
     poses: dict[int, PoseStamped] = {}
     points: dict[int, np.ndarray] = {}
 
-    def stamp_of(m: Any) -> int:
-        return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
-
     deep = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
     driver.create_subscription(
-        PoseStamped, '/uosc_controller/ee_pose', lambda m: poses.__setitem__(stamp_of(m), m), deep
+        PoseStamped, '/uosc_controller/ee_pose', lambda m: poses.__setitem__(_stamp_of(m), m), deep
     )
     driver.create_subscription(
         PointStamped,
         '/uosc_controller/ee_position',
-        lambda m: points.__setitem__(stamp_of(m), np.array([m.point.x, m.point.y, m.point.z])),
+        lambda m: points.__setitem__(_stamp_of(m), np.array([m.point.x, m.point.y, m.point.z])),
         deep,
     )
     pose_pub = driver.create_publisher(PoseStamped, '/uosc_controller/target_pose', 10)
@@ -230,13 +343,7 @@ def test_cartesian_interfaces_and_frames(ros, capfd: pytest.CaptureFixture[str])
     assert pose.header.frame_id == 'world'
     p, o = pose.pose.position, pose.pose.orientation
     np.testing.assert_array_equal([p.x, p.y, p.z], points[stamp])
-    full = pin.buildModelFromUrdf(str(urdf_path()))
-    data = full.createData()
-    q = pin.neutral(full)
-    for name, value in zip(COMAN_JOINTS, Q0, strict=True):
-        q[full.idx_qs[full.getJointId(name)]] = value
-    pin.framesForwardKinematics(full, data, q)
-    hand = data.oMf[full.getFrameId('RBall')]
+    hand = _hand_pinocchio(Q0)
     np.testing.assert_allclose([p.x, p.y, p.z], hand.translation, atol=1e-9)
     rotation = Rotation.from_quat([o.x, o.y, o.z, o.w]).as_matrix()
     np.testing.assert_allclose(rotation, hand.rotation, atol=1e-9)
@@ -268,3 +375,115 @@ def test_cartesian_interfaces_and_frames(ros, capfd: pytest.CaptureFixture[str])
     err = capfd.readouterr().err
     assert err.count('orientation is ignored') == 1, err
     assert "~/target in frame 'base_link' rejected" in err
+
+
+def _set_mode(driver: Driver, executor: Any, mode: str) -> bool:
+    client = driver.create_client(SetParameters, '/uosc_controller/set_parameters')
+    assert client.wait_for_service(timeout_sec=5.0)
+    value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=mode)
+    future = client.call_async(
+        SetParameters.Request(parameters=[ParameterMsg(name='mode', value=value)])
+    )
+    assert spin_until(executor, future.done, 5.0)
+    driver.destroy_client(client)
+    return bool(future.result().results[0].successful)
+
+
+EVERY = 3
+
+
+@pytest.mark.parametrize('ros', [('-p', f'node.publish_terms_every:={EVERY}')], indirect=True)
+def test_publish_terms_every_spreads_the_optional_topics(ros) -> None:
+    """With ``node.publish_terms_every:=3`` every joint state still gets its command, while
+    each optional topic (the eq. 25 terms, ~/ee_position, ~/ee_reference, ~/ee_pose) carries
+    the stamp of every third state only, exactly 3 ms apart, and the topics do not all land
+    on the same tick (all three stamp phases are used). The hand position published is
+    still Pinocchio's forward kinematics of the state it is stamped with."""
+    driver, controller, executor = ros
+    controller.supervisor.settings = replace(controller.supervisor.settings, stale_ticks=10**6)
+    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
+    spin_until(executor, lambda: False, 0.3)  # the driver's subscriptions matched
+    n = 90
+    last = _step(driver, executor, n)
+    spin_until(executor, lambda: last - EVERY * 1_000_000 < max(driver.stamps['ee_pose']), 2.0)
+    assert len(driver.commands) == n
+    topics = {**{k: sorted(v) for k, v in driver.terms.items()}, **driver.stamps}
+    phases = set()
+    for name, stamps in topics.items():
+        ticks = np.array(sorted(stamps)) // 1_000_000
+        assert len(ticks) >= n // EVERY - 2, (name, len(ticks))  # (the first may be missed)
+        assert np.all(np.diff(ticks) == EVERY), (name, ticks)
+        phases.add(int(ticks[0]) % EVERY)
+    assert phases == set(range(EVERY)), phases
+    hand = _hand_pinocchio(Q0).translation
+    assert driver.positions and all(
+        np.allclose(p, hand, rtol=0, atol=1e-9) for p in driver.positions.values()
+    )
+
+
+def _check_prediction(driver: Driver, stamp: int) -> None:
+    """x_dd_predicted of ``stamp`` = J·ABA(q, q̇, τ) + J̇q̇ of the last command (Pinocchio's
+    ABA through the package's model, 1e-9)."""
+    tau = driver.commands[-1]
+    model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
+    state = model.new_state()
+    model.update(state, Q0, V0)
+    xdd = state.J @ model.forward_dynamics(Q0, V0, tau) + state.jdot_qdot
+    np.testing.assert_allclose(driver.terms['x_dd_predicted'][stamp], xdd, rtol=1e-9, atol=1e-9)
+
+
+def test_qp_cost_is_published_in_the_qp_modes_only(ros) -> None:
+    """~/qp/cost carries one value per answered state in modes qp and dynamics_qp (switched
+    to at run time), none in osc and gravity; each is finite and ≥ 0 (both costs are
+    weighted sums of squares: eq. 28 with its constant, the dynamics QP's unscaled task and
+    posture terms)."""
+    driver, controller, executor = ros
+    controller.supervisor.settings = replace(controller.supervisor.settings, stale_ticks=10**6)
+    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
+    spin_until(executor, lambda: False, 0.3)  # the driver's subscriptions matched
+    counts = {}
+    for mode in ('osc', 'qp', 'gravity', 'dynamics_qp'):
+        assert _set_mode(driver, executor, mode), mode
+        before = len(driver.costs)
+        stamp = _step(driver, executor, 20)
+        assert spin_until(executor, lambda s=stamp: s in driver.terms['x_dd_predicted'], 2.0)
+        spin_until(executor, lambda: False, 0.1)
+        counts[mode] = len(driver.costs) - before
+        if mode != 'gravity':
+            _check_prediction(driver, stamp)
+    assert counts == {'osc': 0, 'qp': 20, 'gravity': 0, 'dynamics_qp': 20}, counts
+    costs = np.array(driver.costs)
+    assert np.all(np.isfinite(costs)) and np.all(costs >= 0.0), costs
+
+
+PLAN = ('-p', 'fault_plan.enabled:=true', '-p', 'node.diagnostics_period:=0.05')
+
+
+@pytest.mark.parametrize('ros', [PLAN], indirect=True)
+def test_run_time_switch_to_dynamics_qp_starts_the_reaction_worker(ros) -> None:
+    """With the fault plan enabled and the node started in osc, no fault-reaction worker
+    runs (nothing on /diagnostics about it); ``mode:=dynamics_qp`` through the parameter
+    service starts it: /diagnostics report mode dynamics_qp and the worker alive with its
+    count of precomputed reactions out of 7, and the commands after the switch are the
+    dynamics QP's (x_dd_predicted = J·ABA(τ) + J̇q̇ of the command sent, a cost per tick)."""
+    driver, controller, executor = ros
+    controller.supervisor.settings = replace(controller.supervisor.settings, stale_ticks=10**6)
+    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
+    _step(driver, executor, 5)
+    driver.diags.clear()
+    assert spin_until(executor, lambda: len(driver.diags) >= 2, 3.0)
+    assert driver.diags[-1]['mode'] == 'osc'
+    assert not any('fault_reaction_worker' in d for d in driver.diags), driver.diags[-1]
+    assert controller.stack.worker is None
+    assert _set_mode(driver, executor, 'dynamics_qp')
+    before = len(driver.costs)
+    stamp = _step(driver, executor, 20)
+    assert spin_until(executor, lambda: stamp in driver.terms['x_dd_predicted'], 2.0)
+    _check_prediction(driver, stamp)
+    driver.diags.clear()
+    assert spin_until(executor, lambda: len(driver.diags) >= 2, 5.0)
+    diag = driver.diags[-1]
+    assert diag['mode'] == 'dynamics_qp' and diag['fault_reaction_worker'] == 'alive', diag
+    ready, total = diag['fault_reactions_ready'].split('/')
+    assert total == '7' and 0 <= int(ready) <= 7, diag
+    assert len(driver.costs) - before == 20

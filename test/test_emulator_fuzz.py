@@ -53,26 +53,53 @@ class Recorder:
         return out
 
 
-@pytest.fixture(scope='module')
-def nodes() -> Iterator[tuple[Any, Any]]:
-    """An EmulatorNode (lockstep) and a ControllerNode on a private domain, not spun."""
-    domain = claim_domain_id()  # a second private domain: the module's nodes alone on it
-    rclpy.init(args=['--ros-args', '-p', 'clock_mode:=lockstep'], domain_id=domain)
-    from uosc_ros.nodes.controller_node import ControllerNode
+@pytest.fixture
+def ros_domain() -> Iterator[None]:
+    """rclpy on a private domain (this test's nodes alone on it), shut down after."""
+    rclpy.init(args=['--ros-args', '-p', 'clock_mode:=lockstep'], domain_id=claim_domain_id())
+    try:
+        yield
+    finally:
+        rclpy.try_shutdown()
+
+
+@pytest.fixture
+def emulator_node(ros_domain: None) -> Iterator[Any]:
+    """A fresh EmulatorNode (lockstep), not spun, its publishers replaced by recorders."""
     from uosc_ros.nodes.emulator_node import EmulatorNode
 
-    emulator = EmulatorNode()
-    controller = ControllerNode()
-    emulator._js_pub = Recorder(JointState)
-    emulator._mask_pub = Recorder(Float64MultiArray)
-    controller._cmd_pub = Recorder(Float64MultiArray)
+    node = EmulatorNode()
+    node._js_pub = Recorder(JointState)
+    node._mask_pub = Recorder(Float64MultiArray)
     try:
-        yield emulator, controller
+        yield node
     finally:
-        emulator.shutdown()
-        emulator.destroy_node()
-        controller.destroy_node()
-        rclpy.try_shutdown()
+        node.shutdown()
+        node.destroy_node()
+
+
+@pytest.fixture
+def controller_node(ros_domain: None) -> Iterator[Any]:
+    """A fresh ControllerNode, not spun, its command publisher replaced by a recorder."""
+    from uosc_ros.nodes.controller_node import ControllerNode
+
+    node = ControllerNode()
+    node._cmd_pub = Recorder(Float64MultiArray)
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+
+
+def repeatable(*branches: st.SearchStrategy[Any]) -> st.SearchStrategy[Any]:
+    """One of ``branches``, with an unused draw that makes every example distinct.
+
+    Hypothesis never runs the same example twice, so an operation with few values (restore,
+    idle, reset, the 14 fail requests) would otherwise come up only once per value in 3000
+    examples, while in this stateful fuzz each is worth repeating in every state the
+    examples before it left.
+    """
+    return st.tuples(st.integers(0, 2**31), st.one_of(*branches)).map(lambda drawn: drawn[1])
 
 
 FLOATS = st.one_of(
@@ -85,7 +112,7 @@ ARRAYS = st.one_of(
     st.lists(FLOATS, min_size=0, max_size=K + 2),
     st.lists(st.floats(-150.0, 150.0), min_size=K, max_size=K),
 )
-EMULATOR_OPS = st.one_of(
+EMULATOR_OPS = repeatable(
     st.tuples(st.just('command'), ARRAYS),
     st.tuples(st.just('command'), st.lists(st.floats(-150.0, 150.0), min_size=K, max_size=K)),
     st.tuples(st.just('wrench'), st.sampled_from(['', 'world', 'RBall']), FLOATS, FLOATS, FLOATS),
@@ -94,88 +121,104 @@ EMULATOR_OPS = st.one_of(
     st.tuples(st.just('idle')),
     st.tuples(st.just('reset')),
 )
-EMULATOR_STATS = {'applied': 0, 'rejected': 0, 'braked': 0, 'failed': 0}
-
-
-@settings(
+FUZZ = settings(
     max_examples=3000,
     deadline=None,
     derandomize=True,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
-@given(op=EMULATOR_OPS)
-def test_fuzz_emulator_handlers(nodes: tuple[Any, Any], op: tuple[Any, ...]) -> None:
+
+
+def test_fuzz_emulator_handlers(emulator_node: Any) -> None:
     """Whatever command, wrench, fail/restore request or idle tick reaches the emulator
     node (one node for all 3000 examples), no exception escapes; the torque applied at the
     last step is finite, within the effort limits and exactly 0 on failed joints; every
     joint state published is finite with effort 0 on failed joints; a rejected command does
-    not step the arm (lockstep). (Between steps the last applied torque is reported, so
-    the zeros are checked on a step taken under the current mask.)"""
-    node, _ = nodes
+    not step the arm (lockstep). A fail or restore request takes effect: the emulator's mask
+    is the requested one, and a fault mask is published exactly when it changed, equal to
+    it. (Between steps the last applied torque is reported, so the zeros are checked on a
+    step taken under the current mask.) The run was not vacuous: every kind of operation
+    came more than 50 times, commands were applied and rejected, the mask changed and was
+    restored, and the arm ran with failed joints (lockstep steps only on fresh commands, so the
+    brakes are not reached here; test_reliability.py covers them in realtime)."""
+    from uosc_ros.nodes.emulator_node import MAX_EXTERNAL_FORCE
+
+    node = emulator_node
     emu = node.emulator
     limits = emu.effort_limits
-    steps = emu.step_count
-    rejected = node._rejected
-    kind = op[0]
-    stepped = False  # the failed-joint zeros hold for a step taken under the current mask
-    if kind == 'command':
-        node._on_command(serialize_message(Float64MultiArray(data=[float(x) for x in op[1]])))
-        valid = stepped = len(op[1]) == K and bool(np.all(np.isfinite(op[1])))
-        assert emu.step_count == steps + (1 if valid else 0)
-        assert node._rejected == rejected + (0 if valid else 1)
-        EMULATOR_STATS['applied' if valid else 'rejected'] += 1
-        if valid and not emu.brakes_engaged:
-            expected = np.clip(np.asarray(op[1], dtype=float), -limits, limits)
-            expected[emu.fault_mask == 1.0] = 0.0
-            np.testing.assert_array_equal(emu.applied_torque, expected)
-    elif kind == 'wrench':
-        msg = WrenchStamped()
-        msg.header.frame_id = op[1]
-        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = op[2], op[3], op[4]
-        node._on_wrench(msg)
-        from uosc_ros.nodes.emulator_node import MAX_EXTERNAL_FORCE
+    kinds = ('command', 'wrench', 'fail', 'restore', 'idle', 'reset')
+    counts = ('applied', 'rejected', 'braked', 'failed', 'mask_changes', 'restored')
+    stats = dict.fromkeys(kinds + counts, 0)
 
-        assert np.all(np.isfinite(emu.external_force))
-        assert np.all(np.abs(emu.external_force) <= MAX_EXTERNAL_FORCE)
-    elif kind == 'fail':
-        response = node._on_fail(op[1], SetBool.Request(data=op[2]), SetBool.Response())
-        assert response.success
-        assert (op[1] in emu.failed_joints) == op[2]
-    elif kind == 'restore':
-        assert node._on_restore_all(Trigger.Request(), Trigger.Response()).success
-        assert not emu.failed_joints
-    elif kind == 'idle':
-        node._last_command_wall = -1e9  # as if no command came for a long time
-        node._on_idle()
-    else:  # the operator puts the arm back (keeps long runs of huge torques bounded)
-        with node._lock:
-            emu.reset(Q0)
-            emu.set_external_force([0.0, 0.0, 0.0])
-    failed = emu.fault_mask == 1.0
-    EMULATOR_STATS['braked'] += int(emu.brakes_engaged)
-    EMULATOR_STATS['failed'] += int(failed.any())
-    applied = emu.applied_torque
-    assert np.all(np.isfinite(applied))
-    assert np.all(np.abs(applied) <= limits + TOL), applied
-    assert not stepped or np.all(applied[failed] == 0.0)
-    for msg in node._js_pub.take():
-        q, v, effort = (np.asarray(x) for x in (msg.position, msg.velocity, msg.effort))
-        assert q.shape == v.shape == effort.shape == (K,)
-        assert np.all(np.isfinite(q)) and np.all(np.isfinite(v)) and np.all(np.isfinite(effort))
-        assert np.all(np.abs(effort) <= limits + TOL)
-        assert not stepped or np.all(effort[failed] == 0.0)
-    for msg in node._mask_pub.take():
-        assert list(msg.data) == emu.fault_mask.tolist()
+    @FUZZ
+    @given(op=EMULATOR_OPS)
+    def one(op: tuple[Any, ...]) -> None:
+        steps = emu.step_count
+        rejected = node._rejected
+        mask = emu.fault_mask.copy()
+        node._mask_pub.take()  # (the masks of earlier examples were checked there)
+        kind = op[0]
+        stats[kind] += 1
+        stepped = False  # the failed-joint zeros hold for a step taken under the current mask
+        if kind == 'command':
+            node._on_command(serialize_message(Float64MultiArray(data=[float(x) for x in op[1]])))
+            valid = stepped = len(op[1]) == K and bool(np.all(np.isfinite(op[1])))
+            assert emu.step_count == steps + (1 if valid else 0)
+            assert node._rejected == rejected + (0 if valid else 1)
+            stats['applied' if valid else 'rejected'] += 1
+            if valid and not emu.brakes_engaged:
+                expected = np.clip(np.asarray(op[1], dtype=float), -limits, limits)
+                expected[emu.fault_mask == 1.0] = 0.0
+                np.testing.assert_array_equal(emu.applied_torque, expected)
+        elif kind == 'wrench':
+            msg = WrenchStamped()
+            msg.header.frame_id = op[1]
+            msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = op[2], op[3], op[4]
+            node._on_wrench(msg)
+            assert np.all(np.isfinite(emu.external_force))
+            assert np.all(np.abs(emu.external_force) <= MAX_EXTERNAL_FORCE)
+        elif kind in ('fail', 'restore'):
+            wanted = np.zeros(K)
+            if kind == 'fail':
+                node._on_fail(op[1], SetBool.Request(data=op[2]), SetBool.Response())
+                wanted = mask.copy()
+                wanted[JOINTS.index(op[1])] = 1.0 if op[2] else 0.0
+            else:
+                node._on_restore_all(Trigger.Request(), Trigger.Response())
+            np.testing.assert_array_equal(emu.fault_mask, wanted)
+            assert set(emu.failed_joints) == {JOINTS[i] for i in np.flatnonzero(wanted)}
+            published = [list(m.data) for m in node._mask_pub.messages]
+            if not np.array_equal(mask, wanted):
+                stats['restored' if kind == 'restore' else 'mask_changes'] += 1
+            assert published == ([] if np.array_equal(mask, wanted) else [wanted.tolist()])
+        elif kind == 'idle':
+            node._last_command_wall = -1e9  # as if no command came for a long time
+            node._on_idle()
+        else:  # the operator puts the arm back (keeps long runs of huge torques bounded)
+            with node._lock:
+                emu.reset(Q0)
+                emu.set_external_force([0.0, 0.0, 0.0])
+        failed = emu.fault_mask == 1.0
+        stats['braked'] += int(emu.brakes_engaged)
+        stats['failed'] += int(failed.any())
+        applied = emu.applied_torque
+        assert np.all(np.isfinite(applied))
+        assert np.all(np.abs(applied) <= limits + TOL), applied
+        assert not stepped or np.all(applied[failed] == 0.0)
+        for msg in node._js_pub.take():
+            q, v, effort = (np.asarray(x) for x in (msg.position, msg.velocity, msg.effort))
+            assert q.shape == v.shape == effort.shape == (K,)
+            assert np.all(np.isfinite(q)) and np.all(np.isfinite(v))
+            assert np.all(np.isfinite(effort))
+            assert np.all(np.abs(effort) <= limits + TOL)
+            assert not stepped or np.all(effort[failed] == 0.0)
+        for msg in node._mask_pub.take():
+            assert list(msg.data) == emu.fault_mask.tolist()
 
-
-def test_emulator_fuzz_was_not_vacuous() -> None:
-    """The fuzz above was not vacuous: it applied and rejected commands and ran with failed
-    joints (runs after it in file order). Lockstep steps only on fresh commands, so the
-    brakes are not reached here (test_reliability.py covers them in realtime)."""
-    if sum(EMULATOR_STATS.values()) == 0:
-        pytest.skip('run together with test_fuzz_emulator_handlers')
-    assert EMULATOR_STATS['applied'] > 100 and EMULATOR_STATS['rejected'] > 100, EMULATOR_STATS
-    assert EMULATOR_STATS['failed'] > 100, EMULATOR_STATS
+    one()
+    assert stats['applied'] > 100 and stats['rejected'] > 100, stats
+    assert stats['failed'] > 100 and stats['mask_changes'] > 30, stats
+    assert stats['restored'] > 10 and all(stats[k] > 50 for k in kinds), stats
 
 
 # -- the controller node's own callbacks -------------------------------------------------
@@ -185,7 +228,7 @@ NAMES = st.one_of(
     st.permutations(JOINTS),
     st.lists(st.sampled_from(JOINTS + ['LShSag', '']), min_size=0, max_size=K + 2),
 )
-CONTROLLER_OPS = st.one_of(
+CONTROLLER_OPS = repeatable(
     st.tuples(st.just('state'), NAMES, ARRAYS, ARRAYS, st.sampled_from([1, 1, 1, 0, -5])),
     st.tuples(
         st.just('state'),
@@ -200,62 +243,63 @@ CONTROLLER_OPS = st.one_of(
     st.tuples(st.just('timer')),
     st.tuples(st.just('reset')),
 )
-CONTROLLER_STATS = {'commands': 0, 'rejected': 0}
-STAMP = [1_000_000_000]  # [ns]
 
 
-@settings(
-    max_examples=3000,
-    deadline=None,
-    derandomize=True,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-)
-@given(op=CONTROLLER_OPS)
-def test_fuzz_controller_node_callbacks(nodes: tuple[Any, Any], op: tuple[Any, ...]) -> None:
+def test_fuzz_controller_node_callbacks(controller_node: Any) -> None:
     """The controller node's joint-state, fault-mask, target, staleness-timer and reset
     callbacks under any input (one node for all 3000 examples): no exception escapes and
     every command published is 7 finite torques within the effort limits, exactly 0 on
-    the joints the controller holds failed."""
-    _, node = nodes
+    the joints the controller holds failed; ~/reset leaves no latched fault and says
+    whether there was one. The run was not vacuous: every kind of call came more than 50
+    times, states were answered with commands and bad ones rejected."""
+    node = controller_node
     sup = node.supervisor
-    kind = op[0]
-    if kind == 'state':
-        _, names, q, v, step = op
-        STAMP[0] = max(STAMP[0] + step * 1_000_000, 0)
-        msg = JointState()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(STAMP[0], 10**9)
-        msg.name = list(names)
-        msg.position = [float(x) for x in q]
-        msg.velocity = [float(x) for x in v]
-        before = sum(sup.rejected.values())
-        node._on_joint_state(serialize_message(msg))
-        CONTROLLER_STATS['rejected'] += sum(sup.rejected.values()) - before
-    elif kind == 'mask':
-        node._on_fault_mask(Float64MultiArray(data=[float(x) for x in op[1]]))
-    elif kind == 'target':
-        msg = PointStamped()
-        msg.header.frame_id = op[1]
-        msg.point.x, msg.point.y, msg.point.z = op[2], op[3], op[4]
-        node._on_target(msg)
-        hold = sup.reference.hold_point
-        assert hold is None or np.all(np.isfinite(hold))
-    elif kind == 'timer':
-        node._on_staleness_timer()
-    else:
-        node._on_reset(Trigger.Request(), Trigger.Response())
     limits = sup.core.model.limits.effort
-    failed = sup.fault_mask == 1.0
-    for msg in node._cmd_pub.take():
-        tau = np.asarray(msg.data)
-        CONTROLLER_STATS['commands'] += 1
-        assert tau.shape == (K,)
-        assert np.all(np.isfinite(tau))
-        assert np.all(np.abs(tau) <= limits)
-        assert np.all(tau[failed] == 0.0)
+    kinds = ('state', 'mask', 'target', 'timer', 'reset')
+    stats = dict.fromkeys((*kinds, 'commands', 'rejected'), 0)
+    stamp_ns = [1_000_000_000]
 
+    @FUZZ
+    @given(op=CONTROLLER_OPS)
+    def one(op: tuple[Any, ...]) -> None:
+        kind = op[0]
+        stats[kind] += 1
+        if kind == 'state':
+            _, names, q, v, step = op
+            stamp_ns[0] = max(stamp_ns[0] + step * 1_000_000, 0)
+            msg = JointState()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns[0], 10**9)
+            msg.name = list(names)
+            msg.position = [float(x) for x in q]
+            msg.velocity = [float(x) for x in v]
+            before = sum(sup.rejected.values())
+            node._on_joint_state(serialize_message(msg))
+            stats['rejected'] += sum(sup.rejected.values()) - before
+        elif kind == 'mask':
+            node._on_fault_mask(Float64MultiArray(data=[float(x) for x in op[1]]))
+        elif kind == 'target':
+            msg = PointStamped()
+            msg.header.frame_id = op[1]
+            msg.point.x, msg.point.y, msg.point.z = op[2], op[3], op[4]
+            node._on_target(msg)
+            hold = sup.reference.hold_point
+            assert hold is None or np.all(np.isfinite(hold))
+        elif kind == 'timer':
+            node._on_staleness_timer()
+        else:
+            latched = sup.safe_reason.startswith('latched:')
+            response = node._on_reset(Trigger.Request(), Trigger.Response())
+            assert not sup.safe_reason.startswith('latched:'), sup.safe_reason
+            assert (response.message != 'nothing latched') == latched, response.message
+        failed = sup.fault_mask == 1.0
+        for msg in node._cmd_pub.take():
+            tau = np.asarray(msg.data)
+            stats['commands'] += 1
+            assert tau.shape == (K,)
+            assert np.all(np.isfinite(tau))
+            assert np.all(np.abs(tau) <= limits)
+            assert np.all(tau[failed] == 0.0)
 
-def test_controller_fuzz_was_not_vacuous() -> None:
-    """The controller fuzz answered states with commands and rejected bad ones."""
-    if sum(CONTROLLER_STATS.values()) == 0:
-        pytest.skip('run together with test_fuzz_controller_node_callbacks')
-    assert CONTROLLER_STATS['commands'] > 100 and CONTROLLER_STATS['rejected'] > 100
+    one()
+    assert stats['commands'] > 100 and stats['rejected'] > 100, stats
+    assert all(stats[k] > 50 for k in kinds), stats

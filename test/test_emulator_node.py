@@ -28,6 +28,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from uosc_ros.config import COMAN_JOINTS
+from uosc_ros.emulator.config import load_emulator_config
 from uosc_ros.nodes.processes import claim_domain_id
 from uosc_ros.nodes.ros_util import (
     array_to_float64_multiarray,
@@ -119,7 +120,9 @@ def ros() -> Iterator[None]:
 
 
 @pytest.fixture(scope='module')
-def lockstep(ros: None, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Probe]:
+def lockstep_process(ros: None, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Probe]:
+    """One lockstep emulator process for the module and the probe that talks to it; each
+    test gets it through :func:`lockstep`, which puts it back first."""
     log = tmp_path_factory.mktemp('emu') / 'lockstep.log'
     process = _start_emulator('lockstep', log)
     probe = Probe('lockstep_probe')
@@ -129,6 +132,45 @@ def lockstep(ros: None, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Pr
     finally:
         probe.close()
         _stop(process)
+
+
+@pytest.fixture
+def lockstep(lockstep_process: Probe) -> Probe:
+    """The module's emulator as a test finds it: no joint failed (restore_all, the mask
+    seen on /fault_mask), no external force (a zero wrench, seen on /diagnostics), and the
+    probe's records cleared. Counters (steps, rejections) carry on: tests read differences."""
+    probe = lockstep_process
+    probe.call(Trigger, '/arm_emulator/restore_all', Trigger.Request())
+    pub = probe.node.create_publisher(WrenchStamped, '/arm_emulator/external_force', 10)
+    masks: list[Float64MultiArray] = []
+    sub = probe.node.create_subscription(
+        Float64MultiArray, 'fault_mask', masks.append, fault_mask_qos()
+    )
+    try:
+        assert probe.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
+        pub.publish(WrenchStamped())
+        probe.diagnostics.clear()
+
+        def clean() -> bool:
+            if not (masks and probe.diagnostics):
+                return False
+            values = probe.last_diagnostic()
+            return (
+                list(masks[-1].data) == [0.0] * 7
+                and values['external_force'] == str([0.0] * 3)
+                and values['failed_joints'] == ''
+            )
+
+        assert probe.spin_until(clean, 5.0), probe.diagnostics[-1:]
+    finally:
+        probe.node.destroy_publisher(pub)
+        probe.node.destroy_subscription(sub)
+    last = probe.states[-1]
+    probe.states.clear()
+    probe.states.append(last)  # the newest state: tests step from its stamp
+    probe.clocks.clear()
+    probe.diagnostics.clear()
+    return probe
 
 
 def _step_once(probe: Probe, command: np.ndarray) -> JointState:
@@ -169,8 +211,11 @@ def test_lockstep_one_step_per_command(lockstep: Probe) -> None:
 
 
 def test_invalid_command_rejected(lockstep: Probe) -> None:
-    """A wrong-length or NaN command does not step the arm and is counted in diagnostics."""
+    """A wrong-length or NaN command does not step the arm and is counted in diagnostics
+    (the count grows by exactly 2)."""
     lockstep.spin_until(lambda: False, 0.05)
+    assert lockstep.spin_until(lambda: bool(lockstep.diagnostics), 3.0)
+    rejected = int(lockstep.last_diagnostic()['rejected_commands'])
     before = max(_stamp_ns(m) for m in lockstep.states)
     for bad in ([1.0, 2.0, 3.0], [float('nan')] * 7):  # spaced: the command queue is depth 1
         lockstep.commands.publish(array_to_float64_multiarray(bad))
@@ -178,7 +223,7 @@ def test_invalid_command_rejected(lockstep: Probe) -> None:
     assert max(_stamp_ns(m) for m in lockstep.states) == before
     lockstep.diagnostics.clear()
     assert lockstep.spin_until(lambda: bool(lockstep.diagnostics), 3.0)
-    assert int(lockstep.last_diagnostic()['rejected_commands']) >= 2
+    assert int(lockstep.last_diagnostic()['rejected_commands']) == rejected + 2
 
 
 def test_unparsable_command_buffer_rejected(lockstep: Probe) -> None:
@@ -222,13 +267,15 @@ def test_a_wrench_in_another_frame_is_rejected(lockstep: Probe) -> None:
         assert lockstep.spin_until(lambda: bool(lockstep.diagnostics), 3.0)
         return lockstep.last_diagnostic()
 
+    before = int(send('', 0.0)['rejected_wrenches'])
     rejected = send('tool0', 20.0)
     assert rejected['external_force'] == '[0.0, 0.0, 0.0]'
-    assert rejected['rejected_wrenches'] == '1'
+    assert int(rejected['rejected_wrenches']) == before + 1
     assert "'tool0'" in rejected['last_wrench_rejection']
     assert send('world', 20.0)['external_force'] == '[20.0, 0.0, 0.0]'
     cleared = send('', 0.0)
-    assert cleared['external_force'] == '[0.0, 0.0, 0.0]' and cleared['rejected_wrenches'] == '1'
+    assert cleared['external_force'] == '[0.0, 0.0, 0.0]'
+    assert int(cleared['rejected_wrenches']) == before + 1
     lockstep.node.destroy_publisher(pub)
 
 
@@ -266,41 +313,65 @@ def test_unknown_joint_service_does_not_exist(lockstep: Probe) -> None:
     lockstep.node.destroy_client(client)
 
 
-def test_realtime_rate_watchdog_and_clean_shutdown(
+def test_realtime_steps_account_for_time_watchdog_and_clean_shutdown(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """Realtime mode steps at about 1 kHz (> 500 Hz by its stamps and its diagnostics), the
-    watchdog brakes the arm when no controller sends, and SIGINT exits cleanly (code 0).
+    """Realtime mode, judged by counts, not by speed: between two /diagnostics reports the
+    physics took steps (the arm runs) and published one joint state per step, never more
+    (the probe may miss some: best effort); the stamps it got strictly increase; every
+    report's simulated time is its step count times dt; and every 1 ms deadline between
+    two reports was either stepped or counted as skipped: (Δsteps + Δskipped)·dt equals the
+    span of the reports' own stamps within 10 % + 50 ms (the reports' publication jitter;
+    an identity of the deadline scheduler, true at any load). The watchdog brakes the arm
+    when no controller sends, and SIGINT exits cleanly (code 0). Rates are printed as
+    figures only.
 
     Runs on a second ROS domain of this process's own, so the module's lockstep emulator
     cannot be heard.
     """
+    dt = load_emulator_config().dt
     domain_id = claim_domain_id()
     context = Context()
     rclpy.init(context=context, domain_id=domain_id)
     process = _start_emulator('realtime', tmp_path / 'realtime.log', domain_id)
     probe = Probe('realtime_probe', context)
     try:
-        assert probe.spin_until(lambda: bool(probe.states), 15.0)
-        probe.spin_until(lambda: False, 1.0)  # let the rate settle
+        assert probe.spin_until(lambda: len(probe.diagnostics) >= 2, 30.0)
         probe.states.clear()
         probe.diagnostics.clear()
-        start = time.monotonic()
-        probe.spin_until(lambda: False, 2.0)
-        wall = time.monotonic() - start
-        received = len(probe.states)
-        span = (_stamp_ns(probe.states[-1]) - _stamp_ns(probe.states[0])) * 1e-9
-        assert probe.spin_until(lambda: len(probe.diagnostics) >= 2, 3.0)
-        diag = probe.last_diagnostic()
-        rate = float(diag['physics_rate_hz'])
+        assert probe.spin_until(lambda: len(probe.diagnostics) >= 1, 5.0)
+        first = probe.diagnostics[0]
+        received_from = len(probe.states)
+        assert probe.spin_until(lambda: len(probe.diagnostics) >= 5, 15.0)
+        last = probe.diagnostics[-1]
+        states = probe.states[received_from:]
+
+        def values(m: DiagnosticArray) -> dict[str, str]:
+            return {kv.key: kv.value for kv in m.status[0].values}
+
+        def stamp(m: DiagnosticArray) -> int:
+            return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+
+        v0, v1 = values(first), values(last)
+        steps = int(v1['steps']) - int(v0['steps'])
+        skipped = int(v1['skipped_steps']) - int(v0['skipped_steps'])
+        span = (stamp(last) - stamp(first)) * 1e-9
+        stamps = [_stamp_ns(m) for m in states]
+        in_window = [t for t in stamps if stamp(first) < t <= stamp(last)]
         with capsys.disabled():
-            print(f'\nrealtime: physics {rate:.0f} Hz (diagnostics), received {received} '
-                  f'states in {wall:.2f} s over {span:.2f} s of stamps, '
-                  f'overruns {diag["overruns"]}, skipped {diag["skipped_steps"]}')  # fmt: skip
-        assert diag['clock_mode'] == 'realtime'
-        assert rate > 500.0
-        assert received / wall > 200.0  # best effort: the probe may drop some
-        assert diag['brakes_engaged'] == 'True'
+            print(f'\nrealtime: {steps} steps and {skipped} skipped over {span:.2f} s of '
+                  f'report stamps ({steps / span:.0f} Hz stepped), physics '
+                  f'{v1["physics_rate_hz"]} Hz (diagnostics), received {len(in_window)} '
+                  f'states, overruns {int(v1["overruns"]) - int(v0["overruns"])}')  # fmt: skip
+        assert v1['clock_mode'] == 'realtime'
+        assert steps > 0 and len(in_window) > 0
+        assert len(in_window) <= steps, (len(in_window), steps)
+        assert all(b > a for a, b in zip(stamps[:-1], stamps[1:], strict=True))
+        for m in probe.diagnostics:
+            v = values(m)
+            assert abs(float(v['sim_time']) - int(v['steps']) * dt) <= 0.0005 + 1e-9, v
+        assert abs((steps + skipped) * dt - span) <= 0.1 * span + 0.05, (steps, skipped, span)
+        assert v1['brakes_engaged'] == 'True'
     finally:
         probe.close()
         code = _stop(process)

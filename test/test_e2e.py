@@ -9,8 +9,10 @@ sent) equals the end-effector acceleration measured from consecutive joint state
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,10 +31,11 @@ from std_srvs.srv import SetBool
 
 from uosc_ros.config import COMAN_JOINTS
 from uosc_ros.model import RobotModel
-from uosc_ros.nodes.ros_util import fault_mask_qos
+from uosc_ros.nodes.ros_util import TRACE_DIR_ENV, fault_mask_qos
 from uosc_ros.resources import urdf_path
 
 DT = 1e-3  # [s] physics step of the emulator
+STEP_NS = 1_000_000  # [ns] the same, between lockstep stamps
 LIMIT_MARGIN = 1e-3  # [rad] distance from a joint stop that counts as "no limit active"
 TERMS = ('x_a', 'x_u1', 'x_u2', 'jdot_qdot', 'x_dd_predicted')
 pytestmark = [pytest.mark.timeout(120), pytest.mark.ros, pytest.mark.slow]
@@ -111,17 +114,29 @@ def _run_failure_scenario(
     controller_args: tuple[str, ...],
     hold: float,
     after: float,
+    trace_dir: Path | None = None,
 ) -> tuple[Recorder, float, list[str]]:
-    """Start both processes, hold, fail RShSag, record; return the recorder and fail time."""
+    """Start both processes, hold, fail RShSag, record; return the recorder and fail time.
+    With ``trace_dir`` the controller records every tick (stamp of the state, torque sent)
+    there (``uosc_ros.nodes.ros_util.TickTrace``, written when it stops)."""
     node, executor = ros
+    if trace_dir is not None:
+        os.environ[TRACE_DIR_ENV] = str(trace_dir)  # inherited by the controller only
+    try:
+        ctl = start_node(
+            'uosc_ros.nodes.controller_node', *controller_args, log=tmp_path / 'ctl.log'
+        )
+    finally:
+        if trace_dir is not None:
+            del os.environ[TRACE_DIR_ENV]
     procs = [
+        ctl,  # stopped first: it writes its trace
         start_node(
             'uosc_ros.nodes.emulator_node',
             '-p',
             f'clock_mode:={clock_mode}',
             log=tmp_path / 'emulator.log',
         ),
-        start_node('uosc_ros.nodes.controller_node', *controller_args, log=tmp_path / 'ctl.log'),
     ]
     logs: list[str] = []
     try:
@@ -149,18 +164,16 @@ def _run_failure_scenario(
 
 
 def _measured_vs_predicted(
-    node: Recorder, exact_pairs: bool, drop_misaligned: bool = True
+    node: Recorder, exact_pairs: bool
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Pairs (k, k+1) of consecutive joint states with no joint near a stop.
 
     Returns stamps [ns], the controller's prediction at k, the measured acceleration, the
     acceleration the applied torque gives in this test's own model,
     J A⁻¹(τ_applied − b − g) + J̇q̇ with τ_applied the effort reported in state k+1, and the
-    number of misaligned pairs left out: those whose applied torque was not the command
-    computed from state k (the prediction and the applied-torque acceleration disagree).
-    That happens at the failure (the emulator zeroes RShSag before the controller hears of
-    it) and when a lockstep state is answered twice (the emulator re-publishes a state after
-    100 ms without a command), and must stay rare.
+    number of misaligned pairs (kept): those whose applied torque was not the command
+    computed from state k (the prediction and the applied-torque acceleration disagree), as
+    when a realtime step applies a command a step late or twice, and at the failure.
     """
     model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
     state = model.new_state()
@@ -187,13 +200,87 @@ def _measured_vs_predicted(
         applied = state.J @ np.linalg.solve(state.A, effort1 - state.h) + state.jdot_qdot
         if np.abs(applied - predicted[k0]).max() > 1e-6 * (1.0 + np.abs(applied).max()):
             misaligned += 1
-            if drop_misaligned:
-                continue
         measured = state.J @ (v1 - v0) / DT + state.jdot_qdot
         rows.append((k0, predicted[k0], measured, applied))
     stamps = np.array([r[0] for r in rows])
     pred, meas, appl = (np.array([r[i] for r in rows]) for i in (1, 2, 3))
     return stamps, pred, meas, appl, misaligned
+
+
+@dataclass
+class LockstepPairs:
+    """Every pair (k, k+1) of consecutive lockstep states (1 ms apart, no joint within
+    LIMIT_MARGIN of a stop, prediction received), sorted by what was applied in step k+1."""
+
+    aligned: list[tuple[int, np.ndarray, np.ndarray]]  # (stamp k, ẍ predicted, ẍ measured)
+    failure: list[tuple[int, np.ndarray, np.ndarray]]  # the same, prediction corrected
+    repeated: list[int]  # stamps k whose step applied the command of state k - 1
+    unexplained: list[int]  # anything else (must be none)
+    unpredicted: list[int]  # stamps k whose prediction this recorder did not receive
+
+
+def _lockstep_pairs(node: Recorder, trace: dict[int, list[np.ndarray]]) -> LockstepPairs:
+    """Align every pair exactly, by the torque the emulator applied in step k+1 (the effort of
+    state k+1) against the controller's own record of the torque it sent for each state
+    stamp (``trace``), never by the prediction under test:
+
+    - aligned: the effort is the command of state k, bit for bit; the prediction of k is
+      compared with the measured ẍ_k;
+    - the failure: equal on every joint but RShSag, whose effort is exactly 0 while the
+      command of k was not (the emulator zeroed it before the controller heard of the
+      failure); the prediction plus J A⁻¹(τ_applied − τ_k) — the prediction of the torque
+      applied — is compared with the measured ẍ_k;
+    - repeated: the effort is the command of state k−1 (lockstep: the emulator re-publishes
+      a state after 100 ms without a command, the controller answers both copies, so one
+      step applies the older answer);
+    - unexplained: anything else.
+    """
+    model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
+    state = model.new_state()
+    lower, upper = model.limits.lower + LIMIT_MARGIN, model.limits.upper - LIMIT_MARGIN
+    predicted = node.terms['x_dd_predicted']
+    by_stamp: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    for stamp, _, q, v, effort in node.js:
+        by_stamp.setdefault(stamp, (q, v, effort))
+    out = LockstepPairs([], [], [], [], [])
+    ordered = sorted(by_stamp)
+    for k0, k1 in zip(ordered[:-1], ordered[1:], strict=True):
+        if k1 - k0 != STEP_NS or k0 not in trace:
+            continue  # not consecutive, or a state the controller never answered
+        (q0, v0, _), (q1, v1, effort1) = by_stamp[k0], by_stamp[k1]
+        if np.any(q0 < lower) or np.any(q0 > upper) or np.any(q1 < lower) or np.any(q1 > upper):
+            continue
+        if k0 not in predicted:
+            out.unpredicted.append(k0)
+            continue
+        model.update(state, q0, v0)
+        measured = state.J @ (v1 - v0) / DT + state.jdot_qdot
+        sent = trace[k0]
+        if any(np.array_equal(effort1, tau) for tau in sent):
+            out.aligned.append((k0, predicted[k0], measured))
+            continue
+        zeroed = [
+            tau for tau in sent
+            if effort1[0] == 0.0 and tau[0] != 0.0 and np.array_equal(effort1[1:], tau[1:])
+        ]  # fmt: skip
+        if zeroed:
+            correction = state.J @ np.linalg.solve(state.A, effort1 - zeroed[0])
+            out.failure.append((k0, predicted[k0] + correction, measured))
+        elif any(np.array_equal(effort1, tau) for tau in trace.get(k0 - STEP_NS, [])):
+            out.repeated.append(k0)
+        else:
+            out.unexplained.append(k0)
+    return out
+
+
+def _read_trace(path: Path) -> dict[int, list[np.ndarray]]:
+    """The controller's trace: stamp [ns] of each answered state → the torques sent for it."""
+    with np.load(path) as data:
+        assert int(data['dropped']) == 0, 'the trace was full'
+        sent: dict[int, list[np.ndarray]] = {}
+        for stamp, tau in zip(data['stamp_ns'], data['tau'], strict=True):
+            sent.setdefault(int(stamp), []).append(np.array(tau))
+    return sent
 
 
 def _check_common(node: Recorder, t_fail: float) -> None:
@@ -222,29 +309,64 @@ def test_lockstep_failure_prediction_matches_measurement(
     """Lockstep, perfect model, eq. 16 (``osc``) and the dynamics QP: after RShSag fails its
     effort is exactly 0, every eq. 25 term is finite, every effort is inside the URDF's
     limits, and x_dd_predicted(t_k) equals the finite-difference acceleration of states
-    k, k+1 to 1e-6 relative (|error| ≤ 1e-6·max|ẍ| + 1e-6 m/s²) while no joint is within
-    1 mrad of a stop; there are pairs both before and after the failure."""
+    k, k+1 to 1e-6 relative (|error| ≤ 1e-6·max|ẍ| + 1e-6 m/s²) on every pair 1 ms apart
+    with no joint within 1 mrad of a stop, the failure's steps included (their prediction
+    corrected by the torque the emulator zeroed). Pairs are aligned exactly by the torque
+    applied against the controller's record of what it sent for each stamp
+    (:func:`_lockstep_pairs`); a pair that cannot be aligned fails the test, and the two
+    known exceptions (a repeated answer, a prediction lost on the way after the topic
+    started) are bounded with their reason; there are pairs both before and after the
+    failure."""
     node, t_fail, logs = _run_failure_scenario(
         ros, tmp_path, 'lockstep', ('-p', 'supervisor.stale_ticks:=1000', '-p', f'mode:={mode}'),
-        hold=1.0, after=2.0,
+        hold=1.0, after=2.0, trace_dir=tmp_path / 'trace',
     )  # fmt: skip
     _check_common(node, t_fail)
     effort_limit = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS)).limits.effort
     assert all(np.all(np.abs(row[4]) <= effort_limit) for row in node.js)
-    stamps, pred, meas, appl, misaligned = _measured_vs_predicted(node, exact_pairs=True)
-    assert len(stamps) > 100, logs
-    assert misaligned <= max(5, len(stamps) // 100), misaligned
-    # The emulator is the model: measured = J A⁻¹(τ_applied − b − g) + J̇q̇ on every pair.
-    assert np.abs(meas - appl).max() <= 1e-6 * np.abs(meas).max() + 1e-6
+    trace = _read_trace(tmp_path / 'trace' / 'uosc_controller.npz')
+    pairs = _lockstep_pairs(node, trace)
+    total = len(pairs.aligned) + len(pairs.failure) + len(pairs.repeated)
+    print(f'lockstep {mode}: {len(pairs.aligned)} aligned pairs, failure '
+          f'{[k for k, *_ in pairs.failure]}, repeated {pairs.repeated}, unexplained '
+          f'{pairs.unexplained}, prediction not received {len(pairs.unpredicted)}')  # fmt: skip
+    assert not pairs.unexplained, pairs.unexplained
+    assert len(pairs.aligned) > 100, logs
+    # A repeated answer needs 100 ms without a command (a stalled controller on this busy
+    # machine): rare, never more than 1 % of the pairs (each is one step, told apart exactly).
+    assert len(pairs.repeated) <= max(2, total // 100), pairs.repeated
+    # A pair without its prediction is unobserved, not misaligned: the optional topics
+    # reach a subscriber from the controller's first look at the subscriber count after
+    # discovery (every 100 ticks, SidePublisher), and later this Python recorder, taking six
+    # best-effort topics at the loop's rate on a loaded machine, loses them in bursts (a
+    # fifth of them seen). Bounded at half, so that most of the run is checked.
+    first_predicted = min(node.terms['x_dd_predicted'])
+    late = [k for k in pairs.unpredicted if k > first_predicted]
+    assert len(late) <= (total + len(late)) // 2, (len(late), total)
+    # The failure: the steps between the emulator zeroing RShSag and the controller hearing
+    # of it, contiguous, ending at the first state with RShSag's effort exactly 0; none if
+    # the controller heard of it before it answered the last state before that one.
+    first_zero = min(stamp for stamp, _, _, _, e in node.js if np.any(e != 0.0) and e[0] == 0.0)
+    failure_ticks = [k for k, *_ in pairs.failure]
+    if failure_ticks:
+        assert np.all(np.diff(failure_ticks) == STEP_NS), failure_ticks
+        assert failure_ticks[0] + STEP_NS == first_zero, (failure_ticks, first_zero)
+    else:
+        sent = trace.get(first_zero - STEP_NS, [])
+        assert sent and all(tau[0] == 0.0 for tau in sent), (first_zero, sent)
+    checked = pairs.aligned + pairs.failure
+    pred = np.array([p for _, p, _ in checked])
+    meas = np.array([m for _, _, m in checked])
     scale = np.abs(meas).max()
     err = np.abs(pred - meas).max(axis=1)
     worst = float(err.max())
-    print(f'lockstep {mode}: {len(stamps)} pairs, max |ẍ_pred − ẍ_meas| = {worst:.3e} m/s², '
-          f'max |ẍ| = {scale:.3f} m/s², misaligned pairs {misaligned}')  # fmt: skip
+    print(f'lockstep {mode}: {len(checked)} pairs (failure included), max |ẍ_pred − ẍ_meas| = '
+          f'{worst:.3e} m/s², max |ẍ| = {scale:.3f} m/s²')  # fmt: skip
     assert worst <= 1e-6 * scale + 1e-6, (worst, scale)
     # Pairs from both sides of the failure: the mask-0 and mask-1 laws were both checked.
-    js_fail = [stamp for stamp, t_rx, *_ in node.js if t_rx > t_fail + 0.05]
-    assert stamps.min() < min(js_fail) < stamps.max()
+    stamps = np.array([k for k, *_ in checked])
+    assert stamps.min() < first_zero < stamps.max()
+    assert np.sum(stamps > first_zero) > 20
 
 
 @pytest.mark.parametrize('mode', ['osc', 'dynamics_qp'])
@@ -260,9 +382,7 @@ def test_realtime_failure_prediction_and_loop_rate(
         ros, tmp_path, 'realtime', ('-p', f'mode:={mode}'), hold=1.0, after=2.0
     )
     _check_common(node, t_fail)
-    stamps, pred, meas, appl, misaligned = _measured_vs_predicted(
-        node, exact_pairs=False, drop_misaligned=False
-    )
+    stamps, pred, meas, appl, misaligned = _measured_vs_predicted(node, exact_pairs=False)
     assert np.abs(meas - appl).max() <= 1e-6 * np.abs(meas).max() + 1e-6
     assert len(stamps) > 100, logs
     err = np.linalg.norm(pred - meas, axis=1)

@@ -40,6 +40,11 @@ uosc_controller:
     # computes it in a worker process, ahead of time while the arm rests.
     fault_plan:
       enabled: true
+      kind: plan             # plan | recovery (a plan to a reachable equilibrium, re-planned)
+      recovery_horizon: 2.0  # [s] the recovery plan's horizon
+      replan_period: 0.1     # [s] between two re-plans of a recovery
+      replan_iterations: 3   # box-FDDP iterations of a re-plan
+      unreachable_error: 0.05  # [m] e* above which a recovery holds the nearest equilibrium
       select: true
       gain: 0.8              # keep the plan if predicted RMS(plan) < 0.8 x RMS(QP alone)
       horizon: 1.5           # [s]

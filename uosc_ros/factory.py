@@ -15,7 +15,8 @@ from uosc_ros.core.controller import ControllerCore
 from uosc_ros.core.reaction import NoReactions, ReactionSource
 from uosc_ros.model import RobotModel
 from uosc_ros.reactions.policy import ReactionPolicy, TargetPreview
-from uosc_ros.reactions.sources import InlineReactions
+from uosc_ros.reactions.recovery_policy import RecoveryPolicy
+from uosc_ros.reactions.sources import InlineReactions, InlineRecovery
 from uosc_ros.reactions.worker import ReactionWorker
 from uosc_ros.references import ReferenceGenerator
 from uosc_ros.supervision.supervisor import ControllerSupervisor
@@ -29,6 +30,8 @@ def inline_reactions(
     """Reactions computed in the tick that sees the failure, or none if they are off."""
     if not config.fault_plan.enabled:
         return NoReactions()
+    if config.fault_plan.kind == 'recovery':
+        return InlineRecovery(RecoveryPolicy(config, model), preview)
     return InlineReactions(ReactionPolicy(config, model), preview)
 
 

@@ -15,6 +15,7 @@ from uosc_ros.config.spec import spec
 from uosc_ros.errors import ConfigError
 
 INTEGRATORS = ('euler', 'rk2', 'rk3', 'rk4')
+REACTION_KINDS = ('plan', 'recovery')
 DAQP_MIN_WEIGHT = 1e-9  # DAQP's Cholesky of the dynamics QP fails below this weight sum
 
 
@@ -159,9 +160,29 @@ class FaultPlanConfig:
     with ``select`` it is kept only if rollouts on the model predict an RMS hand error
     below ``gain`` × that of the QP alone. The plan's cost is
     Σ_k w_x‖x_ee − x*‖² + w_l B(q, q̇) + w_d‖q̇‖² + w_u‖Γ‖², B a quadratic barrier.
+
+    ``kind: recovery`` reacts instead with a plan to a reachable static equilibrium
+    (``uosc_ros.reactions.receding``: equilibrium search, box-FDDP over
+    ``recovery_horizon`` with the equilibrium as terminal state), re-planned from the
+    measured state every ``replan_period`` and tracked through its feedback gains
+    (``uosc_ros.core.plan_tracking``); the weights and margins of that plan are its own
+    (``RecoveryPlanSettings``), not the fields above.
     """
 
     enabled: bool = spec(True, 'dynamics_qp reacts to a failure with a plan')
+    kind: str = spec(
+        'plan', 'plan: one plan at the failure, kept if rollouts predict it helps; recovery: '
+        'a plan to a reachable equilibrium, re-planned', choices=REACTION_KINDS,
+    )  # fmt: skip
+    recovery_horizon: float = spec(2.0, "the recovery plan's horizon", 's', low=0.0, open_low=True)
+    replan_period: float = spec(
+        0.1, 'time between two re-plans of a recovery', 's', low=0.0, open_low=True
+    )
+    replan_iterations: int = spec(3, 'box-FDDP iterations of a re-plan', low=1)
+    unreachable_error: float = spec(
+        0.05, 'e* above which a recovery goes to the nearest equilibrium instead', 'm',
+        low=0.0, open_low=True,
+    )  # fmt: skip
     select: bool = spec(True, 'keep the plan only if the rollouts predict it helps')
     gain: float = spec(
         0.8, 'keep the plan if predicted RMS(plan) < gain × RMS(QP alone)', low=0.0, high=1.0,
@@ -200,6 +221,15 @@ class FaultPlanConfig:
             f'fault_plan.integrator must be one of {INTEGRATORS}, not {self.integrator!r}',
         )
         _require(self.iterations >= 1, 'fault_plan.iterations must be at least 1')
+        _require(
+            self.kind in REACTION_KINDS,
+            f'fault_plan.kind must be one of {REACTION_KINDS}, not {self.kind!r}',
+        )
+        _require(
+            min(self.recovery_horizon, self.replan_period, self.unreachable_error) > 0.0,
+            'fault_plan.recovery_horizon, replan_period and unreachable_error must be > 0',
+        )
+        _require(self.replan_iterations >= 1, 'fault_plan.replan_iterations must be at least 1')
         _require(
             min(self.kp, self.kd, self.weight) >= 0.0, 'fault_plan.kp, kd and weight must be >= 0'
         )

@@ -12,7 +12,9 @@ is what runs on the robot. One tick (:meth:`ControllerCore.step`)::
 
 Whatever the mode, the returned torque is finite, inside the torque limits, and exactly
 zero on un-actuated joints. Fault reactions (``dynamics_qp`` with ``fault_plan.enabled``)
-come from the :class:`~uosc_ros.core.reaction.ReactionSource` the core holds.
+come from the :class:`~uosc_ros.core.reaction.ReactionSource` the core holds; a recovery
+plan's policy (``fault_plan.kind: recovery``) is tracked by its own dynamics QP
+(:class:`~uosc_ros.core.plan_tracking.PlanTracker`) instead of the mode's law.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from uosc_ros.config import MODES, ControllerConfig
 from uosc_ros.config.changes import check_runtime_changes
 from uosc_ros.core.guard import guard_torque
 from uosc_ros.core.laws import ControlLaw, Eq16Law, GravityLaw
+from uosc_ros.core.plan_tracking import PlanTracker
 from uosc_ros.core.reaction import NoReactions, ReactionQuery, ReactionSource, plan_reference
 from uosc_ros.core.tracker import ReactionStatus, ReactionTracker
 from uosc_ros.dynamics_qp.solver import DynamicsQp, DynamicsQpSolution
@@ -83,6 +86,11 @@ class ControllerCore:
             ),
         }
         self.tracker = ReactionTracker(reactions or NoReactions())
+        self.plan_tracker: PlanTracker | None = None  # a recovery's policy, when configured
+        if config.fault_plan.enabled and config.fault_plan.kind == 'recovery':
+            self.plan_tracker = PlanTracker(
+                config.dynamics_qp, self.model, self.torque_lower, self.torque_upper
+            )
         # Preallocated per tick: the kernels' grouped arguments and the plan's reference.
         self._terms: OscTerms | None = None  # per-actuation workspace of the OSC terms
         self._gains = (float(osc.kp), float(osc.kv), float(osc.kpj), float(osc.kvj))
@@ -152,6 +160,8 @@ class ControllerCore:
         # Nothing below can fail: every value was validated above or by the config itself.
         task_qp.reconfigure(config.task_qp, lower, upper)
         dynamics_qp.reconfigure(config.dynamics_qp, lower, upper)
+        if self.plan_tracker is not None:
+            self.plan_tracker.reconfigure(config.dynamics_qp, lower, upper)
         np.copyto(self.torque_lower, lower)  # in place: the supervisor holds these arrays
         np.copyto(self.torque_upper, upper)
         osc = config.osc
@@ -178,6 +188,8 @@ class ControllerCore:
         report = jit.warm_up()
         for law in self.laws.values():
             law.reset()
+        if self.plan_tracker is not None:
+            self.plan_tracker.reset()
         return report
 
     @property
@@ -210,11 +222,12 @@ class ControllerCore:
         assert self.posture is not None
         wanted = (target.x, target.xd, target.xdd)
         references(self._gains, self._measured, wanted, self.posture, (x_dd_ref, q_dd_null))
-        plan = None
+        plan = policy = None
         if self._reactions_on:
             query = self._query
             query.x, query.posture, query.stamp = target.x, self.posture, stamp
             plan = self.tracker.update(query, self.mode == 'dynamics_qp')
+            policy = self.tracker.policy if self.plan_tracker is not None else None
         if plan is not None:
             ref = self._plan_ref
             plan_reference(stamp, plan.kernel_plan, (state.q, state.v), self._plan_gains,
@@ -230,9 +243,16 @@ class ControllerCore:
             if self.mode == 'gravity':
                 x_dd_ref[:] = 0.0
             weight = self.config.fault_plan.weight if plan is not None else None
-            solution = self.laws[self.mode].solve(state, terms, x_dd_ref, q_dd_null, weight)
+            if policy is not None and self.plan_tracker is not None:
+                # A recovery plan's feedback policy through the tracker's dynamics QP.
+                tracked = self.plan_tracker.track(policy, stamp, state, terms)
+                solution = tracked.solution or self.laws[self.mode].solve(
+                    state, terms, x_dd_ref, q_dd_null, None
+                )
+            else:
+                solution = self.laws[self.mode].solve(state, terms, x_dd_ref, q_dd_null, weight)
             if (
-                plan is not None
+                (plan is not None or policy is not None)
                 and isinstance(solution, DynamicsQpSolution)
                 and solution.stop_contact
             ):
@@ -267,7 +287,7 @@ class ControllerCore:
             solution=solution,
             task_condition=terms.task_condition,
             compute_time=time.perf_counter() - t0,
-            plan_active=plan is not None,
+            plan_active=plan is not None or policy is not None,
         )
 
     def safe_torque(self) -> np.ndarray:

@@ -5,8 +5,12 @@ plan and rollouts that decide whether to track it). The core sees only a
 :class:`ReactionSource`, which it always holds: :class:`NoReactions` when there is none, an
 inline source in the offline runner, a worker process in the node, a logged one in replays.
 Each tick in ``dynamics_qp`` mode the core tells the source what it sees
-(:class:`ReactionQuery`); a :class:`Reaction` carries the :class:`JointPlan` to track, or none
-(the QP alone).
+(:class:`ReactionQuery`); a :class:`Reaction` carries the :class:`JointPlan` to track as the
+QP's posture task, or a recovery plan's feedback policy
+(:class:`~uosc_ros.core.recovery_plan.RecoveryPlan`, tracked by
+:class:`~uosc_ros.core.plan_tracking.PlanTracker`), or neither (the QP alone). While a
+reaction is in force the source may replace it by a newer one (a re-plan from the measured
+state) through :meth:`ReactionSource.refresh`.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from typing import Protocol
 
 import numpy as np
 
+from uosc_ros.core.recovery_plan import RecoveryPlan
 from uosc_ros.jit import kernel
 
 
@@ -110,6 +115,22 @@ class ReactionChoice:
 
 
 @dataclass(frozen=True)
+class RecoveryNote:
+    """What a recovery found for a failure, for diagnostics and reports."""
+
+    e_star: float  # [m] the best hand error a static equilibrium reaches (inf: none found)
+    degraded: bool  # the target is out of reach: the arm is brought to rest elsewhere
+    summary: str  # one line for logs ('recoverable: e* = 0.00 cm, hanging, 3 re-plans')
+
+    @property
+    def recoverable(self) -> str:
+        """``recoverable: e* = … cm`` (the diagnostics' value)."""
+        if not np.isfinite(self.e_star):
+            return 'no equilibrium found'
+        return f'e* = {100.0 * self.e_star:.2f} cm' + (' (degraded)' if self.degraded else '')
+
+
+@dataclass(frozen=True)
 class Reaction:
     """The reaction to one set of failed joints, computed from one state."""
 
@@ -121,6 +142,8 @@ class Reaction:
     plan: JointPlan | None  # None: the QP alone (chosen, or the plan failed)
     choice: ReactionChoice | None
     compute_time: float  # [s] wall time of plan and rollouts
+    policy: RecoveryPlan | None = None  # a recovery plan's feedback policy to track
+    recovery: RecoveryNote | None = None  # set by a recovery (fault_plan.kind: recovery)
 
 
 @dataclass
@@ -148,6 +171,9 @@ class ReactionSource(Protocol):
     def poll(self, query: ReactionQuery) -> Reaction | None:
         """A later tick while the requested reaction is pending: it, once it is ready."""
 
+    def refresh(self, query: ReactionQuery) -> Reaction | None:
+        """A later tick while a reaction is in force: a newer one (a re-plan), or None."""
+
     def diagnostics(self) -> dict[str, str]:
         """Figures for ``/diagnostics`` (name → value), empty if none."""
 
@@ -164,6 +190,9 @@ class NoReactions:
 
     def poll(self, query: ReactionQuery) -> Reaction:
         return self.request(query)
+
+    def refresh(self, query: ReactionQuery) -> None:
+        return None
 
     def diagnostics(self) -> dict[str, str]:
         return {}

@@ -44,6 +44,9 @@ class FixedReaction:
     def poll(self, query: ReactionQuery) -> Reaction:
         return self.request(query)
 
+    def refresh(self, query: ReactionQuery) -> None:
+        return None
+
     def diagnostics(self) -> dict[str, str]:
         return {}
 

@@ -1,9 +1,23 @@
-"""Reaction sources that answer in the tick: inline (the offline runner) and logged (replays)."""
+"""Reaction sources that answer in the tick: inline (the offline runner) and logged (replays).
+
+:class:`InlineRecovery` is the inline source of ``fault_plan.kind: recovery``: it emulates
+the worker's timing in simulated time (module :mod:`uosc_ros.reactions.worker`): the first
+plan of a failure from rest is used at once (the worker precomputes it at rest), a first
+plan while moving and every re-plan become available only ``latency`` after their request
+(default: their measured solve time), one request at a time, every ``replan_period``.
+"""
 
 from __future__ import annotations
 
+import time
+
+import numpy as np
+
 from uosc_ros.core.reaction import Reaction, ReactionQuery
 from uosc_ros.reactions.policy import ReactionPolicy, TargetPreview
+from uosc_ros.reactions.recovery_policy import MOVING_SPEED, RecoveryPolicy
+
+TICK = 1e-3  # [s] a plan's arrival is rounded up to the next tick
 
 
 class InlineReactions:
@@ -28,6 +42,9 @@ class InlineReactions:
     def poll(self, query: ReactionQuery) -> Reaction | None:
         return self.last
 
+    def refresh(self, query: ReactionQuery) -> None:
+        return None
+
     def diagnostics(self) -> dict[str, str]:
         return {}
 
@@ -48,6 +65,86 @@ class LoggedReactions:
 
     def poll(self, query: ReactionQuery) -> Reaction:
         return self.reaction
+
+    def refresh(self, query: ReactionQuery) -> None:
+        return None
+
+    def diagnostics(self) -> dict[str, str]:
+        return {}
+
+
+class InlineRecovery:
+    """Recovery computed in the tick, timed as the worker would deliver it (module docstring).
+
+    :param policy: the recovery sessions.
+    :param preview: the task target at future times, when the caller knows it.
+    :param latency: [s] every delayed plan arrives this long after its request; None: after
+        its measured solve time (the machine's load then shows in the results).
+    """
+
+    def __init__(
+        self,
+        policy: RecoveryPolicy,
+        preview: TargetPreview | None = None,
+        latency: float | None = None,
+    ) -> None:
+        self.policy = policy
+        self.preview = preview
+        self.latency = latency
+        self.period = policy.config.fault_plan.replan_period
+        self.last: Reaction | None = None  # the reaction in force
+        self._pending: tuple[float, Reaction] | None = None  # (arrival, reaction)
+        self._next = np.inf  # [s] time of the next re-plan request
+        self.solve_times: list[float] = []  # [s] every re-plan's wall time
+        self.first_time = 0.0  # [s] the first plan's wall time (search included)
+        self.replans = 0  # re-plans delivered
+
+    def _arrival(self, stamp: float, took: float) -> float:
+        delay = took if self.latency is None else self.latency
+        return stamp + float(np.ceil(delay / TICK - 1e-9) * TICK)
+
+    def observe(self, query: ReactionQuery) -> None:
+        pass
+
+    def request(self, query: ReactionQuery) -> Reaction | None:
+        reaction = self.policy.start(query, self.preview)
+        self.first_time = reaction.compute_time
+        self._next = query.stamp  # re-planned from the measured state at once
+        if float(np.max(np.abs(query.v))) <= MOVING_SPEED:
+            self.last, self._pending = reaction, None  # precomputed at rest by the worker
+            return reaction
+        self.last = None
+        self._pending = (self._arrival(query.stamp, reaction.compute_time), reaction)
+        return None
+
+    def poll(self, query: ReactionQuery) -> Reaction | None:
+        if self._pending is not None and query.stamp >= self._pending[0] - 1e-9:
+            self.last, self._pending = self._pending[1], None
+            self._next = query.stamp
+        return self.last
+
+    def refresh(self, query: ReactionQuery) -> Reaction | None:
+        newer = None
+        if self._pending is not None and query.stamp >= self._pending[0] - 1e-9:
+            newer, self._pending = self._pending[1], None
+            self.last = newer
+            self.replans += 1
+        current = self.last
+        if (
+            self._pending is None
+            and current is not None
+            and current.policy is not None
+            and query.stamp >= self._next - 1e-9
+        ):
+            start = time.perf_counter()
+            state = (query.q.copy(), query.v.copy(), query.x.copy(), query.stamp)
+            replanned = self.policy.replan(current.key, state, current.policy.t0)
+            took = time.perf_counter() - start
+            self.solve_times.append(took)
+            if replanned is not None:
+                self._pending = (self._arrival(query.stamp, took), replanned)
+            self._next = query.stamp + self.period
+        return newer
 
     def diagnostics(self) -> dict[str, str]:
         return {}

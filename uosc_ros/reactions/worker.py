@@ -17,6 +17,13 @@ controller cannot. :class:`ReactionWorker` runs the same policy in a child proce
   arm is still within ``late_tol`` of where the plan says it should be by then, and asked
   for again from the new state otherwise.
 
+With ``fault_plan.kind: recovery`` the child runs
+:class:`~uosc_ros.reactions.recovery_policy.RecoveryPolicy` instead: the same precomputation
+at rest gives, per joint, a recovery session started from the rest state (its equilibrium
+and first plan); after the failure :meth:`ReactionWorker.refresh` asks for a re-plan from
+the measured state every ``fault_plan.replan_period`` (one request in flight) and hands the
+newest plan to the core, which tracks the plan in force and never waits.
+
 Nothing here depends on ROS.
 """
 
@@ -39,6 +46,7 @@ from uosc_ros.config import ControllerConfig
 from uosc_ros.core.reaction import Reaction, ReactionQuery
 
 OBSERVE_EVERY = 50  # healthy ticks between two looks at the worker's pipe
+REFRESH_EVERY = 5  # ticks of a recovery between two looks at the pipe for a re-plan
 
 
 @contextlib.contextmanager
@@ -61,6 +69,10 @@ def _sigint_ignored() -> Iterator[None]:
 def _serve(conn: Connection, config: ControllerConfig, nice: int) -> None:  # pragma: no cover
     """The child process (coverage does not follow it; the tests drive it for real)."""
     from uosc_ros.reactions.policy import ReactionPolicy
+    from uosc_ros.reactions.recovery_policy import RecoveryPolicy
+
+    def make(c: ControllerConfig) -> ReactionPolicy | RecoveryPolicy:
+        return RecoveryPolicy(c) if c.fault_plan.kind == 'recovery' else ReactionPolicy(c)
 
     # Ctrl-C in a terminal reaches the whole process group: the controller ends this process
     # (close(), or EOF on the pipe when it is gone), so a SIGINT here is not a traceback.
@@ -69,7 +81,7 @@ def _serve(conn: Connection, config: ControllerConfig, nice: int) -> None:  # pr
         os.nice(nice)
     except OSError:
         pass
-    policy = ReactionPolicy(config)
+    policy = make(config)
     jobs: deque[tuple[Any, ...]] = deque()
     while True:
         try:
@@ -78,7 +90,17 @@ def _serve(conn: Connection, config: ControllerConfig, nice: int) -> None:  # pr
                 if msg is None:
                     return
                 if msg[0] == 'config':  # the controller's gains or weights changed
-                    policy = ReactionPolicy(msg[1])  # the queued jobs are done with it
+                    policy = make(msg[1])  # the queued jobs are done with it
+                    continue
+                if msg[0] == 'replan':  # a recovery's re-plan: at once, ahead of any job
+                    _, key, state, plan_t0 = msg
+                    replanned = None
+                    if isinstance(policy, RecoveryPolicy):
+                        try:
+                            replanned = policy.replan(key, state, plan_t0)
+                        except Exception:  # a failed re-plan leaves the plan in force
+                            replanned = None
+                    conn.send(('replanned', key, state[3], replanned))
                     continue
                 if msg[0] == 'batch':  # a new batch replaces what is left of the old one
                     jobs = deque(j for j in jobs if j[-1]) + deque(msg[1])
@@ -88,7 +110,11 @@ def _serve(conn: Connection, config: ControllerConfig, nice: int) -> None:  # pr
             key, una, q, v, x, posture, stamp, _urgent = jobs.popleft()
             start = time.perf_counter()
             try:
-                reaction = policy.react(ReactionQuery(q, v, x, posture, una, stamp))
+                query = ReactionQuery(q, v, x, posture, una, stamp)
+                if isinstance(policy, RecoveryPolicy):
+                    reaction = policy.start(query)
+                else:
+                    reaction = policy.react(query)
             except Exception:  # a failed reaction is the QP alone, not a dead worker
                 reaction = Reaction(key, q, v, x, stamp, None, None, time.perf_counter() - start)
             conn.send(reaction)
@@ -130,13 +156,31 @@ class ReactionWorker:
         self.batches = 0  # precompute batches sent
         self.last_miss = ''  # why the last failure found no usable precomputed reaction
         self.reconfigured = 0  # configurations sent since start
+        self.recovery = config.fault_plan.kind == 'recovery'
+        self.replan_period = config.fault_plan.replan_period
+        self._taken: dict[bytes, Reaction] = {}  # the reaction in force per failure
+        self._replanned: dict[bytes, Reaction] = {}  # re-plans arrived, not yet taken
+        self._replan_out: float | None = None  # stamp of the re-plan in flight
+        self._next_replan = -np.inf
+        self._refresh_ticks = 0
+        self.replans_sent = 0
+        self.replans_taken = 0
+        self.replan_latency: deque[float] = deque(maxlen=200)  # [s] request → arrival (sim)
 
     # -- the pipe --------------------------------------------------------------------------
 
     def _drain(self) -> None:
         try:
             while self._conn.poll():
-                r: Reaction = self._conn.recv()
+                msg = self._conn.recv()
+                if isinstance(msg, tuple):  # ('replanned', key, stamp, reaction | None)
+                    _, key, stamp, replanned = msg
+                    if self._replan_out == stamp:
+                        self._replan_out = None
+                    if replanned is not None:
+                        self._replanned[key] = replanned
+                    continue
+                r: Reaction = msg
                 self.ready[r.key] = r
                 if self._pending.get(r.key, np.inf) <= r.stamp:
                     del self._pending[r.key]
@@ -207,8 +251,9 @@ class ReactionWorker:
         r = self.ready.get(key)
         if r is not None and self._valid(r, q, v, x, self.v_tol_fault):
             plan = None if r.plan is None else dataclasses.replace(r.plan, t0=query.stamp)
+            policy = None if r.policy is None else dataclasses.replace(r.policy, t0=query.stamp)
             self.last_miss = ''
-            return dataclasses.replace(r, plan=plan)
+            return self._in_force(dataclasses.replace(r, plan=plan, policy=policy), query)
         self.last_miss = (
             'none precomputed'
             if r is None
@@ -235,7 +280,7 @@ class ReactionWorker:
         if r is None or (asked is not None and r.stamp < asked):
             return None
         if r.plan is None:
-            return r
+            return self._in_force(r, query)
         ref = np.zeros((3, self.k))
         r.plan.sample(query.stamp, ref[0], ref[1], ref[2])
         if np.max(np.abs(ref[0] - query.q)) <= self.late_tol:
@@ -243,6 +288,45 @@ class ReactionWorker:
         # Too late for this plan: the arm has moved off it. Ask again from here.
         self._ask(query)
         return None
+
+    def _in_force(self, reaction: Reaction, query: ReactionQuery) -> Reaction:
+        """Keep the reaction the core takes now (a recovery re-plans it at once)."""
+        self._taken[reaction.key] = reaction
+        self._replanned.pop(reaction.key, None)
+        self._next_replan = query.stamp
+        return reaction
+
+    def refresh(self, query: ReactionQuery) -> Reaction | None:
+        """A recovery in force: every ``replan_period`` ask for a re-plan from the measured
+        state (one in flight), and hand over the newest one when it has come."""
+        if not self.recovery:
+            return None
+        self._refresh_ticks += 1
+        if self._refresh_ticks % REFRESH_EVERY:
+            return None
+        self._drain()
+        key = query.unactuated.tobytes()
+        taken = self._taken.get(key)
+        if taken is None:
+            return None
+        newer = self._replanned.pop(key, None)
+        if newer is not None and newer.stamp > taken.stamp:
+            self._taken[key] = taken = newer
+            self.replans_taken += 1
+            self.replan_latency.append(query.stamp - newer.stamp)
+        else:
+            newer = None
+        if (
+            self._replan_out is None
+            and taken.policy is not None
+            and query.stamp >= self._next_replan
+        ):
+            state = (query.q.copy(), query.v.copy(), query.x.copy(), query.stamp)
+            self._send(('replan', key, state, taken.policy.t0))
+            self._replan_out = query.stamp
+            self._next_replan = query.stamp + self.replan_period
+            self.replans_sent += 1
+        return newer
 
     def reconfigure(self, config: ControllerConfig) -> None:
         """Plan with ``config`` from now on (the controller's gains or weights changed):
@@ -266,6 +350,12 @@ class ReactionWorker:
         }
         if self.last_miss:
             values['fault_reaction_miss'] = self.last_miss
+        if self.recovery:
+            values['recovery_replans'] = f'{self.replans_taken}/{self.replans_sent}'
+            if self.replan_latency:
+                late = np.array(self.replan_latency)
+                values['recovery_replan_latency_p50_ms'] = f'{1e3 * np.median(late):.0f}'
+                values['recovery_replan_latency_p99_ms'] = f'{1e3 * np.percentile(late, 99):.0f}'
         return values
 
     def close(self, timeout: float = 2.0) -> None:

@@ -100,6 +100,10 @@ class SupervisorDiagnostics:
             values['fault_reaction'] = reaction.chosen
             values['fault_plan_tracked'] = str(reaction.tracking)
             choice = None if reaction.reaction is None else reaction.reaction.choice
+            note = None if reaction.reaction is None else reaction.reaction.recovery
+            if note is not None:
+                values['recoverable'] = note.recoverable
+                values['recovery_replans_taken'] = str(reaction.refreshed)
             if choice is not None:
                 values['fault_reaction_rms_plan_mm'] = f'{1e3 * choice.rms_plan:.3f}'
                 values['fault_reaction_rms_qp_mm'] = f'{1e3 * choice.rms_qp:.3f}'

@@ -1,0 +1,167 @@
+"""Tests of the recovery as the core's fault reaction (``fault_plan.kind: recovery``).
+
+The core built by the factory tracks, through its ``ReactionSource``, the first plan of a
+recovery and the re-plans that replace it (``InlineRecovery`` in simulated time, with a fixed
+latency so that the results do not depend on the machine's speed; the worker process for
+real); the pybullet emulator closes the loop. Independent references: the emulator's true
+state and hand position, and the equilibrium conditions checked with Pinocchio.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from uosc_ros.config import ControllerConfig, load_controller_config
+from uosc_ros.core.controller import ControllerCore
+from uosc_ros.core.reaction import ReactionQuery
+from uosc_ros.emulator.arm import ArmEmulator
+from uosc_ros.emulator.config import EmulatorConfig
+from uosc_ros.factory import build_core
+from uosc_ros.model import RobotModel
+from uosc_ros.reactions.recovery_policy import RecoveryPolicy
+from uosc_ros.reactions.sources import InlineRecovery
+from uosc_ros.reactions.worker import ReactionWorker
+from uosc_ros.supervision.diagnostics import LoopStatistics, SupervisorDiagnostics
+from uosc_ros.types import TaskTarget
+
+Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # [rad]
+ELBOW = 3
+TIMEOUT = 300.0  # [s] for the worker's answers on a loaded 2-core machine
+
+
+def recovery_config() -> ControllerConfig:
+    return load_controller_config(
+        mode='dynamics_qp',
+        osc={'kpj': 0.0},
+        fault_plan={'enabled': True, 'kind': 'recovery'},
+        dynamics_qp={'task_weight': (100.0, 100.0, 100.0)},
+    )
+
+
+def run_failure(core: ControllerCore, joint: int, seconds: float) -> dict[str, object]:
+    """The arm at rest at q₀, joint ``joint`` failing at 0.3 s, ``seconds`` after it."""
+    emu = ArmEmulator(EmulatorConfig(initial_q=tuple(Q0), watchdog_steps=0))
+    x0 = core.model.ee_position(Q0)
+    target = TaskTarget(x0)
+    mask = np.zeros(7)
+    mask[joint] = 1.0
+    una = mask == 1.0
+    effort = core.model.limits.effort
+    errors, contacts, bad_torque, recovering = [], 0, 0, 0
+    try:
+        for i in range(int(round((0.3 + seconds) / 1e-3))):
+            if i == 300:
+                emu.fail_joint(core.model.joint_names[joint])
+                core.set_fault_mask(mask)
+            m = emu.measure()
+            out = core.step(m.q, m.v, target, i * 1e-3)
+            failed = i >= 300 and out.tau[joint] != 0.0
+            bad_torque += int(np.any(np.abs(out.tau) > effort + 1e-9) or failed)
+            emu.set_command(out.tau)
+            emu.step()
+            if i >= 300:
+                q, _ = emu.true_q_v()
+                contacts += int(np.any(emu.limit_contacts(q)[~una]))
+                errors.append(float(np.linalg.norm(emu.ee_position() - x0)))
+                recovering += int(core.reaction_status.chosen == 'recovery')
+        q, v = emu.true_q_v()
+    finally:
+        emu.close()
+    return {'errors': np.array(errors), 'contacts': contacts, 'bad_torque': bad_torque,
+            'recovering': recovering, 'q': q, 'v': v}  # fmt: skip
+
+
+def test_core_recovers_an_elbow_failure_through_its_reaction_source() -> None:
+    """The factory's offline core with ``fault_plan.kind: recovery``: after the elbow fails
+    at q₀ (where today's dynamics_qp ends 25.7 cm away) the hand returns within 5 mm of the
+    target by 3 s; the core tracks a recovery policy on every tick after the failure and
+    takes re-plans (≥ 20 in 3 s at the 0.1 s period, each arriving 50 ms after its request);
+    no actuated joint touches a stop, every torque is within its limit and 0 on the elbow.
+    The diagnostics report e* = 0.00 cm (the equilibrium reaches the target)."""
+    config = recovery_config()
+    core = build_core(config, reactions='none')
+    source = InlineRecovery(RecoveryPolicy(config, core.model), latency=0.05)
+    core.set_reaction_source(source)
+    result = run_failure(core, ELBOW, 3.0)
+    errors = result['errors']
+    assert isinstance(errors, np.ndarray)
+    assert errors.max() > 0.01  # the failure did disturb the hand
+    assert errors[-1] < 5e-3
+    assert result['contacts'] == 0 and result['bad_torque'] == 0
+    assert result['recovering'] == errors.size
+    status = core.reaction_status
+    assert status.refreshed >= 20 and source.replans == status.refreshed
+    assert status.reaction is not None and status.reaction.recovery is not None
+    assert status.reaction.recovery.recoverable == 'e* = 0.00 cm'
+    loop = LoopStatistics(0, 0.0, 0.0, 0.0, 0.0)
+    diagnostics = SupervisorDiagnostics(
+        'dynamics_qp', 'ok', '', tuple(core.actuation.unactuated.astype(float)), ('RElbj',),
+        loop, status, {},
+    )  # fmt: skip
+    assert diagnostics.key_values()['recoverable'] == 'e* = 0.00 cm'
+
+
+def test_stop_goal_leaves_the_failure_to_the_dynamics_qp() -> None:
+    """After a shoulder-roll failure at q₀ the recovery's goal rests RShLat on its stop: the
+    reaction carries no policy (the STOP law), the core runs the dynamics QP alone, and the
+    hand ends within 5 mm with RShLat on its stop."""
+    config = recovery_config()
+    core = build_core(config, reactions='none')
+    core.set_reaction_source(InlineRecovery(RecoveryPolicy(config, core.model), latency=0.05))
+    result = run_failure(core, 1, 1.5)
+    errors = result['errors']
+    assert isinstance(errors, np.ndarray) and isinstance(result['q'], np.ndarray)
+    assert result['recovering'] == 0
+    status = core.reaction_status
+    assert status.reaction is not None and status.reaction.policy is None
+    assert status.chosen == 'QP'
+    assert errors[-1] < 5e-3
+    assert result['q'][1] >= core.model.limits.upper[1] - 2e-3
+
+
+@pytest.mark.slow
+def test_worker_precomputes_recoveries_at_rest_and_replans_after_a_failure() -> None:
+    """The worker process with ``kind: recovery``: healthy ticks at rest give, per joint, a
+    started recovery; at the elbow's failure the precomputed one is used at once, re-timed
+    to the failure, its equilibrium static (elbow gravity torque below 1e-8 N·m, ABA at rest
+    under the holding torques gives q̈ = 0); refresh then hands over re-plans from the state
+    it is given, started at that state's stamp."""
+    config = recovery_config()
+    worker = ReactionWorker(config)
+    try:
+        model = RobotModel(config.resolved_urdf(), config.ee_frame, list(config.joints))
+        x = model.ee_position(Q0)
+        healthy = np.zeros(7, dtype=bool)
+        deadline = time.monotonic() + TIMEOUT
+        stamp = 0.0
+        while time.monotonic() < deadline and len(worker.ready) < 7:
+            for _ in range(50):
+                stamp += 1e-3
+                worker.observe(ReactionQuery(Q0, np.zeros(7), x, Q0, healthy, stamp))
+            time.sleep(0.05)
+        assert len(worker.ready) == 7, worker.diagnostics()
+        una = np.eye(7, dtype=bool)[ELBOW]
+        reaction = worker.request(ReactionQuery(Q0, np.zeros(7), x, Q0, una, stamp))
+        assert reaction is not None and reaction.policy is not None
+        assert reaction.policy.t0 == stamp
+        q_e = reaction.policy.equilibrium
+        data = model.model.createData()
+        g = np.array(pin.computeGeneralizedGravity(model.model, data, q_e))
+        assert abs(g[ELBOW]) < 1e-8
+        q_dd = pin.aba(model.model, data, q_e, np.zeros(7), np.where(una, 0.0, g))
+        np.testing.assert_allclose(q_dd, 0.0, atol=1e-7)
+        newer = None
+        deadline = time.monotonic() + TIMEOUT
+        while newer is None and time.monotonic() < deadline and worker.alive:
+            stamp += 1e-3
+            newer = worker.refresh(ReactionQuery(Q0, np.zeros(7), x, Q0, una, stamp))
+            time.sleep(1e-3)
+        assert newer is not None and newer.policy is not None
+        assert stamp > newer.stamp >= reaction.stamp and newer.policy.t0 == newer.stamp
+        assert worker.diagnostics()['recovery_replans'].startswith('1/')
+    finally:
+        worker.close()

@@ -1,0 +1,128 @@
+"""The recovery as a fault reaction: one session per set of failed joints, answered as Reactions.
+
+:class:`RecoveryPolicy` is what the reaction sources (inline for the offline runner, the
+worker process for the node) run when ``fault_plan.kind`` is ``recovery``: ``start`` chooses
+the goal equilibrium and solves the first plan from a state (at rest ahead of a failure, or
+at the failure), ``replan`` re-plans a started session from a measured state. The answer is
+a :class:`~uosc_ros.core.reaction.Reaction` whose ``policy`` is the plan to track when the
+session's law is ``PLAN``, and None for ``STOP`` (a goal on a stop) and when no plan exists
+(the dynamics QP alone); its ``recovery`` note carries e* for the diagnostics.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from uosc_ros.config import ControllerConfig
+from uosc_ros.core.reaction import Reaction, ReactionQuery, RecoveryNote
+from uosc_ros.model import RobotModel
+from uosc_ros.reactions.equilibrium_search import EquilibriumFinder
+from uosc_ros.reactions.policy import TargetPreview
+from uosc_ros.reactions.receding import (
+    RecoveryGoal,
+    RecoveryLaw,
+    RecoverySession,
+    RecoverySettings,
+    recovery_law,
+)
+from uosc_ros.reactions.recovery_planner import RecoveryPlanner
+from uosc_ros.reactions.recovery_settings import PlanResult, RecoveryPlanSettings
+
+MOVING_SPEED = 0.05  # [rad/s] above this a failure is "while moving": a short first plan
+MOVING_ITERATIONS = 20  # box-FDDP iterations of that first plan
+
+
+class RecoveryPolicy:
+    """Recovery sessions of one arm (module docstring).
+
+    :param config: the controller's configuration (``fault_plan``'s recovery fields).
+    :param model: the arm's model (shared with the caller's core where there is one).
+    """
+
+    def __init__(self, config: ControllerConfig, model: RobotModel | None = None) -> None:
+        fp = config.fault_plan
+        self.config = config
+        self.model = model or RobotModel(
+            config.resolved_urdf(), config.ee_frame, list(config.joints)
+        )
+        plan = RecoveryPlanSettings(
+            horizon=fp.recovery_horizon, replan_iterations=fp.replan_iterations
+        )
+        self.planner = RecoveryPlanner(self.model, plan)
+        self.finder = EquilibriumFinder(self.model)
+        self.settings = RecoverySettings(
+            replan_period=fp.replan_period, unreachable_error=fp.unreachable_error
+        )
+        self.sessions: dict[bytes, RecoverySession] = {}
+
+    def start(self, query: ReactionQuery, preview: TargetPreview | None = None) -> Reaction:
+        """A new session for ``query.unactuated`` from the state of ``query``.
+
+        :param preview: the task target at future times; None holds the current target.
+        """
+        begin = time.perf_counter()
+        q, v = np.array(query.q, dtype=float), np.array(query.v, dtype=float)
+        una = np.array(query.unactuated, dtype=bool)
+        key = una.tobytes()
+        held = np.array(query.x, dtype=float)
+
+        def targets(t: float) -> np.ndarray:
+            return held if preview is None else preview(t).x
+
+        moving = float(np.max(np.abs(v))) > MOVING_SPEED
+        previous = self.sessions.get(key)
+        hint = None
+        if moving and previous is not None and previous.status is not None:
+            hint = previous.status.equilibrium
+        session = RecoverySession(self.planner, self.finder, self.settings)
+        iterations = MOVING_ITERATIONS if moving else None
+        result = session.start(q, v, query.stamp, una, targets, iterations, hint)
+        self.sessions[key] = session
+        return self._reaction(key, (q, v, held, query.stamp), session, result, begin)
+
+    def replan(
+        self, key: bytes, state: tuple[np.ndarray, np.ndarray, np.ndarray, float], plan_t0: float
+    ) -> Reaction | None:
+        """A re-plan of the session of ``key`` from the measured state (q, q̇, the hand
+        target x, t); the plan
+        in force started at ``plan_t0`` (it may have been re-timed to the failure). None:
+        no session, or the re-plan failed (the plan in force stays)."""
+        begin = time.perf_counter()
+        session = self.sessions.get(key)
+        if session is None or session.plan is None:
+            return None
+        if session.plan.t0 != plan_t0:
+            session.retime(plan_t0)
+        q, v, x, stamp = state
+        result = session.replan(np.asarray(q, dtype=float), np.asarray(v, dtype=float), stamp)
+        if result.plan is None:
+            return None
+        return self._reaction(key, (q, v, x, stamp), session, result, begin)
+
+    def _reaction(
+        self,
+        key: bytes,
+        state: tuple[np.ndarray, np.ndarray, np.ndarray, float],
+        session: RecoverySession,
+        result: PlanResult,
+        begin: float,
+    ) -> Reaction:
+        q, v, x, stamp = state
+        status = session.status
+        law = recovery_law(status, result.plan)
+        policy = result.plan if law is RecoveryLaw.PLAN else None
+        if status is None:
+            note = RecoveryNote(float('inf'), True, f'no recovery: {result.detail}')
+        else:
+            degraded = status.goal is RecoveryGoal.NEAREST
+            kind = status.equilibrium.kind.value
+            note = RecoveryNote(
+                status.e_star,
+                degraded,
+                f'recoverable: e* = {100 * status.e_star:.2f} cm, goal {status.goal.value} '
+                f'({kind}), law {law.value}, plan {result.status.value}',
+            )
+        return Reaction(key, np.array(q), np.array(v), np.array(x), stamp, None, None,
+                        time.perf_counter() - begin, policy=policy, recovery=note)  # fmt: skip

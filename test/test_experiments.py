@@ -55,8 +55,10 @@ def after_failure(log: runner.RunLog) -> np.ndarray:
 
 def test_every_scenario_file_loads() -> None:
     """Each packaged scenario parses, names a real joint, and `all` covers them all."""
-    # compare.yaml is the rows x cases file of `uosc-experiments compare`, not a scenario.
-    names = sorted(p.stem for p in scenario_dir().glob('*.yaml') if p.stem != 'compare')
+    # compare.yaml and recovery.yaml are the rows x cases files of `uosc-experiments compare`
+    # and `uosc-experiments recovery`, not scenarios.
+    grids = ('compare', 'recovery')
+    names = sorted(p.stem for p in scenario_dir().glob('*.yaml') if p.stem not in grids)
     assert sorted(ALL_SCENARIOS) == names
     for name in names:
         sc = load_scenario(name)

@@ -1,6 +1,7 @@
 """Command line ``uosc-experiments``: the paper's experiments offline, one sub-command each.
 
-Sub-commands: free-swing, regulation, tracking, weightings, robustness, all, run, compare.
+Sub-commands: free-swing, regulation, tracking, weightings, robustness, all, run, compare,
+recovery.
 
 Examples::
 
@@ -91,6 +92,21 @@ def build_parser() -> argparse.ArgumentParser:
         default=3,
         help='replays of dynamics_qp and TSID for the compute times (0: none)',
     )
+    p = sub.add_parser('recovery', help='config/scenarios/recovery.yaml: the recovery grid')
+    p.add_argument('--out', type=Path, default=Path('out/recovery'), help='output dir')
+    p.add_argument('--spec', default=None, help='grid file (default: recovery.yaml)')
+    p.add_argument('--rows', nargs='+', default=None, help='only these rows (labels)')
+    p.add_argument('--cases', nargs='+', default=None, help='only these cases')
+    p.add_argument('--after', type=float, default=None, help='at most this long after failures')
+    p.add_argument('--tag', default='grid', help='name of the results and table files')
+    p.add_argument(
+        '--latency',
+        type=float,
+        default=None,
+        help="[s] the recovery's re-plans arrive this long after their request (default: "
+        'after their measured solve time)',
+    )
+    p.add_argument('--no-progress', action='store_true', help='no progress bar')
     return parser
 
 
@@ -108,11 +124,12 @@ def scenario_names(args: argparse.Namespace) -> tuple[str, ...]:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``uosc-experiments``; returns the process exit code."""
     args = build_parser().parse_args(argv)
-    if args.command == 'compare':
+    if args.command in ('compare', 'recovery'):
         from uosc_ros.experiments.compare_report import compare_command
+        from uosc_ros.experiments.recovery_report import recovery_command
 
         try:
-            return compare_command(args)
+            return (compare_command if args.command == 'compare' else recovery_command)(args)
         except UoscError as exc:
             print(f'uosc-experiments: {exc}', file=sys.stderr)
             return 2

@@ -1,0 +1,184 @@
+"""The recovery grid (``uosc-experiments recovery``): every joint failing at every posture.
+
+``config/scenarios/recovery.yaml`` lists the rows (eq. 16, the paper's QP, the dynamics QP
+with today's fault plan and alone, the recovery, TSID), the start postures and joints whose
+product makes the regulation cases (the hand held at its start point, a joint failing at
+``fail_time``, ``after`` seconds after it), and further cases (the triangle with a failure
+mid-way). Each (case, row) runs through the comparison's loop (the factory's core with
+inline reactions, :func:`uosc_ros.experiments.simulate.simulate`); the recovery row's
+reactions are :class:`~uosc_ros.reactions.sources.InlineRecovery`, whose re-plans arrive
+after their measured solve time (or ``latency``), so the machine's load shows in them.
+
+Per case and row: the comparison's metrics (RMS, peak, final hand error from the failure
+on, stop contacts, over-speed and clipped ticks), and for every row e*, the best hand error
+a static equilibrium reaches (the yardstick: ``EquilibriumFinder`` from the state at the
+failure for the target then held), and for the recovery its goal's kind, the first plan's
+time, the re-plans' solve times and the re-plan rate.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from uosc_ros.experiments.compare import CaseLog, CaseRecorder, run_case
+from uosc_ros.experiments.compare_metrics import CaseMetrics, case_metrics
+from uosc_ros.experiments.compare_spec import (
+    CaseSpec,
+    CompareSpec,
+    RowSpec,
+    compare_spec_from_mapping,
+)
+from uosc_ros.experiments.controllers import CoreController
+from uosc_ros.experiments.runner import controller_config, make_trajectory
+from uosc_ros.experiments.scenarios import RunSpec
+from uosc_ros.experiments.simulate import Setup, simulate
+from uosc_ros.factory import build_core
+from uosc_ros.model import RobotModel
+from uosc_ros.reactions.equilibrium import EquilibriumQuery
+from uosc_ros.reactions.equilibrium_search import EquilibriumFinder
+from uosc_ros.reactions.sources import InlineRecovery
+from uosc_ros.resources import config_path, urdf_path
+from uosc_ros.types import Controller
+
+TOLERANCE = 0.01  # [m] a case is recovered when its final error is ≤ e* + this
+
+
+@dataclass
+class RecoveryResult:
+    """One (case, row) of the grid (SI units)."""
+
+    case: str
+    row: str
+    e_star: float  # [m]
+    rms: float
+    peak: float
+    final: float
+    contact_actuated: int  # ticks
+    overspeed: int  # ticks
+    clipped: int  # ticks
+    failed_torque: float  # [N·m] max |τ| on the failed joint after the failure
+    kind: str = ''  # the recovery's goal: target / nearest, and its equilibrium's kind
+    first_plan: float = 0.0  # [s] wall time of the first plan (search included)
+    solves: list[float] = field(default_factory=list)  # [s] re-plans' wall times
+    replans: int = 0  # re-plans taken
+    rate: float = 0.0  # [Hz] re-plans taken per second after the failure
+
+    @property
+    def recovered(self) -> bool:
+        return self.final <= self.e_star + TOLERANCE
+
+
+def load_recovery_spec(path: str | Path | None = None) -> CompareSpec:
+    """The grid of ``config/scenarios/recovery.yaml`` (or ``path``) as a comparison."""
+    p = Path(path) if path is not None else config_path('scenarios') / 'recovery.yaml'
+    data = dict(yaml.safe_load(p.read_text()) or {})
+    return compare_spec_from_mapping(expand(data), source=str(p))
+
+
+def expand(data: Mapping[str, Any]) -> dict[str, Any]:
+    """postures × joints → regulation cases, before the listed cases."""
+    out = {k: v for k, v in data.items() if k not in ('postures', 'joints', 'after', 'fail_time')}
+    after, fail_time = float(data.get('after', 3.0)), float(data.get('fail_time', 0.3))
+    cases = []
+    for posture, q in (data.get('postures') or {}).items():
+        for joint in data.get('joints') or ():
+            cases.append({
+                'name': f'{posture}-{joint}', 'group': 'failure', 'start_q': list(q),
+                'failure': {'joint': joint, 'time': fail_time}, 'after': after,
+            })  # fmt: skip
+    for case in data.get('cases') or ():
+        case = dict(case)
+        case.setdefault('after', after)
+        cases.append(case)
+    out['cases'] = cases
+    return out
+
+
+def is_recovery(row: RowSpec) -> bool:
+    """Whether the row is the recovery (a core with ``fault_plan.kind: recovery``)."""
+    plan = row.controller.get('fault_plan') or {}
+    return row.mode == 'dynamics_qp' and plan.get('kind') == 'recovery'
+
+
+def e_star(case: CaseSpec, model: RobotModel, log: CaseLog) -> float:
+    """e* of a case: the equilibrium search from the logged state at the failure for the
+    target held at the end of the run [m]."""
+    i = int(np.argmax(log.t >= log.t_fail - 0.5 * log.dt))
+    query = EquilibriumQuery(log.failed, log.q[i], log.x_des[-1])
+    return EquilibriumFinder(model).find(query).e_star
+
+
+def run(case: CaseSpec, row: RowSpec, model: RobotModel, latency: float | None) -> RecoveryResult:
+    """One (case, row): the comparison's run, and the recovery's figures for that row."""
+    source: InlineRecovery | None = None
+    if is_recovery(row):
+        log, source = _run_recovery(case, row, model, latency)
+    else:
+        log = run_case(case, row, model)
+    m: CaseMetrics = case_metrics(log)
+    result = RecoveryResult(
+        case.name, row.label, float('nan'), m.rms_norm, m.peak_norm, m.final_norm,
+        m.contact_actuated, m.overspeed, m.clipped, m.failed_torque,
+    )  # fmt: skip
+    last = None if source is None else source.last
+    note = None if last is None else last.recovery
+    if source is not None and note is not None:
+        result.e_star = note.e_star
+        session = source.policy.sessions.get(last.key) if last is not None else None
+        if session is not None and session.status is not None:
+            status = session.status
+            result.kind = f'{status.goal.value}/{status.equilibrium.kind.value}'
+        result.first_plan = source.first_time
+        result.solves = list(source.solve_times)
+        result.replans = source.replans
+        result.rate = source.replans / max(case.scenario.duration - case.scenario.fail_time, 1e-9)
+    else:
+        result.e_star = e_star(case, model, log)
+    return result
+
+
+def _run_recovery(
+    case: CaseSpec, row: RowSpec, model: RobotModel, latency: float | None
+) -> tuple[CaseLog, InlineRecovery]:
+    """:func:`uosc_ros.experiments.compare.run_case` for the recovery row, keeping its source."""
+    sc = case.scenario
+    config = controller_config(sc, RunSpec(row.label, row.mode, row.controller))
+    trajectory = make_trajectory(sc, model.ee_position(np.array(sc.start_q)))
+    core = build_core(config, model, preview=trajectory.sample)
+    source = core.reactions
+    assert isinstance(source, InlineRecovery)
+    source.latency = latency
+    log = CaseLog.allocate(case, row, model, (core.torque_lower, core.torque_upper))
+    controller: Controller = CoreController(core)
+    log.wall_time = simulate(Setup(sc, trajectory), controller, CaseRecorder(log, model, None))
+    return log, source
+
+
+def run_grid(
+    spec: CompareSpec,
+    rows: Sequence[str] | None = None,
+    latency: float | None = None,
+    progress: bool = True,
+) -> list[RecoveryResult]:
+    """Every case × row of ``spec`` (rows by label; None: all)."""
+    from tqdm import tqdm
+
+    model = RobotModel(urdf_path(), 'RBall')
+    picked = [r for r in spec.rows if rows is None or r.label in rows]
+    jobs = [(c, r) for c in spec.cases for r in picked]
+    results = []
+    for case, row in tqdm(jobs, desc='recovery', unit='run', disable=not progress):
+        r = run(case, row, model, latency)
+        results.append(r)
+        tqdm.write(
+            f'{r.case:22s} {r.row:18s} e*={100 * r.e_star:6.2f} rms={100 * r.rms:7.2f} '
+            f'peak={100 * r.peak:7.2f} final={100 * r.final:7.2f} cm stops={r.contact_actuated}'
+            f' overspeed={r.overspeed} clipped={r.clipped} {r.kind} re-plans={r.replans}'
+        )
+    return results

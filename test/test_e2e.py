@@ -344,3 +344,70 @@ def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
           f'wall {time.monotonic() - t_fail:.1f} s')  # fmt: skip
     assert reaction and reaction[-1]['fault_reaction'] == 'plan'
     assert rms < 0.01, rms
+
+
+@pytest.mark.timeout(420)
+def test_realtime_elbow_failure_recovers_through_the_recovery_plan(
+    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path
+) -> None:
+    """Realtime, ``dynamics_qp`` with ``fault_plan.kind: recovery``: the worker precomputes a
+    recovery per joint at rest (7/7 ready); RElbj then fails at q₀ (where the QP alone ends
+    12.8 cm away offline) and the controller tracks the precomputed plan at once and the
+    re-plans after it. 3 s after the failure, by the joint states' simulated stamps, the
+    hand measured with this test's own model is within 1 cm of the point held at the
+    failure; the elbow's effort is exactly 0, every effort inside the URDF's limits, and the
+    diagnostics report the recovery with e* = 0.00 cm and re-plans taken."""
+    node, executor = ros
+    fail = node.create_client(SetBool, '/arm_emulator/fail/RElbj')
+    args = (
+        '-p', 'mode:=dynamics_qp', '-p', 'fault_plan.enabled:=true',
+        '-p', 'fault_plan.kind:=recovery', '-p', 'osc.kpj:=0.0',
+        '-p', 'dynamics_qp.task_weight:=[100.0, 100.0, 100.0]',
+    )  # fmt: skip
+    procs = [
+        start_node('uosc_ros.nodes.emulator_node', log=tmp_path / 'emulator.log'),
+        start_node('uosc_ros.nodes.controller_node', *args, log=tmp_path / 'ctl.log'),
+    ]
+    elbow = COMAN_JOINTS.index('RElbj')
+    try:
+
+        def ready() -> bool:
+            return bool(node.loop) and node.loop[-1].get('fault_reactions_ready') == '7/7'
+
+        assert spin_until(executor, ready, 300.0), (
+            node.loop[-1:],
+            (tmp_path / 'ctl.log').read_text(),
+        )
+        assert fail.wait_for_service(timeout_sec=10.0)
+        future = fail.call_async(SetBool.Request(data=True))
+        assert spin_until(executor, future.done, 10.0)
+        assert future.result() is not None and future.result().success
+
+        def failed_for(seconds: float) -> bool:
+            zero = [row[0] for row in node.js if np.any(row[4] != 0.0) and row[4][elbow] == 0.0]
+            return bool(zero) and node.js[-1][0] - zero[0] > seconds * 1e9
+
+        assert spin_until(executor, lambda: failed_for(3.2), 60.0), 'no 3 s after the failure'
+        spin_until(executor, lambda: False, 1.0)  # one more diagnostics period
+    finally:
+        for proc in procs:
+            stop_node(proc)
+    model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
+    rows = sorted(node.js, key=lambda row: row[0])
+    controlled = [row for row in rows if np.any(row[4] != 0.0)]
+    first = next(i for i, row in enumerate(controlled) if row[4][elbow] == 0.0)
+    t0 = controlled[first][0]
+    after = [row for row in controlled[first:] if row[0] - t0 <= 3.0e9]
+    assert after[-1][0] - t0 > 2.9e9
+    assert all(row[4][elbow] == 0.0 for row in after)
+    assert all(np.all(np.abs(row[4]) <= model.limits.effort) for row in controlled)
+    hold = model.ee_position(controlled[first - 1][2])
+    err = np.array([np.linalg.norm(model.ee_position(row[2]) - hold) for row in after])
+    recovery = [d for d in node.loop if d.get('fault_reaction') == 'recovery']
+    print('error [cm] every 0.1 s:', np.round(100 * err[::100], 2))
+    print(f'realtime fail-RElbj with the recovery: RMS {100 * np.sqrt(np.mean(err**2)):.2f} '
+          f'cm, peak {100 * err.max():.2f} cm, final {100 * err[-1]:.2f} cm, '
+          f'diagnostics {recovery[-1] if recovery else node.loop[-1:]}')  # fmt: skip
+    assert recovery and recovery[-1]['recoverable'] == 'e* = 0.00 cm'
+    assert int(recovery[-1]['recovery_replans_taken']) > 0
+    assert err[-1] < 0.01

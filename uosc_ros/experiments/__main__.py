@@ -106,6 +106,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="[s] the recovery's re-plans arrive this long after their request (default: "
         'after their measured solve time)',
     )
+    p.add_argument(
+        '--mismatch',
+        type=int,
+        default=None,
+        help="seed of the robustness experiment's model mismatch in the emulated arm",
+    )
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
     return parser
 

@@ -19,13 +19,14 @@ time, the re-plans' solve times and the re-plan rate.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
+from uosc_ros.errors import ConfigError
 from uosc_ros.experiments.compare import CaseLog, CaseRecorder, run_case
 from uosc_ros.experiments.compare_metrics import CaseMetrics, case_metrics
 from uosc_ros.experiments.compare_spec import (
@@ -47,6 +48,9 @@ from uosc_ros.resources import config_path, urdf_path
 from uosc_ros.types import Controller
 
 TOLERANCE = 0.01  # [m] a case is recovered when its final error is ≤ e* + this
+# The robustness experiment's model mismatch (config/scenarios/robustness.yaml), seeded.
+MISMATCH = {'mass_scale_spread': 0.1, 'joint_friction': 0.2, 'joint_damping': 0.05,
+            'encoder_noise': 1e-4, 'velocity_noise': 0.01}  # fmt: skip
 
 
 @dataclass
@@ -114,13 +118,25 @@ def e_star(case: CaseSpec, model: RobotModel, log: CaseLog) -> float:
     return EquilibriumFinder(model).find(query).e_star
 
 
-def run(case: CaseSpec, row: RowSpec, model: RobotModel, latency: float | None) -> RecoveryResult:
-    """One (case, row): the comparison's run, and the recovery's figures for that row."""
+def run(
+    case: CaseSpec,
+    row: RowSpec,
+    model: RobotModel,
+    latency: float | None = None,
+    mismatch: int | None = None,
+) -> RecoveryResult:
+    """One (case, row): the comparison's run, and the recovery's figures for that row.
+
+    :param mismatch: seed of the robustness experiment's mismatch in the emulated arm (the
+        controllers keep the nominal model); None: the perfect model. Not for TSID.
+    """
     source: InlineRecovery | None = None
-    if is_recovery(row):
-        log, source = _run_recovery(case, row, model, latency)
-    else:
+    if row.is_peer:
+        if mismatch is not None:
+            raise ConfigError('recovery: the TSID row runs without a model mismatch only')
         log = run_case(case, row, model)
+    else:
+        log, source = _run_core(case, row, model, latency, mismatch)
     m: CaseMetrics = case_metrics(log)
     result = RecoveryResult(
         case.name, row.label, float('nan'), m.rms_norm, m.peak_norm, m.final_norm,
@@ -143,20 +159,24 @@ def run(case: CaseSpec, row: RowSpec, model: RobotModel, latency: float | None) 
     return result
 
 
-def _run_recovery(
-    case: CaseSpec, row: RowSpec, model: RobotModel, latency: float | None
-) -> tuple[CaseLog, InlineRecovery]:
-    """:func:`uosc_ros.experiments.compare.run_case` for the recovery row, keeping its source."""
+def _run_core(
+    case: CaseSpec, row: RowSpec, model: RobotModel, latency: float | None, mismatch: int | None
+) -> tuple[CaseLog, InlineRecovery | None]:
+    """:func:`uosc_ros.experiments.compare.run_case` for a core row, with the mismatch, and
+    the recovery's source when the row is the recovery."""
     sc = case.scenario
+    if mismatch is not None:
+        sc = replace(sc, mismatch={**MISMATCH, 'seed': mismatch})
     config = controller_config(sc, RunSpec(row.label, row.mode, row.controller))
     trajectory = make_trajectory(sc, model.ee_position(np.array(sc.start_q)))
     core = build_core(config, model, preview=trajectory.sample)
-    source = core.reactions
-    assert isinstance(source, InlineRecovery)
-    source.latency = latency
+    source = core.reactions if isinstance(core.reactions, InlineRecovery) else None
+    if source is not None:
+        source.latency = latency
     log = CaseLog.allocate(case, row, model, (core.torque_lower, core.torque_upper))
     controller: Controller = CoreController(core)
-    log.wall_time = simulate(Setup(sc, trajectory), controller, CaseRecorder(log, model, None))
+    setup = Setup(sc, trajectory, mismatch=mismatch is not None)
+    log.wall_time = simulate(setup, controller, CaseRecorder(log, model, None))
     return log, source
 
 
@@ -165,6 +185,7 @@ def run_grid(
     rows: Sequence[str] | None = None,
     latency: float | None = None,
     progress: bool = True,
+    mismatch: int | None = None,
 ) -> list[RecoveryResult]:
     """Every case × row of ``spec`` (rows by label; None: all)."""
     from tqdm import tqdm
@@ -174,7 +195,7 @@ def run_grid(
     jobs = [(c, r) for c in spec.cases for r in picked]
     results = []
     for case, row in tqdm(jobs, desc='recovery', unit='run', disable=not progress):
-        r = run(case, row, model, latency)
+        r = run(case, row, model, latency, mismatch)
         results.append(r)
         tqdm.write(
             f'{r.case:22s} {r.row:18s} e*={100 * r.e_star:6.2f} rms={100 * r.rms:7.2f} '

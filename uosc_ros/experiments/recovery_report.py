@@ -90,7 +90,7 @@ def recovery_command(args: argparse.Namespace) -> int:
 
         tsid_python()  # raises TsidUnavailableError (a UoscError) with the fix
     t0 = time.perf_counter()
-    results = run_grid(spec, rows, args.latency, not args.no_progress)
+    results = run_grid(spec, rows, args.latency, not args.no_progress, args.mismatch)
     path = write_results(results, args.out, args.tag)
     print('\n'.join(summary(results)))
     print(f'recovery: {len(results)} runs in {time.perf_counter() - t0:.1f} s -> {path}')

@@ -4,18 +4,22 @@
 the worker's timing in simulated time (module :mod:`uosc_ros.reactions.worker`): the first
 plan of a failure from rest is used at once (the worker precomputes it at rest), a first
 plan while moving and every re-plan become available only ``latency`` after their request
-(default: their measured solve time), one request at a time, every ``replan_period``.
+(default: their measured solve time), one request at a time, every ``replan_period``. A
+failure while moving first starts, untimed, the session the worker would have precomputed
+at the last rest state it saw, whose equilibrium then seeds the timed first plan.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from uosc_ros.core.reaction import Reaction, ReactionQuery
 from uosc_ros.reactions.policy import ReactionPolicy, TargetPreview
 from uosc_ros.reactions.recovery_policy import MOVING_SPEED, RecoveryPolicy
+from uosc_ros.reactions.worker import OBSERVE_EVERY
 
 TICK = 1e-3  # [s] a plan's arrival is rounded up to the next tick
 
@@ -98,19 +102,29 @@ class InlineRecovery:
         self.solve_times: list[float] = []  # [s] every re-plan's wall time
         self.first_time = 0.0  # [s] the first plan's wall time (search included)
         self.replans = 0  # re-plans delivered
+        self._rest: ReactionQuery | None = None  # the last state at rest (copies)
+        self._ticks = 0
 
     def _arrival(self, stamp: float, took: float) -> float:
         delay = took if self.latency is None else self.latency
         return stamp + float(np.ceil(delay / TICK - 1e-9) * TICK)
 
     def observe(self, query: ReactionQuery) -> None:
-        pass
+        self._ticks += 1
+        if self._ticks % OBSERVE_EVERY == 0 and float(np.max(np.abs(query.v))) <= MOVING_SPEED:
+            p = None if query.posture is None else query.posture.copy()
+            self._rest = ReactionQuery(query.q.copy(), query.v.copy(), query.x.copy(), p,
+                                       query.unactuated.copy(), query.stamp)  # fmt: skip
 
     def request(self, query: ReactionQuery) -> Reaction | None:
+        moving = float(np.max(np.abs(query.v))) > MOVING_SPEED
+        if moving and self._rest is not None:  # what the worker precomputed at rest
+            rest = self._rest
+            self.policy.start(replace(rest, unactuated=query.unactuated.copy()), self.preview)
         reaction = self.policy.start(query, self.preview)
         self.first_time = reaction.compute_time
         self._next = query.stamp  # re-planned from the measured state at once
-        if float(np.max(np.abs(query.v))) <= MOVING_SPEED:
+        if not moving:
             self.last, self._pending = reaction, None  # precomputed at rest by the worker
             return reaction
         self.last = None

@@ -379,12 +379,13 @@ def test_realtime_elbow_failure_recovers_through_the_recovery_plan(
             (tmp_path / 'ctl.log').read_text(),
         )
         assert fail.wait_for_service(timeout_sec=10.0)
+        t_request = time.monotonic()
         future = fail.call_async(SetBool.Request(data=True))
         assert spin_until(executor, future.done, 10.0)
         assert future.result() is not None and future.result().success
 
         def failed_for(seconds: float) -> bool:
-            zero = [row[0] for row in node.js if np.any(row[4] != 0.0) and row[4][elbow] == 0.0]
+            zero = [row[0] for row in node.js if row[1] >= t_request and row[4][elbow] == 0.0]
             return bool(zero) and node.js[-1][0] - zero[0] > seconds * 1e9
 
         assert spin_until(executor, lambda: failed_for(3.2), 60.0), 'no 3 s after the failure'
@@ -395,7 +396,10 @@ def test_realtime_elbow_failure_recovers_through_the_recovery_plan(
     model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
     rows = sorted(node.js, key=lambda row: row[0])
     controlled = [row for row in rows if np.any(row[4] != 0.0)]
-    first = next(i for i, row in enumerate(controlled) if row[4][elbow] == 0.0)
+    # The failure as the arm saw it: the first state after the request with 0 on the elbow.
+    first = next(
+        i for i, row in enumerate(controlled) if row[1] >= t_request and row[4][elbow] == 0.0
+    )
     t0 = controlled[first][0]
     after = [row for row in controlled[first:] if row[0] - t0 <= 3.0e9]
     assert after[-1][0] - t0 > 2.9e9

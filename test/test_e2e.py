@@ -347,18 +347,20 @@ def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
 
 
 @pytest.mark.timeout(420)
-def test_realtime_elbow_failure_recovers_through_the_recovery_plan(
-    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path
+@pytest.mark.parametrize('joint', ['RElbj', 'RWrj1'])
+def test_realtime_failure_recovers_through_the_recovery_plan(
+    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path, joint: str
 ) -> None:
     """Realtime, ``dynamics_qp`` with ``fault_plan.kind: recovery``: the worker precomputes a
-    recovery per joint at rest (7/7 ready); RElbj then fails at q₀ (where the QP alone ends
-    12.8 cm away offline) and the controller tracks the precomputed plan at once and the
-    re-plans after it. 3 s after the failure, by the joint states' simulated stamps, the
-    hand measured with this test's own model is within 1 cm of the point held at the
-    failure; the elbow's effort is exactly 0, every effort inside the URDF's limits, and the
-    diagnostics report the recovery with e* = 0.00 cm and re-plans taken."""
+    recovery per joint at rest (7/7 ready); the elbow (or the wrist pitch) then fails at q₀
+    (where the QP alone ends 12.8 cm, or 29.9 cm, away offline) and the controller tracks
+    the precomputed plan at once and the re-plans after it. 3 s after the failure, by the
+    joint states' stamps, the hand measured with this test's own model is within 1 cm of
+    the point held at the failure; the failed joint's effort is exactly 0, every effort
+    inside the URDF's limits, and the diagnostics report the recovery with e* = 0.00 cm and
+    re-plans taken."""
     node, executor = ros
-    fail = node.create_client(SetBool, '/arm_emulator/fail/RElbj')
+    fail = node.create_client(SetBool, f'/arm_emulator/fail/{joint}')
     args = (
         '-p', 'mode:=dynamics_qp', '-p', 'fault_plan.enabled:=true',
         '-p', 'fault_plan.kind:=recovery', '-p', 'osc.kpj:=0.0',
@@ -368,7 +370,7 @@ def test_realtime_elbow_failure_recovers_through_the_recovery_plan(
         start_node('uosc_ros.nodes.emulator_node', log=tmp_path / 'emulator.log'),
         start_node('uosc_ros.nodes.controller_node', *args, log=tmp_path / 'ctl.log'),
     ]
-    elbow = COMAN_JOINTS.index('RElbj')
+    elbow = COMAN_JOINTS.index(joint)  # the failed joint
     try:
 
         def ready() -> bool:
@@ -381,7 +383,8 @@ def test_realtime_elbow_failure_recovers_through_the_recovery_plan(
         assert fail.wait_for_service(timeout_sec=10.0)
         t_request = time.monotonic()
         future = fail.call_async(SetBool.Request(data=True))
-        assert spin_until(executor, future.done, 10.0)
+        # (30 s: once, on the loaded machine, the emulator took longer than 10 s to answer)
+        assert spin_until(executor, future.done, 30.0)
         assert future.result() is not None and future.result().success
 
         def failed_for(seconds: float) -> bool:
@@ -409,7 +412,7 @@ def test_realtime_elbow_failure_recovers_through_the_recovery_plan(
     err = np.array([np.linalg.norm(model.ee_position(row[2]) - hold) for row in after])
     recovery = [d for d in node.loop if d.get('fault_reaction') == 'recovery']
     print('error [cm] every 0.1 s:', np.round(100 * err[::100], 2))
-    print(f'realtime fail-RElbj with the recovery: RMS {100 * np.sqrt(np.mean(err**2)):.2f} '
+    print(f'realtime fail-{joint} with the recovery: RMS {100 * np.sqrt(np.mean(err**2)):.2f} '
           f'cm, peak {100 * err.max():.2f} cm, final {100 * err[-1]:.2f} cm, '
           f'diagnostics {recovery[-1] if recovery else node.loop[-1:]}')  # fmt: skip
     assert recovery and recovery[-1]['recoverable'] == 'e* = 0.00 cm'

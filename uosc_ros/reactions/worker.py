@@ -29,97 +29,19 @@ Nothing here depends on ROS.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import multiprocessing as mp
-import os
-import signal
-import time
 from collections import deque
-from collections.abc import Iterator
-from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
 
 from uosc_ros.config import ControllerConfig
 from uosc_ros.core.reaction import Reaction, ReactionQuery
+from uosc_ros.reactions.worker_child import serve, sigint_ignored
 
 OBSERVE_EVERY = 50  # healthy ticks between two looks at the worker's pipe
 REFRESH_EVERY = 5  # ticks of a recovery between two looks at the pipe for a re-plan
-
-
-@contextlib.contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """Ignore SIGINT in this process while a child is spawned: the child inherits the
-    disposition through exec, and Python installs its KeyboardInterrupt handler only where
-    SIGINT is not ignored, so a Ctrl-C while the child still imports is no traceback.
-    Outside the main thread (where handlers cannot be set) nothing changes."""
-    try:
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
-def _serve(conn: Connection, config: ControllerConfig, nice: int) -> None:  # pragma: no cover
-    """The child process (coverage does not follow it; the tests drive it for real)."""
-    from uosc_ros.reactions.policy import ReactionPolicy
-    from uosc_ros.reactions.recovery_policy import RecoveryPolicy
-
-    def make(c: ControllerConfig) -> ReactionPolicy | RecoveryPolicy:
-        return RecoveryPolicy(c) if c.fault_plan.kind == 'recovery' else ReactionPolicy(c)
-
-    # Ctrl-C in a terminal reaches the whole process group: the controller ends this process
-    # (close(), or EOF on the pipe when it is gone), so a SIGINT here is not a traceback.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        os.nice(nice)
-    except OSError:
-        pass
-    policy = make(config)
-    jobs: deque[tuple[Any, ...]] = deque()
-    while True:
-        try:
-            if not jobs or conn.poll():
-                msg = conn.recv()
-                if msg is None:
-                    return
-                if msg[0] == 'config':  # the controller's gains or weights changed
-                    policy = make(msg[1])  # the queued jobs are done with it
-                    continue
-                if msg[0] == 'replan':  # a recovery's re-plan: at once, ahead of any job
-                    _, key, state, plan_t0 = msg
-                    replanned = None
-                    if isinstance(policy, RecoveryPolicy):
-                        try:
-                            replanned = policy.replan(key, state, plan_t0)
-                        except Exception:  # a failed re-plan leaves the plan in force
-                            replanned = None
-                    conn.send(('replanned', key, state[3], replanned))
-                    continue
-                if msg[0] == 'batch':  # a new batch replaces what is left of the old one
-                    jobs = deque(j for j in jobs if j[-1]) + deque(msg[1])
-                else:
-                    jobs.appendleft(msg[1])  # urgent first
-                continue
-            key, una, q, v, x, posture, stamp, _urgent = jobs.popleft()
-            start = time.perf_counter()
-            try:
-                query = ReactionQuery(q, v, x, posture, una, stamp)
-                if isinstance(policy, RecoveryPolicy):
-                    reaction = policy.start(query)
-                else:
-                    reaction = policy.react(query)
-            except Exception:  # a failed reaction is the QP alone, not a dead worker
-                reaction = Reaction(key, q, v, x, stamp, None, None, time.perf_counter() - start)
-            conn.send(reaction)
-        except (EOFError, OSError, BrokenPipeError):
-            return  # the controller is gone
 
 
 class ReactionWorker:
@@ -142,9 +64,9 @@ class ReactionWorker:
         ctx = mp.get_context('spawn')
         self._conn, child = ctx.Pipe()
         self._process = ctx.Process(
-            target=_serve, args=(child, config, nice), name='uosc-fault-reactions', daemon=True
+            target=serve, args=(child, config, nice), name='uosc-fault-reactions', daemon=True
         )
-        with _sigint_ignored():
+        with sigint_ignored():
             self._process.start()
         child.close()
         self.k = len(config.joints)

@@ -1,0 +1,95 @@
+"""The child side of the fault-reaction worker (:mod:`uosc_ros.reactions.worker`).
+
+``serve`` runs in the spawned, niced process: it builds the reaction policy of the
+configuration (``ReactionPolicy``, or ``RecoveryPolicy`` for ``fault_plan.kind:
+recovery``), answers precompute batches and urgent requests with reactions, and a recovery's
+re-plans at once, ahead of any queued job. ``sigint_ignored`` keeps a Ctrl-C during the
+spawn from becoming a traceback in the child.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import time
+from collections import deque
+from collections.abc import Iterator
+from multiprocessing.connection import Connection
+from typing import Any
+
+from uosc_ros.config import ControllerConfig
+from uosc_ros.core.reaction import Reaction, ReactionQuery
+
+
+@contextlib.contextmanager
+def sigint_ignored() -> Iterator[None]:
+    """Ignore SIGINT in this process while a child is spawned: the child inherits the
+    disposition through exec, and Python installs its KeyboardInterrupt handler only where
+    SIGINT is not ignored, so a Ctrl-C while the child still imports is no traceback.
+    Outside the main thread (where handlers cannot be set) nothing changes."""
+    try:
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def serve(conn: Connection, config: ControllerConfig, nice: int) -> None:  # pragma: no cover
+    """The child process (coverage does not follow it; the tests drive it for real)."""
+    from uosc_ros.reactions.policy import ReactionPolicy
+    from uosc_ros.reactions.recovery_policy import RecoveryPolicy
+
+    def make(c: ControllerConfig) -> ReactionPolicy | RecoveryPolicy:
+        return RecoveryPolicy(c) if c.fault_plan.kind == 'recovery' else ReactionPolicy(c)
+
+    # Ctrl-C in a terminal reaches the whole process group: the controller ends this process
+    # (close(), or EOF on the pipe when it is gone), so a SIGINT here is not a traceback.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        os.nice(nice)
+    except OSError:
+        pass
+    policy = make(config)
+    jobs: deque[tuple[Any, ...]] = deque()
+    while True:
+        try:
+            if not jobs or conn.poll():
+                msg = conn.recv()
+                if msg is None:
+                    return
+                if msg[0] == 'config':  # the controller's gains or weights changed
+                    policy = make(msg[1])  # the queued jobs are done with it
+                    continue
+                if msg[0] == 'replan':  # a recovery's re-plan: at once, ahead of any job
+                    _, key, state, plan_t0 = msg
+                    replanned = None
+                    if isinstance(policy, RecoveryPolicy):
+                        try:
+                            replanned = policy.replan(key, state, plan_t0)
+                        except Exception:  # a failed re-plan leaves the plan in force
+                            replanned = None
+                    conn.send(('replanned', key, state[3], replanned))
+                    continue
+                if msg[0] == 'batch':  # a new batch replaces what is left of the old one
+                    jobs = deque(j for j in jobs if j[-1]) + deque(msg[1])
+                else:
+                    jobs.appendleft(msg[1])  # urgent first
+                continue
+            key, una, q, v, x, posture, stamp, _urgent = jobs.popleft()
+            start = time.perf_counter()
+            try:
+                query = ReactionQuery(q, v, x, posture, una, stamp)
+                if isinstance(policy, RecoveryPolicy):
+                    reaction = policy.start(query)
+                else:
+                    reaction = policy.react(query)
+            except Exception:  # a failed reaction is the QP alone, not a dead worker
+                reaction = Reaction(key, q, v, x, stamp, None, None, time.perf_counter() - start)
+            conn.send(reaction)
+        except (EOFError, OSError, BrokenPipeError):
+            return  # the controller is gone

@@ -601,3 +601,77 @@ def test_silent_shoulder_failure_is_detected_within_50_ms_and_held(
           f'{100 * rms_announced:.2f} cm; {silent_js} states')  # fmt: skip
     assert 0.0 < delay <= 0.05, delay
     assert rms_silent <= 1.5 * rms_announced + 1e-3, (rms_silent, rms_announced)
+
+
+@pytest.mark.timeout(420)
+@pytest.mark.parametrize('joint', ['RElbj', 'RWrj1'])
+def test_realtime_failure_recovers_through_the_recovery_plan(
+    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path, joint: str
+) -> None:
+    """Realtime, ``dynamics_qp`` with ``fault_plan.kind: recovery``: the worker precomputes a
+    recovery per joint at rest (7/7 ready); the elbow (or the wrist pitch) then fails at q₀
+    (where the QP alone ends 12.8 cm, or 29.9 cm, away offline) and the controller tracks
+    the precomputed plan at once and the re-plans after it. 3 s after the failure, by the
+    joint states' stamps, the hand measured with this test's own model is within 1 cm of
+    the point held at the failure; the failed joint's effort is exactly 0, every effort
+    inside the URDF's limits, and the diagnostics report the recovery with e* = 0.00 cm and
+    re-plans taken."""
+    node, executor = ros
+    fail = node.create_client(SetBool, f'/arm_emulator/fail/{joint}')
+    args = (
+        '-p', 'mode:=dynamics_qp', '-p', 'fault_plan.enabled:=true',
+        '-p', 'fault_plan.kind:=recovery', '-p', 'osc.kpj:=0.0',
+        '-p', 'dynamics_qp.task_weight:=[100.0, 100.0, 100.0]',
+    )  # fmt: skip
+    procs = [
+        start_node('uosc_ros.nodes.emulator_node', log=tmp_path / 'emulator.log'),
+        start_node('uosc_ros.nodes.controller_node', *args, log=tmp_path / 'ctl.log'),
+    ]
+    elbow = COMAN_JOINTS.index(joint)  # the failed joint
+    try:
+
+        def ready() -> bool:
+            return bool(node.loop) and node.loop[-1].get('fault_reactions_ready') == '7/7'
+
+        assert spin_until(executor, ready, 300.0), (
+            node.loop[-1:],
+            (tmp_path / 'ctl.log').read_text(),
+        )
+        assert fail.wait_for_service(timeout_sec=10.0)
+        t_request = time.monotonic()
+        future = fail.call_async(SetBool.Request(data=True))
+        # (30 s: once, on the loaded machine, the emulator took longer than 10 s to answer)
+        assert spin_until(executor, future.done, 30.0)
+        assert future.result() is not None and future.result().success
+
+        def failed_for(seconds: float) -> bool:
+            zero = [row[0] for row in node.js if row[1] >= t_request and row[4][elbow] == 0.0]
+            return bool(zero) and node.js[-1][0] - zero[0] > seconds * 1e9
+
+        assert spin_until(executor, lambda: failed_for(3.2), 60.0), 'no 3 s after the failure'
+        spin_until(executor, lambda: False, 1.0)  # one more diagnostics period
+    finally:
+        for proc in procs:
+            stop_node(proc)
+    model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
+    rows = sorted(node.js, key=lambda row: row[0])
+    controlled = [row for row in rows if np.any(row[4] != 0.0)]
+    # The failure as the arm saw it: the first state after the request with 0 on the elbow.
+    first = next(
+        i for i, row in enumerate(controlled) if row[1] >= t_request and row[4][elbow] == 0.0
+    )
+    t0 = controlled[first][0]
+    after = [row for row in controlled[first:] if row[0] - t0 <= 3.0e9]
+    assert after[-1][0] - t0 > 2.9e9
+    assert all(row[4][elbow] == 0.0 for row in after)
+    assert all(np.all(np.abs(row[4]) <= model.limits.effort) for row in controlled)
+    hold = model.ee_position(controlled[first - 1][2])
+    err = np.array([np.linalg.norm(model.ee_position(row[2]) - hold) for row in after])
+    recovery = [d for d in node.loop if d.get('fault_reaction') == 'recovery']
+    print('error [cm] every 0.1 s:', np.round(100 * err[::100], 2))
+    print(f'realtime fail-{joint} with the recovery: RMS {100 * np.sqrt(np.mean(err**2)):.2f} '
+          f'cm, peak {100 * err.max():.2f} cm, final {100 * err[-1]:.2f} cm, '
+          f'diagnostics {recovery[-1] if recovery else node.loop[-1:]}')  # fmt: skip
+    assert recovery and recovery[-1]['recoverable'] == 'e* = 0.00 cm'
+    assert int(recovery[-1]['recovery_replans_taken']) > 0
+    assert err[-1] < 0.01

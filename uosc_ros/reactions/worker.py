@@ -17,83 +17,31 @@ controller cannot. :class:`ReactionWorker` runs the same policy in a child proce
   arm is still within ``late_tol`` of where the plan says it should be by then, and asked
   for again from the new state otherwise.
 
+With ``fault_plan.kind: recovery`` the child runs
+:class:`~uosc_ros.reactions.recovery_policy.RecoveryPolicy` instead: the same precomputation
+at rest gives, per joint, a recovery session started from the rest state (its equilibrium
+and first plan); after the failure :meth:`ReactionWorker.refresh` asks for a re-plan from
+the measured state every ``fault_plan.replan_period`` (one request in flight) and hands the
+newest plan to the core, which tracks the plan in force and never waits.
+
 Nothing here depends on ROS.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import multiprocessing as mp
-import os
-import signal
-import time
 from collections import deque
-from collections.abc import Iterator
-from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
 
 from uosc_ros.config import ControllerConfig
 from uosc_ros.core.reaction import Reaction, ReactionQuery
+from uosc_ros.reactions.worker_child import serve, sigint_ignored
 
 OBSERVE_EVERY = 50  # healthy ticks between two looks at the worker's pipe
-
-
-@contextlib.contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """Ignore SIGINT in this process while a child is spawned: the child inherits the
-    disposition through exec, and Python installs its KeyboardInterrupt handler only where
-    SIGINT is not ignored, so a Ctrl-C while the child still imports is no traceback.
-    Outside the main thread (where handlers cannot be set) nothing changes."""
-    try:
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
-def _serve(conn: Connection, config: ControllerConfig, nice: int) -> None:  # pragma: no cover
-    """The child process (coverage does not follow it; the tests drive it for real)."""
-    from uosc_ros.reactions.policy import ReactionPolicy
-
-    # Ctrl-C in a terminal reaches the whole process group: the controller ends this process
-    # (close(), or EOF on the pipe when it is gone), so a SIGINT here is not a traceback.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        os.nice(nice)
-    except OSError:
-        pass
-    policy = ReactionPolicy(config)
-    jobs: deque[tuple[Any, ...]] = deque()
-    while True:
-        try:
-            if not jobs or conn.poll():
-                msg = conn.recv()
-                if msg is None:
-                    return
-                if msg[0] == 'config':  # the controller's gains or weights changed
-                    policy = ReactionPolicy(msg[1])  # the queued jobs are done with it
-                    continue
-                if msg[0] == 'batch':  # a new batch replaces what is left of the old one
-                    jobs = deque(j for j in jobs if j[-1]) + deque(msg[1])
-                else:
-                    jobs.appendleft(msg[1])  # urgent first
-                continue
-            key, una, q, v, x, posture, stamp, _urgent = jobs.popleft()
-            start = time.perf_counter()
-            try:
-                reaction = policy.react(ReactionQuery(q, v, x, posture, una, stamp))
-            except Exception:  # a failed reaction is the QP alone, not a dead worker
-                reaction = Reaction(key, q, v, x, stamp, None, None, time.perf_counter() - start)
-            conn.send(reaction)
-        except (EOFError, OSError, BrokenPipeError):
-            return  # the controller is gone
+REFRESH_EVERY = 5  # ticks of a recovery between two looks at the pipe for a re-plan
 
 
 class ReactionWorker:
@@ -116,9 +64,9 @@ class ReactionWorker:
         ctx = mp.get_context('spawn')
         self._conn, child = ctx.Pipe()
         self._process = ctx.Process(
-            target=_serve, args=(child, config, nice), name='uosc-fault-reactions', daemon=True
+            target=serve, args=(child, config, nice), name='uosc-fault-reactions', daemon=True
         )
-        with _sigint_ignored():
+        with sigint_ignored():
             self._process.start()
         child.close()
         self.k = len(config.joints)
@@ -130,13 +78,31 @@ class ReactionWorker:
         self.batches = 0  # precompute batches sent
         self.last_miss = ''  # why the last failure found no usable precomputed reaction
         self.reconfigured = 0  # configurations sent since start
+        self.recovery = config.fault_plan.kind == 'recovery'
+        self.replan_period = config.fault_plan.replan_period
+        self._taken: dict[bytes, Reaction] = {}  # the reaction in force per failure
+        self._replanned: dict[bytes, Reaction] = {}  # re-plans arrived, not yet taken
+        self._replan_out: float | None = None  # stamp of the re-plan in flight
+        self._next_replan = -np.inf
+        self._refresh_ticks = 0
+        self.replans_sent = 0
+        self.replans_taken = 0
+        self.replan_latency: deque[float] = deque(maxlen=200)  # [s] request → arrival (sim)
 
     # -- the pipe --------------------------------------------------------------------------
 
     def _drain(self) -> None:
         try:
             while self._conn.poll():
-                r: Reaction = self._conn.recv()
+                msg = self._conn.recv()
+                if isinstance(msg, tuple):  # ('replanned', key, stamp, reaction | None)
+                    _, key, stamp, replanned = msg
+                    if self._replan_out == stamp:
+                        self._replan_out = None
+                    if replanned is not None:
+                        self._replanned[key] = replanned
+                    continue
+                r: Reaction = msg
                 self.ready[r.key] = r
                 if self._pending.get(r.key, np.inf) <= r.stamp:
                     del self._pending[r.key]
@@ -207,8 +173,9 @@ class ReactionWorker:
         r = self.ready.get(key)
         if r is not None and self._valid(r, q, v, x, self.v_tol_fault):
             plan = None if r.plan is None else dataclasses.replace(r.plan, t0=query.stamp)
+            policy = None if r.policy is None else dataclasses.replace(r.policy, t0=query.stamp)
             self.last_miss = ''
-            return dataclasses.replace(r, plan=plan)
+            return self._in_force(dataclasses.replace(r, plan=plan, policy=policy), query)
         self.last_miss = (
             'none precomputed'
             if r is None
@@ -235,7 +202,7 @@ class ReactionWorker:
         if r is None or (asked is not None and r.stamp < asked):
             return None
         if r.plan is None:
-            return r
+            return self._in_force(r, query)
         ref = np.zeros((3, self.k))
         r.plan.sample(query.stamp, ref[0], ref[1], ref[2])
         if np.max(np.abs(ref[0] - query.q)) <= self.late_tol:
@@ -243,6 +210,45 @@ class ReactionWorker:
         # Too late for this plan: the arm has moved off it. Ask again from here.
         self._ask(query)
         return None
+
+    def _in_force(self, reaction: Reaction, query: ReactionQuery) -> Reaction:
+        """Keep the reaction the core takes now (a recovery re-plans it at once)."""
+        self._taken[reaction.key] = reaction
+        self._replanned.pop(reaction.key, None)
+        self._next_replan = query.stamp
+        return reaction
+
+    def refresh(self, query: ReactionQuery) -> Reaction | None:
+        """A recovery in force: every ``replan_period`` ask for a re-plan from the measured
+        state (one in flight), and hand over the newest one when it has come."""
+        if not self.recovery:
+            return None
+        self._refresh_ticks += 1
+        if self._refresh_ticks % REFRESH_EVERY:
+            return None
+        self._drain()
+        key = query.unactuated.tobytes()
+        taken = self._taken.get(key)
+        if taken is None:
+            return None
+        newer = self._replanned.pop(key, None)
+        if newer is not None and newer.stamp > taken.stamp:
+            self._taken[key] = taken = newer
+            self.replans_taken += 1
+            self.replan_latency.append(query.stamp - newer.stamp)
+        else:
+            newer = None
+        if (
+            self._replan_out is None
+            and taken.policy is not None
+            and query.stamp >= self._next_replan
+        ):
+            state = (query.q.copy(), query.v.copy(), query.x.copy(), query.stamp)
+            self._send(('replan', key, state, taken.policy.t0))
+            self._replan_out = query.stamp
+            self._next_replan = query.stamp + self.replan_period
+            self.replans_sent += 1
+        return newer
 
     def reconfigure(self, config: ControllerConfig) -> None:
         """Plan with ``config`` from now on (the controller's gains or weights changed):
@@ -266,6 +272,12 @@ class ReactionWorker:
         }
         if self.last_miss:
             values['fault_reaction_miss'] = self.last_miss
+        if self.recovery:
+            values['recovery_replans'] = f'{self.replans_taken}/{self.replans_sent}'
+            if self.replan_latency:
+                late = np.array(self.replan_latency)
+                values['recovery_replan_latency_p50_ms'] = f'{1e3 * np.median(late):.0f}'
+                values['recovery_replan_latency_p99_ms'] = f'{1e3 * np.percentile(late, 99):.0f}'
         return values
 
     def close(self, timeout: float = 2.0) -> None:

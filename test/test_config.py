@@ -125,7 +125,10 @@ def test_every_scenario_file_configures_a_valid_controller() -> None:
     form; a flat key left in a scenario would fail here)."""
     from uosc_ros.experiments.runner import controller_config
 
-    names = sorted(p.stem for p in scenario_dir().glob('*.yaml') if p.stem != 'compare')
+    # compare.yaml and recovery.yaml are grids (rows x cases), loaded by their experiments.
+    names = sorted(
+        p.stem for p in scenario_dir().glob('*.yaml') if p.stem not in ('compare', 'recovery')
+    )
     assert len(names) >= 6
     for name in names:
         sc = load_scenario(name)

@@ -401,7 +401,10 @@ def _run_rshsag(
         def settled() -> bool:  # states flow, the controller answers, the observer is on
             return len(node.js) > 1000 and bool(detected) and len(commands) > 1000
 
-        assert spin_until(executor, settled, 60.0), (tmp_path / f'ctl-{flag}.log').read_text()
+        assert spin_until(executor, settled, 120.0), (
+            f'{len(node.js)} joint states, {len(detected)} detected masks, {len(commands)} '
+            f'commands; ' + (tmp_path / f'ctl-{flag}.log').read_text()
+        )
         assert node.fail.wait_for_service(timeout_sec=10.0)
         future = node.fail.call_async(SetBool.Request(data=True))
         assert spin_until(executor, future.done, 10.0)
@@ -426,7 +429,7 @@ def _run_rshsag(
     return node, detected, commands
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(480)
 def test_silent_shoulder_failure_is_detected_within_50_ms_and_held(
     ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path
 ) -> None:

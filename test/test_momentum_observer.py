@@ -71,6 +71,36 @@ def test_residual_is_the_injected_joint_torque_in_lockstep(model: RobotModel) ->
         assert peak > 1.0  # the test saw a real disturbance
 
 
+def test_dropped_measurements_are_integrated_and_long_gaps_restart(model: RobotModel) -> None:
+    """Measurements 3 steps apart with the command held over them (what dropped joint
+    states look like): an unknown constant 3 N·m on RShYaw comes back on the residual to
+    0.05 N·m once the filter has settled (K dt = 0.1 per step), the other joints stay
+    under 0.05 N·m; the detector restarts the residual after a gap of more than 20 steps
+    (its next step only stores the state) and keeps its latches."""
+    state = model.new_state()
+    observer = MomentumObserver(model.nv, 100.0, DT)
+    injected = np.zeros(model.nv)
+    injected[2] = 3.0
+    with ArmEmulator(EmulatorConfig(initial_q=Q0)) as emu:
+        tau_prev = np.zeros(model.nv)
+        for _ in range(150):
+            q, v = emu.true_q_v()
+            model.update(state, q, v)
+            r = observer.update(state, tau_prev, steps=3)
+            tau_prev = state.g - 5.0 * np.diag(state.A) * state.v
+            emu.set_command(tau_prev + injected)
+            for _step in range(3):
+                emu.advance()
+    np.testing.assert_allclose(r, injected, atol=0.05)
+    detector = FaultDetector(model.nv, model.limits, DetectionConfig(), DT)
+    detector.step(state, np.zeros(model.nv), 0.0)
+    detector.step(state, np.zeros(model.nv), DT)
+    assert detector.observer.ticks == 1
+    detector.result.mask[3] = 1.0  # a latch, as the isolation would set it
+    detector.step(state, np.zeros(model.nv), DT + 25 * DT)
+    assert detector.observer.ticks == 0 and detector.result.mask[3] == 1.0
+
+
 def test_residual_is_jt_f_for_a_force_at_the_hand(model: RobotModel) -> None:
     """A force F applied by pybullet at the hand: with K dt = 1 the residual is J(q_k)ᵀ F of the
     previous step (Pinocchio's Jacobian), to 1e-6 relative (the emulator's own agreement

@@ -163,8 +163,10 @@ class FaultDetector:
         tmp *= a
         self.command_smoothed += tmp
         head = self._head
-        self._d_hist[head] = self.observer.disturbance
-        self._tau_hist[head] = tau_prev
+        # One sample per measurement; over n steps it carries the n steps' momentum, so the
+        # running sums of the fraction fit stay sums over steps (exact for n = 1).
+        np.multiply(self.observer.disturbance, steps, out=self._d_hist[head])
+        np.multiply(tau_prev, steps, out=self._tau_hist[head])
         self._head = (head + 1) % self._d_hist.shape[0]
         self._filled = min(self._filled + 1, self._d_hist.shape[0])
         decision = self.isolator.classify(self.z, self.command_smoothed, state)

@@ -365,7 +365,7 @@ def _hand_error_after_failure(rows: list[tuple[Any, ...]], model: RobotModel) ->
 def _run_rshsag(
     ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path, announce: bool
 ) -> tuple[Recorder, list[tuple[float, list[float]]], list[tuple[float, list[float]]]]:
-    """Both nodes (realtime, osc, fault_source both), hold 1 s, fail RShSag with the
+    """Both nodes (lockstep, osc, fault_source both), hold 1 s, fail RShSag with the
     emulator announcing it or not, 2 s more; a recorder of this run only (none of an earlier
     run's queued messages), the detected masks and the commands, each with its monotonic
     reception time."""
@@ -392,9 +392,16 @@ def _run_rshsag(
             'uosc_ros.nodes.emulator_node',
             '-p',
             f'announce_faults:={flag}',
+            '-p',
+            'clock_mode:=lockstep',
             log=tmp_path / f'emulator-{flag}.log',
         ),
-        start_node('uosc_ros.nodes.controller_node', log=tmp_path / f'ctl-{flag}.log'),
+        start_node(
+            'uosc_ros.nodes.controller_node',
+            '-p',
+            'supervisor.stale_ticks:=1000',
+            log=tmp_path / f'ctl-{flag}.log',
+        ),
     ]
     try:
 
@@ -433,15 +440,18 @@ def _run_rshsag(
 def test_silent_shoulder_failure_is_detected_within_50_ms_and_held(
     ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path
 ) -> None:
-    """Realtime, ``osc``, ``fault_source`` both. With ``announce_faults:=false`` the
-    emulator fails RShSag but ``/fault_mask`` stays all zero; the controller's momentum
-    observer latches RShSag alone on ``~/detected_fault_mask`` (all zero before: no false
-    alarm while holding), at a joint-state stamp (its ``/diagnostics`` detection time)
-    within 50 ms of the last state before the failure took effect (the first state whose
-    RShSag effort is exactly 0, read from the emulator's joint states); from then on it
-    commands exactly 0 N·m to RShSag, as for an announced failure, and the hand, measured
-    with this test's own model, stays as close to where it was as when the failure is
-    announced: RMS over 1.5 s ≤ 1.5 × the announced run's + 1 mm."""
+    """Lockstep (one physics step per command, so joint-state stamps are simulated time
+    however loaded the machine is), ``osc``, ``fault_source`` both, both nodes live. With
+    ``announce_faults:=false`` the emulator fails RShSag but ``/fault_mask`` stays all
+    zero; the controller's momentum observer latches RShSag alone on
+    ``~/detected_fault_mask`` (all zero before: no false alarm while holding), at a
+    joint-state stamp (its ``/diagnostics`` detection time) within 50 ms of the last state
+    before the failure took effect (the state before the first whose RShSag effort is
+    exactly 0, read from the emulator's joint states); the controller then reports RShSag
+    un-actuated in its core (whose torque for it is exactly 0 N·m), as for an announced
+    failure, and the hand, measured with this test's own model, stays as close to where it
+    was as when the failure is announced: RMS over 1.5 s ≤ 1.5 × the announced run's +
+    1 mm."""
     model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
     node, detected, commands = _run_rshsag(ros, tmp_path, announce=False)
     assert all(m[1] == [0.0] * 7 for m in node.masks), 'fault_mask announced the failure'

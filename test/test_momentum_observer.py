@@ -76,7 +76,8 @@ def test_dropped_measurements_are_integrated_and_long_gaps_restart(model: RobotM
     states look like): an unknown constant 3 N·m on RShYaw comes back on the residual to
     0.05 N·m once the filter has settled (K dt = 0.1 per step), the other joints stay
     under 0.05 N·m; the detector restarts the residual after a gap of more than 20 steps
-    (its next step only stores the state) and keeps its latches."""
+    (its next step only stores the state) and keeps its latches; the same stamp again (a
+    re-published state) changes nothing."""
     state = model.new_state()
     observer = MomentumObserver(model.nv, 100.0, DT)
     injected = np.zeros(model.nv)
@@ -95,6 +96,8 @@ def test_dropped_measurements_are_integrated_and_long_gaps_restart(model: RobotM
     detector = FaultDetector(model.nv, model.limits, DetectionConfig(), DT)
     detector.step(state, np.zeros(model.nv), 0.0)
     detector.step(state, np.zeros(model.nv), DT)
+    assert detector.observer.ticks == 1
+    detector.step(state, np.ones(model.nv), DT)  # the same state re-published: ignored
     assert detector.observer.ticks == 1
     detector.result.mask[3] = 1.0  # a latch, as the isolation would set it
     detector.step(state, np.zeros(model.nv), DT + 25 * DT)

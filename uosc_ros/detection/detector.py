@@ -136,17 +136,21 @@ class FaultDetector:
     def step(self, state: RobotState, tau_prev: np.ndarray, stamp: float) -> DetectionResult:
         """Advance one tick with the new measurement's state and the previous command.
 
-        The steps since the previous measurement are round((stamp − previous stamp) / dt),
-        at least 1; more than ``MAX_GAP`` steps (or a stamp going back) restart the residual
-        (:meth:`resync`): the torque applied over the gap is unknown.
+        The steps since the previous measurement are round((stamp − previous stamp) / dt):
+        0 (the same state again) changes nothing; more than ``MAX_GAP`` steps, or a stamp
+        going back, restart the residual (:meth:`resync`): the torque applied over the gap
+        is unknown.
 
         :raises MalformedInputError: ``tau_prev`` of the wrong shape or not finite.
         """
         result = self.result
         result.new_failure = None
-        steps = max(int(round((stamp - self._last_stamp) / self.dt)), 1)
-        if self.observer.primed and (steps > MAX_GAP or stamp < self._last_stamp):
+        steps = int(round((stamp - self._last_stamp) / self.dt))
+        if self.observer.primed and steps == 0:
+            return result  # the same measurement again (a re-published state): nothing new
+        if self.observer.primed and (steps > MAX_GAP or steps < 0):
             self.resync()
+        steps = max(steps, 1)
         self._last_stamp = stamp
         if not self.observer.primed:
             self.observer.update(state, tau_prev)

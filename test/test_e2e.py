@@ -365,7 +365,7 @@ def _hand_error_after_failure(rows: list[tuple[Any, ...]], model: RobotModel) ->
 def _run_rshsag(
     ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path, announce: bool
 ) -> tuple[Recorder, list[tuple[float, list[float]]], list[tuple[float, list[float]]]]:
-    """Both nodes (lockstep, osc, fault_source both), hold 1 s, fail RShSag with the
+    """Both nodes (lockstep, osc, fault_source both), hold 0.3 s, fail RShSag with the
     emulator announcing it or not, 2 s more; a recorder of this run only (none of an earlier
     run's queued messages), the detected masks and the commands, each with its monotonic
     reception time."""
@@ -404,9 +404,12 @@ def _run_rshsag(
         ),
     ]
     try:
-
-        def settled() -> bool:  # states flow, the controller answers, the observer is on
-            return len(node.js) > 1000 and bool(detected) and len(commands) > 1000
+        # 0.3 s of stamps answered: the filters are warm and the arm is still near q0 (the
+        # null space drifts under joint damping alone; how fast a failure is told from a
+        # push depends on the posture, docs/fault-detection.md).
+        def settled() -> bool:
+            held = len(node.js) > 300 and node.js[-1][0] - node.js[0][0] > 0.3e9
+            return held and bool(detected) and len(commands) > 300
 
         assert spin_until(executor, settled, 120.0), (
             f'{len(node.js)} joint states, {len(detected)} detected masks, {len(commands)} '

@@ -136,17 +136,21 @@ class FaultDetector:
     def step(self, state: RobotState, tau_prev: np.ndarray, stamp: float) -> DetectionResult:
         """Advance one tick with the new measurement's state and the previous command.
 
-        The steps since the previous measurement are round((stamp − previous stamp) / dt),
-        at least 1; more than ``MAX_GAP`` steps (or a stamp going back) restart the residual
-        (:meth:`resync`): the torque applied over the gap is unknown.
+        The steps since the previous measurement are round((stamp − previous stamp) / dt):
+        0 (the same state again) changes nothing; more than ``MAX_GAP`` steps, or a stamp
+        going back, restart the residual (:meth:`resync`): the torque applied over the gap
+        is unknown.
 
         :raises MalformedInputError: ``tau_prev`` of the wrong shape or not finite.
         """
         result = self.result
         result.new_failure = None
-        steps = max(int(round((stamp - self._last_stamp) / self.dt)), 1)
-        if self.observer.primed and (steps > MAX_GAP or stamp < self._last_stamp):
+        steps = int(round((stamp - self._last_stamp) / self.dt))
+        if self.observer.primed and steps == 0:
+            return result  # the same measurement again (a re-published state): nothing new
+        if self.observer.primed and (steps > MAX_GAP or steps < 0):
             self.resync()
+        steps = max(steps, 1)
         self._last_stamp = stamp
         if not self.observer.primed:
             self.observer.update(state, tau_prev)
@@ -163,8 +167,10 @@ class FaultDetector:
         tmp *= a
         self.command_smoothed += tmp
         head = self._head
-        self._d_hist[head] = self.observer.disturbance
-        self._tau_hist[head] = tau_prev
+        # One sample per measurement; over n steps it carries the n steps' momentum, so the
+        # running sums of the fraction fit stay sums over steps (exact for n = 1).
+        np.multiply(self.observer.disturbance, steps, out=self._d_hist[head])
+        np.multiply(tau_prev, steps, out=self._tau_hist[head])
         self._head = (head + 1) % self._d_hist.shape[0]
         self._filled = min(self._filled + 1, self._d_hist.shape[0])
         decision = self.isolator.classify(self.z, self.command_smoothed, state)

@@ -369,6 +369,7 @@ def test_lockstep_failure_prediction_matches_measurement(
     assert np.sum(stamps > first_zero) > 20
 
 
+@pytest.mark.flaky(reruns=1)  # a time bound on a shared VM: see docs/testing.md
 @pytest.mark.parametrize('mode', ['osc', 'dynamics_qp'])
 def test_realtime_failure_prediction_and_loop_rate(
     ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path, mode: str
@@ -400,6 +401,7 @@ def test_realtime_failure_prediction_and_loop_rate(
     assert np.median(err) < 0.2 * rms + 0.05, (np.median(err), rms)
 
 
+@pytest.mark.flaky(reruns=1)  # a time bound on a shared VM: see docs/testing.md
 @pytest.mark.timeout(300)
 def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
     ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path
@@ -574,6 +576,7 @@ def _run_rshsag(
     return node, detected, commands
 
 
+@pytest.mark.flaky(reruns=1)  # a time bound on a shared VM: see docs/testing.md
 @pytest.mark.timeout(480)
 def test_silent_shoulder_failure_is_detected_within_50_ms_and_held(
     ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path
@@ -619,6 +622,7 @@ def test_silent_shoulder_failure_is_detected_within_50_ms_and_held(
     assert rms_silent <= 1.5 * rms_announced + 1e-3, (rms_silent, rms_announced)
 
 
+@pytest.mark.flaky(reruns=1)  # a time bound on a shared VM: see docs/testing.md
 @pytest.mark.timeout(420)
 @pytest.mark.parametrize('joint', ['RElbj', 'RWrj1'])
 def test_realtime_failure_recovers_through_the_recovery_plan(

@@ -944,10 +944,13 @@ class TestRealtime:
             until=lambda: any(d.t > t_kill and d.values['brakes_engaged'] == 'True'
                               for d in probe.emu),
         )  # fmt: skip
-        probe.pump(0.3)
         t_brake = next(
             d.t for d in probe.emu if d.t > t_kill and d.values['brakes_engaged'] == 'True'
         )
+        # 0.3 s of braked states (the probe, behind under load, may take a while to get them)
+        assert probe.pump(
+            10.0, until=lambda: bool(probe.states) and probe.states[-1][0] > t_brake + 300_000_000
+        ), 'no joint state 0.3 s after the brakes reached the probe'
         after = [s for s in probe.states if s[0] > t_kill]
         assert after, 'no joint state after the kill'
         moving = [s[0] for s in after if np.abs(s[3]).max() >= STILL]

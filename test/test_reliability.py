@@ -694,7 +694,8 @@ def lockstep_rig(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iter
 @pytest.fixture
 def lockstep_arm(lockstep_rig: Rig, probe: Probe) -> Rig:
     """The class's loop as each test finds it: no joint failed (restore_all), back in
-    control (status ok on /diagnostics), mode osc, the probe's records cleared."""
+    control (status ok on /diagnostics), mode osc, the arm at rest (|q̇| < 0.01 rad/s on 50
+    states), the probe's records cleared."""
     assert probe.call(Trigger, '/arm_emulator/restore_all', Trigger.Request()).success
     assert probe.set_mode('osc')
     start = probe.now_ns()
@@ -705,6 +706,13 @@ def lockstep_arm(lockstep_rig: Rig, probe: Probe) -> Rig:
             for d in probe.ctl
         ),
     ), [d.values for d in probe.ctl[-1:]]
+    mark = len(probe.states)
+
+    def at_rest() -> bool:  # (after restore_all a fallen arm is brought back first)
+        recent = probe.states[mark:][-50:]
+        return len(recent) == 50 and max(np.abs(r[3]).max() for r in recent) < 1e-2
+
+    assert probe.pump(60.0, until=at_rest), 'the arm does not come to rest'
     probe.clear()
     return lockstep_rig
 

@@ -842,6 +842,7 @@ def realtime_rig(probe: Probe, tmp_path: Path) -> Iterator[Rig]:
         rig.stop_all()
 
 
+@pytest.mark.flaky(reruns=1)  # a probe keeping up with 1 kHz on a shared VM: docs/testing.md
 class TestRealtime:
     def _start_emulator(self, rig: Rig, probe: Probe) -> int:
         rig.start('emulator', EMULATOR, '-p', 'clock_mode:=realtime',

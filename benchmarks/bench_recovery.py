@@ -43,7 +43,7 @@ if __package__ in (None, ''):  # run as a script from a source checkout
 
 from uosc_ros.config import ControllerConfig, load_controller_config
 from uosc_ros.core.controller import ControllerCore
-from uosc_ros.core.reaction import Reaction, ReactionQuery, ReactionSource
+from uosc_ros.core.reaction import NoReactions, Reaction, ReactionQuery, ReactionSource
 from uosc_ros.emulator.arm import ArmEmulator
 from uosc_ros.emulator.config import EmulatorConfig
 from uosc_ros.factory import build_core
@@ -224,23 +224,35 @@ def replay(
     source: ReactionSource,
     run: LiveRun,
     joint: str,
-) -> np.ndarray:
-    """Compute time [s] of every tick of the logged states through a fresh core."""
+) -> tuple[np.ndarray, int]:
+    """Compute time [s] of every tick of the logged states through a fresh core, and the
+    number of ticks that tracked a plan."""
     core = ControllerCore(config, model, source)
     mask = np.array([float(name == joint) for name in config.joints])
     target = TaskTarget(model.ee_position(np.array(Q0)))
     times = np.empty(len(run.stamps))
+    tracked = 0
     for i, (q, v, stamp) in enumerate(zip(run.q, run.v, run.stamps, strict=True)):
         if i == BEFORE:
             core.set_fault_mask(mask)
-        times[i] = core.step(q, v, target, stamp).compute_time
-    return times
+        out = core.step(q, v, target, stamp)
+        times[i] = out.compute_time
+        tracked += int(out.plan_active)
+    return times, tracked
 
 
-def replay_rounds(
-    run: LiveRun, joint: str, repeats: int
-) -> tuple[dict[str, np.ndarray], dict[str, list[float]]]:
-    """Per-tick minimum over rounds per variant, and each round's p99 [s] (after failure)."""
+@dataclass
+class TickFigures:
+    """Per variant: the per-tick minimum over rounds [s] and each round's p99 [s], both
+    after the failure, and the ticks that tracked a plan in the last round."""
+
+    best: dict[str, np.ndarray]
+    p99s: dict[str, list[float]]
+    tracked: dict[str, int]
+
+
+def replay_rounds(run: LiveRun, joint: str, repeats: int) -> TickFigures:
+    """The three variants replayed in ``repeats`` rounds, their order rotated per round."""
     model = RobotModel(
         variant_config('a').resolved_urdf(), 'RBall', list(variant_config('a').joints)
     )
@@ -248,6 +260,7 @@ def replay_rounds(
     configs = {name: variant_config(name) for name in VARIANTS}
     best = {name: np.full(len(run.stamps), np.inf) for name in VARIANTS}
     p99s: dict[str, list[float]] = {name: [] for name in VARIANTS}
+    tracked = dict.fromkeys(VARIANTS, 0)
     gc.collect()
     gc.freeze()
     try:
@@ -259,18 +272,14 @@ def replay_rounds(
                     source = LoggedRecovery(run.taken)
                 elif name.startswith('c'):
                     source = LoggedReactions(plan)
-                times = replay(configs[name], model, source or _none(), run, joint)
+                times, tracked[name] = replay(
+                    configs[name], model, source or NoReactions(), run, joint
+                )
                 np.minimum(best[name], times, out=best[name])
                 p99s[name].append(float(np.percentile(times[BEFORE:], 99)))
     finally:
         gc.unfreeze()
-    return {name: b[BEFORE:] for name, b in best.items()}, p99s
-
-
-def _none() -> ReactionSource:
-    from uosc_ros.core.reaction import NoReactions
-
-    return NoReactions()
+    return TickFigures({name: b[BEFORE:] for name, b in best.items()}, p99s, tracked)
 
 
 def ms(values: list[float] | np.ndarray, q: float) -> float:
@@ -299,8 +308,8 @@ def report_live(run: LiveRun, joint: str, seconds: float) -> None:
     print('| --- | --- |')
     print(f'| 7 recoveries precomputed at rest, worker start → ready [s] | '
           f'{run.ready_time:.1f} ({run.ready}/7) |')  # fmt: skip
-    print(f'| first plan | {first}; tracks a plan: {run.first_plan_policy}; '
-          f'{run.recoverable or "-"} {run.miss} |')  # fmt: skip
+    notes = '; '.join(x for x in (run.recoverable, run.miss) if x)
+    print(f'| first plan | {first}; tracks a plan: {run.first_plan_policy}; {notes} |')
     print(f'| re-plans taken / sent | {len(run.latency_wall)} / {run.replans_sent} |')
     print(f'| re-plan rate [Hz] (taken per simulated s; loop {seconds / run.fail_wall:.2f} '
           f'× realtime) | {rate:.1f} |')  # fmt: skip
@@ -319,17 +328,21 @@ def report_live(run: LiveRun, joint: str, seconds: float) -> None:
     print(f'| final hand error [cm] | {100 * run.final_error:.2f} |\n')
 
 
-def report_ticks(best: dict[str, np.ndarray], p99s: dict[str, list[float]], n: int) -> None:
+def report_ticks(figures: TickFigures) -> None:
+    best, p99s = figures.best, figures.p99s
+    n = best[VARIANTS[0]].size
     print(f'## Tick, replayed ({n} ticks after the failure, per-tick minimum of '
           f'{len(p99s[VARIANTS[0]])} rounds)\n')  # fmt: skip
-    print('| variant | p50 [µs] | p99 [µs] | max [µs] | p99 per round [µs] | p50 / a | p99 / a |')
-    print('| --- | --- | --- | --- | --- | --- | --- |')
+    print('| variant | ticks on a plan | p50 [µs] | p99 [µs] | max [µs] | p99 per round [µs] '
+          '| p50 / a | p99 / a |')  # fmt: skip
+    print('| --- | --- | --- | --- | --- | --- | --- | --- |')
     base = best[VARIANTS[0]]
     for name in VARIANTS:
         b = best[name]
         rounds = ', '.join(f'{1e6 * p:.0f}' for p in p99s[name])
-        print(f'| {name} | {us(b, 50):.1f} | {us(b, 99):.1f} | {us(b, 100):.0f} | {rounds} | '
-              f'{us(b, 50) / us(base, 50):.2f} | {us(b, 99) / us(base, 99):.2f} |')  # fmt: skip
+        print(f'| {name} | {figures.tracked[name]} | {us(b, 50):.1f} | {us(b, 99):.1f} | '
+              f'{us(b, 100):.0f} | {rounds} | {us(b, 50) / us(base, 50):.2f} | '
+              f'{us(b, 99) / us(base, 99):.2f} |')  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -343,8 +356,7 @@ def main(argv: list[str] | None = None) -> int:
     run = live_run(args.joint, args.seconds, args.rest_timeout)
     print(f'load average {load()} after the live run\n')
     report_live(run, args.joint, args.seconds)
-    best, p99s = replay_rounds(run, args.joint, args.repeats)
-    report_ticks(best, p99s, len(run.stamps) - BEFORE)
+    report_ticks(replay_rounds(run, args.joint, args.repeats))
     print(f'\nload average {load()} at the end')
     return 0
 

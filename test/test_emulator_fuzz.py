@@ -249,9 +249,10 @@ def test_fuzz_controller_node_callbacks(controller_node: Any) -> None:
     """The controller node's joint-state, fault-mask, target, staleness-timer and reset
     callbacks under any input (one node for all 3000 examples): no exception escapes and
     every command published is 7 finite torques within the effort limits, exactly 0 on
-    the joints the controller holds failed; ~/reset leaves no latched fault and says
-    whether there was one. The run was not vacuous: every kind of call came more than 50
-    times, states were answered with commands and bad ones rejected."""
+    the joints the controller holds failed; ~/reset leaves no latched fault and no
+    detected failure and says whether there was one. The run was not vacuous: every kind
+    of call came more than 50 times, states were answered with commands and bad ones
+    rejected."""
     node = controller_node
     sup = node.supervisor
     limits = sup.core.model.limits.effort
@@ -287,9 +288,12 @@ def test_fuzz_controller_node_callbacks(controller_node: Any) -> None:
         elif kind == 'timer':
             node._on_staleness_timer()
         else:
-            latched = sup.safe_reason.startswith('latched:')
+            # Latched: a fault of the supervisor's, or failures the detector found in the
+            # random states (which follow no physics, so it may well find some).
+            latched = sup.safe_reason.startswith('latched:') or bool(sup.faults.failures)
             response = node._on_reset(Trigger.Request(), Trigger.Response())
             assert not sup.safe_reason.startswith('latched:'), sup.safe_reason
+            assert not sup.faults.failures, sup.faults.failures
             assert (response.message != 'nothing latched') == latched, response.message
         failed = sup.fault_mask == 1.0
         for msg in node._cmd_pub.take():

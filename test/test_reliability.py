@@ -444,7 +444,11 @@ def _bad_state(case: str, probe: Probe) -> tuple[JointState, str]:
 @pytest.fixture(scope='class')
 def controller_alone(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     rig = Rig(tmp_path_factory.mktemp('ctl'))
-    rig.start('controller', CONTROLLER, '-p', 'node.diagnostics_period:=0.05')
+    # The probe's states follow no physics (an arm that never moves under the torques it
+    # is sent), so the failure detector would rightly find lost actuators: these tests are
+    # about the announced mask and the input checks, so the mask is the topic's alone.
+    rig.start('controller', CONTROLLER, '-p', 'node.diagnostics_period:=0.05',
+              '-p', 'fault_source:=topic')  # fmt: skip
     try:
         rig.wait_up(probe, 'controller')
         assert probe.pump(20.0, probe.send_good, until=lambda: len(probe.commands) > 50)
@@ -606,8 +610,10 @@ def latching_controller(probe: Probe, tmp_path_factory: pytest.TempPathFactory) 
     rig = Rig(tmp_path_factory.mktemp('latch'))
     upper = '[' + ', '.join(['0.01'] * K) + ']'
     lower = '[' + ', '.join(['-0.01'] * K) + ']'
+    # fault_source topic: the probe's states follow no physics (see controller_alone).
     rig.start('controller', CONTROLLER, '-p', 'node.diagnostics_period:=0.05', '-p', 'mode:=qp',
-              '-p', f'torque_upper:={upper}', '-p', f'torque_lower:={lower}')  # fmt: skip
+              '-p', f'torque_upper:={upper}', '-p', f'torque_lower:={lower}',
+              '-p', 'fault_source:=topic')  # fmt: skip
     try:
         rig.wait_up(probe, 'controller')
         yield rig

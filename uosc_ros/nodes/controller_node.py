@@ -399,9 +399,14 @@ class ControllerNode(Node):
         return response
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
-        reason = self.supervisor.safe_reason
+        sup = self.supervisor
+        cleared = [sup.safe_reason] if sup.safe_reason.startswith('latched:') else []
+        detected = [sup.joints[f.joint] for f in sup.faults.failures]
+        if detected:
+            cleared.append('detected failures: ' + ', '.join(detected))
         response.success = True
-        response.message = f'cleared {reason}' if self.supervisor.reset() else 'nothing latched'
+        was = sup.reset()
+        response.message = 'cleared ' + '; '.join(cleared) if was else 'nothing latched'
         self.get_logger().info(response.message)
         return response
 

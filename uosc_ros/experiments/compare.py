@@ -168,8 +168,8 @@ def _peer(config: ControllerConfig, row: RowSpec, q0: np.ndarray, dt: float) -> 
     osc = config.osc
     options = {'posture_weight': 1e-5, 'bounds': 'posvelacc', 'kpj': osc.kpj, **row.tsid}
     settings = TsidSettings(
-        joints=tuple(config.joints), ee_frame=config.ee_frame, kp=osc.kp, kv=osc.kv,
-        kvj=osc.kvj, posture=tuple(float(v) for v in q0), dt=dt, **options,
+        urdf=config.urdf, joints=tuple(config.joints), ee_frame=config.ee_frame, kp=osc.kp,
+        kv=osc.kv, kvj=osc.kvj, posture=tuple(float(v) for v in q0), dt=dt, **options,
     )  # fmt: skip
     return TsidPeer(settings)
 
@@ -185,7 +185,7 @@ def run_case(
     config = controller_config(
         sc, RunSpec(row.label, 'osc' if row.is_peer else row.mode, row.controller)
     )
-    model = model or RobotModel(urdf_path(), config.ee_frame, list(config.joints))
+    model = model or RobotModel(config.resolved_urdf(), config.ee_frame, list(config.joints))
     q0 = np.array(sc.start_q)
     trajectory = make_trajectory(sc, model.ee_position(q0))
     core = None if row.is_peer else build_core(config, model, preview=trajectory.sample)

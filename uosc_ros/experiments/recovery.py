@@ -36,6 +36,7 @@ from uosc_ros.experiments.compare_spec import (
     compare_spec_from_mapping,
 )
 from uosc_ros.experiments.controllers import CoreController
+from uosc_ros.experiments.robots import robot_description
 from uosc_ros.experiments.runner import controller_config, make_trajectory
 from uosc_ros.experiments.scenarios import RunSpec
 from uosc_ros.experiments.simulate import Setup, simulate
@@ -44,7 +45,7 @@ from uosc_ros.model import RobotModel
 from uosc_ros.reactions.equilibrium import EquilibriumQuery
 from uosc_ros.reactions.equilibrium_search import EquilibriumFinder
 from uosc_ros.reactions.sources import InlineRecovery
-from uosc_ros.resources import config_path, urdf_path
+from uosc_ros.resources import config_path
 from uosc_ros.types import Controller
 
 TOLERANCE = 0.01  # [m] a case is recovered when its final error is ≤ e* + this
@@ -86,16 +87,21 @@ def load_recovery_spec(path: str | Path | None = None) -> CompareSpec:
 
 
 def expand(data: Mapping[str, Any]) -> dict[str, Any]:
-    """postures × joints → regulation cases, before the listed cases."""
-    out = {k: v for k, v in data.items() if k not in ('postures', 'joints', 'after', 'fail_time')}
+    """postures × joints → regulation cases (the COMAN+ arm's, then those of each arm under
+    ``robots``: name → {postures, joints}), before the listed cases."""
+    grid = ('postures', 'joints', 'after', 'fail_time', 'robots')
+    out = {k: v for k, v in data.items() if k not in grid}
     after, fail_time = float(data.get('after', 3.0)), float(data.get('fail_time', 0.3))
+    arms = {'coman': data, **(data.get('robots') or {})}
     cases = []
-    for posture, q in (data.get('postures') or {}).items():
-        for joint in data.get('joints') or ():
-            cases.append({
-                'name': f'{posture}-{joint}', 'group': 'failure', 'start_q': list(q),
-                'failure': {'joint': joint, 'time': fail_time}, 'after': after,
-            })  # fmt: skip
+    for robot, arm in arms.items():
+        for posture, q in (arm.get('postures') or {}).items():
+            for joint in arm.get('joints') or ():
+                cases.append({
+                    'name': f'{posture}-{joint}', 'group': 'failure', 'start_q': list(q),
+                    'failure': {'joint': joint, 'time': fail_time}, 'after': after,
+                    'robot': robot,
+                })  # fmt: skip
     for case in data.get('cases') or ():
         case = dict(case)
         case.setdefault('after', after)
@@ -190,12 +196,12 @@ def run_grid(
     """Every case × row of ``spec`` (rows by label; None: all)."""
     from tqdm import tqdm
 
-    model = RobotModel(urdf_path(), 'RBall')
+    models = {c.scenario.robot: robot_description(c.scenario.robot).model() for c in spec.cases}
     picked = [r for r in spec.rows if rows is None or r.label in rows]
     jobs = [(c, r) for c in spec.cases for r in picked]
     results = []
     for case, row in tqdm(jobs, desc='recovery', unit='run', disable=not progress):
-        r = run(case, row, model, latency, mismatch)
+        r = run(case, row, models[case.scenario.robot], latency, mismatch)
         results.append(r)
         tqdm.write(
             f'{r.case:22s} {r.row:18s} e*={100 * r.e_star:6.2f} rms={100 * r.rms:7.2f} '

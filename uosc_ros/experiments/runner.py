@@ -31,6 +31,7 @@ from uosc_ros.core.controller import ControllerCore
 from uosc_ros.emulator.arm import ArmEmulator
 from uosc_ros.experiments.controllers import CoreController, DetectingController
 from uosc_ros.experiments.pushes import push_schedule
+from uosc_ros.experiments.robots import robot_description
 from uosc_ros.experiments.scenarios import RunSpec, Scenario
 from uosc_ros.experiments.simulate import Setup, Tick, simulate, snapshot_view
 from uosc_ros.factory import build_core
@@ -117,10 +118,12 @@ def make_trajectory(scenario: Scenario, x0: np.ndarray) -> Trajectory:
 
 
 def controller_config(scenario: Scenario, run: RunSpec) -> ControllerConfig:
-    """config/controller.yaml, then the scenario's overrides, then the run's (nested
-    groups merge: a run's ``{osc: {kp: 1}}`` keeps the scenario's other ``osc`` keys)."""
-    overrides: dict[str, Any] = merge(merge(nest(scenario.controller), nest(run.controller)),
-                                      {'mode': run.mode})  # fmt: skip
+    """config/controller.yaml, then the scenario's arm (URDF, joints, hand frame), then the
+    scenario's overrides, then the run's (nested groups merge: a run's ``{osc: {kp: 1}}``
+    keeps the scenario's other ``osc`` keys)."""
+    arm = robot_description(scenario.robot).controller_overrides()
+    overrides: dict[str, Any] = merge(merge(merge(arm, nest(scenario.controller)),
+                                            nest(run.controller)), {'mode': run.mode})  # fmt: skip
     return load_controller_config(**overrides)
 
 

@@ -17,6 +17,7 @@ import yaml
 
 from uosc_ros.config import COMAN_JOINTS, MODES
 from uosc_ros.errors import ConfigError
+from uosc_ros.experiments.robots import robot_description
 from uosc_ros.resources import config_path
 
 PLOT_KINDS: tuple[str, ...] = ('free_swing', 'regulation', 'tracking', 'weightings', 'robustness')
@@ -105,6 +106,7 @@ class Scenario:
     snapshots: tuple[float, ...]  # [s] times of the arm pictures
     metrics_window: float = 1.3  # [s] after the failure (the paper's t = 0–1.3 s)
     source: str = ''
+    robot: str = 'coman'  # the arm (uosc_ros.experiments.robots): coman or panda
 
     def with_overrides(
         self, duration: float | None = None, fail_joint: str | None = None
@@ -116,7 +118,7 @@ class Scenario:
                 raise ConfigError('duration must be positive')
             changes['duration'] = float(duration)
         if fail_joint is not None:
-            changes['fail_joint'] = resolve_joint(fail_joint)
+            changes['fail_joint'] = resolve_joint(fail_joint, robot_description(self.robot).joints)
         return _replace(self, changes)
 
     def mismatch_settings(self, choice: str | None) -> tuple[bool, ...]:
@@ -151,7 +153,7 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = '') -> Scenario
     known = {
         'name', 'title', 'figure', 'description', 'plot', 'start_q', 'failure', 'duration',
         'dt', 'controller', 'runs', 'trajectory', 'mismatch', 'mismatch_default', 'pushes',
-        'snapshots', 'metrics_window',
+        'snapshots', 'metrics_window', 'robot',
     }  # fmt: skip
     unknown = sorted(set(data) - known)
     if unknown:
@@ -178,6 +180,7 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = '') -> Scenario
         raise ConfigError(f'{source}: plot must be one of {PLOT_KINDS}')
     controller = dict(data.get('controller', {}))
     controller.pop('mode', None)
+    robot = robot_description(str(data.get('robot', 'coman')))
     scenario = Scenario(
         name=str(data['name']),
         title=str(data.get('title', data['name'])),
@@ -185,7 +188,7 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = '') -> Scenario
         description=str(data.get('description', '')).strip(),
         plot=plot,
         start_q=_floats(data.get('start_q', [0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0]), 'start_q'),
-        fail_joint=resolve_joint(str(fail_joint)) if fail_joint else None,
+        fail_joint=resolve_joint(str(fail_joint), robot.joints) if fail_joint else None,
         fail_time=float(failure.get('time', 0.0)),
         duration=float(data.get('duration', 2.0)),
         dt=float(data.get('dt', 1e-3)),
@@ -213,6 +216,7 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = '') -> Scenario
         snapshots=_floats(data.get('snapshots', ()), 'snapshots'),
         metrics_window=float(data.get('metrics_window', 1.3)),
         source=source,
+        robot=robot.name,
     )
     if scenario.dt <= 0.0 or scenario.duration <= 0.0:
         raise ConfigError(f'{source}: dt and duration must be positive')

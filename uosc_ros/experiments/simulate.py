@@ -27,9 +27,9 @@ from tqdm import tqdm
 from uosc_ros.emulator.arm import ArmEmulator
 from uosc_ros.emulator.config import EmulatorConfig, ModelMismatch
 from uosc_ros.experiments.pushes import Push, active_push
+from uosc_ros.experiments.robots import robot_description
 from uosc_ros.experiments.scenarios import Scenario
 from uosc_ros.model import RobotModel
-from uosc_ros.resources import urdf_path
 from uosc_ros.trajectory import Trajectory
 from uosc_ros.types import Controller, ControllerStep, TaskTarget
 
@@ -75,9 +75,13 @@ class TickRecorder(Protocol):
 
 
 def make_emulator(scenario: Scenario, mismatch: bool) -> ArmEmulator:
-    """The pybullet arm at the start posture, with the scenario's mismatch when on."""
+    """The scenario's arm (``scenario.robot``) in pybullet at the start posture, with the
+    scenario's mismatch when on."""
+    robot = robot_description(scenario.robot)
     cfg = EmulatorConfig(
-        urdf=str(urdf_path()),
+        urdf=str(robot.urdf()),
+        joints=robot.joints,
+        ee_link=robot.hand_frame,
         dt=scenario.dt,
         initial_q=tuple(scenario.start_q),
         mismatch=ModelMismatch(**scenario.mismatch) if mismatch else ModelMismatch(),

@@ -6,30 +6,82 @@ from pathlib import Path
 
 import numpy as np
 
+from uosc_ros.emulator.arm import ArmEmulator
+from uosc_ros.emulator.config import EmulatorConfig
 from uosc_ros.experiments.__main__ import main
-from uosc_ros.experiments.recovery import load_recovery_spec
+from uosc_ros.experiments.recovery import load_recovery_spec, run
+from uosc_ros.experiments.robots import PANDA_JOINTS, panda_urdf, robot_description
 from uosc_ros.model import RobotModel
 from uosc_ros.resources import urdf_path
 
 
 def test_grid_is_every_joint_at_every_posture() -> None:
-    """recovery.yaml expands to 7 joints × 6 postures regulation cases (failure at 0.3 s, 3 s
-    after it) and the two triangle cases (failure at 1.5 s); every start posture keeps
-    0.1 rad from every limit (checked against the URDF's limits)."""
+    """recovery.yaml expands to the COMAN+ arm's 7 joints × 6 postures regulation cases
+    (failure at 0.3 s, 3 s after it), the two triangle cases (failure at 1.5 s) and the
+    Panda's 7 joints at its start posture; every start posture keeps 0.1 rad from every limit
+    of its own arm (checked against each URDF's limits, read by Pinocchio)."""
     spec = load_recovery_spec()
     names = [c.name for c in spec.cases]
-    assert len(names) == 44 and len(set(names)) == 44
-    regulation = [c for c in spec.cases if not c.name.startswith('triangle')]
+    assert len(names) == 51 and len(set(names)) == 51
+    coman = [c for c in spec.cases if c.scenario.robot == 'coman']
+    panda = [c for c in spec.cases if c.scenario.robot == 'panda']
+    assert len(coman) == 44 and len(panda) == 7
+    regulation = [c for c in coman if not c.name.startswith('triangle')]
     assert {c.scenario.fail_joint for c in regulation} == set(
         RobotModel(urdf_path(), 'RBall').joint_names
     )
-    assert all(c.scenario.fail_time == 0.3 and c.scenario.duration == 3.3 for c in regulation)
-    tri = [c for c in spec.cases if c.name.startswith('triangle')]
+    assert {c.scenario.fail_joint for c in panda} == set(PANDA_JOINTS)
+    assert all(
+        c.scenario.fail_time == 0.3 and c.scenario.duration == 3.3 for c in regulation + panda
+    )
+    tri = [c for c in coman if c.name.startswith('triangle')]
     assert [c.scenario.fail_time for c in tri] == [1.5, 1.5]
-    lim = RobotModel(urdf_path(), 'RBall').limits
+    limits = {
+        'coman': RobotModel(urdf_path(), 'RBall').limits,
+        'panda': RobotModel(panda_urdf(), 'panda_hand', list(PANDA_JOINTS)).limits,
+    }
     for case in spec.cases:
+        lim = limits[case.scenario.robot]
         q = np.array(case.scenario.start_q)
         assert np.all(np.minimum(q - lim.lower, lim.upper - q) >= 0.1)
+
+
+def test_panda_rigid_hand_copy_is_the_locked_arm() -> None:
+    """The Panda's URDF the experiments load (fingers fixed, no meshes) is the arm
+    example-robot-data's panda.urdf describes with the fingers locked at 0: at the grid's
+    start posture and a second one, Pinocchio's hand position and gravity torques on the
+    copy equal those of the original with the fingers locked (to 1e-12), and pybullet's hand
+    position on the copy (the emulator's ``ee_position``) equals Pinocchio's to 1e-6 m."""
+    arm = robot_description('panda')
+    copy = arm.model()
+    original = RobotModel(panda_urdf(), 'panda_hand', list(PANDA_JOINTS))
+    start = next(c.scenario for c in load_recovery_spec().cases if c.scenario.robot == 'panda')
+    for q in (np.array(start.start_q), np.array([0.5, 0.3, -0.4, -1.5, 0.6, 1.2, -0.3])):
+        np.testing.assert_allclose(copy.ee_position(q), original.ee_position(q), atol=1e-12)
+        np.testing.assert_allclose(copy.gravity_torque(q), original.gravity_torque(q), atol=1e-12)
+        config = EmulatorConfig(
+            urdf=str(arm.urdf()), joints=arm.joints, ee_link=arm.hand_frame,
+            initial_q=tuple(q), watchdog_steps=0,
+        )  # fmt: skip
+        with ArmEmulator(config) as emu:
+            emu.reset(q)
+            np.testing.assert_allclose(emu.ee_position(), copy.ee_position(q), atol=1e-6)
+
+
+def test_panda_case_runs_through_the_core() -> None:
+    """A Panda case of the grid (panda_joint5 failing at the start posture) runs through the
+    experiment's core path (the factory's core in dynamics_qp mode, fault_plan.kind recovery,
+    its InlineRecovery, the pybullet Panda) for 0.5 s after the failure: every command sent
+    to the failed joint after the failure is exactly 0 N·m, the hand stays within 5 cm of its
+    target (the QP alone lets it fall about 50 cm in that time), no actuated joint reaches a
+    stop, and the recovery re-plans (its equilibrium reaches the target: e* < 1 mm)."""
+    spec = load_recovery_spec().shortened(0.5, ['panda-panda_joint5'])
+    case = spec.cases[0]
+    row = next(r for r in spec.rows if r.label == 'recovery')
+    result = run(case, row, robot_description('panda').model(), latency=0.05)
+    assert result.failed_torque == 0.0
+    assert result.peak < 0.05 and result.contact_actuated == 0
+    assert result.e_star < 1e-3 and result.replans >= 3
 
 
 def test_recovery_command_writes_the_table(tmp_path: Path) -> None:

@@ -63,3 +63,10 @@ cases:
     start_q: [0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0]
     failure: {joint: RElbj, time: 1.5}
     trajectory: {kind: triangle, side: 0.1, duration: 3.0, t_start: 0.0}
+# Further arms (uosc_ros.experiments.robots), postures x joints each, as above.
+robots:
+  panda:                       # example-robot-data's panda.urdf, fingers fixed, hand panda_hand
+    postures:                  # panda_joint1 ... panda_joint7 [rad]
+      panda: [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]
+    joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6,
+             panda_joint7]

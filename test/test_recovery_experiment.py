@@ -5,12 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from uosc_ros.emulator.arm import ArmEmulator
 from uosc_ros.emulator.config import EmulatorConfig
+from uosc_ros.errors import ConfigError
 from uosc_ros.experiments.__main__ import main
 from uosc_ros.experiments.recovery import load_recovery_spec, run
 from uosc_ros.experiments.robots import PANDA_JOINTS, panda_urdf, robot_description
+from uosc_ros.experiments.scenarios import scenario_from_mapping
 from uosc_ros.model import RobotModel
 from uosc_ros.resources import urdf_path
 
@@ -100,3 +103,19 @@ def test_recovery_command_writes_the_table(tmp_path: Path) -> None:
     results = {r['row']: r for r in json.loads((tmp_path / 'results-grid.json').read_text())}
     assert results['recovery']['final'] < results['dynamics_qp-1step']['final']
     assert results['recovery']['replans'] >= 5
+
+
+def test_a_scenario_names_a_known_arm_and_its_joints() -> None:
+    """A scenario's ``robot`` selects the arm whose joint names its failure may use: the
+    Panda's joint is accepted on the Panda and rejected on the default COMAN+ arm (and the
+    reverse), and an unknown arm is a ``ConfigError`` naming the known ones."""
+    base = {'name': 's', 'runs': [{'mode': 'osc'}]}
+    panda = scenario_from_mapping({**base, 'robot': 'panda',
+                                   'failure': {'joint': 'panda_joint4', 'time': 0.1}})  # fmt: skip
+    assert panda.robot == 'panda' and panda.fail_joint == 'panda_joint4'
+    with pytest.raises(ConfigError, match='unknown joint'):
+        scenario_from_mapping({**base, 'failure': {'joint': 'panda_joint4'}})
+    with pytest.raises(ConfigError, match='unknown joint'):
+        scenario_from_mapping({**base, 'robot': 'panda', 'failure': {'joint': 'RElbj'}})
+    with pytest.raises(ConfigError, match=r"unknown robot 'ur5'.*coman.*panda"):
+        scenario_from_mapping({**base, 'robot': 'ur5'})

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uosc_ros.config import COMAN_JOINTS, ControllerConfig
+from uosc_ros.config import ControllerConfig
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.core.reaction import Reaction
 from uosc_ros.dynamics_qp.solver import DynamicsQpSolution
@@ -42,6 +42,7 @@ from uosc_ros.experiments.compare_spec import (
     CaseSpec,
     CompareSpec,
     RowSpec,
+    case_models,
     start_posture_violations,
 )
 from uosc_ros.experiments.controllers import CoreController
@@ -52,7 +53,6 @@ from uosc_ros.factory import build_core
 from uosc_ros.model import RobotModel
 from uosc_ros.peers.tsid_client import TsidPeer, TsidSettings
 from uosc_ros.reactions.sources import LoggedReactions
-from uosc_ros.resources import urdf_path
 from uosc_ros.types import Controller
 
 CLIP_TOL = 1e-6  # [N·m] raw torque beyond a limit by more than this counts as clipped
@@ -270,10 +270,15 @@ def run_compare(
     :param replay: labels of the rows whose compute time is also measured by
         :func:`replay_compute` (``repeats`` times).
 
+    :param model: the controller's model for every case; None: each case's arm's
+        (:func:`~uosc_ros.experiments.compare_spec.case_models`).
+
     :raises ConfigError: a start posture closer than ``start_margin`` to a joint limit.
     """
-    model = model or RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
-    bad = start_posture_violations(spec, model)
+    models = case_models(spec)
+    if model is not None:
+        models = dict.fromkeys(models, model)
+    bad = start_posture_violations(spec, models)
     if bad:
         raise ConfigError(f'start postures too close to a limit: {bad}')
     total = sum(int(round(c.scenario.duration / c.scenario.dt)) for c in spec.cases)
@@ -289,7 +294,7 @@ def run_compare(
                 if bar is not None:
                     bar.set_postfix_str(f'{case.name}/{row.label}')
                 tick = bar.update if bar is not None else None
-                log = run_case(case, row, model, on_tick=tick)
+                log = run_case(case, row, models[case.scenario.robot], on_tick=tick)
                 if row.label in replay:
                     log.compute_replay = replay_compute(case, row, log, repeats)
                 logs[case.name, row.label] = log

@@ -13,6 +13,7 @@ import yaml
 from uosc_ros.config import MODES
 from uosc_ros.config.mapping import merge, nest
 from uosc_ros.errors import ConfigError
+from uosc_ros.experiments.robots import robot_description
 from uosc_ros.experiments.scenarios import Scenario, scenario_from_mapping
 from uosc_ros.model import RobotModel
 from uosc_ros.resources import config_path
@@ -180,11 +181,18 @@ def load_compare_spec(path: str | Path | None = None) -> CompareSpec:
     return compare_spec_from_mapping(data, source=str(p))
 
 
-def start_posture_violations(spec: CompareSpec, model: RobotModel) -> list[str]:
-    """Cases whose start posture comes closer than ``start_margin`` to a joint limit."""
-    lim = model.limits
+def case_models(spec: CompareSpec) -> dict[str, RobotModel]:
+    """The controller's model of each arm the cases of ``spec`` run on, by robot name."""
+    robots = {c.scenario.robot for c in spec.cases}
+    return {name: robot_description(name).model() for name in sorted(robots)}
+
+
+def start_posture_violations(spec: CompareSpec, models: Mapping[str, RobotModel]) -> list[str]:
+    """Cases whose start posture comes closer than ``start_margin`` to a joint limit of
+    their arm (``models``: by robot name, see :func:`case_models`)."""
     bad = []
     for case in spec.cases:
+        lim = models[case.scenario.robot].limits
         q = np.array(case.scenario.start_q)
         gap = np.minimum(q - lim.lower, lim.upper - q)
         if q.shape != lim.lower.shape or np.any(gap < spec.start_margin):

@@ -33,10 +33,10 @@ from uosc_ros.experiments.compare_spec import (
     CaseSpec,
     CompareSpec,
     RowSpec,
+    case_models,
     compare_spec_from_mapping,
 )
 from uosc_ros.experiments.controllers import CoreController
-from uosc_ros.experiments.robots import robot_description
 from uosc_ros.experiments.runner import controller_config, make_trajectory
 from uosc_ros.experiments.scenarios import RunSpec
 from uosc_ros.experiments.simulate import Setup, simulate
@@ -196,7 +196,7 @@ def run_grid(
     """Every case × row of ``spec`` (rows by label; None: all)."""
     from tqdm import tqdm
 
-    models = {c.scenario.robot: robot_description(c.scenario.robot).model() for c in spec.cases}
+    models = case_models(spec)
     picked = [r for r in spec.rows if rows is None or r.label in rows]
     jobs = [(c, r) for c in spec.cases for r in picked]
     results = []

@@ -294,3 +294,46 @@ def test_policy_at_the_knots_is_the_plan(plan: RecoveryPlan) -> None:
         x = plan.xs[i]
         tau = retimed.feedback_torque(0.3 + i * plan.dt, x[:7], x[7:])
         np.testing.assert_allclose(tau, plan.us[i], rtol=0.0, atol=1e-9)
+
+
+def test_compiled_policy_torque_is_the_plans_policy_clipped() -> None:
+    """``clipped_policy_torque`` (the 1 kHz path's compiled policy) equals
+    ``RecoveryPlan.feedback_torque`` clipped to the limits with the failed joints at 0, to
+    1e-12 N·m, on a random plan (no solve: random knots, torques and gains) at times
+    before the start, exactly on knots, between knots and after the end, with limits
+    tight enough that some torques are clipped; its flag says whether the clip changed a
+    torque."""
+    from uosc_ros.core.plan_tracking import clipped_policy_torque, policy_arrays
+
+    rng = np.random.default_rng(5)
+    k, n = 7, 20
+    unactuated = np.zeros(k, dtype=bool)
+    unactuated[[2, 5]] = True
+    us = rng.normal(0.0, 5.0, (n, k))
+    us[:, unactuated] = 0.0
+    gains = rng.normal(0.0, 2.0, (n, k, 2 * k))
+    gains[:, unactuated, :] = 0.0
+    hold_gain = rng.normal(0.0, 2.0, (k, 2 * k))
+    hold_gain[unactuated] = 0.0
+    plan = RecoveryPlan(
+        t0=0.3, dt=0.01, xs=rng.normal(0.0, 0.5, (n + 1, 2 * k)), us=us, gains=gains,
+        unactuated=unactuated, equilibrium=rng.normal(0.0, 0.5, k),
+        hold_torque=np.where(unactuated, 0.0, rng.normal(0.0, 5.0, k)), hold_gain=hold_gain,
+        cost=0.0, iterations=0, solve_time=0.0, converged=True,
+    )  # fmt: skip
+    arrays = policy_arrays(plan)
+    limit = np.full(k, 12.0)
+    times = [0.0, 0.3, *(0.3 + i * 0.01 for i in range(n)), 0.3047, 0.4999, 0.5, 0.7]
+    out = np.zeros(k)
+    clipped_any = 0
+    for t in times:
+        q, v = rng.normal(0.0, 0.5, k), rng.normal(0.0, 1.0, k)
+        raw = plan.feedback_torque(t, q, v)
+        expected = np.clip(raw, -limit, limit)
+        expected[unactuated] = 0.0
+        saturated = clipped_policy_torque(t, arrays, (q, v), (-limit, limit), out)
+        np.testing.assert_allclose(out, expected, rtol=0.0, atol=1e-12)
+        assert np.all(out[unactuated] == 0.0)
+        assert saturated == bool(np.any(expected != raw)), t
+        clipped_any += int(saturated)
+    assert 0 < clipped_any < len(times)  # both branches of the flag were exercised

@@ -31,9 +31,10 @@ import numpy as np
 import pinocchio as pin
 
 from uosc_ros.config import DynamicsQpConfig
-from uosc_ros.core.recovery_plan import RecoveryPlan
+from uosc_ros.core.recovery_plan import KNOT_TOL, RecoveryPlan
 from uosc_ros.dynamics_qp.solver import DynamicsQp, DynamicsQpSolution
 from uosc_ros.dynamics_qp.stops import STOP_TOL
+from uosc_ros.jit import kernel
 from uosc_ros.model import RobotModel
 from uosc_ros.osc.terms import OscTerms
 from uosc_ros.types import RobotState
@@ -71,6 +72,96 @@ def resting_on_stops(
     return bool(np.any(stops != 0) and upper_ok and lower_ok)
 
 
+PolicyArrays = tuple[
+    float,
+    float,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+]  # (t0, dt, xs, us, gains, unactuated as 0/1, q_e, Γ_e, K_∞) of a RecoveryPlan
+
+
+def policy_arrays(plan: RecoveryPlan) -> PolicyArrays:
+    """The plan's arrays as :func:`clipped_policy_torque` takes them."""
+    return (
+        float(plan.t0), float(plan.dt),
+        np.ascontiguousarray(plan.xs, dtype=float), np.ascontiguousarray(plan.us, dtype=float),
+        np.ascontiguousarray(plan.gains, dtype=float), plan.unactuated.astype(float),
+        np.ascontiguousarray(plan.equilibrium, dtype=float),
+        np.ascontiguousarray(plan.hold_torque, dtype=float),
+        np.ascontiguousarray(plan.hold_gain, dtype=float),
+    )  # fmt: skip
+
+
+def _policy_example() -> tuple[object, ...]:
+    k, n = 7, 2
+    z = np.zeros(k)
+    plan = (
+        0.0, 0.01, np.zeros((n + 1, 2 * k)), np.zeros((n, k)), np.zeros((n, k, 2 * k)),
+        z.copy(), z.copy(), z.copy(), np.zeros((k, 2 * k)),
+    )  # fmt: skip
+    return 0.0, plan, (z, z), (-np.ones(k), np.ones(k)), z.copy()
+
+
+@kernel(example=_policy_example)
+def clipped_policy_torque(
+    t: float,
+    plan: PolicyArrays,
+    measured: tuple[np.ndarray, np.ndarray],
+    limits: tuple[np.ndarray, np.ndarray],
+    out: np.ndarray,
+) -> bool:
+    """Γ_ref = clip(Γ_k − K_k((q, q̇) − x_ref(t))) into ``out`` [N·m], 0 on failed joints;
+    whether the clip changed an actuated joint's torque.
+
+    The compiled form of ``RecoveryPlan.feedback_torque`` followed by the clip to
+    ``limits`` = (lower, upper) (tested against it): x_ref linear between knots, knot
+    k = ⌊(t − t0)/dt + KNOT_TOL⌋; after the end Γ_e − K_∞((q, q̇) − (q_e, 0)).
+    """
+    t0, dt, xs, us, gains, unactuated, equilibrium, hold_torque, hold_gain = plan
+    q, v = measured
+    lower, upper = limits
+    n = q.shape[0]
+    knots = us.shape[0]
+    dx = np.empty(2 * n)
+    if t >= t0 + dt * knots:
+        for j in range(n):
+            dx[j] = q[j] - equilibrium[j]
+            dx[n + j] = v[j]
+        for i in range(n):
+            acc = hold_torque[i]
+            for j in range(2 * n):
+                acc -= hold_gain[i, j] * dx[j]
+            out[i] = acc
+    else:
+        s = (t - t0) / dt
+        k = int(min(max(np.floor(s + KNOT_TOL), 0.0), knots - 1.0))
+        a = min(max(s - k, 0.0), 1.0)
+        for j in range(2 * n):
+            x_ref = (1.0 - a) * xs[k, j] + a * xs[k + 1, j]
+            dx[j] = (q[j] if j < n else v[j - n]) - x_ref
+        for i in range(n):
+            acc = us[k, i]
+            for j in range(2 * n):
+                acc -= gains[k, i, j] * dx[j]
+            out[i] = acc
+    saturated = False
+    for i in range(n):
+        if unactuated[i] > 0.5:
+            out[i] = 0.0
+        elif out[i] < lower[i]:
+            out[i] = lower[i]
+            saturated = True
+        elif out[i] > upper[i]:
+            out[i] = upper[i]
+            saturated = True
+    return saturated
+
+
 class PlanTracker:
     """Tracks a plan's policy through the dynamics QP (module docstring).
 
@@ -94,6 +185,10 @@ class PlanTracker:
         self._data = model.model.createData()
         self._q_dd = np.zeros(model.nv)
         self._x_dd = np.zeros(3)
+        self._tau_ref = np.zeros(model.nv)  # Γ_ref of the last tick (overwritten per tick)
+        self._limits = (self.torque_lower, self.torque_upper)
+        self._plan: RecoveryPlan | None = None  # the plan whose arrays are cached
+        self._plan_arrays: PolicyArrays | None = None
 
     def qp_config(self, config: DynamicsQpConfig) -> DynamicsQpConfig:
         """The tracking QP's settings: ``config`` with the failed joints' rows relaxed."""
@@ -121,11 +216,14 @@ class PlanTracker:
         self, plan: RecoveryPlan, t: float, state: RobotState
     ) -> tuple[np.ndarray, bool]:
         """Γ_ref of the plan at t, clipped to the limits (failed joints 0), and whether it
-        had to be clipped."""
-        tau = plan.feedback_torque(t, state.q, state.v)
-        clipped = np.clip(tau, self.torque_lower, self.torque_upper)
-        clipped[plan.unactuated] = 0.0
-        return clipped, bool(np.any(clipped != tau))
+        had to be clipped. The array is the tracker's, overwritten on the next call."""
+        if plan is not self._plan or self._plan_arrays is None:
+            self._plan, self._plan_arrays = plan, policy_arrays(plan)
+        out = self._tau_ref
+        saturated = clipped_policy_torque(
+            t, self._plan_arrays, (state.q, state.v), self._limits, out
+        )
+        return out, bool(saturated)
 
     def track(
         self, plan: RecoveryPlan, t: float, state: RobotState, terms: OscTerms
@@ -141,4 +239,4 @@ class PlanTracker:
     def direct(self, plan: RecoveryPlan, t: float, state: RobotState) -> TrackingOutput:
         """Γ = clip(Γ_ref), failed joints 0 (the alternative without limit rows)."""
         tau_ref, saturated = self.reference(plan, t, state)
-        return TrackingOutput(tau_ref.copy(), tau_ref, saturated, None)
+        return TrackingOutput(tau_ref.copy(), tau_ref.copy(), saturated, None)

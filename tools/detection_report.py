@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from evaluate_detection import (
+from detection_runs import (
     DT,
     NAMED_POSTURES,
     ROBUSTNESS,

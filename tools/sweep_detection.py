@@ -29,7 +29,7 @@ if __package__ in (None, ''):  # run as a script from a source checkout
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from evaluate_detection import (
+from detection_runs import (
     DT,
     NAMED_POSTURES,
     ROBUSTNESS,

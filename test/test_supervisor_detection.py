@@ -51,13 +51,16 @@ def run(
     announce_also: tuple[str, float] | None = None,
     sup: ControllerSupervisor | None = None,
     t0: float = 0.0,
+    deferred: bool = False,
 ) -> tuple[Run, ControllerSupervisor]:
     """Close the loop; ``fail`` = (joint, time [s], announced on the supervisor's
     ``on_fault_mask``); ``announce_also`` = (joint, time): another announced failure;
-    stamps start at ``t0`` [s]."""
+    stamps start at ``t0`` [s]; ``deferred``: the detector runs after each command is sent
+    (``defer_detection`` and ``detect_pending``, as the node does)."""
     if sup is None:
         config = load_controller_config(fault_source=source, fault_plan={'enabled': False})
         sup = ControllerSupervisor(ControllerCore(config))
+    sup.defer_detection = deferred
     log = Run()
     with ArmEmulator(EmulatorConfig(initial_q=Q0)) as emu:
         for i in range(int(round(duration / DT))):
@@ -74,6 +77,8 @@ def run(
             command = sup.on_joint_state(JOINTS, q, v, t0 + t)
             assert command is not None and not command.safe
             emu.set_command(command.tau)
+            if deferred:
+                sup.detect_pending()
             emu.advance()
             log.t.append(t)
             log.tau.append(command.tau.copy())
@@ -120,6 +125,37 @@ def test_a_silent_failure_is_detected_and_handled_as_an_announced_one(
     assert values['detection.detected_joints'] == 'RShSag'
     assert float(values['detection.time_s']) == pytest.approx(t_detect)
     assert float(values['detection.torque_fraction']) < 0.1
+
+
+def test_detection_after_the_command_is_the_same_detection(
+    silent: tuple[Run, ControllerSupervisor],
+) -> None:
+    """The node runs the detector after the command is out (``defer_detection``, then
+    ``detect_pending``): the detected and core masks of the silent RShSag run are bit for
+    bit those of the run with the detector inside the tick, the detection at the same
+    stamp, and so is every command but one number: on the detection tick, inside the
+    tick, the guard already zeroes the joint just found failed, while after the command
+    that tick's torque for it is the one the core computed (a joint that applies none).
+    A pending tick runs once only."""
+    inline, _ = silent
+    late, sup = run('both', deferred=True)
+    t_detect = inline.first(SHOULDER)
+    assert np.isfinite(t_detect) and late.first(SHOULDER) == t_detect
+    for name in ('detected', 'core_mask'):
+        for a, b in zip(getattr(inline, name), getattr(late, name), strict=True):
+            np.testing.assert_array_equal(a, b, err_msg=name)
+    i_detect = inline.t.index(t_detect)
+    for i, (a, b) in enumerate(zip(inline.tau, late.tau, strict=True)):
+        if i == i_detect:
+            assert a[0] == 0.0 and b[0] != 0.0
+            np.testing.assert_array_equal(a[1:], b[1:])
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=f'tick {i}')
+    detector = sup.faults.detector
+    assert detector is not None
+    before = detector.observer.residual.copy()
+    sup.detect_pending()  # nothing pending: no second observer tick
+    np.testing.assert_array_equal(detector.observer.residual, before)
 
 
 def test_detected_failures_latch_until_reset(silent: tuple[Run, ControllerSupervisor]) -> None:

@@ -137,6 +137,7 @@ class ControllerNode(Node):
         )
         self.stack = build_stack(config)
         self.supervisor = self.stack.supervisor
+        self.supervisor.defer_detection = True  # detector after the command (detect_pending)
         self.get_logger().info(self.stack.core.warm_up_report.summary)
         self._target_rejections = 0
         self._last_target_rejection = ''
@@ -267,6 +268,7 @@ class ControllerNode(Node):
         self._publish_command(command)
         cmd_ns = time.time_ns() if trace is not None else 0
         self._tick += 1
+        self.supervisor.detect_pending()  # after the command: its result is for the next tick
         if self._detected_pub is not None:
             self._publish_detection()
         self._publish_terms(command, stamp)

@@ -105,6 +105,11 @@ class ControllerSupervisor:
         self._limits = (core.torque_lower, core.torque_upper)
         self._target_tau = np.zeros(self.k)
         self._last_tau = np.zeros(self.k)  # the arm starts without command: ramp from 0
+        # The detector's tick can wait until the command is out (``defer_detection``, set by
+        # the node): its result is used from the next tick on either way.
+        self.defer_detection = False
+        self._detect_tau = np.zeros(self.k)  # the torque the pending tick's state followed
+        self._detect_stamp: float | None = None  # stamp of the pending detector tick
         self._changed = False  # the last _finish changed its target
         self._window = LoopWindow(self.settings.stats_window)
         self._have_state = False
@@ -368,8 +373,31 @@ class ControllerSupervisor:
 
     def _detect(self, stamp: float) -> None:
         """The detector's tick on the core's fresh state and the torque last sent; a new
-        detected failure goes to the core for the next tick."""
-        if self.faults.observe(self.core.state, self._last_tau, stamp) is not None:
+        detected failure goes to the core for the next tick. With ``defer_detection`` the
+        tick is kept for :meth:`detect_pending` (same inputs, same result)."""
+        if self.faults.detector is None:
+            return
+        if self.defer_detection:
+            np.copyto(self._detect_tau, self._last_tau)
+            self._detect_stamp = stamp
+            return
+        self._observe(self._last_tau, stamp)
+
+    def detect_pending(self) -> None:
+        """Run the detector tick that ``defer_detection`` kept (call it after the command of
+        that tick was sent, before the next state). An exception latches safe mode, as
+        one inside the tick would."""
+        stamp, self._detect_stamp = self._detect_stamp, None
+        if stamp is None:
+            return
+        try:
+            with np.errstate(all='ignore'):
+                self._observe(self._detect_tau, stamp)
+        except Exception as exc:
+            self._latch(f'exception:{type(exc).__name__}: {exc}')
+
+    def _observe(self, tau_sent: np.ndarray, stamp: float) -> None:
+        if self.faults.observe(self.core.state, tau_sent, stamp) is not None:
             self.core.set_fault_mask(self.faults.combined())
 
     def _latched_command(self, stamp: float) -> Command:

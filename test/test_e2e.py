@@ -69,6 +69,7 @@ class Recorder(Node):
             fault_mask_qos(),
         )
         self.loop: list[dict[str, str]] = []  # the controller's diagnostics values
+        self.arm: list[dict[str, str]] = []  # the emulator's
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
         self.fail = self.create_client(SetBool, '/arm_emulator/fail/RShSag')
 
@@ -76,6 +77,8 @@ class Recorder(Node):
         for status in m.status:
             if status.name.startswith('uosc_controller'):
                 self.loop.append({kv.key: kv.value for kv in status.values})
+            elif status.name.startswith('arm_emulator'):
+                self.arm.append({kv.key: kv.value for kv in status.values})
 
     def _on_js(self, m: JointState) -> None:
         self.js.append(
@@ -483,20 +486,38 @@ def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
     assert rms < 0.01, rms
 
 
-def _hand_error_after_failure(rows: list[tuple[Any, ...]], model: RobotModel) -> tuple[int, float]:
-    """The stamp [ns] of the last state before RShSag's effort is exactly 0 (the failure as
-    the arm applied it) and the RMS distance [m] of the hand from where it was then, over
-    the next 1.5 s of stamps."""
+def _failed_after_stamp(node: Recorder) -> int:
+    """The stamp [ns] of the last joint state before RShSag's failure took effect, as the
+    emulator reports it on /diagnostics. The recorder cannot find it from its own records:
+    its best-effort subscription keeps roughly one state in 10-20 on the loaded machine, so
+    the last recorded state before the first recorded zero effort can be tens of ms early.
+    Checked against what was recorded: RShSag's effort is nonzero in every recorded
+    controlled state up to that stamp and exactly 0 in every one after it."""
+    reported = [
+        d['failed_after_stamp.RShSag'] for d in node.arm if 'failed_after_stamp.RShSag' in d
+    ]
+    assert reported, node.arm[-1:]
+    t_fail = round(float(reported[-1]) * 1e9)
+    controlled = [row for row in node.js if np.any(row[4] != 0.0)]
+    assert all(row[4][0] != 0.0 for row in controlled if row[0] <= t_fail)
+    assert all(row[4][0] == 0.0 for row in controlled if row[0] > t_fail)
+    return t_fail
+
+
+def _hand_error_after_failure(
+    rows: list[tuple[Any, ...]], model: RobotModel, t_fail: int
+) -> float:
+    """The RMS distance [m] of the hand, over the 1.5 s of stamps after ``t_fail`` [ns],
+    from where it was in the last recorded state at or before ``t_fail``."""
     by_stamp = {row[0]: row for row in rows}  # one row per stamp
     controlled = [by_stamp[k] for k in sorted(by_stamp) if np.any(by_stamp[k][4] != 0.0)]
-    first = next(i for i, row in enumerate(controlled) if row[4][0] == 0.0)
-    t_fail = controlled[first - 1][0]
+    first = next(i for i, row in enumerate(controlled) if row[0] > t_fail)
     after = [row for row in controlled[first:] if row[0] - t_fail <= 1.5e9]
     assert after[-1][0] - t_fail > 1.4e9, 'fewer than 1.4 s recorded after the failure'
     assert all(row[4][0] == 0.0 for row in after), 'RShSag applied torque after failing'
     hold = model.ee_position(controlled[first - 1][2])
     err = np.array([np.linalg.norm(model.ee_position(row[2]) - hold) for row in after])
-    return t_fail, float(np.sqrt(np.mean(err**2)))
+    return float(np.sqrt(np.mean(err**2)))
 
 
 def _run_rshsag(
@@ -541,9 +562,10 @@ def _run_rshsag(
         ),
     ]
     try:
-        # 0.3 s of stamps answered: the filters are warm and the arm is still near q0 (the
-        # null space drifts under joint damping alone; how fast a failure is told from a
-        # push depends on the posture, docs/fault-detection.md).
+        # 0.3 s of stamps and 300 recorded states (the recorder keeps a fraction of them,
+        # so the failure comes a few seconds of stamps in): the filters are warm and the arm
+        # is near q0 (the null space drifts under joint damping alone; offline, the delay
+        # is the same failing at 0.3, 1 or 2 s, docs/fault-detection.md).
         def settled() -> bool:
             held = len(node.js) > 300 and node.js[-1][0] - node.js[0][0] > 0.3e9
             return held and bool(detected) and len(commands) > 300
@@ -587,8 +609,9 @@ def test_silent_shoulder_failure_is_detected_within_50_ms_and_held(
     zero; the controller's momentum observer latches RShSag alone on
     ``~/detected_fault_mask`` (all zero before: no false alarm while holding), at a
     joint-state stamp (its ``/diagnostics`` detection time) within 50 ms of the last state
-    before the failure took effect (the state before the first whose RShSag effort is
-    exactly 0, read from the emulator's joint states); the controller then reports RShSag
+    before the failure took effect (the stamp the emulator reports on ``/diagnostics``,
+    checked against the recorded efforts: nonzero up to it, exactly 0 after it); the
+    controller then reports RShSag
     un-actuated in its core (whose torque for it is exactly 0 N·m), as for an announced
     failure, and the hand, measured with this test's own model, stays as close to where it
     was as when the failure is announced: RMS over 1.5 s ≤ 1.5 × the announced run's +
@@ -600,7 +623,8 @@ def test_silent_shoulder_failure_is_detected_within_50_ms_and_held(
     assert detected[first_detected][1] == [1.0] + [0.0] * 6, detected[first_detected]
     assert all(m[1] == [0.0] * 7 for m in detected[:first_detected]), 'false alarm'
     assert all(m[1] == detected[first_detected][1] for m in detected[first_detected:])
-    t_fail, rms_silent = _hand_error_after_failure(node.js, model)
+    t_fail = _failed_after_stamp(node)
+    rms_silent = _hand_error_after_failure(node.js, model, t_fail)
     report = [d for d in node.loop if d.get('detection.joint')]
     assert report and report[-1]['detection.joint'] == 'RShSag', node.loop[-1:]
     assert report[-1]['detection.detected_joints'] == 'RShSag'
@@ -613,7 +637,7 @@ def test_silent_shoulder_failure_is_detected_within_50_ms_and_held(
     silent_js = len(node.js)
     node.destroy_node()
     node, _, _ = _run_rshsag(ros, tmp_path, announce=True)
-    _, rms_announced = _hand_error_after_failure(node.js, model)
+    rms_announced = _hand_error_after_failure(node.js, model, _failed_after_stamp(node))
     node.destroy_node()
     print(f'silent RShSag: detected {1e3 * delay:.1f} ms after the failure (stamps), '
           f'fraction {fraction:.2f}; hand RMS silent {100 * rms_silent:.2f} cm, announced '

@@ -279,6 +279,31 @@ def test_a_wrench_in_another_frame_is_rejected(lockstep: Probe) -> None:
     lockstep.node.destroy_publisher(pub)
 
 
+def test_diagnostics_name_the_last_state_before_a_failure(lockstep: Probe) -> None:
+    """Lockstep: ``failed_after_stamp.<joint>`` on /diagnostics is the stamp of the last
+    joint state whose effort on that joint is still the command (the failure applies from
+    the next step), read against the joint states themselves; restore_all removes it.
+    (A subscriber that drops states cannot find that stamp from its own records.)"""
+    command = np.full(7, 5.0)
+    for _ in range(3):
+        before = _step_once(lockstep, command)
+    assert before.effort[3] == 5.0
+    lockstep.call(SetBool, '/arm_emulator/fail/RElbj', SetBool.Request(data=True))
+    after = _step_once(lockstep, command)
+    assert after.effort[3] == 0.0
+    lockstep.diagnostics.clear()
+    assert lockstep.spin_until(lambda: bool(lockstep.diagnostics), 3.0)
+    values = lockstep.last_diagnostic()
+    assert round(float(values['failed_after_stamp.RElbj']) * 1e9) == _stamp_ns(before)
+    assert _stamp_ns(after) > _stamp_ns(before)
+    assert not any(k.startswith('failed_after_stamp.') and k != 'failed_after_stamp.RElbj'
+                   for k in values)  # fmt: skip
+    lockstep.call(Trigger, '/arm_emulator/restore_all', Trigger.Request())
+    lockstep.diagnostics.clear()
+    assert lockstep.spin_until(lambda: bool(lockstep.diagnostics), 3.0)
+    assert not any(k.startswith('failed_after_stamp.') for k in lockstep.last_diagnostic())
+
+
 def test_fail_service_mask_and_zero_effort(lockstep: Probe) -> None:
     """fail/RElbj sets the mask (seen by a late transient-local subscriber) and that joint's
     effort is exactly 0 under a nonzero command; calls are idempotent; restore_all restores."""

@@ -150,6 +150,9 @@ class EmulatorNode(Node):
         self._js_encoder = JointStateEncoder(names)
         self._cmd_decoder = Float64ArrayDecoder(len(names))
         self._js_stamp_ns = 0  # stamp of the last published joint state [ns]
+        # Per failed joint: the stamp [ns] of the last joint state before its failure took
+        # effect (the failure applies from the next step), reported on /diagnostics.
+        self._failed_after_ns: dict[str, int] = {}
         self._js_pub = self.create_publisher(JointState, 'joint_states', sensor_qos())
         self._mask_pub = self.create_publisher(Float64MultiArray, 'fault_mask', fault_mask_qos())
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -349,6 +352,10 @@ class EmulatorNode(Node):
     ) -> SetBool.Response:
         with self._lock:
             changed = self.emulator.fail_joint(name, bool(request.data))
+            if changed and request.data:
+                self._failed_after_ns[name] = self._js_stamp_ns
+            elif changed:
+                self._failed_after_ns.pop(name, None)
         state = 'failed (un-actuated)' if request.data else 'actuated'
         response.success = True
         response.message = f'{name} {"now" if changed else "already"} {state}'
@@ -360,6 +367,7 @@ class EmulatorNode(Node):
     def _on_restore_all(self, request: Trigger.Request, response: Trigger.Response) -> Any:
         with self._lock:
             restored = self.emulator.restore_all()
+            self._failed_after_ns.clear()
         response.success = True
         response.message = f'restored {restored}' if restored else 'no joint was failed'
         if restored:
@@ -403,6 +411,8 @@ class EmulatorNode(Node):
                 'announce_faults': str(self.announce_faults),
                 'failed_joints': ','.join(emu.failed_joints),
             }
+            for joint, stamp_ns in self._failed_after_ns.items():
+                values[f'failed_after_stamp.{joint}'] = f'{stamp_ns * 1e-9:.9f}'
             if self._last_wrench_rejection:
                 values['last_wrench_rejection'] = self._last_wrench_rejection
             brakes, failed = emu.brakes_engaged, bool(emu.failed_joints)

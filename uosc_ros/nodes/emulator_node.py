@@ -7,7 +7,9 @@ Interfaces (relative names, so namespaces and remapping work; ``~`` is ``/arm_em
   local; all zero while ``announce_faults`` is false, as a drive that does not report) on
   change and periodically, ``/diagnostics`` (absolute, hardware_id: the URDF's
   robot name; watchdog brakes, fresh-command share, physics rate, overruns, rejected
-  inputs), and in lockstep ``/clock`` (simulated time);
+  inputs; per failed joint ``failed_after_stamp.<joint>``, the stamp [s] of the last joint
+  state before the failure took effect, exact in lockstep, possibly one step early in
+  realtime), and in lockstep ``/clock`` (simulated time);
 * subscribes ``effort_controller/commands`` (std_msgs/Float64MultiArray, one torque per
   joint in joint order) and ``~/external_force`` (geometry_msgs/WrenchStamped in frame
   ``world`` (or empty); any other frame is rejected, logged as an error and counted: force

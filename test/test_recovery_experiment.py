@@ -11,7 +11,7 @@ from uosc_ros.emulator.arm import ArmEmulator
 from uosc_ros.emulator.config import EmulatorConfig
 from uosc_ros.errors import ConfigError
 from uosc_ros.experiments.__main__ import main
-from uosc_ros.experiments.recovery import load_recovery_spec, run
+from uosc_ros.experiments.recovery import _run_core, load_recovery_spec, run
 from uosc_ros.experiments.robots import PANDA_JOINTS, panda_urdf, robot_description
 from uosc_ros.experiments.scenarios import scenario_from_mapping
 from uosc_ros.model import RobotModel
@@ -20,22 +20,26 @@ from uosc_ros.resources import urdf_path
 
 def test_grid_is_every_joint_at_every_posture() -> None:
     """recovery.yaml expands to the COMAN+ arm's 7 joints × 6 postures regulation cases
-    (failure at 0.3 s, 3 s after it), the two triangle cases (failure at 1.5 s) and the
-    Panda's 7 joints at its start posture; every start posture keeps 0.1 rad from every limit
-    of its own arm (checked against each URDF's limits, read by Pinocchio)."""
+    (failure at 0.3 s, 3 s after it), the two triangle cases (failure at 1.5 s), the three
+    two-joint cases and the Panda's 7 joints at its start posture; every start posture keeps
+    0.1 rad from every limit of its own arm (checked against each URDF's limits, read by
+    Pinocchio)."""
     spec = load_recovery_spec()
     names = [c.name for c in spec.cases]
-    assert len(names) == 51 and len(set(names)) == 51
+    assert len(names) == 54 and len(set(names)) == 54
     coman = [c for c in spec.cases if c.scenario.robot == 'coman']
     panda = [c for c in spec.cases if c.scenario.robot == 'panda']
-    assert len(coman) == 44 and len(panda) == 7
-    regulation = [c for c in coman if not c.name.startswith('triangle')]
+    assert len(coman) == 47 and len(panda) == 7
+    several = [c for c in coman if len(c.scenario.fail_joints) > 1]
+    assert [len(c.scenario.fail_joints) for c in several] == [2, 2, 2]
+    regulation = [c for c in coman if not c.name.startswith('triangle') and c not in several]
     assert {c.scenario.fail_joint for c in regulation} == set(
         RobotModel(urdf_path(), 'RBall').joint_names
     )
     assert {c.scenario.fail_joint for c in panda} == set(PANDA_JOINTS)
     assert all(
-        c.scenario.fail_time == 0.3 and c.scenario.duration == 3.3 for c in regulation + panda
+        c.scenario.fail_time == 0.3 and c.scenario.duration == 3.3
+        for c in regulation + panda + several
     )
     tri = [c for c in coman if c.name.startswith('triangle')]
     assert [c.scenario.fail_time for c in tri] == [1.5, 1.5]
@@ -85,6 +89,48 @@ def test_panda_case_runs_through_the_core() -> None:
     assert result.failed_torque == 0.0
     assert result.peak < 0.05 and result.contact_actuated == 0
     assert result.e_star < 1e-3 and result.replans >= 3
+
+
+def test_two_joint_case_runs_through_the_core() -> None:
+    """A two-joint case of the grid (RElbj and RWrj1 failing together at q0) runs through the
+    recovery row's core path (the factory's core, fault_plan.kind recovery, its
+    InlineRecovery, the pybullet arm) for 0.3 s after the failure: the log's failed set is
+    exactly those two joints, the controller was given both in its mask from the failure on
+    (and neither before), every command sent to either after the failure is exactly 0 N·m,
+    and the commands are finite."""
+    spec = load_recovery_spec().shortened(0.3, ['q0-RElbj+RWrj1'])
+    case = spec.cases[0]
+    row = next(r for r in spec.rows if r.label == 'recovery')
+    model = RobotModel(urdf_path(), 'RBall')
+    log, source = _run_core(case, row, model, 0.05, None)
+    assert source is not None
+    both = [model.joint_names.index('RElbj'), model.joint_names.index('RWrj1')]
+    assert sorted(np.flatnonzero(log.failed).tolist()) == sorted(both)
+    after = log.t >= case.scenario.fail_time - 0.5 * log.dt
+    assert after.any() and (~after).any()
+    assert np.all(log.tau[after][:, both] == 0.0)
+    assert np.any(log.tau[~after][:, both] != 0.0)  # they were driven before the failure
+    assert np.all(np.isfinite(log.tau))
+
+
+def test_failure_joints_are_validated() -> None:
+    """``failure: {joints: [...]}`` resolves paper names to URDF names and keeps the order;
+    ``joint`` and ``joints`` together, an empty list, a bare string, an unknown joint and a
+    joint named twice (also as URDF and paper name) are each a ``ConfigError``."""
+    base = {'name': 's', 'runs': [{'mode': 'osc'}]}
+    sc = scenario_from_mapping({**base, 'failure': {'joints': ['WrP', 'RElbj'], 'time': 0.1}})
+    assert sc.fail_joints == ('RWrj1', 'RElbj') and sc.fail_joint is None
+    assert scenario_from_mapping({**base, 'failure': {'joint': 'ElP'}}).fail_joint == 'RElbj'
+    bad = [
+        ({'joint': 'RElbj', 'joints': ['RWrj1']}, 'not both'),
+        ({'joints': []}, 'non-empty list'),
+        ({'joints': 'RElbj'}, 'non-empty list'),
+        ({'joints': ['RElbj', 'LElbj']}, 'unknown joint'),
+        ({'joints': ['RElbj', 'ElP']}, r"\['RElbj'\] more than once"),
+    ]
+    for failure, message in bad:
+        with pytest.raises(ConfigError, match=message):
+            scenario_from_mapping({**base, 'failure': failure})
 
 
 def test_recovery_command_writes_the_table(tmp_path: Path) -> None:

@@ -63,6 +63,22 @@ cases:
     start_q: [0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0]
     failure: {joint: RElbj, time: 1.5}
     trajectory: {kind: triangle, side: 0.1, duration: 3.0, t_start: 0.0}
+  # Two joints failing at the same time (the hand held at its start point, as the grid).
+  - name: q0-RElbj+RWrj1
+    group: failure
+    note: elbow and wrist pitch failing together at q0
+    start_q: [0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0]
+    failure: {joints: [RElbj, RWrj1], time: 0.3}
+  - name: q0-RShYaw+RWrj1
+    group: failure
+    note: shoulder yaw and wrist pitch failing together at q0
+    start_q: [0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0]
+    failure: {joints: [RShYaw, RWrj1], time: 0.3}
+  - name: abducted-RForearmPlate+RWrj2
+    group: failure
+    note: forearm yaw and wrist yaw failing together at the abducted posture
+    start_q: [0.58, -0.5, 0.0, -1.0, 0.0, 0.0, 0.0]
+    failure: {joints: [RForearmPlate, RWrj2], time: 0.3}
 # Further arms (uosc_ros.experiments.robots), postures x joints each, as above.
 robots:
   panda:                       # example-robot-data's panda.urdf, fingers fixed, hand panda_hand

@@ -98,14 +98,14 @@ class CaseLog:
         sc = case.scenario
         n, k = int(round(sc.duration / sc.dt)), model.nv
         joints = tuple(model.joint_names)
-        assert sc.fail_joint is not None
+        assert sc.fail_joints
         return cls(
             case=sc.name,
             row=row.label,
             mode=row.mode,
             dt=sc.dt,
             t_fail=sc.fail_time,
-            failed=np.array(joints) == sc.fail_joint,
+            failed=np.isin(np.array(joints), sc.fail_joints),
             joints=joints,
             torque_lower=np.array(limits[0], dtype=float),
             torque_upper=np.array(limits[1], dtype=float),

@@ -157,7 +157,7 @@ def write_report(
     for c in spec.cases:
         sc = c.scenario
         lines.append(
-            f'- `{c.name}` ({c.group}): {sc.fail_joint} fails at t = {sc.fail_time:g} s, '
+            f'- `{c.name}` ({c.group}): {sc.failure_text} fails at t = {sc.fail_time:g} s, '
             f'{sc.duration - sc.fail_time:g} s after it; q₀ = {list(sc.start_q)} rad; {c.note}'
         )
     lines += ['', '## Summary', '', f'![summary]({bars.name})', '']

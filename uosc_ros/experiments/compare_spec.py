@@ -115,8 +115,8 @@ def _case(data: Mapping[str, Any], shared: Mapping[str, Any], dt: float, source:
         raise ConfigError(f'{source}: case group must be one of {GROUPS}, got {group!r}')
     after = data.pop('after', None)
     failure = data.get('failure') or {}
-    if not failure.get('joint'):
-        raise ConfigError(f'{source}: case {data.get("name")!r} needs a failure joint')
+    if not failure.get('joint') and not failure.get('joints'):
+        raise ConfigError(f'{source}: case {data.get("name")!r} needs a failure joint or joints')
     if after is not None:  # duration = time of the failure + the time after it
         data['duration'] = float(failure.get('time', 0.0)) + float(after)
     data.setdefault('dt', dt)

@@ -137,7 +137,9 @@ def experiment_markdown(result: ExperimentResult, out_dir: Path) -> Path:
     cfg = log0.config
     metrics = list(result.metrics.values())
     fail = (
-        f'{sc.fail_joint} fails at t = {sc.fail_time:.2f} s' if sc.fail_joint else 'no joint fails'
+        f'{sc.failure_text} fails at t = {sc.fail_time:.2f} s'
+        if sc.fail_joints
+        else 'no joint fails'
     )
     lines = [
         f'# {sc.title} ({sc.figure})',

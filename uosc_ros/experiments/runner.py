@@ -29,6 +29,7 @@ from uosc_ros.config import ControllerConfig, load_controller_config
 from uosc_ros.config.mapping import merge, nest
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.emulator.arm import ArmEmulator
+from uosc_ros.errors import ConfigError
 from uosc_ros.experiments.controllers import CoreController, DetectingController
 from uosc_ros.experiments.pushes import push_schedule
 from uosc_ros.experiments.robots import robot_description
@@ -237,6 +238,11 @@ def run(
 
 def new_run_log(scenario: Scenario, spec: RunSpec, mismatch: bool, core: ControllerCore) -> RunLog:
     """An empty log of the right size for one run of ``core`` through ``scenario``."""
+    if len(scenario.fail_joints) > 1:  # its log and MCAP export carry one failed joint
+        raise ConfigError(
+            f'{scenario.name}: a run fails one joint; several at once run in the comparison '
+            'and recovery experiments'
+        )
     n = int(round(scenario.duration / scenario.dt))
     k = core.model.nv
 

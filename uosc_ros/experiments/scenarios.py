@@ -93,7 +93,7 @@ class Scenario:
     description: str
     plot: str
     start_q: tuple[float, ...]
-    fail_joint: str | None
+    fail_joints: tuple[str, ...]  # the joints failing together at fail_time; () none
     fail_time: float  # [s]
     duration: float  # [s]
     dt: float  # [s]
@@ -108,6 +108,16 @@ class Scenario:
     source: str = ''
     robot: str = 'coman'  # the arm (uosc_ros.experiments.robots): coman or panda
 
+    @property
+    def fail_joint(self) -> str | None:
+        """The failed joint of a single-joint failure; None when none or several fail."""
+        return self.fail_joints[0] if len(self.fail_joints) == 1 else None
+
+    @property
+    def failure_text(self) -> str:
+        """The failed joints for a report: ``RElbj`` or ``RElbj + RWrj1``."""
+        return ' + '.join(self.fail_joints)
+
     def with_overrides(
         self, duration: float | None = None, fail_joint: str | None = None
     ) -> Scenario:
@@ -118,7 +128,8 @@ class Scenario:
                 raise ConfigError('duration must be positive')
             changes['duration'] = float(duration)
         if fail_joint is not None:
-            changes['fail_joint'] = resolve_joint(fail_joint, robot_description(self.robot).joints)
+            joints = robot_description(self.robot).joints
+            changes['fail_joints'] = (resolve_joint(fail_joint, joints),)
         return _replace(self, changes)
 
     def mismatch_settings(self, choice: str | None) -> tuple[bool, ...]:
@@ -170,7 +181,6 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = '') -> Scenario
     if len({r.label for r in runs}) != len(runs):
         raise ConfigError(f'{source}: run labels must be unique')
     failure = data.get('failure') or {}
-    fail_joint = failure.get('joint')
     traj = data.get('trajectory') or {}
     if traj.get('kind', 'hold') not in ('hold', 'triangle'):
         raise ConfigError(f'{source}: trajectory kind must be hold or triangle')
@@ -188,7 +198,7 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = '') -> Scenario
         description=str(data.get('description', '')).strip(),
         plot=plot,
         start_q=_floats(data.get('start_q', [0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0]), 'start_q'),
-        fail_joint=resolve_joint(str(fail_joint), robot.joints) if fail_joint else None,
+        fail_joints=failed_joints(failure, robot.joints, source),
         fail_time=float(failure.get('time', 0.0)),
         duration=float(data.get('duration', 2.0)),
         dt=float(data.get('dt', 1e-3)),
@@ -223,6 +233,29 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = '') -> Scenario
     if scenario.mismatch_default not in MISMATCH_CHOICES:
         raise ConfigError(f'{source}: mismatch_default must be one of {MISMATCH_CHOICES}')
     return scenario
+
+
+def failed_joints(
+    failure: Mapping[str, Any], joints: Sequence[str], source: str
+) -> tuple[str, ...]:
+    """The URDF names of ``failure: {joint: A}`` or ``failure: {joints: [A, B]}`` (not both;
+    known joints, no duplicates); () when neither is given.
+
+    :raises ConfigError: both keys, an empty or non-list ``joints``, an unknown or repeated joint.
+    """
+    if 'joint' in failure and 'joints' in failure:
+        raise ConfigError(f'{source}: failure takes "joint" or "joints", not both')
+    if 'joints' not in failure:
+        one = failure.get('joint')
+        return (resolve_joint(str(one), joints),) if one else ()
+    listed = failure['joints']
+    if isinstance(listed, str) or not isinstance(listed, Sequence) or not listed:
+        raise ConfigError(f'{source}: failure.joints must be a non-empty list of joints')
+    names = tuple(resolve_joint(str(name), joints) for name in listed)
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ConfigError(f'{source}: failure.joints names {repeated} more than once')
+    return names
 
 
 def scenario_dir() -> Path:

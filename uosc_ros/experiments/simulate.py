@@ -4,7 +4,7 @@ Used by the runner (:mod:`uosc_ros.experiments.runner`) and the comparison
 (:mod:`uosc_ros.experiments.compare`); what each logs is its :class:`TickRecorder`'s
 business. One tick k (t = k·dt)::
 
-    at t ≥ t_f (once): emu.fail_joint(j); mask = m        the controller gets m per step
+    at t ≥ t_f (once): emu.fail_joint(j) for each failed j; mask = m   (m: 1.0 on them)
     the push acting at t, if any: emu.set_external_force(F)
     (q, q̇) = emu.measure()  (with sensor noise), else the true state
     step = controller.step(q, q̇, trajectory.sample(t), mask, t)
@@ -124,8 +124,8 @@ def simulate(
     k = emu.nv
     mask = np.zeros(k)
     fail = np.zeros(k)
-    if sc.fail_joint is not None:
-        fail[emu.joint_names.index(sc.fail_joint)] = 1.0
+    for joint in sc.fail_joints:
+        fail[emu.joint_names.index(joint)] = 1.0
     shots = _snapshot_ticks(sc, n) if setup.snapshot_view is not None else {}
     pushes = list(setup.pushes)
     no_force = np.zeros(3)
@@ -138,8 +138,9 @@ def simulate(
         q_true, v_true = emu.true_q_v()  # copies
         for i in range(n):
             t = i * dt
-            if sc.fail_joint is not None and not mask.any() and t >= sc.fail_time - 0.5 * dt:
-                emu.fail_joint(sc.fail_joint)
+            if sc.fail_joints and not mask.any() and t >= sc.fail_time - 0.5 * dt:
+                for joint in sc.fail_joints:
+                    emu.fail_joint(joint)
                 mask = fail
             j = active_push(pushes, t)
             if j != push:

@@ -2,11 +2,12 @@
 
 :class:`InlineRecovery` is the inline source of ``fault_plan.kind: recovery``: it emulates
 the worker's timing in simulated time (module :mod:`uosc_ros.reactions.worker`): the first
-plan of a failure from rest is used at once (the worker precomputes it at rest), a first
-plan while moving and every re-plan become available only ``latency`` after their request
-(default: their measured solve time), one request at a time, every ``replan_period``. A
-failure while moving first starts, untimed, the session the worker would have precomputed
-at the last rest state it saw, whose equilibrium then seeds the timed first plan.
+plan of a single-joint failure from rest is used at once (the worker precomputes those at
+rest); a first plan while moving or of several joints failing at once, and every re-plan,
+become available only ``latency`` after their request (default: their measured solve
+time), one request at a time, every ``replan_period``. A single-joint failure while moving
+first starts, untimed, the session the worker would have precomputed at the last rest state
+it saw, whose equilibrium then seeds the timed first plan.
 """
 
 from __future__ import annotations
@@ -118,13 +119,14 @@ class InlineRecovery:
 
     def request(self, query: ReactionQuery) -> Reaction | None:
         moving = float(np.max(np.abs(query.v))) > MOVING_SPEED
-        if moving and self._rest is not None:  # what the worker precomputed at rest
+        single = int(np.count_nonzero(query.unactuated)) == 1  # the worker precomputes these
+        if moving and single and self._rest is not None:  # what the worker precomputed at rest
             rest = self._rest
             self.policy.start(replace(rest, unactuated=query.unactuated.copy()), self.preview)
         reaction = self.policy.start(query, self.preview)
         self.first_time = reaction.compute_time
         self._next = query.stamp  # re-planned from the measured state at once
-        if not moving:
+        if not moving and single:
             self.last, self._pending = reaction, None  # precomputed at rest by the worker
             return reaction
         self.last = None

@@ -165,3 +165,29 @@ def test_worker_precomputes_recoveries_at_rest_and_replans_after_a_failure() -> 
         assert worker.diagnostics()['recovery_replans'].startswith('1/')
     finally:
         worker.close()
+
+
+def test_inline_source_waits_for_the_first_plan_of_two_joints() -> None:
+    """``InlineRecovery`` emulates the worker, which precomputes at rest only the single-joint
+    failures: a single-joint failure from rest gets its first plan at once, a failure of two
+    joints at once (RElbj and RWrj1) from the same rest state gets nothing at the failure and
+    its plan, for exactly that pair, only ``latency`` (50 ms) later."""
+    config = recovery_config()
+    core = build_core(config, reactions='none')
+    model = core.model
+    x = model.ee_position(Q0)
+    rest = np.zeros(7)
+    single = np.zeros(7, dtype=bool)
+    single[ELBOW] = True
+    pair = single.copy()
+    pair[model.joint_names.index('RWrj1')] = True
+
+    source = InlineRecovery(RecoveryPolicy(config, model), latency=0.05)
+    first = source.request(ReactionQuery(Q0, rest, x, Q0, single, 0.3))
+    assert first is not None and first.key == single.tobytes()
+
+    source = InlineRecovery(RecoveryPolicy(config, model), latency=0.05)
+    assert source.request(ReactionQuery(Q0, rest, x, Q0, pair, 0.3)) is None
+    assert source.poll(ReactionQuery(Q0, rest, x, Q0, pair, 0.349)) is None
+    later = source.poll(ReactionQuery(Q0, rest, x, Q0, pair, 0.35))
+    assert later is not None and later.key == pair.tobytes()

@@ -249,10 +249,10 @@ def test_fuzz_controller_node_callbacks(controller_node: Any) -> None:
     """The controller node's joint-state, fault-mask, target, staleness-timer and reset
     callbacks under any input (one node for all 3000 examples): no exception escapes and
     every command published is 7 finite torques within the effort limits, exactly 0 on
-    the joints the controller holds failed; ~/reset leaves no latched fault and no
-    detected failure and says whether there was one. The run was not vacuous: every kind
-    of call came more than 50 times, states were answered with commands and bad ones
-    rejected."""
+    the joints the controller held failed when it computed it; ~/reset leaves no latched
+    fault and no detected failure and says whether there was one. The run was not
+    vacuous: every kind of call came more than 50 times, states were answered with
+    commands and bad ones rejected."""
     node = controller_node
     sup = node.supervisor
     limits = sup.core.model.limits.effort
@@ -265,6 +265,7 @@ def test_fuzz_controller_node_callbacks(controller_node: Any) -> None:
     def one(op: tuple[Any, ...]) -> None:
         kind = op[0]
         stats[kind] += 1
+        computed_with = sup.fault_mask == 1.0  # the mask a joint state's command is computed with
         if kind == 'state':
             _, names, q, v, step = op
             stamp_ns[0] = max(stamp_ns[0] + step * 1_000_000, 0)
@@ -295,7 +296,9 @@ def test_fuzz_controller_node_callbacks(controller_node: Any) -> None:
             assert not sup.safe_reason.startswith('latched:'), sup.safe_reason
             assert not sup.faults.failures, sup.faults.failures
             assert (response.message != 'nothing latched') == latched, response.message
-        failed = sup.fault_mask == 1.0
+        # A state's command is computed with the mask before it; the detector runs after the
+        # command is out, so a joint it finds now is held failed from the next command on.
+        failed = computed_with if kind == 'state' else sup.fault_mask == 1.0
         for msg in node._cmd_pub.take():
             tau = np.asarray(msg.data)
             stats['commands'] += 1

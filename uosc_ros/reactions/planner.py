@@ -43,12 +43,13 @@ from uosc_ros.model import RobotModel
 RK_TYPES = {'rk2': 'two', 'rk3': 'three', 'rk4': 'four'}  # Crocoddyl's Runge-Kutta
 
 
-def _crocoddyl() -> Any:
+def import_crocoddyl() -> Any:
+    """The crocoddyl module, or a ConfigError saying how to install it (both planners)."""
     try:
         import crocoddyl
     except ImportError as exc:  # pragma: no cover - an installation error, not a code path
         raise ConfigError(
-            'fault_plan needs crocoddyl (pip install -r requirements.txt, or rosdep)'
+            'the fault plans need crocoddyl (pip install -r requirements.txt, or rosdep)'
         ) from exc
     return crocoddyl
 
@@ -64,7 +65,7 @@ class FaultPlanner:
     def __init__(self, model: RobotModel, settings: FaultPlanConfig | None = None) -> None:
         self.settings = settings or FaultPlanConfig()
         self.model = model
-        self._croc = _crocoddyl()
+        self._croc = import_crocoddyl()
         self._problems: dict[bytes, tuple[Any, Any, list[Any]]] = {}
         self.n_knots = int(round(self.settings.horizon / self.settings.dt))
 

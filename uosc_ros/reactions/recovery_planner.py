@@ -43,8 +43,9 @@ from typing import Any
 import numpy as np
 
 from uosc_ros.core.recovery_plan import RecoveryPlan
-from uosc_ros.errors import ConfigError, MalformedInputError
+from uosc_ros.errors import MalformedInputError
 from uosc_ros.model import RobotModel
+from uosc_ros.reactions.planner import import_crocoddyl
 from uosc_ros.reactions.recovery_guess import (
     Guess,
     closed_loop_rollout,
@@ -75,23 +76,13 @@ class _Problem:
     controls: list[Any]
 
 
-def _crocoddyl() -> Any:
-    try:
-        import crocoddyl
-    except ImportError as exc:  # pragma: no cover - an installation error, not a code path
-        raise ConfigError(
-            'the recovery plan needs crocoddyl (pip install -r requirements.txt)'
-        ) from exc
-    return crocoddyl
-
-
 class RecoveryPlanner:
     """Builds (once per set of failed joints) and solves the plan of the module docstring."""
 
     def __init__(self, model: RobotModel, settings: RecoveryPlanSettings | None = None) -> None:
         self.model = model
         self.settings = (settings or RecoveryPlanSettings()).validate()
-        self._croc = _crocoddyl()
+        self._croc = import_crocoddyl()
         self._problems: dict[bytes, _Problem] = {}
         self._holds: dict[bytes, np.ndarray | None] = {}  # K_∞ per (failed joints, goal, task)
 

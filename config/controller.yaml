@@ -87,9 +87,11 @@ uosc_controller:
       min_separation: 0.2    # residual direction's distance from span(J^T) for 'force and failure'
       overload: 0.2          # a lost torque may exceed the command by this fraction
       limit_margin: 0.02     # [rad] joints this close to a limit are not evidence
+      impact_hold: 0.08      # [s] no evidence at all after any joint arrives at a stop
       speed_limit_scale: 2.0 # no evidence while a joint is faster than this x its limit
       fraction_window: 64    # ticks of the delivered-fraction fit
       max_fraction: 0.9      # largest delivered fraction that still latches
+      use_reported_effort: true  # pair a state with its message's effort (the torque in force)
     node:                    # the ROS node itself
       executor: events       # events (rclpy's EventsExecutor) | single
       staleness_period: 0.01 # [s] staleness poll (and safe-command) period

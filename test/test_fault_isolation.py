@@ -169,15 +169,47 @@ def test_stops_and_over_speed_block_evidence(model: RobotModel) -> None:
         model.update(state, q, np.zeros(model.nv) if v is None else v)
         return isolator.classify(zz, c, state).pattern
 
+    hold = int(round(config.impact_hold / DT))
+    assert hold > 2
     assert classify(-0.2, z) is ResidualPattern.JOINT_FAILURE
     assert classify(-0.01, z) is ResidualPattern.QUIET  # on the stop (upper limit 0)
     assert classify(-0.2, z) is ResidualPattern.QUIET  # off it, residual still carries it
-    assert classify(-0.2, np.zeros(model.nv)) is ResidualPattern.QUIET  # back under: released
-    assert classify(-0.2, z) is ResidualPattern.JOINT_FAILURE
+    for _ in range(hold):  # back under, but the arrival's impact hold runs first
+        assert classify(-0.2, np.zeros(model.nv)) is ResidualPattern.QUIET
+    assert classify(-0.2, z) is ResidualPattern.JOINT_FAILURE  # released
     fast = np.zeros(model.nv)
     fast[6] = 2.5 * model.limits.velocity[6]
     isolator.reset()
     assert classify(-0.2, z, fast) is ResidualPattern.QUIET
+
+
+def test_a_stop_arrival_of_any_joint_holds_every_row_for_impact_hold(model: RobotModel) -> None:
+    """RShSag announced failed (not evidence) arrives at its stop: for ``impact_hold`` no
+    joint is evidence, so a lost-torque residual on the healthy RShLat — what the impact's
+    impulse leaks into its row through an inertia error — is QUIET for exactly that many
+    ticks, and JOINT_FAILURE from the next tick on if it persists (the confirmation). The
+    failed joint resting on its stop starts no new hold. Without the hold: the first tick
+    names RShLat."""
+    config = DetectionConfig()
+    isolator = FaultIsolator(model.nv, config, model.limits, noise_gain(config, DT), DT)
+    isolator.announced[0] = True
+    state = model.new_state()
+    c = np.array([4.7, -6.0, -2.8, -4.7, 0.1, -1.3, 0.0])
+    z = np.zeros(model.nv)
+    z[SHLAT] = 5.0
+
+    def classify(q_shsag: float) -> ResidualPattern:
+        q = np.array(Q0)
+        q[0] = q_shsag
+        model.update(state, q, np.zeros(model.nv))
+        return isolator.classify(z, c, state).pattern
+
+    assert classify(Q0[0]) is ResidualPattern.JOINT_FAILURE
+    stop = float(model.limits.upper[0]) - 0.5 * config.limit_margin
+    hold = int(round(config.impact_hold / DT))
+    for _ in range(hold):
+        assert classify(stop) is ResidualPattern.QUIET
+    assert classify(stop) is ResidualPattern.JOINT_FAILURE  # resting there: no new hold
 
 
 def test_change_point_fit_gives_fraction_and_onset() -> None:

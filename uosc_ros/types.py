@@ -237,8 +237,15 @@ class Controller(Protocol):
     """A controller for the experiment loop (``uosc_ros.experiments.simulate``)."""
 
     def step(
-        self, q: np.ndarray, v: np.ndarray, target: TaskTarget, mask: np.ndarray, t: float
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        target: TaskTarget,
+        mask: np.ndarray,
+        t: float,
+        effort: np.ndarray | None = None,
     ) -> ControllerStep:
         """The command for measured (q, q̇) [rad, rad/s], a target and the fault mask
-        (1.0 = un-actuated) at time t [s]."""
+        (1.0 = un-actuated) at time t [s]; ``effort`` [N·m] is what the drives report of
+        the step that led to (q, q̇) (None: not reported)."""
         ...

@@ -81,6 +81,20 @@ class DetectionConfig:
     fraction_window: int = spec(
         64, 'ticks of history of the delivered-fraction fit; >= 2 x persistence', low=2
     )
+    impact_hold: float = spec(
+        0.08,
+        'after any joint (failed ones too) arrives at a stop, no joint is evidence for this '
+        "long: the impact's impulse leaks into the other rows through the model's inertia "
+        'error and leaves the filters after ~5/K',
+        's',
+        low=0.0,
+    )
+    use_reported_effort: bool = spec(
+        True,
+        "pair each state with its message's effort (the torque in force over the step: "
+        'late, repeated or clipped commands) instead of the last command sent, when the '
+        'message reports one per joint',
+    )
     max_fraction: float = spec(
         0.9, 'largest delivered fraction that still latches a failure', low=0.0, high=1.0,
         open_low=True,
@@ -104,6 +118,7 @@ class DetectionConfig:
             'limit_margin',
             'isolation_margin',
             'combined_margin',
+            'impact_hold',
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):

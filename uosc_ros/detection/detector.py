@@ -90,7 +90,7 @@ class FaultDetector:
         cfg.check_period(dt)
         self.dt = float(dt)
         self.observer = MomentumObserver(nv, cfg.observer_gain, dt)
-        self.isolator = FaultIsolator(nv, cfg, limits, noise_gain(cfg, dt))
+        self.isolator = FaultIsolator(nv, cfg, limits, noise_gain(cfg, dt), dt)
         self.nv = nv
         self._a = cfg.smoothing_gain * dt
         self.z = np.zeros(nv)  # decision signal [N·m]
@@ -102,6 +102,7 @@ class FaultDetector:
         self._filled = 0
         self._head = 0
         self._last_stamp = 0.0
+        self.skipped = 0  # states after dropped ones, taken without a sample
         self.result = DetectionResult(mask=np.zeros(nv))
 
     def reset(self) -> None:
@@ -134,12 +135,15 @@ class FaultDetector:
         self.isolator.blocked[:] = False
 
     def step(self, state: RobotState, tau_prev: np.ndarray, stamp: float) -> DetectionResult:
-        """Advance one tick with the new measurement's state and the previous command.
+        """Advance one tick with the new measurement's state and the torque in force over
+        the step before it (the drives' reported effort, or the previous command).
 
         The steps since the previous measurement are round((stamp − previous stamp) / dt):
-        0 (the same state again) changes nothing; more than ``MAX_GAP`` steps, or a stamp
-        going back, restart the residual (:meth:`resync`): the torque applied over the gap
-        is unknown.
+        0 (the same state again) changes nothing; 1 is a sample of eq. (1)–(2); 2 to
+        ``MAX_GAP`` (states dropped on the way) give no sample — the residual holds and the
+        state is the base of the next one — since ``tau_prev`` covers one step only; more
+        than ``MAX_GAP`` steps, or a stamp going back, restart the residual
+        (:meth:`resync`).
 
         :raises MalformedInputError: ``tau_prev`` of the wrong shape or not finite.
         """
@@ -152,14 +156,16 @@ class FaultDetector:
             self.resync()
         steps = max(steps, 1)
         self._last_stamp = stamp
-        if not self.observer.primed:
-            self.observer.update(state, tau_prev)
+        if not self.observer.primed or steps > 1:
+            # A state after dropped ones spans steps whose torques the reported effort (one
+            # step's) does not cover, with an O(n dt) error of eq. (1) besides: no sample
+            # is taken from it, the residual holds, the next increment starts here.
+            self.observer.skip(state)
             self.isolator.screen(self.z, self.command_smoothed, state)
+            self.skipped += steps > 1
             return result
-        r = self.observer.update(state, tau_prev, steps)
+        r = self.observer.update(state, tau_prev)
         a, tmp = self._a, self._tmp
-        if steps > 1:
-            a = 1.0 - (1.0 - a) ** steps
         np.subtract(r, self.z, out=tmp)
         tmp *= a
         self.z += tmp
@@ -167,10 +173,9 @@ class FaultDetector:
         tmp *= a
         self.command_smoothed += tmp
         head = self._head
-        # One sample per measurement; over n steps it carries the n steps' momentum, so the
-        # running sums of the fraction fit stay sums over steps (exact for n = 1).
-        np.multiply(self.observer.disturbance, steps, out=self._d_hist[head])
-        np.multiply(tau_prev, steps, out=self._tau_hist[head])
+        # One sample per single-step measurement (the fraction fit's sums are over steps).
+        np.copyto(self._d_hist[head], self.observer.disturbance)
+        np.copyto(self._tau_hist[head], tau_prev)
         self._head = (head + 1) % self._d_hist.shape[0]
         self._filled = min(self._filled + 1, self._d_hist.shape[0])
         decision = self.isolator.classify(self.z, self.command_smoothed, state)

@@ -32,7 +32,11 @@ position limit (whose stop adds an unknown torque), are not evidence: their rows
 out of every test; so are all joints while any joint is faster than ``speed_limit_scale``
 times its velocity limit. A joint is evidence again once it is off the stop (and every joint
 is slow enough) and its residual, which still carries what happened through the filters, is
-back under its threshold.
+back under its threshold. When any joint, failed ones included, arrives at a stop, no joint
+is evidence for ``impact_hold``: the stop's impulse acts on that joint's row alone in the
+arm, but in the residual, through the model's inertia error (A_model A_true⁻¹ − I) times
+the impulse, it reaches every row, and the two filter stages carry it for ~5/K. A failure
+is therefore confirmed only by a residual that persists after that transient is over.
 A failure latches after ``persistence`` consecutive ticks naming the same joint; it stays
 until :meth:`FaultIsolator.reset`.
 """
@@ -90,10 +94,19 @@ class FaultIsolator:
     """
 
     def __init__(
-        self, nv: int, config: DetectionConfig, limits: JointLimits, noise_gain: float
+        self,
+        nv: int,
+        config: DetectionConfig,
+        limits: JointLimits,
+        noise_gain: float,
+        dt: float = 1e-3,
     ) -> None:
         self.config = config
         self.nv = nv
+        self._hold_ticks = int(round(config.impact_hold / dt))
+        self.hold_left = 0  # ticks of the impact hold still to run
+        self._at_stop = np.zeros(nv, dtype=bool)  # within the margin of a limit, last tick
+        self._arrived = np.zeros(nv, dtype=bool)
         self._floor = np.array(config.floors(nv))
         self._noise = config.noise_sigmas * config.velocity_noise * noise_gain
         self._lower = np.asarray(limits.lower, dtype=float) + config.limit_margin
@@ -111,9 +124,10 @@ class FaultIsolator:
         self._force = np.zeros(3)  # the kernel's output
 
     def reset(self) -> None:
-        """Forget the latched failures and the persistence run."""
+        """Forget the latched failures, the persistence run and the impact hold."""
         self.latched[:] = False
         self.blocked[:] = False
+        self.hold_left = 0
         self._run_joint, self._run_length = -1, 0
 
     def screen(self, z: np.ndarray, c: np.ndarray, state: RobotState) -> bool:
@@ -122,7 +136,8 @@ class FaultIsolator:
         rows; return whether an evidence row is over its threshold."""
         cfg = self.config
         np.logical_or(self.latched, self.announced, out=self._excluded)
-        return bool(
+        self._impact_hold(state.q)
+        over = bool(
             kernels.screen(
                 (z, c, state.A, state.q, state.v),
                 (self._floor, self._noise, cfg.relative_threshold, cfg.viscous_threshold),
@@ -131,6 +146,20 @@ class FaultIsolator:
                 (self.threshold, self.evidence),
             )
         )
+        if self.hold_left > 0:
+            self.hold_left -= 1
+            self.evidence[:] = False
+            return False
+        return over
+
+    def _impact_hold(self, q: np.ndarray) -> None:
+        """Start the impact hold when a joint has arrived at a stop since the last tick."""
+        at_stop, arrived = self._at_stop, self._arrived
+        np.copyto(arrived, at_stop)
+        np.logical_or(np.less_equal(q, self._lower), np.greater_equal(q, self._upper), out=at_stop)
+        np.greater(at_stop, arrived, out=arrived)  # at a stop now and not before
+        if arrived.any():
+            self.hold_left = self._hold_ticks
 
     def classify(self, z: np.ndarray, c: np.ndarray, state: RobotState) -> TickDecision:
         """The pattern of this tick for the decision signal z and the smoothed command c."""
@@ -173,10 +202,6 @@ class FaultIsolator:
         """Declare ``joint`` failed (until :meth:`reset`)."""
         self.latched[joint] = True
         self._run_joint, self._run_length = -1, 0
-
-
-def _norm3(v: np.ndarray) -> float:
-    return float(np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
 
 
 def noise_gain(config: DetectionConfig, dt: float, taps: int = 20000) -> float:

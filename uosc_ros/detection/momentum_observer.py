@@ -89,6 +89,14 @@ class MomentumObserver:
         self._primed = False
         self.ticks = 0
 
+    def skip(self, state: RobotState) -> None:
+        """Take ``state`` as the base of the next increment without a residual from it: r
+        and c hold over the interval before it (a sample whose torque is not known)."""
+        np.copyto(self._A, state.A)
+        np.copyto(self._h, state.h)
+        np.copyto(self._v, state.v)
+        self._primed = True
+
     def update(self, state: RobotState, tau_prev: np.ndarray, steps: int = 1) -> np.ndarray:
         """Advance by one tick and return the residual r_{k+1} (the observer's own array).
 

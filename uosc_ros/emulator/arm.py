@@ -127,6 +127,12 @@ class ArmEmulator:
         self._abs_command = np.zeros(k)
         self._neg_effort = -self.effort_limits
         self._any_failed = False  # mirrors self._failed.any()
+        # A silent drive (``silent_drives``) does not know it failed: it reports the torque
+        # it was told to give (saturated), not the torque that acted.
+        self.silent_drives = False
+        self._reported = np.zeros(k)
+        self._told = np.zeros(k)  # the saturated command of the last step
+        self._last_braked = False
         self._has_force = False  # mirrors self._force.any()
         self._q = np.zeros(k)
         self._v = np.zeros(k)
@@ -161,7 +167,7 @@ class ArmEmulator:
         self._fresh_history[:] = False
         self._fresh_pending = self._last_fresh = False
         self._stale_steps = 0
-        self._brakes = False
+        self._brakes = self._last_braked = False
         self._step = 0
         self._motors_dirty = True
         self._read_joints()
@@ -235,7 +241,7 @@ class ArmEmulator:
             pb.applyExternalForce(
                 body, self._ee, self._force.tolist(), position, pb.WORLD_FRAME, physicsClientId=cid
             )
-        braked = self._brakes
+        braked = self._last_braked = self._brakes
         pb.stepSimulation(physicsClientId=cid)
         self._step += 1
         self._read_joints(report_brake_torque=braked)
@@ -288,13 +294,26 @@ class ArmEmulator:
         return Measurement(
             q=q,
             v=v,
-            effort=self._applied.copy(),
+            effort=self._reported_effort(),
             time=self.time,
             step=self._step,
             fresh=self._last_fresh,
             brakes=self._brakes,
             saturated=self._saturated.copy(),
         )
+
+    def _reported_effort(self) -> FloatArray:
+        """What the drives report of the last step (a copy): the applied torque, except that
+        with ``silent_drives`` a failed joint reports its saturated command, as a drive
+        that failed without knowing it would (a broken transmission behind a current loop)."""
+        out = self._reported
+        np.copyto(out, self._applied)
+        if self.silent_drives and self._any_failed and not self._last_braked:
+            told = self._told
+            np.maximum(self._command, self._neg_effort, out=told)
+            np.minimum(told, self.effort_limits, out=told)
+            out[self._failed] = told[self._failed]
+        return out.copy()
 
     def true_q_v(self) -> tuple[FloatArray, FloatArray]:
         """Joint positions [rad] and velocities [rad/s] without noise (copies)."""
@@ -376,6 +395,11 @@ class ArmEmulator:
     def applied_torque(self) -> FloatArray:
         """Motor torque applied at the last step [N·m] (copy)."""
         return self._applied.copy()
+
+    @property
+    def reported_effort(self) -> FloatArray:
+        """What the drives report of the last step (copy; the ``effort`` of ``measure``)."""
+        return self._reported_effort()
 
     @property
     def saturated(self) -> BoolArray:

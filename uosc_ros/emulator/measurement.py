@@ -20,7 +20,8 @@ class Measurement:
 
     q: FloatArray  # [rad]
     v: FloatArray  # [rad/s]
-    effort: FloatArray  # motor torque [N·m]: saturated, × the fraction if failed, brake if braked
+    effort: FloatArray  # reported torque [N·m]: applied (saturated, × the fraction if failed,
+    # brake if braked), or a silent failed drive's saturated command
     time: float  # [s] simulated time
     step: int  # number of physics steps since reset
     fresh: bool  # a fresh command was applied at the last step

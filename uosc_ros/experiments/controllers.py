@@ -25,7 +25,13 @@ class CoreController:
         self._mask: np.ndarray | None = None  # the mask object of the last call
 
     def step(
-        self, q: np.ndarray, v: np.ndarray, target: TaskTarget, mask: np.ndarray, t: float
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        target: TaskTarget,
+        mask: np.ndarray,
+        t: float,
+        effort: np.ndarray | None = None,
     ) -> ControllerStep:
         if mask is not self._mask:  # (the loop passes the same object until it changes)
             self._mask = mask
@@ -38,8 +44,10 @@ class CoreController:
 class DetectingController(CoreController):
     """The core with the failure detector as the supervisor runs it
     (:class:`~uosc_ros.supervision.faults.FaultSources`, ``fault_source`` of the core's
-    configuration): after each step the detector sees the core's state and the torque sent
-    at the previous tick, and a latched joint goes to the core for the next tick.
+    configuration): after each step the detector sees the core's state and the torque in
+    force over the step before it — the drives' reported ``effort`` when the loop passes
+    one (and ``detection.use_reported_effort``), else the torque sent at the previous tick
+    — and a latched joint goes to the core for the next tick.
 
     :param announce: the loop's fault mask is what the drives announce (``True``), or the
         drives do not report (``False``: the failure is silent, only the detector finds it).
@@ -53,7 +61,13 @@ class DetectingController(CoreController):
         self._tau_sent = np.zeros(core.model.nv)
 
     def step(
-        self, q: np.ndarray, v: np.ndarray, target: TaskTarget, mask: np.ndarray, t: float
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        target: TaskTarget,
+        mask: np.ndarray,
+        t: float,
+        effort: np.ndarray | None = None,
     ) -> ControllerStep:
         core, faults = self.core, self.faults
         if self.announce and mask is not self._mask:
@@ -61,7 +75,8 @@ class DetectingController(CoreController):
             faults.set_announced(mask)
             core.set_fault_mask(faults.combined())
         out = core.step(q, v, target, stamp=t)
-        failure = faults.observe(core.state, self._tau_sent, t)
+        use_effort = effort is not None and core.config.detection.use_reported_effort
+        failure = faults.observe(core.state, effort if use_effort else self._tau_sent, t)
         if failure is not None:
             self.latches.append(failure)
             core.set_fault_mask(faults.combined())

@@ -220,6 +220,7 @@ def run(
         mismatch,
         tuple(push_schedule(scenario.pushes, scenario.fail_time, scenario.duration)),
         snapshot_view(model, q0) if snapshots else None,
+        silent_drives=detection == 'silent',
     )
     n = int(round(scenario.duration / scenario.dt))
     bar = _progress(progress, n, f'{scenario.name}/{log.name}')

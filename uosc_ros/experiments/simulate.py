@@ -4,10 +4,11 @@ Used by the runner (:mod:`uosc_ros.experiments.runner`) and the comparison
 (:mod:`uosc_ros.experiments.compare`); what each logs is its :class:`TickRecorder`'s
 business. One tick k (t = k·dt)::
 
-    at t ≥ t_f (once): emu.fail_joint(j) for each failed j; mask = m   (m: 1.0 on them)
+    at t ≥ t_f (once): emu.fail_joint(j) for each failed j
+    at t ≥ t_f + announce_delay (once): mask = m                 (m: 1.0 on them)
     the push acting at t, if any: emu.set_external_force(F)
     (q, q̇) = emu.measure()  (with sensor noise), else the true state
-    step = controller.step(q, q̇, trajectory.sample(t), mask, t)
+    step = controller.step(q, q̇, trajectory.sample(t), mask, t, effort of the last step)
     emu.set_command(step.tau); emu.step()
     recorder.record(k, Tick(t, true state before and after, target, force, step))
 
@@ -107,6 +108,12 @@ class Setup:
     mismatch: bool = False  # the scenario's model mismatch in the emulated arm
     pushes: tuple[Push, ...] = ()
     snapshot_view: dict[str, Any] | None = None  # None: no pictures
+    # The drives fail silently: a failed joint reports its command as its effort, as the
+    # emulator node does with ``announce_faults:=false`` (the mask is the caller's business).
+    silent_drives: bool = False
+    # [s] from the failure to the tick whose mask first shows it: the announcement's trip
+    # through the emulator's fault_mask topic to the controller, as the live nodes measure it
+    announce_delay: float = 0.0
 
 
 def simulate(
@@ -121,9 +128,11 @@ def simulate(
     n = int(round(sc.duration / sc.dt))
     dt = sc.dt
     emu = make_emulator(sc, setup.mismatch)
+    emu.silent_drives = setup.silent_drives
     k = emu.nv
     mask = np.zeros(k)
     fail = np.zeros(k)
+    failed = False
     for joint in sc.fail_joints:
         fail[emu.joint_names.index(joint)] = 1.0
     shots = _snapshot_ticks(sc, n) if setup.snapshot_view is not None else {}
@@ -138,9 +147,11 @@ def simulate(
         q_true, v_true = emu.true_q_v()  # copies
         for i in range(n):
             t = i * dt
-            if sc.fail_joints and not mask.any() and t >= sc.fail_time - 0.5 * dt:
+            if sc.fail_joints and not failed and t >= sc.fail_time - 0.5 * dt:
                 for joint in sc.fail_joints:
                     emu.fail_joint(joint)
+                failed = True
+            if failed and not mask.any() and t >= sc.fail_time + setup.announce_delay - 0.5 * dt:
                 mask = fail
             j = active_push(pushes, t)
             if j != push:
@@ -154,7 +165,7 @@ def simulate(
             else:  # the measurement is the true state, already read
                 q_meas, v_meas = q_true, v_true
             target = setup.trajectory.sample(t)
-            step = controller.step(q_meas, v_meas, target, mask, t)
+            step = controller.step(q_meas, v_meas, target, mask, t, emu.reported_effort)
             emu.set_command(step.tau)
             if noisy:
                 emu.step()  # its measurement draws noise: keep the random stream as it was

@@ -255,7 +255,7 @@ class ControllerNode(Node):
             self.get_logger().warn(f'rejected joint state: {exc}', throttle_duration_sec=1.0)
             return
         command = self.supervisor.on_joint_state(
-            msg.name, msg.position, msg.velocity, msg.stamp_seconds
+            msg.name, msg.position, msg.velocity, msg.stamp_seconds, msg.effort
         )
         if command is None:
             self.get_logger().warn(

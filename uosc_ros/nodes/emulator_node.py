@@ -2,14 +2,16 @@
 
 Interfaces (relative names, so namespaces and remapping work; ``~`` is ``/arm_emulator``):
 
-* publishes ``joint_states`` (sensor_msgs/JointState, effort = applied motor torque) every
-  physics step, ``fault_mask`` (std_msgs/Float64MultiArray, 1.0 = un-actuated, transient
-  local; all zero while ``announce_faults`` is false, as a drive that does not report) on
-  change and periodically, ``/diagnostics`` (absolute, hardware_id: the URDF's
-  robot name; watchdog brakes, fresh-command share, physics rate, overruns, rejected
-  inputs; per failed joint ``failed_after_stamp.<joint>``, the stamp [s] of the last joint
-  state before the failure took effect, exact in lockstep, possibly one step early in
-  realtime), and in lockstep ``/clock`` (simulated time);
+* publishes ``joint_states`` (sensor_msgs/JointState, effort = the torque each drive
+  reports for the last step: the applied motor torque, but while ``announce_faults`` is
+  false a failed joint reports its saturated command, as a drive that failed silently
+  would) every physics step, ``fault_mask`` (std_msgs/Float64MultiArray, 1.0 =
+  un-actuated, transient local; all zero while ``announce_faults`` is false, as a drive
+  that does not report) on change and periodically, ``/diagnostics`` (absolute,
+  hardware_id: the URDF's robot name; watchdog brakes, fresh-command share, physics
+  rate, overruns, rejected inputs; per failed joint ``failed_after_stamp.<joint>``, the
+  stamp [s] of the last joint state before the failure took effect, exact in lockstep,
+  possibly one step early in realtime), and in lockstep ``/clock`` (simulated time);
 * subscribes ``effort_controller/commands`` (std_msgs/Float64MultiArray, one torque per
   joint in joint order) and ``~/external_force`` (geometry_msgs/WrenchStamped in frame
   ``world`` (or empty); any other frame is rejected, logged as an error and counted: force
@@ -126,6 +128,7 @@ class EmulatorNode(Node):
         except ValueError as exc:
             raise ConfigError(str(exc)) from exc
         self.emulator = ArmEmulator(config)
+        self.emulator.silent_drives = not self.announce_faults
         self.hardware_id = settings.hardware_id or urdf_robot_name(config.resolved_urdf())
         self._lock = threading.Lock()  # guards self.emulator and the counters below
         self._rejected = 0

@@ -102,7 +102,13 @@ class NaiveOsc:
         return NaiveOutput(tau, tau_raw, x_dd_ref, decomposition)
 
     def step(
-        self, q: np.ndarray, v: np.ndarray, target: TaskTarget, mask: np.ndarray, t: float
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        target: TaskTarget,
+        mask: np.ndarray,
+        t: float,
+        effort: np.ndarray | None = None,
     ) -> ControllerStep:
         """One tick as a :class:`~uosc_ros.types.Controller`."""
         start = time.perf_counter()

@@ -176,7 +176,13 @@ class TsidPeer:
         return self._stderr.read().decode(errors='replace')[-4000:]
 
     def step(
-        self, q: np.ndarray, v: np.ndarray, target: TaskTarget, mask: np.ndarray, t: float
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        target: TaskTarget,
+        mask: np.ndarray,
+        t: float,
+        effort: np.ndarray | None = None,
     ) -> ControllerStep:
         """TSID's torque for measured (q, q̇), a task target and a fault mask, as a
         :class:`~uosc_ros.types.Controller`: ``tau`` clipped to the effort

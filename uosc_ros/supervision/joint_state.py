@@ -11,12 +11,15 @@ from uosc_ros.model import all_finite
 
 
 class JointStateParser:
-    """Maps a message's (names, position, velocity, stamp) into preallocated q and q̇.
+    """Maps a message's (names, position, velocity, stamp) into preallocated q and q̇, and its
+    effort, when it reports one, into ``effort``.
 
     Order and extra joints do not matter. A message is rejected, with a reason, when it names
     none of the controlled joints, misses some, repeats a name, has arrays whose lengths
     disagree with the names, has a NaN/Inf value on a controlled joint, or a stamp that is not
-    finite or goes backwards (but see :meth:`parse` for a restarted driver).
+    finite or goes backwards (but see :meth:`parse` for a restarted driver). The effort is
+    optional (a driver may leave it empty): ``effort_reported`` says whether this message's
+    effort had one finite value per name; it never rejects a message.
 
     :param joints: the controlled joints, in the controller's order.
     """
@@ -26,6 +29,8 @@ class JointStateParser:
         self.k = len(self.joints)
         self.q = np.zeros(self.k)  # [rad] of the last accepted message
         self.v = np.zeros(self.k)  # [rad/s]
+        self.effort = np.zeros(self.k)  # [N·m] the drives' torque of the last step
+        self.effort_reported = False  # whether the last accepted message had a usable effort
         self.last_stamp = -math.inf  # [s]
         self._names_seen: list[str] | None = None  # names of the last in-order message
         self._rebase_candidate: float | None = None  # first stamp of a possible new time base
@@ -37,6 +42,7 @@ class JointStateParser:
         velocity: Sequence[float] | np.ndarray,
         stamp: float,
         stale: bool,
+        effort: Sequence[float] | np.ndarray = (),
     ) -> str:
         """Fill ``q``, ``v`` from a message; return '' or the rejection reason.
 
@@ -59,9 +65,13 @@ class JointStateParser:
             return 'position_length'
         if vel.ndim != 1 or vel.shape[0] != n_names:
             return 'velocity_length'
+        eff = np.asarray(effort, dtype=np.float64)
+        has_effort = eff.ndim == 1 and eff.shape[0] == n_names and n_names > 0
         if same or names == self.joints:
             np.copyto(self.q, pos)
             np.copyto(self.v, vel)
+            if has_effort:
+                np.copyto(self.effort, eff)
             self._names_seen = self.joints
         else:
             if len(set(names)) != len(names):
@@ -74,8 +84,11 @@ class JointStateParser:
                 return 'missing_joints'
             self.q[:] = pos[idx]
             self.v[:] = vel[idx]
+            if has_effort:
+                self.effort[:] = eff[idx]
         if not all_finite(self.q, self.v):
             return 'non_finite'
+        self.effort_reported = has_effort and bool(np.isfinite(self.effort).all())
         stamp = float(stamp)
         if not math.isfinite(stamp):
             return 'bad_stamp'

@@ -110,6 +110,7 @@ class ControllerSupervisor:
         self.defer_detection = False
         self._detect_tau = np.zeros(self.k)  # the torque the pending tick's state followed
         self._detect_stamp: float | None = None  # stamp of the pending detector tick
+        self._use_effort = core.config.detection.use_reported_effort
         self._changed = False  # the last _finish changed its target
         self._window = LoopWindow(self.settings.stats_window)
         self._have_state = False
@@ -134,14 +135,20 @@ class ControllerSupervisor:
         position: Sequence[float] | np.ndarray,
         velocity: Sequence[float] | np.ndarray,
         stamp: float,
+        effort: Sequence[float] | np.ndarray = (),
     ) -> Command | None:
-        """Answer one joint-state message with a command, or ``None`` if it is rejected."""
+        """Answer one joint-state message with a command, or ``None`` if it is rejected.
+
+        ``effort`` [N·m], when the message reports one per name, is the torque the drives
+        applied over the step that led to this state; the detector pairs the state with it
+        (``detection.use_reported_effort``), else with the last command sent.
+        """
         stale = self._missed >= self.settings.stale_ticks and self._bad_reason in (
             '',
             'stamp_backwards',
         )
         try:
-            reason = self._input.parse(names, position, velocity, stamp, stale)
+            reason = self._input.parse(names, position, velocity, stamp, stale, effort)
         except Exception:  # malformed input of any kind is a rejection
             reason = 'malformed'
         if reason:
@@ -377,11 +384,20 @@ class ControllerSupervisor:
         tick is kept for :meth:`detect_pending` (same inputs, same result)."""
         if self.faults.detector is None:
             return
+        tau = self._torque_in_force()
         if self.defer_detection:
-            np.copyto(self._detect_tau, self._last_tau)
+            np.copyto(self._detect_tau, tau)
             self._detect_stamp = stamp
             return
-        self._observe(self._last_tau, stamp)
+        self._observe(tau, stamp)
+
+    def _torque_in_force(self) -> np.ndarray:
+        """The torque that acted over the step before the current state: the state's
+        reported effort when it has one (and ``use_reported_effort``), else the last
+        command sent (which a late or lost command makes wrong)."""
+        if self._use_effort and self._input.effort_reported:
+            return self._input.effort
+        return self._last_tau
 
     def detect_pending(self) -> None:
         """Run the detector tick that ``defer_detection`` kept (call it after the command of

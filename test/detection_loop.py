@@ -58,12 +58,20 @@ def run_loop(
     announce: bool = False,
     inject: tuple[int, float, float] | None = None,
     mismatch: ModelMismatch | None = None,
+    lost: tuple[float, float] | None = None,
+    drop: float = 0.0,
+    effort: bool = True,
 ) -> LoopLog:
     """Run the loop; ``fail`` = (joint, time [s], torque fraction), ``push`` = (on, off [s],
     force [N]); ``tell``: the core gets the detected mask; ``announce``: the core and the
     detector are told of the failure when it happens; ``inject`` = (joint index, time [s],
     torque [N·m]): a torque added to what the emulator applies from then on, unknown to the
-    controller and the detector; ``mismatch``: the emulator's (sensor noise included)."""
+    controller and the detector; ``mismatch``: the emulator's (sensor noise included);
+    ``lost`` = (from, to [s]): the commands sent then never reach the arm, which keeps
+    applying the last one that did (a stalled link); ``drop``: the share of states that
+    never reach the controller (seeded; no command answers them, so the arm keeps the last
+    one); ``effort``: the detector is given the drives' reported effort of the step before
+    each state (the node's ``use_reported_effort``), else the last command sent."""
     core = ControllerCore(load_controller_config(mode='osc', fault_plan={'enabled': False}))
     emu = ArmEmulator(EmulatorConfig(initial_q=q0, mismatch=mismatch or ModelMismatch()))
     emu.reset(np.array(q0))
@@ -72,6 +80,7 @@ def run_loop(
     traj: Trajectory = TriangleTrajectory(x0, t_start=0.05) if triangle else HoldPosition(x0)
     log = LoopLog()
     tau_prev = np.zeros(core.model.nv)
+    rng = np.random.default_rng(5)
     try:
         for i in range(int(round(duration / DT))):
             t = i * DT
@@ -85,9 +94,12 @@ def run_loop(
             on = push is not None and push[0] <= t < push[1]
             emu.set_external_force(push[2] if on and push is not None else (0.0, 0.0, 0.0))
             m = emu.measure() if emu.has_sensor_noise else None
+            if drop > 0.0 and i > 0 and rng.random() < drop:
+                emu.step() if m is not None else emu.advance()  # the last command again
+                continue
             q, v = (m.q, m.v) if m is not None else emu.true_q_v()
             out = core.step(q, v, traj.sample(t), stamp=t)
-            result = detector.step(core.state, tau_prev, t)
+            result = detector.step(core.state, emu.reported_effort if effort else tau_prev, t)
             log.patterns.append(result.pattern)
             log.forces.append(result.force.copy())
             log.z.append(detector.z.copy())
@@ -99,7 +111,8 @@ def run_loop(
             applied = out.tau.copy()
             if inject is not None and t >= inject[1]:
                 applied[inject[0]] += inject[2]
-            emu.set_command(applied)
+            if lost is None or not lost[0] <= t < lost[1]:
+                emu.set_command(applied)
             emu.step() if m is not None else emu.advance()
             tau_prev = out.tau
         log.mask = detector.result.mask.copy()

@@ -106,8 +106,12 @@ class FaultDetector:
         self.result = DetectionResult(mask=np.zeros(nv))
 
     def reset(self) -> None:
-        """Clear the latched failures (the ``~/reset`` of the node); the observer runs on."""
+        """Clear the latched failures (the ``~/reset`` of the node); the observer runs on.
+        A released joint is not evidence until its residual, which still carries the time
+        it was held at 0 N·m, is back under its threshold."""
+        released = self.isolator.latched.copy()
         self.isolator.reset()
+        self.isolator.blocked |= released
         self.result.mask[:] = 0.0
         self.result.failures = ()
         self.result.new_failure = None
@@ -116,9 +120,15 @@ class FaultDetector:
         """Joints the drives report as failed (1.0 = un-actuated, ``Actuation`` convention):
         not evidence for the isolation, never latched by the detector.
 
+        A joint the drives report restored is not evidence until its residual is back under
+        its threshold (the restore's transient, like a stop's, is not a failure).
+
         :raises MalformedInputError: wrong length or values other than 0 and 1.
         """
-        self.isolator.announced[:] = Actuation.from_mask(mask, self.nv).unactuated
+        announced = Actuation.from_mask(mask, self.nv).unactuated
+        isolator = self.isolator
+        isolator.blocked |= isolator.announced & ~announced
+        isolator.announced[:] = announced
 
     def restart(self) -> None:
         """Forget the latches and the residual history."""

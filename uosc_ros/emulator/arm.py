@@ -133,6 +133,7 @@ class ArmEmulator:
         self._reported = np.zeros(k)
         self._told = np.zeros(k)  # the saturated command of the last step
         self._last_braked = False
+        self._hand_mass: float | None = None  # before set_payload added to it [kg]
         self._has_force = False  # mirrors self._force.any()
         self._q = np.zeros(k)
         self._v = np.zeros(k)
@@ -425,6 +426,16 @@ class ArmEmulator:
         )
 
     # --------------------------------------------------------- end effector
+    def set_payload(self, mass: float) -> None:
+        """Carry an unmodelled load: ``mass`` [kg] added to the hand link (at its centre of
+        mass; its inertia unchanged), from the next step. 0 removes it."""
+        if not (np.isfinite(mass) and mass >= 0.0):
+            raise ConfigError(f'payload mass must be finite and >= 0 kg, got {mass}')
+        cid, body, link = self._client, self._body, self._ee
+        if self._hand_mass is None:  # the hand's own mass (with the mismatch's scale)
+            self._hand_mass = float(pb.getDynamicsInfo(body, link, physicsClientId=cid)[0])
+        pb.changeDynamics(body, link, mass=self._hand_mass + float(mass), physicsClientId=cid)
+
     def set_external_force(self, force_xyz: ArrayLike) -> None:
         """Apply ``force_xyz`` [N] (world frame) at the end-effector origin every step.
 

@@ -81,6 +81,7 @@ uosc_controller:
       velocity_noise: 0.01   # [rad/s] expected velocity noise (std)
       noise_sigmas: 6.0      # noise standard deviations a residual must exceed
       persistence: 3         # ticks naming the same joint before it latches
+      min_evidence_rows: 5   # fewer evidence rows declare nothing (a hand force has 3 components)
       max_hand_force: 36.0   # [N] largest push at the hand explained as a push
       isolation_margin: 0.1  # a failure must fit better than a hand force by this
       combined_margin: 0.5   # 'force and failure' must fit better than the force alone by this

@@ -75,6 +75,7 @@ def run_loop(
     core = ControllerCore(load_controller_config(mode='osc', fault_plan={'enabled': False}))
     emu = ArmEmulator(EmulatorConfig(initial_q=q0, mismatch=mismatch or ModelMismatch()))
     emu.reset(np.array(q0))
+    emu.silent_drives = not announce  # a failure nobody announces: the drive reports its command
     detector = FaultDetector(core.model.nv, core.model.limits, config or DetectionConfig(), DT)
     x0 = core.model.ee_position(np.array(q0))
     traj: Trajectory = TriangleTrajectory(x0, t_start=0.05) if triangle else HoldPosition(x0)
@@ -99,7 +100,10 @@ def run_loop(
                 continue
             q, v = (m.q, m.v) if m is not None else emu.true_q_v()
             out = core.step(q, v, traj.sample(t), stamp=t)
-            result = detector.step(core.state, emu.reported_effort if effort else tau_prev, t)
+            reported = emu.reported_effort
+            if inject is not None and t - DT >= inject[1]:  # not the drive's: it is not told
+                reported[inject[0]] -= inject[2]
+            result = detector.step(core.state, reported if effort else tau_prev, t)
             log.patterns.append(result.pattern)
             log.forces.append(result.force.copy())
             log.z.append(detector.z.copy())

@@ -102,6 +102,7 @@ def simulate(case: Case, announce: bool, config: DetectionConfig) -> Run:
     mismatch = ROBUSTNESS if case.mismatch else ModelMismatch()
     emu = ArmEmulator(EmulatorConfig(initial_q=case.q0, mismatch=mismatch))
     emu.reset(q0)
+    emu.silent_drives = not announce  # a silent drive reports its command as its effort
     x0 = MODEL.ee_position(q0)
     traj: Trajectory = (
         TriangleTrajectory(x0, t_start=TRIANGLE_START) if case.triangle else HoldPosition(x0)
@@ -112,7 +113,6 @@ def simulate(case: Case, announce: bool, config: DetectionConfig) -> Run:
     i_fail = int(round(case.t_fail / DT))
     mask = np.zeros(core.model.nv)
     mask[case.joint] = 1.0
-    tau_prev = np.zeros(core.model.nv)
     run = Run([], 0.0, 0.0, np.zeros(n - i_fail))
     noisy = emu.has_sensor_noise
     try:
@@ -127,7 +127,7 @@ def simulate(case: Case, announce: bool, config: DetectionConfig) -> Run:
             q, v = (m.q, m.v) if m is not None else emu.true_q_v()
             target = traj.sample(t)
             out = core.step(q, v, target, stamp=t)
-            result = detector.step(core.state, tau_prev, t)
+            result = detector.step(core.state, emu.reported_effort, t)  # the torque in force
             run.patterns[result.pattern.value] = run.patterns.get(result.pattern.value, 0) + 1
             failure = result.new_failure
             if failure is not None:
@@ -141,7 +141,6 @@ def simulate(case: Case, announce: bool, config: DetectionConfig) -> Run:
                 run.error[i - i_fail] = np.linalg.norm(hand - target.x)
             emu.set_command(out.tau)
             emu.step() if noisy else emu.advance()
-            tau_prev = out.tau
     finally:
         emu.close()
     return run
@@ -298,7 +297,6 @@ def false_alarm_run(minutes: float, config: DetectionConfig, seed: int = 0) -> F
     n = int(round(duration / DT))
     report = FalseAlarmRun(duration, seed, len(pushes), 0, [], {}, np.zeros(7), [])
     lower, upper = core.model.limits.lower + 0.05, core.model.limits.upper - 0.05
-    tau_prev = np.zeros(core.model.nv)
     k, since_push = 0, np.inf
     try:
         for i in tqdm(range(n), desc='false alarms', unit='tick', unit_scale=True, mininterval=5):
@@ -311,7 +309,7 @@ def false_alarm_run(minutes: float, config: DetectionConfig, seed: int = 0) -> F
             emu.set_external_force(pushes[k].force if active else np.zeros(3))
             m = emu.measure()
             out = core.step(m.q, m.v, traj.sample(t), stamp=t)
-            result = detector.step(core.state, tau_prev, t)
+            result = detector.step(core.state, m.effort, t)  # the torque in force
             key = (result.pattern.value, active)
             report.counts[key] = report.counts.get(key, 0) + 1
             report.push_ticks += active
@@ -329,7 +327,6 @@ def false_alarm_run(minutes: float, config: DetectionConfig, seed: int = 0) -> F
                 detector.reset()
             emu.set_command(out.tau)
             emu.step()
-            tau_prev = out.tau
     finally:
         emu.close()
     return report

@@ -25,9 +25,11 @@ class DetectionConfig:
 
     The decision signal z is the residual r through one more first-order stage (gain
     ``smoothing_gain``); the commanded torque goes through the same two stages (c). Per
-    joint i the threshold is θ_i = floor_i + ``relative_threshold`` |c_i| +
+    joint i the threshold is θ_i = floor_i + ``relative_threshold`` (|c_i| + D_i) +
     ``viscous_threshold`` |q̇_i| + ``noise_sigmas`` · ``velocity_noise`` · G ‖A_i,:(q)‖, G
-    [1/s] the white-noise gain of the two stages (``isolation.noise_gain``). A failure
+    [1/s] the white-noise gain of the two stages (``isolation.noise_gain``), D_i the row's
+    dynamics: the inertial torque (A q̈)_i through the same two stages, in magnitude, plus
+    |b_i| (Coriolis and centrifugal). A failure
     latches after ``persistence`` ticks naming the same joint and only if the change-point
     fit of the delivered fraction (``fraction``) over ``fraction_window`` ticks lies in
     [−overload, max_fraction]. See ``uosc_ros.detection.isolation`` for the rules the
@@ -46,14 +48,18 @@ class DetectionConfig:
         (0.4,), 'friction and unmodelled load: one value or one per joint', 'N·m', low=0.0
     )
     relative_threshold: float = spec(
-        0.05, 'model error in proportion to the smoothed command', low=0.0
-    )
+        0.05, "model error in proportion to the smoothed command and the row's dynamics "
+        '(|A qdd| + |b|)', low=0.0,
+    )  # fmt: skip
     viscous_threshold: float = spec(0.1, 'unmodelled viscous friction', 'N·m·s/rad', low=0.0)
     velocity_noise: float = spec(
         0.01, 'expected standard deviation of the measured joint velocity', 'rad/s', low=0.0
     )
     noise_sigmas: float = spec(6.0, 'noise standard deviations a residual must exceed', low=0.0)
     persistence: int = spec(3, 'consecutive ticks naming a joint before it latches', low=1)
+    min_evidence_rows: int = spec(
+        5, 'fewest evidence rows with which a failure is told from a hand force (3 + 2)', low=1
+    )
     max_hand_force: float = spec(
         36.0, 'largest force at the hand explained as a push', 'N', low=0.0, open_low=True
     )

@@ -95,6 +95,7 @@ class FaultDetector:
         self._a = cfg.smoothing_gain * dt
         self.z = np.zeros(nv)  # decision signal [N·m]
         self.command_smoothed = np.zeros(nv)  # c through the same two stages [N·m]
+        self.inertial_smoothed = np.zeros(nv)  # A q̈ through the same two stages [N·m]
         self._tmp = np.zeros(nv)
         window = cfg.fraction_window
         self._d_hist = np.zeros((window, nv))  # ring buffers of d_k and τ_k
@@ -141,6 +142,7 @@ class FaultDetector:
         self.observer.reset()
         self.z[:] = 0.0
         self.command_smoothed[:] = 0.0
+        self.inertial_smoothed[:] = 0.0
         self._filled = self._head = 0
         self.isolator.blocked[:] = False
 
@@ -182,6 +184,16 @@ class FaultDetector:
         np.subtract(self.observer.command_filtered, self.command_smoothed, out=tmp)
         tmp *= a
         self.command_smoothed += tmp
+        np.subtract(self.observer.inertial_filtered, self.inertial_smoothed, out=tmp)
+        tmp *= a
+        self.inertial_smoothed += tmp
+        # The model's error scales with the dynamics in each row: |A q̈| and |b| too, not
+        # only the command (a fall the controller does not hold moves rows it commands
+        # little).
+        dynamics = self.isolator.dynamics
+        np.abs(self.inertial_smoothed, out=dynamics)
+        np.abs(state.b, out=tmp)
+        dynamics += tmp
         head = self._head
         # One sample per single-step measurement (the fraction fit's sums are over steps).
         np.copyto(self._d_hist[head], self.observer.disturbance)

@@ -37,8 +37,10 @@ is evidence for ``impact_hold``: the stop's impulse acts on that joint's row alo
 arm, but in the residual, through the model's inertia error (A_model A_true⁻¹ − I) times
 the impulse, it reaches every row, and the two filter stages carry it for ~5/K. A failure
 is therefore confirmed only by a residual that persists after that transient is over.
-A failure latches after ``persistence`` consecutive ticks naming the same joint; it stays
-until :meth:`FaultIsolator.reset`.
+With fewer than ``min_evidence_rows`` evidence rows (a hand force has three components:
+with four rows or fewer it explains almost any residual of the others) the tick is
+``UNEXPLAINED``. A failure latches after ``persistence`` consecutive ticks naming the same
+joint; it stays until :meth:`FaultIsolator.reset`.
 """
 
 from __future__ import annotations
@@ -113,6 +115,8 @@ class FaultIsolator:
         self._upper = np.asarray(limits.upper, dtype=float) - config.limit_margin
         self._speed = np.asarray(limits.velocity, dtype=float) * config.speed_limit_scale
         self.threshold = np.zeros(nv)  # θ(q) of the last tick [N·m]
+        self.dynamics = np.zeros(nv)  # |A q̈| + |b| smoothed, for the relative term [N·m]
+        self._scale = np.zeros(nv)
         self.latched = np.zeros(nv, dtype=bool)
         self.announced = np.zeros(nv, dtype=bool)  # failures reported by the drives
         self.blocked = np.zeros(nv, dtype=bool)  # near a stop, or its residual not yet back
@@ -121,6 +125,7 @@ class FaultIsolator:
         self._run_joint = -1
         self._run_length = 0
         self._none = TickDecision(ResidualPattern.QUIET, -1, 0.0, np.zeros(3))
+        self._unexplained = TickDecision(ResidualPattern.UNEXPLAINED, -1, 0.0, np.zeros(3))
         self._force = np.zeros(3)  # the kernel's output
 
     def reset(self) -> None:
@@ -131,15 +136,20 @@ class FaultIsolator:
         self._run_joint, self._run_length = -1, 0
 
     def screen(self, z: np.ndarray, c: np.ndarray, state: RobotState) -> bool:
-        """Update the thresholds θ_i = floor_i + ρ |c_i| + ν |q̇_i| + κ σ_v G ‖A_i,:(q)‖ [N·m]
-        (``DetectionConfig``) for the smoothed command c, the blocked joints and the evidence
-        rows; return whether an evidence row is over its threshold."""
+        """Update the thresholds θ_i = floor_i + ρ (|c_i| + D_i) + ν |q̇_i| + κ σ_v G ‖A_i,:(q)‖
+        [N·m] (``DetectionConfig``) for the smoothed command c and the row's dynamics D
+        (``dynamics``: the smoothed |A q̈| plus |b|, filled by the detector), the blocked
+        joints and the evidence rows; return whether an evidence row is over its
+        threshold."""
         cfg = self.config
         np.logical_or(self.latched, self.announced, out=self._excluded)
         self._impact_hold(state.q)
+        scale = self._scale
+        np.abs(c, out=scale)
+        scale += self.dynamics
         over = bool(
             kernels.screen(
-                (z, c, state.A, state.q, state.v),
+                (z, scale, state.A, state.q, state.v),
                 (self._floor, self._noise, cfg.relative_threshold, cfg.viscous_threshold),
                 (self._lower, self._upper, self._speed),
                 (self._excluded, self.blocked),
@@ -167,6 +177,8 @@ class FaultIsolator:
         if not self.screen(z, c, state):
             return self._none
         theta, evidence = self.threshold, self.evidence
+        if np.count_nonzero(evidence) < cfg.min_evidence_rows:
+            return self._unexplained  # too few rows to tell a failure from a hand force
         code, joint, missing = kernels.isolate(
             z,
             c,

@@ -68,6 +68,8 @@ class MomentumObserver:
         self.residual = np.zeros(nv)  # r_k [N·m]
         self.disturbance = np.zeros(nv)  # d_{k−1} of eq. (1), unfiltered [N·m]
         self.command_filtered = np.zeros(nv)  # c_k, the command through the same filter
+        self.inertial = np.zeros(nv)  # A_k (v_{k+1} − v_k) / dt of the last update [N·m]
+        self.inertial_filtered = np.zeros(nv)  # the same through the same filter [N·m]
         self._A = np.zeros((nv, nv))  # A, h, v of the previous measurement
         self._h = np.zeros(nv)
         self._v = np.zeros(nv)
@@ -86,6 +88,7 @@ class MomentumObserver:
         self.residual[:] = 0.0
         self.disturbance[:] = 0.0
         self.command_filtered[:] = 0.0
+        self.inertial_filtered[:] = 0.0
         self._primed = False
         self.ticks = 0
 
@@ -119,9 +122,10 @@ class MomentumObserver:
             d, tmp = self.disturbance, self._tmp
             a = self._a if steps == 1 else 1.0 - (1.0 - self._a) ** steps
             np.subtract(state.v, self._v, out=self._dv)
-            np.dot(self._A, self._dv, out=d)
-            d /= self.dt * steps
-            d -= tau
+            inertial = self.inertial
+            np.dot(self._A, self._dv, out=inertial)
+            inertial /= self.dt * steps
+            np.subtract(inertial, tau, out=d)
             d += self._h  # d_k = A_k (v_{k+1} − v_k)/dt − τ_k + h_k, eq. (1)
             np.subtract(d, self.residual, out=tmp)
             tmp *= a
@@ -129,6 +133,9 @@ class MomentumObserver:
             np.subtract(tau, self.command_filtered, out=tmp)
             tmp *= a
             self.command_filtered += tmp
+            np.subtract(inertial, self.inertial_filtered, out=tmp)
+            tmp *= a
+            self.inertial_filtered += tmp
             self.ticks += 1
         np.copyto(self._A, state.A)
         np.copyto(self._h, state.h)

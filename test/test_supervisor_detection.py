@@ -90,6 +90,8 @@ def run(
 
 @pytest.fixture(scope='module')
 def silent() -> tuple[Run, ControllerSupervisor]:
+    """The silent RShSag run and its supervisor, only read by the tests (no test ticks or
+    resets this supervisor: one that does builds its own)."""
     return run('both')
 
 
@@ -158,11 +160,14 @@ def test_detection_after_the_command_is_the_same_detection(
     np.testing.assert_array_equal(detector.observer.residual, before)
 
 
-def test_detected_failures_latch_until_reset(silent: tuple[Run, ControllerSupervisor]) -> None:
+def test_detected_failures_latch_until_reset() -> None:
     """A detected failure stays when the joint works again (restored in a new emulator,
     the supervisor kept), and ``reset`` clears it: the core's mask and the detected mask
-    are all zero afterwards, and reset reports that it cleared something (then nothing)."""
-    _, sup = silent
+    are all zero afterwards, and reset reports that it cleared something (then nothing).
+    The test ticks and resets its supervisor, so it runs the silent failure itself rather
+    than change the module's ``silent`` run under the tests that read it."""
+    first, sup = run('both')
+    assert np.isfinite(first.first(SHOULDER))
     log, sup = run('both', fail=None, duration=0.1, sup=sup, t0=1.0)
     assert all(list(m) == SHOULDER for m in log.detected)
     assert all(list(m) == SHOULDER for m in log.core_mask)

@@ -143,22 +143,29 @@ def _tick(node: ControllerNode) -> None:
 
 def test_a_gain_change_reaches_the_core(controller: Any) -> None:
     """set_parameters osc.kp and task_qp.h_a: accepted, get_parameters reads them back, and
-    the core's next tick equals that of a core built here with the new values."""
+    the core's next tick equals that of a core built here with the new values. The node is
+    the module's: both values are set back afterwards (and read back as they were)."""
     node, client, _, _ = controller
-    ok, reason = client.set(osc__kp=double(123.0))
-    assert ok, reason
-    ok, reason = client.set(task_qp__h_a=doubles([2.0, 50.0, 70.0]))
-    assert ok, reason
-    assert client.get('osc.kp').double_value == 123.0
-    assert list(client.get('task_qp.h_a').double_array_value) == [2.0, 50.0, 70.0]
-    _tick(node)
-    out = node.supervisor.last_output
-    assert out is not None
-    reference = ControllerCore(with_changes(load_controller_config(), {
-        'osc.kp': 123.0, 'task_qp.h_a': [2.0, 50.0, 70.0]}))  # fmt: skip
-    reference.posture = node.stack.core.posture.copy()
-    tau = reference.step(Q0, V0, TaskTarget(out.x_des), 0.001).tau
-    np.testing.assert_allclose(out.tau, tau, rtol=0.0, atol=1e-12)
+    assert node.stack.core.config == load_controller_config(), 'the node was left changed'
+    kp, h_a = client.get('osc.kp'), client.get('task_qp.h_a')
+    try:
+        ok, reason = client.set(osc__kp=double(123.0))
+        assert ok, reason
+        ok, reason = client.set(task_qp__h_a=doubles([2.0, 50.0, 70.0]))
+        assert ok, reason
+        assert client.get('osc.kp').double_value == 123.0
+        assert list(client.get('task_qp.h_a').double_array_value) == [2.0, 50.0, 70.0]
+        _tick(node)
+        out = node.supervisor.last_output
+        assert out is not None
+        reference = ControllerCore(with_changes(load_controller_config(), {
+            'osc.kp': 123.0, 'task_qp.h_a': [2.0, 50.0, 70.0]}))  # fmt: skip
+        reference.posture = node.stack.core.posture.copy()
+        tau = reference.step(Q0, V0, TaskTarget(out.x_des), 0.001).tau
+        np.testing.assert_allclose(out.tau, tau, rtol=0.0, atol=1e-12)
+    finally:
+        assert client.set(osc__kp=kp, task_qp__h_a=h_a)[0]
+    assert node.stack.core.config == load_controller_config()
 
 
 def test_an_invalid_or_read_only_change_is_refused_whole(controller: Any) -> None:
@@ -185,17 +192,38 @@ def test_an_invalid_or_read_only_change_is_refused_whole(controller: Any) -> Non
 
 
 def test_mode_and_limits_change_at_run_time(controller: Any) -> None:
-    """mode and torque_upper are applied (the core's mode; no torque above the new limit)."""
+    """mode and the torque limits are applied: the core's mode is qp, and with the limits
+    set to ±3 N·m (the tick of this state in qp without them asks for less than −3 N·m on
+    some joints, so they bind) no torque is outside them while some joint's torque is at
+    +3 N·m and another's at −3 N·m (to 1e-6 N·m: the QP's active bounds). The
+    node is the module's: mode and limits are set back afterwards (unset, as in the YAML;
+    the core's configuration is the YAML's again)."""
     node, client, _, _ = controller
-    ok, reason = client.set(mode=ParameterValue(type=ParameterType.PARAMETER_STRING,
-                                                string_value='qp'))  # fmt: skip
-    assert ok, reason
-    assert node.stack.core.mode == 'qp' and node.stack.core.config.mode == 'qp'
-    ok, reason = client.set(torque_upper=doubles([3.0] * 7))
-    assert ok, reason
-    _tick(node)
-    out = node.supervisor.last_output
-    assert out is not None and np.all(out.tau <= 3.0)
+    assert node.stack.core.config == load_controller_config(), 'the node was left changed'
+    mode = client.get('mode')
+    try:
+        ok, reason = client.set(mode=ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                                    string_value='qp'))  # fmt: skip
+        assert ok, reason
+        assert node.stack.core.mode == 'qp' and node.stack.core.config.mode == 'qp'
+        _tick(node)
+        free = node.supervisor.last_output
+        assert free is not None and min(free.tau) < -3.0, free.tau
+        ok, reason = client.set(torque_upper=doubles([3.0] * 7))
+        assert ok, reason
+        ok, reason = client.set(torque_lower=doubles([-3.0] * 7))
+        assert ok, reason
+        _tick(node)
+        out = node.supervisor.last_output
+        assert out is not None and np.all(np.isfinite(out.tau))
+        assert np.all(np.abs(out.tau) <= 3.0 + 1e-9), out.tau
+        assert np.any(np.abs(out.tau - 3.0) <= 1e-6), out.tau  # the upper limit is reached
+        assert np.any(np.abs(out.tau + 3.0) <= 1e-6), out.tau  # and the lower one
+    finally:
+        assert client.set(mode=mode)[0]
+        assert client.set(torque_upper=doubles([]))[0]  # unset in the YAML: the URDF's
+        assert client.set(torque_lower=doubles([]))[0]
+    assert node.stack.core.config == load_controller_config()
 
 
 def _diagnostics(tester: Node, executor: Any, timeout: float) -> dict[str, Any]:

@@ -32,7 +32,10 @@ from uosc_ros.resources import urdf_path
 
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])
 V0 = np.array([0.1, -0.2, 0.05, 0.3, -0.1, 0.2, 0.0])
-pytestmark = [pytest.mark.timeout(60), pytest.mark.ros]
+pytestmark = [pytest.mark.timeout(240), pytest.mark.ros]
+# [s] hang guard of every wait on a message, a count or a stamp: the condition decides, not
+# the time (a loaded machine delays; only a node that never answers reaches it)
+WAIT = 30.0
 
 
 def _hand_pinocchio(q_arm: np.ndarray) -> Any:
@@ -154,8 +157,19 @@ def _step(driver: Driver, executor: Any, n: int = 1) -> int:
     for _ in range(n):
         before = len(driver.commands)
         stamp = driver.send()
-        assert spin_until(executor, lambda b=before: len(driver.commands) > b, 5.0)
+        assert spin_until(executor, lambda b=before: len(driver.commands) > b, WAIT)
     return stamp
+
+
+def _step_until(driver: Driver, executor: Any, predicate: Any, limit: int = 5000) -> int:
+    """Send joint states one by one (each answered) until ``predicate()``; the last stamp.
+    ``limit`` states is the hang guard."""
+    for _ in range(limit):
+        stamp = _step(driver, executor)
+        executor.spin_once(timeout_sec=0.001)
+        if predicate():
+            return stamp
+    raise AssertionError(f'not reached in {limit} joint states')
 
 
 def test_one_command_per_joint_state_with_stamped_terms(ros) -> None:
@@ -164,9 +178,9 @@ def test_one_command_per_joint_state_with_stamped_terms(ros) -> None:
     driver, controller, executor = ros
     # This test's pace is not 1 kHz: keep the staleness timer out of the command count.
     controller.supervisor.settings = SupervisorConfig(stale_ticks=10**6)
-    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
+    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, WAIT)
     stamp = _step(driver, executor, 60)
-    spin_until(executor, lambda: stamp in driver.terms['x_dd_predicted'], 2.0)
+    assert spin_until(executor, lambda: stamp in driver.terms['x_dd_predicted'], WAIT)
     for name in DISTURBANCE_TERMS:
         assert stamp in driver.terms[name], name
     tau = driver.commands[-1]
@@ -179,20 +193,22 @@ def test_one_command_per_joint_state_with_stamped_terms(ros) -> None:
 
 
 def test_fault_mask_and_staleness(ros) -> None:
-    """A fault mask makes the next command exactly 0 on RShSag; without joint states the
-    timer keeps sending the safe command and /diagnostics reports 'stale'."""
-    driver, _, executor = ros
-    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
+    """A fault mask makes the next command exactly 0 on RShSag (the next state after the
+    node has the mask: waited for on the node, not for a fixed time); without joint states
+    the timer keeps sending the safe command and /diagnostics reports 'stale'."""
+    driver, controller, executor = ros
+    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, WAIT)
     _step(driver, executor, 5)
+    assert spin_until(executor, lambda: driver.mask_pub.get_subscription_count() > 0, WAIT)
     driver.mask_pub.publish(Float64MultiArray(data=[1.0, 0, 0, 0, 0, 0, 0]))
-    spin_until(executor, lambda: False, 0.2)
+    assert spin_until(executor, lambda: controller.supervisor.fault_mask[0] == 1.0, WAIT)
     _step(driver, executor, 1)
     assert driver.commands[-1][0] == 0.0
     n = len(driver.commands)
-    assert spin_until(executor, lambda: len(driver.commands) > n + 5, 3.0)
+    assert spin_until(executor, lambda: len(driver.commands) > n + 5, WAIT)
     assert all(np.all(np.isfinite(c)) and c[0] == 0.0 for c in driver.commands[n:])
     assert spin_until(
-        executor, lambda: any(d['safe_mode_reason'] == 'stale' for d in driver.diags), 3.0
+        executor, lambda: any(d['safe_mode_reason'] == 'stale' for d in driver.diags), WAIT
     )
 
 
@@ -200,19 +216,20 @@ def test_mode_parameter_services_and_target(ros) -> None:
     """mode switches at run time through the parameter service, an unknown mode and a
     read-only setting are refused; ~/target moves the reference; ~/start_triangle starts
     the Fig. 5 triangle from there: the reference leaves the goal on the next ticks,
-    travelling at most the triangle's side from it (~/reset: the latched-fault test)."""
+    travelling at most the triangle's side from it (~/reset: the latched-fault test). The
+    target is waited for by stepping until the reference is at it (no fixed wait)."""
     driver, controller, executor = ros
     controller.supervisor.settings = SupervisorConfig(stale_ticks=10**6)  # not a 1 kHz pace
-    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
+    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, WAIT)
     _step(driver, executor, 3)
     client = driver.create_client(SetParameters, '/uosc_controller/set_parameters')
-    assert client.wait_for_service(timeout_sec=5.0)
+    assert client.wait_for_service(timeout_sec=WAIT)
 
     def set_param(name: str, value: ParameterValue) -> bool:
         future = client.call_async(
             SetParameters.Request(parameters=[ParameterMsg(name=name, value=value)])
         )
-        assert spin_until(executor, future.done, 5.0)
+        assert spin_until(executor, future.done, WAIT)
         return bool(future.result().results[0].successful)
 
     string = ParameterType.PARAMETER_STRING
@@ -228,21 +245,21 @@ def test_mode_parameter_services_and_target(ros) -> None:
     target = PointStamped()
     target.header.frame_id = 'world'
     target.point.x, target.point.y, target.point.z = goal.tolist()
+    assert spin_until(executor, lambda: driver.target_pub.get_subscription_count() > 0, WAIT)
     driver.target_pub.publish(target)
-    spin_until(executor, lambda: False, 0.2)
-    _step(driver, executor, 2)
-    assert spin_until(executor, lambda: np.allclose(driver.reference[-1], goal), 2.0)
+    _step_until(driver, executor, lambda: bool(driver.reference)
+                and np.allclose(driver.reference[-1], goal))  # fmt: skip
     n = len(driver.reference)
     _step(driver, executor, 20)
-    assert spin_until(executor, lambda: len(driver.reference) >= n + 20, 2.0)
+    assert spin_until(executor, lambda: len(driver.reference) >= n + 20, WAIT)
     np.testing.assert_allclose(driver.reference[-1], goal)  # held without the triangle
     trig = driver.create_client(Trigger, '/uosc_controller/start_triangle')
-    assert trig.wait_for_service(timeout_sec=5.0)
+    assert trig.wait_for_service(timeout_sec=WAIT)
     future = trig.call_async(Trigger.Request())
-    assert spin_until(executor, future.done, 5.0)
+    assert spin_until(executor, future.done, WAIT)
     n = len(driver.reference)
     _step(driver, executor, 50)
-    assert spin_until(executor, lambda: len(driver.reference) >= n + 50, 2.0)
+    assert spin_until(executor, lambda: len(driver.reference) >= n + 50, WAIT)
     moved = np.array([np.linalg.norm(r - goal) for r in driver.reference[n:]])
     assert moved[-1] > 1e-6, moved  # the reference travels along the triangle
     assert (
@@ -262,12 +279,14 @@ def test_reset_clears_a_latched_fault_and_control_resumes(ros) -> None:
     ~/ee_reference carries its stamp), and neither more good states nor removing the cause
     (mode osc) clear it. ~/reset does: the states sent after it are answered by the law
     again (their stamps on ~/ee_reference), /diagnostics reports no safe mode, and a second
-    reset finds nothing latched. Every command stays within ±0.01 N·m."""
+    reset finds nothing latched. Every command stays within ±0.01 N·m. That no latched
+    state was answered is read once the answers after the reset have arrived (one topic
+    from one publisher arrives in order: a latched answer would have come before them)."""
     driver, controller, executor = ros
     controller.supervisor.settings = replace(
         controller.supervisor.settings, stale_ticks=10**6
     )  # not a 1 kHz pace: keep staleness out of it
-    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
+    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, WAIT)
 
     def reason() -> str:
         return driver.diags[-1]['safe_mode_reason'] if driver.diags else ''
@@ -278,35 +297,34 @@ def test_reset_clears_a_latched_fault_and_control_resumes(ros) -> None:
             break
     assert reason().startswith('latched:qp_failure'), reason()
     client = driver.create_client(SetParameters, '/uosc_controller/set_parameters')
-    assert client.wait_for_service(timeout_sec=5.0)
+    assert client.wait_for_service(timeout_sec=WAIT)
     value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value='osc')
     future = client.call_async(
         SetParameters.Request(parameters=[ParameterMsg(name='mode', value=value)])
     )
-    assert spin_until(executor, future.done, 5.0) and future.result().results[0].successful
+    assert spin_until(executor, future.done, WAIT) and future.result().results[0].successful
     first = driver.ticks + 1
     last = _step(driver, executor, 30)
-    spin_until(executor, lambda: False, 0.2)
     latched = set(range(first * 1_000_000, last + 1, 1_000_000))
-    assert not latched & set(driver.stamps['ee_reference']), 'the law answered while latched'
     driver.diags.clear()
-    assert spin_until(executor, lambda: bool(driver.diags), 3.0)
+    assert spin_until(executor, lambda: bool(driver.diags), WAIT)
     assert reason().startswith('latched:qp_failure'), reason()
     reset = driver.create_client(Trigger, '/uosc_controller/reset')
-    assert reset.wait_for_service(timeout_sec=5.0)
+    assert reset.wait_for_service(timeout_sec=WAIT)
 
     def call_reset() -> Trigger.Response:
         future = reset.call_async(Trigger.Request())
-        assert spin_until(executor, future.done, 5.0)
+        assert spin_until(executor, future.done, WAIT)
         return future.result()
 
     assert 'qp_failure' in call_reset().message
     first = driver.ticks + 1
     last = _step(driver, executor, 30)
     after = set(range(first * 1_000_000, last + 1, 1_000_000))
-    assert spin_until(executor, lambda: after <= set(driver.stamps['ee_reference']), 3.0)
+    assert spin_until(executor, lambda: after <= set(driver.stamps['ee_reference']), WAIT)
+    assert not latched & set(driver.stamps['ee_reference']), 'the law answered while latched'
     driver.diags.clear()
-    assert spin_until(executor, lambda: bool(driver.diags), 3.0)
+    assert spin_until(executor, lambda: bool(driver.diags), WAIT)
     assert reason() == '' and driver.diags[-1]['mode'] == 'osc', driver.diags[-1]
     assert call_reset().message == 'nothing latched'
     commands = np.array(driver.commands)
@@ -319,8 +337,12 @@ def test_cartesian_interfaces_and_frames(ros, capfd: pytest.CaptureFixture[str])
     ~/target_pose moves the reference to its position and warns once that the orientation
     is ignored; a target or target pose in another frame than world is rejected (the
     reference stays), counted in /diagnostics with the frame in the reason, logged as an
-    error."""
+    error. Every wait is on a message or a count (the pose's stamp, the reference at the
+    goal, the rejection count), none for a fixed time."""
     driver, controller, executor = ros
+    controller.supervisor.settings = replace(  # not a 1 kHz pace: keep staleness out of it
+        controller.supervisor.settings, stale_ticks=10**6
+    )
     poses: dict[int, PoseStamped] = {}
     points: dict[int, np.ndarray] = {}
 
@@ -335,10 +357,17 @@ def test_cartesian_interfaces_and_frames(ros, capfd: pytest.CaptureFixture[str])
         deep,
     )
     pose_pub = driver.create_publisher(PoseStamped, '/uosc_controller/target_pose', 10)
-    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
-    spin_until(executor, lambda: False, 0.3)  # the subscriptions above matched
-    stamp = _step(driver, executor, 3)
-    assert spin_until(executor, lambda: stamp in poses and stamp in points, 2.0)
+    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, WAIT)
+    assert spin_until(
+        executor,
+        lambda: (
+            pose_pub.get_subscription_count() > 0
+            and driver.target_pub.get_subscription_count() > 0
+        ),
+        WAIT,
+    )
+    _step_until(driver, executor, lambda: bool(set(poses) & set(points)))
+    stamp = max(set(poses) & set(points))
     pose = poses[stamp]
     assert pose.header.frame_id == 'world'
     p, o = pose.pose.position, pose.pose.orientation
@@ -354,22 +383,25 @@ def test_cartesian_interfaces_and_frames(ros, capfd: pytest.CaptureFixture[str])
         msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = goal.tolist()
         msg.pose.orientation.z = msg.pose.orientation.w = 0.5**0.5
         pose_pub.publish(msg)
-        spin_until(executor, lambda: False, 0.2)
 
     goal = np.array([0.25, -0.15, 0.05])
     send_pose('world', goal)
     send_pose('world', goal)
-    _step(driver, executor, 2)
-    assert spin_until(executor, lambda: np.allclose(driver.reference[-1], goal), 2.0)
+    _step_until(driver, executor, lambda: bool(driver.reference)
+                and np.allclose(driver.reference[-1], goal))  # fmt: skip
     bad = PointStamped()
     bad.header.frame_id = 'base_link'
     bad.point.x = 1.0
     driver.target_pub.publish(bad)
     send_pose('tool0', np.zeros(3))
-    _step(driver, executor, 2)
-    np.testing.assert_allclose(driver.reference[-1], goal)
     driver.diags.clear()
-    assert spin_until(executor, lambda: bool(driver.diags), 3.0)
+    assert spin_until(  # both rejections counted (and so both world poses taken before)
+        executor, lambda: bool(driver.diags) and driver.diags[-1]['rejected_targets'] == '2', WAIT
+    ), driver.diags[-1:]
+    n = len(driver.reference)
+    _step(driver, executor, 2)
+    assert spin_until(executor, lambda: len(driver.reference) >= n + 2, WAIT)
+    np.testing.assert_allclose(driver.reference[-1], goal)
     assert driver.diags[-1]['rejected_targets'] == '2'
     assert "'tool0'" in driver.diags[-1]['last_target_rejection']
     err = capfd.readouterr().err
@@ -379,12 +411,12 @@ def test_cartesian_interfaces_and_frames(ros, capfd: pytest.CaptureFixture[str])
 
 def _set_mode(driver: Driver, executor: Any, mode: str) -> bool:
     client = driver.create_client(SetParameters, '/uosc_controller/set_parameters')
-    assert client.wait_for_service(timeout_sec=5.0)
+    assert client.wait_for_service(timeout_sec=WAIT)
     value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=mode)
     future = client.call_async(
         SetParameters.Request(parameters=[ParameterMsg(name='mode', value=value)])
     )
-    assert spin_until(executor, future.done, 5.0)
+    assert spin_until(executor, future.done, WAIT)
     driver.destroy_client(client)
     return bool(future.result().results[0].successful)
 
@@ -398,20 +430,33 @@ def test_publish_terms_every_spreads_the_optional_topics(ros) -> None:
     each optional topic (the eq. 25 terms, ~/ee_position, ~/ee_reference, ~/ee_pose) carries
     the stamp of every third state only, exactly 3 ms apart, and the topics do not all land
     on the same tick (all three stamp phases are used). The hand position published is
-    still Pinocchio's forward kinematics of the state it is stamped with."""
+    still Pinocchio's forward kinematics of the state it is stamped with. Counted on 90
+    states sent once every topic has been heard (so none was still matching): each topic
+    carries exactly 30 of them."""
     driver, controller, executor = ros
     controller.supervisor.settings = replace(controller.supervisor.settings, stale_ticks=10**6)
-    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
-    spin_until(executor, lambda: False, 0.3)  # the driver's subscriptions matched
+    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, WAIT)
+
+    def topics() -> dict[str, list[int]]:
+        return {**{k: sorted(v) for k, v in driver.terms.items()}, **driver.stamps}
+
+    _step_until(driver, executor, lambda: all(topics().values()))  # every topic matched
+    start = driver.ticks * 1_000_000
+    n_before = len(driver.commands)
     n = 90
-    last = _step(driver, executor, n)
-    spin_until(executor, lambda: last - EVERY * 1_000_000 < max(driver.stamps['ee_pose']), 2.0)
-    assert len(driver.commands) == n
-    topics = {**{k: sorted(v) for k, v in driver.terms.items()}, **driver.stamps}
+    _step(driver, executor, n)
+
+    def counted() -> dict[str, np.ndarray]:
+        return {name: np.array([t for t in stamps if t > start]) // 1_000_000
+                for name, stamps in topics().items()}  # fmt: skip
+
+    assert spin_until(
+        executor, lambda: all(len(t) >= n // EVERY for t in counted().values()), WAIT
+    ), {name: len(t) for name, t in counted().items()}
+    assert len(driver.commands) - n_before == n
     phases = set()
-    for name, stamps in topics.items():
-        ticks = np.array(sorted(stamps)) // 1_000_000
-        assert len(ticks) >= n // EVERY - 2, (name, len(ticks))  # (the first may be missed)
+    for name, ticks in counted().items():
+        assert len(ticks) == n // EVERY, (name, len(ticks))
         assert np.all(np.diff(ticks) == EVERY), (name, ticks)
         phases.add(int(ticks[0]) % EVERY)
     assert phases == set(range(EVERY)), phases
@@ -436,22 +481,31 @@ def test_qp_cost_is_published_in_the_qp_modes_only(ros) -> None:
     """~/qp/cost carries one value per answered state in modes qp and dynamics_qp (switched
     to at run time), none in osc and gravity; each is finite and ≥ 0 (both costs are
     weighted sums of squares: eq. 28 with its constant, the dynamics QP's unscaled task and
-    posture terms)."""
+    posture terms). The count starts once the node's ~/qp/cost publisher has matched the
+    driver's subscription (its own count of matched subscriptions, not a wait); each count
+    is waited for (a QP mode's 20 costs, the last state's prediction), and the total is read
+    once the last mode's 20 have arrived: costs of one publisher arrive in order, so a cost
+    sent in osc or gravity would have come before them and been counted."""
     driver, controller, executor = ros
     controller.supervisor.settings = replace(controller.supervisor.settings, stale_ticks=10**6)
-    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
-    spin_until(executor, lambda: False, 0.3)  # the driver's subscriptions matched
+    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, WAIT)
+    cost_pub = controller._cost_pub  # noqa: SLF001 (its match count: the driver hears it)
+    assert spin_until(executor, lambda: cost_pub.get_subscription_count() > 0, WAIT)
+    expected = {'osc': 0, 'qp': 20, 'gravity': 0, 'dynamics_qp': 20}
     counts = {}
     for mode in ('osc', 'qp', 'gravity', 'dynamics_qp'):
         assert _set_mode(driver, executor, mode), mode
         before = len(driver.costs)
         stamp = _step(driver, executor, 20)
-        assert spin_until(executor, lambda s=stamp: s in driver.terms['x_dd_predicted'], 2.0)
-        spin_until(executor, lambda: False, 0.1)
+        assert spin_until(executor, lambda s=stamp: s in driver.terms['x_dd_predicted'], WAIT)
+        assert spin_until(
+            executor, lambda b=before, m=mode: len(driver.costs) - b >= expected[m], WAIT
+        ), mode
         counts[mode] = len(driver.costs) - before
         if mode != 'gravity':
             _check_prediction(driver, stamp)
-    assert counts == {'osc': 0, 'qp': 20, 'gravity': 0, 'dynamics_qp': 20}, counts
+    assert counts == expected, counts
+    assert len(driver.costs) == sum(expected.values())
     costs = np.array(driver.costs)
     assert np.all(np.isfinite(costs)) and np.all(costs >= 0.0), costs
 
@@ -463,27 +517,29 @@ PLAN = ('-p', 'fault_plan.enabled:=true', '-p', 'node.diagnostics_period:=0.05')
 def test_run_time_switch_to_dynamics_qp_starts_the_reaction_worker(ros) -> None:
     """With the fault plan enabled and the node started in osc, no fault-reaction worker
     runs (nothing on /diagnostics about it); ``mode:=dynamics_qp`` through the parameter
-    service starts it: /diagnostics report mode dynamics_qp and the worker alive with its
-    count of precomputed reactions out of 7, and the commands after the switch are the
-    dynamics QP's (x_dd_predicted = J·ABA(τ) + J̇q̇ of the command sent, a cost per tick)."""
+    service starts it: /diagnostics report mode dynamics_qp and the worker alive with
+    exactly 0 of its 7 single-joint reactions precomputed (the driver's states move, |q̇| up
+    to 0.3 rad/s, above the worker's 0.05 rad/s 'at rest': it precomputes only for a
+    resting arm), and the commands after the switch are the dynamics QP's (x_dd_predicted =
+    J·ABA(τ) + J̇q̇ of the command sent, a cost per tick: exactly 20 for 20 states)."""
     driver, controller, executor = ros
     controller.supervisor.settings = replace(controller.supervisor.settings, stale_ticks=10**6)
-    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, 5.0)
+    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, WAIT)
     _step(driver, executor, 5)
     driver.diags.clear()
-    assert spin_until(executor, lambda: len(driver.diags) >= 2, 3.0)
+    assert spin_until(executor, lambda: len(driver.diags) >= 2, WAIT)
     assert driver.diags[-1]['mode'] == 'osc'
     assert not any('fault_reaction_worker' in d for d in driver.diags), driver.diags[-1]
     assert controller.stack.worker is None
     assert _set_mode(driver, executor, 'dynamics_qp')
     before = len(driver.costs)
     stamp = _step(driver, executor, 20)
-    assert spin_until(executor, lambda: stamp in driver.terms['x_dd_predicted'], 2.0)
+    assert spin_until(executor, lambda: stamp in driver.terms['x_dd_predicted'], WAIT)
     _check_prediction(driver, stamp)
     driver.diags.clear()
-    assert spin_until(executor, lambda: len(driver.diags) >= 2, 5.0)
+    assert spin_until(executor, lambda: len(driver.diags) >= 2, WAIT)
     diag = driver.diags[-1]
     assert diag['mode'] == 'dynamics_qp' and diag['fault_reaction_worker'] == 'alive', diag
-    ready, total = diag['fault_reactions_ready'].split('/')
-    assert total == '7' and 0 <= int(ready) <= 7, diag
+    assert diag['fault_reactions_ready'] == '0/7', diag
+    assert spin_until(executor, lambda: len(driver.costs) - before >= 20, WAIT)
     assert len(driver.costs) - before == 20

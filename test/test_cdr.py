@@ -35,7 +35,15 @@ from uosc_ros.nodes.cdr import (
 )
 
 JOINTS = ['RShSag', 'RShLat', 'RShYaw', 'RElbj', 'RForearmPlate', 'RWrj1', 'RWrj2']
-SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# Reproducible: the same 150 examples on every run and machine (derandomize), and no example
+# database carrying a failure found once into later runs (or into another checkout's).
+SETTINGS = settings(
+    max_examples=150,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 
 names_st = st.text(st.characters(blacklist_characters='\x00', codec='utf-8'), max_size=12)
 floats_st = st.floats(allow_nan=True, allow_infinity=True, width=64)

@@ -41,6 +41,9 @@ pytestmark = [pytest.mark.ros]
 
 REPO = Path(__file__).resolve().parent.parent
 STEP_NS = 1_000_000  # 1 ms physics step
+# [s] hang guard of a wait on a report, a count or a stamp: the condition decides, not the
+# time (/diagnostics come every 0.5 s; a loaded machine delays them)
+WAIT = 30.0
 
 
 def _start_emulator(clock_mode: str, log: Path, domain_id: int | None = None) -> subprocess.Popen:
@@ -210,71 +213,86 @@ def test_lockstep_one_step_per_command(lockstep: Probe) -> None:
     )
 
 
+def _rejected_reaches(probe: Probe, key: str, count: int) -> int:
+    """Wait for a /diagnostics report with ``key`` ≥ ``count``; return its value."""
+    assert probe.spin_until(
+        lambda: bool(probe.diagnostics) and int(probe.last_diagnostic()[key]) >= count, WAIT
+    ), (key, count, probe.diagnostics[-1:])
+    return int(probe.last_diagnostic()[key])
+
+
+def _republished_stamp(probe: Probe) -> int:
+    """The stamp of the next joint state to arrive (lockstep republishes the current state
+    while no command comes: the newest step taken)."""
+    n = len(probe.states)
+    assert probe.spin_until(lambda: len(probe.states) > n, WAIT)
+    return _stamp_ns(probe.states[-1])
+
+
 def test_invalid_command_rejected(lockstep: Probe) -> None:
-    """A wrong-length or NaN command does not step the arm and is counted in diagnostics
-    (the count grows by exactly 2)."""
-    lockstep.spin_until(lambda: False, 0.05)
-    assert lockstep.spin_until(lambda: bool(lockstep.diagnostics), 3.0)
+    """A wrong-length or NaN command does not step the arm (the state republished after
+    both were counted has the stamp from before) and is counted in diagnostics (the count
+    grows by exactly 2; each is sent once the previous one is counted, as the command queue
+    is depth 1)."""
+    assert lockstep.spin_until(lambda: bool(lockstep.diagnostics), WAIT)
     rejected = int(lockstep.last_diagnostic()['rejected_commands'])
-    before = max(_stamp_ns(m) for m in lockstep.states)
-    for bad in ([1.0, 2.0, 3.0], [float('nan')] * 7):  # spaced: the command queue is depth 1
+    before = _republished_stamp(lockstep)
+    for i, bad in enumerate(([1.0, 2.0, 3.0], [float('nan')] * 7), start=1):
         lockstep.commands.publish(array_to_float64_multiarray(bad))
-        lockstep.spin_until(lambda: False, 0.2)
+        assert _rejected_reaches(lockstep, 'rejected_commands', rejected + i) == rejected + i
+    assert _republished_stamp(lockstep) == before
     assert max(_stamp_ns(m) for m in lockstep.states) == before
-    lockstep.diagnostics.clear()
-    assert lockstep.spin_until(lambda: bool(lockstep.diagnostics), 3.0)
-    assert int(lockstep.last_diagnostic()['rejected_commands']) == rejected + 2
 
 
 def test_unparsable_command_buffer_rejected(lockstep: Probe) -> None:
     """Serialized commands that do not parse (cut short, an unknown encapsulation) do not step
     the arm and are counted as rejected, like a wrong-length command; a well-formed
-    serialized command of the codec steps it once."""
+    serialized command of the codec steps it once. Waited on the counts and the
+    republished stamp, as in test_invalid_command_rejected."""
     from uosc_ros.nodes.cdr import Float64ArrayEncoder
 
-    lockstep.spin_until(lambda: False, 0.05)
     lockstep.diagnostics.clear()
-    assert lockstep.spin_until(lambda: bool(lockstep.diagnostics), 3.0)
+    assert lockstep.spin_until(lambda: bool(lockstep.diagnostics), WAIT)
     rejected = int(lockstep.last_diagnostic()['rejected_commands'])
-    before = max(_stamp_ns(m) for m in lockstep.states)
+    before = _republished_stamp(lockstep)
     good = Float64ArrayEncoder(7).encode(np.full(7, 0.5))
-    for bad in (good[:30], b'\x00\x06' + good[2:]):  # spaced: the command queue is depth 1
+    for i, bad in enumerate((good[:30], b'\x00\x06' + good[2:]), start=1):
         lockstep.commands.publish(bad)
-        lockstep.spin_until(lambda: False, 0.2)
+        assert _rejected_reaches(lockstep, 'rejected_commands', rejected + i) == rejected + i
+    assert _republished_stamp(lockstep) == before
     assert max(_stamp_ns(m) for m in lockstep.states) == before
-    lockstep.diagnostics.clear()
-    assert lockstep.spin_until(lambda: bool(lockstep.diagnostics), 3.0)
-    assert int(lockstep.last_diagnostic()['rejected_commands']) == rejected + 2
     lockstep.commands.publish(good)
-    assert lockstep.spin_until(lambda: _stamp_ns(lockstep.states[-1]) > before, 5.0)
+    assert lockstep.spin_until(lambda: _stamp_ns(lockstep.states[-1]) > before, WAIT)
     np.testing.assert_array_equal(lockstep.states[-1].effort, np.full(7, 0.5))
 
 
 def test_a_wrench_in_another_frame_is_rejected(lockstep: Probe) -> None:
     """~/external_force in frame 'tool0' is not applied (the emulator reports no external
     force), is counted and its reason names the frame; the same force in 'world' is
-    applied (reported), and a zero wrench removes it."""
+    applied (reported), and a zero wrench removes it. Each wrench's effect is waited for on
+    /diagnostics (the rejection count, the force reported), not for a fixed time."""
     pub = lockstep.node.create_publisher(WrenchStamped, '/arm_emulator/external_force', 10)
-    assert lockstep.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
+    assert lockstep.spin_until(lambda: pub.get_subscription_count() > 0, WAIT)
 
-    def send(frame: str, fx: float) -> dict[str, str]:
+    def send(frame: str, fx: float, until: Callable[[dict[str, str]], bool]) -> dict[str, str]:
         msg = WrenchStamped()
         msg.header.frame_id = frame
         msg.wrench.force.x = fx
         pub.publish(msg)
-        lockstep.spin_until(lambda: False, 0.2)
-        lockstep.diagnostics.clear()
-        assert lockstep.spin_until(lambda: bool(lockstep.diagnostics), 3.0)
+        assert lockstep.spin_until(
+            lambda: bool(lockstep.diagnostics) and until(lockstep.last_diagnostic()), WAIT
+        ), lockstep.diagnostics[-1:]
         return lockstep.last_diagnostic()
 
-    before = int(send('', 0.0)['rejected_wrenches'])
-    rejected = send('tool0', 20.0)
-    assert rejected['external_force'] == '[0.0, 0.0, 0.0]'
+    zero = '[0.0, 0.0, 0.0]'
+    before = int(send('', 0.0, lambda d: d['external_force'] == zero)['rejected_wrenches'])
+    rejected = send('tool0', 20.0, lambda d: int(d['rejected_wrenches']) > before)
+    assert rejected['external_force'] == zero
     assert int(rejected['rejected_wrenches']) == before + 1
     assert "'tool0'" in rejected['last_wrench_rejection']
-    assert send('world', 20.0)['external_force'] == '[20.0, 0.0, 0.0]'
-    cleared = send('', 0.0)
-    assert cleared['external_force'] == '[0.0, 0.0, 0.0]'
+    applied = send('world', 20.0, lambda d: d['external_force'] != zero)
+    assert applied['external_force'] == '[20.0, 0.0, 0.0]'
+    cleared = send('', 0.0, lambda d: d['external_force'] == zero)
     assert int(cleared['rejected_wrenches']) == before + 1
     lockstep.node.destroy_publisher(pub)
 

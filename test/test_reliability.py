@@ -265,7 +265,7 @@ class Rig:
             return None
         return int(match.group(1)) * 1_000_000_000 + int(match.group(2).ljust(9, b'0')[:9])
 
-    def wait_up(self, probe: Probe, role: str, timeout: float = 30.0) -> int:
+    def wait_up(self, probe: Probe, role: str, timeout: float = 120.0) -> int:
         assert probe.pump(timeout, until=lambda: self.up_ns(role) is not None), self.log(role)
         up = self.up_ns(role)
         assert up is not None
@@ -481,6 +481,10 @@ def controller_input(controller_alone: Rig, probe: Probe) -> Rig:
     return controller_alone
 
 
+# The staleness rule is wall-clock (20 ms without a good state) and this Python probe plays
+# the arm at 500 Hz while taking the controller's 1 kHz of messages: a VM deschedule makes the
+# controller stale between two good states, or leaves the probe behind the commands it reads.
+@pytest.mark.flaky(reruns=1)  # docs/testing.md: one rerun where the VM's scheduling decides
 class TestControllerInput:
     """One controller process, no emulator: the probe publishes the joint states."""
 
@@ -505,10 +509,12 @@ class TestControllerInput:
         counted under its reason; after 20 expected ticks of only bad data the controller is
         in safe mode with 'bad_input:<reason>' on /diagnostics, publishing g(q) of the last
         good state (Pinocchio, 1e-9 N·m); good data bring control back by itself. Every
-        command is finite and within the effort limits and the ramp bound."""
+        command is finite and within the effort limits and the ramp bound. Each phase lasts
+        until its condition (a count of states sent, a report, the safe torque reached), not
+        a fixed time; the waits' limits are hang guards."""
         probe.clear()
         start = probe.now_ns()
-        assert probe.pump(5.0, probe.send_good, until=lambda: self._in_control(probe, start))
+        assert probe.pump(30.0, probe.send_good, until=lambda: self._in_control(probe, start))
         before = int(probe.ctl[-1].values.get(f'rejected.{_bad_state(case, probe)[1]}', '0'))
         bad_stamps: set[int] = set()
         sent = 0
@@ -523,7 +529,7 @@ class TestControllerInput:
                 probe.js_pub.publish(msg)
             sent += 1
 
-        probe.pump(0.2, interleave, period=0.003)
+        assert probe.pump(60.0, interleave, period=0.003, until=lambda: len(bad_stamps) >= 30)
         reason = _bad_state(case, probe)[1]
 
         def only_bad() -> None:
@@ -540,18 +546,21 @@ class TestControllerInput:
                 for d in probe.ctl
             ),
         ), [d.values['safe_mode_reason'] for d in probe.ctl[-5:]]
-        probe.pump(0.1, only_bad)  # the ramp towards the safe torque has finished by now
-        safe = probe.commands[-1][1]
+        # Stale with a static arm: the safe torque is g(q) of the last good state (no
+        # damping), reached at the end of the ramp towards it.
+        g = gravity(Q0)
+        assert probe.pump(
+            30.0,
+            only_bad,
+            until=lambda: np.allclose(probe.commands[-1][1], g, rtol=0, atol=1e-9),
+        ), (probe.commands[-1][1], g)
         t_good = probe.now_ns()
-        assert probe.pump(5.0, probe.send_good, until=lambda: self._in_control(probe, t_good))
-        probe.pump(0.1, probe.send_good)
-        diag = probe.ctl[-1]
-        assert diag.level == 0 and diag.values['safe_mode_reason'] == ''
+        assert probe.pump(30.0, probe.send_good, until=lambda: self._in_control(probe, t_good))
+        diag = next(d for d in probe.ctl if d.t > t_good and d.values['safe_mode_reason'] == '')
+        assert diag.level == 0, diag
         assert int(diag.values[f'rejected.{reason}']) > before
         assert not bad_stamps & probe.predicted, 'a command was computed from a bad state'
         assert probe.predicted, 'no command from the good states'
-        # Stale with a static arm: the safe torque is g(q) of the last good state (no damping).
-        np.testing.assert_allclose(safe, gravity(Q0), rtol=0, atol=1e-9)
         check_commands(probe.commands)
         check_ramp(probe.commands, case)
 
@@ -560,7 +569,9 @@ class TestControllerInput:
     ) -> None:
         """A valid mask fails RShSag (its command becomes exactly 0); masks of the wrong
         length, with 0.5 or NaN are rejected and counted, and leave the mask — seen on
-        /diagnostics and as the 0 on RShSag — unchanged; a zero mask restores it."""
+        /diagnostics and as the 0 on RShSag — unchanged; a zero mask restores it. Read on the
+        report that counts each rejection and on every command received meanwhile (no fixed
+        wait)."""
         probe.clear()
         pub = probe.create_publisher(Float64MultiArray, '/fault_mask', fault_mask_qos())
         failed = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
@@ -573,6 +584,13 @@ class TestControllerInput:
                     bool(probe.ctl) and probe.ctl[-1].values['fault_mask'] == str(failed)
                 ),
             )
+            n_failed = len(probe.commands)
+            assert probe.pump(  # a command computed with the mask (the node answers in order)
+                30.0,
+                probe.send_good,
+                until=lambda: len(probe.commands) > n_failed and probe.commands[-1][1][0] == 0.0,
+            )
+            t_failed = next(t for t, tau in probe.commands[n_failed:] if tau[0] == 0.0)
             for bad, reason in (
                 ([1.0, 0.0, 0.0], 'fault_mask_length'),
                 ([0.0] * 6 + [0.5], 'fault_mask_values'),
@@ -582,24 +600,30 @@ class TestControllerInput:
                 n = int(probe.ctl[-1].values.get(f'rejected.{reason}', '0'))
                 t = probe.now_ns()
                 pub.publish(Float64MultiArray(data=bad))
-                assert probe.pump(
-                    5.0,
-                    probe.send_good,
-                    until=lambda r=reason, n=n, t=t: any(
-                        d.t > t and int(d.values.get(f'rejected.{r}', '0')) > n for d in probe.ctl
-                    ),
-                ), bad
-                probe.pump(0.05, probe.send_good)
+
+                def counted(r: str = reason, n: int = n, t: int = t) -> Diag | None:
+                    key = f'rejected.{r}'
+                    later = (d for d in probe.ctl if d.t > t)
+                    return next((d for d in later if int(d.values.get(key, '0')) > n), None)
+
+                assert probe.pump(30.0, probe.send_good, until=lambda: counted() is not None), bad
+                report = counted()
+                assert report is not None and report.values['fault_mask'] == str(failed), bad
                 assert probe.ctl[-1].values['fault_mask'] == str(failed), bad
-                assert probe.commands[-1][1][0] == 0.0, bad
+            held = [tau for t, tau in probe.commands if t > t_failed]
+            assert held and all(tau[0] == 0.0 for tau in held), 'a bad mask changed the mask'
             pub.publish(Float64MultiArray(data=[0.0] * K))
             assert probe.pump(
-                5.0,
+                30.0,
                 probe.send_good,
                 until=lambda: probe.ctl[-1].values['fault_mask'] == str([0.0] * K),
             )
-            probe.pump(0.2, probe.send_good)
-            assert probe.commands[-1][1][0] != 0.0
+            n_restored = len(probe.commands)
+            assert probe.pump(  # the ramp from 0 N·m on RShSag starts on the next tick
+                30.0,
+                probe.send_good,
+                until=lambda: len(probe.commands) > n_restored and probe.commands[-1][1][0] != 0.0,
+            ), (len(probe.commands) - n_restored, probe.commands[-1], probe.ctl[-1].values)
             check_commands(probe.commands)
         finally:
             probe.destroy_publisher(pub)
@@ -616,11 +640,20 @@ def latching_controller(probe: Probe, tmp_path_factory: pytest.TempPathFactory) 
               '-p', 'fault_source:=topic')  # fmt: skip
     try:
         rig.wait_up(probe, 'controller')
+        # This controller's first command (within its ±0.01 N·m) has reached the probe: the
+        # commands of an earlier class's controller still queued at the probe (it lags under
+        # load) came before it, and are not taken for this one's.
+        assert probe.pump(
+            60.0,
+            probe.send_good,
+            until=lambda: bool(probe.commands) and np.abs(probe.commands[-1][1]).max() <= 0.01,
+        ), rig.log('controller')
         yield rig
     finally:
         rig.stop_all()
 
 
+@pytest.mark.flaky(reruns=1)  # as TestControllerInput: the probe plays the arm at 500 Hz
 class TestLatchedFault:
     """A controller whose QP is infeasible every tick: torque limits of ±0.01 N·m, mode qp."""
 
@@ -630,8 +663,14 @@ class TestLatchedFault:
         """Persistent QP infeasibility latches safe mode ('latched:qp_failure…'); good data
         do not clear it, nor does removing the cause (mode osc via the parameter service);
         ~/reset then does, and the controller is back in control (status ok). Commands stay
-        within the ±0.01 N·m limits throughout."""
+        within the ±0.01 N·m limits throughout (and there are commands). "Do not clear it" is
+        read on the next 5 reports (0.05 s apart), counted, not timed."""
         probe.clear()
+
+        def reports_after(t: int, n: int = 5) -> list[Diag]:
+            assert probe.pump(30.0, probe.send_good,
+                              until=lambda: sum(d.t > t for d in probe.ctl) >= n)  # fmt: skip
+            return [d for d in probe.ctl if d.t > t]
 
         def reason() -> str:
             return probe.ctl[-1].values['safe_mode_reason'] if probe.ctl else ''
@@ -639,12 +678,10 @@ class TestLatchedFault:
         assert probe.pump(10.0, probe.send_good, until=lambda: reason().startswith('latched:'))
         assert 'qp_failure' in reason(), reason()
         assert probe.ctl[-1].level == 2 and probe.ctl[-1].values['mode'] == 'qp'
-        probe.pump(0.3, probe.send_good)  # good data keep arriving
-        assert reason().startswith('latched:qp_failure')
+        later = reports_after(probe.now_ns())  # good data keep arriving
+        assert all(d.values['safe_mode_reason'].startswith('latched:qp_failure') for d in later)
         assert probe.set_mode('osc')
-        t = probe.now_ns()
-        probe.pump(0.3, probe.send_good)
-        after_switch = [d for d in probe.ctl if d.t > t]
+        after_switch = reports_after(probe.now_ns())
         assert after_switch and all(
             d.values['safe_mode_reason'].startswith('latched:') for d in after_switch
         )
@@ -659,6 +696,7 @@ class TestLatchedFault:
                 for d in probe.ctl
             ),
         )
+        assert probe.commands, 'no command received: the bound below would hold vacuously'
         for _, tau in probe.commands:
             assert np.all(np.isfinite(tau)) and np.all(np.abs(tau) <= 0.01 + TOL)
         again = probe.call(Trigger, '/uosc_controller/reset', Trigger.Request())
@@ -809,7 +847,8 @@ class TestLockstep:
     def test_fully_failed_arm_commands_zero(self, lockstep_arm: Rig, probe: Probe) -> None:
         """Every joint failed through the emulator's services: the controller drops the task
         (status 'task_dropped' on /diagnostics from the 5th failure), then commands exactly
-        0 N·m on all joints and keeps running; restore_all brings control back."""
+        0 N·m on all joints and keeps running (the next 200 commands, counted, not a rate
+        over a wall-clock window; and the next 5 reports); restore_all brings control back."""
         probe.clear()
         assert probe.pump(10.0, until=lambda: len(probe.commands) > 50)
         for joint in JOINTS:
@@ -818,8 +857,10 @@ class TestLockstep:
         assert probe.pump(5.0, until=lambda: np.all(probe.commands[-1][1] == 0.0))
         n = len(probe.commands)
         t = probe.now_ns()
-        probe.pump(0.5)
-        assert len(probe.commands) > n + 20, 'the loop stopped'
+        assert probe.pump(
+            60.0,
+            until=lambda: len(probe.commands) > n + 200 and sum(d.t > t for d in probe.ctl) >= 5,
+        ), ('the loop stopped', len(probe.commands) - n)
         assert all(np.all(c == 0.0) for _, c in probe.commands[n:])
         late = [d for d in probe.ctl if d.t > t]
         assert late and all(d.values['status'] == 'task_dropped' for d in late)

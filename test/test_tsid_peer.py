@@ -200,9 +200,10 @@ def test_tsid_missing_env_and_bad_joints(
 
 
 def test_tsid_closed_loop_with_emulator_and_failure(peer: TsidPeer) -> None:
-    """Closed loop on the pybullet emulator, RShSag failed at 0.3 s (recoverable posture):
-    TSID answers every tick ('ok'), never commands the failed joint (≤ 1e-9 N·m), and holds
-    the hand within 2 mm of the start (measured about 0.2 mm over 3 s)."""
+    """Closed loop on the pybullet emulator for 3 s (3000 ticks of 1 ms), RShSag failed at
+    0.3 s (recoverable posture): TSID answers every tick ('ok'), never commands the failed
+    joint (≤ 1e-9 N·m), and holds the hand within 2 mm of the start over the whole 3 s
+    (measured about 0.2 mm)."""
     from uosc_ros.emulator.arm import ArmEmulator
     from uosc_ros.emulator.config import EmulatorConfig
 
@@ -210,7 +211,7 @@ def test_tsid_closed_loop_with_emulator_and_failure(peer: TsidPeer) -> None:
         meas = emu.reset(Q_RECOVERABLE)
         target = TaskTarget(emu.ee_position())
         errors = []
-        for i in range(800):
+        for i in range(3000):
             if i == 300:
                 emu.fail_joint('RShSag')
             tau, _ = peer.solve(meas.q, meas.v, target, emu.fault_mask, meas.time)
@@ -219,7 +220,7 @@ def test_tsid_closed_loop_with_emulator_and_failure(peer: TsidPeer) -> None:
             emu.set_command(tau)
             meas = emu.step()
             errors.append(np.linalg.norm(emu.ee_position() - target.x))
-    assert max(errors) < 2e-3
+    assert len(errors) == 3000 and max(errors) < 2e-3, max(errors)
 
 
 def naive_cases() -> list[np.ndarray]:

@@ -32,6 +32,20 @@ def start_node(module: str, *ros_args: str, log: Path) -> subprocess.Popen[bytes
     )
 
 
+def start_executable(path: Path, *args: str, log: Path) -> subprocess.Popen[bytes]:
+    """Start the installed executable ``path`` (a console script) with ``args``, in its own
+    process group, output to ``log``; this checkout's package first on the path, as
+    :func:`start_node` does."""
+    env = dict(os.environ)
+    env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
+    env['PYTHONUNBUFFERED'] = '1'
+    handle = log.open('wb')
+    return subprocess.Popen(
+        [str(path), *args], stdout=handle, stderr=subprocess.STDOUT, env=env,
+        start_new_session=True,
+    )  # fmt: skip
+
+
 stop_node = stop_process_group  # the tests' name for it
 
 

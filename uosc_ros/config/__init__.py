@@ -6,6 +6,15 @@
 validating itself. ROS parameter names are the dotted paths (``dynamics_qp.slack_weight``).
 """
 
+from uosc_ros.config.choices import (
+    Choice,
+    ClockMode,
+    ExecutorKind,
+    FaultPlanKind,
+    FaultSource,
+    Mode,
+    TextEnum,
+)
 from uosc_ros.config.controller import COMAN_JOINTS, MODES, ControllerConfig
 from uosc_ros.config.detection import FAULT_SOURCES, DetectionConfig
 from uosc_ros.config.mapping import (
@@ -33,14 +42,21 @@ __all__ = [
     'MODES',
     'NODE_GROUP',
     'NODE_NAME',
+    'Choice',
+    'ClockMode',
     'ControllerConfig',
     'DetectionConfig',
     'DynamicsQpConfig',
+    'ExecutorKind',
     'FaultPlanConfig',
+    'FaultPlanKind',
+    'FaultSource',
+    'Mode',
     'OscConfig',
     'ReferenceConfig',
     'SupervisorConfig',
     'TaskQpConfig',
+    'TextEnum',
     'controller_config_from_mapping',
     'flatten',
     'load_controller_config',

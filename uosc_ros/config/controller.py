@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from uosc_ros.config.choices import FaultSource, Mode
 from uosc_ros.config.detection import FAULT_SOURCES, DetectionConfig
 from uosc_ros.config.parts import (
     DynamicsQpConfig,
@@ -18,7 +19,7 @@ from uosc_ros.config.spec import spec
 from uosc_ros.errors import ConfigError
 from uosc_ros.resources import urdf_path
 
-MODES: tuple[str, ...] = ('gravity', 'osc', 'qp', 'dynamics_qp')
+MODES: tuple[str, ...] = Mode.values()  # ('gravity', 'osc', 'qp', 'dynamics_qp')
 COMAN_JOINTS: tuple[str, ...] = (
     'RShSag',
     'RShLat',
@@ -41,7 +42,7 @@ class ControllerConfig:
     urdf: str = spec('', 'URDF file; empty: the packaged COMAN+ right arm')
     joints: tuple[str, ...] = spec(COMAN_JOINTS, 'the controlled joints, in the order of arrays')
     ee_frame: str = spec('RBall', 'the hand frame of the 3-D position task')
-    mode: str = spec('osc', 'control law', choices=MODES, runtime=True)
+    mode: Mode = spec(Mode.OSC, 'control law', choices=MODES, runtime=True)
     torque_lower: tuple[float, ...] = spec(
         (), 'lower torque limit per joint; empty: −effort limit of the URDF', 'N·m', high=0.0,
         runtime=True,
@@ -50,8 +51,8 @@ class ControllerConfig:
         (), 'upper torque limit per joint; empty: +effort limit of the URDF', 'N·m', low=0.0,
         runtime=True,
     )  # fmt: skip
-    fault_source: str = spec(
-        'both',
+    fault_source: FaultSource = spec(
+        FaultSource.BOTH,
         'where failed joints come from: the fault_mask topic, the momentum observer, or both '
         '(the union)',
         choices=FAULT_SOURCES,
@@ -65,8 +66,8 @@ class ControllerConfig:
     detection: DetectionConfig = field(default_factory=DetectionConfig)
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ConfigError(f'mode must be one of {MODES}, got {self.mode!r}')
+        # The choices arrive as the strings of a file or a parameter: parsed here, once.
+        object.__setattr__(self, 'mode', Mode.parse(self.mode, 'mode'))
         if not self.joints or len(set(self.joints)) != len(self.joints):
             raise ConfigError(f'joints must be non-empty and unique, got {list(self.joints)}')
         k = len(self.joints)
@@ -78,10 +79,8 @@ class ControllerConfig:
             raise ConfigError('torque_lower must be <= 0 (a failed joint gets 0 N·m)')
         if self.torque_upper and min(self.torque_upper) < 0.0:
             raise ConfigError('torque_upper must be >= 0 (a failed joint gets 0 N·m)')
-        if self.fault_source not in FAULT_SOURCES:
-            raise ConfigError(
-                f'fault_source must be one of {FAULT_SOURCES}, got {self.fault_source!r}'
-            )
+        source = FaultSource.parse(self.fault_source, 'fault_source')
+        object.__setattr__(self, 'fault_source', source)
         self.detection.check_period(self.supervisor.tick_period)
         if len(self.detection.threshold_floor) not in (1, k):
             raise ConfigError(f'detection.threshold_floor must have 1 or {k} entries')

@@ -13,10 +13,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from uosc_ros.config.choices import FaultSource
 from uosc_ros.config.spec import spec
 from uosc_ros.errors import ConfigError
 
-FAULT_SOURCES: tuple[str, ...] = ('topic', 'observer', 'both')
+FAULT_SOURCES: tuple[str, ...] = FaultSource.values()  # ('topic', 'observer', 'both')
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ from typing import Any, TypeVar
 
 import yaml
 
+from uosc_ros.config.choices import Choice
 from uosc_ros.config.controller import ControllerConfig
 from uosc_ros.errors import ConfigError
 from uosc_ros.resources import config_path
@@ -115,6 +116,8 @@ def coerce(kind: Any, value: Any, where: str) -> Any:
             hint = " ('fault_plan' alone is now 'fault_plan.enabled')" * (where == 'fault_plan')
             raise ConfigError(f'{where} is a group of parameters; got {value!r}{hint}')
         return build(kind, value, where)  # type: ignore[arg-type]
+    if isinstance(kind, type) and issubclass(kind, Choice):
+        return kind.parse(value, where)  # the member whose string the file or parameter has
     try:
         if kind is bool:
             if not isinstance(value, bool):

@@ -11,11 +11,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from uosc_ros.config.choices import FaultPlanKind
 from uosc_ros.config.spec import spec
 from uosc_ros.errors import ConfigError
 
 INTEGRATORS = ('euler', 'rk2', 'rk3', 'rk4')
-REACTION_KINDS = ('plan', 'recovery')
+REACTION_KINDS = FaultPlanKind.values()  # ('plan', 'recovery')
 DAQP_MIN_WEIGHT = 1e-9  # DAQP's Cholesky of the dynamics QP fails below this weight sum
 
 
@@ -170,9 +171,9 @@ class FaultPlanConfig:
     """
 
     enabled: bool = spec(True, 'dynamics_qp reacts to a failure with a plan')
-    kind: str = spec(
-        'plan', 'plan: one plan at the failure, kept if rollouts predict it helps; recovery: '
-        'a plan to a reachable equilibrium, re-planned', choices=REACTION_KINDS,
+    kind: FaultPlanKind = spec(
+        FaultPlanKind.PLAN, 'plan: one plan at the failure, kept if rollouts predict it helps; '
+        'recovery: a plan to a reachable equilibrium, re-planned', choices=REACTION_KINDS,
     )  # fmt: skip
     recovery_horizon: float = spec(2.0, "the recovery plan's horizon", 's', low=0.0, open_low=True)
     replan_period: float = spec(
@@ -221,10 +222,8 @@ class FaultPlanConfig:
             f'fault_plan.integrator must be one of {INTEGRATORS}, not {self.integrator!r}',
         )
         _require(self.iterations >= 1, 'fault_plan.iterations must be at least 1')
-        _require(
-            self.kind in REACTION_KINDS,
-            f'fault_plan.kind must be one of {REACTION_KINDS}, not {self.kind!r}',
-        )
+        # Parsed here, once, from the string of a file or a parameter.
+        object.__setattr__(self, 'kind', FaultPlanKind.parse(self.kind, 'fault_plan.kind'))
         _require(
             min(self.recovery_horizon, self.replan_period, self.unreachable_error) > 0.0,
             'fault_plan.recovery_horizon, replan_period and unreachable_error must be > 0',

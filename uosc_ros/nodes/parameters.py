@@ -10,6 +10,7 @@ enforces on ``ros2 param set`` (a list's bounds, which rclpy does not check, are
 
 from __future__ import annotations
 
+import enum
 import math
 import sys
 from collections.abc import Mapping
@@ -63,10 +64,14 @@ def declare_described(
     """Declare every parameter of ``defaults`` with its descriptor; their values.
 
     An empty list default is declared by type (ROS cannot type an empty list) and read back
-    as ``[]`` when no value was given; lists come back as lists.
+    as ``[]`` when no value was given; lists come back as lists. A choice (an enum of
+    :mod:`uosc_ros.config.choices`) is declared as its string: the configuration parses
+    the values read back.
     """
     values: dict[str, Any] = {}
     for name, default in defaults.items():
+        if isinstance(default, enum.Enum):
+            default = default.value
         desc = descriptor(name, specs[name], default)
         if isinstance(default, tuple | list):
             if default:

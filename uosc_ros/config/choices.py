@@ -1,0 +1,95 @@
+"""The configuration's named choices, as enums: parsed once from the strings YAML files and
+ROS parameters hold, compared as members everywhere else.
+
+Each member's value is the string a user writes (``mode: dynamics_qp``,
+``ros2 param set /uosc_controller mode qp``); ``str()`` and f-strings give that string
+back, so logs, diagnostics and CSVs read as before (:class:`TextEnum`, the base of the
+other layers' named values too). The members are ``str`` as well, so a JSON writer takes
+them as their value; the nodes declare their parameters with the plain strings.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import Any, TypeVar
+
+from uosc_ros.errors import ConfigError
+
+C = TypeVar('C', bound='Choice')
+
+
+class TextEnum(str, enum.Enum):
+    """A str-valued enum that formats as its value (``f'{Mode.QP}'`` is ``qp``), on every
+    Python this package supports (3.11's ``format`` of a mixed-in enum gives ``Mode.QP``)."""
+
+    def __str__(self) -> str:
+        return str(self.value)
+
+    def __format__(self, format_spec: str) -> str:
+        return format(str(self.value), format_spec)
+
+    @classmethod
+    def values(cls) -> tuple[str, ...]:
+        """The members' strings, in declaration order."""
+        return tuple(str(m.value) for m in cls)
+
+
+class Choice(TextEnum):
+    """A configuration choice (see the module); subclasses list the members."""
+
+    @classmethod
+    def parse(cls: type[C], value: Any, name: str) -> C:
+        """The member whose value is ``value`` (a member passes through).
+
+        :param name: the parameter, for the error message.
+        :raises ConfigError: no member has that value.
+        """
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(value)
+        except ValueError:
+            raise ConfigError(f'{name} must be one of {cls.values()}, got {value!r}') from None
+
+
+class Mode(Choice):
+    """The control law (``mode``)."""
+
+    GRAVITY = 'gravity'  # Γ = Sᵀ S̄ᵀ(b̂ + ĝ), Fig. 2
+    OSC = 'osc'  # eq. 16
+    QP = 'qp'  # the paper's task QP, eq. 28–31
+    DYNAMICS_QP = 'dynamics_qp'  # the limit-aware QP over q̈, beyond the paper
+
+    @property
+    def is_qp(self) -> bool:
+        """A QP law (``qp``, ``dynamics_qp``): it has an objective value (``~/qp/cost``)."""
+        return self in (Mode.QP, Mode.DYNAMICS_QP)
+
+
+class FaultPlanKind(Choice):
+    """How ``dynamics_qp`` reacts to a failure (``fault_plan.kind``)."""
+
+    PLAN = 'plan'  # one plan at the failure, kept if rollouts predict it helps
+    RECOVERY = 'recovery'  # a plan to a reachable equilibrium, re-planned
+
+
+class FaultSource(Choice):
+    """Where failed joints come from (``fault_source``)."""
+
+    TOPIC = 'topic'  # the announced fault_mask only; no detector runs
+    OBSERVER = 'observer'  # the detector only; the announced mask is ignored
+    BOTH = 'both'  # the union
+
+
+class ClockMode(Choice):
+    """How the emulator node steps its physics (``clock_mode``)."""
+
+    REALTIME = 'realtime'  # at 1/dt on the wall clock
+    LOCKSTEP = 'lockstep'  # one step per command
+
+
+class ExecutorKind(Choice):
+    """The executor that spins a node (``node.executor``)."""
+
+    SINGLE = 'single'  # rclpy's SingleThreadedExecutor
+    EVENTS = 'events'  # rclpy's EventsExecutor (C++), when built in

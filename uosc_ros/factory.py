@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from uosc_ros.config import ControllerConfig
+from uosc_ros.config import ControllerConfig, FaultPlanKind, Mode
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.core.reaction import NoReactions, ReactionSource
 from uosc_ros.model import RobotModel
@@ -30,7 +30,7 @@ def inline_reactions(
     """Reactions computed in the tick that sees the failure, or none if they are off."""
     if not config.fault_plan.enabled:
         return NoReactions()
-    if config.fault_plan.kind == 'recovery':
+    if config.fault_plan.kind is FaultPlanKind.RECOVERY:
         return InlineRecovery(RecoveryPolicy(config, model), preview)
     return InlineReactions(ReactionPolicy(config, model), preview)
 
@@ -62,8 +62,9 @@ class ControllerStack:
     reference: ReferenceGenerator
     worker: ReactionWorker | None = field(default=None)
 
-    def set_mode(self, mode: str) -> None:
+    def set_mode(self, mode: Mode | str) -> None:
         """Switch the control law; the reaction worker starts with the first ``dynamics_qp``.
+        A string (a caller's input) is parsed.
 
         :raises ConfigError: unknown mode.
         """
@@ -86,7 +87,8 @@ class ControllerStack:
 
     def _ensure_worker(self) -> None:
         core = self.core
-        if self.worker is None and core.mode == 'dynamics_qp' and core.config.fault_plan.enabled:
+        wanted = core.mode is Mode.DYNAMICS_QP and core.config.fault_plan.enabled
+        if self.worker is None and wanted:
             self.worker = ReactionWorker(core.config)
             core.set_reaction_source(self.worker)
 

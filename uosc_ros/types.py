@@ -17,6 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
+from uosc_ros.config.choices import Mode
 from uosc_ros.errors import MalformedInputError
 
 
@@ -206,7 +207,7 @@ class ControlOutput:
     decomposition: Decomposition
     x: np.ndarray  # measured end-effector position [m]
     x_des: np.ndarray  # its reference [m]
-    mode: str
+    mode: Mode  # the control law of the tick
     saturated: bool  # some raw torque exceeded its limit and was clipped
     status: TickStatus
     solution: SolveResult  # the law's result (TickStatus.TASK_DROPPED: the safe torque's)

@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from uosc_ros import jit
-from uosc_ros.config import MODES, ControllerConfig
+from uosc_ros.config import ControllerConfig, FaultPlanKind, Mode
 from uosc_ros.config.changes import check_runtime_changes
 from uosc_ros.core.guard import guard_torque
 from uosc_ros.core.laws import ControlLaw, Eq16Law, GravityLaw
@@ -76,18 +76,18 @@ class ControllerCore:
         self.torque_lower, self.torque_upper = self.torque_limits(config)
         osc = config.osc
         self.posture = np.array(osc.posture, dtype=float) if osc.posture else None
-        self.mode = config.mode
-        self.laws: dict[str, ControlLaw] = {
-            'gravity': GravityLaw(),
-            'osc': Eq16Law(self.osc),
-            'qp': TaskQp(config.task_qp, self.torque_lower, self.torque_upper),
-            'dynamics_qp': DynamicsQp(
+        self.mode: Mode = config.mode
+        self.laws: dict[Mode, ControlLaw] = {
+            Mode.GRAVITY: GravityLaw(),
+            Mode.OSC: Eq16Law(self.osc),
+            Mode.QP: TaskQp(config.task_qp, self.torque_lower, self.torque_upper),
+            Mode.DYNAMICS_QP: DynamicsQp(
                 config.dynamics_qp, self.model, self.torque_lower, self.torque_upper
             ),
         }
         self.tracker = ReactionTracker(reactions or NoReactions())
         self.plan_tracker: PlanTracker | None = None  # a recovery's policy, when configured
-        if config.fault_plan.enabled and config.fault_plan.kind == 'recovery':
+        if config.fault_plan.enabled and config.fault_plan.kind is FaultPlanKind.RECOVERY:
             self.plan_tracker = PlanTracker(
                 config.dynamics_qp, self.model, self.torque_lower, self.torque_upper
             )
@@ -155,7 +155,7 @@ class ControllerCore:
         """
         changed = check_runtime_changes(self.config, config)
         lower, upper = self.torque_limits(config)
-        task_qp, dynamics_qp = self.laws['qp'], self.laws['dynamics_qp']
+        task_qp, dynamics_qp = self.laws[Mode.QP], self.laws[Mode.DYNAMICS_QP]
         assert isinstance(task_qp, TaskQp) and isinstance(dynamics_qp, DynamicsQp)
         # Nothing below can fail: every value was validated above or by the config itself.
         task_qp.reconfigure(config.task_qp, lower, upper)
@@ -170,11 +170,13 @@ class ControllerCore:
         self.config = config
         return changed
 
-    def set_mode(self, mode: str) -> None:
+    def set_mode(self, mode: Mode | str) -> None:
         """Switch the control law (every law is built and warm at construction); the
-        configuration's ``mode`` follows."""
-        if mode not in MODES:
-            raise ConfigError(f'mode must be one of {MODES}, got {mode!r}')
+        configuration's ``mode`` follows. A string (a caller's input) is parsed.
+
+        :raises ConfigError: unknown mode.
+        """
+        mode = Mode.parse(mode, 'mode')
         self.mode = mode
         if self.config.mode != mode:
             self.config = dataclasses.replace(self.config, mode=mode)
@@ -226,7 +228,7 @@ class ControllerCore:
         if self._reactions_on:
             query = self._query
             query.x, query.posture, query.stamp = target.x, self.posture, stamp
-            plan = self.tracker.update(query, self.mode == 'dynamics_qp')
+            plan = self.tracker.update(query, self.mode is Mode.DYNAMICS_QP)
             policy = self.tracker.policy if self.plan_tracker is not None else None
         if plan is not None:
             ref = self._plan_ref
@@ -240,7 +242,7 @@ class ControllerCore:
             solution = SolveResult(raw, raw, x_dd_ref, SolveStatus.FALLBACK, 'task_dropped')
             status = TickStatus.TASK_DROPPED
         else:
-            if self.mode == 'gravity':
+            if self.mode is Mode.GRAVITY:
                 x_dd_ref[:] = 0.0
             weight = self.config.fault_plan.weight if plan is not None else None
             if policy is not None and self.plan_tracker is not None:

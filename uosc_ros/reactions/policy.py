@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from uosc_ros.config import ControllerConfig
+from uosc_ros.config import ControllerConfig, Mode
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.core.reaction import JointPlan, Reaction, ReactionChoice, ReactionQuery
 from uosc_ros.model import RobotModel
@@ -59,7 +59,7 @@ class ReactionPolicy:
     """
 
     def __init__(self, config: ControllerConfig, model: RobotModel | None = None) -> None:
-        self.config = dataclasses.replace(config, mode='dynamics_qp')
+        self.config = dataclasses.replace(config, mode=Mode.DYNAMICS_QP)
         self.model = model or RobotModel(
             config.resolved_urdf(), config.ee_frame, list(config.joints)
         )

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from uosc_ros.config import ControllerConfig
+from uosc_ros.config import ControllerConfig, FaultPlanKind
 from uosc_ros.core.reaction import Reaction, ReactionQuery
 from uosc_ros.reactions.worker_child import serve, sigint_ignored
 
@@ -78,7 +78,7 @@ class ReactionWorker:
         self.batches = 0  # precompute batches sent
         self.last_miss = ''  # why the last failure found no usable precomputed reaction
         self.reconfigured = 0  # configurations sent since start
-        self.recovery = config.fault_plan.kind == 'recovery'
+        self.recovery = config.fault_plan.kind is FaultPlanKind.RECOVERY
         self.replan_period = config.fault_plan.replan_period
         self._taken: dict[bytes, Reaction] = {}  # the reaction in force per failure
         self._replanned: dict[bytes, Reaction] = {}  # re-plans arrived, not yet taken

@@ -18,7 +18,7 @@ from collections.abc import Iterator
 from multiprocessing.connection import Connection
 from typing import Any
 
-from uosc_ros.config import ControllerConfig
+from uosc_ros.config import ControllerConfig, FaultPlanKind
 from uosc_ros.core.reaction import Reaction, ReactionQuery
 
 
@@ -45,7 +45,8 @@ def serve(conn: Connection, config: ControllerConfig, nice: int) -> None:  # pra
     from uosc_ros.reactions.recovery_policy import RecoveryPolicy
 
     def make(c: ControllerConfig) -> ReactionPolicy | RecoveryPolicy:
-        return RecoveryPolicy(c) if c.fault_plan.kind == 'recovery' else ReactionPolicy(c)
+        recovery = c.fault_plan.kind is FaultPlanKind.RECOVERY
+        return RecoveryPolicy(c) if recovery else ReactionPolicy(c)
 
     # Ctrl-C in a terminal reaches the whole process group: the controller ends this process
     # (close(), or EOF on the pipe when it is gone), so a SIGINT here is not a traceback.

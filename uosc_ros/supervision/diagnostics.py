@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from uosc_ros.config import FaultSource, Mode
 from uosc_ros.core.tracker import ReactionStatus
 
 
@@ -56,7 +57,7 @@ class LoopWindow:
 class DetectionDiagnostics:
     """What the failure detector reports (``uosc_ros.supervision.faults``)."""
 
-    source: str  # fault_source: 'observer' or 'both'
+    source: FaultSource  # observer or both
     detected_joints: tuple[str, ...]  # latched, in order of detection
     joint: str  # the latest detected joint ('' if none)
     time: float  # [s] stamp at which it latched (NaN if none)
@@ -67,7 +68,7 @@ class DetectionDiagnostics:
     def key_values(self) -> dict[str, str]:
         """The ``/diagnostics`` keys (``detection.*``)."""
         values = {
-            'detection.fault_source': self.source,
+            'detection.fault_source': str(self.source),
             'detection.detected_joints': ','.join(self.detected_joints),
             'detection.residual_pattern': self.pattern,
         }
@@ -83,7 +84,7 @@ class DetectionDiagnostics:
 class SupervisorDiagnostics:
     """The controller's state for ``/diagnostics``."""
 
-    mode: str
+    mode: Mode
     status: str  # the last command's ('safe', 'ok', 'qp_fallback:…', 'waiting')
     safe_reason: str  # '' while the control law runs
     fault_mask: tuple[float, ...]
@@ -110,7 +111,7 @@ class SupervisorDiagnostics:
         """Every figure as text, the keys of the node's ``/diagnostics`` status."""
         loop = self.loop
         values = {
-            'mode': self.mode,
+            'mode': str(self.mode),
             'status': self.status,
             'safe_mode_reason': self.safe_reason,
             'fault_mask': str(list(self.fault_mask)),
@@ -126,7 +127,7 @@ class SupervisorDiagnostics:
         if self.detection is not None:
             values.update(self.detection.key_values())
         reaction = self.reaction
-        if reaction is not None and reaction.failed and self.mode == 'dynamics_qp':
+        if reaction is not None and reaction.failed and self.mode is Mode.DYNAMICS_QP:
             values['fault_reaction'] = reaction.chosen
             values['fault_plan_tracked'] = str(reaction.tracking)
             choice = None if reaction.reaction is None else reaction.reaction.choice

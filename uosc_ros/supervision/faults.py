@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from uosc_ros.config import ControllerConfig
+from uosc_ros.config import ControllerConfig, FaultSource
 from uosc_ros.detection import DetectedFailure, FaultDetector
 from uosc_ros.types import Actuation, JointLimits, RobotState
 
@@ -35,7 +35,7 @@ class FaultSources:
         self.k = k = len(config.joints)
         self.announced = np.zeros(k)  # the last valid fault_mask message
         self.detector: FaultDetector | None = None
-        if self.source != 'topic':
+        if self.source is not FaultSource.TOPIC:
             self.detector = FaultDetector(
                 k, limits, config.detection, config.supervisor.tick_period
             )
@@ -65,15 +65,15 @@ class FaultSources:
         """
         actuation = Actuation.from_mask(mask, self.k)
         self.announced[:] = actuation.as_mask()
-        if self.detector is not None and self.source == 'both':
+        if self.detector is not None and self.source is FaultSource.BOTH:
             self.detector.set_announced(self.announced)
 
     def combined(self) -> np.ndarray:
         """The mask for the core under ``fault_source`` (the object's own array)."""
         out = self._combined
-        if self.source == 'topic':
+        if self.source is FaultSource.TOPIC:
             out[:] = self.announced
-        elif self.source == 'observer':
+        elif self.source is FaultSource.OBSERVER:
             out[:] = self.detected
         else:
             np.maximum(self.announced, self.detected, out=out)

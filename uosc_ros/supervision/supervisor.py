@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uosc_ros import jit
-from uosc_ros.config import ControllerConfig, SupervisorConfig
+from uosc_ros.config import ControllerConfig, Mode, SupervisorConfig
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.errors import MalformedInputError
 from uosc_ros.model import all_finite
@@ -234,8 +234,8 @@ class ControllerSupervisor:
             was = True
         return was
 
-    def set_mode(self, mode: str) -> None:
-        """Switch the control law (ramped).
+    def set_mode(self, mode: Mode | str) -> None:
+        """Switch the control law (ramped); a string (a caller's input) is parsed.
 
         :raises ConfigError: unknown mode.
         """
@@ -276,7 +276,7 @@ class ControllerSupervisor:
         return self._status
 
     @property
-    def mode(self) -> str:
+    def mode(self) -> Mode:
         return self.core.mode
 
     @property

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uosc_ros.config import ControllerConfig
+from uosc_ros.config import ControllerConfig, Mode
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.core.reaction import Reaction
 from uosc_ros.dynamics_qp.solver import DynamicsQpSolution
@@ -41,6 +41,7 @@ from uosc_ros.errors import ConfigError
 from uosc_ros.experiments.compare_spec import (
     CaseSpec,
     CompareSpec,
+    Peer,
     RowSpec,
     case_models,
     start_posture_violations,
@@ -64,7 +65,7 @@ class CaseLog:
 
     case: str
     row: str
-    mode: str
+    mode: Mode | Peer
     dt: float
     t_fail: float
     failed: np.ndarray  # bool (k,): the joints that fail at t_fail
@@ -182,9 +183,7 @@ def run_case(
 ) -> CaseLog:
     """Simulate one row on one case (see the module docstring)."""
     sc = case.scenario
-    config = controller_config(
-        sc, RunSpec(row.label, 'osc' if row.is_peer else row.mode, row.controller)
-    )
+    config = controller_config(sc, RunSpec(row.label, row.core_mode, row.controller))
     model = model or RobotModel(config.resolved_urdf(), config.ee_frame, list(config.joints))
     q0 = np.array(sc.start_q)
     trajectory = make_trajectory(sc, model.ee_position(q0))
@@ -223,9 +222,7 @@ def replay_compute(case: CaseSpec, row: RowSpec, log: CaseLog, repeats: int = 3)
     the run chose (its plan and rollouts are not solved again: they are not a tick's work,
     see ``CaseLog.reaction_time``)."""
     sc = case.scenario
-    config = controller_config(
-        sc, RunSpec(row.label, 'osc' if row.is_peer else row.mode, row.controller)
-    )
+    config = controller_config(sc, RunSpec(row.label, row.core_mode, row.controller))
     trajectory = make_trajectory(sc, log.x[0])  # the hand at q₀, as in run_case
     n = log.t.shape[0]
     # The logs of the runs so far out of the collector's reach, as the nodes do with their

@@ -10,7 +10,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from uosc_ros.config import MODES
+from uosc_ros.config import MODES, Mode
+from uosc_ros.config.choices import TextEnum
 from uosc_ros.config.mapping import merge, nest
 from uosc_ros.errors import ConfigError
 from uosc_ros.experiments.robots import robot_description
@@ -22,12 +23,18 @@ GROUPS = ('regulation', 'failure', 'tracking')
 TSID_OPTIONS = {'posture_weight', 'bounds', 'kpj'}  # TsidPeer keywords a row may set
 
 
+class Peer(TextEnum):
+    """A comparison row that is not the core (``mode: tsid``)."""
+
+    TSID = 'tsid'  # the TSID peer process
+
+
 @dataclass(frozen=True)
 class RowSpec:
     """One controller of the comparison: a ``ControllerCore`` mode or the TSID peer."""
 
     label: str
-    mode: str  # a ControllerCore mode, or 'tsid'
+    mode: Mode | Peer
     controller: Mapping[str, Any] = field(default_factory=dict)  # ControllerConfig overrides
     tsid: Mapping[str, Any] = field(default_factory=dict)  # TsidPeer keywords (mode tsid)
     note: str = ''
@@ -35,7 +42,12 @@ class RowSpec:
     @property
     def is_peer(self) -> bool:
         """Whether the row is the TSID peer."""
-        return self.mode == 'tsid'
+        return self.mode is Peer.TSID
+
+    @property
+    def core_mode(self) -> Mode:
+        """The core's mode of the row (``osc`` for the peer, whose scenario needs one)."""
+        return self.mode if isinstance(self.mode, Mode) else Mode.OSC
 
 
 @dataclass(frozen=True)
@@ -95,9 +107,10 @@ class CompareSpec:
 
 def _row(data: Mapping[str, Any], source: str) -> RowSpec:
     label = str(data.get('label', data.get('mode', '')))
-    mode = str(data.get('mode', label))
-    if mode not in MODES + ('tsid',):
-        raise ConfigError(f'{source}: row {label!r} has mode {mode!r}, not one of {MODES}, tsid')
+    text = str(data.get('mode', label))
+    if text not in MODES + Peer.values():
+        raise ConfigError(f'{source}: row {label!r} has mode {text!r}, not one of {MODES}, tsid')
+    mode = Peer(text) if text in Peer.values() else Mode(text)
     tsid = dict(data.get('tsid') or {})
     unknown = sorted(set(tsid) - TSID_OPTIONS)
     if unknown:

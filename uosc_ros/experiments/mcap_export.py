@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from uosc_ros.config import Mode
 from uosc_ros.experiments.runner import RunLog
 from uosc_ros.model import RobotModel, quaternion_xyzw
 from uosc_ros.recording import samples
@@ -80,7 +81,7 @@ def run_samples(
         yield samples.pose_stamped(
             f'{CONTROLLER}/ee_pose', ns, log.x[i], quaternion_xyzw(rotation)
         )
-        if log.mode == 'qp':
+        if log.mode is Mode.QP:
             yield samples.float64(f'{CONTROLLER}/qp/cost', ns, float(log.qp_cost[i]))
         if t >= next_marker - 0.5 * log.dt:
             next_marker += marker_period

@@ -173,7 +173,7 @@ def _run_core(
     sc = case.scenario
     if mismatch is not None:
         sc = replace(sc, mismatch={**MISMATCH, 'seed': mismatch})
-    config = controller_config(sc, RunSpec(row.label, row.mode, row.controller))
+    config = controller_config(sc, RunSpec(row.label, row.core_mode, row.controller))
     trajectory = make_trajectory(sc, model.ee_position(np.array(sc.start_q)))
     core = build_core(config, model, preview=trajectory.sample)
     source = core.reactions if isinstance(core.reactions, InlineRecovery) else None

@@ -25,7 +25,7 @@ from typing import Any, Literal
 import numpy as np
 from tqdm import tqdm
 
-from uosc_ros.config import ControllerConfig, load_controller_config
+from uosc_ros.config import ControllerConfig, Mode, load_controller_config
 from uosc_ros.config.mapping import merge, nest
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.emulator.arm import ArmEmulator
@@ -50,7 +50,7 @@ class RunLog:
 
     scenario: str
     label: str
-    mode: str
+    mode: Mode
     mismatch: bool
     dt: float
     t_fail: float | None

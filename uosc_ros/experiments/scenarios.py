@@ -15,7 +15,7 @@ from typing import Any
 
 import yaml
 
-from uosc_ros.config import COMAN_JOINTS, MODES
+from uosc_ros.config import COMAN_JOINTS, MODES, Mode
 from uosc_ros.errors import ConfigError
 from uosc_ros.experiments.robots import robot_description
 from uosc_ros.resources import config_path
@@ -56,7 +56,7 @@ class RunSpec:
     """One controller set-up of an experiment (e.g. 'osc' and 'qp' of Fig. 5)."""
 
     label: str
-    mode: str
+    mode: Mode
     controller: Mapping[str, Any] = field(default_factory=dict)  # ControllerConfig overrides
 
 
@@ -174,10 +174,11 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = '') -> Scenario
     base_mode = str(data.get('controller', {}).get('mode', 'osc'))
     runs = []
     for i, run in enumerate(data['runs']):
-        mode = str(run.get('mode', base_mode))
-        if mode not in MODES:
-            raise ConfigError(f'{source}: run {i} has mode {mode!r}, not one of {MODES}')
-        runs.append(RunSpec(str(run.get('label', mode)), mode, dict(run.get('controller', {}))))
+        text = str(run.get('mode', base_mode))
+        if text not in MODES:
+            raise ConfigError(f'{source}: run {i} has mode {text!r}, not one of {MODES}')
+        label, overrides = str(run.get('label', text)), dict(run.get('controller', {}))
+        runs.append(RunSpec(label, Mode(text), overrides))
     if len({r.label for r in runs}) != len(runs):
         raise ConfigError(f'{source}: run labels must be unique')
     failure = data.get('failure') or {}

@@ -316,7 +316,7 @@ class ControllerNode(Node):
                 _set_pose(self._pose_msg, stamp, out.x, self.stack.core.state.rotation)
                 side['ee_pose'].publish(self._pose_msg)
             cost = out.solution.cost
-            if side['cost'].due() and out.mode in ('qp', 'dynamics_qp') and np.isfinite(cost):
+            if side['cost'].due() and out.mode.is_qp and np.isfinite(cost):
                 self._cost_msg.data = float(cost)
                 side['cost'].publish(self._cost_msg)
         if side['x_dd_predicted'].due() and command.x_dd_predicted is not None:
@@ -422,7 +422,7 @@ class ControllerNode(Node):
     def _publish_diagnostics(self) -> None:
         diagnostics = self.supervisor.diagnostics()
         values = diagnostics.key_values()
-        values['executor'] = self.executor_kind
+        values['executor'] = str(self.executor_kind)
         values['rejected_targets'] = str(self._target_rejections)
         if self._last_target_rejection:
             values['last_target_rejection'] = self._last_target_rejection

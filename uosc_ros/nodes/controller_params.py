@@ -9,7 +9,13 @@ from typing import Any
 
 from rclpy.node import Node
 
-from uosc_ros.config import NODE_GROUP, ControllerConfig, controller_config_from_mapping, flatten
+from uosc_ros.config import (
+    NODE_GROUP,
+    ControllerConfig,
+    ExecutorKind,
+    controller_config_from_mapping,
+    flatten,
+)
 from uosc_ros.config.mapping import LEGACY_KEYS, build
 from uosc_ros.config.spec import FieldSpec, field_specs, spec
 from uosc_ros.errors import ConfigError
@@ -27,7 +33,9 @@ class NodeSettings:
 
     # events: rclpy's EventsExecutor, spun by spin_once, about half the CPU per tick of the
     # Python one (uosc_ros.nodes.ros_util.spin_executor)
-    executor: str = spec('events', 'the executor that spins the node', choices=EXECUTORS)
+    executor: ExecutorKind = spec(
+        ExecutorKind.EVENTS, 'the executor that spins the node', choices=EXECUTORS
+    )
     staleness_period: float = spec(
         0.01, 'staleness poll (and safe-command) period', 's', low=0.0, open_low=True
     )
@@ -60,8 +68,7 @@ class NodeSettings:
     hardware_id: str = spec('', 'hardware_id of /diagnostics; empty: the URDF robot name')
 
     def __post_init__(self) -> None:
-        if self.executor not in EXECUTORS:
-            raise ConfigError(f'node.executor must be one of {EXECUTORS}, not {self.executor!r}')
+        object.__setattr__(self, 'executor', ExecutorKind.parse(self.executor, 'node.executor'))
         if not (self.staleness_period > 0.0 and self.diagnostics_period > 0.0):
             raise ConfigError('node.staleness_period and node.diagnostics_period must be > 0')
         if not self.marker_period >= MIN_MARKER_PERIOD * (1.0 - 1e-9):

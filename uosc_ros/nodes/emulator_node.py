@@ -50,6 +50,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
+from uosc_ros.config import ClockMode
 from uosc_ros.emulator.arm import ArmEmulator
 from uosc_ros.emulator.config import NODE_NAME
 from uosc_ros.emulator.measurement import Measurement
@@ -160,7 +161,7 @@ class EmulatorNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._clock_pub = (
             self.create_publisher(Clock, '/clock', QoSProfile(depth=1))
-            if self.clock_mode == 'lockstep'
+            if self.clock_mode is ClockMode.LOCKSTEP
             else None
         )
         self._cmd_sub = self.create_subscription(
@@ -172,7 +173,7 @@ class EmulatorNode(Node):
         )
         # Realtime: the physics thread takes the newest command itself at each deadline, so
         # the executor thread never wakes at 1 kHz (no GIL hand-over, no callback dispatch).
-        self._cmd_polled = self.clock_mode == 'realtime' and _detach(self, self._cmd_sub)
+        self._cmd_polled = self.clock_mode is ClockMode.REALTIME and _detach(self, self._cmd_sub)
         self.create_subscription(WrenchStamped, '~/external_force', self._on_wrench, 10)
         for name in names:
             self.create_service(SetBool, f'~/fail/{name}', partial(self._on_fail, name))
@@ -182,7 +183,7 @@ class EmulatorNode(Node):
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._idle_period = settings.idle_publish_period
-        if self.clock_mode == 'lockstep':
+        if self.clock_mode is ClockMode.LOCKSTEP:
             self.create_timer(self._idle_period, self._on_idle)
             self._publish_measurement(self.emulator.measure())
         else:
@@ -306,7 +307,8 @@ class EmulatorNode(Node):
                 self._last_command_wall = time.monotonic()
                 self._n_commands += 1
                 commands = self._n_commands
-                measurement = self.emulator.step() if self.clock_mode == 'lockstep' else None
+                lockstep = self.clock_mode is ClockMode.LOCKSTEP
+                measurement = self.emulator.step() if lockstep else None
         if rejected is not None:
             self.get_logger().warn(f'rejected command: {rejected}', throttle_duration_sec=1.0)
             return
@@ -395,7 +397,7 @@ class EmulatorNode(Node):
                 self._rate = (emu.step_count - mark_steps) / max(now - mark_time, 1e-9)
                 self._rate_mark = (now, emu.step_count)
             values = {
-                'clock_mode': self.clock_mode,
+                'clock_mode': str(self.clock_mode),
                 'brakes_engaged': str(emu.brakes_engaged),
                 'stale_steps': str(emu.stale_steps),
                 'fresh_share': f'{emu.fresh_share:.3f}',
@@ -435,7 +437,7 @@ class EmulatorNode(Node):
         """Realtime mode: real-time scheduling for the calling (executor) thread, one
         priority below the physics thread. Lockstep has no deadlines, and a lockstep loop
         at real-time priority would take the CPUs from everything else: left as it is."""
-        if self.clock_mode == 'realtime':
+        if self.clock_mode is ClockMode.REALTIME:
             grant = make_realtime(self._realtime.lower(), label='executor')
             self.get_logger().info(describe_all([grant]))
 

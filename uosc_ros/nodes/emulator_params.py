@@ -11,7 +11,7 @@ from typing import Any
 
 from rclpy.node import Node
 
-from uosc_ros.config import read_ros_parameters
+from uosc_ros.config import ClockMode, ExecutorKind, read_ros_parameters
 from uosc_ros.config.mapping import build, dotted
 from uosc_ros.config.spec import FieldSpec, field_specs, spec
 from uosc_ros.emulator.config import (
@@ -27,7 +27,7 @@ from uosc_ros.nodes.realtime import DEFAULT_PRIORITY
 from uosc_ros.nodes.ros_util import EXECUTORS
 from uosc_ros.resources import config_path
 
-CLOCK_MODES = ('realtime', 'lockstep')
+CLOCK_MODES = ClockMode.values()  # ('realtime', 'lockstep')
 GROUP = 'node'
 
 
@@ -35,7 +35,9 @@ GROUP = 'node'
 class EmulatorNodeSettings:
     """The node's own settings: ``clock_mode`` and ``node.<field>``."""
 
-    executor: str = spec('events', 'the executor that spins the node', choices=EXECUTORS)
+    executor: ExecutorKind = spec(
+        ExecutorKind.EVENTS, 'the executor that spins the node', choices=EXECUTORS
+    )
     idle_publish_period: float = spec(
         0.1, 'lockstep: republish joint_states while no command arrives', 's', low=0.0,
         open_low=True,
@@ -56,8 +58,7 @@ class EmulatorNodeSettings:
     hardware_id: str = spec('', 'hardware_id of /diagnostics; empty: the URDF robot name')
 
     def __post_init__(self) -> None:
-        if self.executor not in EXECUTORS:
-            raise ConfigError(f'node.executor must be one of {EXECUTORS}, not {self.executor!r}')
+        object.__setattr__(self, 'executor', ExecutorKind.parse(self.executor, 'node.executor'))
         periods = (self.idle_publish_period, self.fault_mask_period, self.diagnostics_period)
         if min(periods) <= 0.0:
             raise ConfigError('node.*_period must be > 0')
@@ -91,7 +92,7 @@ def parameter_defaults() -> dict[str, Any]:
     config/emulator.yaml when it is there."""
     own = {f'{GROUP}.{f.name}': f.default for f in dataclasses.fields(EmulatorNodeSettings)}
     defaults = {
-        'clock_mode': 'realtime',
+        'clock_mode': ClockMode.REALTIME.value,
         'announce_faults': True,
         **own,
         **emulator_parameter_defaults(),
@@ -106,16 +107,14 @@ def parameter_defaults() -> dict[str, Any]:
 
 def declare_emulator_parameters(
     node: Node,
-) -> tuple[EmulatorConfig, EmulatorNodeSettings, str, bool]:
+) -> tuple[EmulatorConfig, EmulatorNodeSettings, ClockMode, bool]:
     """Declare every parameter (described, read-only); the arm's configuration, the node's
     settings, the clock mode and whether failures are announced on ``fault_mask``.
 
     :raises ConfigError: an invalid value.
     """
     params = declare_described(node, parameter_defaults(), parameter_specs())
-    clock_mode = str(params.pop('clock_mode'))
-    if clock_mode not in CLOCK_MODES:
-        raise ConfigError(f'clock_mode must be one of {CLOCK_MODES}, not {clock_mode!r}')
+    clock_mode = ClockMode.parse(params.pop('clock_mode'), 'clock_mode')
     announce = params.pop('announce_faults')
     if not isinstance(announce, bool):
         raise ConfigError(f'announce_faults must be true or false, not {announce!r}')

@@ -25,6 +25,7 @@ from rclpy.qos import (
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from uosc_ros.config import ExecutorKind
 from uosc_ros.errors import MalformedInputError
 
 FloatArray = NDArray[np.float64]
@@ -249,11 +250,12 @@ def trace_from_env(
     return TickTrace(Path(directory) / f'{name}.npz', rows, columns, float_columns)
 
 
-EXECUTORS = ('single', 'events')
+EXECUTORS = ExecutorKind.values()  # ('single', 'events')
 
 
-def make_executor(kind: str, context: Any = None) -> Any:
-    """rclpy's EventsExecutor for ``kind == 'events'`` if available, else single-threaded.
+def make_executor(kind: ExecutorKind | str, context: Any = None) -> Any:
+    """rclpy's EventsExecutor for ``kind`` events if available, else single-threaded (a
+    string, a script's argument, is parsed: :class:`~uosc_ros.config.ExecutorKind`).
 
     The EventsExecutor (``rclpy.experimental``, C++) costs about half the CPU per callback
     of the Python ``SingleThreadedExecutor`` (docs/performance.md). Spin either with
@@ -261,7 +263,7 @@ def make_executor(kind: str, context: Any = None) -> Any:
     """
     from rclpy.executors import SingleThreadedExecutor
 
-    if kind == 'events':
+    if ExecutorKind.parse(kind, 'executor') is ExecutorKind.EVENTS:
         try:
             from rclpy.experimental.events_executor import EventsExecutor
 

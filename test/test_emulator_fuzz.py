@@ -291,9 +291,9 @@ def test_fuzz_controller_node_callbacks(controller_node: Any) -> None:
         else:
             # Latched: a fault of the supervisor's, or failures the detector found in the
             # random states (which follow no physics, so it may well find some).
-            latched = sup.safe_reason.startswith('latched:') or bool(sup.faults.failures)
+            latched = sup.latched is not None or bool(sup.faults.failures)
             response = node._on_reset(Trigger.Request(), Trigger.Response())
-            assert not sup.safe_reason.startswith('latched:'), sup.safe_reason
+            assert sup.latched is None, sup.safe_reason
             assert not sup.faults.failures, sup.faults.failures
             assert (response.message != 'nothing latched') == latched, response.message
         # A state's command is computed with the mask before it; the detector runs after the

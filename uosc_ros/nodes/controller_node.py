@@ -83,6 +83,7 @@ from uosc_ros.nodes.ros_util import (
     trace_from_env,
 )
 from uosc_ros.resources import urdf_robot_name
+from uosc_ros.supervision.states import InputProblem
 from uosc_ros.supervision.supervisor import Command
 
 DISTURBANCE_TERMS = ('x_a', 'x_u1', 'x_u2', 'jdot_qdot', 'x_dd_predicted')
@@ -251,7 +252,7 @@ class ControllerNode(Node):
         try:
             msg = self._js_decoder.decode(raw)
         except MalformedInputError as exc:  # what a typed subscription could not deserialize
-            self.supervisor.reject('malformed')
+            self.supervisor.reject(InputProblem.MALFORMED)
             self.get_logger().warn(f'rejected joint state: {exc}', throttle_duration_sec=1.0)
             return
         command = self.supervisor.on_joint_state(
@@ -402,7 +403,7 @@ class ControllerNode(Node):
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Any:
         sup = self.supervisor
-        cleared = [sup.safe_reason] if sup.safe_reason.startswith('latched:') else []
+        cleared = [sup.safe_reason] if sup.latched is not None else []
         detected = [sup.joints[f.joint] for f in sup.faults.failures]
         if detected:
             cleared.append('detected failures: ' + ', '.join(detected))
@@ -427,7 +428,8 @@ class ControllerNode(Node):
         if self._last_target_rejection:
             values['last_target_rejection'] = self._last_target_rejection
         values.update(self.live_view.diagnostics())
-        if values.get('fault_reaction_worker') == 'dead':
+        worker = self.stack.worker
+        if worker is not None and worker is self.stack.core.reactions and not worker.alive:
             self.get_logger().error(
                 'fault-reaction worker is dead: dynamics_qp reacts with the QP alone',
                 throttle_duration_sec=10.0,

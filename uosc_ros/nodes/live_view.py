@@ -62,7 +62,7 @@ class LiveView:
         if not self.subscribed:
             return False
         sup = self._supervisor
-        out = None if sup.safe_reason else sup.last_output
+        out = None if sup.safe_cause is not None else sup.last_output
         if sup.last_output is None:
             return False
         start = time.perf_counter()

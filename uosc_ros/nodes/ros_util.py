@@ -27,6 +27,7 @@ from std_msgs.msg import Float64MultiArray
 
 from uosc_ros.config import ExecutorKind
 from uosc_ros.errors import MalformedInputError
+from uosc_ros.supervision.diagnostics import Level
 
 FloatArray = NDArray[np.float64]
 
@@ -70,16 +71,16 @@ def command_qos() -> QoSProfile:
 
 
 _LEVELS = {
-    'ok': DiagnosticStatus.OK,
-    'warn': DiagnosticStatus.WARN,
-    'error': DiagnosticStatus.ERROR,
+    Level.OK: DiagnosticStatus.OK,
+    Level.WARN: DiagnosticStatus.WARN,
+    Level.ERROR: DiagnosticStatus.ERROR,
 }
 
 
 def diagnostic_status(
-    name: str, hardware_id: str, level: str, message: str, values: dict[str, str]
+    name: str, hardware_id: str, level: Level, message: str, values: dict[str, str]
 ) -> DiagnosticStatus:
-    """A ``DiagnosticStatus`` with ``level`` 'ok', 'warn' or 'error' and key/value pairs."""
+    """A ``DiagnosticStatus`` with ``level`` and key/value pairs."""
     status = DiagnosticStatus(name=name, hardware_id=hardware_id, message=message)
     status.level = _LEVELS[level]
     status.values = [KeyValue(key=k, value=v) for k, v in values.items()]

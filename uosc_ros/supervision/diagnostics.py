@@ -6,8 +6,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from uosc_ros.config import FaultSource, Mode
+from uosc_ros.config import FaultSource, Mode, TextEnum
 from uosc_ros.core.tracker import ReactionStatus
+from uosc_ros.supervision.states import InputProblem, SafeReason
+from uosc_ros.types import TickStatus
+
+
+class Level(TextEnum):
+    """The level of the ``/diagnostics`` status."""
+
+    OK = 'ok'
+    WARN = 'warn'  # after a failure or a fallback
+    ERROR = 'error'  # safe mode
 
 
 @dataclass(frozen=True)
@@ -19,7 +29,7 @@ class LoopStatistics:
     compute_p99: float  # [s]
     compute_max: float  # [s]
     rate: float  # [Hz] good joint states per second of wall-clock time
-    rejected: dict[str, int] = field(default_factory=dict)
+    rejected: dict[InputProblem, int] = field(default_factory=dict)
 
 
 class LoopWindow:
@@ -38,7 +48,7 @@ class LoopWindow:
         self._rx_times[i] = arrival
         self._n += 1
 
-    def statistics(self, rejected: dict[str, int]) -> LoopStatistics:
+    def statistics(self, rejected: dict[InputProblem, int]) -> LoopStatistics:
         """Percentiles and rate over the window (allocates: call at ~Hz)."""
         n = min(self._n, self._compute.shape[0])
         if n == 0:
@@ -85,8 +95,9 @@ class SupervisorDiagnostics:
     """The controller's state for ``/diagnostics``."""
 
     mode: Mode
-    status: str  # the last command's ('safe', 'ok', 'qp_fallback:…', 'waiting')
-    safe_reason: str  # '' while the control law runs
+    status: str  # the last command's, as text ('safe', 'ok', 'qp_fallback:…', 'waiting')
+    tick_status: TickStatus | None  # the last command's tick (None: safe, or none yet)
+    safe: SafeReason | None  # None while the control law runs
     fault_mask: tuple[float, ...]
     failed_joints: tuple[str, ...]
     loop: LoopStatistics
@@ -95,17 +106,18 @@ class SupervisorDiagnostics:
     detection: DetectionDiagnostics | None = None  # None when fault_source is 'topic'
 
     @property
-    def level(self) -> str:
-        """'error' in safe mode, 'warn' after a failure or a fallback, else 'ok'."""
-        if self.safe_reason:
-            return 'error'
-        return 'warn' if self.status != 'ok' or self.failed_joints else 'ok'
+    def level(self) -> Level:
+        """Error in safe mode, warn after a failure or a fallback (or before a command)."""
+        if self.safe is not None:
+            return Level.ERROR
+        healthy = self.tick_status is TickStatus.OK and not self.failed_joints
+        return Level.OK if healthy else Level.WARN
 
     @property
     def message(self) -> str:
-        if self.safe_reason:
-            return f'safe mode: {self.safe_reason}'
-        return self.status if self.level == 'warn' else 'running'
+        if self.safe is not None:
+            return f'safe mode: {self.safe}'
+        return self.status if self.level is Level.WARN else 'running'
 
     def key_values(self) -> dict[str, str]:
         """Every figure as text, the keys of the node's ``/diagnostics`` status."""
@@ -113,7 +125,7 @@ class SupervisorDiagnostics:
         values = {
             'mode': str(self.mode),
             'status': self.status,
-            'safe_mode_reason': self.safe_reason,
+            'safe_mode_reason': '' if self.safe is None else str(self.safe),
             'fault_mask': str(list(self.fault_mask)),
             'failed_joints': ','.join(self.failed_joints),
             'actuated_joints': str(len(self.fault_mask) - len(self.failed_joints)),
@@ -138,5 +150,6 @@ class SupervisorDiagnostics:
             if choice is not None:
                 values['fault_reaction_rms_plan_mm'] = f'{1e3 * choice.rms_plan:.3f}'
                 values['fault_reaction_rms_qp_mm'] = f'{1e3 * choice.rms_qp:.3f}'
-        values.update({f'rejected.{k}': str(v) for k, v in sorted(loop.rejected.items())})
+        rejected = sorted((str(k), v) for k, v in loop.rejected.items())
+        values.update({f'rejected.{k}': str(v) for k, v in rejected})
         return values

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from uosc_ros.model import all_finite
+from uosc_ros.supervision.states import InputProblem
 
 
 class JointStateParser:
@@ -37,8 +38,8 @@ class JointStateParser:
         velocity: Sequence[float] | np.ndarray,
         stamp: float,
         stale: bool,
-    ) -> str:
-        """Fill ``q``, ``v`` from a message; return '' or the rejection reason.
+    ) -> InputProblem | None:
+        """Fill ``q``, ``v`` from a message; return None, or why it is rejected.
 
         :param stale: no good state for longer than the staleness limit; then an earlier
             stamp that moves forward again (two increasing stamps) is a restarted driver (a
@@ -51,34 +52,34 @@ class JointStateParser:
         if not same:
             names = list(names)
             if not all(isinstance(n, str) for n in names):
-                return 'malformed_names'
+                return InputProblem.MALFORMED_NAMES
         pos = np.asarray(position, dtype=np.float64)
         vel = np.asarray(velocity, dtype=np.float64)
         n_names = len(names)
         if pos.ndim != 1 or pos.shape[0] != n_names:
-            return 'position_length'
+            return InputProblem.POSITION_LENGTH
         if vel.ndim != 1 or vel.shape[0] != n_names:
-            return 'velocity_length'
+            return InputProblem.VELOCITY_LENGTH
         if same or names == self.joints:
             np.copyto(self.q, pos)
             np.copyto(self.v, vel)
             self._names_seen = self.joints
         else:
             if len(set(names)) != len(names):
-                return 'duplicate_names'
+                return InputProblem.DUPLICATE_NAMES
             lookup = {n: i for i, n in enumerate(names)}
             idx = [lookup[j] for j in self.joints if j in lookup]
             if not idx:
-                return 'unknown_joints'
+                return InputProblem.UNKNOWN_JOINTS
             if len(idx) != self.k:
-                return 'missing_joints'
+                return InputProblem.MISSING_JOINTS
             self.q[:] = pos[idx]
             self.v[:] = vel[idx]
         if not all_finite(self.q, self.v):
-            return 'non_finite'
+            return InputProblem.NON_FINITE
         stamp = float(stamp)
         if not math.isfinite(stamp):
-            return 'bad_stamp'
+            return InputProblem.BAD_STAMP
         if stamp < self.last_stamp:
             if stale:
                 candidate = self._rebase_candidate
@@ -86,6 +87,6 @@ class JointStateParser:
                 if candidate is not None and stamp > candidate:
                     self.last_stamp = -math.inf
                     self._rebase_candidate = None
-                    return ''
-            return 'stamp_backwards'
-        return ''
+                    return None
+            return InputProblem.STAMP_BACKWARDS
+        return None

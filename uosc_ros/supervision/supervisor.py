@@ -52,7 +52,21 @@ from uosc_ros.supervision.diagnostics import (
 from uosc_ros.supervision.faults import FaultSources
 from uosc_ros.supervision.joint_state import JointStateParser
 from uosc_ros.supervision.ramp import ramp_torque
+from uosc_ros.supervision.states import (
+    CommandSource,
+    Drive,
+    InputProblem,
+    Latch,
+    LatchCause,
+    SafeKind,
+    SafeReason,
+)
 from uosc_ros.types import ControlOutput, TickStatus
+
+# The sources of commands, made once (the tick compares them, it does not build them).
+CONTROL = {mode: CommandSource(Drive.CONTROL, mode) for mode in Mode}
+DROPPED, LATCHED = CommandSource(Drive.DROPPED), CommandSource(Drive.LATCHED)
+FALLBACK = CommandSource(Drive.FALLBACK)
 
 
 @dataclass
@@ -61,14 +75,19 @@ class Command:
 
     tau: np.ndarray  # [N·m] (k,) finite, within limits, zero on un-actuated joints
     stamp: float  # [s] stamp of the joint state it was computed from
-    safe_reason: str  # '' while the control law runs, else why safe mode is active
+    safe_cause: SafeReason | None  # None while the control law runs, else why safe mode is
     output: ControlOutput | None  # the core's tick (None in safe mode)
     x_dd_predicted: np.ndarray | None  # [m/s²] J A⁻¹(Γ − b − g) + J̇q̇ for ``tau``
     ramping: bool  # a transition ramp limited this command
 
     @property
     def safe(self) -> bool:
-        return bool(self.safe_reason)
+        return self.safe_cause is not None
+
+    @property
+    def safe_reason(self) -> str:
+        """``safe_cause`` as text for logs ('' while the control law runs)."""
+        return '' if self.safe_cause is None else str(self.safe_cause)
 
     @property
     def status(self) -> str:
@@ -115,15 +134,16 @@ class ControllerSupervisor:
         self._have_state = False
         self._last_good_time = 0.0
         self._missed = 0
-        self._bad_reason = ''
-        self._latched = ''
+        self._bad_input: InputProblem | None = None  # why the last joint state was rejected
+        self._latched: Latch | None = None
         self._qp_fail = 0
         self._ramping = True
-        self._source = 'start'
+        self._source = CommandSource(Drive.START)
         self._status = 'waiting'
+        self._tick_status: TickStatus | None = None  # of the last command (None: safe)
         self.last_output: ControlOutput | None = None  # the core's last tick (the live view)
-        self.rejected: dict[str, int] = {}
-        self.last_rejection = ''
+        self.rejected: dict[InputProblem, int] = {}
+        self.last_rejection: InputProblem | None = None
         jit.warm_up()  # this layer's kernels too (the core warmed up its own)
 
     # -- inputs -------------------------------------------------------------------------
@@ -136,19 +156,21 @@ class ControllerSupervisor:
         stamp: float,
     ) -> Command | None:
         """Answer one joint-state message with a command, or ``None`` if it is rejected."""
-        stale = self._missed >= self.settings.stale_ticks and self._bad_reason in (
-            '',
-            'stamp_backwards',
+        # Stale for want of states, or of states going backwards: a restarted driver may
+        # start a new time base (JointStateParser.parse); after bad messages it may not.
+        bad = self._bad_input
+        stale = self._missed >= self.settings.stale_ticks and (
+            bad is None or bad is InputProblem.STAMP_BACKWARDS
         )
         try:
-            reason = self._input.parse(names, position, velocity, stamp, stale)
+            problem = self._input.parse(names, position, velocity, stamp, stale)
         except Exception:  # malformed input of any kind is a rejection
-            reason = 'malformed'
-        if reason:
-            self._reject(reason)
+            problem = InputProblem.MALFORMED
+        if problem is not None:
+            self._reject(problem)
             return None
         self._missed = 0
-        self._bad_reason = ''
+        self._bad_input = None
         self._input.last_stamp = float(stamp)
         now = self.clock()
         self._last_good_time = now
@@ -157,7 +179,7 @@ class ControllerSupervisor:
             with np.errstate(all='ignore'):  # overflow shows as non-finite and is handled
                 command = self._control(float(stamp))
         except Exception as exc:  # anything from the core latches safe mode
-            self._latch(f'exception:{type(exc).__name__}: {exc}')
+            self._latch(Latch.exception(exc))
             command = self._safe_fallback(float(stamp))
         # Staleness counts from the answer, not the arrival: a slow tick (the first one
         # warms up caches) must not look like missing input and ramp by the elapsed ticks.
@@ -173,15 +195,15 @@ class ControllerSupervisor:
         try:
             arr = np.asarray(values, dtype=float)
         except (TypeError, ValueError):
-            self._reject('fault_mask_values')
+            self._reject(InputProblem.FAULT_MASK_VALUES)
             return False
         if arr.shape != (self.k,):
-            self._reject('fault_mask_length')
+            self._reject(InputProblem.FAULT_MASK_LENGTH)
             return False
         try:
             self.faults.set_announced(arr)
         except MalformedInputError:
-            self._reject('fault_mask_values')
+            self._reject(InputProblem.FAULT_MASK_VALUES)
             return False
         self.core.set_fault_mask(self.faults.combined())
         return True
@@ -199,14 +221,15 @@ class ControllerSupervisor:
             self._missed += int(count)
             if not self._have_state or self._missed < self.settings.stale_ticks:
                 return None
-            reason = self.safe_reason
+            reason = self.safe_cause
             self.faults.resync()  # a command no measurement will pair with
-            tau = self._finish(self._stale_torque(), int(count), 'safe:' + reason)
-            self._status = 'safe'
+            source = CommandSource(Drive.STALE, reason=reason)
+            tau = self._finish(self._stale_torque(), int(count), source)
+            self._status, self._tick_status = 'safe', None
             stamp = self._input.last_stamp
             return Command(tau, stamp, reason, None, None, self._ramping)
         except Exception as exc:
-            self._latch(f'exception:{type(exc).__name__}: {exc}')
+            self._latch(Latch.exception(exc))
             return self._safe_fallback(self._input.last_stamp)
 
     def poll(self, now: float | None = None) -> Command | None:
@@ -226,8 +249,8 @@ class ControllerSupervisor:
     def reset(self) -> bool:
         """Clear a latched fault and the detected failures; return True if either was
         latched. The torque ramps back; a joint still failing is detected again."""
-        was = bool(self._latched)
-        self._latched = ''
+        was = self._latched is not None
+        self._latched = None
         self._qp_fail = 0
         if self.faults.reset():
             self.core.set_fault_mask(self.faults.combined())
@@ -260,15 +283,27 @@ class ControllerSupervisor:
     # -- read-outs ----------------------------------------------------------------------
 
     @property
-    def safe_reason(self) -> str:
-        """'' while the control law runs; else 'latched:…', 'bad_input:…' or 'stale'."""
-        if self._latched:
-            return 'latched:' + self._latched
+    def safe_cause(self) -> SafeReason | None:
+        """None while the control law runs; else latched, bad input, stale or no state."""
+        if self._latched is not None:
+            return SafeReason(SafeKind.LATCHED, latch=self._latched)
         if not self._have_state or self._missed >= self.settings.stale_ticks:
-            if self._bad_reason:
-                return 'bad_input:' + self._bad_reason
-            return 'stale' if self._have_state else 'no_state'
-        return ''
+            if self._bad_input is not None:
+                return SafeReason(SafeKind.BAD_INPUT, problem=self._bad_input)
+            return SafeReason(SafeKind.STALE if self._have_state else SafeKind.NO_STATE)
+        return None
+
+    @property
+    def safe_reason(self) -> str:
+        """``safe_cause`` as text ('' while the control law runs; 'latched:…',
+        'bad_input:…', 'stale'), for logs and diagnostics."""
+        cause = self.safe_cause
+        return '' if cause is None else str(cause)
+
+    @property
+    def latched(self) -> Latch | None:
+        """The latched fault, until :meth:`reset`."""
+        return self._latched
 
     @property
     def status(self) -> str:
@@ -298,7 +333,8 @@ class ControllerSupervisor:
         return SupervisorDiagnostics(
             mode=core.mode,
             status=self._status,
-            safe_reason=self.safe_reason,
+            tick_status=self._tick_status,
+            safe=self.safe_cause,
             fault_mask=tuple(float(m) for m in mask),
             failed_joints=tuple(j for j, m in zip(self.joints, mask, strict=True) if m),
             loop=self.statistics(),
@@ -324,26 +360,26 @@ class ControllerSupervisor:
 
     # -- internals ----------------------------------------------------------------------
 
-    def reject(self, reason: str) -> None:
+    def reject(self, problem: InputProblem) -> None:
         """Count an input rejected before it reached the supervisor (a buffer the node
-        could not decode, ``reason`` 'malformed'), as its own rejections are counted."""
-        self._reject(reason)
+        could not decode: ``InputProblem.MALFORMED``), as its own rejections are counted."""
+        self._reject(problem)
 
-    def _reject(self, reason: str) -> None:
-        self.rejected[reason] = self.rejected.get(reason, 0) + 1
-        self.last_rejection = reason
-        if not reason.startswith(('fault_mask', 'target')):
-            self._bad_reason = reason
+    def _reject(self, problem: InputProblem) -> None:
+        self.rejected[problem] = self.rejected.get(problem, 0) + 1
+        self.last_rejection = problem
+        if problem.of_joint_state:
+            self._bad_input = problem
 
-    def _latch(self, reason: str) -> None:
-        if not self._latched:
-            self._latched = reason
+    def _latch(self, latch: Latch) -> None:
+        if self._latched is None:
+            self._latched = latch
 
     def _control(self, stamp: float) -> Command:
         """One good joint state: the control law, or the safe torque when latched."""
         self._have_state = True
         core, q, v = self.core, self._input.q, self._input.v
-        if self._latched:
+        if self._latched is not None:
             core.update_state(q, v, stamp)
             self._detect(stamp)
             return self._latched_command(stamp)
@@ -352,15 +388,15 @@ class ControllerSupervisor:
         if output.status is TickStatus.SOLVER_FALLBACK:
             self._qp_fail += 1
             if self._qp_fail >= self.settings.qp_fail_ticks:
-                self._latch(f'qp_failure ({self._qp_fail} ticks): {output.status_text}')
+                self._latch(Latch(LatchCause.QP_FAILURE, output.status_text, self._qp_fail))
         else:
             self._qp_fail = 0
         if output.status is TickStatus.NON_FINITE_TORQUE:
-            self._latch('non_finite_torque')
-        if self._latched:
+            self._latch(Latch(LatchCause.NON_FINITE_TORQUE))
+        if self._latched is not None:
             return self._latched_command(stamp)
         dropped = output.status is TickStatus.TASK_DROPPED
-        tau = self._finish(output.tau, 1, 'control:dropped' if dropped else 'control:' + core.mode)
+        tau = self._finish(output.tau, 1, DROPPED if dropped else CONTROL[core.mode])
         state = core.state
         pred = output.decomposition.x_dd_predicted
         if self._changed:  # tau != output.tau
@@ -368,8 +404,8 @@ class ControllerSupervisor:
             pred = pred + state.J @ np.linalg.solve(state.A, tau - output.tau)
         if not all_finite(pred, pred):
             pred = np.zeros(3)
-        self._status = output.status_text
-        return Command(tau, stamp, '', output, pred, self._ramping)
+        self._status, self._tick_status = output.status_text, output.status
+        return Command(tau, stamp, None, output, pred, self._ramping)
 
     def _detect(self, stamp: float) -> None:
         """The detector's tick on the core's fresh state and the torque last sent; a new
@@ -394,16 +430,16 @@ class ControllerSupervisor:
             with np.errstate(all='ignore'):
                 self._observe(self._detect_tau, stamp)
         except Exception as exc:
-            self._latch(f'exception:{type(exc).__name__}: {exc}')
+            self._latch(Latch.exception(exc))
 
     def _observe(self, tau_sent: np.ndarray, stamp: float) -> None:
         if self.faults.observe(self.core.state, tau_sent, stamp) is not None:
             self.core.set_fault_mask(self.faults.combined())
 
     def _latched_command(self, stamp: float) -> Command:
-        tau = self._finish(self.core.safe_torque(), 1, 'safe:latched')
-        self._status = 'safe'
-        return Command(tau, stamp, self.safe_reason, None, self._predict(tau), self._ramping)
+        tau = self._finish(self.core.safe_torque(), 1, LATCHED)
+        self._status, self._tick_status = 'safe', None
+        return Command(tau, stamp, self.safe_cause, None, self._predict(tau), self._ramping)
 
     def _predict(self, tau: np.ndarray) -> np.ndarray:
         """ẍ = J A⁻¹(Γ − b − g) + J̇q̇ for the current (fresh) state."""
@@ -417,7 +453,7 @@ class ControllerSupervisor:
         tau[self.core.actuation.unactuated] = 0.0
         return tau
 
-    def _finish(self, target: np.ndarray, ticks: int, source: str) -> np.ndarray:
+    def _finish(self, target: np.ndarray, ticks: int, source: CommandSource) -> np.ndarray:
         """Ramp towards ``target`` after a transition, then the final guard (compiled in
         :func:`~uosc_ros.supervision.ramp.ramp_torque`); ``self._changed`` tells whether the
         result differs from ``target`` (the ramp or the guard changed it)."""
@@ -438,15 +474,15 @@ class ControllerSupervisor:
 
     def _safe_fallback(self, stamp: float) -> Command:
         """The answer to an exception: the safe torque if computable, else zero (ramped)."""
-        reason = self.safe_reason or 'exception'
+        reason = self.safe_cause or SafeReason(SafeKind.EXCEPTION)
         try:
             target = self.core.safe_torque() if self._have_state else np.zeros(self.k)
         except Exception:
             target = np.zeros(self.k)
         try:
-            tau = self._finish(target, 1, 'safe:fallback')
+            tau = self._finish(target, 1, FALLBACK)
         except Exception:
             tau = np.zeros(self.k)
             self._last_tau[:] = 0.0
-        self._status = 'safe'
+        self._status, self._tick_status = 'safe', None
         return Command(tau, stamp, reason, None, None, self._ramping)

@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from uosc_ros.config import ControllerConfig, load_controller_config
+from uosc_ros.config import ControllerConfig, Mode, load_controller_config
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.core.reaction import ReactionQuery
 from uosc_ros.emulator.arm import ArmEmulator
@@ -26,7 +26,7 @@ from uosc_ros.reactions.recovery_policy import RecoveryPolicy
 from uosc_ros.reactions.sources import InlineRecovery
 from uosc_ros.reactions.worker import ReactionWorker
 from uosc_ros.supervision.diagnostics import LoopStatistics, SupervisorDiagnostics
-from uosc_ros.types import TaskTarget
+from uosc_ros.types import TaskTarget, TickStatus
 
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # [rad]
 ELBOW = 3
@@ -99,8 +99,8 @@ def test_core_recovers_an_elbow_failure_through_its_reaction_source() -> None:
     assert status.reaction.recovery.recoverable == 'e* = 0.00 cm'
     loop = LoopStatistics(0, 0.0, 0.0, 0.0, 0.0)
     diagnostics = SupervisorDiagnostics(
-        'dynamics_qp', 'ok', '', tuple(core.actuation.unactuated.astype(float)), ('RElbj',),
-        loop, status, {},
+        Mode.DYNAMICS_QP, 'ok', TickStatus.OK, None,
+        tuple(core.actuation.unactuated.astype(float)), ('RElbj',), loop, status, {},
     )  # fmt: skip
     assert diagnostics.key_values()['recoverable'] == 'e* = 0.00 cm'
 

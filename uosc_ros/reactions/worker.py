@@ -32,13 +32,21 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing as mp
 from collections import deque
-from typing import Any
 
 import numpy as np
 
 from uosc_ros.config import ControllerConfig, FaultPlanKind
 from uosc_ros.core.reaction import Reaction, ReactionQuery
 from uosc_ros.reactions.worker_child import serve, sigint_ignored
+from uosc_ros.reactions.worker_messages import (
+    Batch,
+    FromChild,
+    Job,
+    NewConfig,
+    Replanned,
+    ReplanRequest,
+    ToChild,
+)
 
 OBSERVE_EVERY = 50  # healthy ticks between two looks at the worker's pipe
 REFRESH_EVERY = 5  # ticks of a recovery between two looks at the pipe for a re-plan
@@ -94,22 +102,21 @@ class ReactionWorker:
     def _drain(self) -> None:
         try:
             while self._conn.poll():
-                msg = self._conn.recv()
-                if isinstance(msg, tuple):  # ('replanned', key, stamp, reaction | None)
-                    _, key, stamp, replanned = msg
-                    if self._replan_out == stamp:
+                msg: FromChild = self._conn.recv()
+                if isinstance(msg, Replanned):
+                    if self._replan_out == msg.stamp:
                         self._replan_out = None
-                    if replanned is not None:
-                        self._replanned[key] = replanned
+                    if msg.reaction is not None:
+                        self._replanned[msg.key] = msg.reaction
                     continue
-                r: Reaction = msg
+                r = msg
                 self.ready[r.key] = r
                 if self._pending.get(r.key, np.inf) <= r.stamp:
                     del self._pending[r.key]
         except (EOFError, OSError):
             pass  # the worker died: no more plans, the QP alone runs
 
-    def _send(self, msg: tuple[Any, ...] | None) -> None:
+    def _send(self, msg: ToChild) -> None:
         try:
             self._conn.send(msg)
         except (OSError, BrokenPipeError):
@@ -149,21 +156,14 @@ class ReactionWorker:
             return
         self._batch_stamp = query.stamp
         self.batches += 1
-        jobs = [self._job(u, query, False) for u in stale]
+        jobs = tuple(Job.of(u, query, False) for u in stale)
         for job in jobs:
-            self._pending[job[0]] = query.stamp
-        self._send(('batch', jobs))
+            self._pending[job.key] = query.stamp
+        self._send(Batch(jobs))
 
     def _fresh(self, key: bytes, query: ReactionQuery) -> bool:
         r = self.ready.get(key)
         return r is not None and self._valid(r, query.q, query.v, query.x, self.v_tol)
-
-    @staticmethod
-    def _job(una: np.ndarray, query: ReactionQuery, urgent: bool) -> tuple[Any, ...]:
-        """The message of one job: copies of the state it is computed from."""
-        p = None if query.posture is None else np.array(query.posture)
-        return (una.tobytes(), una.copy(), query.q.copy(), query.v.copy(), query.x.copy(), p,
-                query.stamp, urgent)  # fmt: skip
 
     def request(self, query: ReactionQuery) -> Reaction | None:
         """At a failure: a precomputed reaction re-timed to the failure, or None (computing)."""
@@ -188,7 +188,7 @@ class ReactionWorker:
     def _ask(self, query: ReactionQuery) -> None:
         """An urgent reaction from this state (ahead of any precomputation)."""
         self._pending[query.unactuated.tobytes()] = query.stamp
-        self._send(('urgent', self._job(query.unactuated, query, True)))
+        self._send(Job.of(query.unactuated, query, True))
 
     def poll(self, query: ReactionQuery) -> Reaction | None:
         """While a requested reaction is outstanding: it, once it came and still fits."""
@@ -243,8 +243,8 @@ class ReactionWorker:
             and taken.policy is not None
             and query.stamp >= self._next_replan
         ):
-            state = (query.q.copy(), query.v.copy(), query.x.copy(), query.stamp)
-            self._send(('replan', key, state, taken.policy.t0))
+            q, v, x = query.q.copy(), query.v.copy(), query.x.copy()
+            self._send(ReplanRequest(key, q, v, x, query.stamp, taken.policy.t0))
             self._replan_out = query.stamp
             self._next_replan = query.stamp + self.replan_period
             self.replans_sent += 1
@@ -256,7 +256,7 @@ class ReactionWorker:
         before are forgotten (the next healthy ticks precompute them again). A job the
         child is working on at that moment still arrives, made with the previous settings."""
         self._drain()
-        self._send(('config', config))
+        self._send(NewConfig(config))
         self.ready.clear()
         self._batch_stamp = -np.inf
         self.reconfigured += 1

@@ -16,10 +16,17 @@ import time
 from collections import deque
 from collections.abc import Iterator
 from multiprocessing.connection import Connection
-from typing import Any
 
 from uosc_ros.config import ControllerConfig, FaultPlanKind
-from uosc_ros.core.reaction import Reaction, ReactionQuery
+from uosc_ros.core.reaction import Reaction
+from uosc_ros.reactions.worker_messages import (
+    Batch,
+    Job,
+    NewConfig,
+    Replanned,
+    ReplanRequest,
+    ToChild,
+)
 
 
 @contextlib.contextmanager
@@ -56,41 +63,39 @@ def serve(conn: Connection, config: ControllerConfig, nice: int) -> None:  # pra
     except OSError:
         pass
     policy = make(config)
-    jobs: deque[tuple[Any, ...]] = deque()
+    jobs: deque[Job] = deque()
     while True:
         try:
             if not jobs or conn.poll():
-                msg = conn.recv()
+                msg: ToChild = conn.recv()
                 if msg is None:
                     return
-                if msg[0] == 'config':  # the controller's gains or weights changed
-                    policy = make(msg[1])  # the queued jobs are done with it
-                    continue
-                if msg[0] == 'replan':  # a recovery's re-plan: at once, ahead of any job
-                    _, key, state, plan_t0 = msg
+                if isinstance(msg, NewConfig):  # the controller's gains or weights changed
+                    policy = make(msg.config)  # the queued jobs are done with it
+                elif isinstance(msg, ReplanRequest):  # a recovery's: at once, ahead of jobs
                     replanned = None
                     if isinstance(policy, RecoveryPolicy):
                         try:
-                            replanned = policy.replan(key, state, plan_t0)
+                            replanned = policy.replan(msg.key, msg.state, msg.plan_t0)
                         except Exception:  # a failed re-plan leaves the plan in force
                             replanned = None
-                    conn.send(('replanned', key, state[3], replanned))
-                    continue
-                if msg[0] == 'batch':  # a new batch replaces what is left of the old one
-                    jobs = deque(j for j in jobs if j[-1]) + deque(msg[1])
+                    conn.send(Replanned(msg.key, msg.stamp, replanned))
+                elif isinstance(msg, Batch):  # a new batch replaces what is left of the old
+                    jobs = deque(j for j in jobs if j.urgent) + deque(msg.jobs)
                 else:
-                    jobs.appendleft(msg[1])  # urgent first
+                    jobs.appendleft(msg)  # urgent first
                 continue
-            key, una, q, v, x, posture, stamp, _urgent = jobs.popleft()
+            job = jobs.popleft()
             start = time.perf_counter()
             try:
-                query = ReactionQuery(q, v, x, posture, una, stamp)
+                query = job.query()
                 if isinstance(policy, RecoveryPolicy):
                     reaction = policy.start(query)
                 else:
                     reaction = policy.react(query)
             except Exception:  # a failed reaction is the QP alone, not a dead worker
-                reaction = Reaction(key, q, v, x, stamp, None, None, time.perf_counter() - start)
+                elapsed = time.perf_counter() - start
+                reaction = Reaction(job.key, job.q, job.v, job.x, job.stamp, None, None, elapsed)
             conn.send(reaction)
         except (EOFError, OSError, BrokenPipeError):
             return  # the controller is gone

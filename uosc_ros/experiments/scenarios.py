@@ -59,6 +59,9 @@ class RunSpec:
     mode: Mode
     controller: Mapping[str, Any] = field(default_factory=dict)  # ControllerConfig overrides
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, 'mode', Mode.parse(self.mode, 'mode'))  # a string: parsed
+
 
 @dataclass(frozen=True)
 class TrajectorySpec:

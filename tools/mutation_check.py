@@ -52,7 +52,7 @@ MUTATIONS = (
     Mutation(
         'supervisor: no latch on a non-finite torque',
         SUP,
-        "            self._latch('non_finite_torque')",
+        '            self._latch(Latch(LatchCause.NON_FINITE_TORQUE))',
         '            pass',
         (T_SUP + 'test_non_finite_torque_latches_until_reset',),
     ),

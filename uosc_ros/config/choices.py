@@ -63,7 +63,10 @@ class Mode(Choice):
     @property
     def is_qp(self) -> bool:
         """A QP law (``qp``, ``dynamics_qp``): it has an objective value (``~/qp/cost``)."""
-        return self in (Mode.QP, Mode.DYNAMICS_QP)
+        return self in _QP_MODES
+
+
+_QP_MODES = frozenset((Mode.QP, Mode.DYNAMICS_QP))  # a set: no member lookup per call
 
 
 class FaultPlanKind(Choice):

@@ -76,7 +76,6 @@ class ControllerCore:
         self.torque_lower, self.torque_upper = self.torque_limits(config)
         osc = config.osc
         self.posture = np.array(osc.posture, dtype=float) if osc.posture else None
-        self.mode: Mode = config.mode
         self.laws: dict[Mode, ControlLaw] = {
             Mode.GRAVITY: GravityLaw(),
             Mode.OSC: Eq16Law(self.osc),
@@ -85,6 +84,7 @@ class ControllerCore:
                 config.dynamics_qp, self.model, self.torque_lower, self.torque_upper
             ),
         }
+        self._use_mode(config.mode)
         self.tracker = ReactionTracker(reactions or NoReactions())
         self.plan_tracker: PlanTracker | None = None  # a recovery's policy, when configured
         if config.fault_plan.enabled and config.fault_plan.kind is FaultPlanKind.RECOVERY:
@@ -166,7 +166,7 @@ class ControllerCore:
         np.copyto(self.torque_upper, upper)
         osc = config.osc
         self._gains = (float(osc.kp), float(osc.kv), float(osc.kpj), float(osc.kvj))
-        self.mode = config.mode
+        self._use_mode(config.mode)
         self.config = config
         return changed
 
@@ -177,9 +177,16 @@ class ControllerCore:
         :raises ConfigError: unknown mode.
         """
         mode = Mode.parse(mode, 'mode')
-        self.mode = mode
-        if self.config.mode != mode:
+        self._use_mode(mode)
+        if self.config.mode is not mode:
             self.config = dataclasses.replace(self.config, mode=mode)
+
+    def _use_mode(self, mode: Mode) -> None:
+        """The mode, its law and what the tick asks of it, resolved once per change."""
+        self.mode = mode
+        self._law = self.laws[mode]
+        self._gravity = mode is Mode.GRAVITY  # no task acceleration
+        self._dynamics_qp = mode is Mode.DYNAMICS_QP  # fault reactions take effect
 
     def warm_up(self) -> jit.WarmUpReport:
         """Compile (or load) every kernel, then forget every solver's warm start.
@@ -228,7 +235,7 @@ class ControllerCore:
         if self._reactions_on:
             query = self._query
             query.x, query.posture, query.stamp = target.x, self.posture, stamp
-            plan = self.tracker.update(query, self.mode is Mode.DYNAMICS_QP)
+            plan = self.tracker.update(query, self._dynamics_qp)
             policy = self.tracker.policy if self.plan_tracker is not None else None
         if plan is not None:
             ref = self._plan_ref
@@ -242,17 +249,17 @@ class ControllerCore:
             solution = SolveResult(raw, raw, x_dd_ref, SolveStatus.FALLBACK, 'task_dropped')
             status = TickStatus.TASK_DROPPED
         else:
-            if self.mode is Mode.GRAVITY:
+            if self._gravity:
                 x_dd_ref[:] = 0.0
             weight = self.config.fault_plan.weight if plan is not None else None
             if policy is not None and self.plan_tracker is not None:
                 # A recovery plan's feedback policy through the tracker's dynamics QP.
                 tracked = self.plan_tracker.track(policy, stamp, state, terms)
-                solution = tracked.solution or self.laws[self.mode].solve(
+                solution = tracked.solution or self._law.solve(
                     state, terms, x_dd_ref, q_dd_null, None
                 )
             else:
-                solution = self.laws[self.mode].solve(state, terms, x_dd_ref, q_dd_null, weight)
+                solution = self._law.solve(state, terms, x_dd_ref, q_dd_null, weight)
             if (
                 (plan is not None or policy is not None)
                 and isinstance(solution, DynamicsQpSolution)

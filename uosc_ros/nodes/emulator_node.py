@@ -119,6 +119,7 @@ class EmulatorNode(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         config, settings, self.clock_mode, self.announce_faults = declare_emulator_parameters(self)
+        self._lockstep = self.clock_mode is ClockMode.LOCKSTEP  # asked per command
         self.executor_kind = settings.executor
         try:
             self._realtime = request_from_parameters(
@@ -307,8 +308,7 @@ class EmulatorNode(Node):
                 self._last_command_wall = time.monotonic()
                 self._n_commands += 1
                 commands = self._n_commands
-                lockstep = self.clock_mode is ClockMode.LOCKSTEP
-                measurement = self.emulator.step() if lockstep else None
+                measurement = self.emulator.step() if self._lockstep else None
         if rejected is not None:
             self.get_logger().warn(f'rejected command: {rejected}', throttle_duration_sec=1.0)
             return

@@ -457,7 +457,7 @@ class ControllerSupervisor:
         """Ramp towards ``target`` after a transition, then the final guard (compiled in
         :func:`~uosc_ros.supervision.ramp.ramp_torque`); ``self._changed`` tells whether the
         result differs from ``target`` (the ramp or the guard changed it)."""
-        if source != self._source:
+        if source is not self._source and source != self._source:  # identity: the tick's case
             self._source = source
             self._ramping = True
         step = self.settings.torque_rate_limit * self.settings.tick_period * ticks

@@ -75,8 +75,10 @@ class DetectingController(CoreController):
             faults.set_announced(mask)
             core.set_fault_mask(faults.combined())
         out = core.step(q, v, target, stamp=t)
-        use_effort = effort is not None and core.config.detection.use_reported_effort
-        failure = faults.observe(core.state, effort if use_effort else self._tau_sent, t)
+        in_force = self._tau_sent
+        if effort is not None and core.config.detection.use_reported_effort:
+            in_force = effort
+        failure = faults.observe(core.state, in_force, t)
         if failure is not None:
             self.latches.append(failure)
             core.set_fault_mask(faults.combined())

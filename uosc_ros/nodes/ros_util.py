@@ -25,7 +25,9 @@ from rclpy.qos import (
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from uosc_ros.config import ExecutorKind
 from uosc_ros.errors import MalformedInputError
+from uosc_ros.supervision.diagnostics import Level
 
 FloatArray = NDArray[np.float64]
 
@@ -69,16 +71,16 @@ def command_qos() -> QoSProfile:
 
 
 _LEVELS = {
-    'ok': DiagnosticStatus.OK,
-    'warn': DiagnosticStatus.WARN,
-    'error': DiagnosticStatus.ERROR,
+    Level.OK: DiagnosticStatus.OK,
+    Level.WARN: DiagnosticStatus.WARN,
+    Level.ERROR: DiagnosticStatus.ERROR,
 }
 
 
 def diagnostic_status(
-    name: str, hardware_id: str, level: str, message: str, values: dict[str, str]
+    name: str, hardware_id: str, level: Level, message: str, values: dict[str, str]
 ) -> DiagnosticStatus:
-    """A ``DiagnosticStatus`` with ``level`` 'ok', 'warn' or 'error' and key/value pairs."""
+    """A ``DiagnosticStatus`` with ``level`` and key/value pairs."""
     status = DiagnosticStatus(name=name, hardware_id=hardware_id, message=message)
     status.level = _LEVELS[level]
     status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
@@ -249,11 +251,12 @@ def trace_from_env(
     return TickTrace(Path(directory) / f'{name}.npz', rows, columns, float_columns)
 
 
-EXECUTORS = ('single', 'events')
+EXECUTORS = ExecutorKind.values()  # ('single', 'events')
 
 
-def make_executor(kind: str, context: Any = None) -> Any:
-    """rclpy's EventsExecutor for ``kind == 'events'`` if available, else single-threaded.
+def make_executor(kind: ExecutorKind | str, context: Any = None) -> Any:
+    """rclpy's EventsExecutor for ``kind`` events if available, else single-threaded (a
+    string, a script's argument, is parsed: :class:`~uosc_ros.config.ExecutorKind`).
 
     The EventsExecutor (``rclpy.experimental``, C++) costs about half the CPU per callback
     of the Python ``SingleThreadedExecutor`` (docs/performance.md). Spin either with
@@ -261,7 +264,7 @@ def make_executor(kind: str, context: Any = None) -> Any:
     """
     from rclpy.executors import SingleThreadedExecutor
 
-    if kind == 'events':
+    if ExecutorKind.parse(kind, 'executor') is ExecutorKind.EVENTS:
         try:
             from rclpy.experimental.events_executor import EventsExecutor
 

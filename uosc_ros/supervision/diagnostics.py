@@ -6,7 +6,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from uosc_ros.config import FaultSource, Mode, TextEnum
 from uosc_ros.core.tracker import ReactionStatus
+from uosc_ros.supervision.states import InputProblem, SafeReason
+from uosc_ros.types import TickStatus
+
+
+class Level(TextEnum):
+    """The level of the ``/diagnostics`` status."""
+
+    OK = 'ok'
+    WARN = 'warn'  # after a failure or a fallback
+    ERROR = 'error'  # safe mode
 
 
 @dataclass(frozen=True)
@@ -18,7 +29,7 @@ class LoopStatistics:
     compute_p99: float  # [s]
     compute_max: float  # [s]
     rate: float  # [Hz] good joint states per second of wall-clock time
-    rejected: dict[str, int] = field(default_factory=dict)
+    rejected: dict[InputProblem, int] = field(default_factory=dict)
 
 
 class LoopWindow:
@@ -37,7 +48,7 @@ class LoopWindow:
         self._rx_times[i] = arrival
         self._n += 1
 
-    def statistics(self, rejected: dict[str, int]) -> LoopStatistics:
+    def statistics(self, rejected: dict[InputProblem, int]) -> LoopStatistics:
         """Percentiles and rate over the window (allocates: call at ~Hz)."""
         n = min(self._n, self._compute.shape[0])
         if n == 0:
@@ -56,7 +67,7 @@ class LoopWindow:
 class DetectionDiagnostics:
     """What the failure detector reports (``uosc_ros.supervision.faults``)."""
 
-    source: str  # fault_source: 'observer' or 'both'
+    source: FaultSource  # observer or both
     detected_joints: tuple[str, ...]  # latched, in order of detection
     joint: str  # the latest detected joint ('' if none)
     time: float  # [s] stamp at which it latched (NaN if none)
@@ -67,7 +78,7 @@ class DetectionDiagnostics:
     def key_values(self) -> dict[str, str]:
         """The ``/diagnostics`` keys (``detection.*``)."""
         values = {
-            'detection.fault_source': self.source,
+            'detection.fault_source': str(self.source),
             'detection.detected_joints': ','.join(self.detected_joints),
             'detection.residual_pattern': self.pattern,
         }
@@ -83,9 +94,10 @@ class DetectionDiagnostics:
 class SupervisorDiagnostics:
     """The controller's state for ``/diagnostics``."""
 
-    mode: str
-    status: str  # the last command's ('safe', 'ok', 'qp_fallback:…', 'waiting')
-    safe_reason: str  # '' while the control law runs
+    mode: Mode
+    status: str  # the last command's, as text ('safe', 'ok', 'qp_fallback:…', 'waiting')
+    tick_status: TickStatus | None  # the last command's tick (None: safe, or none yet)
+    safe: SafeReason | None  # None while the control law runs
     fault_mask: tuple[float, ...]
     failed_joints: tuple[str, ...]
     loop: LoopStatistics
@@ -94,25 +106,26 @@ class SupervisorDiagnostics:
     detection: DetectionDiagnostics | None = None  # None when fault_source is 'topic'
 
     @property
-    def level(self) -> str:
-        """'error' in safe mode, 'warn' after a failure or a fallback, else 'ok'."""
-        if self.safe_reason:
-            return 'error'
-        return 'warn' if self.status != 'ok' or self.failed_joints else 'ok'
+    def level(self) -> Level:
+        """Error in safe mode, warn after a failure or a fallback (or before a command)."""
+        if self.safe is not None:
+            return Level.ERROR
+        healthy = self.tick_status is TickStatus.OK and not self.failed_joints
+        return Level.OK if healthy else Level.WARN
 
     @property
     def message(self) -> str:
-        if self.safe_reason:
-            return f'safe mode: {self.safe_reason}'
-        return self.status if self.level == 'warn' else 'running'
+        if self.safe is not None:
+            return f'safe mode: {self.safe}'
+        return self.status if self.level is Level.WARN else 'running'
 
     def key_values(self) -> dict[str, str]:
         """Every figure as text, the keys of the node's ``/diagnostics`` status."""
         loop = self.loop
         values = {
-            'mode': self.mode,
+            'mode': str(self.mode),
             'status': self.status,
-            'safe_mode_reason': self.safe_reason,
+            'safe_mode_reason': '' if self.safe is None else str(self.safe),
             'fault_mask': str(list(self.fault_mask)),
             'failed_joints': ','.join(self.failed_joints),
             'actuated_joints': str(len(self.fault_mask) - len(self.failed_joints)),
@@ -126,7 +139,7 @@ class SupervisorDiagnostics:
         if self.detection is not None:
             values.update(self.detection.key_values())
         reaction = self.reaction
-        if reaction is not None and reaction.failed and self.mode == 'dynamics_qp':
+        if reaction is not None and reaction.failed and self.mode is Mode.DYNAMICS_QP:
             values['fault_reaction'] = reaction.chosen
             values['fault_plan_tracked'] = str(reaction.tracking)
             choice = None if reaction.reaction is None else reaction.reaction.choice
@@ -137,5 +150,6 @@ class SupervisorDiagnostics:
             if choice is not None:
                 values['fault_reaction_rms_plan_mm'] = f'{1e3 * choice.rms_plan:.3f}'
                 values['fault_reaction_rms_qp_mm'] = f'{1e3 * choice.rms_qp:.3f}'
-        values.update({f'rejected.{k}': str(v) for k, v in sorted(loop.rejected.items())})
+        rejected = sorted((str(k), v) for k, v in loop.rejected.items())
+        values.update({f'rejected.{k}': str(v) for k, v in rejected})
         return values

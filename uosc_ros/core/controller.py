@@ -246,9 +246,8 @@ class ControllerCore:
             if policy is not None and self.plan_tracker is not None:
                 # A recovery plan's feedback policy through the tracker's dynamics QP.
                 tracked = self.plan_tracker.track(policy, stamp, state, terms)
-                solution = tracked.solution or self.laws[self.mode].solve(
-                    state, terms, x_dd_ref, q_dd_null, None
-                )
+                assert tracked.solution is not None  # track always solves (direct() does not)
+                solution = tracked.solution
             else:
                 solution = self.laws[self.mode].solve(state, terms, x_dd_ref, q_dd_null, weight)
             if (

@@ -33,7 +33,6 @@ import pinocchio as pin
 from uosc_ros.config import DynamicsQpConfig
 from uosc_ros.core.recovery_plan import KNOT_TOL, RecoveryPlan
 from uosc_ros.dynamics_qp.solver import DynamicsQp, DynamicsQpSolution
-from uosc_ros.dynamics_qp.stops import STOP_TOL
 from uosc_ros.jit import kernel
 from uosc_ros.model import RobotModel
 from uosc_ros.osc.terms import OscTerms
@@ -59,17 +58,6 @@ class TrackingOutput:
     tau_ref: np.ndarray  # Γ_ref before clipping [N·m] (k,)
     saturated: bool  # Γ_ref left the torque limits somewhere
     solution: DynamicsQpSolution | None  # None for the direct law
-
-
-def resting_on_stops(
-    stops: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndarray, tol: float = STOP_TOL
-) -> bool:
-    """Whether every failed joint that the goal puts on a stop (``stops`` +1 upper, −1 lower,
-    as ``Equilibrium.stops``) is within ``tol`` of it, and there is one: from then on the stop
-    holds the joint and the plan (a model without stops) is over."""
-    upper_ok = np.all(q[stops > 0] >= upper[stops > 0] - tol)
-    lower_ok = np.all(q[stops < 0] <= lower[stops < 0] + tol)
-    return bool(np.any(stops != 0) and upper_ok and lower_ok)
 
 
 PolicyArrays = tuple[

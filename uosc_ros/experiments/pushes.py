@@ -41,12 +41,6 @@ def push_schedule(spec: PushSpec | None, t_fail: float, t_end: float) -> list[Pu
     return pushes
 
 
-def force_at(pushes: Sequence[Push], t: float) -> np.ndarray:
-    """The external force at time t [N]."""
-    j = active_push(pushes, t)
-    return pushes[j].force if j >= 0 else np.zeros(3)
-
-
 def active_push(pushes: Sequence[Push], t: float) -> int:
     """Index of the push acting at time t, or -1."""
     for j, push in enumerate(pushes):

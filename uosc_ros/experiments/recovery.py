@@ -110,12 +110,6 @@ def expand(data: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def is_recovery(row: RowSpec) -> bool:
-    """Whether the row is the recovery (a core with ``fault_plan.kind: recovery``)."""
-    plan = row.controller.get('fault_plan') or {}
-    return row.mode == 'dynamics_qp' and plan.get('kind') == 'recovery'
-
-
 def e_star(case: CaseSpec, model: RobotModel, log: CaseLog) -> float:
     """e* of a case: the equilibrium search from the logged state at the failure for the
     target held at the end of the run [m]."""

@@ -127,40 +127,6 @@ def time_to_seconds(stamp: Time) -> float:
     return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
 
 
-def joint_state_to_arrays(
-    msg: JointState, joint_names: Sequence[str]
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Return ``(q, v, effort)`` of ``msg`` in the order of ``joint_names``.
-
-    Joints may arrive in any order and the message may name extra joints. Missing velocity
-    or effort fields (empty lists) give zeros.
-
-    :raises MalformedInputError: a joint is missing, field lengths disagree, or a value is
-        not finite.
-    """
-    names = list(msg.name)
-    n_msg = len(names)
-    if len(msg.position) != n_msg:
-        raise MalformedInputError(f'joint_states: {n_msg} names but {len(msg.position)} positions')
-    for field_name in ('velocity', 'effort'):
-        n_field = len(getattr(msg, field_name))
-        if n_field not in (0, n_msg):
-            raise MalformedInputError(f'joint_states: {n_msg} names but {n_field} {field_name}')
-    if names == list(joint_names):
-        index = np.arange(n_msg)
-    else:
-        lookup = {name: i for i, name in enumerate(names)}
-        missing = [name for name in joint_names if name not in lookup]
-        if missing:
-            raise MalformedInputError(f'joint_states: missing joints {missing}')
-        index = np.array([lookup[name] for name in joint_names], dtype=np.intp)
-    k = len(joint_names)
-    q = float64_array(msg.position, name='position')[index]
-    v = float64_array(msg.velocity, name='velocity')[index] if len(msg.velocity) else np.zeros(k)
-    effort = float64_array(msg.effort, name='effort')[index] if len(msg.effort) else np.zeros(k)
-    return q, v, effort
-
-
 def arrays_to_joint_state(
     joint_names: Sequence[str],
     q: ArrayLike,

@@ -175,10 +175,6 @@ class FaultIsolator:
         self._run_joint, self._run_length = -1, 0
 
 
-def _norm3(v: np.ndarray) -> float:
-    return float(np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
-
-
 def noise_gain(config: DetectionConfig, dt: float, taps: int = 20000) -> float:
     """G [1/s]: std of z per unit std of white velocity noise, per unit inertia, at control
     period dt [s].

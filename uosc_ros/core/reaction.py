@@ -160,10 +160,16 @@ class ReactionQuery:
 
 class ReactionSource(Protocol):
     """Where the core's fault reactions come from; none of the calls may block the tick for
-    longer than the source's own contract (an inline source computes in the call)."""
+    longer than the source's own contract (an inline source computes in the call).
+
+    A source implements :meth:`request` and :meth:`poll`; :meth:`observe`, :meth:`refresh`
+    and :meth:`diagnostics` do nothing unless it overrides them (subclass this protocol to
+    inherit those defaults).
+    """
 
     def observe(self, query: ReactionQuery) -> None:
-        """A healthy tick in ``dynamics_qp`` mode (a source may work ahead)."""
+        """A healthy tick in ``dynamics_qp`` mode (a source may work ahead); default: nothing."""
+        return None
 
     def request(self, query: ReactionQuery) -> Reaction | None:
         """The first tick of a new set of failed joints: its reaction, or None (pending)."""
@@ -172,17 +178,17 @@ class ReactionSource(Protocol):
         """A later tick while the requested reaction is pending: it, once it is ready."""
 
     def refresh(self, query: ReactionQuery) -> Reaction | None:
-        """A later tick while a reaction is in force: a newer one (a re-plan), or None."""
+        """A later tick while a reaction is in force: a newer one (a re-plan), or None
+        (default: never a newer one)."""
+        return None
 
     def diagnostics(self) -> dict[str, str]:
-        """Figures for ``/diagnostics`` (name → value), empty if none."""
+        """Figures for ``/diagnostics`` (name → value); default: none."""
+        return {}
 
 
-class NoReactions:
+class NoReactions(ReactionSource):
     """The source when fault plans are off: every failure gets the QP alone at once."""
-
-    def observe(self, query: ReactionQuery) -> None:
-        pass
 
     def request(self, query: ReactionQuery) -> Reaction:
         return Reaction(query.unactuated.tobytes(), query.q.copy(), query.v.copy(),
@@ -190,9 +196,3 @@ class NoReactions:
 
     def poll(self, query: ReactionQuery) -> Reaction:
         return self.request(query)
-
-    def refresh(self, query: ReactionQuery) -> None:
-        return None
-
-    def diagnostics(self) -> dict[str, str]:
-        return {}

@@ -18,7 +18,13 @@ import numpy as np
 
 from uosc_ros.config import ControllerConfig
 from uosc_ros.core.controller import ControllerCore
-from uosc_ros.core.reaction import JointPlan, Reaction, ReactionChoice, ReactionQuery
+from uosc_ros.core.reaction import (
+    JointPlan,
+    Reaction,
+    ReactionChoice,
+    ReactionQuery,
+    ReactionSource,
+)
 from uosc_ros.model import RobotModel
 from uosc_ros.reactions.planner import FaultPlanner
 from uosc_ros.reactions.rollout import rollout_error
@@ -27,15 +33,12 @@ from uosc_ros.types import TaskTarget
 TargetPreview = Callable[[float], TaskTarget]  # the task target at a future time [s]
 
 
-class FixedReaction:
+class FixedReaction(ReactionSource):
     """A reaction source that answers every failure with one given plan (or the QP alone):
     what a rollout core tracks."""
 
     def __init__(self) -> None:
         self.plan: JointPlan | None = None
-
-    def observe(self, query: ReactionQuery) -> None:
-        pass
 
     def request(self, query: ReactionQuery) -> Reaction:
         return Reaction(query.unactuated.tobytes(), query.q, query.v, query.x, query.stamp,
@@ -43,12 +46,6 @@ class FixedReaction:
 
     def poll(self, query: ReactionQuery) -> Reaction:
         return self.request(query)
-
-    def refresh(self, query: ReactionQuery) -> None:
-        return None
-
-    def diagnostics(self) -> dict[str, str]:
-        return {}
 
 
 class ReactionPolicy:

@@ -17,7 +17,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from uosc_ros.core.reaction import Reaction, ReactionQuery
+from uosc_ros.core.reaction import Reaction, ReactionQuery, ReactionSource
 from uosc_ros.reactions.policy import ReactionPolicy, TargetPreview
 from uosc_ros.reactions.recovery_policy import MOVING_SPEED, RecoveryPolicy
 from uosc_ros.reactions.worker import OBSERVE_EVERY
@@ -25,7 +25,7 @@ from uosc_ros.reactions.worker import OBSERVE_EVERY
 TICK = 1e-3  # [s] a plan's arrival is rounded up to the next tick
 
 
-class InlineReactions:
+class InlineReactions(ReactionSource):
     """Computes each failure's reaction in the tick that sees it (seconds: offline only).
 
     :param policy: the reaction policy.
@@ -37,9 +37,6 @@ class InlineReactions:
         self.preview = preview
         self.last: Reaction | None = None
 
-    def observe(self, query: ReactionQuery) -> None:
-        pass
-
     def request(self, query: ReactionQuery) -> Reaction:
         self.last = self.policy.react(query, self.preview)
         return self.last
@@ -47,14 +44,8 @@ class InlineReactions:
     def poll(self, query: ReactionQuery) -> Reaction | None:
         return self.last
 
-    def refresh(self, query: ReactionQuery) -> None:
-        return None
 
-    def diagnostics(self) -> dict[str, str]:
-        return {}
-
-
-class LoggedReactions:
+class LoggedReactions(ReactionSource):
     """Answers a failure with the reaction a run logged (its plan starts at the logged
     failure, which the replay repeats): a replay times ticks, and the plan and rollouts
     are not a tick's work."""
@@ -62,23 +53,14 @@ class LoggedReactions:
     def __init__(self, reaction: Reaction) -> None:
         self.reaction = reaction
 
-    def observe(self, query: ReactionQuery) -> None:
-        pass
-
     def request(self, query: ReactionQuery) -> Reaction:
         return self.reaction
 
     def poll(self, query: ReactionQuery) -> Reaction:
         return self.reaction
 
-    def refresh(self, query: ReactionQuery) -> None:
-        return None
 
-    def diagnostics(self) -> dict[str, str]:
-        return {}
-
-
-class InlineRecovery:
+class InlineRecovery(ReactionSource):
     """Recovery computed in the tick, timed as the worker would deliver it (module docstring).
 
     :param policy: the recovery sessions.
@@ -161,6 +143,3 @@ class InlineRecovery:
                 self._pending = (self._arrival(query.stamp, took), replanned)
             self._next = query.stamp + self.period
         return newer
-
-    def diagnostics(self) -> dict[str, str]:
-        return {}

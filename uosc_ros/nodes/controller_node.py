@@ -47,12 +47,10 @@ import time
 from typing import Any
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -76,9 +74,8 @@ from uosc_ros.nodes.ros_util import (
     diagnostic_status,
     fault_mask_qos,
     make_executor,
+    run_node,
     sensor_qos,
-    spin_executor,
-    stop_on_signals,
     time_to_seconds,
     trace_from_env,
 )
@@ -448,29 +445,20 @@ class ControllerNode(Node):
         super().destroy_node()
 
 
+def _start(node: ControllerNode) -> Any:
+    executor = make_executor(node.executor_kind)
+    executor.add_node(node)
+    make_loop_realtime(node.realtime, 'receive', node.get_logger().info)
+    return executor
+
+
+def _close(node: ControllerNode) -> None:
+    node.save_trace()
+
+
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run uosc_ros controller``."""
-    rclpy.init(args=args)
-    node: ControllerNode | None = None
-    try:
-        node = ControllerNode()
-        executor = make_executor(node.executor_kind)
-        executor.add_node(node)
-        make_loop_realtime(node.realtime, 'receive', node.get_logger().info)
-        spin_executor(executor, node.context, stop_on_signals())
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ConfigError as exc:
-        rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid configuration: {exc}')
-        raise SystemExit(1) from exc
-    except Exception:
-        if rclpy.ok():  # a callback that was running when SIGINT shut the context down
-            raise
-    finally:
-        if node is not None:
-            node.save_trace()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(NODE_NAME, ControllerNode, _start, _close, args)
 
 
 if __name__ == '__main__':

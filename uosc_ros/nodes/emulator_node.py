@@ -42,7 +42,6 @@ from typing import Any
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
@@ -68,10 +67,9 @@ from uosc_ros.nodes.ros_util import (
     command_qos,
     fault_mask_qos,
     make_executor,
+    run_node,
     seconds_to_time,
     sensor_qos,
-    spin_executor,
-    stop_on_signals,
     trace_from_env,
 )
 from uosc_ros.resources import urdf_robot_name
@@ -453,27 +451,21 @@ class EmulatorNode(Node):
             self.emulator.close()
 
 
+def _start(node: EmulatorNode) -> Any:
+    executor = make_executor(node.executor_kind)
+    executor.add_node(node)
+    freeze_startup_objects()  # (again, for lockstep, which has no physics thread)
+    node.make_executor_realtime()
+    return executor
+
+
+def _close(node: EmulatorNode) -> None:
+    node.shutdown()
+
+
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run uosc_ros emulator``."""
-    rclpy.init(args=args)
-    node: EmulatorNode | None = None
-    try:
-        node = EmulatorNode()
-        executor = make_executor(node.executor_kind)
-        executor.add_node(node)
-        freeze_startup_objects()  # (again, for lockstep, which has no physics thread)
-        node.make_executor_realtime()
-        spin_executor(executor, node.context, stop_on_signals())
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ConfigError as exc:
-        rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid configuration: {exc}')
-        raise SystemExit(1) from exc
-    finally:
-        if node is not None:
-            node.shutdown()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(NODE_NAME, EmulatorNode, _start, _close, args)
 
 
 if __name__ == '__main__':

@@ -31,15 +31,14 @@ import importlib
 from pathlib import Path
 from typing import Any
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import CallbackGroup
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from uosc_ros.errors import ConfigError, UoscError
-from uosc_ros.nodes.ros_util import spin_executor, stop_on_signals
+from uosc_ros.nodes.ros_util import run_node
 from uosc_ros.recording.mcap_writer import Compression, McapRecording, RecordingConfig
 from uosc_ros.recording.topics import DEFAULT_TOPICS, default_output, selected, validate_entries
 
@@ -214,26 +213,15 @@ class RecorderNode(Node):
         return f'wrote {self.recording.message_count} messages to {files}'
 
 
+def _start(node: RecorderNode) -> SingleThreadedExecutor:
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    return executor
+
+
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run uosc_ros recorder``."""
-    rclpy.init(args=args)
-    node: RecorderNode | None = None
-    try:
-        node = RecorderNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin_executor(executor, node.context, stop_on_signals())
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ConfigError as exc:
-        rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid configuration: {exc}')
-        raise SystemExit(1) from exc
-    finally:
-        if node is not None:
-            summary = node.close()
-            node.destroy_node()  # first: a node's logger after shutdown fails to reach rosout
-            rclpy.logging.get_logger(NODE_NAME).info(summary)
-        rclpy.try_shutdown()
+    run_node(NODE_NAME, RecorderNode, _start, RecorderNode.close, args)
 
 
 if __name__ == '__main__':

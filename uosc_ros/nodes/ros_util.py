@@ -1,4 +1,5 @@
-"""Small helpers shared by the nodes: QoS profiles and message <-> array conversions.
+"""Small helpers shared by the nodes: QoS profiles, message <-> array conversions, and the
+process's entry point (:func:`run_node`: init, spin, shut down).
 
 Only this package's nodes import it, so importing the ROS-free core never imports rclpy.
 """
@@ -8,14 +9,16 @@ from __future__ import annotations
 import os
 import signal
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from numpy.typing import ArrayLike, NDArray
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -25,9 +28,10 @@ from rclpy.qos import (
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from uosc_ros.errors import MalformedInputError
+from uosc_ros.errors import ConfigError, MalformedInputError
 
 FloatArray = NDArray[np.float64]
+NodeT = TypeVar('NodeT', bound=Node)
 
 
 def sensor_qos() -> QoSProfile:
@@ -271,6 +275,50 @@ def spin_executor(executor: Any, context: Any, stop: threading.Event | None = No
 
     while rclpy.ok(context=context) and not (stop is not None and stop.is_set()):
         executor.spin_once(timeout_sec=0.1)
+
+
+def run_node(
+    name: str,
+    build: Callable[[], NodeT],
+    start: Callable[[NodeT], Any],
+    close: Callable[[NodeT], str | None],
+    args: list[str] | None = None,
+) -> None:
+    """A node process's ``main``: init rclpy, build the node, spin it until a signal
+    (:func:`stop_on_signals`) or a shutdown, then close and destroy it and shut rclpy down.
+
+    An invalid configuration is logged as fatal under ``name`` and exits with status 1; an
+    exception of a callback that was running when the context shut down is dropped.
+
+    :param build: makes the node (after ``rclpy.init``).
+    :param start: adds the built node to an executor, makes any last start-up step, and
+        returns the executor to spin.
+    :param close: the node's own shutdown, before ``destroy_node``; a line it returns is
+        logged under ``name`` afterwards.
+    """
+    import rclpy
+
+    rclpy.init(args=args)
+    node: NodeT | None = None
+    try:
+        node = build()
+        executor = start(node)
+        spin_executor(executor, node.context, stop_on_signals())
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigError as exc:
+        rclpy.logging.get_logger(name).fatal(f'invalid configuration: {exc}')
+        raise SystemExit(1) from exc
+    except Exception:
+        if rclpy.ok():  # a callback that was running when SIGINT shut the context down
+            raise
+    finally:
+        if node is not None:
+            line = close(node)
+            node.destroy_node()  # first: a node's logger after shutdown fails to reach rosout
+            if line:
+                rclpy.logging.get_logger(name).info(line)
+        rclpy.try_shutdown()
 
 
 class SidePublisher:

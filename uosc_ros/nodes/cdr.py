@@ -21,24 +21,26 @@ views of the received bytes. Any other well-formed message goes through a genera
 with the same result. Padding bytes are never read (rclpy leaves them uninitialised), and
 bytes after the message are ignored, as by rclpy. Meaning (names, lengths, finiteness) is
 the consumer's to check; what cannot be parsed raises :class:`MalformedInputError`.
+
+The templates are written and the general parser reads with the package's CDR writer and
+reader (:mod:`uosc_ros.recording.cdr`); this module adds the fixed layouts and the fast
+paths over them.
 """
 
 from __future__ import annotations
 
 import struct
-from collections.abc import Sequence
-from typing import NamedTuple
+from collections.abc import Callable, Sequence
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from uosc_ros.errors import MalformedInputError
+from uosc_ros.recording.cdr import HEADER_SIZE, LITTLE, CdrReader, CdrWriter
 
 FloatArray = NDArray[np.float64]
-HEADER = 4  # encapsulation header [B]; alignment counts from its end
-LITTLE = b'\x00\x01'  # CDR_LE representation identifier
-BIG = b'\x00\x00'  # CDR_BE
-_ENCAPSULATION_LE = LITTLE + b'\x00\x00'
+T = TypeVar('T')
 
 
 class JointStateFields(NamedTuple):
@@ -78,111 +80,69 @@ class Float64ArrayFields(NamedTuple):
     data: FloatArray
 
 
-class _Reader:
-    """Cursor over one CDR buffer with bounds checks (the general path)."""
-
-    __slots__ = ('buf', 'pos', 'order')
-
-    def __init__(self, buf: bytes) -> None:
-        if not isinstance(buf, bytes | bytearray | memoryview):
-            raise MalformedInputError(f'CDR: expected bytes, got {type(buf).__name__}')
-        self.buf = bytes(buf)
-        if len(self.buf) < HEADER:
-            raise MalformedInputError(f'CDR: {len(self.buf)} bytes, shorter than the header')
-        kind = self.buf[:2]
-        if kind == LITTLE:
-            self.order = '<'
-        elif kind == BIG:
-            self.order = '>'
-        else:
-            raise MalformedInputError(f'CDR: unsupported encapsulation {kind.hex()}')
-        self.pos = HEADER
-
-    def _take(self, size: int, align: int) -> int:
-        pos = self.pos + (-(self.pos - HEADER) % align)
-        if pos + size > len(self.buf):
-            raise MalformedInputError(
-                f'CDR: truncated ({size} bytes wanted at {pos}, {len(self.buf)} in the buffer)'
-            )
-        self.pos = pos + size
-        return pos
-
-    def uint32(self) -> int:
-        value: int = struct.unpack_from(self.order + 'I', self.buf, self._take(4, 4))[0]
-        return value
-
-    def int32(self) -> int:
-        value: int = struct.unpack_from(self.order + 'i', self.buf, self._take(4, 4))[0]
-        return value
-
-    def count(self, min_element_size: int) -> int:
-        """A sequence's element count, checked against the bytes left (no huge loops)."""
-        n = self.uint32()
-        if n * min_element_size > len(self.buf) - self.pos:
-            raise MalformedInputError(f'CDR: sequence of {n} does not fit in the buffer')
-        return n
-
-    def string(self) -> str:
-        """A string as rclpy converts it: up to the first NUL, UTF-8 with replacement."""
-        n = self.uint32()  # 0 (not even the NUL) is read as '', as by Fast CDR
-        start = self._take(n, 1)
-        raw = self.buf[start : start + n]
-        end = raw.find(b'\x00')
-        return (raw if end < 0 else raw[:end]).decode('utf-8', 'replace')
-
-    def float64s(self) -> FloatArray:
-        n = self.count(8)
-        if n == 0:
-            return np.zeros(0)
-        start = self._take(8 * n, 8)
-        return np.frombuffer(self.buf, self.order + 'f8', n, start)
-
-
-def _check_names(joint_names: Sequence[str]) -> list[bytes]:
-    encoded = [str(name).encode('utf-8') for name in joint_names]
-    if any(b'\x00' in raw for raw in encoded):
+def _check_names(joint_names: Sequence[str]) -> list[str]:
+    names = [str(name) for name in joint_names]
+    if any('\x00' in name for name in names):
         raise ValueError('a joint name must not contain NUL')
-    return encoded
+    return names
 
 
 class _Template(NamedTuple):
-    """A little-endian JointState of fixed names, zero stamp and floats."""
+    """A little-endian message of fixed layout, zero stamp and floats."""
 
     data: bytes
     count_end: int  # offset just after position's count
     first: int  # offset of position's first double
-    fixed: tuple[tuple[int, bytes], ...]  # (offset, bytes) of frame_id to count_end, no padding
+    fixed: tuple[tuple[int, bytes], ...]  # (offset, bytes) of the fields up to count_end,
+    # without padding (a JointState's frame_id, names and counts)
 
 
-def _joint_state_template(names: list[bytes], frame_id: bytes) -> _Template:
+def _joint_state_template(names: list[str], frame_id: str) -> _Template:
     n = len(names)
     if n == 0:
         raise ValueError('a JointState codec needs at least one joint')
-    data = bytearray(_ENCAPSULATION_LE + bytes(8))
-    fixed: list[tuple[int, bytes]] = []
+    w = CdrWriter()
+    w.time(0)
+    spans: list[tuple[int, int]] = []  # [start, end) of the fields, padding left out
 
-    def put(chunk: bytes) -> None:
-        if fixed and fixed[-1][0] + len(fixed[-1][1]) == len(data):
-            fixed[-1] = (fixed[-1][0], fixed[-1][1] + chunk)
-        else:
-            fixed.append((len(data), chunk))
-        data.extend(chunk)
+    def fixed(write: Callable[[T], None], value: T) -> None:
+        start = w.align(4)  # every field up to position's count is 4-aligned
+        write(value)
+        if spans and spans[-1][1] == start:
+            start = spans.pop()[0]
+        spans.append((start, len(w)))
 
-    def pad(align: int) -> None:
-        data.extend(bytes(-(len(data) - HEADER) % align))
+    fixed(w.string, frame_id)
+    fixed(w.sequence, n)  # name
+    for name in names:
+        fixed(w.string, name)
+    fixed(w.sequence, n)  # position
+    count_end = len(w)
+    zeros = np.zeros(n)
+    w.float64s(zeros)
+    first = len(w) - 8 * n
+    for _ in range(2):  # velocity and effort, each after its count in an 8-byte slot
+        w.sequence(n)
+        w.float64s(zeros)
+    data = w.bytes()
+    pieces = tuple((start, data[start:end]) for start, end in spans)
+    return _Template(data, count_end, first, pieces)
 
-    for i, raw in enumerate([frame_id, *names]):
-        put(struct.pack('<I', len(raw) + 1) + raw + b'\x00')
-        pad(4)
-        if i == 0:
-            put(struct.pack('<I', n))
-    put(struct.pack('<I', n))
-    count_end = len(data)
-    pad(8)
-    first = len(data)
-    # position, then velocity and effort, each after its count in an 8-byte slot.
-    data.extend(bytes(8 * n) + (struct.pack('<I', n) + bytes(4 + 8 * n)) * 2)
-    return _Template(bytes(data), count_end, first, tuple(fixed))
+
+def _float64_array_template(n: int) -> _Template:
+    """A little-endian Float64MultiArray of n zeros, no layout."""
+    if n < 1:
+        raise ValueError('a Float64MultiArray codec needs at least one value')
+    w = CdrWriter()
+    w.sequence(0)  # dim
+    w.uint32(0)  # data_offset
+    w.sequence(n)  # data
+    count_end = len(w)
+    w.float64s(np.zeros(n))
+    data = w.bytes()
+    return _Template(
+        data, count_end, len(w) - 8 * n, ((HEADER_SIZE, data[HEADER_SIZE:count_end]),)
+    )
 
 
 class JointStateEncoder:
@@ -195,7 +155,7 @@ class JointStateEncoder:
     def __init__(self, joint_names: Sequence[str], frame_id: str = '') -> None:
         names = _check_names(joint_names)
         self.n = n = len(names)
-        template = _joint_state_template(names, frame_id.encode('utf-8'))
+        template = _joint_state_template(names, frame_id)
         first = template.first
         self.buffer = bytearray(template.data)
         self._stamp = struct.Struct('<iI')
@@ -215,7 +175,7 @@ class JointStateEncoder:
             out of its range (int32 seconds, uint32 nanoseconds).
         """
         try:
-            self._stamp.pack_into(self.buffer, HEADER, stamp_sec, stamp_nanosec)
+            self._stamp.pack_into(self.buffer, HEADER_SIZE, stamp_sec, stamp_nanosec)
             self.position[:] = q
             self.velocity[:] = v
             self.effort[:] = effort
@@ -236,7 +196,7 @@ class JointStateDecoder:
         self.joint_names = [str(name) for name in joint_names]
         self.frame_id = frame_id
         self.n = n = len(names)
-        template = _joint_state_template(names, frame_id.encode('utf-8'))
+        template = _joint_state_template(names, frame_id)
         self._size = len(template.data)
         self._first = first = template.first
         # frame_id, names and position's count: with zero padding (this module's encoder),
@@ -276,7 +236,7 @@ def decode_joint_state(buf: bytes) -> JointStateFields:
 
     :raises MalformedInputError: not a parsable JointState.
     """
-    r = _Reader(buf)
+    r = CdrReader(buf)
     sec, nanosec = r.int32(), r.uint32()
     frame_id = r.string()
     names = [r.string() for _ in range(r.count(4))]
@@ -289,12 +249,9 @@ class Float64ArrayEncoder:
 
     def __init__(self, length: int) -> None:
         self.length = n = int(length)
-        if n < 1:
-            raise ValueError('a Float64MultiArray codec needs at least one value')
-        self.buffer = bytearray(
-            _ENCAPSULATION_LE + struct.pack('<III', 0, 0, n) + bytes(4 + 8 * n)
-        )
-        self.data = np.frombuffer(self.buffer, '<f8', n, 20)
+        template = _float64_array_template(n)
+        self.buffer = bytearray(template.data)
+        self.data = np.frombuffer(self.buffer, '<f8', n, template.first)
 
     def encode(self, values: ArrayLike) -> bytes:
         """The serialized message holding ``values`` (written as given)."""
@@ -311,10 +268,10 @@ class Float64ArrayDecoder:
 
     def __init__(self, length: int) -> None:
         self.length = n = int(length)
-        if n < 1:
-            raise ValueError('a Float64MultiArray codec needs at least one value')
-        self._size = 20 + 8 * n
-        self._fixed = struct.pack('<III', 0, 0, n)
+        template = _float64_array_template(n)
+        self._size = len(template.data)
+        self._first = template.first
+        self._fixed = template.data[HEADER_SIZE : template.count_end]  # dim, offset, count
 
     def decode(self, buf: bytes) -> Float64ArrayFields:
         """The fields of ``buf``.
@@ -325,9 +282,9 @@ class Float64ArrayDecoder:
             type(buf) is bytes
             and len(buf) >= self._size
             and buf.startswith(LITTLE)
-            and buf.startswith(self._fixed, HEADER)
+            and buf.startswith(self._fixed, HEADER_SIZE)
         ):
-            return Float64ArrayFields((), 0, np.frombuffer(buf, '<f8', self.length, 20))
+            return Float64ArrayFields((), 0, np.frombuffer(buf, '<f8', self.length, self._first))
         return decode_float64_array(buf)
 
 
@@ -336,7 +293,7 @@ def decode_float64_array(buf: bytes) -> Float64ArrayFields:
 
     :raises MalformedInputError: not a parsable Float64MultiArray.
     """
-    r = _Reader(buf)
+    r = CdrReader(buf)
     dims = tuple(
         MultiArrayDimension(r.string(), r.uint32(), r.uint32()) for _ in range(r.count(12))
     )

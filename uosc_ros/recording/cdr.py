@@ -1,4 +1,4 @@
-"""A little-endian CDR writer: ROS 2 message bytes built directly, without message objects.
+"""CDR for ROS 2 messages without message objects: a little-endian writer and a checked reader.
 
 ROS 2's middlewares serialise a message as plain CDR (XCDR version 1, little endian): a
 4-byte encapsulation header ``00 01 00 00``, then the fields in declaration order, each
@@ -6,7 +6,9 @@ primitive aligned to its own size (at most 8) counted from the end of the header
 is a uint32 length that counts a final NUL, its bytes and the NUL; a sequence is a uint32
 count and its elements. Those are the bytes ``rclpy.serialization.serialize_message``
 returns and a raw publisher sends (``Publisher.publish(bytes)``), and what an MCAP
-recording stores. ``test/test_cdr.py`` checks the writer against rclpy's serialiser.
+recording stores. ``test/test_cdr_writer.py`` checks the writer against rclpy's
+serialiser; :class:`CdrReader` reads both byte orders (``test/test_cdr.py``, through the
+nodes' codecs of :mod:`uosc_ros.nodes.cdr`, which build on this module).
 
 Building bytes here costs a few µs per field and nothing per point of a float64 array (its
 buffer is appended as it is), where rclpy's message classes validate and convert every
@@ -18,8 +20,14 @@ from __future__ import annotations
 import struct
 
 import numpy as np
+from numpy.typing import NDArray
 
-HEADER = b'\x00\x01\x00\x00'  # CDR_LE encapsulation, no options
+from uosc_ros.errors import MalformedInputError
+
+LITTLE = b'\x00\x01'  # CDR_LE representation identifier
+BIG = b'\x00\x00'  # CDR_BE
+HEADER = LITTLE + b'\x00\x00'  # CDR_LE encapsulation, no options
+HEADER_SIZE = len(HEADER)  # [B]; alignment counts from its end
 _I32 = struct.Struct('<i')
 _U32 = struct.Struct('<I')
 _F32X4 = struct.Struct('<4f')
@@ -33,11 +41,17 @@ class CdrWriter:
     def __init__(self) -> None:
         self._buf = bytearray(HEADER)
 
-    def align(self, size: int) -> None:
-        """Pad with zeros to a multiple of ``size`` bytes after the header."""
-        pad = -(len(self._buf) - len(HEADER)) % size
+    def __len__(self) -> int:
+        """Bytes written so far, the header included (the offset of the next field)."""
+        return len(self._buf)
+
+    def align(self, size: int) -> int:
+        """Pad with zeros to a multiple of ``size`` bytes after the header; return the
+        offset reached (where a field of that alignment starts)."""
+        pad = -(len(self._buf) - HEADER_SIZE) % size
         if pad:
             self._buf += b'\x00' * pad
+        return len(self._buf)
 
     def int32(self, value: int) -> None:
         self.align(4)
@@ -92,3 +106,68 @@ class CdrWriter:
 
     def bytes(self) -> bytes:
         return bytes(self._buf)
+
+
+class CdrReader:
+    """Cursor over one CDR buffer (either byte order) with bounds checks.
+
+    :raises MalformedInputError: not bytes, shorter than the header, an unknown
+        encapsulation, or (by the reads) a field or sequence past the end of the buffer.
+    """
+
+    __slots__ = ('buf', 'pos', 'order')
+
+    def __init__(self, buf: bytes) -> None:
+        if not isinstance(buf, bytes | bytearray | memoryview):
+            raise MalformedInputError(f'CDR: expected bytes, got {type(buf).__name__}')
+        self.buf = bytes(buf)
+        if len(self.buf) < HEADER_SIZE:
+            raise MalformedInputError(f'CDR: {len(self.buf)} bytes, shorter than the header')
+        kind = self.buf[:2]
+        if kind == LITTLE:
+            self.order = '<'
+        elif kind == BIG:
+            self.order = '>'
+        else:
+            raise MalformedInputError(f'CDR: unsupported encapsulation {kind.hex()}')
+        self.pos = HEADER_SIZE
+
+    def _take(self, size: int, align: int) -> int:
+        pos = self.pos + (-(self.pos - HEADER_SIZE) % align)
+        if pos + size > len(self.buf):
+            raise MalformedInputError(
+                f'CDR: truncated ({size} bytes wanted at {pos}, {len(self.buf)} in the buffer)'
+            )
+        self.pos = pos + size
+        return pos
+
+    def uint32(self) -> int:
+        value: int = struct.unpack_from(self.order + 'I', self.buf, self._take(4, 4))[0]
+        return value
+
+    def int32(self) -> int:
+        value: int = struct.unpack_from(self.order + 'i', self.buf, self._take(4, 4))[0]
+        return value
+
+    def count(self, min_element_size: int) -> int:
+        """A sequence's element count, checked against the bytes left (no huge loops)."""
+        n = self.uint32()
+        if n * min_element_size > len(self.buf) - self.pos:
+            raise MalformedInputError(f'CDR: sequence of {n} does not fit in the buffer')
+        return n
+
+    def string(self) -> str:
+        """A string as rclpy converts it: up to the first NUL, UTF-8 with replacement."""
+        n = self.uint32()  # 0 (not even the NUL) is read as '', as by Fast CDR
+        start = self._take(n, 1)
+        raw = self.buf[start : start + n]
+        end = raw.find(b'\x00')
+        return (raw if end < 0 else raw[:end]).decode('utf-8', 'replace')
+
+    def float64s(self) -> NDArray[np.float64]:
+        """A float64[] sequence (count and elements): a read-only view of the buffer."""
+        n = self.count(8)
+        if n == 0:
+            return np.zeros(0)
+        start = self._take(8 * n, 8)
+        return np.frombuffer(self.buf, self.order + 'f8', n, start)

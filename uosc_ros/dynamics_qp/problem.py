@@ -2,13 +2,18 @@
 
 One :class:`Slot` per actuation pattern holds the preallocated problem and solver; every tick
 overwrites its matrices in place (:func:`build_problem`), and :func:`finish` turns the q̈ of
-the solution into Γ = A q̈ + b + g, its prediction and the slacks.
+the solution into Γ = A q̈ + b + g, its prediction and the slacks (:class:`TorqueOutcome`).
+
+The kernels take their inputs in a few tuples (numba's dispatch is fastest on plain tuples of
+arrays and floats); each tuple's layout is made in one place next to them:
+:func:`state_arrays`, :meth:`CostWeights.as_tuple`, :meth:`LimitSettings.as_tuple` and
+:func:`problem_arrays`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -23,7 +28,7 @@ from uosc_ros.dynamics_qp.stops import under_actuation_rows
 from uosc_ros.jit import kernel
 from uosc_ros.qp.backend import QpSolverBackend
 from uosc_ros.qp.problem import QpProblem
-from uosc_ros.types import Actuation
+from uosc_ros.types import Actuation, RobotState
 
 SLACK_TOL = 1e-9  # [rad/s²] |slack| above which a limit row counts as violated
 K, N = 7, 3  # sizes of the warm-up examples
@@ -50,6 +55,31 @@ class LimitSettings:
         )  # fmt: skip
 
 
+@dataclass(frozen=True)
+class CostWeights:
+    """The objective's weights (kernel argument ``weights``; :mod:`uosc_ros.dynamics_qp.costs`)."""
+
+    task: np.ndarray  # diag(H) of the hand task (3,)
+    posture: float  # w_p
+    regularisation: float  # w_r
+    scale: float  # factor on the whole objective given to the solver
+
+    def as_tuple(self, posture: float | None = None) -> tuple[np.ndarray, float, float, float]:
+        """The kernel's tuple, with w_p = ``posture`` instead when given (a tracked plan's)."""
+        w_p = self.posture if posture is None else float(posture)
+        return (self.task, w_p, self.regularisation, self.scale)
+
+
+def state_arrays(state: RobotState) -> tuple[np.ndarray, ...]:
+    """Kernel argument ``state``: (q, q̇, A, b + g, J, J̇q̇) of ``state``."""
+    return (state.q, state.v, state.A, state.h, state.J, state.jdot_qdot)
+
+
+def problem_arrays(p: QpProblem) -> tuple[np.ndarray, ...]:
+    """Kernel argument ``out``: (P, q, C, l, u, A_eq, b_eq) of ``p``, written in place."""
+    return (p.P, p.q, p.C, p.l, p.u, p.A_eq, p.b_eq)
+
+
 @dataclass
 class Slot:
     """The preallocated problem and backend of one actuation pattern."""
@@ -62,9 +92,8 @@ class Slot:
     kernel_out: tuple[np.ndarray, ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        p = self.problem
         self.kernel_limits = self.limits.as_tuple()
-        self.kernel_out = (p.P, p.q, p.C, p.l, p.u, p.A_eq, p.b_eq)
+        self.kernel_out = problem_arrays(self.problem)
 
 
 @kernel(example=lambda: ((np.zeros(K),) * 8,))
@@ -79,13 +108,12 @@ def all_finite(arrays: tuple[np.ndarray, ...]) -> bool:
 
 def _build_example() -> tuple[object, ...]:
     z = np.zeros(K)
-    state = (z, z, np.eye(K), z, np.zeros((N, K)), np.zeros(N))
-    weights = (np.ones(N), 1e-4, 1e-6, 0.01)
-    limits = (np.full(K, -1.0), np.full(K, 1.0), np.ones(K), np.full(K, -1.0), np.ones(K),
-              0.05, 0.01, 30.0, 0.8)  # fmt: skip
-    p = QpProblem.allocate(K, 1, 3 * K)
+    state = state_arrays(RobotState.allocate(K, N))
+    weights = CostWeights(np.ones(N), 1e-4, 1e-6, 0.01).as_tuple()
+    limits = LimitSettings(np.full(K, -1.0), np.full(K, 1.0), np.ones(K), np.full(K, -1.0),
+                           np.ones(K), 0.05, 0.01, 30.0, 0.8).as_tuple()  # fmt: skip
     actuation = (np.array([K - 1]), np.zeros(K, dtype=np.int8))
-    out = (p.P, p.q, p.C, p.l, p.u, p.A_eq, p.b_eq)
+    out = problem_arrays(QpProblem.allocate(K, 1, 3 * K))
     return state, (np.zeros(N), z), weights, limits, actuation, out
 
 
@@ -100,10 +128,10 @@ def build_problem(
 ) -> tuple[bool, float]:
     """Write the tick's blocks of the QP in place; return (inputs finite, objective constant).
 
-    ``state`` = (q, q̇, A, b + g, J, J̇q̇), ``refs`` = (ẍ*, q̈₀), ``weights`` = (diag(H), w_p,
-    w_r, cost scale), ``limits`` = :meth:`LimitSettings.as_tuple`, ``actuation`` =
-    (un-actuated indices, stop contacts ``locked``), ``out`` = (P, q, C, l, u, A_eq, b_eq)
-    of the slot's problem. The slack block of P and the ±I blocks of C are constant and not
+    ``state`` = :func:`state_arrays`, ``refs`` = (ẍ*, q̈₀), ``weights`` =
+    :meth:`CostWeights.as_tuple`, ``limits`` = :meth:`LimitSettings.as_tuple`, ``actuation``
+    = (un-actuated indices, stop contacts ``locked``), ``out`` = :func:`problem_arrays` of
+    the slot's problem. The slack block of P and the ±I blocks of C are constant and not
     touched. On non-finite input nothing is guaranteed about the outputs.
     """
     q, v, A, h, J, jdot_qdot = state
@@ -130,6 +158,21 @@ def build_problem(
     return True, constant
 
 
+class TorqueOutcome(NamedTuple):
+    """What :func:`finish` returns, in its order (``TorqueOutcome._make(finish(...))``)."""
+
+    tau: np.ndarray  # Γ [N·m] (k,): clipped to the limits, exactly 0 on un-actuated joints
+    tau_raw: np.ndarray  # Γ before clipping (k,)
+    x_dd_predicted: np.ndarray  # J A⁻¹(Γ − b − g) + J̇q̇ (n,)
+    task_error: np.ndarray  # x_dd_predicted − ẍ* (n,)
+    equality_residual: float  # max |Γ_i| over un-actuated i before zeroing
+    slack_norm: float  # ‖s‖
+    active_torque: np.ndarray  # bool (k,): torque row active (actuated joints only)
+    active_position: np.ndarray  # bool (k,): position row active or its slack > SLACK_TOL
+    active_velocity: np.ndarray  # bool (k,): velocity row likewise
+    slack: np.ndarray  # s = (s_p, s_v) (2k,): each limit row's signed violation
+
+
 def _finish_example() -> tuple[object, ...]:
     z = np.zeros(K)
     rows = (np.full(3 * K, -1.0), np.full(3 * K, 1.0), np.zeros(3 * K, np.bool_))
@@ -149,11 +192,10 @@ def finish(
     """Γ = A q̈ + b + g (exactly 0 on un-actuated joints, clipped), its prediction, the slack.
 
     ``rows`` = (l, u, active flags) of the problem, ``dynamics`` = (A, b + g), ``limits`` =
-    (τ_lb, τ_ub), ``task`` = (A⁻¹Jᵀ, J̇q̇, ẍ*). Returns (Γ, Γ before clipping,
-    J A⁻¹(Γ − b − g) + J̇q̇, that minus ẍ*, max |Γ_i| over un-actuated i before zeroing, ‖s‖,
-    per joint: torque row active (actuated only), position row active or slack > SLACK_TOL,
-    velocity row likewise; and s = (s_p, s_v): each limit row's signed violation q̈_i − hi
-    (above) or q̈_i − lo (below), which is the slack variable at the optimum).
+    (τ_lb, τ_ub), ``task`` = (A⁻¹Jᵀ, J̇q̇, ẍ*). Returns the fields of :class:`TorqueOutcome`
+    in its order (a plain tuple: numba boxes a NamedTuple more slowly than the caller makes
+    one). A limit row's slack is its signed violation q̈_i − hi (above) or q̈_i − lo
+    (below), which is the slack variable at the optimum.
     """
     lo, up, active_rows = rows
     A, h = dynamics

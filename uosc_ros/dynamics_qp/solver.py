@@ -9,7 +9,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from uosc_ros.config import DynamicsQpConfig
-from uosc_ros.dynamics_qp.problem import LimitSettings, Slot, build_problem, finish
+from uosc_ros.dynamics_qp.problem import (
+    CostWeights,
+    LimitSettings,
+    Slot,
+    TorqueOutcome,
+    build_problem,
+    finish,
+    state_arrays,
+)
 from uosc_ros.dynamics_qp.stops import driven_into_stops, still_held, stops_push
 from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.model import RobotModel
@@ -106,6 +114,7 @@ class DynamicsQp:
             raise ConfigError('the dynamics QP is for the 3-D position task')
         self._auto_scale = not cost_scale  # 1/max(H), again after a reconfigure
         self.cost_scale = float(cost_scale or 1.0 / np.max(self.h_a))
+        self.weights = self._cost_weights()
         self.solver_options = dict(solver_options)
         # daqp when it is installed, else proxsuite (logged once), tuned as below.
         self.solver_name = resolve_solver(config.solver)
@@ -193,6 +202,12 @@ class DynamicsQp:
             self._slots[key] = slot
         return slot
 
+    def _cost_weights(self) -> CostWeights:
+        cfg = self.config
+        return CostWeights(
+            self.h_a, float(cfg.posture_weight), float(cfg.regularisation), self.cost_scale
+        )
+
     def _soft_weights(self, actuation: Actuation) -> np.ndarray:
         """``QpProblem.soft`` of the limit rows: the slack weights times the cost scale."""
         cfg, una = self.config, actuation.unactuated
@@ -226,6 +241,7 @@ class DynamicsQp:
             self.cost_scale = float(1.0 / np.max(self.h_a))
             for slot in self._slots.values():
                 slot.problem.soft = self._soft_weights(slot.actuation)
+        self.weights = self._cost_weights()
 
     def build(
         self,
@@ -246,12 +262,10 @@ class DynamicsQp:
         """
         slot = self.slot(actuation)
         p = slot.problem
-        cfg = self.config
-        w_p = cfg.posture_weight if posture_weight is None else float(posture_weight)
         finite, constant = build_problem(
-            (state.q, state.v, state.A, state.h, state.J, state.jdot_qdot),
+            state_arrays(state),
             (x_dd_ref, q_dd_null),
-            (self.h_a, w_p, float(cfg.regularisation), self.cost_scale),
+            self.weights.as_tuple(posture_weight),
             slot.kernel_limits,
             (actuation.unactuated_idx, self._free if locked is None else locked),
             slot.kernel_out,
@@ -331,17 +345,19 @@ class DynamicsQp:
                 break
             solved, held = again, locked
         self._held = held
-        tau, raw, predicted, error, residual, slack_norm, act_t, act_p, act_v, slack = finish(
-            solved.z,
-            (problem.l, problem.u, solved.active_in),
-            (state.A, state.h),
-            actuation.unactuated,
-            (self.torque_lower, self.torque_upper),
-            (terms.a_inv_jt, state.jdot_qdot, x_dd_ref),
+        out = TorqueOutcome._make(
+            finish(
+                solved.z,
+                (problem.l, problem.u, solved.active_in),
+                (state.A, state.h),
+                actuation.unactuated,
+                (self.torque_lower, self.torque_upper),
+                (terms.a_inv_jt, state.jdot_qdot, x_dd_ref),
+            )
         )
         return DynamicsQpSolution(
-            tau=tau,
-            tau_raw=raw,
+            tau=out.tau,
+            tau_raw=out.tau_raw,
             x_dd=x_dd_ref.copy(),
             status=solved.status,
             detail=solved.detail,
@@ -350,14 +366,14 @@ class DynamicsQp:
             build_time=build_time,
             iterations=solved.iterations,
             q_dd=solved.z,
-            x_dd_predicted=predicted,
-            task_error=error,
-            slack=slack,
-            slack_norm=slack_norm,
-            equality_residual=residual,
-            active_torque=act_t,
-            active_position=act_p,
-            active_velocity=act_v,
+            x_dd_predicted=out.x_dd_predicted,
+            task_error=out.task_error,
+            slack=out.slack,
+            slack_norm=out.slack_norm,
+            equality_residual=out.equality_residual,
+            active_torque=out.active_torque,
+            active_position=out.active_position,
+            active_velocity=out.active_velocity,
             solver=solved.solver,
             stop_contact=held is not None,
         )

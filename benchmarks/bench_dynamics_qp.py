@@ -152,6 +152,7 @@ def timing(args: argparse.Namespace) -> int:
             for solver in args.solvers:
                 c = load_controller_config(mode='dynamics_qp', dynamics_qp={'solver': solver})
                 dqp = DynamicsQp(c.dynamics_qp, model, -effort, effort)
+                dqp.warm_up()
                 dqp.solve(
                     samples[0].state, samples[0].terms, samples[0].x_dd_ref, samples[0].q_dd_null
                 )

@@ -34,6 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     emu = ArmEmulator()
     sup = ControllerSupervisor(ControllerCore(load_controller_config()))
+    sup.warm_up()
     names = list(COMAN_JOINTS)
     n = max(args.n, WARMUP + 10)
     t_emu, t_sup = np.zeros(n), np.zeros(n)

@@ -43,6 +43,7 @@ PUSH_ON, PUSH_OFF, T_FAIL, T_END = 1.0, 1.5, 2.0, 2.5  # [s]
 def record() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """q, v, the command of each tick and whether a push acts (closed loop, not timed)."""
     core = ControllerCore(load_controller_config(mode='osc', fault_plan={'enabled': False}))
+    core.warm_up()
     detector = FaultDetector(core.model.nv, core.model.limits, DetectionConfig())
     n = int(round(T_END / DT))
     q, v, tau = np.zeros((n, 7)), np.zeros((n, 7)), np.zeros((n, 7))
@@ -70,6 +71,7 @@ def record() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
 def replay(q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> dict[str, np.ndarray]:
     """Durations [ns] per tick of the observer alone and of the whole detector step."""
     core = ControllerCore(load_controller_config(mode='osc', fault_plan={'enabled': False}))
+    core.warm_up()
     model, state = core.model, core.state
     observer = MomentumObserver(model.nv, DetectionConfig().observer_gain, DT)
     detector = FaultDetector(model.nv, model.limits, DetectionConfig())

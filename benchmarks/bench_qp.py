@@ -86,6 +86,7 @@ def make_sequence(ticks: int) -> list[Sample]:
 
     cfg = load_controller_config(mode='qp')
     core = ControllerCore(cfg)
+    core.warm_up()
     model, osc = core.model, core.osc
     mask = np.zeros(model.nv)
     mask[list(cfg.joints).index('RShSag')] = 1.0

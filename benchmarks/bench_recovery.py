@@ -228,6 +228,7 @@ def replay(
     """Compute time [s] of every tick of the logged states through a fresh core, and the
     number of ticks that tracked a plan."""
     core = ControllerCore(config, model, source)
+    core.warm_up()
     mask = np.array([float(name == joint) for name in config.joints])
     target = TaskTarget(model.ee_position(np.array(Q0)))
     times = np.empty(len(run.stamps))

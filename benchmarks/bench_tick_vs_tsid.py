@@ -51,6 +51,7 @@ def record_states(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from uosc_ros.emulator.config import EmulatorConfig
 
     core = ControllerCore(load_controller_config(mode='osc', osc={'posture': tuple(Q0)}))
+    core.warm_up()
     qs, vs = np.zeros((n, Q0.size)), np.zeros((n, Q0.size))
     with ArmEmulator(EmulatorConfig(initial_q=tuple(Q0))) as emu:
         meas = emu.reset(Q0)
@@ -68,6 +69,7 @@ def record_states(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def random_states(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """n uniform states inside the joint limits (|q̇| ≤ 1 rad/s), and x₀ of Q0."""
     core = ControllerCore(load_controller_config())
+    core.warm_up()
     lim = core.model.limits
     rng = np.random.default_rng(seed)
     qs = rng.uniform(lim.lower, lim.upper, size=(n, Q0.size))
@@ -93,6 +95,7 @@ def core_row(
 ) -> np.ndarray:
     """Wall time of ``ControllerCore.step`` in ``mode`` over the states."""
     core = ControllerCore(load_controller_config(mode=mode, osc={'posture': tuple(Q0)}))
+    core.warm_up()
     core.set_fault_mask(mask)
 
     def call(i: int) -> None:

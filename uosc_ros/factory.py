@@ -1,8 +1,10 @@
 """Assembly of a controller: core, reaction source, reference and supervisor, in one place.
 
 The offline experiments build a core with :func:`build_core` (fault reactions computed in
-the tick); the node builds the whole stack with :func:`build_stack` (reactions from a
-worker process, started when ``dynamics_qp`` first runs with ``fault_plan.enabled``).
+the tick), which also warms it up; the node builds the whole stack with :func:`build_stack`
+(reactions from a worker process, started when ``dynamics_qp`` first runs with
+``fault_plan.enabled``) and then warms it up (:meth:`ControllerStack.warm_up`), a step of
+its own so that it can report it. Constructors only build.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from typing import Literal
 from uosc_ros.config import ControllerConfig
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.core.reaction import NoReactions, ReactionSource
+from uosc_ros.jit import WarmUpReport
 from uosc_ros.model import RobotModel
 from uosc_ros.reactions.policy import ReactionPolicy, TargetPreview
 from uosc_ros.reactions.recovery_policy import RecoveryPolicy
@@ -40,16 +43,20 @@ def build_core(
     model: RobotModel | None = None,
     reactions: ReactionKind = 'inline',
     preview: TargetPreview | None = None,
+    warm_up: bool = True,
 ) -> ControllerCore:
     """A core whose fault reactions are computed inline (``'inline'``) or not at all.
 
     :param preview: the task target at future times, for the reaction's plan.
+    :param warm_up: run :meth:`ControllerCore.warm_up` (False: the caller will).
     """
     core = ControllerCore(config, model)
     if reactions == 'inline':
         core.set_reaction_source(inline_reactions(config, core.model, preview))
     elif reactions != 'none':
         raise ValueError(f'build_core makes inline reactions or none, not {reactions!r}')
+    if warm_up:
+        core.warm_up()
     return core
 
 
@@ -61,6 +68,11 @@ class ControllerStack:
     supervisor: ControllerSupervisor
     reference: ReferenceGenerator
     worker: ReactionWorker | None = field(default=None)
+
+    def warm_up(self) -> WarmUpReport:
+        """Compile every kernel and ready the solvers (:meth:`ControllerSupervisor.warm_up`);
+        once, after :func:`build_stack`, before the first state."""
+        return self.supervisor.warm_up()
 
     def set_mode(self, mode: str) -> None:
         """Switch the control law; the reaction worker starts with the first ``dynamics_qp``.
@@ -97,12 +109,15 @@ class ControllerStack:
 
 
 def build_stack(config: ControllerConfig, reactions: ReactionKind = 'worker') -> ControllerStack:
-    """Core, reference and supervisor of a live controller.
+    """Core, reference and supervisor of a live controller, not yet warmed up (call
+    :meth:`ControllerStack.warm_up` before the first state).
 
     :param reactions: ``'worker'`` (a child process, the node's choice), ``'inline'`` (in
         the tick: seconds of stall at a failure, tests only) or ``'none'``.
     """
-    core = build_core(config, reactions='none' if reactions == 'worker' else reactions)
+    core = build_core(
+        config, reactions='none' if reactions == 'worker' else reactions, warm_up=False
+    )
     reference = ReferenceGenerator(config.reference, core.model.ee_position)
     supervisor = ControllerSupervisor(core, config.supervisor, reference)
     stack = ControllerStack(core, supervisor, reference)

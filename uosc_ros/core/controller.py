@@ -101,7 +101,7 @@ class ControllerCore:
         self._reactions_on = config.fault_plan.enabled
         self._query = ReactionQuery(self.state.q, self.state.v, np.zeros(3), None,
                                     self.actuation.unactuated, 0.0)  # fmt: skip
-        self.warm_up_report = self.warm_up()
+        self.warm_up_report: jit.WarmUpReport | None = None  # set by warm_up
 
     # -- configuration at run time -------------------------------------------------------
 
@@ -171,8 +171,8 @@ class ControllerCore:
         return changed
 
     def set_mode(self, mode: str) -> None:
-        """Switch the control law (every law is built and warm at construction); the
-        configuration's ``mode`` follows."""
+        """Switch the control law (every law is built at construction, and warm after
+        :meth:`warm_up`); the configuration's ``mode`` follows."""
         if mode not in MODES:
             raise ConfigError(f'mode must be one of {MODES}, got {mode!r}')
         self.mode = mode
@@ -180,16 +180,24 @@ class ControllerCore:
             self.config = dataclasses.replace(self.config, mode=mode)
 
     def warm_up(self) -> jit.WarmUpReport:
-        """Compile (or load) every kernel, then forget every solver's warm start.
+        """Compile (or load) every kernel, ready the dynamics QPs' solvers, then forget every
+        solver's warm start; call once after building, before the first tick.
 
         The first call of a compiled kernel compiles it or loads it from the on-disk cache
-        (seconds on a fresh install); doing it here keeps that stall out of the 1 kHz loop.
+        (seconds on a fresh install), and a QP backend's first solve sets it up (ms); doing
+        both here keeps those stalls out of the 1 kHz loop. The construction does neither.
         """
         report = jit.warm_up()
+        dynamics_qp = self.laws['dynamics_qp']
+        assert isinstance(dynamics_qp, DynamicsQp)
+        dynamics_qp.warm_up()
+        if self.plan_tracker is not None:
+            self.plan_tracker.warm_up()
         for law in self.laws.values():
             law.reset()
         if self.plan_tracker is not None:
             self.plan_tracker.reset()
+        self.warm_up_report = report
         return report
 
     @property

@@ -200,6 +200,10 @@ class PlanTracker:
     def reset(self) -> None:
         self.qp.reset()
 
+    def warm_up(self) -> None:
+        """Ready the tracker's QP (:meth:`DynamicsQp.warm_up`)."""
+        self.qp.warm_up()
+
     def reference(
         self, plan: RecoveryPlan, t: float, state: RobotState
     ) -> tuple[np.ndarray, bool]:

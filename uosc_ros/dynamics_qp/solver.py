@@ -140,13 +140,13 @@ class DynamicsQp:
         self._held: np.ndarray | None = None  # the stop contacts of the last tick
         self._skip_shortcut = 0  # ticks before the equality shortcut is tried again
         self._z_free = np.zeros(k)
-        self.prepare()
+        self.slot(Actuation.full(k))  # the healthy problem (an unknown solver fails here)
 
-    def prepare(self) -> None:
+    def warm_up(self) -> None:
         """Allocate the problem and backend of no failure and of every single-joint failure,
         and run each backend once on a dummy problem, so that neither the first fault nor the
-        first active limit stalls the 1 kHz loop on a solver set-up (ms). Every backend and
-        the warm-start state are reset afterwards."""
+        first active limit stalls the 1 kHz loop on a solver set-up (ms): k + 1 solves, once,
+        before the first tick. Every backend and the warm-start state are reset afterwards."""
         k = self.k
         eye = np.eye(k)
         slots = [self.slot(Actuation.full(k))]

@@ -243,6 +243,7 @@ def replay_compute(case: CaseSpec, row: RowSpec, log: CaseLog, repeats: int = 3)
                     controller = stack.enter_context(_peer(config, row, q0, sc.dt))
                 else:
                     core = ControllerCore(config)
+                    core.warm_up()
                     if log.reaction_taken is not None:
                         core.set_reaction_source(LoggedReactions(log.reaction_taken))
                     controller = CoreController(core)

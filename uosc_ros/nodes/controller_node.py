@@ -135,7 +135,7 @@ class ControllerNode(Node):
         self.stack = build_stack(config)
         self.supervisor = self.stack.supervisor
         self.supervisor.defer_detection = True  # detector after the command (detect_pending)
-        self.get_logger().info(self.stack.core.warm_up_report.summary)
+        self.get_logger().info(self.stack.warm_up().summary)
         self._target_rejections = 0
         self._last_target_rejection = ''
         self._warned_orientation = False

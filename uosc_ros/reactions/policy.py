@@ -117,6 +117,7 @@ class ReactionPolicy:
         start = time.perf_counter()
         if self._rollout is None:
             self._rollout = ControllerCore(self.config, self.model, self._fixed)
+            self._rollout.warm_up()
         rollout = self._rollout
         rollout.set_fault_mask(unactuated.astype(float))
         rollout.posture = None if query.posture is None else np.array(query.posture)

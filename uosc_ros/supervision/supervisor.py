@@ -124,7 +124,11 @@ class ControllerSupervisor:
         self.last_output: ControlOutput | None = None  # the core's last tick (the live view)
         self.rejected: dict[str, int] = {}
         self.last_rejection = ''
-        jit.warm_up()  # this layer's kernels too (the core warmed up its own)
+
+    def warm_up(self) -> jit.WarmUpReport:
+        """Compile every kernel imported so far (the core's and this layer's) and ready the
+        core's solvers (:meth:`ControllerCore.warm_up`); call once before the first state."""
+        return self.core.warm_up()
 
     # -- inputs -------------------------------------------------------------------------
 

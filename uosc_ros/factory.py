@@ -82,6 +82,13 @@ class ControllerStack:
         self.supervisor.set_mode(mode)
         self._ensure_worker()
 
+    def check_reconfigure(self, config: ControllerConfig) -> list[str]:
+        """What :meth:`reconfigure` would change for ``config``, changing nothing.
+
+        :raises ConfigError: what :meth:`reconfigure` would refuse.
+        """
+        return self.core.check_reconfigure(config)
+
     def reconfigure(self, config: ControllerConfig) -> list[str]:
         """Apply a configuration changed only in its run-time fields, all at once (see
         :meth:`ControllerCore.reconfigure`); the reaction worker plans with it from now on.

@@ -153,7 +153,7 @@ class ControllerCore:
 
         :raises ConfigError: a read-only field changed, or limits that do not fit the arm.
         """
-        changed = check_runtime_changes(self.config, config)
+        changed = self.check_reconfigure(config)
         lower, upper = self.torque_limits(config)
         task_qp, dynamics_qp = self.laws['qp'], self.laws['dynamics_qp']
         assert isinstance(task_qp, TaskQp) and isinstance(dynamics_qp, DynamicsQp)
@@ -168,6 +168,16 @@ class ControllerCore:
         self._gains = (float(osc.kp), float(osc.kv), float(osc.kpj), float(osc.kvj))
         self.mode = config.mode
         self.config = config
+        return changed
+
+    def check_reconfigure(self, config: ControllerConfig) -> list[str]:
+        """The names of the fields :meth:`reconfigure` would change to take ``config``;
+        nothing is changed.
+
+        :raises ConfigError: what :meth:`reconfigure` would refuse.
+        """
+        changed = check_runtime_changes(self.config, config)
+        self.torque_limits(config)
         return changed
 
     def set_mode(self, mode: str) -> None:

@@ -203,6 +203,7 @@ class ControllerNode(Node):
         self.create_timer(self.settings.staleness_period, self._on_staleness_timer)
         self.create_timer(self.settings.diagnostics_period, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
         self.live_view = LiveView(self, self.supervisor, self.settings.marker_period)
         # Start-up made ~10⁵ long-lived objects (numba, pinocchio, scipy): move them out of
         # the collector's reach so that a full collection cannot stall a tick. Done before
@@ -219,22 +220,38 @@ class ControllerNode(Node):
     def config(self) -> ControllerConfig:
         return self.stack.core.config
 
+    def _changes(self, params: list[Parameter]) -> dict[str, Any]:
+        """The configuration's parameters among ``params`` (not ROS's own, use_sim_time)."""
+        return {p.name: p.value for p in params if p.name in self._names}
+
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        """Run-time changes (rclpy has already refused read-only parameters, wrong types
-        and out-of-range numbers): the new configuration is built and validated whole,
-        then applied to the core at once, or refused with the reason and nothing changed."""
-        changes = {p.name: p.value for p in params if p.name in self._names}
+        """Validate run-time changes (rclpy has already refused read-only parameters, wrong
+        types and out-of-range numbers): the new configuration is built and checked whole,
+        or refused with the reason. Nothing changes here (:meth:`_on_parameters_set`)."""
+        changes = self._changes(params)
         if not changes:
-            return SetParametersResult(successful=True)  # ROS's own (use_sim_time)
+            return SetParametersResult(successful=True)
         try:
-            changed = self.stack.reconfigure(with_changes(self.config, changes))
+            self.stack.check_reconfigure(with_changes(self.config, changes))
         except ConfigError as exc:
             self.get_logger().warn(f'parameter change refused: {exc}')
             return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _on_parameters_set(self, params: list[Parameter]) -> None:
+        """Apply changes rclpy has accepted (validated by :meth:`_on_set_parameters`) to
+        the stack at once."""
+        changes = self._changes(params)
+        if not changes:
+            return
+        try:
+            changed = self.stack.reconfigure(with_changes(self.config, changes))
+        except ConfigError as exc:  # checked by _on_set_parameters: not expected
+            self.get_logger().error(f'accepted parameter change not applied: {exc}')
+            return
         if changed:
             values = ', '.join(f'{name}={changes[name]}' for name in changed)
             self.get_logger().info(f'parameters changed: {values}')
-        return SetParametersResult(successful=True)
 
     # -- the tick -----------------------------------------------------------------------
 

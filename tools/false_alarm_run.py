@@ -92,6 +92,7 @@ def run(args: argparse.Namespace) -> Tally:  # noqa: PLR0915 (one loop, read top
         mode=law[modes[0]], fault_plan={'enabled': 'recovery' in modes, 'kind': 'recovery'}
     )
     stack = build_stack(config, reactions='inline')  # one stack: the node's, never rebuilt
+    stack.warm_up()
     sup = stack.supervisor
     emu = ArmEmulator(
         EmulatorConfig(initial_q=Q0, mismatch=ROBUSTNESS if args.mismatch else ModelMismatch())

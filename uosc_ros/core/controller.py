@@ -101,7 +101,7 @@ class ControllerCore:
         self._reactions_on = config.fault_plan.enabled
         self._query = ReactionQuery(self.state.q, self.state.v, np.zeros(3), None,
                                     self.actuation.unactuated, 0.0)  # fmt: skip
-        self.warm_up_report = self.warm_up()
+        self.warm_up_report: jit.WarmUpReport | None = None  # set by warm_up
 
     # -- configuration at run time -------------------------------------------------------
 
@@ -153,7 +153,7 @@ class ControllerCore:
 
         :raises ConfigError: a read-only field changed, or limits that do not fit the arm.
         """
-        changed = check_runtime_changes(self.config, config)
+        changed = self.check_reconfigure(config)
         lower, upper = self.torque_limits(config)
         task_qp, dynamics_qp = self.laws[Mode.QP], self.laws[Mode.DYNAMICS_QP]
         assert isinstance(task_qp, TaskQp) and isinstance(dynamics_qp, DynamicsQp)
@@ -170,9 +170,20 @@ class ControllerCore:
         self.config = config
         return changed
 
+    def check_reconfigure(self, config: ControllerConfig) -> list[str]:
+        """The names of the fields :meth:`reconfigure` would change to take ``config``;
+        nothing is changed.
+
+        :raises ConfigError: what :meth:`reconfigure` would refuse.
+        """
+        changed = check_runtime_changes(self.config, config)
+        self.torque_limits(config)
+        return changed
+
     def set_mode(self, mode: Mode | str) -> None:
-        """Switch the control law (every law is built and warm at construction); the
-        configuration's ``mode`` follows. A string (a caller's input) is parsed.
+        """Switch the control law (every law is built at construction, and warm after
+        :meth:`warm_up`); the configuration's ``mode`` follows. A string (a caller's
+        input) is parsed.
 
         :raises ConfigError: unknown mode.
         """
@@ -189,16 +200,24 @@ class ControllerCore:
         self._dynamics_qp = mode is Mode.DYNAMICS_QP  # fault reactions take effect
 
     def warm_up(self) -> jit.WarmUpReport:
-        """Compile (or load) every kernel, then forget every solver's warm start.
+        """Compile (or load) every kernel, ready the dynamics QPs' solvers, then forget every
+        solver's warm start; call once after building, before the first tick.
 
         The first call of a compiled kernel compiles it or loads it from the on-disk cache
-        (seconds on a fresh install); doing it here keeps that stall out of the 1 kHz loop.
+        (seconds on a fresh install), and a QP backend's first solve sets it up (ms); doing
+        both here keeps those stalls out of the 1 kHz loop. The construction does neither.
         """
         report = jit.warm_up()
+        dynamics_qp = self.laws[Mode.DYNAMICS_QP]
+        assert isinstance(dynamics_qp, DynamicsQp)
+        dynamics_qp.warm_up()
+        if self.plan_tracker is not None:
+            self.plan_tracker.warm_up()
         for law in self.laws.values():
             law.reset()
         if self.plan_tracker is not None:
             self.plan_tracker.reset()
+        self.warm_up_report = report
         return report
 
     @property
@@ -255,9 +274,8 @@ class ControllerCore:
             if policy is not None and self.plan_tracker is not None:
                 # A recovery plan's feedback policy through the tracker's dynamics QP.
                 tracked = self.plan_tracker.track(policy, stamp, state, terms)
-                solution = tracked.solution or self._law.solve(
-                    state, terms, x_dd_ref, q_dd_null, None
-                )
+                assert tracked.solution is not None  # track always solves (direct() does not)
+                solution = tracked.solution
             else:
                 solution = self._law.solve(state, terms, x_dd_ref, q_dd_null, weight)
             if (

@@ -47,12 +47,10 @@ import time
 from typing import Any
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -76,9 +74,8 @@ from uosc_ros.nodes.ros_util import (
     diagnostic_status,
     fault_mask_qos,
     make_executor,
+    run_node,
     sensor_qos,
-    spin_executor,
-    stop_on_signals,
     time_to_seconds,
     trace_from_env,
 )
@@ -139,7 +136,7 @@ class ControllerNode(Node):
         self.stack = build_stack(config)
         self.supervisor = self.stack.supervisor
         self.supervisor.defer_detection = True  # detector after the command (detect_pending)
-        self.get_logger().info(self.stack.core.warm_up_report.summary)
+        self.get_logger().info(self.stack.warm_up().summary)
         self._target_rejections = 0
         self._last_target_rejection = ''
         self._warned_orientation = False
@@ -207,6 +204,7 @@ class ControllerNode(Node):
         self.create_timer(self.settings.staleness_period, self._on_staleness_timer)
         self.create_timer(self.settings.diagnostics_period, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
         self.live_view = LiveView(self, self.supervisor, self.settings.marker_period)
         # Start-up made ~10⁵ long-lived objects (numba, pinocchio, scipy): move them out of
         # the collector's reach so that a full collection cannot stall a tick. Done before
@@ -223,22 +221,38 @@ class ControllerNode(Node):
     def config(self) -> ControllerConfig:
         return self.stack.core.config
 
+    def _changes(self, params: list[Parameter]) -> dict[str, Any]:
+        """The configuration's parameters among ``params`` (not ROS's own, use_sim_time)."""
+        return {p.name: p.value for p in params if p.name in self._names}
+
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        """Run-time changes (rclpy has already refused read-only parameters, wrong types
-        and out-of-range numbers): the new configuration is built and validated whole,
-        then applied to the core at once, or refused with the reason and nothing changed."""
-        changes = {p.name: p.value for p in params if p.name in self._names}
+        """Validate run-time changes (rclpy has already refused read-only parameters, wrong
+        types and out-of-range numbers): the new configuration is built and checked whole,
+        or refused with the reason. Nothing changes here (:meth:`_on_parameters_set`)."""
+        changes = self._changes(params)
         if not changes:
-            return SetParametersResult(successful=True)  # ROS's own (use_sim_time)
+            return SetParametersResult(successful=True)
         try:
-            changed = self.stack.reconfigure(with_changes(self.config, changes))
+            self.stack.check_reconfigure(with_changes(self.config, changes))
         except ConfigError as exc:
             self.get_logger().warn(f'parameter change refused: {exc}')
             return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _on_parameters_set(self, params: list[Parameter]) -> None:
+        """Apply changes rclpy has accepted (validated by :meth:`_on_set_parameters`) to
+        the stack at once."""
+        changes = self._changes(params)
+        if not changes:
+            return
+        try:
+            changed = self.stack.reconfigure(with_changes(self.config, changes))
+        except ConfigError as exc:  # checked by _on_set_parameters: not expected
+            self.get_logger().error(f'accepted parameter change not applied: {exc}')
+            return
         if changed:
             values = ', '.join(f'{name}={changes[name]}' for name in changed)
             self.get_logger().info(f'parameters changed: {values}')
-        return SetParametersResult(successful=True)
 
     # -- the tick -----------------------------------------------------------------------
 
@@ -450,29 +464,20 @@ class ControllerNode(Node):
         super().destroy_node()
 
 
+def _start(node: ControllerNode) -> Any:
+    executor = make_executor(node.executor_kind)
+    executor.add_node(node)
+    make_loop_realtime(node.realtime, 'receive', node.get_logger().info)
+    return executor
+
+
+def _close(node: ControllerNode) -> None:
+    node.save_trace()
+
+
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run uosc_ros controller``."""
-    rclpy.init(args=args)
-    node: ControllerNode | None = None
-    try:
-        node = ControllerNode()
-        executor = make_executor(node.executor_kind)
-        executor.add_node(node)
-        make_loop_realtime(node.realtime, 'receive', node.get_logger().info)
-        spin_executor(executor, node.context, stop_on_signals())
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ConfigError as exc:
-        rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid configuration: {exc}')
-        raise SystemExit(1) from exc
-    except Exception:
-        if rclpy.ok():  # a callback that was running when SIGINT shut the context down
-            raise
-    finally:
-        if node is not None:
-            node.save_trace()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(NODE_NAME, ControllerNode, _start, _close, args)
 
 
 if __name__ == '__main__':

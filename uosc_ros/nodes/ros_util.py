@@ -1,4 +1,5 @@
-"""Small helpers shared by the nodes: QoS profiles and message <-> array conversions.
+"""Small helpers shared by the nodes: QoS profiles, message <-> array conversions, and the
+process's entry point (:func:`run_node`: init, spin, shut down).
 
 Only this package's nodes import it, so importing the ROS-free core never imports rclpy.
 """
@@ -8,14 +9,16 @@ from __future__ import annotations
 import os
 import signal
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from numpy.typing import ArrayLike, NDArray
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -26,10 +29,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from uosc_ros.config import ExecutorKind
-from uosc_ros.errors import MalformedInputError
+from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.supervision.diagnostics import Level
 
 FloatArray = NDArray[np.float64]
+NodeT = TypeVar('NodeT', bound=Node)
 
 
 def sensor_qos() -> QoSProfile:
@@ -127,40 +131,6 @@ def seconds_to_time(seconds: float) -> Time:
 def time_to_seconds(stamp: Time) -> float:
     """Return a ``builtin_interfaces/Time`` as float seconds."""
     return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
-
-
-def joint_state_to_arrays(
-    msg: JointState, joint_names: Sequence[str]
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Return ``(q, v, effort)`` of ``msg`` in the order of ``joint_names``.
-
-    Joints may arrive in any order and the message may name extra joints. Missing velocity
-    or effort fields (empty lists) give zeros.
-
-    :raises MalformedInputError: a joint is missing, field lengths disagree, or a value is
-        not finite.
-    """
-    names = list(msg.name)
-    n_msg = len(names)
-    if len(msg.position) != n_msg:
-        raise MalformedInputError(f'joint_states: {n_msg} names but {len(msg.position)} positions')
-    for field_name in ('velocity', 'effort'):
-        n_field = len(getattr(msg, field_name))
-        if n_field not in (0, n_msg):
-            raise MalformedInputError(f'joint_states: {n_msg} names but {n_field} {field_name}')
-    if names == list(joint_names):
-        index = np.arange(n_msg)
-    else:
-        lookup = {name: i for i, name in enumerate(names)}
-        missing = [name for name in joint_names if name not in lookup]
-        if missing:
-            raise MalformedInputError(f'joint_states: missing joints {missing}')
-        index = np.array([lookup[name] for name in joint_names], dtype=np.intp)
-    k = len(joint_names)
-    q = float64_array(msg.position, name='position')[index]
-    v = float64_array(msg.velocity, name='velocity')[index] if len(msg.velocity) else np.zeros(k)
-    effort = float64_array(msg.effort, name='effort')[index] if len(msg.effort) else np.zeros(k)
-    return q, v, effort
 
 
 def arrays_to_joint_state(
@@ -308,6 +278,50 @@ def spin_executor(executor: Any, context: Any, stop: threading.Event | None = No
 
     while rclpy.ok(context=context) and not (stop is not None and stop.is_set()):
         executor.spin_once(timeout_sec=0.1)
+
+
+def run_node(
+    name: str,
+    build: Callable[[], NodeT],
+    start: Callable[[NodeT], Any],
+    close: Callable[[NodeT], str | None],
+    args: list[str] | None = None,
+) -> None:
+    """A node process's ``main``: init rclpy, build the node, spin it until a signal
+    (:func:`stop_on_signals`) or a shutdown, then close and destroy it and shut rclpy down.
+
+    An invalid configuration is logged as fatal under ``name`` and exits with status 1; an
+    exception of a callback that was running when the context shut down is dropped.
+
+    :param build: makes the node (after ``rclpy.init``).
+    :param start: adds the built node to an executor, makes any last start-up step, and
+        returns the executor to spin.
+    :param close: the node's own shutdown, before ``destroy_node``; a line it returns is
+        logged under ``name`` afterwards.
+    """
+    import rclpy
+
+    rclpy.init(args=args)
+    node: NodeT | None = None
+    try:
+        node = build()
+        executor = start(node)
+        spin_executor(executor, node.context, stop_on_signals())
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigError as exc:
+        rclpy.logging.get_logger(name).fatal(f'invalid configuration: {exc}')
+        raise SystemExit(1) from exc
+    except Exception:
+        if rclpy.ok():  # a callback that was running when SIGINT shut the context down
+            raise
+    finally:
+        if node is not None:
+            line = close(node)
+            node.destroy_node()  # first: a node's logger after shutdown fails to reach rosout
+            if line:
+                rclpy.logging.get_logger(name).info(line)
+        rclpy.try_shutdown()
 
 
 class SidePublisher:

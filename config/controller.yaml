@@ -91,7 +91,7 @@ uosc_controller:
       impact_hold: 0.08      # [s] no evidence at all after any joint arrives at a stop
       speed_limit_scale: 2.0 # no evidence while a joint is faster than this x its limit
       fraction_window: 64    # ticks of the delivered-fraction fit
-      max_fraction: 0.9      # largest delivered fraction that still latches
+      max_fraction: 0.5      # largest delivered fraction that still latches
       use_reported_effort: true  # pair a state with its message's effort (the torque in force)
     node:                    # the ROS node itself
       executor: events       # events (rclpy's EventsExecutor) | single

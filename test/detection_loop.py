@@ -61,6 +61,7 @@ def run_loop(
     lost: tuple[float, float] | None = None,
     drop: float = 0.0,
     effort: bool = True,
+    late: bool = False,
 ) -> LoopLog:
     """Run the loop; ``fail`` = (joint, time [s], torque fraction), ``push`` = (on, off [s],
     force [N]); ``tell``: the core gets the detected mask; ``announce``: the core and the
@@ -71,7 +72,8 @@ def run_loop(
     applying the last one that did (a stalled link); ``drop``: the share of states that
     never reach the controller (seeded; no command answers them, so the arm keeps the last
     one); ``effort``: the detector is given the drives' reported effort of the step before
-    each state (the node's ``use_reported_effort``), else the last command sent."""
+    each state (the node's ``use_reported_effort``), else the last command sent; ``late``:
+    every command reaches the arm one tick late (the arm applies the one before it)."""
     core = ControllerCore(load_controller_config(mode='osc', fault_plan={'enabled': False}))
     emu = ArmEmulator(EmulatorConfig(initial_q=q0, mismatch=mismatch or ModelMismatch()))
     emu.reset(np.array(q0))
@@ -82,6 +84,7 @@ def run_loop(
     log = LoopLog()
     tau_prev = np.zeros(core.model.nv)
     rng = np.random.default_rng(5)
+    pending = np.zeros(core.model.nv)  # the command a late link still holds
     try:
         for i in range(int(round(duration / DT))):
             t = i * DT
@@ -115,6 +118,8 @@ def run_loop(
             applied = out.tau.copy()
             if inject is not None and t >= inject[1]:
                 applied[inject[0]] += inject[2]
+            if late:
+                applied, pending = pending, applied
             if lost is None or not lost[0] <= t < lost[1]:
                 emu.set_command(applied)
             emu.step() if m is not None else emu.advance()

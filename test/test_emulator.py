@@ -138,6 +138,32 @@ def test_failed_joint_gets_exactly_zero(emu: ArmEmulator) -> None:
     assert emu.step().effort[3] == 5.0
 
 
+def test_a_silent_drive_reports_its_command_and_an_announced_one_what_acted(
+    emu: ArmEmulator, model: RobotModel
+) -> None:
+    """With ``silent_drives`` a failed joint's effort is its command saturated at the
+    effort limit (what a drive that does not know it failed reports), while the arm moves
+    as with 0 N·m on it (the acceleration is ABA's with that joint's torque 0); without, it
+    reports the 0 N·m that acted. Healthy joints report their applied torque either way."""
+    command = np.full(emu.nv, 5.0)
+    command[3] = 2.0 * emu.effort_limits[3]
+    emu.fail_joint('RElbj')
+    for silent in (False, True):
+        emu.silent_drives = silent
+        q, v = emu.true_q_v()
+        emu.set_command(command)
+        meas = emu.step()
+        expected = 0.0 if not silent else emu.effort_limits[3]
+        assert meas.effort[3] == expected
+        np.testing.assert_array_equal(emu.reported_effort, meas.effort)
+        assert np.all(np.delete(meas.effort, 3) == 5.0)
+        acted = command.copy()
+        acted[3] = 0.0
+        reference = model.forward_dynamics(q, v, acted)
+        error = np.linalg.norm(_qdd(v, meas.v) - reference) / np.linalg.norm(reference)
+        assert error < REL_TOL, (silent, error)
+
+
 def test_partial_failure_applies_the_fraction(model: RobotModel) -> None:
     """A failed joint with torque fraction α applies α × its saturated command (reported as
     effort, +0.0 for α = 0 and a negative command) and the motion matches ABA with that

@@ -114,14 +114,16 @@ def test_push_and_failure_are_both_found() -> None:
 def test_a_torque_helping_the_command_is_not_a_lost_actuator() -> None:
     """An unknown −3 N·m on RShLat, in the direction of its command (−6 N·m): nothing latches
     (the delivered-fraction fit says α > 1). The opposite torque (+3 N·m) cannot be told from
-    a drive delivering part of its command and latches with α̂ ≈ 0.5. Breaking the sign rule
+    a drive delivering part of its command: +4 N·m (α ≈ 1/3) latches with α̂ in (0.2, 0.5);
+    +2 N·m (α ≈ 2/3, more than ``max_fraction`` delivered) does not. Breaking the sign rule
     or the fit's confirmation: the helping torque latches a joint."""
     helping = run_loop(Q0, inject=(SHLAT, T_FAIL, -3.0))
     assert not helping.latches
     assert any(p is not ResidualPattern.QUIET for p in helping.patterns)
-    opposing = run_loop(Q0, inject=(SHLAT, T_FAIL, 3.0))
+    opposing = run_loop(Q0, inject=(SHLAT, T_FAIL, 4.0))
     assert [f.joint for f in opposing.latches] == [SHLAT]
-    assert 0.4 < opposing.latches[0].fraction < 0.7
+    assert 0.2 < opposing.latches[0].fraction < 0.5
+    assert not run_loop(Q0, inject=(SHLAT, T_FAIL, 2.0)).latches
 
 
 def test_mismatch_and_noise_stay_under_the_thresholds() -> None:

@@ -63,6 +63,8 @@ def run(
     sup.defer_detection = deferred
     log = Run()
     with ArmEmulator(EmulatorConfig(initial_q=Q0)) as emu:
+        # As the emulator node: a drive whose failure is not announced reports its command.
+        emu.silent_drives = fail is not None and not fail[2]
         for i in range(int(round(duration / DT))):
             t = i * DT
             for joint, at, announced in [fail] if fail else []:
@@ -74,7 +76,7 @@ def run(
                 emu.fail_joint(announce_also[0])
                 assert sup.on_fault_mask(emu.fault_mask)
             q, v = emu.true_q_v()
-            command = sup.on_joint_state(JOINTS, q, v, t0 + t)
+            command = sup.on_joint_state(JOINTS, q, v, t0 + t, emu.reported_effort)
             assert command is not None and not command.safe
             emu.set_command(command.tau)
             if deferred:
@@ -213,3 +215,47 @@ def test_fault_source_is_validated() -> None:
     """An unknown fault_source is a ConfigError naming the choices."""
     with pytest.raises(ConfigError, match='fault_source'):
         load_controller_config(fault_source='drives')
+
+
+def test_the_detector_pairs_each_state_with_the_effort_its_message_reports() -> None:
+    """Every command reaches the arm one tick late (the arm applies the one before), no
+    failure, the nominal model: with the effort of each state (what the node passes on) the
+    momentum residual is that of an exact model, |r| < 1e-9 N·m, as on time; paired with the
+    last command sent instead (``use_reported_effort: false``) it is off by the difference
+    of consecutive commands (> 1e-3 N·m). Effort reported under other names' order is mapped
+    by name; a message whose effort is missing or not finite falls back to the command."""
+    peaks = {}
+    for use in (True, False):
+        config = load_controller_config(
+            fault_plan={'enabled': False}, detection={'use_reported_effort': use}
+        )
+        sup = ControllerSupervisor(ControllerCore(config))
+        sup.warm_up()
+        sup.reference.start_triangle(0.05)
+        pending = np.zeros(7)
+        peak = 0.0
+        with ArmEmulator(EmulatorConfig(initial_q=Q0)) as emu:
+            for i in range(400):
+                q, v = emu.true_q_v()
+                command = sup.on_joint_state(JOINTS, q, v, i * DT, emu.reported_effort)
+                assert command is not None
+                emu.set_command(pending)
+                pending = command.tau.copy()
+                emu.advance()
+                if i > 50:
+                    residual = sup.faults.residual
+                    assert residual is not None
+                    peak = max(peak, float(np.abs(residual).max()))
+        peaks[use] = peak
+    assert peaks[True] < 1e-9 < 1e-3 < peaks[False], peaks
+    from uosc_ros.supervision.joint_state import JointStateParser
+
+    parser = JointStateParser(JOINTS)
+    order = JOINTS[::-1]
+    effort = np.arange(7.0)
+    assert parser.parse(order, np.zeros(7), np.zeros(7), 0.0, False, effort) is None
+    assert parser.effort_reported
+    np.testing.assert_array_equal(parser.effort, effort[::-1])
+    for bad in ((), np.full(7, np.nan), np.zeros(3)):
+        assert parser.parse(JOINTS, np.zeros(7), np.zeros(7), 1.0, False, bad) is None
+        assert not parser.effort_reported

@@ -103,8 +103,8 @@ class DetectionConfig:
         'message reports one per joint',
     )
     max_fraction: float = spec(
-        0.9, 'largest delivered fraction that still latches a failure', low=0.0, high=1.0,
-        open_low=True,
+        0.5, 'largest delivered fraction that still latches a failure (above it, model '
+        'error in a fast motion fakes it)', low=0.0, high=1.0, open_low=True,
     )  # fmt: skip
 
     def __post_init__(self) -> None:
@@ -142,6 +142,10 @@ class DetectionConfig:
             )
         if not 0.0 < self.max_fraction <= 1.0:
             raise ConfigError(f'detection.max_fraction must be in (0, 1], got {self.max_fraction}')
+        if self.min_evidence_rows < 1:
+            raise ConfigError(
+                f'detection.min_evidence_rows must be >= 1, got {self.min_evidence_rows}'
+            )
         if self.persistence < 1:
             raise ConfigError(f'detection.persistence must be >= 1 tick, got {self.persistence}')
         if self.fraction_window < max(2, 2 * self.persistence):

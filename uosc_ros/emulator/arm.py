@@ -3,8 +3,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from types import TracebackType
+from typing import Any
 
 import numpy as np
 import pybullet as pb
@@ -18,6 +18,7 @@ from uosc_ros.emulator.measurement import (
     joint_vector,
     per_joint,
 )
+from uosc_ros.emulator.snapshot import render_client
 from uosc_ros.errors import ConfigError
 
 FRESH_WINDOW = 100  # [steps] window of ``fresh_share``
@@ -295,7 +296,7 @@ class ArmEmulator:
         return Measurement(
             q=q,
             v=v,
-            effort=self._reported_effort(),
+            effort=self.reported_effort,
             time=self.time,
             step=self._step,
             fresh=self._last_fresh,
@@ -303,7 +304,8 @@ class ArmEmulator:
             saturated=self._saturated.copy(),
         )
 
-    def _reported_effort(self) -> FloatArray:
+    @property
+    def reported_effort(self) -> FloatArray:
         """What the drives report of the last step (a copy): the applied torque, except that
         with ``silent_drives`` a failed joint reports its saturated command, as a drive
         that failed without knowing it would (a broken transmission behind a current loop)."""
@@ -398,11 +400,6 @@ class ArmEmulator:
         return self._applied.copy()
 
     @property
-    def reported_effort(self) -> FloatArray:
-        """What the drives report of the last step (copy; the ``effort`` of ``measure``)."""
-        return self._reported_effort()
-
-    @property
     def saturated(self) -> BoolArray:
         """Joints whose command exceeded the effort limit at the last step (copy)."""
         return self._saturated.copy()
@@ -432,8 +429,8 @@ class ArmEmulator:
         if not (np.isfinite(mass) and mass >= 0.0):
             raise ConfigError(f'payload mass must be finite and >= 0 kg, got {mass}')
         cid, body, link = self._client, self._body, self._ee
-        if self._hand_mass is None:  # the hand's own mass (with the mismatch's scale)
-            self._hand_mass = float(pb.getDynamicsInfo(body, link, physicsClientId=cid)[0])
+        if self._hand_mass is None:  # the hand's own (with the mismatch's scale)
+            self._hand_mass = pb.getDynamicsInfo(body, link, physicsClientId=cid)[0]
         pb.changeDynamics(body, link, mass=self._hand_mass + float(mass), physicsClientId=cid)
 
     def set_external_force(self, force_xyz: ArrayLike) -> None:
@@ -474,33 +471,10 @@ class ArmEmulator:
         return v_com + np.cross(omega, p_origin - p_com)
 
     # -------------------------------------------------------------- snapshots
-    def render(
-        self,
-        width: int = 320,
-        height: int = 240,
-        target: Sequence[float] = (0.05, -0.25, 0.95),
-        distance: float = 1.4,
-        yaw: float = 60.0,
-        pitch: float = -15.0,
-        fov: float = 50.0,
-    ) -> NDArray[np.uint8]:
-        """An RGB snapshot (height × width × 3, uint8) from pybullet's offscreen renderer.
-
-        :param target: point the camera looks at [m]; ``distance`` [m], ``yaw``, ``pitch``
-            [deg] place the camera around it; ``fov`` [deg] vertical field of view.
-        """
-        cid = self._client
-        view = pb.computeViewMatrixFromYawPitchRoll(
-            list(target), distance, yaw, pitch, 0.0, 2, physicsClientId=cid
-        )
-        projection = pb.computeProjectionMatrixFOV(
-            fov, width / height, 0.05, 10.0, physicsClientId=cid
-        )
-        _, _, rgba, _, _ = pb.getCameraImage(
-            width, height, view, projection, renderer=pb.ER_TINY_RENDERER, physicsClientId=cid
-        )
-        image = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
-        return np.ascontiguousarray(image[:, :, :3])
+    def render(self, width: int = 320, height: int = 240, **view: Any) -> NDArray[np.uint8]:
+        """An RGB snapshot (height × width × 3, uint8); ``view``: the camera of
+        :func:`~uosc_ros.emulator.snapshot.render_client`."""
+        return render_client(self._client, width, height, **view)
 
     # -------------------------------------------------------------- lifetime
     def close(self) -> None:

@@ -75,10 +75,7 @@ class DetectingController(CoreController):
             faults.set_announced(mask)
             core.set_fault_mask(faults.combined())
         out = core.step(q, v, target, stamp=t)
-        in_force = self._tau_sent
-        if effort is not None and core.config.detection.use_reported_effort:
-            in_force = effort
-        failure = faults.observe(core.state, in_force, t)
+        failure = faults.observe(core.state, faults.in_force(effort, self._tau_sent), t)
         if failure is not None:
             self.latches.append(failure)
             core.set_fault_mask(faults.combined())

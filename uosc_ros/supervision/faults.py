@@ -39,6 +39,7 @@ class FaultSources:
             self.detector = FaultDetector(
                 k, limits, config.detection, config.supervisor.tick_period
             )
+        self._use_effort = config.detection.use_reported_effort
         self._none = np.zeros(k)
         self._combined = np.zeros(k)
 
@@ -78,6 +79,12 @@ class FaultSources:
         else:
             np.maximum(self.announced, self.detected, out=out)
         return out
+
+    def in_force(self, effort: np.ndarray | None, command: np.ndarray) -> np.ndarray:
+        """The torque that acted over the step before the current state: the state's
+        reported ``effort`` when it has one (and ``detection.use_reported_effort``), else
+        the last ``command`` sent (which a late, lost or clipped command makes wrong)."""
+        return effort if effort is not None and self._use_effort else command
 
     def observe(
         self, state: RobotState, tau_sent: np.ndarray, stamp: float

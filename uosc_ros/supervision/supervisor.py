@@ -21,12 +21,11 @@ what it returns, so every safety rule below is testable without ROS:
   exact. A joint that has just become un-actuated gets 0 N·m at once, not after a ramp.
 - Failed joints come from the announced ``fault_mask``, the momentum-residual detector, or
   both (``fault_source``, :class:`~uosc_ros.supervision.faults.FaultSources`): the
-  detector runs after the core's step on the state the core filled and the torque last
-  sent, and a joint it latches is given to the core for the next tick, as an announced
-  failure would be; detected failures latch until :meth:`ControllerSupervisor.reset`.
+  detector runs after the core's step on the state the core filled and the torque in
+  force (the state's effort, or the last command), and a joint it latches is given to the
+  core for the next tick; detected failures latch until :meth:`ControllerSupervisor.reset`.
 - The returned torque is always finite, inside the torque limits and zero on un-actuated
-  joints (a final guard after everything else); any exception is answered with the safe
-  command.
+  joints (a final guard); any exception is answered with the safe command.
 """
 
 from __future__ import annotations
@@ -129,7 +128,6 @@ class ControllerSupervisor:
         self.defer_detection = False
         self._detect_tau = np.zeros(self.k)  # the torque the pending tick's state followed
         self._detect_stamp: float | None = None  # stamp of the pending detector tick
-        self._use_effort = core.config.detection.use_reported_effort
         self._changed = False  # the last _finish changed its target
         self._window = LoopWindow(self.settings.stats_window)
         self._have_state = False
@@ -424,20 +422,13 @@ class ControllerSupervisor:
         tick is kept for :meth:`detect_pending` (same inputs, same result)."""
         if self.faults.detector is None:
             return
-        tau = self._torque_in_force()
+        effort = self._input.effort if self._input.effort_reported else None
+        tau = self.faults.in_force(effort, self._last_tau)
         if self.defer_detection:
             np.copyto(self._detect_tau, tau)
             self._detect_stamp = stamp
             return
         self._observe(tau, stamp)
-
-    def _torque_in_force(self) -> np.ndarray:
-        """The torque that acted over the step before the current state: the state's
-        reported effort when it has one (and ``use_reported_effort``), else the last
-        command sent (which a late or lost command makes wrong)."""
-        if self._use_effort and self._input.effort_reported:
-            return self._input.effort
-        return self._last_tau
 
     def detect_pending(self) -> None:
         """Run the detector tick that ``defer_detection`` kept (call it after the command of

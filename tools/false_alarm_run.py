@@ -11,10 +11,12 @@ robustness experiment's model mismatch and sensor noise.
 Episodes of ``--episode`` s follow each other without a reset: random pushes at the hand,
 a Fig. 5 triangle in every other episode, one joint failed (announced) a third of the way
 in — falls onto stops included — and restored two thirds of the way in, then the operator's
-``~/reset``; the mode alternates between ``osc`` and ``dynamics_qp`` with
-``fault_plan.kind: recovery`` (``--modes``). A latch of a joint that the emulator has not
-failed at that moment is a false latch. Printed: simulated minutes, failures, restores,
-pushes, stop arrivals, and every false latch (time, joint, mode, episode).
+``~/reset``; with ``--silent`` nothing is announced (the drives report their command) and
+the latch delay of each failure is printed; the mode alternates between ``osc`` and
+``dynamics_qp`` with ``fault_plan.kind: recovery`` (``--modes``). A latch of a joint that
+the emulator has not failed at that moment is a false latch. Printed: simulated minutes,
+failures, restores, pushes, stop arrivals, and every false latch (time, joint, mode,
+episode).
 
     python tools/false_alarm_run.py [--minutes 10] [--seed 0] [--mismatch] [--payload 0.5]
 """
@@ -60,6 +62,7 @@ class Tally:
     triangles: int = 0
     stop_arrivals: int = 0
     true_latches: int = 0
+    delays: list[float] = field(default_factory=list)  # [ms] failure to latch
     false_latches: list[dict[str, object]] = field(default_factory=list)
 
 
@@ -99,6 +102,7 @@ def run(args: argparse.Namespace) -> Tally:  # noqa: PLR0915 (one loop, read top
     )
     emu.reset(np.array(Q0))
     emu.set_payload(args.payload)
+    emu.silent_drives = args.silent  # unannounced: a failed drive reports its command
     names = list(COMAN_JOINTS)
     n_episodes = int(np.ceil(60.0 * args.minutes / args.episode))
     steps = int(round(args.episode / DT))
@@ -133,10 +137,10 @@ def run(args: argparse.Namespace) -> Tally:  # noqa: PLR0915 (one loop, read top
                     emu.fail_joint(names[joint], False)
                     failed[joint] = False
                     tally.restores += 1
-                if i == i_fail + delay:
+                if i == i_fail + delay and not args.silent:
                     mask[joint] = 1.0
                     sup.on_fault_mask(mask)
-                if i == i_restore + delay:
+                if i == i_restore + delay and not args.silent:
                     mask[joint] = 0.0
                     sup.on_fault_mask(mask)
                 if i == i_restore + delay + int(round(1.0 / DT)):
@@ -155,6 +159,7 @@ def run(args: argparse.Namespace) -> Tally:  # noqa: PLR0915 (one loop, read top
                 for failure in sup.faults.failures[before:]:
                     if failed[failure.joint]:
                         tally.true_latches += 1
+                        tally.delays.append(round(1e3 * (i - i_fail) * DT, 1))
                     else:
                         tally.false_latches.append(
                             {
@@ -187,6 +192,9 @@ def main() -> int:
     parser.add_argument('--mismatch', action='store_true', help='the robustness mismatch')
     parser.add_argument('--payload', type=float, default=0.5, help='[kg] at the hand')
     parser.add_argument('--announce-delay', type=float, default=0.02, help='[s]')
+    parser.add_argument(
+        '--silent', action='store_true', help='failures not announced (the detector alone)'
+    )
     parser.add_argument('--modes', default='osc,recovery', help='osc, qp, dynamics_qp, recovery')
     parser.add_argument('--out', type=Path, default=None, help='JSON of the tally')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
@@ -200,6 +208,11 @@ def main() -> int:
           f'{tally.triangles} triangles, {tally.stop_arrivals} stop arrivals, '
           f'{tally.true_latches} latches of failed joints, '
           f'{len(tally.false_latches)} false latches')  # fmt: skip
+    if tally.delays:
+        print(f'latch delays [ms]: p50 {np.percentile(tally.delays, 50):.1f}, p99 '
+              f'{np.percentile(tally.delays, 99):.1f}, max {max(tally.delays):.1f} over '
+              f'{len(tally.delays)}; failures never latched: '
+              f'{tally.failures - tally.true_latches}')  # fmt: skip
     if args.out is not None:
         args.out.write_text(json.dumps(tally.__dict__, indent=1))
     return 1 if tally.false_latches else 0

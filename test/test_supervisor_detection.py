@@ -259,3 +259,17 @@ def test_the_detector_pairs_each_state_with_the_effort_its_message_reports() -> 
     for bad in ((), np.full(7, np.nan), np.zeros(3)):
         assert parser.parse(JOINTS, np.zeros(7), np.zeros(7), 1.0, False, bad) is None
         assert not parser.effort_reported
+
+
+def test_a_latch_the_announced_mask_contradicts_is_reported_as_a_disagreement() -> None:
+    """RWrj2 is announced failed at 0.1 s; RShSag then fails silently at 0.3 s and the
+    detector latches it: the drives announce a failure and show RShSag healthy, so
+    ``/diagnostics`` reports ``detection.disagreement: RShSag`` (and nothing before the
+    latch). The mask the core gets is still the union (the detector's claim is kept)."""
+    log, sup = run('both', announce_also=('RWrj2', 0.1), duration=0.4)
+    assert list(log.detected[-1]) == SHOULDER
+    values = sup.diagnostics().key_values()
+    assert values['detection.disagreement'] == 'RShSag'
+    assert list(sup.fault_mask) == [1.0, 0, 0, 0, 0, 0, 1.0]
+    _, before = run('both', announce_also=('RWrj2', 0.1), duration=0.25)
+    assert before.diagnostics().key_values()['detection.disagreement'] == ''

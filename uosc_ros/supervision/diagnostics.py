@@ -74,12 +74,15 @@ class DetectionDiagnostics:
     onset: float  # [s] estimated start of the loss (NaN if none)
     fraction: float  # estimated delivered-torque fraction α, [0, 1] (NaN if none)
     pattern: str  # the last tick's residual pattern ('quiet', 'external_force', ...)
+    # detected joints that the announced mask, while it announces a failure, shows healthy
+    disagreement: tuple[str, ...] = ()
 
     def key_values(self) -> dict[str, str]:
         """The ``/diagnostics`` keys (``detection.*``)."""
         values = {
             'detection.fault_source': str(self.source),
             'detection.detected_joints': ','.join(self.detected_joints),
+            'detection.disagreement': ','.join(self.disagreement),
             'detection.residual_pattern': self.pattern,
         }
         if self.joint:

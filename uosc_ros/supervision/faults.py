@@ -10,7 +10,14 @@
   silent one is caught. Announced joints are not evidence for the detector.
 
 The mask the core gets (``combined``) uses the ``Actuation`` convention, 1.0 = un-actuated.
-Detected failures stay latched until :meth:`FaultSources.reset` (the node's ``~/reset``).
+Detected failures stay latched until :meth:`FaultSources.reset` (the node's ``~/reset``):
+a latch is a claim that can be wrong, but a latched joint is commanded 0 N·m, so nothing it
+does afterwards can show that it still delivers torque; the operator releases it (it is then
+evidence again once its residual is back under its threshold). How a latch is confirmed is
+``uosc_ros.detection.isolation``'s business (persistence after any impact transient, enough
+evidence rows, the delivered fraction). While the drives announce a failure, a detected
+joint they show healthy is a ``disagreement`` (``/diagnostics``: ``detection.disagreement``).
+The detector pairs each state with the torque in force (:meth:`FaultSources.in_force`).
 """
 
 from __future__ import annotations
@@ -79,6 +86,13 @@ class FaultSources:
         else:
             np.maximum(self.announced, self.detected, out=out)
         return out
+
+    def disagreement(self) -> list[int]:
+        """Detected joints that the announced mask shows healthy while it announces a
+        failure: the drives report and contradict the detector (``/diagnostics``)."""
+        if not self.announced.any():
+            return []
+        return [f.joint for f in self.failures if self.announced[f.joint] == 0.0]
 
     def in_force(self, effort: np.ndarray | None, command: np.ndarray) -> np.ndarray:
         """The torque that acted over the step before the current state: the state's

@@ -365,6 +365,7 @@ class ControllerSupervisor:
             onset=float('nan') if latest is None else latest.onset,
             fraction=float('nan') if latest is None else latest.fraction,
             pattern=faults.detector.result.pattern.value,
+            disagreement=tuple(self.joints[j] for j in faults.disagreement()),
         )
 
     # -- internals ----------------------------------------------------------------------

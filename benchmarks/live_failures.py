@@ -44,6 +44,8 @@ from uosc_ros.nodes.processes import claim_domain_id, stop_process_group  # noqa
 
 POSTURES: dict[str, tuple[float, ...]] = {  # tools/detection_runs.py's named postures
     'q0': (0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0),
+    'panda': (0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8),  # the recovery grid's Panda posture
+    'panda-side': (0.8, -0.1, 0.3, -2.0, 0.4, 1.8, 0.0),
     'raised': (0.88, -0.8, -0.5, -1.5, 0.0, 0.0, 0.0),
     'wrist': (0.55, -0.6, -0.4, -1.0, -0.8, 0.5, 0.0),
     'wide': (0.95, -1.2, 0.0, -1.2, 0.5, 0.0, -0.5),
@@ -93,23 +95,24 @@ def run_case(  # noqa: PLR0915 (one live run, read top to bottom)
     from std_msgs.msg import Float64MultiArray
     from std_srvs.srv import SetBool
 
-    from uosc_ros.config import COMAN_JOINTS
-    from uosc_ros.model import RobotModel
+    from uosc_ros.experiments.robots import robot_description
     from uosc_ros.nodes.ros_util import fault_mask_qos
-    from uosc_ros.resources import urdf_path
 
+    robot = robot_description(args.robot)
+    joints = list(robot.joints)
     q0 = POSTURES[posture]
     tag = f'{posture}-{joint}'
     emu_args = ['-p', f'initial_q:={list(q0)}', '-p', 'clock_mode:=realtime']
+    ctl_args = shlex.split(args.controller_args)
+    if args.robot != 'coman':
+        which = [f'urdf:={robot.urdf()}', f'joints:={joints}']
+        emu_args += ['-p', which[0], '-p', which[1], '-p', f'ee_link:={robot.hand_frame}']
+        ctl_args += ['-p', which[0], '-p', which[1], '-p', f'ee_frame:={robot.hand_frame}']
     if args.silent:
         emu_args += ['-p', 'announce_faults:=false']
     procs = [
         start('uosc_ros.nodes.emulator_node', logs / f'{tag}-emulator.log', *emu_args),
-        start(
-            'uosc_ros.nodes.controller_node',
-            logs / f'{tag}-controller.log',
-            *shlex.split(args.controller_args),
-        ),
+        start('uosc_ros.nodes.controller_node', logs / f'{tag}-controller.log', *ctl_args),
     ]
     node = rclpy.create_node('live_failure_probe')
     deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -140,7 +143,7 @@ def run_case(  # noqa: PLR0915 (one live run, read top to bottom)
     )
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     fail = node.create_client(SetBool, f'/arm_emulator/fail/{joint}')
-    k = COMAN_JOINTS.index(joint)
+    k = joints.index(joint)
     try:
 
         def ready() -> bool:
@@ -160,7 +163,6 @@ def run_case(  # noqa: PLR0915 (one live run, read top to bottom)
         settle = time.monotonic() + args.settle
         while time.monotonic() < settle:
             rclpy.spin_once(node, timeout_sec=0.05)
-        detected_before = set(detected)
         if not fail.wait_for_service(timeout_sec=30.0):
             raise RuntimeError(f'{tag}: no fail service')
         future = fail.call_async(SetBool.Request(data=True))
@@ -180,22 +182,21 @@ def run_case(  # noqa: PLR0915 (one live run, read top to bottom)
         for proc in procs:
             stop_process_group(proc)
         node.destroy_node()
-    model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
+    model = robot.model()
     rows = sorted({row[0]: row for row in js}.values(), key=lambda row: row[0])
     before = [row for row in rows if row[0] <= t_fail]
     after = [row for row in rows if t_fail < row[0] <= t_fail + args.seconds * 1e9]
     hold = model.ee_position(before[-1][1])
     err = np.array([np.linalg.norm(model.ee_position(row[1]) - hold) for row in after])
-    detected_names = [COMAN_JOINTS[i] for i in sorted(detected)]
+    detected_names = [joints[i] for i in sorted(detected)]
     delay = None
     if args.silent and loop.get('detection.joint') == joint:
         delay = 1e3 * (float(loop['detection.time_s']) - t_fail * 1e-9)
-    del detected_before
     return LiveRun(
         posture=posture,
         joint=joint,
         silent=args.silent,
-        false_latches=[COMAN_JOINTS[i] for i in sorted(detected) if i != k],
+        false_latches=[joints[i] for i in sorted(detected) if i != k],
         detected=detected_names,
         delay_ms=delay,
         rms_cm=100 * float(np.sqrt(np.mean(err**2))),
@@ -212,6 +213,7 @@ def main() -> int:
     parser.add_argument('--postures', default='q0,raised,wrist')
     parser.add_argument('--joints', default='all', help='comma-separated names, or all')
     parser.add_argument('--silent', action='store_true', help='announce_faults:=false')
+    parser.add_argument('--robot', default='coman', help='coman or panda (experiments/robots.py)')
     parser.add_argument('--seconds', type=float, default=3.0, help='recorded after the failure')
     parser.add_argument('--settle', type=float, default=1.5, help='[s] held before the failure')
     parser.add_argument('--controller-args', default='', help='ROS args of the controller')
@@ -222,9 +224,10 @@ def main() -> int:
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     import rclpy
 
-    from uosc_ros.config import COMAN_JOINTS
+    from uosc_ros.experiments.robots import robot_description
 
-    joints = list(COMAN_JOINTS) if args.joints == 'all' else args.joints.split(',')
+    every = list(robot_description(args.robot).joints)
+    joints = every if args.joints == 'all' else args.joints.split(',')
     logs = Path(tempfile.mkdtemp(prefix='uosc-live-failures-'))
     runs: list[LiveRun] = []
     rclpy.init()

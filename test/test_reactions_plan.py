@@ -337,3 +337,31 @@ def test_compiled_policy_torque_is_the_plans_policy_clipped() -> None:
         assert saturated == bool(np.any(expected != raw)), t
         clipped_any += int(saturated)
     assert 0 < clipped_any < len(times)  # both branches of the flag were exercised
+
+
+def test_a_recovery_plan_known_late_is_retimed_to_where_the_arm_is_on_it() -> None:
+    """A plan whose knots (every 10 ms) carry a joint swinging from rest with constant
+    acceleration: a state taken from its own reference 23 ms in is found 23 ms in (1 ms
+    grid); a state 0.5 rad/s off the plan is not found (None), nor one past the window. At
+    the plan's start state the answer is 0 (the on-time case is unchanged)."""
+    from uosc_ros.core.recovery_plan import RecoveryPlan
+
+    k, n, dt, acc = 2, 20, 0.01, 30.0
+    t = np.arange(n + 1) * dt
+    xs = np.zeros((n + 1, 2 * k))
+    xs[:, 0] = 0.5 * acc * t**2  # the failed joint falls
+    xs[:, k] = acc * t
+    plan = RecoveryPlan(
+        t0=1.0, dt=dt, xs=xs, us=np.zeros((n, k)), gains=np.zeros((n, k, 2 * k)),
+        unactuated=np.array([True, False]), equilibrium=np.zeros(k), hold_torque=np.zeros(k),
+        hold_gain=np.zeros((k, 2 * k)), cost=0.0, iterations=0, solve_time=0.0,
+        converged=True,
+    )  # fmt: skip
+    _, x23 = plan.reference(1.023)
+    tolerance = (0.02, 0.5)
+    assert plan.elapsed_at(x23[:k], x23[k:], tolerance, 0.1) == pytest.approx(0.023)
+    assert plan.elapsed_at(xs[0, :k], xs[0, k:], tolerance, 0.1) == 0.0
+    off = x23[k:] + np.array([0.0, 0.6])
+    assert plan.elapsed_at(x23[:k], off, tolerance, 0.1) is None
+    _, x150 = plan.reference(1.15)
+    assert plan.elapsed_at(x150[:k], x150[k:], tolerance, 0.1) is None

@@ -54,6 +54,29 @@ class RecoveryPlan:
         a = float(min(max(s - k, 0.0), 1.0))
         return k, (1.0 - a) * self.xs[k] + a * self.xs[k + 1]
 
+    def elapsed_at(
+        self, q: np.ndarray, v: np.ndarray, tolerance: tuple[float, float], window: float
+    ) -> float | None:
+        """How long after the plan's start the arm's (q, q̇) is on the plan: the τ ∈ [0,
+        ``window``] (1 ms grid) whose reference x_ref(t0 + τ) is nearest to it in
+        max(|Δq| / q_tol, |Δq̇| / q̇_tol), ``tolerance`` = (q_tol [rad], q̇_tol [rad/s]), if
+        that distance is ≤ 1; else None. A failure known late (the mask's trip, a detector's
+        delay) finds the failed joint already swinging as the plan, which starts at the
+        failure, says it does: re-timed by τ, the plan is tracked from where the arm is."""
+        q_tol, v_tol = tolerance
+        n = q.shape[0]
+        best, best_tau = np.inf, 0.0
+        for i in range(int(round(window / 1e-3)) + 1):
+            tau = i * 1e-3
+            _, x_ref = self.reference(self.t0 + tau)
+            d = max(
+                float(np.max(np.abs(q - x_ref[:n]))) / q_tol,
+                float(np.max(np.abs(v - x_ref[n:]))) / v_tol,
+            )
+            if d < best:
+                best, best_tau = d, tau
+        return best_tau if best <= 1.0 else None
+
     def feedback_torque(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Γ = Γ_k − K_k ((q, q̇) − x_ref(t)) [N·m] (k,), after the end Γ_e − K_∞((q, q̇) −
         x_e); exactly 0 on the failed joints, not clipped to the effort limits."""

@@ -11,7 +11,10 @@ controller cannot. :class:`ReactionWorker` runs the same policy in a child proce
 - on a failure, a precomputed reaction whose start state is within ``q_tol``,
   ``v_tol_fault`` and ``x_tol`` of the state at the failure is used at once, its plan
   re-timed to start at the failure (the velocity tolerance is wide because the failed
-  joint has been swinging for the few milliseconds it took the mask to arrive);
+  joint has been swinging for the few milliseconds it took the mask to arrive); a
+  recovery plan the arm is no longer at the start of, but on — the failed joint swinging
+  as the plan says it does τ after the failure, τ ≤ ``anchor_window`` — is re-timed to
+  have started τ ago (:meth:`RecoveryPlan.elapsed_at`);
 - otherwise (a moving arm, two joints at once) it is computed on demand from the state
   at the failure, while the QP runs alone; a plan that arrives late is taken only if the
   arm is still within ``late_tol`` of where the plan says it should be by then, and asked
@@ -49,6 +52,7 @@ from uosc_ros.reactions.worker_messages import (
 )
 
 OBSERVE_EVERY = 50  # healthy ticks between two looks at the worker's pipe
+ANCHOR_WINDOW = 0.1  # [s] see ReactionWorker.anchor_window
 REFRESH_EVERY = 5  # ticks of a recovery between two looks at the pipe for a re-plan
 
 
@@ -68,6 +72,10 @@ class ReactionWorker:
     ) -> None:
         self.q_tol, self.v_tol, self.x_tol, self.late_tol = q_tol, v_tol, x_tol, late_tol
         self.v_tol_fault = v_tol_fault
+        # [s] how late a failure may be known for a precomputed recovery plan to be
+        # re-timed to it (the mask's trip: ~20 ms live; the detector: ~25 ms)
+        self.anchor_window = ANCHOR_WINDOW
+        self.anchored = 0  # reactions re-timed to a failure known late
         self.refresh_period = refresh_period
         ctx = mp.get_context('spawn')
         self._conn, child = ctx.Pipe()
@@ -176,6 +184,13 @@ class ReactionWorker:
             policy = None if r.policy is None else dataclasses.replace(r.policy, t0=query.stamp)
             self.last_miss = ''
             return self._in_force(dataclasses.replace(r, plan=plan, policy=policy), query)
+        late = self._anchored(r, query)
+        if r is not None and late is not None:  # known late: the plan re-timed to the arm
+            assert r.policy is not None
+            policy = dataclasses.replace(r.policy, t0=query.stamp - late)
+            self.anchored += 1
+            self.last_miss = ''
+            return self._in_force(dataclasses.replace(r, policy=policy), query)
         self.last_miss = (
             'none precomputed'
             if r is None
@@ -184,6 +199,14 @@ class ReactionWorker:
         )
         self._ask(query)
         return None
+
+    def _anchored(self, r: Reaction | None, query: ReactionQuery) -> float | None:
+        """How long ago, on a precomputed recovery plan, the failure began, if the arm is
+        on the plan within ``q_tol`` and ``v_tol_fault`` at some τ ≤ ``anchor_window``."""
+        if r is None or r.policy is None or np.linalg.norm(r.x - query.x) > self.x_tol:
+            return None
+        tolerance = (self.q_tol, self.v_tol_fault)
+        return r.policy.elapsed_at(query.q, query.v, tolerance, self.anchor_window)
 
     def _ask(self, query: ReactionQuery) -> None:
         """An urgent reaction from this state (ahead of any precomputation)."""
@@ -273,6 +296,7 @@ class ReactionWorker:
         if self.last_miss:
             values['fault_reaction_miss'] = self.last_miss
         if self.recovery:
+            values['fault_reactions_retimed'] = str(self.anchored)
             values['recovery_replans'] = f'{self.replans_taken}/{self.replans_sent}'
             if self.replan_latency:
                 late = np.array(self.replan_latency)

@@ -133,3 +133,28 @@ def build_stack(config: ControllerConfig, reactions: ReactionKind = 'worker') ->
     if reactions == 'worker':
         stack._ensure_worker()
     return stack
+
+
+def failure_reaction_text(config: ControllerConfig) -> str:
+    """What a controller built from ``config`` does when a joint fails, in one line (the
+    node logs it at start-up)."""
+    found = {
+        'topic': 'the announced fault_mask',
+        'observer': 'the momentum observer',
+        'both': 'the announced fault_mask or the momentum observer',
+    }[str(config.fault_source)]
+    plan = config.fault_plan
+    if config.mode is Mode.DYNAMICS_QP and plan.enabled:
+        reaction = (
+            'tracks a recovery plan to a reachable static equilibrium, re-planned every '
+            f'{plan.replan_period:g} s'
+            if plan.kind is FaultPlanKind.RECOVERY
+            else 'tracks a fault plan where rollouts predict it beats the QP alone'
+        )
+        reaction += ' (plans for each joint precomputed at rest; the QP alone until ready)'
+    else:
+        reaction = 'carries on with that joint un-actuated, no plan'
+    return (
+        f'on a joint failure (found from {found}): the {config.mode} law {reaction}; '
+        'docs/recovery.md compares the reactions'
+    )

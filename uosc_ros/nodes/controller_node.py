@@ -60,7 +60,7 @@ from std_srvs.srv import Trigger
 from uosc_ros.config import NODE_NAME, ControllerConfig
 from uosc_ros.config.changes import with_changes
 from uosc_ros.errors import ConfigError, MalformedInputError
-from uosc_ros.factory import build_stack
+from uosc_ros.factory import build_stack, failure_reaction_text
 from uosc_ros.frozen_gc import freeze_startup_objects
 from uosc_ros.model import quaternion_xyzw
 from uosc_ros.nodes.cdr import Float64ArrayEncoder, JointStateDecoder
@@ -137,6 +137,8 @@ class ControllerNode(Node):
         self.supervisor = self.stack.supervisor
         self.supervisor.defer_detection = True  # detector after the command (detect_pending)
         self.get_logger().info(self.stack.warm_up().summary)
+        self.get_logger().info(failure_reaction_text(config))
+        self._ready_logged = False
         self._target_rejections = 0
         self._last_target_rejection = ''
         self._warned_orientation = False
@@ -442,6 +444,10 @@ class ControllerNode(Node):
         if self._last_target_rejection:
             values['last_target_rejection'] = self._last_target_rejection
         values.update(self.live_view.diagnostics())
+        ready = values.get('fault_reactions_ready', '')
+        if not self._ready_logged and ready and ready.split('/')[0] == ready.split('/')[-1]:
+            self._ready_logged = True
+            self.get_logger().info(f'fault reactions ready for every joint ({ready})')
         worker = self.stack.worker
         if worker is not None and worker is self.stack.core.reactions and not worker.alive:
             self.get_logger().error(

@@ -245,8 +245,10 @@ def main() -> int:
         rclpy.try_shutdown()
     lost = [r for r in runs if r.lost]
     falses = sum(bool(r.false_latches) for r in runs)
-    print(f'{len(runs)} runs ({args.controller_args or "defaults"}'
-          f'{", silent" if args.silent else ""}): {falses} with false latches; logs in {logs}')
+    print(
+        f'{len(runs)} runs ({args.controller_args or "defaults"}'
+        f'{", silent" if args.silent else ""}): {falses} with false latches; logs in {logs}'
+    )
     if args.silent:
         delays = [r.delay_ms for r in runs if r.delay_ms is not None]
         if delays:

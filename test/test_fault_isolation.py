@@ -252,3 +252,76 @@ def test_invalid_settings_are_config_errors(model: RobotModel) -> None:
             DetectionConfig(**kwargs)  # type: ignore[arg-type]
     with pytest.raises(ConfigError):
         FaultDetector(model.nv, model.limits, DetectionConfig(threshold_floor=(0.4, 0.4)))
+
+
+def _lost_torque_setup(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
+    """Commands at q0 and a residual with a lost-torque signature on RShLat alone."""
+    c = np.array([4.7, -6.0, -2.8, -4.7, 0.1, -1.3, 0.0])
+    z = np.zeros(model.nv)
+    z[SHLAT] = 5.0
+    return c, z
+
+
+def test_the_threshold_grows_with_the_rows_dynamics(model: RobotModel) -> None:
+    """θ_i = κ σ_v G ‖A_i,:‖ + floor_i + ρ (|c_i| + D_i) + ν |q̇_i|, with D the row's
+    dynamics the detector fills (smoothed |A q̈| + |b|), computed here from the config and
+    Pinocchio's A at a moving state; D = 0 gives the old threshold. Breaking it: a fall the
+    controller does not hold (large D, small c) meets the command-only threshold."""
+    config = DetectionConfig()
+    isolator = FaultIsolator(model.nv, config, model.limits, noise_gain(config, DT), DT)
+    state = model.new_state()
+    v = np.linspace(-1.0, 1.0, model.nv)
+    model.update(state, np.array(Q0), v)
+    c, z = _lost_torque_setup(model)
+    dynamics = np.linspace(0.0, 12.0, model.nv)
+    isolator.dynamics[:] = dynamics
+    isolator.classify(z, c, state)
+    noise = config.noise_sigmas * config.velocity_noise * noise_gain(config, DT)
+    expected = (
+        noise * np.linalg.norm(state.A, axis=1)
+        + config.threshold_floor[0]
+        + config.relative_threshold * (np.abs(c) + dynamics)
+        + config.viscous_threshold * np.abs(v)
+    )
+    np.testing.assert_allclose(isolator.threshold, expected, rtol=1e-12)
+
+
+def test_too_few_evidence_rows_declare_nothing(model: RobotModel) -> None:
+    """The same lost-torque residual on RShLat: with three other joints announced (four
+    evidence rows, where a 3-component hand force explains almost anything) the tick is
+    UNEXPLAINED; with two announced (five rows, ``min_evidence_rows``) it is
+    JOINT_FAILURE."""
+    config = DetectionConfig()
+    state = model.new_state()
+    model.update(state, np.array(Q0), np.zeros(model.nv))
+    c, z = _lost_torque_setup(model)
+    patterns = []
+    for announced in ((4, 5, 6), (5, 6)):
+        isolator = FaultIsolator(model.nv, config, model.limits, noise_gain(config, DT), DT)
+        isolator.announced[list(announced)] = True
+        patterns.append(isolator.classify(z, c, state).pattern)
+    assert patterns == [ResidualPattern.UNEXPLAINED, ResidualPattern.JOINT_FAILURE]
+
+
+def test_a_restored_or_released_joint_waits_for_its_residual(model: RobotModel) -> None:
+    """RShLat announced failed and then reported restored, or latched and then released by
+    ``reset``: its residual still over the threshold (the transient of being held at
+    0 N·m) is not evidence (QUIET); once it has been back under the threshold, the same
+    residual names it (JOINT_FAILURE). Breaking it: the restore itself latches RShLat."""
+    state = model.new_state()
+    model.update(state, np.array(Q0), np.zeros(model.nv))
+    c, z = _lost_torque_setup(model)
+    mask = np.zeros(model.nv)
+    mask[SHLAT] = 1.0
+    for release in ('restore', 'reset'):
+        detector = FaultDetector(model.nv, model.limits, DetectionConfig(), DT)
+        if release == 'restore':
+            detector.set_announced(mask)
+            detector.set_announced(np.zeros(model.nv))
+        else:
+            detector.isolator.latch(SHLAT)
+            detector.reset()
+        isolator = detector.isolator
+        assert isolator.classify(z, c, state).pattern is ResidualPattern.QUIET, release
+        isolator.classify(np.zeros(model.nv), c, state)  # back under its threshold
+        assert isolator.classify(z, c, state).pattern is ResidualPattern.JOINT_FAILURE

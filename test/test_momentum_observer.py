@@ -221,3 +221,28 @@ def test_bad_input_raises_and_leaves_the_observer(model: RobotModel) -> None:
             FaultDetector(model.nv, model.limits, DetectionConfig(**gains), dt)
     with pytest.raises(ConfigError):  # the controller's configuration checks it too
         load_controller_config(detection={'observer_gain': 1500.0})
+
+
+def test_a_state_after_dropped_ones_gives_no_sample(model: RobotModel) -> None:
+    """The detector takes a state 3 steps after the previous one (two dropped) as the base
+    of the next increment without a sample: the residual, the decision signal and the
+    sample count are unchanged by it, the skip is counted, and the next single step gives
+    a sample again. (Sampled, the 3-step increment would put the torques of the missed
+    steps, which no reported effort covers, into the residual.)"""
+    state = model.new_state()
+    detector = FaultDetector(model.nv, model.limits, DetectionConfig(), DT)
+    rng = np.random.default_rng(3)
+    q = np.array(Q0)
+    for i in range(5):
+        model.update(state, q + 1e-3 * i, rng.normal(0.0, 0.2, model.nv))
+        detector.step(state, rng.normal(0.0, 2.0, model.nv), i * DT)
+    r, z, ticks = detector.observer.residual.copy(), detector.z.copy(), detector.observer.ticks
+    assert ticks == 4 and np.abs(r).max() > 0.0
+    model.update(state, q + 0.01, rng.normal(0.0, 0.2, model.nv))
+    detector.step(state, rng.normal(0.0, 2.0, model.nv), 7 * DT)  # steps 5 and 6 dropped
+    np.testing.assert_array_equal(detector.observer.residual, r)
+    np.testing.assert_array_equal(detector.z, z)
+    assert detector.observer.ticks == ticks and detector.skipped == 1
+    model.update(state, q + 0.011, rng.normal(0.0, 0.2, model.nv))
+    detector.step(state, rng.normal(0.0, 2.0, model.nv), 8 * DT)
+    assert detector.observer.ticks == ticks + 1

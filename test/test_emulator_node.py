@@ -402,3 +402,41 @@ def test_realtime_steps_account_for_time_watchdog_and_clean_shutdown(
         code = _stop(process)
         rclpy.try_shutdown(context=context)
     assert code == 0, (tmp_path / 'realtime.log').read_text()
+
+
+def test_unannounced_failures_publish_an_all_zero_mask() -> None:
+    """With ``announce_faults:=false`` (a drive that does not report its failures) a failed
+    joint still applies exactly 0 N·m, but every ``fault_mask`` the node publishes is all
+    zero, also on the failure and on the restore; the emulator itself knows the joint
+    failed. Breaking it: the mask names the failed joint, and a silent failure is not
+    silent. (An in-process node in lockstep, its mask publisher replaced by a list, not
+    spun: the callbacks are called directly.)"""
+    from rclpy.serialization import serialize_message
+
+    from uosc_ros.nodes.emulator_node import EmulatorNode
+
+    class Published(list):
+        def publish(self, msg: Float64MultiArray) -> None:
+            self.append(list(msg.data))
+
+    rclpy.init(
+        args=['--ros-args', '-p', 'clock_mode:=lockstep', '-p', 'announce_faults:=false'],
+        domain_id=claim_domain_id(),
+    )
+    try:
+        node = EmulatorNode()
+        masks = Published()
+        node._mask_pub = masks
+        try:
+            assert not node.announce_faults
+            node._on_fail('RElbj', SetBool.Request(data=True), SetBool.Response())
+            node._on_command(serialize_message(array_to_float64_multiarray(np.full(7, 5.0))))
+            assert node.emulator.fault_mask[3] == 1.0
+            assert node.emulator.applied_torque[3] == 0.0
+            node._on_restore_all(Trigger.Request(), Trigger.Response())
+            assert masks == [[0.0] * 7] * 2  # one on the failure, one on the restore
+        finally:
+            node.shutdown()
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown()

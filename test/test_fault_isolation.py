@@ -16,7 +16,7 @@ from detection_loop import DT, Q0, ROBUSTNESS, YAWED, run_loop
 from uosc_ros.config import COMAN_JOINTS
 from uosc_ros.detection import DetectionConfig, FaultDetector, ResidualPattern
 from uosc_ros.detection.fraction import estimate_fraction
-from uosc_ros.detection.isolation import FaultIsolator, noise_gain
+from uosc_ros.detection.isolation import FaultIsolator, TickDecision, noise_gain
 from uosc_ros.errors import ConfigError
 from uosc_ros.model import RobotModel
 from uosc_ros.resources import urdf_path
@@ -178,6 +178,66 @@ def test_stops_and_over_speed_block_evidence(model: RobotModel) -> None:
     fast[6] = 2.5 * model.limits.velocity[6]
     isolator.reset()
     assert classify(-0.2, z, fast) is ResidualPattern.QUIET
+
+
+def _lost_shlat(model: RobotModel) -> tuple[FaultIsolator, np.ndarray, np.ndarray, object]:
+    """An isolator and a tick at q0 (RShLat away from its stop) whose residual on RShLat
+    has the lost-torque signature: a JOINT_FAILURE of RShLat when it is evidence."""
+    config = DetectionConfig()
+    isolator = FaultIsolator(model.nv, config, model.limits, noise_gain(config, DT))
+    state = model.new_state()
+    q = np.array(Q0)
+    q[SHLAT] = -0.2
+    model.update(state, q, np.zeros(model.nv))
+    c = np.array([4.7, -6.0, -2.8, -4.7, 0.1, -1.3, 0.0])
+    z = np.zeros(model.nv)
+    z[SHLAT] = 5.0
+    return isolator, z, c, state
+
+
+def test_announced_and_latched_joints_are_not_evidence(model: RobotModel) -> None:
+    """A joint the drives announce as failed, or one already latched, is left out of every
+    test (its row is not evidence, so its own lost torque is QUIET, not a new failure) and
+    never starts a persistence run. Breaking the exclusion: the announced joint's residual,
+    which its failure explains, is classified again as a JOINT_FAILURE; breaking the run
+    rule: the announced joint latches after ``persistence`` ticks."""
+    isolator, z, c, state = _lost_shlat(model)
+    assert isolator.classify(z, c, state).pattern is ResidualPattern.JOINT_FAILURE
+    assert isolator.evidence[SHLAT]
+    named = TickDecision(ResidualPattern.JOINT_FAILURE, SHLAT, 5.0, np.zeros(3))
+    for flags in (isolator.announced, isolator.latched):
+        flags[SHLAT] = True
+        assert isolator.classify(z, c, state).pattern is ResidualPattern.QUIET
+        assert not isolator.evidence[SHLAT] and isolator.evidence.sum() == model.nv - 1
+        for _ in range(3 * isolator.config.persistence):
+            assert isolator.persist(named) == -1
+        flags[SHLAT] = False
+    assert isolator.classify(z, c, state).pattern is ResidualPattern.JOINT_FAILURE
+
+
+def test_a_failure_latches_after_persistence_ticks_of_the_same_joint(model: RobotModel) -> None:
+    """``persist`` names a joint on the ``persistence``-th consecutive tick naming it, not
+    before; a tick naming another joint, or none, starts the run again. Breaking it: a
+    one-tick blip latches, or ticks naming different joints add up to a latch."""
+    isolator, *_ = _lost_shlat(model)
+    p = isolator.config.persistence
+    assert p >= 2
+
+    def naming(joint: int) -> TickDecision:
+        pattern = ResidualPattern.QUIET if joint < 0 else ResidualPattern.JOINT_FAILURE
+        return TickDecision(pattern, joint, 1.0, np.zeros(3))
+
+    for _ in range(p - 1):
+        assert isolator.persist(naming(SHLAT)) == -1
+    assert isolator.persist(naming(SHLAT)) == SHLAT
+    for other in (SHSAG, -1):
+        isolator.reset()
+        for _ in range(p - 1):
+            assert isolator.persist(naming(SHLAT)) == -1
+        assert isolator.persist(naming(other)) == -1  # the run of RShLat is broken
+        for _ in range(p - 1):
+            assert isolator.persist(naming(SHLAT)) == -1
+        assert isolator.persist(naming(SHLAT)) == SHLAT
 
 
 def test_change_point_fit_gives_fraction_and_onset() -> None:

@@ -210,6 +210,26 @@ def test_guard_kernel_clips_zeroes_and_flags() -> None:
     assert guard_torque(raw, raw, (lower, upper), np.zeros(7, bool), out) == (False, False)
 
 
+def test_guard_flags_saturation_from_the_raw_torque() -> None:
+    """A QP's command arrives clipped already: ``tau`` within the limits, its raw torque
+    beyond them. The guard flags that as saturated (from ``raw``, not from ``tau``), except
+    on a failed joint, whose torque is exactly 0; a raw torque within the limits is not
+    saturated. Judging on ``tau``: no clipped QP solution would ever report saturation."""
+    lower, upper = -np.ones(7), np.ones(7)
+    raw = np.zeros(7)
+    raw[1] = 3.0
+    tau = np.clip(raw, lower, upper)
+    out = np.empty(7)
+    none = np.zeros(7, bool)
+    assert guard_torque(tau, raw, (lower, upper), none, out) == (True, True)
+    np.testing.assert_array_equal(out, tau)
+    failed = none.copy()
+    failed[1] = True
+    assert guard_torque(tau, raw, (lower, upper), failed, out) == (True, False)
+    assert out[1] == 0.0
+    assert guard_torque(tau, tau, (lower, upper), none, out) == (True, False)
+
+
 def test_warm_up_covers_every_kernel_a_tick_uses() -> None:
     """After construction (``jit.warm_up``), ticks of every mode — healthy, with a failed
     joint, tracking a fault plan, with a failed joint on its stop and with too few actuated

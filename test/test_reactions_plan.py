@@ -337,3 +337,41 @@ def test_compiled_policy_torque_is_the_plans_policy_clipped() -> None:
         assert saturated == bool(np.any(expected != raw)), t
         clipped_any += int(saturated)
     assert 0 < clipped_any < len(times)  # both branches of the flag were exercised
+
+
+def test_compiled_policy_torque_is_zero_on_failed_joints_whatever_the_plan() -> None:
+    """``clipped_policy_torque`` gives exactly 0 N·m on a failed joint even for a plan whose
+    torques and gains on that joint are not zero (the planner zeroes them; the 1 kHz law
+    does not rely on it), before the end and after it (the hold law), and the actuated
+    joints' torques are those of the same plan with the failed rows zeroed. Breaking the
+    zero: the failed joint gets the plan's torque for it, clipped to its limit."""
+    from uosc_ros.core.plan_tracking import clipped_policy_torque, policy_arrays
+
+    rng = np.random.default_rng(7)
+    k, n = 7, 10
+    unactuated = np.zeros(k, dtype=bool)
+    unactuated[[1, 4]] = True
+    plan = RecoveryPlan(
+        t0=0.0, dt=0.01, xs=rng.normal(0.0, 0.5, (n + 1, 2 * k)),
+        us=rng.normal(0.0, 5.0, (n, k)), gains=rng.normal(0.0, 2.0, (n, k, 2 * k)),
+        unactuated=unactuated, equilibrium=rng.normal(0.0, 0.5, k),
+        hold_torque=rng.normal(0.0, 5.0, k), hold_gain=rng.normal(0.0, 2.0, (k, 2 * k)),
+        cost=0.0, iterations=0, solve_time=0.0, converged=True,
+    )  # fmt: skip
+    arrays = policy_arrays(plan)
+    zeroed = list(arrays)
+    for i in (3, 4):  # us, gains: the failed joints' rows
+        zeroed[i] = arrays[i].copy()
+        zeroed[i][:, unactuated] = 0.0
+    zeroed[7] = np.where(unactuated, 0.0, arrays[7])  # hold torque
+    zeroed[8] = arrays[8].copy()
+    zeroed[8][unactuated] = 0.0  # hold gain
+    limits = (np.full(k, -50.0), np.full(k, 50.0))
+    out, expected = np.zeros(k), np.zeros(k)
+    for t in (0.0, 0.035, 0.05, 0.2):
+        q, v = rng.normal(0.0, 0.5, k), rng.normal(0.0, 1.0, k)
+        clipped_policy_torque(t, arrays, (q, v), limits, out)
+        clipped_policy_torque(t, tuple(zeroed), (q, v), limits, expected)
+        assert np.all(out[unactuated] == 0.0), t
+        np.testing.assert_array_equal(out, expected)
+        assert np.all(out[~unactuated] != 0.0)

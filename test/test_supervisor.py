@@ -334,6 +334,23 @@ def test_fault_mask_validation_and_next_tick_effect() -> None:
     np.testing.assert_array_equal(cmd.tau, np.zeros(7))
 
 
+def test_a_joint_failing_during_a_ramp_gets_exactly_zero() -> None:
+    """A joint that fails while the start-up ramp is still moving every torque towards the
+    law gets exactly 0 N·m from the very next command: the ramp does not bring its torque
+    down a rate-limit step at a time (the other joints keep ramping). Breaking the ramp's
+    zero on un-actuated joints: the failed joint gets its last torque minus one step."""
+    sup = make()
+    for i in range(4):
+        cmd = sup.on_joint_state(JOINTS, Q0, V0, i * DT)
+        assert cmd is not None and cmd.ramping
+    assert abs(cmd.tau[3]) > RAMP_STEP  # so a ramp to 0 would take more than one tick
+    assert sup.on_fault_mask([0, 0, 0, 1, 0, 0, 0])
+    cmd = sup.on_joint_state(JOINTS, Q0, V0, 4 * DT)
+    assert cmd is not None and cmd.ramping
+    assert cmd.tau[3] == 0.0
+    check_command(sup, cmd.tau)
+
+
 def test_targets_regulation_and_triangle() -> None:
     """set_target changes x_des; an invalid target is rejected; start_triangle follows the
     Fig. 5 triangle from the hold point, sampled at the joint-state stamps."""

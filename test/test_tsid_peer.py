@@ -186,6 +186,16 @@ def test_tsid_server_rejects_malformed_request(tsid_python: str) -> None:
     assert proc.returncode == 0
 
 
+def test_the_tsid_environment_sets_up_or_says_why() -> None:
+    """``ensure_tsid_env`` runs scripts/setup_tsid_env.sh (a no-op once .venv-tsid is
+    complete) and returns the environment's python, which imports tsid; a script that fails
+    raises TsidUnavailableError with the script's message, which fails this test (and every
+    TSID fixture) instead of skipping the TSID rows."""
+    python = ensure_tsid_env()
+    assert python.exists()
+    subprocess.run([str(python), '-c', 'import tsid'], check=True, timeout=HANG_TIMEOUT)
+
+
 def test_tsid_missing_env_and_bad_joints(
     tsid_python: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -20,6 +20,7 @@ Exit status 0 only when every chosen mutation is caught. Prints a Markdown table
     python tools/mutation_check.py --subset ci      # the fast subset CI runs (about 2 min)
     python tools/mutation_check.py --only detector  # those whose id or name contains it
     python tools/mutation_check.py --list           # id, file and tests of each
+    python tools/mutation_check.py --markdown       # the same as docs/testing.md's table
 
 Run it on a checkout without uncommitted changes to the mutated files: they are restored,
 but only a SIGKILL between a mutation and its restore would leave one broken file
@@ -326,7 +327,7 @@ MUTATIONS = (
         'scripts/setup_tsid_env.sh',
         'set -euo pipefail\n',
         'set -euo pipefail\necho "broken on purpose" >&2; exit 1\n',
-        ('test/test_compare.py::test_failed_joint_torque_is_exactly_zero',),
+        ('test/test_tsid_peer.py::test_the_tsid_environment_sets_up_or_says_why',),
     ),
     # -- the torque guard: exactly 0 on failed joints, finite, within limits -------------------
     Mutation(
@@ -440,7 +441,6 @@ MUTATIONS = (
         "np.copyto(self._command, joint_vector(tau, self.nv, 'tau'))",
         'np.copyto(self._command, np.asarray(tau, dtype=np.float64))',
         (T_EMU + 'test_invalid_command_rejected_and_previous_kept',),
-        ci=True,
     ),
     Mutation(
         'emu-failed-torque',
@@ -516,7 +516,6 @@ MUTATIONS = (
         'dtype=float) + config.limit_margin',
         'dtype=float) + 0.0 * config.limit_margin',
         (T_ISO + 'test_stops_and_over_speed_block_evidence',),
-        ci=True,
     ),
     Mutation(
         'det-speed-gate',
@@ -616,7 +615,6 @@ MUTATIONS = (
         '    if t >= t0 + dt * knots:',
         '    if t > t0 + dt * knots + dt:',
         (T_RP + 'test_compiled_policy_torque_is_the_plans_policy_clipped',),
-        ci=True,
     ),
     Mutation(
         'track-task-bias',
@@ -796,6 +794,7 @@ class Report:
     failures: tuple[str, ...]  # the failed tests' names
     output: str  # stdout + stderr
     seconds: float
+    cases: tuple[tuple[str, str], ...] = ()  # (dotted test id, outcome) of every test case
 
     @property
     def summary(self) -> str:
@@ -804,40 +803,69 @@ class Report:
         return lines[-1] if lines else ''
 
 
-def _junit_counts(path: Path) -> tuple[int, int, int, int, tuple[str, ...]]:
-    """(passed, failed, errors, skipped, failed names) from a JUnit XML file."""
+JUnit = tuple[int, int, int, int, tuple[str, ...], tuple[tuple[str, str], ...]]
+
+
+def _junit(path: Path) -> JUnit:
+    """(passed, failed, errors, skipped, failed names, (dotted id, outcome) per case) from
+    a JUnit XML file; the dotted id is pytest's classname and the test's name without its
+    parameters (``test.test_cdr.test_joint_state``)."""
     if not path.exists() or path.stat().st_size == 0:
-        return 0, 0, 0, 0, ()
+        return 0, 0, 0, 0, (), ()
     try:
         root = ET.parse(path).getroot()
     except ET.ParseError:
-        return 0, 0, 0, 0, ()
-    passed = failed = errors = skipped = 0
-    names = []
+        return 0, 0, 0, 0, (), ()
+    counts = {'passed': 0, 'failed': 0, 'error': 0, 'skipped': 0}
+    names, cases = [], []
     for case in root.iter('testcase'):
         tags = {child.tag for child in case}
-        if 'error' in tags:
-            errors += 1
-        elif 'failure' in tags:
-            failed += 1
-            names.append(case.get('name', '?'))
-        elif 'skipped' in tags:
-            skipped += 1
-        else:
-            passed += 1
+        outcome = (
+            'error' if 'error' in tags
+            else 'failed' if 'failure' in tags
+            else 'skipped' if 'skipped' in tags
+            else 'passed'
+        )  # fmt: skip
+        counts[outcome] += 1
+        name = case.get('name', '?')
+        if outcome == 'failed':
+            names.append(name)
+        cases.append((f'{case.get("classname", "")}.{name.split("[")[0]}', outcome))
     # An error outside every test case (collection) is a testsuite-level count.
     for suite in root.iter('testsuite'):
-        errors = max(errors, int(suite.get('errors', '0')))
-    return passed, failed, errors, skipped, tuple(names)
+        counts['error'] = max(counts['error'], int(suite.get('errors', '0')))
+    return (counts['passed'], counts['failed'], counts['error'], counts['skipped'],
+            tuple(names), tuple(cases))  # fmt: skip
 
 
-def run_pytest(tests: tuple[str, ...], env: dict[str, str], timeout: float) -> Report:
+def dotted(test_id: str) -> str:
+    """A pytest node id as JUnit names it (test/test_a.py::TestB::test_c[1] is
+    test.test_a.TestB.test_c)."""
+    path, *parts = test_id.split('::')
+    return '.'.join([path.removesuffix('.py').replace('/', '.'), *parts]).split('[')[0]
+
+
+def baseline_problem(tests: tuple[str, ...], report: Report) -> str:
+    """'' when every test of ``tests`` ran in ``report`` and passed, else what went wrong."""
+    for test in tests:
+        want = dotted(test)
+        outcomes = {o for case, o in report.cases if case == want or case.startswith(want + '.')}
+        if not outcomes:
+            return f'{test} did not run'
+        if outcomes != {'passed'}:
+            return f'{test}: {", ".join(sorted(outcomes))} on the unmutated code'
+    return ''
+
+
+def run_pytest(
+    tests: tuple[str, ...], env: dict[str, str], timeout: float, first_failure: bool = True
+) -> Report:
     """Run ``tests`` in a fresh pytest process (its own session: a time-out kills the nodes it
-    started too) and read its JUnit report."""
+    started too) and read its JUnit report; ``first_failure``: stop there (``-x``)."""
     with tempfile.TemporaryDirectory(prefix='uosc_mutation_') as tmp:
         xml = Path(tmp) / 'report.xml'
-        args = [sys.executable, '-m', 'pytest', '-q', '-x', '-rfE', '-p', 'no:cacheprovider',
-                f'--junitxml={xml}', *tests]  # fmt: skip
+        args = [sys.executable, '-m', 'pytest', '-q', *(['-x'] if first_failure else []),
+                '-rfE', '-p', 'no:cacheprovider', f'--junitxml={xml}', *tests]  # fmt: skip
         start = time.monotonic()
         proc = subprocess.Popen(
             args, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -856,8 +884,8 @@ def run_pytest(tests: tuple[str, ...], env: dict[str, str], timeout: float) -> R
             proc.wait()
             raise
         seconds = time.monotonic() - start
-        passed, failed, errors, skipped, names = _junit_counts(xml)
-    return Report(returncode, passed, failed, errors, skipped, names, output, seconds)
+        passed, failed, errors, skipped, names, cases = _junit(xml)
+    return Report(returncode, passed, failed, errors, skipped, names, output, seconds, cases)
 
 
 def verdict(report: Report) -> str:
@@ -924,15 +952,14 @@ def test_env(numba_cache: Path) -> dict[str, str]:
     )  # fmt: skip
 
 
-def short(tests: tuple[str, ...]) -> str:
-    return ', '.join(t.split('/')[-1] for t in tests)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or '').splitlines()[0])
     parser.add_argument('--only', default='', help='the mutations whose id or name contains this')
     parser.add_argument('--subset', choices=('ci',), help='ci: the fast subset CI runs')
     parser.add_argument('--list', action='store_true', help='list the mutations and exit')
+    parser.add_argument(
+        '--markdown', action='store_true', help='the coverage table (docs/testing.md) and exit'
+    )
     parser.add_argument('--timeout', type=float, default=1200.0,
                         help='seconds one pytest run may take (default 1200)')  # fmt: skip
     args = parser.parse_args(argv)
@@ -940,6 +967,14 @@ def main(argv: list[str] | None = None) -> int:
         m for m in MUTATIONS
         if (args.only in m.id or args.only in m.name) and (args.subset is None or m.ci)
     ]  # fmt: skip
+    if args.markdown:
+        print('| id | what breaks | file | caught by | CI |')
+        print('| --- | --- | --- | --- | --- |')
+        for m in chosen:
+            tests = '<br>'.join(f'`{t.removeprefix("test/")}`' for t in m.tests)
+            file = m.path.removeprefix('uosc_ros/')
+            print(f'| {m.id} | {m.name} | {file} | {tests} | {"yes" if m.ci else ""} |')
+        return 0
     if args.list:
         for m in chosen:
             tag = '  [ci]' if m.ci else ''
@@ -969,24 +1004,22 @@ def main(argv: list[str] | None = None) -> int:
             problems[m.id] = 'STALE'
             print(f'STALE {m.id}: {why}', flush=True)
 
-    # Baseline: each set of tests once on the unmutated code; they must pass.
-    baseline: dict[tuple[str, ...], Report] = {}
-    for m in chosen:
-        if m.id in problems or m.tests in baseline:
-            continue
-        report = run_pytest(m.tests, env, args.timeout)
-        baseline[m.tests] = report
-        ok = verdict(report) == 'passed' and report.skipped == 0 and report.passed > 0
-        print(f'baseline {short(m.tests)}: {"ok" if ok else "FAILED"} ({report.summary}, '
-              f'{report.seconds:.0f} s)', flush=True)  # fmt: skip
-        if not ok:
-            print(tail(report.output), flush=True)
-    for m in chosen:
-        report = baseline.get(m.tests)
-        if report is not None and not (
-            verdict(report) == 'passed' and report.skipped == 0 and report.passed > 0
-        ):
-            problems[m.id] = 'BASELINE'
+    # Baseline: every test of the chosen mutations in one run on the unmutated code (one
+    # start-up of pytest); each mutation's own tests must have passed, none skipped.
+    wanted = tuple(dict.fromkeys(t for m in chosen if m.id not in problems for t in m.tests))
+    if wanted:
+        report = run_pytest(wanted, env, args.timeout, first_failure=False)
+        print(f'baseline of {len(wanted)} tests: {report.summary} ({report.seconds:.0f} s)',
+              flush=True)  # fmt: skip
+        shown = False
+        for m in chosen:
+            why = '' if m.id in problems else baseline_problem(m.tests, report)
+            if why:
+                problems[m.id] = 'BASELINE'
+                print(f'BASELINE {m.id}: {why}', flush=True)
+                if not shown:
+                    print(f'exit {report.returncode}:\n{tail(report.output)}', flush=True)
+                    shown = True
 
     rows = []
     counts = {'caught': 0, 'MISSED': 0, 'ERROR': 0, 'STALE': 0, 'BASELINE': 0}

@@ -367,6 +367,29 @@ def test_unconstrained_shortcut_is_the_solvers_optimum(
     assert n_solver > 0
 
 
+def test_the_shortcut_is_refused_when_only_a_torque_row_is_violated(
+    model: RobotModel, cases: list[Case]
+) -> None:
+    """With the box of eq. 31 out of reach (±1e4 m/s²) and the torque limits at 40 % of the
+    URDF's, a large ẍ* makes −P⁻¹q violate a torque row (eq. 30) and nothing else: the
+    shortcut checks the rows, so the solver is called and its optimum returned (1e-6), and
+    some case has a torque row active (the test has teeth). A shortcut blind to the rows
+    returns the unconstrained minimiser there, whose torque is then merely clipped."""
+    cfg = TaskQpConfig(x_dd_lower=(-1e4,) * 3, x_dd_upper=(1e4,) * 3)
+    effort = 0.4 * model.limits.effort
+    fast = TaskQp(cfg, -effort, effort)
+    reference = TaskQp(cfg, -effort, effort, unconstrained_shortcut=False)
+    rows = 0
+    for case in cases:
+        got, ref = solve(fast, case, 20.0), solve(reference, case, 20.0)
+        assert ref.found and not ref.active_bounds.any()
+        np.testing.assert_allclose(got.x_dd, ref.x_dd, rtol=0, atol=1e-6)
+        if ref.active_torque.any():
+            assert got.status is not SolveStatus.SHORTCUT
+            rows += 1
+    assert rows > 0
+
+
 def kkt_solution(problem: QpProblem) -> np.ndarray:
     """Minimiser of an equality-constrained QP from its KKT system (no inequality active)."""
     n, m = problem.n, problem.n_eq

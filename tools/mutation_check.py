@@ -477,10 +477,10 @@ MUTATIONS = (
     ),
     Mutation(
         'emu-node-wrench-limit',
-        'emulator node: a wrench beyond MAX_EXTERNAL_FORCE applied',
+        'emulator node: a wrench beyond MAX_EXTERNAL_FORCE applied (finiteness checked only)',
         EN,
         'abs(f) <= MAX_EXTERNAL_FORCE for f in',
-        'abs(f) <= 1e3 * MAX_EXTERNAL_FORCE for f in',
+        "abs(f) < float('inf') for f in",
         (T_FUZZ + 'test_fuzz_emulator_handlers',),
     ),
     Mutation(
@@ -631,7 +631,7 @@ MUTATIONS = (
         TQP,
         '        if not (lo[i] <= s <= up[i]):\n            return c, False',
         '        if False:\n            return c, False',
-        (T_QP + 'test_unconstrained_shortcut_is_the_solvers_optimum',),
+        (T_QP + 'test_the_shortcut_is_refused_when_only_a_torque_row_is_violated',),
         ci=True,
     ),
     Mutation(

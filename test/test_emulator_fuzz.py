@@ -278,7 +278,12 @@ def test_fuzz_controller_node_callbacks(controller_node: Any) -> None:
             node._on_joint_state(serialize_message(msg))
             stats['rejected'] += sum(sup.rejected.values()) - before
         elif kind == 'mask':
-            node._on_fault_mask(Float64MultiArray(data=[float(x) for x in op[1]]))
+            before = sup.faults.announced.copy()
+            values = [float(x) for x in op[1]]
+            node._on_fault_mask(Float64MultiArray(data=values))
+            # The supervisor validates the message itself: taken as it is, or not at all.
+            valid = len(values) == K and all(x in (0.0, 1.0) for x in values)
+            np.testing.assert_array_equal(sup.faults.announced, values if valid else before)
         elif kind == 'target':
             msg = PointStamped()
             msg.header.frame_id = op[1]
@@ -310,3 +315,33 @@ def test_fuzz_controller_node_callbacks(controller_node: Any) -> None:
     one()
     assert stats['commands'] > 100 and stats['rejected'] > 100, stats
     assert all(stats[k] > 50 for k in kinds), stats
+
+
+def test_unannounced_failures_publish_an_all_zero_mask() -> None:
+    """With ``announce_faults:=false`` (a drive that does not report its failures) a failed
+    joint still applies exactly 0 N·m, but every ``fault_mask`` the emulator node publishes
+    is all zero, on the failure and on the restore; the emulator itself knows the joint
+    failed. Breaking it: the mask names the failed joint, and a silent failure is not
+    silent. (Its own rclpy context: not a fuzz, the callbacks are called directly.)"""
+    from uosc_ros.nodes.emulator_node import EmulatorNode
+
+    args = ['--ros-args', '-p', 'clock_mode:=lockstep', '-p', 'announce_faults:=false']
+    rclpy.init(args=args, domain_id=claim_domain_id())
+    try:
+        node = EmulatorNode()
+        node._mask_pub = masks = Recorder(Float64MultiArray)
+        try:
+            assert not node.announce_faults
+            node._on_fail('RElbj', SetBool.Request(data=True), SetBool.Response())
+            command = Float64MultiArray(data=[5.0] * K)
+            node._on_command(serialize_message(command))
+            assert node.emulator.fault_mask[3] == 1.0
+            assert node.emulator.applied_torque[3] == 0.0
+            node._on_restore_all(Trigger.Request(), Trigger.Response())
+            published = [list(m.data) for m in masks.take()]
+            assert published == [[0.0] * K] * 2  # one on the failure, one on the restore
+        finally:
+            node.shutdown()
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown()

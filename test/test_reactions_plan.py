@@ -101,6 +101,24 @@ def test_plan_is_a_rollout_ending_at_the_equilibrium(
     assert np.linalg.norm(model.ee_position(plan.xs[-1, :7]) - model.ee_position(Q0)) < 5e-3
 
 
+def test_the_hold_law_after_the_plan_holds_the_equilibrium(
+    model: RobotModel, failed: np.ndarray, plan: RecoveryPlan
+) -> None:
+    """After the plan's end its policy is the hold law Γ_e − K_∞(x − x_e): at the goal at
+    rest it is Γ_e, exactly 0 on the failed joint and the gravity torque g(q_e) on the
+    others (Pinocchio), and under it the arm is at rest there (ABA: |q̈| ≤ 1e-3 rad/s²,
+    the equilibrium search's tolerance on the passive joint's gravity torque). A hold
+    torque not zeroed on the failed joint asks the passive joint for its gravity torque."""
+    assert np.all(plan.hold_torque[failed] == 0.0)
+    gravity = model.gravity_torque(plan.equilibrium)
+    np.testing.assert_allclose(plan.hold_torque[~failed], gravity[~failed], rtol=0, atol=1e-9)
+    after = plan.t0 + plan.dt * plan.knots + 0.5
+    tau = plan.feedback_torque(after, plan.equilibrium, np.zeros(7))
+    np.testing.assert_allclose(tau, plan.hold_torque, rtol=0, atol=1e-12)
+    qdd = pin.aba(model.model, model.model.createData(), plan.equilibrium, np.zeros(7), tau)
+    assert np.max(np.abs(qdd)) <= 1e-3, qdd
+
+
 def _deviation(
     model: RobotModel, plan: RecoveryPlan, kick: np.ndarray, policy: Callable[..., np.ndarray]
 ) -> float:

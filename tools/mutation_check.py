@@ -489,7 +489,7 @@ MUTATIONS = (
         EN,
         '        if not self.announce_faults:\n            mask[:] = 0.0',
         '        if False:\n            mask[:] = 0.0',
-        ('test/test_emulator_node.py::test_unannounced_failures_publish_an_all_zero_mask',),
+        (T_FUZZ + 'test_unannounced_failures_publish_an_all_zero_mask',),
     ),
     # -- the detector's isolation rules --------------------------------------------------------
     Mutation(
@@ -581,7 +581,7 @@ MUTATIONS = (
         RPL,
         '        u_e = np.where(una, 0.0, self.model.gravity_torque(q_e))',
         '        u_e = self.model.gravity_torque(q_e)',
-        (T_RP + 'test_plan_is_a_rollout_ending_at_the_equilibrium',),
+        (T_RP + 'test_the_hold_law_after_the_plan_holds_the_equilibrium',),
     ),
     Mutation(
         'rp-stale-gains',

@@ -155,7 +155,8 @@ def test_stops_and_over_speed_block_evidence(model: RobotModel) -> None:
     """A lost-torque residual on RShLat is JOINT_FAILURE away from its stop, not evidence
     within limit_margin of it; after leaving the margin it stays blocked until its residual
     is back under the threshold; any joint faster than speed_limit_scale × its velocity limit
-    blocks every joint. Breaking either rule: a stop's or a speed clamp's torque latches."""
+    blocks every joint; the same within the margin of the lower stop. Breaking either rule:
+    a stop's or a speed clamp's torque latches."""
     config = DetectionConfig()
     isolator = FaultIsolator(model.nv, config, model.limits, noise_gain(config, DT))
     state = model.new_state()
@@ -178,6 +179,9 @@ def test_stops_and_over_speed_block_evidence(model: RobotModel) -> None:
     fast[6] = 2.5 * model.limits.velocity[6]
     isolator.reset()
     assert classify(-0.2, z, fast) is ResidualPattern.QUIET
+    isolator.reset()
+    near_lower = model.limits.lower[SHLAT] + 0.5 * config.limit_margin
+    assert classify(near_lower, z) is ResidualPattern.QUIET  # the lower stop too
 
 
 def _lost_shlat(model: RobotModel) -> tuple[FaultIsolator, np.ndarray, np.ndarray, object]:

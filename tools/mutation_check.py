@@ -511,7 +511,7 @@ MUTATIONS = (
     ),
     Mutation(
         'det-limit-margin',
-        'detector: no limit margin (a joint near its stop is evidence)',
+        'detector: no limit margin at the lower stop (a joint near it is evidence)',
         ISO,
         'dtype=float) + config.limit_margin',
         'dtype=float) + 0.0 * config.limit_margin',

@@ -219,6 +219,21 @@ def test_announced_and_latched_joints_are_not_evidence(model: RobotModel) -> Non
     assert isolator.classify(z, c, state).pattern is ResidualPattern.JOINT_FAILURE
 
 
+def test_a_residual_helping_the_command_is_no_lost_torque(model: RobotModel) -> None:
+    """The same residual on RShLat with the sign of its command (the joint got more torque
+    than asked, as from a push on that joint alone) is not the signature of lost torque:
+    RShLat is not named (alone or with a force; a force and another joint may explain it),
+    while the opposed residual is a JOINT_FAILURE of RShLat. Breaking the sign rule: any
+    large residual on one joint is a failure."""
+    isolator, z, c, state = _lost_shlat(model)
+    assert z[SHLAT] * c[SHLAT] < 0.0
+    assert isolator.classify(z, c, state).pattern is ResidualPattern.JOINT_FAILURE
+    decision = isolator.classify(-z, c, state)
+    assert decision.joint != SHLAT and decision.pattern is not ResidualPattern.JOINT_FAILURE, (
+        decision
+    )
+
+
 def test_a_failure_latches_after_persistence_ticks_of_the_same_joint(model: RobotModel) -> None:
     """``persist`` names a joint on the ``persistence``-th consecutive tick naming it, not
     before; a tick naming another joint, or none, starts the run again. Breaking it: a

@@ -556,7 +556,7 @@ MUTATIONS = (
         DK,
         '    return missing * command < 0.0 and',
         '    return missing * command != 0.0 and',
-        (T_ISO + 'test_a_torque_helping_the_command_is_not_a_lost_actuator',),
+        (T_ISO + 'test_a_residual_helping_the_command_is_no_lost_torque',),
     ),
     Mutation(
         'det-isolation-margin',
@@ -646,8 +646,8 @@ MUTATIONS = (
         'tqp-rows-tau0',
         'task QP: torque rows without τ₀ (eq. 30 on T ẍ′ alone)',
         TQP,
-        '        lo[i] = lower_eff[i] - tau0[i]',
-        '        lo[i] = lower_eff[i]',
+        '        lo[i] = lower_eff[i] - tau0[i]\n        up[i] = upper_eff[i] - tau0[i]',
+        '        lo[i] = lower_eff[i]\n        up[i] = upper_eff[i]',
         (T_QP + 'test_limits_respected_and_unactuated_torque_zero',),
     ),
     Mutation(

@@ -163,7 +163,8 @@ def test_unconstrained_minimiser_matches_normal_equations(cases: list[Case]) -> 
 
 
 def test_limits_respected_and_unactuated_torque_zero(model: RobotModel, cases: list[Case]) -> None:
-    """With tight limits and large ẍ*: Γ within [Γ_lb, Γ_ub], ẍ′ within its box (exactly),
+    """With tight limits and large ẍ*: Γ within [Γ_lb, Γ_ub] before its final clip (the
+    rows of eq. 30 with τ₀), ẍ′ within its box (exactly),
     Γ_ShP == 0.0, and some constraint is active (so the test has teeth)."""
     qp = tight_qp(model)
     any_active = False
@@ -173,8 +174,12 @@ def test_limits_respected_and_unactuated_torque_zero(model: RobotModel, cases: l
         assert np.all(sol.tau >= qp.torque_lower) and np.all(sol.tau <= qp.torque_upper)
         assert np.all(sol.x_dd >= -20.0) and np.all(sol.x_dd <= 20.0)
         assert sol.tau[SHP] == 0.0 and not sol.active_torque[SHP]
-        # Γ = T ẍ′ + τ₀ (eq. 29) holds for the reported ẍ′, to the solver's tolerance.
+        # Γ = T ẍ′ + τ₀ (eq. 29) holds for the reported ẍ′, to the solver's tolerance, and
+        # is within the limits before the final clip (the rows of eq. 30 bound it, not the
+        # clip).
         np.testing.assert_allclose(sol.tau, case.terms.task_map @ sol.x_dd + qp.tau0, atol=1e-6)
+        assert np.all(sol.tau_raw >= qp.torque_lower - 1e-6)
+        assert np.all(sol.tau_raw <= qp.torque_upper + 1e-6)
         any_active |= bool(sol.active_torque.any() or sol.active_bounds.any())
     assert any_active
 

@@ -192,7 +192,9 @@ def test_joint_state_decoder_reads_any_message(
 
 def test_joint_state_fast_path_equals_general_path() -> None:
     """The template comparison (own bytes, and rclpy's with garbage padding) returns what
-    the field-by-field parser returns, with the decoder's name list."""
+    the field-by-field parser returns, with the decoder's name list; a message with the
+    same names but arrays of other lengths is parsed field by field, not read as the
+    template's."""
     rng = np.random.default_rng(3)
     q, v, e = rng.normal(size=(3, 7))
     encoder, decoder = JointStateEncoder(JOINTS), JointStateDecoder(JOINTS)
@@ -204,6 +206,20 @@ def test_joint_state_fast_path_equals_general_path() -> None:
         for a, b in zip(fast[4:], general[4:], strict=True):
             assert bits(a) == bits(b)
         assert fast.stamp_seconds == 12 + 345e-9
+    # The decoder's names, then arrays of other lengths (no efforts, one effort more, one
+    # velocity short): the template's prefix matches, the counts do not; the general parser
+    # reads them.
+    longer = [*e.tolist(), 1.0]
+    for arrays in (
+        [q.tolist(), v.tolist(), []],
+        [q.tolist(), v.tolist(), longer],
+        [q.tolist(), v[:6].tolist(), e.tolist()],
+    ):
+        buf = serialize_message(joint_state((12, 345), '', JOINTS, arrays))
+        fast, general = decoder.decode(buf), decode_joint_state(buf)
+        assert [len(a) for a in fast[4:]] == [len(a) for a in arrays]
+        for a, b in zip(fast[4:], general[4:], strict=True):
+            assert bits(a) == bits(b)
 
 
 @SETTINGS
@@ -234,6 +250,8 @@ def test_float64_array_codec_is_rclpy_serialization(
         same_meaningful_bytes(ours, reference_float64_array(plain), serialize_message(plain))
         assert bits(deserialize_message(ours, Float64MultiArray).data) == bits(values)
         assert bits(Float64ArrayDecoder(len(values)).decode(ours).data) == bits(values)
+        if len(values) > 1:  # a decoder for fewer values still reads all of them
+            assert bits(Float64ArrayDecoder(len(values) - 1).decode(ours).data) == bits(values)
 
 
 def test_encoders_reject_wrong_lengths() -> None:

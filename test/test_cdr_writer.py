@@ -15,11 +15,12 @@ from uosc_ros.recording.cdr import HEADER, CdrWriter
 
 
 def test_joint_state() -> None:
-    """Header (odd-length frame: alignment after a string), a string sequence, float64
-    arrays of different lengths (one empty)."""
+    """Header (odd-length frame: alignment after a string), a string sequence (one of 4
+    bytes, whose NUL alignment would not supply), float64 arrays of different lengths (one
+    empty)."""
     w = CdrWriter()
     w.header(7 * 10**9 + 123, 'abc')
-    names = ['RShSag', 'RElbj', 'x']
+    names = ['RShSag', 'RElbj', 'x', 'RWrj']  # 'RWrj': 4 bytes, its NUL is no padding
     w.sequence(len(names))
     for n in names:
         w.string(n)

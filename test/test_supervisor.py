@@ -110,7 +110,8 @@ def test_start_up_ramp_respects_the_rate_limit() -> None:
 
 
 def test_names_are_mapped_not_ordered() -> None:
-    """Joints in another order, plus extra joints, give the same command."""
+    """Joints in another order, plus extra joints, give the same command, also after a
+    message in the controller's order (whose names the parser then compares first)."""
     a, b = make(), make()
     order = [3, 0, 6, 1, 5, 2, 4]
     names = ['head'] + [JOINTS[i] for i in order] + ['torso']
@@ -118,7 +119,8 @@ def test_names_are_mapped_not_ordered() -> None:
     v = np.concatenate([[1.0], V0[order], [2.0]])
     for i in range(50):
         ca = a.on_joint_state(JOINTS, Q0, V0, i * DT)
-        cb = b.on_joint_state(names, q, v, i * DT)
+        cb = b.on_joint_state(JOINTS if i == 0 else names, Q0 if i == 0 else q,
+                              V0 if i == 0 else v, i * DT)  # fmt: skip
         assert ca is not None and cb is not None
         np.testing.assert_array_equal(ca.tau, cb.tau)
 
@@ -180,6 +182,7 @@ def test_restarted_source_with_an_earlier_clock_is_accepted_once_stale() -> None
         sup.tick_missed()
     assert sup.safe_reason == 'bad_input:stamp_backwards'
     assert sup.on_joint_state(JOINTS, Q0, V0, 0.001) is None  # a repeated old stamp
+    assert sup.on_joint_state(JOINTS, Q0, V0, 0.001) is None  # ... again: still no new base
     cmd = sup.on_joint_state(JOINTS, Q0, V0, 0.002)  # ... that moves on: a new base
     assert cmd is not None and sup.safe_reason == ''
     assert sup.on_joint_state(JOINTS, Q0, V0, 0.0005) is None  # the new base holds

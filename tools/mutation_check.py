@@ -741,7 +741,7 @@ MUTATIONS = (
         NCDR,
         '            if n_vel == n and n_eff == n:',
         '            if n_vel == n:',
-        (T_CDR + 'test_joint_state_decoder_reads_any_message',),
+        (T_CDR + 'test_joint_state_fast_path_equals_general_path',),
     ),
     Mutation(
         'cdr-string-nul',
@@ -753,10 +753,10 @@ MUTATIONS = (
     ),
     Mutation(
         'cdr-array-layout',
-        'CDR reader: the Float64MultiArray fast path without its layout check',
+        'CDR reader: the Float64MultiArray fast path trusts the element count',
         NCDR,
         '            and buf.startswith(self._fixed, HEADER)',
-        '            and buf.startswith(self._fixed[8:], HEADER + 8)',
+        '            and buf.startswith(self._fixed[:8], HEADER)',
         (T_CDR + 'test_float64_array_codec_is_rclpy_serialization',),
     ),
     Mutation(

@@ -163,7 +163,8 @@ def test_unconstrained_minimiser_matches_normal_equations(cases: list[Case]) -> 
 
 
 def test_limits_respected_and_unactuated_torque_zero(model: RobotModel, cases: list[Case]) -> None:
-    """With tight limits and large ẍ*: Γ within [Γ_lb, Γ_ub], ẍ′ within its box (exactly),
+    """With tight limits and large ẍ*: Γ within [Γ_lb, Γ_ub] before its final clip (the
+    rows of eq. 30 with τ₀), ẍ′ within its box (exactly),
     Γ_ShP == 0.0, and some constraint is active (so the test has teeth)."""
     qp = tight_qp(model)
     any_active = False
@@ -173,8 +174,12 @@ def test_limits_respected_and_unactuated_torque_zero(model: RobotModel, cases: l
         assert np.all(sol.tau >= qp.torque_lower) and np.all(sol.tau <= qp.torque_upper)
         assert np.all(sol.x_dd >= -20.0) and np.all(sol.x_dd <= 20.0)
         assert sol.tau[SHP] == 0.0 and not sol.active_torque[SHP]
-        # Γ = T ẍ′ + τ₀ (eq. 29) holds for the reported ẍ′, to the solver's tolerance.
+        # Γ = T ẍ′ + τ₀ (eq. 29) holds for the reported ẍ′, to the solver's tolerance, and
+        # is within the limits before the final clip (the rows of eq. 30 bound it, not the
+        # clip).
         np.testing.assert_allclose(sol.tau, case.terms.task_map @ sol.x_dd + qp.tau0, atol=1e-6)
+        assert np.all(sol.tau_raw >= qp.torque_lower - 1e-6)
+        assert np.all(sol.tau_raw <= qp.torque_upper + 1e-6)
         any_active |= bool(sol.active_torque.any() or sol.active_bounds.any())
     assert any_active
 
@@ -365,6 +370,29 @@ def test_unconstrained_shortcut_is_the_solvers_optimum(
             assert fast.status is not SolveStatus.SHORTCUT
             n_solver += 1
     assert n_solver > 0
+
+
+def test_the_shortcut_is_refused_when_only_a_torque_row_is_violated(
+    model: RobotModel, cases: list[Case]
+) -> None:
+    """With the box of eq. 31 out of reach (±1e4 m/s²) and the torque limits at 40 % of the
+    URDF's, a large ẍ* makes −P⁻¹q violate a torque row (eq. 30) and nothing else: the
+    shortcut checks the rows, so the solver is called and its optimum returned (1e-6), and
+    some case has a torque row active (the test has teeth). A shortcut blind to the rows
+    returns the unconstrained minimiser there, whose torque is then merely clipped."""
+    cfg = TaskQpConfig(x_dd_lower=(-1e4,) * 3, x_dd_upper=(1e4,) * 3)
+    effort = 0.4 * model.limits.effort
+    fast = TaskQp(cfg, -effort, effort)
+    reference = TaskQp(cfg, -effort, effort, unconstrained_shortcut=False)
+    rows = 0
+    for case in cases:
+        got, ref = solve(fast, case, 20.0), solve(reference, case, 20.0)
+        assert ref.found and not ref.active_bounds.any()
+        np.testing.assert_allclose(got.x_dd, ref.x_dd, rtol=0, atol=1e-6)
+        if ref.active_torque.any():
+            assert got.status is not SolveStatus.SHORTCUT
+            rows += 1
+    assert rows > 0
 
 
 def kkt_solution(problem: QpProblem) -> np.ndarray:

@@ -101,6 +101,24 @@ def test_plan_is_a_rollout_ending_at_the_equilibrium(
     assert np.linalg.norm(model.ee_position(plan.xs[-1, :7]) - model.ee_position(Q0)) < 5e-3
 
 
+def test_the_hold_law_after_the_plan_holds_the_equilibrium(
+    model: RobotModel, failed: np.ndarray, plan: RecoveryPlan
+) -> None:
+    """After the plan's end its policy is the hold law Γ_e − K_∞(x − x_e): at the goal at
+    rest it is Γ_e, exactly 0 on the failed joint and the gravity torque g(q_e) on the
+    others (Pinocchio), and under it the arm is at rest there (ABA: |q̈| ≤ 1e-3 rad/s²,
+    the equilibrium search's tolerance on the passive joint's gravity torque). A hold
+    torque not zeroed on the failed joint asks the passive joint for its gravity torque."""
+    assert np.all(plan.hold_torque[failed] == 0.0)
+    gravity = model.gravity_torque(plan.equilibrium)
+    np.testing.assert_allclose(plan.hold_torque[~failed], gravity[~failed], rtol=0, atol=1e-9)
+    after = plan.t0 + plan.dt * plan.knots + 0.5
+    tau = plan.feedback_torque(after, plan.equilibrium, np.zeros(7))
+    np.testing.assert_allclose(tau, plan.hold_torque, rtol=0, atol=1e-12)
+    qdd = pin.aba(model.model, model.model.createData(), plan.equilibrium, np.zeros(7), tau)
+    assert np.max(np.abs(qdd)) <= 1e-3, qdd
+
+
 def _deviation(
     model: RobotModel, plan: RecoveryPlan, kick: np.ndarray, policy: Callable[..., np.ndarray]
 ) -> float:
@@ -365,3 +383,41 @@ def test_a_recovery_plan_known_late_is_retimed_to_where_the_arm_is_on_it() -> No
     assert plan.elapsed_at(x23[:k], off, tolerance, 0.1) is None
     _, x150 = plan.reference(1.15)
     assert plan.elapsed_at(x150[:k], x150[k:], tolerance, 0.1) is None
+
+
+def test_compiled_policy_torque_is_zero_on_failed_joints_whatever_the_plan() -> None:
+    """``clipped_policy_torque`` gives exactly 0 N·m on a failed joint even for a plan whose
+    torques and gains on that joint are not zero (the planner zeroes them; the 1 kHz law
+    does not rely on it), before the end and after it (the hold law), and the actuated
+    joints' torques are those of the same plan with the failed rows zeroed. Breaking the
+    zero: the failed joint gets the plan's torque for it, clipped to its limit."""
+    from uosc_ros.core.plan_tracking import clipped_policy_torque, policy_arrays
+
+    rng = np.random.default_rng(7)
+    k, n = 7, 10
+    unactuated = np.zeros(k, dtype=bool)
+    unactuated[[1, 4]] = True
+    plan = RecoveryPlan(
+        t0=0.0, dt=0.01, xs=rng.normal(0.0, 0.5, (n + 1, 2 * k)),
+        us=rng.normal(0.0, 5.0, (n, k)), gains=rng.normal(0.0, 2.0, (n, k, 2 * k)),
+        unactuated=unactuated, equilibrium=rng.normal(0.0, 0.5, k),
+        hold_torque=rng.normal(0.0, 5.0, k), hold_gain=rng.normal(0.0, 2.0, (k, 2 * k)),
+        cost=0.0, iterations=0, solve_time=0.0, converged=True,
+    )  # fmt: skip
+    arrays = policy_arrays(plan)
+    zeroed = list(arrays)
+    for i in (3, 4):  # us, gains: the failed joints' rows
+        zeroed[i] = arrays[i].copy()
+        zeroed[i][:, unactuated] = 0.0
+    zeroed[7] = np.where(unactuated, 0.0, arrays[7])  # hold torque
+    zeroed[8] = arrays[8].copy()
+    zeroed[8][unactuated] = 0.0  # hold gain
+    limits = (np.full(k, -50.0), np.full(k, 50.0))
+    out, expected = np.zeros(k), np.zeros(k)
+    for t in (0.0, 0.035, 0.05, 0.2):
+        q, v = rng.normal(0.0, 0.5, k), rng.normal(0.0, 1.0, k)
+        clipped_policy_torque(t, arrays, (q, v), limits, out)
+        clipped_policy_torque(t, tuple(zeroed), (q, v), limits, expected)
+        assert np.all(out[unactuated] == 0.0), t
+        np.testing.assert_array_equal(out, expected)
+        assert np.all(out[~unactuated] != 0.0)

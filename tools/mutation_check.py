@@ -75,6 +75,7 @@ EN = 'uosc_ros/nodes/emulator_node.py'
 CN = 'uosc_ros/nodes/controller_node.py'
 REC = 'uosc_ros/nodes/recorder_node.py'
 NCDR = 'uosc_ros/nodes/cdr.py'
+RCDR = 'uosc_ros/recording/cdr.py'
 T_SUP = 'test/test_supervisor.py::'
 T_DQP = 'test/test_dynamics_qp.py::'
 T_PLAN = 'test/test_fault_plan.py::'
@@ -110,11 +111,11 @@ MUTATIONS = (
         'supervisor: tick_missed lets exceptions out',
         SUP,
         '        except Exception as exc:\n'
-        "            self._latch(f'exception:{type(exc).__name__}: {exc}')\n"
-        '            return self._safe_fallback',
+        '            self._latch(Latch.exception(exc))\n'
+        '            return self._safe_fallback(self._input.last_stamp)',
         '        except ZeroDivisionError as exc:\n'
-        "            self._latch(f'exception:{type(exc).__name__}: {exc}')\n"
-        '            return self._safe_fallback',
+        '            self._latch(Latch.exception(exc))\n'
+        '            return self._safe_fallback(self._input.last_stamp)',
         (T_SUP + 'test_exception_while_stale_latches_the_safe_command',),
     ),
     Mutation(
@@ -721,7 +722,7 @@ MUTATIONS = (
     Mutation(
         'cdr-truncated',
         'CDR reader: reads past the end of a cut buffer',
-        NCDR,
+        RCDR,
         '        if pos + size > len(self.buf):',
         '        if pos + size > len(self.buf) + 8:',
         (T_CDR + 'test_truncated_buffers_are_rejected',),
@@ -730,7 +731,7 @@ MUTATIONS = (
     Mutation(
         'cdr-big-endian',
         'CDR reader: a big-endian message read as little endian',
-        NCDR,
+        RCDR,
         "            self.order = '>'",
         "            self.order = '<'",
         (T_CDR + 'test_joint_state_decoder_reads_any_message',),
@@ -746,7 +747,7 @@ MUTATIONS = (
     Mutation(
         'cdr-string-nul',
         'CDR reader: a string keeps its terminating NUL',
-        NCDR,
+        RCDR,
         "        return (raw if end < 0 else raw[:end]).decode('utf-8', 'replace')",
         "        return raw.decode('utf-8', 'replace')",
         (T_CDR + 'test_joint_state_decoder_reads_any_message',),
@@ -755,15 +756,15 @@ MUTATIONS = (
         'cdr-array-layout',
         'CDR reader: the Float64MultiArray fast path trusts the element count',
         NCDR,
-        '            and buf.startswith(self._fixed, HEADER)',
-        '            and buf.startswith(self._fixed[:8], HEADER)',
+        '            and buf.startswith(self._fixed, HEADER_SIZE)',
+        '            and buf.startswith(self._fixed[:8], HEADER_SIZE)',
         (T_CDR + 'test_float64_array_codec_is_rclpy_serialization',),
     ),
     Mutation(
         'cdr-writer-align',
         'CDR writer: alignment counted from the start of the buffer, not the header',
         'uosc_ros/recording/cdr.py',
-        '        pad = -(len(self._buf) - len(HEADER)) % size',
+        '        pad = -(len(self._buf) - HEADER_SIZE) % size',
         '        pad = -len(self._buf) % size',
         ('test/test_cdr_writer.py::test_joint_state',),
         ci=True,

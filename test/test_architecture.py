@@ -3,7 +3,8 @@
 - the import graph of ``uosc_ros`` (every ``import``, module level or inside a function or
   a ``TYPE_CHECKING`` block) has no cycle;
 - no import goes up the layers of :data:`LAYERS` (the layer of a module is that of its
-  longest listed prefix);
+  longest listed prefix; the list is ``tools/gen_architecture.py``'s, which also writes the
+  doc's layer table, and the doc's table is what that script writes);
 - no module is longer than ``MAX_LINES``, no function takes more than ``MAX_PARAMETERS``.
 
 The checks are run on synthetic inputs too, so that a checker that always passes fails here.
@@ -12,8 +13,10 @@ The checks are run on synthetic inputs too, so that a checker that always passes
 from __future__ import annotations
 
 import ast
+import importlib.util
 from collections.abc import Iterable, Mapping
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -21,19 +24,22 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / 'uosc_ros'
 MAX_LINES = 500
 MAX_PARAMETERS = 12  # self and cls not counted
-# Bottom first: a module may import its own layer and those below (docs/architecture.md).
-LAYERS: tuple[tuple[str, ...], ...] = (
-    ('uosc_ros.errors', 'uosc_ros.resources', 'uosc_ros.jit', 'uosc_ros.frozen_gc'),
-    ('uosc_ros.types', 'uosc_ros.config', 'uosc_ros.recording'),
-    ('uosc_ros.model', 'uosc_ros.safe', 'uosc_ros.trajectory', 'uosc_ros.emulator'),
-    ('uosc_ros.osc', 'uosc_ros.qp', 'uosc_ros.visualization'),
-    ('uosc_ros.task_qp', 'uosc_ros.dynamics_qp'),
-    ('uosc_ros.core',),
-    ('uosc_ros.reactions', 'uosc_ros.references', 'uosc_ros.supervision', 'uosc_ros.detection'),
-    ('uosc_ros.factory',),
-    ('uosc_ros.experiments', 'uosc_ros.peers'),
-    ('uosc_ros.nodes',),
-)
+
+
+def _load_generator() -> ModuleType:
+    spec = importlib.util.spec_from_file_location(
+        'gen_architecture', ROOT / 'tools' / 'gen_architecture.py'
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+GENERATOR = _load_generator()
+# Bottom first: a module may import its own layer and those below (docs/architecture.md,
+# whose layer table tools/gen_architecture.py writes from the same list).
+LAYERS: tuple[tuple[str, ...], ...] = GENERATOR.prefixes()
 
 
 def module_name(path: Path) -> str:
@@ -184,3 +190,24 @@ def test_the_parameter_count_is_right() -> None:
     fn = ast.parse('def f(self, a, /, b, *c, d, **e): pass').body[0]
     assert isinstance(fn, ast.FunctionDef)
     assert parameter_count(fn) == 5
+
+
+def test_the_docs_layer_table_is_the_generated_one() -> None:
+    """The layer table of docs/architecture.md is exactly what tools/gen_architecture.py
+    writes from the list the import check enforces (rerun the script after editing it)."""
+    doc = GENERATOR.DOC.read_text()
+    assert GENERATOR.render(doc) == doc
+
+
+def test_the_table_check_sees_a_drift() -> None:
+    """Control: a table edited by hand, a module moved to another layer, a module that does
+    not exist and missing markers are all seen."""
+    doc = GENERATOR.DOC.read_text()
+    edited = doc.replace('| 7 | `factory` |', '| 6 | `factory` |')
+    assert edited != doc and GENERATOR.render(edited) != edited
+    assert GENERATOR.render(doc.replace(GENERATOR.END, 'x' + GENERATOR.END)) == doc
+    with pytest.raises(FileNotFoundError):
+        GENERATOR.shown('no_such_module')
+    with pytest.raises(ValueError):
+        GENERATOR.render(doc.replace(GENERATOR.BEGIN, ''))
+    assert GENERATOR.main(['--check']) == 0

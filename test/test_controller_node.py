@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import sys
+from collections.abc import Callable, Iterator
 from dataclasses import replace
 from typing import Any
 
@@ -29,6 +30,7 @@ from uosc_ros.model import RobotModel
 from uosc_ros.nodes.controller_node import DISTURBANCE_TERMS, ControllerNode
 from uosc_ros.nodes.ros_util import fault_mask_qos, sensor_qos
 from uosc_ros.resources import urdf_path
+from uosc_ros.supervision.supervisor import ControllerSupervisor
 
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])
 V0 = np.array([0.1, -0.2, 0.05, 0.3, -0.1, 0.2, 0.0])
@@ -190,6 +192,41 @@ def test_one_command_per_joint_state_with_stamped_terms(ros) -> None:
     xdd = state.J @ model.forward_dynamics(Q0, V0, tau) + state.jdot_qdot
     np.testing.assert_allclose(driver.terms['x_dd_predicted'][stamp], xdd, rtol=1e-9, atol=1e-9)
     assert len(driver.commands) == 60
+
+
+def test_a_joint_state_is_two_calls_into_the_stack(ros) -> None:
+    """The tick of docs/architecture.md: the node's joint-state callback calls the
+    supervisor exactly twice, ``on_joint_state`` and, after the command is published,
+    ``detect_pending``; a state the supervisor rejects is ``on_joint_state`` alone (no
+    command, nothing pending). Every public method of the supervisor is watched, and only
+    the calls made by the callback itself are counted (the timers call it too)."""
+    driver, controller, executor = ros
+    sup = controller.supervisor
+    sup.settings = SupervisorConfig(stale_ticks=10**6)  # not 1 kHz: no staleness commands
+    calls: list[str] = []
+
+    def watched(name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def call(*args: Any, **kwargs: Any) -> Any:
+            if sys._getframe(1).f_code.co_name == '_on_joint_state':
+                calls.append(name)
+            return fn(*args, **kwargs)
+
+        return call
+
+    public = [n for n, v in vars(ControllerSupervisor).items()
+              if callable(v) and not n.startswith('_')]  # fmt: skip
+    assert {'on_joint_state', 'detect_pending', 'reject', 'poll'} <= set(public)
+    for name in public:
+        setattr(sup, name, watched(name, getattr(sup, name)))
+    controller._publish_command = watched('command', controller._publish_command)
+    assert spin_until(executor, lambda: driver.js_pub.get_subscription_count() > 0, WAIT)
+    _step(driver, executor, 3)
+    assert calls == ['on_joint_state', 'command', 'detect_pending'] * 3
+    calls.clear()
+    rejected = sum(sup.rejected.values())
+    driver.send(q=np.full(len(COMAN_JOINTS), np.nan))
+    assert spin_until(executor, lambda: sum(sup.rejected.values()) > rejected, WAIT)
+    assert calls == ['on_joint_state']
 
 
 def test_fault_mask_and_staleness(ros) -> None:

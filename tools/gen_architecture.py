@@ -53,26 +53,30 @@ LAYERS: tuple[tuple[tuple[str, str], ...], ...] = (
         ('dynamics_qp', 'the limit-aware QP over q̈: costs, limit rows, stops, problem, solver'),
     ),
     (
-        ('core', '`ControllerCore`: one tick; control laws; torque guard; `ReactionSource`'),
+        ('core', '`ControllerCore`: one tick; control laws; torque guard; `ReactionSource`; '
+                 'the recovery plan and its tracker'),
     ),
     (
-        ('reactions', 'fault reactions: plan (Crocoddyl), rollouts, the choice, worker process'),
+        ('reactions', 'fault reactions: plan (Crocoddyl), rollouts, the choice, recovery to a '
+                      'static equilibrium, worker process'),
         ('references', 'the task reference an operator sets (a goal, the Fig. 5 triangle)'),
         ('supervision', 'input checks, staleness, latching safe mode, torque ramps, '
-                        'diagnostics, the fault sources (announced mask, detector, or both); '
-                        'its states typed'),
+                        'diagnostics, the fault sources (announced mask, detector, or both) '
+                        "and the detector's tick; its states typed"),
         ('detection', 'generalized-momentum observer, fault isolation, delivered fraction'),
     ),
     (
-        ('factory', 'builds core + reaction source + reference + supervisor'),
+        ('factory', 'builds core + reaction source + reference + supervisor; warm-up is '
+                    'the next step'),
     ),
     (
         ('experiments', 'the one experiment loop (simulate), runner, comparison, reports'),
         ('peers', 'TSID (its own process) and the naive NumPy OSC, as experiment controllers'),
     ),
     (
-        ('nodes', 'thin rclpy nodes: messages ⇄ arrays, one call into the stack per message; '
-                  "parameters from field specs, the live view's timer, the recorder"),
+        ('nodes', 'thin rclpy nodes: messages ⇄ arrays, two calls into the stack per joint '
+                  'state (`on_joint_state`, then `detect_pending`); parameters from field '
+                  "specs, the live view's timer, the recorder"),
     ),
 )
 # fmt: on

@@ -1,1 +1,2 @@
-"""Thin rclpy nodes: convert messages to arrays, make one core call, convert back."""
+"""Thin rclpy nodes: convert messages to arrays, call the stack (the controller: two calls per
+joint state, docs/architecture.md), convert back."""

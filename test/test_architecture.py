@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ast
 import importlib.util
+import re
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from types import ModuleType
@@ -211,3 +212,129 @@ def test_the_table_check_sees_a_drift() -> None:
     with pytest.raises(ValueError):
         GENERATOR.render(doc.replace(GENERATOR.BEGIN, ''))
     assert GENERATOR.main(['--check']) == 0
+
+
+# -- the doc's names --------------------------------------------------------------------
+
+# Capitalised words of the doc's code that are not the package's: ROS message types, Python's.
+NOT_OURS = frozenset({'JointState', 'Float64MultiArray', 'None', 'NaN'})
+PATH = re.compile(r'[\w./-]*\w\.(?:py|md|yaml)\b|[\w/]+/(?=`)')
+CODE_SPAN = re.compile(r'`([^`\n]+)`')
+REFERENCE = re.compile(r'[A-Za-z_][\w./]*\w(?:\(\))?|[A-Za-z_]')
+BLOCK_TOKEN = re.compile(r'(?<![\w/~])[A-Za-z_][\w./]*\w')
+
+
+def _targets(node: ast.AST) -> Iterable[ast.AST]:
+    """What an assignment statement binds (every node of its targets: names, attributes)."""
+    if isinstance(node, ast.Assign):
+        for target in node.targets:
+            yield from ast.walk(target)
+    elif isinstance(node, ast.AnnAssign):
+        yield node.target
+
+
+def defined_names() -> tuple[dict[str, set[str]], dict[str, set[str]], dict[str, list[str]]]:
+    """Per module its top-level names (definitions, assignments, imports); per class name
+    its attributes (methods, class-level names, ``self.x`` assignments) and its bases."""
+    modules: dict[str, set[str]] = {}
+    attributes: dict[str, set[str]] = {}
+    bases: dict[str, list[str]] = {}
+    for name, path in sources().items():
+        tree = ast.parse(path.read_text())
+        top = modules[name] = set()
+        for node in tree.body:
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+                top.add(node.name)
+            elif isinstance(node, ast.Import | ast.ImportFrom):
+                top.update((a.asname or a.name).split('.')[0] for a in node.names)
+            top.update(t.id for t in _targets(node) if isinstance(t, ast.Name))
+        for cls in (n for n in ast.walk(tree) if isinstance(n, ast.ClassDef)):
+            found = attributes.setdefault(cls.name, set())
+            names = [b.id for b in cls.bases if isinstance(b, ast.Name)]
+            bases.setdefault(cls.name, []).extend(names)
+            for node in cls.body:
+                if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                    found.add(node.name)
+                found.update(t.id for t in _targets(node) if isinstance(t, ast.Name))
+            for inner in ast.walk(cls):
+                found.update(
+                    t.attr
+                    for t in _targets(inner)
+                    if isinstance(t, ast.Attribute)
+                    and isinstance(t.value, ast.Name)
+                    and t.value.id == 'self'
+                )
+    return modules, attributes, bases
+
+
+def _has_attribute(cls: str, attr: str, attributes: Mapping[str, set[str]],
+                   bases: Mapping[str, list[str]]) -> bool:  # fmt: skip
+    if attr in attributes.get(cls, set()):
+        return True
+    return any(_has_attribute(b, attr, attributes, bases) for b in bases.get(cls, []))
+
+
+def missing_names(text: str) -> list[str]:
+    """The paths and code names of a markdown text that name nothing in the repository.
+
+    Paths (``core/reaction.py``, ``docs/recovery.md``, a backticked ``qp/``) must exist in
+    the repository or ``uosc_ros/``. Backticked names and the dotted names of code blocks
+    are checked when they start with a class (``ControllerCore.step``: the class exists and
+    has the attribute) or a module of ``uosc_ros`` (``factory.build_stack``,
+    ``nodes/controller_node._on_joint_state``); other words (``fault_plan.kind``) are not
+    code names and are left alone."""
+    modules, attributes, bases = defined_names()
+    missing = [
+        p for p in PATH.findall(text) if not ((ROOT / p).exists() or (PACKAGE / p).exists())
+    ]
+    blocks = text.split('```')
+    tokens = [t for b in blocks[1::2] for t in BLOCK_TOKEN.findall(b)]
+    for prose in blocks[0::2]:
+        tokens += [s for s in CODE_SPAN.findall(prose) if REFERENCE.fullmatch(s)]
+    for token in tokens:
+        parts = token.removesuffix('()').replace('/', '.').strip('.').split('.')
+        if parts[0] == 'uosc_ros':
+            parts = parts[1:] or parts
+        if parts[-1] in ('py', 'md', 'yaml'):
+            continue  # a path, checked above
+        if parts[0][0].isupper():
+            cls = parts[0]
+            if cls in NOT_OURS or cls.isupper():  # not ours, or a constant (LAYERS)
+                continue
+            if cls not in attributes:
+                missing.append(token)
+            elif len(parts) > 1 and not _has_attribute(cls, parts[1], attributes, bases):
+                missing.append(token)
+            continue
+        if f'uosc_ros.{parts[0]}' not in modules:
+            continue  # not a code name
+        depth = max(i for i in range(1, len(parts) + 1)
+                    if 'uosc_ros.' + '.'.join(parts[:i]) in modules)  # fmt: skip
+        module, rest = 'uosc_ros.' + '.'.join(parts[:depth]), parts[depth:]
+        if not rest:
+            continue
+        if rest[0] not in modules[module]:
+            missing.append(token)
+        elif len(rest) > 1 and not _has_attribute(rest[0], rest[1], attributes, bases):
+            missing.append(token)
+    return sorted(set(missing))
+
+
+def test_every_module_and_name_the_doc_gives_exists() -> None:
+    """Every path docs/architecture.md gives exists, and every class, method, attribute and
+    module-level name it gives in code (backticks, the tick's diagram) is in the code."""
+    assert missing_names(GENERATOR.DOC.read_text()) == []
+
+
+def test_the_name_check_sees_a_missing_name() -> None:
+    """Control: a missing file, class, method and module-level name are reported; words that
+    are not code names are not."""
+    text = (
+        'see core/nowhere.py and `qp/`; `ControllerCore.step`, `ControllerCore.no_such`, '
+        '`NoSuchClass`, `factory.build_stack`, `factory.no_such`, `fault_plan.kind`\n'
+        '```\nJointState ─► ControllerNode._on_joint_state ─► RobotModel.nothing\n```\n'
+    )
+    assert missing_names(text) == [
+        'ControllerCore.no_such', 'NoSuchClass', 'RobotModel.nothing', 'core/nowhere.py',
+        'factory.no_such',
+    ]  # fmt: skip

@@ -3,7 +3,8 @@
 - the import graph of ``uosc_ros`` (every ``import``, module level or inside a function or
   a ``TYPE_CHECKING`` block) has no cycle;
 - no import goes up the layers of :data:`LAYERS` (the layer of a module is that of its
-  longest listed prefix);
+  longest listed prefix; the list is ``tools/gen_architecture.py``'s, which also writes the
+  doc's layer table, and the doc's table is what that script writes);
 - no module is longer than ``MAX_LINES``, no function takes more than ``MAX_PARAMETERS``.
 
 The checks are run on synthetic inputs too, so that a checker that always passes fails here.
@@ -12,8 +13,11 @@ The checks are run on synthetic inputs too, so that a checker that always passes
 from __future__ import annotations
 
 import ast
+import importlib.util
+import re
 from collections.abc import Iterable, Mapping
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -21,19 +25,22 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / 'uosc_ros'
 MAX_LINES = 500
 MAX_PARAMETERS = 12  # self and cls not counted
-# Bottom first: a module may import its own layer and those below (docs/architecture.md).
-LAYERS: tuple[tuple[str, ...], ...] = (
-    ('uosc_ros.errors', 'uosc_ros.resources', 'uosc_ros.jit', 'uosc_ros.frozen_gc'),
-    ('uosc_ros.types', 'uosc_ros.config', 'uosc_ros.recording'),
-    ('uosc_ros.model', 'uosc_ros.safe', 'uosc_ros.trajectory', 'uosc_ros.emulator'),
-    ('uosc_ros.osc', 'uosc_ros.qp', 'uosc_ros.visualization'),
-    ('uosc_ros.task_qp', 'uosc_ros.dynamics_qp'),
-    ('uosc_ros.core',),
-    ('uosc_ros.reactions', 'uosc_ros.references', 'uosc_ros.supervision', 'uosc_ros.detection'),
-    ('uosc_ros.factory',),
-    ('uosc_ros.experiments', 'uosc_ros.peers'),
-    ('uosc_ros.nodes',),
-)
+
+
+def _load_generator() -> ModuleType:
+    spec = importlib.util.spec_from_file_location(
+        'gen_architecture', ROOT / 'tools' / 'gen_architecture.py'
+    )
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+GENERATOR = _load_generator()
+# Bottom first: a module may import its own layer and those below (docs/architecture.md,
+# whose layer table tools/gen_architecture.py writes from the same list).
+LAYERS: tuple[tuple[str, ...], ...] = GENERATOR.prefixes()
 
 
 def module_name(path: Path) -> str:
@@ -184,3 +191,150 @@ def test_the_parameter_count_is_right() -> None:
     fn = ast.parse('def f(self, a, /, b, *c, d, **e): pass').body[0]
     assert isinstance(fn, ast.FunctionDef)
     assert parameter_count(fn) == 5
+
+
+def test_the_docs_layer_table_is_the_generated_one() -> None:
+    """The layer table of docs/architecture.md is exactly what tools/gen_architecture.py
+    writes from the list the import check enforces (rerun the script after editing it)."""
+    doc = GENERATOR.DOC.read_text()
+    assert GENERATOR.render(doc) == doc
+
+
+def test_the_table_check_sees_a_drift() -> None:
+    """Control: a table edited by hand, a module moved to another layer, a module that does
+    not exist and missing markers are all seen."""
+    doc = GENERATOR.DOC.read_text()
+    edited = doc.replace('| 7 | `factory` |', '| 6 | `factory` |')
+    assert edited != doc and GENERATOR.render(edited) != edited
+    assert GENERATOR.render(doc.replace(GENERATOR.END, 'x' + GENERATOR.END)) == doc
+    with pytest.raises(FileNotFoundError):
+        GENERATOR.shown('no_such_module')
+    with pytest.raises(ValueError):
+        GENERATOR.render(doc.replace(GENERATOR.BEGIN, ''))
+    assert GENERATOR.main(['--check']) == 0
+
+
+# -- the doc's names --------------------------------------------------------------------
+
+# Capitalised words of the doc's code that are not the package's: ROS message types, Python's.
+NOT_OURS = frozenset({'JointState', 'Float64MultiArray', 'None', 'NaN'})
+PATH = re.compile(r'[\w./-]*\w\.(?:py|md|yaml)\b|[\w/]+/(?=`)')
+CODE_SPAN = re.compile(r'`([^`\n]+)`')
+REFERENCE = re.compile(r'[A-Za-z_][\w./]*\w(?:\(\))?|[A-Za-z_]')
+BLOCK_TOKEN = re.compile(r'(?<![\w/~])[A-Za-z_][\w./]*\w')
+
+
+def _targets(node: ast.AST) -> Iterable[ast.AST]:
+    """What an assignment statement binds (every node of its targets: names, attributes)."""
+    if isinstance(node, ast.Assign):
+        for target in node.targets:
+            yield from ast.walk(target)
+    elif isinstance(node, ast.AnnAssign):
+        yield node.target
+
+
+def defined_names() -> tuple[dict[str, set[str]], dict[str, set[str]], dict[str, list[str]]]:
+    """Per module its top-level names (definitions, assignments, imports); per class name
+    its attributes (methods, class-level names, ``self.x`` assignments) and its bases."""
+    modules: dict[str, set[str]] = {}
+    attributes: dict[str, set[str]] = {}
+    bases: dict[str, list[str]] = {}
+    for name, path in sources().items():
+        tree = ast.parse(path.read_text())
+        top = modules[name] = set()
+        for node in tree.body:
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+                top.add(node.name)
+            elif isinstance(node, ast.Import | ast.ImportFrom):
+                top.update((a.asname or a.name).split('.')[0] for a in node.names)
+            top.update(t.id for t in _targets(node) if isinstance(t, ast.Name))
+        for cls in (n for n in ast.walk(tree) if isinstance(n, ast.ClassDef)):
+            found = attributes.setdefault(cls.name, set())
+            names = [b.id for b in cls.bases if isinstance(b, ast.Name)]
+            bases.setdefault(cls.name, []).extend(names)
+            for node in cls.body:
+                if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                    found.add(node.name)
+                found.update(t.id for t in _targets(node) if isinstance(t, ast.Name))
+            for inner in ast.walk(cls):
+                found.update(
+                    t.attr
+                    for t in _targets(inner)
+                    if isinstance(t, ast.Attribute)
+                    and isinstance(t.value, ast.Name)
+                    and t.value.id == 'self'
+                )
+    return modules, attributes, bases
+
+
+def _has_attribute(cls: str, attr: str, attributes: Mapping[str, set[str]],
+                   bases: Mapping[str, list[str]]) -> bool:  # fmt: skip
+    if attr in attributes.get(cls, set()):
+        return True
+    return any(_has_attribute(b, attr, attributes, bases) for b in bases.get(cls, []))
+
+
+def missing_names(text: str) -> list[str]:
+    """The paths and code names of a markdown text that name nothing in the repository.
+
+    Paths (``core/reaction.py``, ``docs/recovery.md``, a backticked ``qp/``) must exist in
+    the repository or ``uosc_ros/``. Backticked names and the dotted names of code blocks
+    are checked when they start with a class (``ControllerCore.step``: the class exists and
+    has the attribute) or a module of ``uosc_ros`` (``factory.build_stack``,
+    ``nodes/controller_node._on_joint_state``); other words (``fault_plan.kind``) are not
+    code names and are left alone."""
+    modules, attributes, bases = defined_names()
+    missing = [
+        p for p in PATH.findall(text) if not ((ROOT / p).exists() or (PACKAGE / p).exists())
+    ]
+    blocks = text.split('```')
+    tokens = [t for b in blocks[1::2] for t in BLOCK_TOKEN.findall(b)]
+    for prose in blocks[0::2]:
+        tokens += [s for s in CODE_SPAN.findall(prose) if REFERENCE.fullmatch(s)]
+    for token in tokens:
+        parts = token.removesuffix('()').replace('/', '.').strip('.').split('.')
+        if parts[0] == 'uosc_ros':
+            parts = parts[1:] or parts
+        if parts[-1] in ('py', 'md', 'yaml'):
+            continue  # a path, checked above
+        if parts[0][0].isupper():
+            cls = parts[0]
+            if cls in NOT_OURS or cls.isupper():  # not ours, or a constant (LAYERS)
+                continue
+            if cls not in attributes:
+                missing.append(token)
+            elif len(parts) > 1 and not _has_attribute(cls, parts[1], attributes, bases):
+                missing.append(token)
+            continue
+        if f'uosc_ros.{parts[0]}' not in modules:
+            continue  # not a code name
+        depth = max(i for i in range(1, len(parts) + 1)
+                    if 'uosc_ros.' + '.'.join(parts[:i]) in modules)  # fmt: skip
+        module, rest = 'uosc_ros.' + '.'.join(parts[:depth]), parts[depth:]
+        if not rest:
+            continue
+        if rest[0] not in modules[module]:
+            missing.append(token)
+        elif len(rest) > 1 and not _has_attribute(rest[0], rest[1], attributes, bases):
+            missing.append(token)
+    return sorted(set(missing))
+
+
+def test_every_module_and_name_the_doc_gives_exists() -> None:
+    """Every path docs/architecture.md gives exists, and every class, method, attribute and
+    module-level name it gives in code (backticks, the tick's diagram) is in the code."""
+    assert missing_names(GENERATOR.DOC.read_text()) == []
+
+
+def test_the_name_check_sees_a_missing_name() -> None:
+    """Control: a missing file, class, method and module-level name are reported; words that
+    are not code names are not."""
+    text = (
+        'see core/nowhere.py and `qp/`; `ControllerCore.step`, `ControllerCore.no_such`, '
+        '`NoSuchClass`, `factory.build_stack`, `factory.no_such`, `fault_plan.kind`\n'
+        '```\nJointState ─► ControllerNode._on_joint_state ─► RobotModel.nothing\n```\n'
+    )
+    assert missing_names(text) == [
+        'ControllerCore.no_such', 'NoSuchClass', 'RobotModel.nothing', 'core/nowhere.py',
+        'factory.no_such',
+    ]  # fmt: skip

@@ -68,6 +68,7 @@ class LiveRun:
     peak_cm: float
     states: int  # joint states recorded over the window
     reaction: str  # the controller's fault_reaction diagnostics value at the end
+    miss: str  # why no precomputed reaction was taken at the failure, if none was
     disagreements: str  # the controller's detection.disagreement value at the end
 
     @property
@@ -204,6 +205,7 @@ def run_case(  # noqa: PLR0915 (one live run, read top to bottom)
         peak_cm=100 * float(err.max()),
         states=len(after),
         reaction=loop.get('fault_reaction', ''),
+        miss=loop.get('fault_reaction_miss', ''),
         disagreements=loop.get('detection.disagreement', ''),
     )
 
@@ -240,7 +242,7 @@ def main() -> int:
                 print(f'{posture:7s} {joint:14s} false latches {run.false_latches or "none"}'
                       f'{delay}; hand RMS {run.rms_cm:.2f} cm, final {run.final_cm:.2f} cm, '
                       f'peak {run.peak_cm:.2f} cm; {run.states} states; reaction '
-                      f'{run.reaction or "-"}', flush=True)  # fmt: skip
+                      f'{run.reaction or "-"} {run.miss}', flush=True)  # fmt: skip
     finally:
         rclpy.try_shutdown()
     lost = [r for r in runs if r.lost]

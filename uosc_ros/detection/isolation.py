@@ -109,6 +109,7 @@ class FaultIsolator:
         self.hold_left = 0  # ticks of the impact hold still to run
         self._at_stop = np.zeros(nv, dtype=bool)  # within the margin of a limit, last tick
         self._arrived = np.zeros(nv, dtype=bool)
+        self._beyond = np.zeros(nv, dtype=bool)  # scratch of _impact_hold (no per-tick arrays)
         self._floor = np.array(config.floors(nv))
         self._noise = config.noise_sigmas * config.velocity_noise * noise_gain
         self._lower = np.asarray(limits.lower, dtype=float) + config.limit_margin
@@ -166,7 +167,9 @@ class FaultIsolator:
         """Start the impact hold when a joint has arrived at a stop since the last tick."""
         at_stop, arrived = self._at_stop, self._arrived
         np.copyto(arrived, at_stop)
-        np.logical_or(np.less_equal(q, self._lower), np.greater_equal(q, self._upper), out=at_stop)
+        np.less_equal(q, self._lower, out=at_stop)
+        np.greater_equal(q, self._upper, out=self._beyond)
+        at_stop |= self._beyond
         np.greater(at_stop, arrived, out=arrived)  # at a stop now and not before
         if arrived.any():
             self.hold_left = self._hold_ticks

@@ -18,7 +18,6 @@ import argparse
 import os
 import shlex
 import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -28,17 +27,9 @@ REPO = Path(__file__).resolve().parents[1]
 if __package__ in (None, ''):  # run as a script from a source checkout
     sys.path.insert(0, str(REPO))
 
+from live_false_alarms import start  # noqa: E402 (the same node launcher)
+
 from uosc_ros.nodes.processes import claim_domain_id, stop_process_group  # noqa: E402
-
-
-def start(module: str, log: Path, *ros_args: str) -> subprocess.Popen[bytes]:
-    """``python -m module --ros-args ...`` in its own process group, output to ``log``."""
-    env = dict(os.environ, PYTHONUNBUFFERED='1')
-    env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
-    args = [sys.executable, '-m', module, '--ros-args', *ros_args]
-    return subprocess.Popen(
-        args, stdout=log.open('wb'), stderr=subprocess.STDOUT, env=env, start_new_session=True
-    )
 
 
 def windows(reports: list[tuple[int, int, int]], width: float) -> list[tuple[float, int]]:

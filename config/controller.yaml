@@ -41,6 +41,7 @@ uosc_controller:
     # computes it in a worker process, ahead of time while the arm rests.
     fault_plan:
       enabled: true
+      # precompute: [...]    # unset: every joint's failure is planned ahead at rest
       kind: plan             # plan | recovery (a plan to a reachable equilibrium, re-planned)
       recovery_horizon: 2.0  # [s] the recovery plan's horizon
       replan_period: 0.1     # [s] between two re-plans of a recovery

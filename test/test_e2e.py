@@ -120,27 +120,27 @@ def _run_failure_scenario(
     trace_dir: Path | None = None,
 ) -> tuple[Recorder, float, list[str]]:
     """Start both processes, hold, fail RShSag, record; return the recorder and fail time.
-    With ``trace_dir`` the controller records every tick (stamp of the state, torque sent)
-    there (``uosc_ros.nodes.ros_util.TickTrace``, written when it stops)."""
+    With ``trace_dir`` both nodes record every tick there (``uosc_ros.nodes.ros_util.
+    TickTrace``, written when they stop): the controller the stamp of each state it answered,
+    the torque sent and its prediction; the emulator each state it published."""
     node, executor = ros
     if trace_dir is not None:
-        os.environ[TRACE_DIR_ENV] = str(trace_dir)  # inherited by the controller only
+        os.environ[TRACE_DIR_ENV] = str(trace_dir)  # inherited by both nodes
     try:
-        ctl = start_node(
-            'uosc_ros.nodes.controller_node', *controller_args, log=tmp_path / 'ctl.log'
-        )
+        procs = [
+            start_node(  # stopped first: it writes its trace
+                'uosc_ros.nodes.controller_node', *controller_args, log=tmp_path / 'ctl.log'
+            ),
+            start_node(
+                'uosc_ros.nodes.emulator_node',
+                '-p',
+                f'clock_mode:={clock_mode}',
+                log=tmp_path / 'emulator.log',
+            ),
+        ]
     finally:
         if trace_dir is not None:
             del os.environ[TRACE_DIR_ENV]
-    procs = [
-        ctl,  # stopped first: it writes its trace
-        start_node(
-            'uosc_ros.nodes.emulator_node',
-            '-p',
-            f'clock_mode:={clock_mode}',
-            log=tmp_path / 'emulator.log',
-        ),
-    ]
     logs: list[str] = []
     try:
         # Flowing: stamps advance (lockstep: only on commands) and the controller answers.
@@ -167,9 +167,12 @@ def _run_failure_scenario(
 
 
 def _measured_vs_predicted(
-    node: Recorder, exact_pairs: bool
+    trace_dir: Path,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
-    """Pairs (k, k+1) of consecutive joint states with no joint near a stop.
+    """Pairs (k, k+1) of consecutive published joint states, 0.5–1.5 ms apart, with no joint
+    near a stop and a prediction for state k, all taken from the nodes' own traces (every
+    state the emulator published, every prediction the controller made: a best-effort Python
+    subscriber on a loaded machine keeps too few consecutive pairs to check).
 
     Returns stamps [ns], the controller's prediction at k, the measured acceleration, the
     acceleration the applied torque gives in this test's own model,
@@ -181,20 +184,26 @@ def _measured_vs_predicted(
     model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
     state = model.new_state()
     lower, upper = model.limits.lower + LIMIT_MARGIN, model.limits.upper - LIMIT_MARGIN
-    predicted = node.terms['x_dd_predicted']
-    by_stamp: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-    for stamp, _, q, v, effort in node.js:
-        by_stamp.setdefault(stamp, (q, v, effort))
+    with np.load(trace_dir / 'uosc_controller.npz') as ctl:
+        assert int(ctl['dropped']) == 0, 'the controller trace was full'
+        predicted = {
+            int(k): np.array(x)
+            for k, x in zip(ctl['stamp_ns'], ctl['x_dd_predicted'], strict=True)
+            if np.all(np.isfinite(x))
+        }
+    with np.load(trace_dir / 'arm_emulator_steps.npz') as steps:
+        assert int(steps['dropped']) == 0, 'the emulator trace was full'
+        by_stamp = {
+            int(k): (np.array(q), np.array(v), np.array(e))
+            for k, q, v, e in zip(
+                steps['stamp_ns'], steps['q'], steps['v'], steps['effort'], strict=True
+            )
+        }
     rows: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
     misaligned = 0
     ordered = sorted(by_stamp)
     for k0, k1 in zip(ordered[:-1], ordered[1:], strict=True):
-        gap = k1 - k0
-        if exact_pairs and gap != 1_000_000:
-            continue
-        if not exact_pairs and not 0.5e6 < gap < 1.5e6:
-            continue
-        if k0 not in predicted:
+        if not 0.5e6 < k1 - k0 < 1.5e6 or k0 not in predicted:
             continue
         (q0, v0, _), (q1, v1, effort1) = by_stamp[k0], by_stamp[k1]
         if np.any(q0 < lower) or np.any(q0 > upper) or np.any(q1 < lower) or np.any(q1 > upper):
@@ -383,10 +392,11 @@ def test_realtime_failure_prediction_and_loop_rate(
     (below 20 % of the RMS acceleration plus 0.05 m/s²). Reports the achieved loop rate and
     the share of steps that used the command computed from their own state."""
     node, t_fail, logs = _run_failure_scenario(
-        ros, tmp_path, 'realtime', ('-p', f'mode:={mode}'), hold=1.0, after=2.0
-    )
+        ros, tmp_path, 'realtime', ('-p', f'mode:={mode}'), hold=1.0, after=2.0,
+        trace_dir=tmp_path / 'trace',
+    )  # fmt: skip
     _check_common(node, t_fail)
-    stamps, pred, meas, appl, misaligned = _measured_vs_predicted(node, exact_pairs=False)
+    stamps, pred, meas, appl, misaligned = _measured_vs_predicted(tmp_path / 'trace')
     assert len(stamps) > 100, logs
     # The arm's own consistency: the measured acceleration is the one its reported torque
     # gives, to 1e-6, on at least 99 % of the pairs. In realtime a step can be one whose
@@ -415,8 +425,8 @@ def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
     ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path
 ) -> None:
     """Realtime, ``dynamics_qp`` with the fault plan: the controller's worker precomputes
-    the reaction to each joint's failure while the arm rests (diagnostics: 7/7 ready);
-    RShYaw then fails and the precomputed plan is tracked at once. The hand, measured from
+    the reaction to the yaw's failure while the arm rests (``fault_plan.precompute``: 1/1
+    ready); RShYaw then fails and the precomputed plan is tracked at once. The hand, measured from
     the joint states with this test's own model, stays within an RMS error of 1 cm of the
     point held at the failure over the next 1.5 s (the one-step QP alone loses it: 29 cm
     in the offline comparison), the yaw's effort is exactly 0 and every effort is inside
@@ -429,6 +439,8 @@ def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
         '-p',
         'fault_plan.enabled:=true',
         '-p',
+        "fault_plan.precompute:=['RShYaw']",
+        '-p',
         'dynamics_qp.task_weight:=[100.0, 100.0, 100.0]',
     )
     procs = [
@@ -438,7 +450,7 @@ def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
     try:
 
         def ready() -> bool:
-            return bool(node.loop) and node.loop[-1].get('fault_reactions_ready') == '7/7'
+            return bool(node.loop) and node.loop[-1].get('fault_reactions_ready') == '1/1'
 
         assert spin_until(executor, ready, 240.0), (
             node.loop[-1:],
@@ -491,13 +503,15 @@ def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
     assert rms < 0.01, rms
 
 
-def _failed_after_stamp(node: Recorder) -> int:
+def _failed_after_stamp(node: Recorder, announced: bool = True) -> int:
     """The stamp [ns] of the last joint state before RShSag's failure took effect, as the
     emulator reports it on /diagnostics. The recorder cannot find it from its own records:
     its best-effort subscription keeps roughly one state in 10-20 on the loaded machine, so
     the last recorded state before the first recorded zero effort can be tens of ms early.
     Checked against what was recorded: RShSag's effort is nonzero in every recorded
-    controlled state up to that stamp and exactly 0 in every one after it."""
+    controlled state up to that stamp and, when the drive announces its failure, exactly 0
+    in every one after it (a silent drive reports its command until the controller, having
+    detected the failure, commands 0)."""
     reported = [
         d['failed_after_stamp.RShSag'] for d in node.arm if 'failed_after_stamp.RShSag' in d
     ]
@@ -505,21 +519,25 @@ def _failed_after_stamp(node: Recorder) -> int:
     t_fail = round(float(reported[-1]) * 1e9)
     controlled = [row for row in node.js if np.any(row[4] != 0.0)]
     assert all(row[4][0] != 0.0 for row in controlled if row[0] <= t_fail)
-    assert all(row[4][0] == 0.0 for row in controlled if row[0] > t_fail)
+    if announced:
+        assert all(row[4][0] == 0.0 for row in controlled if row[0] > t_fail)
     return t_fail
 
 
 def _hand_error_after_failure(
-    rows: list[tuple[Any, ...]], model: RobotModel, t_fail: int
+    rows: list[tuple[Any, ...]], model: RobotModel, t_fail: int, zero_from: int | None = None
 ) -> float:
     """The RMS distance [m] of the hand, over the 1.5 s of stamps after ``t_fail`` [ns],
-    from where it was in the last recorded state at or before ``t_fail``."""
+    from where it was in the last recorded state at or before ``t_fail``; RShSag's reported
+    effort must be exactly 0 in every state stamped after ``zero_from`` (default
+    ``t_fail``)."""
     by_stamp = {row[0]: row for row in rows}  # one row per stamp
     controlled = [by_stamp[k] for k in sorted(by_stamp) if np.any(by_stamp[k][4] != 0.0)]
     first = next(i for i, row in enumerate(controlled) if row[0] > t_fail)
     after = [row for row in controlled[first:] if row[0] - t_fail <= 1.5e9]
     assert after[-1][0] - t_fail > 1.4e9, 'fewer than 1.4 s recorded after the failure'
-    assert all(row[4][0] == 0.0 for row in after), 'RShSag applied torque after failing'
+    zero_from = t_fail if zero_from is None else zero_from
+    assert all(row[4][0] == 0.0 for row in after if row[0] > zero_from), 'RShSag effort'
     hold = model.ee_position(controlled[first - 1][2])
     err = np.array([np.linalg.norm(model.ee_position(row[2]) - hold) for row in after])
     return float(np.sqrt(np.mean(err**2)))
@@ -628,12 +646,21 @@ def test_silent_shoulder_failure_is_detected_within_50_ms_and_held(
     assert detected[first_detected][1] == [1.0] + [0.0] * 6, detected[first_detected]
     assert all(m[1] == [0.0] * 7 for m in detected[:first_detected]), 'false alarm'
     assert all(m[1] == detected[first_detected][1] for m in detected[first_detected:])
-    t_fail = _failed_after_stamp(node)
-    rms_silent = _hand_error_after_failure(node.js, model, t_fail)
+    t_fail = _failed_after_stamp(node, announced=False)
     report = [d for d in node.loop if d.get('detection.joint')]
     assert report and report[-1]['detection.joint'] == 'RShSag', node.loop[-1:]
     assert report[-1]['detection.detected_joints'] == 'RShSag'
-    delay = float(report[-1]['detection.time_s']) - t_fail * 1e-9
+    t_detected = round(float(report[-1]['detection.time_s']) * 1e9)
+    delay = (t_detected - t_fail) * 1e-9
+    # The silent drive reports its command. The detector runs after the command answering
+    # the detecting state went out, so the next command is the first with RShSag at 0 and
+    # the state after it the first to report 0.
+    first_zero = min(r[0] for r in node.js if r[0] > t_fail and r[4][0] == 0.0)
+    print(
+        f'silent RShSag: first 0 effort {(first_zero - t_detected) * 1e-6:.0f} ms after '
+        'the detecting state'
+    )
+    rms_silent = _hand_error_after_failure(node.js, model, t_fail, zero_from=t_detected + STEP_NS)
     fraction = float(report[-1]['detection.torque_fraction'])
     # The core's own mask, as it reports it: RShSag un-actuated (its torque is then exactly
     # 0, the supervisor's guard, as for an announced failure).
@@ -658,9 +685,10 @@ def test_realtime_failure_recovers_through_the_recovery_plan(
     ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path, joint: str
 ) -> None:
     """Realtime, ``dynamics_qp`` with ``fault_plan.kind: recovery``: the worker precomputes a
-    recovery per joint at rest (7/7 ready); the elbow (or the wrist pitch) then fails at q₀
-    (where the QP alone ends 12.8 cm, or 29.9 cm, away offline) and the controller tracks
-    the precomputed plan at once and the re-plans after it. 3 s after the failure, by the
+    recovery for the joint at rest (``fault_plan.precompute``: 1/1 ready); the elbow (or the
+    wrist pitch) then fails at q₀ (where the QP alone ends 12.8 cm, or 29.9 cm, away
+    offline) and the controller tracks the precomputed plan at once and the re-plans after
+    it. 3 s after the failure, by the
     joint states' stamps, the hand measured with this test's own model is within 1 cm of
     the point held at the failure; the failed joint's effort is exactly 0, every effort
     inside the URDF's limits, and the diagnostics report the recovery with e* = 0.00 cm and
@@ -670,6 +698,7 @@ def test_realtime_failure_recovers_through_the_recovery_plan(
     args = (
         '-p', 'mode:=dynamics_qp', '-p', 'fault_plan.enabled:=true',
         '-p', 'fault_plan.kind:=recovery', '-p', 'osc.kpj:=0.0',
+        '-p', f"fault_plan.precompute:=['{joint}']",
         '-p', 'dynamics_qp.task_weight:=[100.0, 100.0, 100.0]',
     )  # fmt: skip
     procs = [
@@ -680,7 +709,7 @@ def test_realtime_failure_recovers_through_the_recovery_plan(
     try:
 
         def ready() -> bool:
-            return bool(node.loop) and node.loop[-1].get('fault_reactions_ready') == '7/7'
+            return bool(node.loop) and node.loop[-1].get('fault_reactions_ready') == '1/1'
 
         assert spin_until(executor, ready, 300.0), (
             node.loop[-1:],

@@ -191,3 +191,61 @@ def test_inline_source_waits_for_the_first_plan_of_two_joints() -> None:
     assert source.poll(ReactionQuery(Q0, rest, x, Q0, pair, 0.349)) is None
     later = source.poll(ReactionQuery(Q0, rest, x, Q0, pair, 0.35))
     assert later is not None and later.key == pair.tobytes()
+
+
+@pytest.mark.slow
+def test_a_failure_known_late_takes_the_precomputed_plan_near_it_and_replans() -> None:
+    """``fault_plan.precompute: [RElbj]``: the worker plans the elbow's failure alone (1/1
+    ready). The failure is then known 40 ms late with the elbow where the plan has it 40 ms
+    in: with the healthy joints as the plan has them too, the plan is re-timed by 40 ms
+    (``fault_reactions_retimed``); with them 1 rad/s off the plan (2 tolerances: they held
+    instead of following it) it is taken the same way, counted off the plan, and the
+    re-plan is asked at once; with them 3 rad/s off (6 tolerances, beyond ``OFF_PLAN_BASIN``)
+    nothing is taken and a plan from the measured state is asked for instead."""
+    base = recovery_config()
+    config = load_controller_config(
+        mode='dynamics_qp', osc={'kpj': 0.0},
+        fault_plan={'enabled': True, 'kind': 'recovery', 'precompute': ('RElbj',)},
+        dynamics_qp={'task_weight': (100.0, 100.0, 100.0)},
+    )  # fmt: skip
+    assert config.fault_plan.precompute == ('RElbj',) and not base.fault_plan.precompute
+    worker = ReactionWorker(config)
+    try:
+        model = RobotModel(config.resolved_urdf(), config.ee_frame, list(config.joints))
+        x = model.ee_position(Q0)
+        healthy = np.zeros(7, dtype=bool)
+        stamp = 0.0
+        deadline = time.monotonic() + TIMEOUT
+        while (
+            time.monotonic() < deadline and worker.diagnostics()['fault_reactions_ready'] != '1/1'
+        ):
+            for _ in range(50):
+                stamp += 1e-3
+                worker.observe(ReactionQuery(Q0, np.zeros(7), x, Q0, healthy, stamp))
+            time.sleep(0.05)
+        assert worker.diagnostics()['fault_reactions_ready'] == '1/1', worker.diagnostics()
+        assert len(worker.ready) == 1
+        una = np.eye(7, dtype=bool)[ELBOW]
+        plan = next(iter(worker.ready.values())).policy
+        assert plan is not None
+        _, x40 = plan.reference(plan.t0 + 0.040)
+        q40, v40 = x40[:7], x40[7:]
+        on_plan = worker.request(ReactionQuery(q40, v40, x, Q0, una, stamp))
+        assert on_plan is not None and on_plan.policy is not None
+        assert on_plan.policy.t0 == pytest.approx(stamp - 0.040, abs=1.5e-3)
+        assert worker.diagnostics()['fault_reactions_retimed'] == '1'
+        held = v40.copy()
+        held[0] += 1.0  # the shoulder pitch held instead of following the plan
+        off = worker.request(ReactionQuery(q40, held, x, Q0, una, stamp))
+        assert off is not None and off.policy is not None
+        assert off.policy.t0 == pytest.approx(stamp - 0.040, abs=0.01)  # the nearest τ
+        diag = worker.diagnostics()
+        assert diag['fault_reactions_off_plan'] == '1', diag
+        assert 'tolerances off the precomputed plan' in diag['fault_reaction_miss'], diag
+        far = v40.copy()
+        far[0] += 3.0
+        assert worker.request(ReactionQuery(q40, far, x, Q0, una, stamp)) is None
+        assert una.tobytes() in worker._pending  # a plan from this state is being computed
+        assert 'tolerances off the plan' in worker.diagnostics()['fault_reaction_miss']
+    finally:
+        worker.close()

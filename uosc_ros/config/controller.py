@@ -40,7 +40,9 @@ class ControllerConfig:
     """
 
     urdf: str = spec('', 'URDF file; empty: the packaged COMAN+ right arm')
-    joints: tuple[str, ...] = spec(COMAN_JOINTS, 'the controlled joints, in the order of arrays')
+    joints: tuple[str, ...] = spec(
+        COMAN_JOINTS, 'the controlled joints, in the order of arrays', names=True
+    )
     ee_frame: str = spec('RBall', 'the hand frame of the 3-D position task')
     mode: Mode = spec(Mode.OSC, 'control law', choices=MODES, runtime=True)
     torque_lower: tuple[float, ...] = spec(
@@ -84,6 +86,9 @@ class ControllerConfig:
         self.detection.check_period(self.supervisor.tick_period)
         if len(self.detection.threshold_floor) not in (1, k):
             raise ConfigError(f'detection.threshold_floor must have 1 or {k} entries')
+        unknown = set(self.fault_plan.precompute) - set(self.joints)
+        if unknown:
+            raise ConfigError(f'fault_plan.precompute names unknown joints {sorted(unknown)}')
         if self.osc.posture and len(self.osc.posture) != k:
             raise ConfigError(f'osc.posture must be empty or have {k} entries')
 

@@ -171,6 +171,10 @@ class FaultPlanConfig:
     """
 
     enabled: bool = spec(True, 'dynamics_qp reacts to a failure with a plan')
+    precompute: tuple[str, ...] = spec(
+        (), 'the joints whose failure is planned ahead while the arm rests; empty: every '
+        'joint (a failure of another joint is planned when it happens)', names=True,
+    )  # fmt: skip
     kind: FaultPlanKind = spec(
         FaultPlanKind.PLAN, 'plan: one plan at the failure, kept if rollouts predict it helps; '
         'recovery: a plan to a reachable equilibrium, re-planned', choices=REACTION_KINDS,

@@ -34,6 +34,7 @@ class FieldSpec:
     open_high: bool = False  # high itself is excluded
     runtime: bool = False  # may change while the controller runs
     choices: tuple[str, ...] = ()  # the allowed names of a string field
+    names: bool = False  # a list of names (strings), not of numbers
 
     @property
     def range_text(self) -> str:
@@ -70,9 +71,10 @@ def spec(
     open_high: bool = False,
     runtime: bool = False,
     choices: tuple[str, ...] = (),
+    names: bool = False,
 ) -> Any:
     """A dataclass field with ``default`` and its :class:`FieldSpec` as metadata."""
-    meaning = FieldSpec(doc, unit, low, high, open_low, open_high, runtime, choices)
+    meaning = FieldSpec(doc, unit, low, high, open_low, open_high, runtime, choices, names)
     return dataclasses.field(default=default, metadata={SPEC_KEY: meaning})
 
 

@@ -54,15 +54,12 @@ class RecoveryPlan:
         a = float(min(max(s - k, 0.0), 1.0))
         return k, (1.0 - a) * self.xs[k] + a * self.xs[k + 1]
 
-    def elapsed_at(
+    def nearest(
         self, q: np.ndarray, v: np.ndarray, tolerance: tuple[float, float], window: float
-    ) -> float | None:
-        """How long after the plan's start the arm's (q, q̇) is on the plan: the τ ∈ [0,
-        ``window``] (1 ms grid) whose reference x_ref(t0 + τ) is nearest to it in
-        max(|Δq| / q_tol, |Δq̇| / q̇_tol), ``tolerance`` = (q_tol [rad], q̇_tol [rad/s]), if
-        that distance is ≤ 1; else None. A failure known late (the mask's trip, a detector's
-        delay) finds the failed joint already swinging as the plan, which starts at the
-        failure, says it does: re-timed by τ, the plan is tracked from where the arm is."""
+    ) -> tuple[float, float]:
+        """The τ ∈ [0, ``window``] (1 ms grid) whose reference x_ref(t0 + τ) is nearest to
+        the arm's (q, q̇) in d = max(|Δq| / q_tol, |Δq̇| / q̇_tol), ``tolerance`` = (q_tol
+        [rad], q̇_tol [rad/s]), and that distance d: (τ [s], d)."""
         q_tol, v_tol = tolerance
         n = q.shape[0]
         best, best_tau = np.inf, 0.0
@@ -75,7 +72,18 @@ class RecoveryPlan:
             )
             if d < best:
                 best, best_tau = d, tau
-        return best_tau if best <= 1.0 else None
+        return best_tau, best
+
+    def elapsed_at(
+        self, q: np.ndarray, v: np.ndarray, tolerance: tuple[float, float], window: float
+    ) -> float | None:
+        """How long after the plan's start the arm's (q, q̇) is on the plan: the nearest τ
+        of :meth:`nearest` if its distance is ≤ 1, else None. A failure known late (the
+        mask's trip, a detector's delay) finds the failed joint already swinging as the
+        plan, which starts at the failure, says it does: re-timed by τ, the plan is tracked
+        from where the arm is."""
+        tau, d = self.nearest(q, v, tolerance, window)
+        return tau if d <= 1.0 else None
 
     def feedback_torque(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Γ = Γ_k − K_k ((q, q̇) − x_ref(t)) [N·m] (k,), after the end Γ_e − K_∞((q, q̇) −

@@ -155,11 +155,12 @@ class ControllerNode(Node):
         for stamped in (self._ee_msg, self._ref_msg, self._pose_msg):
             stamped.header.frame_id = WORLD
         self._cost_msg = Float64()
-        # Optional per-tick timing trace (UOSC_TRACE_DIR, benchmarks/bench_e2e.py).
+        # Optional per-tick trace (UOSC_TRACE_DIR, benchmarks/bench_e2e.py, the e2e tests):
+        # timings, the torque sent and the eq. 25 prediction (NaN when there is none).
         self._trace = trace_from_env(
             NODE_NAME,
             {'stamp_ns': 0, 'rx_ns': 0, 'cmd_ns': 0, 'done_ns': 0},
-            {'tau': len(config.joints)},
+            {'tau': len(config.joints), 'x_dd_predicted': 3},
         )
         self._cmd_pub = self.create_publisher(
             Float64MultiArray, 'effort_controller/commands', command_qos()
@@ -298,6 +299,8 @@ class ControllerNode(Node):
                 c['cmd_ns'][i] = cmd_ns
                 c['done_ns'][i] = time.time_ns()
                 c['tau'][i] = command.tau
+                if command.x_dd_predicted is not None:
+                    c['x_dd_predicted'][i] = command.x_dd_predicted
 
     def _publish_command(self, command: Command) -> None:
         self._cmd_pub.publish(self._cmd_encoder.encode(command.tau))

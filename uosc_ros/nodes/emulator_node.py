@@ -143,11 +143,16 @@ class EmulatorNode(Node):
         self._rate_mark = (time.monotonic(), 0)
         names = self.emulator.joint_names
         # Optional timing traces (UOSC_TRACE_DIR, benchmarks/bench_e2e.py): one row per
-        # physics step (stamp of the state it published, commands received before it, fresh)
-        # and one per received command (receive time, torque).
+        # physics step (stamp of the state it published, commands received before it, fresh,
+        # and the state itself: q, v, effort) and one per received command (receive time,
+        # torque). The states let a test pair every consecutive step however many of them a
+        # best-effort subscriber misses.
         self._n_commands = 0
+        n = len(names)
         self._step_trace = trace_from_env(
-            NODE_NAME + '_steps', {'stamp_ns': 0, 'pub_ns': 0, 'commands': 0, 'fresh': 0}
+            NODE_NAME + '_steps',
+            {'stamp_ns': 0, 'pub_ns': 0, 'commands': 0, 'fresh': 0},
+            {'q': n, 'v': n, 'effort': n},
         )
         self._cmd_trace = trace_from_env(
             NODE_NAME + '_commands', {'rx_ns': 0}, {'tau': len(names)}
@@ -247,10 +252,10 @@ class EmulatorNode(Node):
                 if rclpy.ok(context=self.context):
                     raise
                 break
-            self._trace_step(stamp_ns, commands, measurement.fresh)
+            self._trace_step(stamp_ns, commands, measurement)
             deadline += period
 
-    def _trace_step(self, stamp_ns: int, commands: int, fresh: bool) -> None:
+    def _trace_step(self, stamp_ns: int, commands: int, measurement: Measurement) -> None:
         trace = self._step_trace
         if trace is not None:
             i = trace.next_row()
@@ -259,7 +264,10 @@ class EmulatorNode(Node):
                 c['stamp_ns'][i] = stamp_ns
                 c['pub_ns'][i] = time.time_ns()
                 c['commands'][i] = commands
-                c['fresh'][i] = fresh
+                c['fresh'][i] = measurement.fresh
+                c['q'][i] = measurement.q
+                c['v'][i] = measurement.v
+                c['effort'][i] = measurement.effort
 
     def _publish_measurement(self, measurement: Measurement, stamp_ns: int | None = None) -> None:
         """Publish the joint state, stamped ``stamp_ns`` [ns] or the simulated time."""
@@ -321,7 +329,7 @@ class EmulatorNode(Node):
                 trace.columns['tau'][i] = tau
         if measurement is not None:
             self._publish_measurement(measurement)
-            self._trace_step(self._js_stamp_ns, commands, True)
+            self._trace_step(self._js_stamp_ns, commands, measurement)
 
     def _on_idle(self) -> None:
         """Lockstep: republish the current state while no command arrives (late starters)."""

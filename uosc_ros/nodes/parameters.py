@@ -54,8 +54,8 @@ def descriptor(name: str, spec: FieldSpec, default: Any) -> ParameterDescriptor:
     return out
 
 
-def _array_type(name: str) -> Parameter.Type:
-    return Parameter.Type.STRING_ARRAY if name == 'joints' else Parameter.Type.DOUBLE_ARRAY
+def _array_type(spec: FieldSpec) -> Parameter.Type:
+    return Parameter.Type.STRING_ARRAY if spec.names else Parameter.Type.DOUBLE_ARRAY
 
 
 def declare_described(
@@ -77,7 +77,7 @@ def declare_described(
             if default:
                 value = node.declare_parameter(name, list(default), desc).value
             else:
-                value = node.declare_parameter(name, _array_type(name), desc).value
+                value = node.declare_parameter(name, _array_type(specs[name]), desc).value
             values[name] = [] if value is None else list(value)
         else:
             values[name] = node.declare_parameter(name, default, desc).value

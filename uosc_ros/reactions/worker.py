@@ -14,7 +14,9 @@ controller cannot. :class:`ReactionWorker` runs the same policy in a child proce
   joint has been swinging for the few milliseconds it took the mask to arrive); a
   recovery plan the arm is no longer at the start of, but on — the failed joint swinging
   as the plan says it does τ after the failure, τ ≤ ``anchor_window`` — is re-timed to
-  have started τ ago (:meth:`RecoveryPlan.elapsed_at`);
+  have started τ ago (:meth:`RecoveryPlan.elapsed_at`); one the arm is near, within
+  ``off_plan_basin`` tolerances (the healthy joints held while the announcement travelled),
+  is taken the same way and re-planned from the measured state at once;
 - otherwise (a moving arm, two joints at once) it is computed on demand from the state
   at the failure, while the QP runs alone; a plan that arrives late is taken only if the
   arm is still within ``late_tol`` of where the plan says it should be by then, and asked
@@ -53,6 +55,10 @@ from uosc_ros.reactions.worker_messages import (
 
 OBSERVE_EVERY = 50  # healthy ticks between two looks at the worker's pipe
 ANCHOR_WINDOW = 0.1  # [s] see ReactionWorker.anchor_window
+# Tolerances (0.08 rad, 2 rad/s) within which a plan's Riccati feedback still brings the arm
+# back onto it: the arm is that far off when the healthy joints held, instead of following
+# the plan, while the failure's announcement travelled (~20–60 ms live on a loaded machine).
+OFF_PLAN_BASIN = 4.0
 REFRESH_EVERY = 5  # ticks of a recovery between two looks at the pipe for a re-plan
 
 
@@ -76,6 +82,10 @@ class ReactionWorker:
         # re-timed to it (the mask's trip: ~20 ms live; the detector: ~25 ms)
         self.anchor_window = ANCHOR_WINDOW
         self.anchored = 0  # reactions re-timed to a failure known late
+        # A recovery plan the arm is off by at most this many tolerances (q_tol, v_tol_fault)
+        # is still taken, re-timed, and re-planned at once (OFF_PLAN_BASIN).
+        self.off_plan_basin = OFF_PLAN_BASIN
+        self.off_plan = 0  # reactions taken that way
         self.refresh_period = refresh_period
         ctx = mp.get_context('spawn')
         self._conn, child = ctx.Pipe()
@@ -86,7 +96,8 @@ class ReactionWorker:
             self._process.start()
         child.close()
         self.k = len(config.joints)
-        self._singles = [np.eye(self.k, dtype=bool)[i] for i in range(self.k)]
+        planned = config.fault_plan.precompute or config.joints
+        self._singles = [np.asarray([j == name for j in config.joints]) for name in planned]
         self.ready: dict[bytes, Reaction] = {}
         self._pending: dict[bytes, float] = {}  # key → stamp of the outstanding request
         self._batch_stamp = -np.inf
@@ -146,7 +157,7 @@ class ReactionWorker:
         )
 
     def singles(self) -> list[np.ndarray]:
-        """The single-joint failures precomputed while healthy."""
+        """The single-joint failures precomputed while healthy (``fault_plan.precompute``)."""
         return self._singles
 
     def observe(self, query: ReactionQuery) -> None:
@@ -184,29 +195,43 @@ class ReactionWorker:
             policy = None if r.policy is None else dataclasses.replace(r.policy, t0=query.stamp)
             self.last_miss = ''
             return self._in_force(dataclasses.replace(r, plan=plan, policy=policy), query)
-        late = self._anchored(r, query)
-        if r is not None and late is not None:  # known late: the plan re-timed to the arm
+        nearest = self._nearest(r, query)
+        if r is not None and nearest is not None and nearest[1] <= self.off_plan_basin:
+            # Known late: the recovery plan re-timed to where the arm is on it; off it (the
+            # healthy joints held instead of following the plan meanwhile), its feedback
+            # gains take the arm back while the re-plan from the measured state, asked at
+            # once, is computed — far sooner than a plan from scratch.
             assert r.policy is not None
-            policy = dataclasses.replace(r.policy, t0=query.stamp - late)
-            self.anchored += 1
-            self.last_miss = ''
+            tau, distance = nearest
+            policy = dataclasses.replace(r.policy, t0=query.stamp - tau)
+            if distance <= 1.0:
+                self.anchored += 1
+                self.last_miss = ''
+            else:
+                self.off_plan += 1
+                self.last_miss = (
+                    f'known {1e3 * tau:.0f} ms late, {distance:.2g} tolerances off the '
+                    'precomputed plan: tracked, re-planned at once'
+                )
             return self._in_force(dataclasses.replace(r, policy=policy), query)
         self.last_miss = (
             'none precomputed'
             if r is None
             else f'moved since: |dq| {np.max(np.abs(r.q - q)):.3g} rad, '
             f'|dv| {np.max(np.abs(r.v - v)):.3g} rad/s, |dx| {np.linalg.norm(r.x - x):.3g} m'
+            + ('' if nearest is None else f', {nearest[1]:.2g} tolerances off the plan')
         )
         self._ask(query)
         return None
 
-    def _anchored(self, r: Reaction | None, query: ReactionQuery) -> float | None:
-        """How long ago, on a precomputed recovery plan, the failure began, if the arm is
-        on the plan within ``q_tol`` and ``v_tol_fault`` at some τ ≤ ``anchor_window``."""
+    def _nearest(self, r: Reaction | None, query: ReactionQuery) -> tuple[float, float] | None:
+        """Where on a precomputed recovery plan the arm is (τ ≤ ``anchor_window`` after its
+        start, distance in units of ``q_tol`` and ``v_tol_fault``), if it is one for this
+        target; None otherwise."""
         if r is None or r.policy is None or np.linalg.norm(r.x - query.x) > self.x_tol:
             return None
         tolerance = (self.q_tol, self.v_tol_fault)
-        return r.policy.elapsed_at(query.q, query.v, tolerance, self.anchor_window)
+        return r.policy.nearest(query.q, query.v, tolerance, self.anchor_window)
 
     def _ask(self, query: ReactionQuery) -> None:
         """An urgent reaction from this state (ahead of any precomputation)."""
@@ -289,7 +314,7 @@ class ReactionWorker:
         self._drain()
         ready = sum(s.tobytes() in self.ready for s in self.singles())
         values = {
-            'fault_reactions_ready': f'{ready}/{self.k}',
+            'fault_reactions_ready': f'{ready}/{len(self._singles)}',
             'fault_reaction_worker': 'alive' if self.alive else 'dead',
             'fault_reaction_batches': str(self.batches),
         }
@@ -297,6 +322,7 @@ class ReactionWorker:
             values['fault_reaction_miss'] = self.last_miss
         if self.recovery:
             values['fault_reactions_retimed'] = str(self.anchored)
+            values['fault_reactions_off_plan'] = str(self.off_plan)
             values['recovery_replans'] = f'{self.replans_taken}/{self.replans_sent}'
             if self.replan_latency:
                 late = np.array(self.replan_latency)

@@ -15,12 +15,15 @@ from uosc_ros.nodes.processes import stop_process_group
 REPO = Path(__file__).resolve().parent.parent
 
 
-def start_node(module: str, *ros_args: str, log: Path) -> subprocess.Popen[bytes]:
+def start_node(
+    module: str, *ros_args: str, log: Path, env_extra: dict[str, str] | None = None
+) -> subprocess.Popen[bytes]:
     """Start ``python -m module --ros-args ...`` in its own process group, output to ``log``.
 
-    The environment (ROS_DOMAIN_ID, localhost discovery) is inherited from conftest.
+    The environment (ROS_DOMAIN_ID, localhost discovery) is inherited from conftest, plus
+    ``env_extra``.
     """
-    env = dict(os.environ)
+    env = {**os.environ, **(env_extra or {})}
     env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
     env['PYTHONUNBUFFERED'] = '1'
     args = [sys.executable, '-m', module]

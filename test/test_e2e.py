@@ -295,6 +295,23 @@ def _read_trace(path: Path) -> dict[int, list[np.ndarray]]:
     return sent
 
 
+def _published_states(
+    trace_dir: Path,
+) -> list[tuple[int, float, np.ndarray, np.ndarray, np.ndarray]]:
+    """Every joint state the emulator published, from its trace, sorted by stamp, as the
+    recorder's rows: (stamp [ns], publication time [s] on the system clock, q, q̇, effort)."""
+    with np.load(trace_dir / 'arm_emulator_steps.npz') as steps:
+        assert int(steps['dropped']) == 0, 'the emulator trace was full'
+        rows = [
+            (int(k), 1e-9 * float(p), np.array(q), np.array(v), np.array(e))
+            for k, p, q, v, e in zip(
+                steps['stamp_ns'], steps['pub_ns'], steps['q'], steps['v'], steps['effort'],
+                strict=True,
+            )
+        ]  # fmt: skip
+    return sorted(rows, key=lambda row: row[0])
+
+
 def _check_common(node: Recorder, t_fail: float) -> None:
     """RShSag effort nonzero before the failure and exactly 0 in every later state (by
     stamp: the recorder may process messages late), the transient-local mask before the
@@ -444,7 +461,11 @@ def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
         'dynamics_qp.task_weight:=[100.0, 100.0, 100.0]',
     )
     procs = [
-        start_node('uosc_ros.nodes.emulator_node', log=tmp_path / 'emulator.log'),
+        start_node(
+            'uosc_ros.nodes.emulator_node',
+            log=tmp_path / 'emulator.log',
+            env_extra={TRACE_DIR_ENV: str(tmp_path / 'trace')},
+        ),
         start_node('uosc_ros.nodes.controller_node', *args, log=tmp_path / 'ctl.log'),
     ]
     try:
@@ -480,14 +501,14 @@ def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
         for proc in procs:
             stop_node(proc)
     model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
-    rows = sorted(node.js, key=lambda row: row[0])
+    rows = _published_states(tmp_path / 'trace')  # every state, not what this process got
     # The failure as the arm saw it: the first state whose yaw effort is exactly 0.
     controlled = [row for row in rows if np.any(row[4] != 0.0)]
     first = next(i for i, row in enumerate(controlled) if row[4][2] == 0.0)
     t0 = controlled[first][0]
     after = [row for row in controlled[first:] if row[0] - t0 <= 1.5e9]
     assert after[-1][0] - t0 > 1.4e9, 'fewer than 1.4 s recorded after the failure'
-    assert len(after) >= 150, f'{len(after)} states received in 1.5 s: too few to measure'
+    assert len(after) >= 1000, f'{len(after)} states published in 1.5 s'
     assert all(row[4][2] == 0.0 for row in after)
     assert all(np.all(np.abs(row[4]) <= model.limits.effort) for row in controlled)
     hold = model.ee_position(controlled[first - 1][2])
@@ -702,7 +723,11 @@ def test_realtime_failure_recovers_through_the_recovery_plan(
         '-p', 'dynamics_qp.task_weight:=[100.0, 100.0, 100.0]',
     )  # fmt: skip
     procs = [
-        start_node('uosc_ros.nodes.emulator_node', log=tmp_path / 'emulator.log'),
+        start_node(
+            'uosc_ros.nodes.emulator_node',
+            log=tmp_path / 'emulator.log',
+            env_extra={TRACE_DIR_ENV: str(tmp_path / 'trace')},
+        ),
         start_node('uosc_ros.nodes.controller_node', *args, log=tmp_path / 'ctl.log'),
     ]
     elbow = COMAN_JOINTS.index(joint)  # the failed joint
@@ -717,6 +742,7 @@ def test_realtime_failure_recovers_through_the_recovery_plan(
         )
         assert fail.wait_for_service(timeout_sec=10.0)
         t_request = time.monotonic()
+        t_request_wall = time.time()  # the emulator trace's publication clock
         future = fail.call_async(SetBool.Request(data=True))
         # (30 s: once, on the loaded machine, the emulator took longer than 10 s to answer)
         assert spin_until(executor, future.done, 30.0)
@@ -732,11 +758,11 @@ def test_realtime_failure_recovers_through_the_recovery_plan(
         for proc in procs:
             stop_node(proc)
     model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
-    rows = sorted(node.js, key=lambda row: row[0])
+    rows = _published_states(tmp_path / 'trace')  # every state, not what this process got
     controlled = [row for row in rows if np.any(row[4] != 0.0)]
     # The failure as the arm saw it: the first state after the request with 0 on the elbow.
     first = next(
-        i for i, row in enumerate(controlled) if row[1] >= t_request and row[4][elbow] == 0.0
+        i for i, row in enumerate(controlled) if row[1] >= t_request_wall and row[4][elbow] == 0.0
     )
     t0 = controlled[first][0]
     after = [row for row in controlled[first:] if row[0] - t0 <= 3.0e9]

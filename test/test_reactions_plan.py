@@ -360,8 +360,9 @@ def test_compiled_policy_torque_is_the_plans_policy_clipped() -> None:
 def test_a_recovery_plan_known_late_is_retimed_to_where_the_arm_is_on_it() -> None:
     """A plan whose knots (every 10 ms) carry a joint swinging from rest with constant
     acceleration: a state taken from its own reference 23 ms in is found 23 ms in (1 ms
-    grid); a state 0.5 rad/s off the plan is not found (None), nor one past the window. At
-    the plan's start state the answer is 0 (the on-time case is unchanged)."""
+    grid) at distance 0; a state 0.6 rad/s off the plan on a healthy joint is 1.2
+    tolerances of 0.5 rad/s off it; one past the window is more than a tolerance off. At
+    the plan's start state the answer is τ = 0 (the on-time case is unchanged)."""
     from uosc_ros.core.recovery_plan import RecoveryPlan
 
     k, n, dt, acc = 2, 20, 0.01, 30.0
@@ -377,12 +378,13 @@ def test_a_recovery_plan_known_late_is_retimed_to_where_the_arm_is_on_it() -> No
     )  # fmt: skip
     _, x23 = plan.reference(1.023)
     tolerance = (0.02, 0.5)
-    assert plan.elapsed_at(x23[:k], x23[k:], tolerance, 0.1) == pytest.approx(0.023)
-    assert plan.elapsed_at(xs[0, :k], xs[0, k:], tolerance, 0.1) == 0.0
+    tau, d = plan.nearest(x23[:k], x23[k:], tolerance, 0.1)
+    assert tau == pytest.approx(0.023) and d <= 1e-9
+    assert plan.nearest(xs[0, :k], xs[0, k:], tolerance, 0.1) == (0.0, 0.0)
     off = x23[k:] + np.array([0.0, 0.6])
-    assert plan.elapsed_at(x23[:k], off, tolerance, 0.1) is None
+    assert plan.nearest(x23[:k], off, tolerance, 0.1)[1] == pytest.approx(0.6 / 0.5)
     _, x150 = plan.reference(1.15)
-    assert plan.elapsed_at(x150[:k], x150[k:], tolerance, 0.1) is None
+    assert plan.nearest(x150[:k], x150[k:], tolerance, 0.1)[1] > 1.0
 
 
 def test_compiled_policy_torque_is_zero_on_failed_joints_whatever_the_plan() -> None:

@@ -42,8 +42,11 @@ def recovery_config() -> ControllerConfig:
     )
 
 
-def run_failure(core: ControllerCore, joint: int, seconds: float) -> dict[str, object]:
-    """The arm at rest at q₀, joint ``joint`` failing at 0.3 s, ``seconds`` after it."""
+def run_failure(
+    core: ControllerCore, joint: int, seconds: float, announce_delay: float = 0.0
+) -> dict[str, object]:
+    """The arm at rest at q₀, joint ``joint`` failing at 0.3 s, ``seconds`` after it; the
+    core is told ``announce_delay`` [s] after the failure."""
     emu = ArmEmulator(EmulatorConfig(initial_q=tuple(Q0), watchdog_steps=0))
     x0 = core.model.ee_position(Q0)
     target = TaskTarget(x0)
@@ -56,10 +59,11 @@ def run_failure(core: ControllerCore, joint: int, seconds: float) -> dict[str, o
         for i in range(int(round((0.3 + seconds) / 1e-3))):
             if i == 300:
                 emu.fail_joint(core.model.joint_names[joint])
+            if i == 300 + int(round(announce_delay / 1e-3)):
                 core.set_fault_mask(mask)
             m = emu.measure()
             out = core.step(m.q, m.v, target, i * 1e-3)
-            failed = i >= 300 and out.tau[joint] != 0.0
+            failed = i >= 300 + int(round(announce_delay / 1e-3)) and out.tau[joint] != 0.0
             bad_torque += int(np.any(np.abs(out.tau) > effort + 1e-9) or failed)
             emu.set_command(out.tau)
             emu.step()
@@ -103,6 +107,30 @@ def test_core_recovers_an_elbow_failure_through_its_reaction_source() -> None:
         tuple(core.actuation.unactuated.astype(float)), ('RElbj',), loop, status, {},
     )  # fmt: skip
     assert diagnostics.key_values()['recoverable'] == 'e* = 0.00 cm'
+
+
+@pytest.mark.parametrize('delay', [0.02, 0.05])
+def test_an_elbow_failure_known_late_is_recovered_by_the_plan_precomputed_at_rest(
+    delay: float,
+) -> None:
+    """The inline source, the elbow failing at q₀ at rest but the core told 20 or 50 ms
+    later (the mask's trip), re-plans arriving 0.5 s after their request: the plan the
+    worker would have precomputed at rest is taken re-timed to the failure
+    (``InlineRecovery.late``: τ within 15 ms of the delay, the failed joint's swing within
+    ``OFF_PLAN_BASIN`` tolerances of the plan's) and the hand ends within 1 cm of the target
+    by 3 s. A first plan from scratch instead (its solve time with the QP alone, then a
+    plan for a state the arm has left) ends 10–90 cm away (docs/recovery.md)."""
+    config = recovery_config()
+    core = build_core(config, reactions='none')
+    source = InlineRecovery(RecoveryPolicy(config, core.model), latency=0.5)
+    core.set_reaction_source(source)
+    result = run_failure(core, ELBOW, 3.0, announce_delay=delay)
+    errors = result['errors']
+    assert isinstance(errors, np.ndarray)
+    assert source.late is not None and source.late.usable()
+    assert abs(source.late.late - delay) < 0.015, source.late
+    assert errors[-1] < 0.01, errors[-1]
+    assert result['bad_torque'] == 0
 
 
 def test_stop_goal_leaves_the_failure_to_the_dynamics_qp() -> None:
@@ -198,10 +226,11 @@ def test_a_failure_known_late_takes_the_precomputed_plan_near_it_and_replans() -
     """``fault_plan.precompute: [RElbj]``: the worker plans the elbow's failure alone (1/1
     ready). The failure is then known 40 ms late with the elbow where the plan has it 40 ms
     in: with the healthy joints as the plan has them too, the plan is re-timed by 40 ms
-    (``fault_reactions_retimed``); with them 1 rad/s off the plan (2 tolerances: they held
+    (``fault_reactions_retimed``); with the shoulder pitch 1 rad/s off the plan (it held
     instead of following it) it is taken the same way, counted off the plan, and the
-    re-plan is asked at once; with them 3 rad/s off (6 tolerances, beyond ``OFF_PLAN_BASIN``)
-    nothing is taken and a plan from the measured state is asked for instead."""
+    re-plan is asked at once; with the elbow swinging against the plan (its velocity ≥ 19
+    tolerances from every τ's, beyond ``OFF_PLAN_BASIN``) nothing is taken and a plan from
+    the measured state is asked for instead."""
     base = recovery_config()
     config = load_controller_config(
         mode='dynamics_qp', osc={'kpj': 0.0},
@@ -243,7 +272,7 @@ def test_a_failure_known_late_takes_the_precomputed_plan_near_it_and_replans() -
         assert diag['fault_reactions_off_plan'] == '1', diag
         assert 'tolerances off the precomputed plan' in diag['fault_reaction_miss'], diag
         far = v40.copy()
-        far[0] += 3.0
+        far[ELBOW] = -abs(v40[ELBOW]) - 5.0  # swinging against the plan: no τ matches
         assert worker.request(ReactionQuery(q40, far, x, Q0, una, stamp)) is None
         assert una.tobytes() in worker._pending  # a plan from this state is being computed
         assert 'tolerances off the plan' in worker.diagnostics()['fault_reaction_miss']

@@ -990,8 +990,15 @@ class TestRealtime:
         1 N·m per tick times the ticks the controller can have run by then (one per state
         stamped after it was up, one per 1 ms deadline, plus the one queued at its start)."""
         self._ensure_flowing(realtime_rig, probe)
+        t_start = probe.now_ns()
         assert probe.call(Trigger, '/uosc_controller/start_triangle', Trigger.Request()).success
-        probe.pump(0.6)
+        # Moving, as the probe hears it (behind under load: wait for states, not time).
+        assert probe.pump(
+            10.0,
+            until=lambda: any(s[1] > t_start and np.abs(s[3]).max() > 0.01
+                              for s in probe.states[-200:]),
+        ), 'the triangle does not move the arm'  # fmt: skip
+        probe.pump(0.3)
         speed_before = max(float(np.abs(s[3]).max()) for s in probe.states[-200:])
         t_kill = probe.now_ns()
         realtime_rig.kill('controller')

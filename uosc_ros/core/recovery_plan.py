@@ -55,35 +55,42 @@ class RecoveryPlan:
         return k, (1.0 - a) * self.xs[k] + a * self.xs[k + 1]
 
     def nearest(
-        self, q: np.ndarray, v: np.ndarray, tolerance: tuple[float, float], window: float
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        tolerance: tuple[float, float],
+        window: float,
+        joints: np.ndarray | None = None,
     ) -> tuple[float, float]:
         """The τ ∈ [0, ``window``] (1 ms grid) whose reference x_ref(t0 + τ) is nearest to
-        the arm's (q, q̇) in d = max(|Δq| / q_tol, |Δq̇| / q̇_tol), ``tolerance`` = (q_tol
-        [rad], q̇_tol [rad/s]), and that distance d: (τ [s], d)."""
+        the arm's (q, q̇) in d = max(|Δq| / q_tol, |Δq̇| / q̇_tol) over ``joints`` (a bool
+        mask; None: all), ``tolerance`` = (q_tol [rad], q̇_tol [rad/s]), and that distance
+        d: (τ [s], d)."""
         q_tol, v_tol = tolerance
         n = q.shape[0]
+        pick = np.ones(n, dtype=bool) if joints is None else np.asarray(joints, dtype=bool)
         best, best_tau = np.inf, 0.0
         for i in range(int(round(window / 1e-3)) + 1):
             tau = i * 1e-3
             _, x_ref = self.reference(self.t0 + tau)
             d = max(
-                float(np.max(np.abs(q - x_ref[:n]))) / q_tol,
-                float(np.max(np.abs(v - x_ref[n:]))) / v_tol,
+                float(np.max(np.abs(q - x_ref[:n])[pick])) / q_tol,
+                float(np.max(np.abs(v - x_ref[n:])[pick])) / v_tol,
             )
             if d < best:
                 best, best_tau = d, tau
         return best_tau, best
 
-    def elapsed_at(
-        self, q: np.ndarray, v: np.ndarray, tolerance: tuple[float, float], window: float
-    ) -> float | None:
-        """How long after the plan's start the arm's (q, q̇) is on the plan: the nearest τ
-        of :meth:`nearest` if its distance is ≤ 1, else None. A failure known late (the
-        mask's trip, a detector's delay) finds the failed joint already swinging as the
-        plan, which starts at the failure, says it does: re-timed by τ, the plan is tracked
-        from where the arm is."""
-        tau, d = self.nearest(q, v, tolerance, window)
-        return tau if d <= 1.0 else None
+    def distance(
+        self, t: float, q: np.ndarray, v: np.ndarray, tolerance: tuple[float, float]
+    ) -> float:
+        """max(|Δq| / q_tol, |Δq̇| / q̇_tol) over all joints from the reference at t."""
+        n = q.shape[0]
+        _, x_ref = self.reference(t)
+        return max(
+            float(np.max(np.abs(q - x_ref[:n]))) / tolerance[0],
+            float(np.max(np.abs(v - x_ref[n:]))) / tolerance[1],
+        )
 
     def feedback_torque(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Γ = Γ_k − K_k ((q, q̇) − x_ref(t)) [N·m] (k,), after the end Γ_e − K_∞((q, q̇) −

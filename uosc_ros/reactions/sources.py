@@ -6,8 +6,10 @@ plan of a single-joint failure from rest is used at once (the worker precomputes
 rest); a first plan while moving or of several joints failing at once, and every re-plan,
 become available only ``latency`` after their request (default: their measured solve
 time), one request at a time, every ``replan_period``. A single-joint failure while moving
-first starts, untimed, the session the worker would have precomputed at the last rest state
-it saw, whose equilibrium then seeds the timed first plan.
+(known late: the arm swung since) first starts, untimed, the session the worker would have
+precomputed at the last rest state it saw; if the arm is near that plan
+(:func:`~uosc_ros.reactions.late_failure.locate_late`) it is taken at once, re-timed, and
+re-planned, as the worker does; otherwise its equilibrium seeds the timed first plan.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from dataclasses import replace
 import numpy as np
 
 from uosc_ros.core.reaction import Reaction, ReactionQuery, ReactionSource
+from uosc_ros.reactions.late_failure import Q_TOL, V_TOL_FAULT, X_TOL, LateStart, locate_late
 from uosc_ros.reactions.policy import ReactionPolicy, TargetPreview
 from uosc_ros.reactions.recovery_policy import MOVING_SPEED, RecoveryPolicy
 from uosc_ros.reactions.worker import OBSERVE_EVERY
@@ -86,6 +89,7 @@ class InlineRecovery(ReactionSource):
         self.first_time = 0.0  # [s] the first plan's wall time (search included)
         self.replans = 0  # re-plans delivered
         self._rest: ReactionQuery | None = None  # the last state at rest (copies)
+        self.late: LateStart | None = None  # a precomputed plan taken for a failure known late
         self._ticks = 0
 
     def _arrival(self, stamp: float, took: float) -> float:
@@ -103,8 +107,15 @@ class InlineRecovery(ReactionSource):
         moving = float(np.max(np.abs(query.v))) > MOVING_SPEED
         single = int(np.count_nonzero(query.unactuated)) == 1  # the worker precomputes these
         if moving and single and self._rest is not None:  # what the worker precomputed at rest
-            rest = self._rest
-            self.policy.start(replace(rest, unactuated=query.unactuated.copy()), self.preview)
+            rest = replace(self._rest, unactuated=query.unactuated.copy())
+            pre = self.policy.start(rest, self.preview)
+            late = locate_late(pre, query, (Q_TOL, V_TOL_FAULT), X_TOL)
+            if late is not None and late.usable():  # as the worker takes it
+                self.first_time = 0.0
+                self.late = late
+                self.last, self._pending = late.reaction, None
+                self._next = query.stamp  # re-planned from the measured state at once
+                return late.reaction
         reaction = self.policy.start(query, self.preview)
         self.first_time = reaction.compute_time
         self._next = query.stamp  # re-planned from the measured state at once

@@ -14,9 +14,9 @@ controller cannot. :class:`ReactionWorker` runs the same policy in a child proce
   joint has been swinging for the few milliseconds it took the mask to arrive); a
   recovery plan the arm is no longer at the start of, but on — the failed joint swinging
   as the plan says it does τ after the failure, τ ≤ ``anchor_window`` — is re-timed to
-  have started τ ago (:meth:`RecoveryPlan.elapsed_at`); one the arm is near, within
-  ``off_plan_basin`` tolerances (the healthy joints held while the announcement travelled),
-  is taken the same way and re-planned from the measured state at once;
+  have started τ ago; one the arm is near, within ``off_plan_basin`` tolerances (the
+  healthy joints held while the announcement travelled), is taken the same way and
+  re-planned from the measured state at once (:mod:`uosc_ros.reactions.late_failure`);
 - otherwise (a moving arm, two joints at once) it is computed on demand from the state
   at the failure, while the QP runs alone; a plan that arrives late is taken only if the
   arm is still within ``late_tol`` of where the plan says it should be by then, and asked
@@ -42,6 +42,14 @@ import numpy as np
 
 from uosc_ros.config import ControllerConfig, FaultPlanKind
 from uosc_ros.core.reaction import Reaction, ReactionQuery
+from uosc_ros.reactions.late_failure import (
+    ANCHOR_WINDOW,
+    OFF_PLAN_BASIN,
+    Q_TOL,
+    V_TOL_FAULT,
+    X_TOL,
+    locate_late,
+)
 from uosc_ros.reactions.worker_child import serve, sigint_ignored
 from uosc_ros.reactions.worker_messages import (
     Batch,
@@ -54,11 +62,6 @@ from uosc_ros.reactions.worker_messages import (
 )
 
 OBSERVE_EVERY = 50  # healthy ticks between two looks at the worker's pipe
-ANCHOR_WINDOW = 0.1  # [s] see ReactionWorker.anchor_window
-# Tolerances (0.08 rad, 2 rad/s) within which a plan's Riccati feedback still brings the arm
-# back onto it: the arm is that far off when the healthy joints held, instead of following
-# the plan, while the failure's announcement travelled (~20–60 ms live on a loaded machine).
-OFF_PLAN_BASIN = 4.0
 REFRESH_EVERY = 5  # ticks of a recovery between two looks at the pipe for a re-plan
 
 
@@ -69,10 +72,10 @@ class ReactionWorker:
         self,
         config: ControllerConfig,
         refresh_period: float = 2.0,
-        q_tol: float = 0.02,
+        q_tol: float = Q_TOL,
         v_tol: float = 0.05,
-        v_tol_fault: float = 0.5,
-        x_tol: float = 0.002,
+        v_tol_fault: float = V_TOL_FAULT,
+        x_tol: float = X_TOL,
         late_tol: float = 0.1,
         nice: int = 10,
     ) -> None:
@@ -195,43 +198,30 @@ class ReactionWorker:
             policy = None if r.policy is None else dataclasses.replace(r.policy, t0=query.stamp)
             self.last_miss = ''
             return self._in_force(dataclasses.replace(r, plan=plan, policy=policy), query)
-        nearest = self._nearest(r, query)
-        if r is not None and nearest is not None and nearest[1] <= self.off_plan_basin:
-            # Known late: the recovery plan re-timed to where the arm is on it; off it (the
-            # healthy joints held instead of following the plan meanwhile), its feedback
-            # gains take the arm back while the re-plan from the measured state, asked at
-            # once, is computed — far sooner than a plan from scratch.
-            assert r.policy is not None
-            tau, distance = nearest
-            policy = dataclasses.replace(r.policy, t0=query.stamp - tau)
-            if distance <= 1.0:
+        tolerance = (self.q_tol, self.v_tol_fault)
+        late = locate_late(r, query, tolerance, self.x_tol, self.anchor_window)
+        if late is not None and late.usable(self.off_plan_basin):
+            # Known late: the recovery plan re-timed to where the arm is on it, re-planned
+            # from the measured state at once (uosc_ros.reactions.late_failure).
+            if late.on_plan:
                 self.anchored += 1
                 self.last_miss = ''
             else:
                 self.off_plan += 1
                 self.last_miss = (
-                    f'known {1e3 * tau:.0f} ms late, {distance:.2g} tolerances off the '
-                    'precomputed plan: tracked, re-planned at once'
+                    f'known {1e3 * late.late:.0f} ms late, {late.distance:.2g} tolerances off '
+                    'the precomputed plan: tracked, re-planned at once'
                 )
-            return self._in_force(dataclasses.replace(r, policy=policy), query)
+            return self._in_force(late.reaction, query)
         self.last_miss = (
             'none precomputed'
             if r is None
             else f'moved since: |dq| {np.max(np.abs(r.q - q)):.3g} rad, '
             f'|dv| {np.max(np.abs(r.v - v)):.3g} rad/s, |dx| {np.linalg.norm(r.x - x):.3g} m'
-            + ('' if nearest is None else f', {nearest[1]:.2g} tolerances off the plan')
+            + ('' if late is None else f', {late.distance:.2g} tolerances off the plan')
         )
         self._ask(query)
         return None
-
-    def _nearest(self, r: Reaction | None, query: ReactionQuery) -> tuple[float, float] | None:
-        """Where on a precomputed recovery plan the arm is (τ ≤ ``anchor_window`` after its
-        start, distance in units of ``q_tol`` and ``v_tol_fault``), if it is one for this
-        target; None otherwise."""
-        if r is None or r.policy is None or np.linalg.norm(r.x - query.x) > self.x_tol:
-            return None
-        tolerance = (self.q_tol, self.v_tol_fault)
-        return r.policy.nearest(query.q, query.v, tolerance, self.anchor_window)
 
     def _ask(self, query: ReactionQuery) -> None:
         """An urgent reaction from this state (ahead of any precomputation)."""

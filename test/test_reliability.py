@@ -45,7 +45,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from uosc_ros.config import COMAN_JOINTS, SupervisorConfig
 from uosc_ros.emulator.config import load_emulator_config
-from uosc_ros.nodes.ros_util import command_qos, fault_mask_qos, sensor_qos
+from uosc_ros.nodes.ros_util import TRACE_DIR_ENV, command_qos, fault_mask_qos, sensor_qos
 from uosc_ros.resources import urdf_path
 
 JOINTS = list(COMAN_JOINTS)
@@ -235,11 +235,13 @@ class Rig:
         self.starts = 0
         self.startup: dict[int, np.ndarray] = {}  # lockstep: effort by stamp from the start
 
-    def start(self, role: str, module: str, *ros_args: str) -> None:
+    def start(
+        self, role: str, module: str, *ros_args: str, env_extra: dict[str, str] | None = None
+    ) -> None:
         self.stop(role)
         self.starts += 1
         self.logs[role] = self.tmp / f'{role}-{self.starts}.log'
-        self.procs[role] = start_node(module, *ros_args, log=self.logs[role])
+        self.procs[role] = start_node(module, *ros_args, log=self.logs[role], env_extra=env_extra)
 
     def running(self, role: str) -> bool:
         return role in self.procs and self.procs[role].poll() is None
@@ -314,6 +316,17 @@ class CpuWatch:
         )
         own = sum(t - self.own0.get(pid, 0.0) for pid, t in self._own().items())
         return max(busy - own, 0.0) / max(time.monotonic() - self.t0, 1e-9)
+
+
+def traced_states(trace: Path) -> list[tuple[int, int, np.ndarray, np.ndarray, np.ndarray]]:
+    """Every state the emulator published, from its trace, as the probe records them:
+    (stamp [ns], publication time [ns], q, q̇, effort), by stamp."""
+    with np.load(trace / 'arm_emulator_steps.npz') as steps:
+        assert int(steps['dropped']) == 0, 'the emulator trace was full'
+        rows = zip(steps['stamp_ns'], steps['pub_ns'], steps['q'], steps['v'], steps['effort'],
+                   strict=True)  # fmt: skip
+        out = [(int(k), int(p), np.array(q), np.array(v), np.array(e)) for k, p, q, v, e in rows]
+    return sorted(out, key=lambda row: row[0])
 
 
 def steps_at(reports: list[Diag], t: int) -> int:
@@ -891,9 +904,12 @@ def realtime_rig(probe: Probe, tmp_path: Path) -> Iterator[Rig]:
 
 @pytest.mark.flaky(reruns=1)  # a probe keeping up with 1 kHz on a shared VM: docs/testing.md
 class TestRealtime:
-    def _start_emulator(self, rig: Rig, probe: Probe) -> int:
+    def _start_emulator(self, rig: Rig, probe: Probe, trace: Path | None = None) -> int:
+        """The realtime emulator; with ``trace`` it records every state it publishes there
+        (written when it stops: :func:`traced_states`)."""
+        env = None if trace is None else {TRACE_DIR_ENV: str(trace)}
         rig.start('emulator', EMULATOR, '-p', 'clock_mode:=realtime',
-                  '-p', 'node.diagnostics_period:=0.02')  # fmt: skip
+                  '-p', 'node.diagnostics_period:=0.02', env_extra=env)  # fmt: skip
         return rig.wait_up(probe, 'emulator')
 
     def _start_controller(self, rig: Rig, probe: Probe) -> int:
@@ -989,17 +1005,16 @@ class TestRealtime:
         ramp from 0 N·m: every effort applied after the release is at most the ramp's
         1 N·m per tick times the ticks the controller can have run by then (one per state
         stamped after it was up, one per 1 ms deadline, plus the one queued at its start)."""
+        trace = realtime_rig.tmp / 'trace'
+        self._start_emulator(realtime_rig, probe, trace=trace)
         self._ensure_flowing(realtime_rig, probe)
         t_start = probe.now_ns()
         assert probe.call(Trigger, '/uosc_controller/start_triangle', Trigger.Request()).success
-        # Moving, as the probe hears it (behind under load: wait for states, not time).
-        assert probe.pump(
-            10.0,
-            until=lambda: any(s[1] > t_start and np.abs(s[3]).max() > 0.01
-                              for s in probe.states[-200:]),
-        ), 'the triangle does not move the arm'  # fmt: skip
-        probe.pump(0.3)
-        speed_before = max(float(np.abs(s[3]).max()) for s in probe.states[-200:])
+        # The arm's states come from the emulator's trace when it stops: this probe, a
+        # Python subscriber at 1 kHz on a loaded machine, works through its backlog seconds
+        # behind the arm. The waits are on wall time (realtime: the arm's time) and on the
+        # emulator's /diagnostics (every 20 ms, which the probe keeps up with).
+        probe.pump(0.6)
         t_kill = probe.now_ns()
         realtime_rig.kill('controller')
         assert probe.pump(
@@ -1010,16 +1025,7 @@ class TestRealtime:
         t_brake = next(
             d.t for d in probe.emu if d.t > t_kill and d.values['brakes_engaged'] == 'True'
         )
-        # 0.3 s of braked states (the probe, behind under load, may take a while to get them)
-        assert probe.pump(
-            10.0, until=lambda: bool(probe.states) and probe.states[-1][0] > t_brake + 300_000_000
-        ), 'no joint state 0.3 s after the brakes reached the probe'
-        after = [s for s in probe.states if s[0] > t_kill]
-        assert after, 'no joint state after the kill'
-        moving = [s[0] for s in after if np.abs(s[3]).max() >= STILL]
-        still = max(moving) if moving else t_kill  # at rest from here to the restart
-        creep = float(np.abs(after[-1][3]).max())
-        assert creep < STILL, creep
+        probe.pump(0.5)  # braked states, 0.3 s of them at least
         for d in probe.emu:
             assert (d.values['brakes_engaged'] == 'True') == (
                 int(d.values['stale_steps']) >= WATCHDOG_STEPS
@@ -1036,8 +1042,20 @@ class TestRealtime:
         t_release = next(d.t for d in probe.emu
                          if d.t > t_up and d.values['brakes_engaged'] == 'False')  # fmt: skip
         assert probe.pump(10.0, until=lambda: len(probe.commands) > n_cmd + 300)
+        probe.pump(0.3)  # states after the release
+        assert probe.ctl[-1].values['safe_mode_reason'] == ''
+        realtime_rig.stop('emulator')  # writes its trace
+        states = traced_states(trace)
         new = probe.commands[n_cmd:]
         t_first = new[0][0]
+        speed_before = max(
+            float(np.abs(s[3]).max()) for s in states if t_start + 300_000_000 < s[0] <= t_kill
+        )
+        after = [s for s in states if t_kill < s[0] <= t_brake + 300_000_000]
+        assert after[-1][0] > t_brake + 250_000_000, 'no braked states 0.3 s after the brakes'
+        moving = [s[0] for s in after if np.abs(s[3]).max() >= STILL]
+        still = max(moving) if moving else t_kill  # at rest from here to the restart
+        creep = float(np.abs(after[-1][3]).max())
         print(f'\nkill controller: |q̇| before {speed_before:.3f} rad/s; brakes reported '
               f'{(t_brake - t_kill) * 1e-6:.0f} ms after SIGKILL, |q̇| < {STILL} rad/s after '
               f'{(still - t_kill) * 1e-6:.0f} ms (creep under the brakes {creep:.4f} rad/s); '
@@ -1046,23 +1064,23 @@ class TestRealtime:
               f'first command here {(t_first - t_up) * 1e-6:.0f} ms after up; '
               f'foreign load {watch.foreign():.2f} cores')  # fmt: skip
         assert speed_before > 0.01  # the arm was moving when the controller died
+        assert creep < STILL, creep
         # The watchdog counts physics steps (checked above on every report); so does this
         # bound (in wall time a publisher may stall when its subscriber's process died).
         still_steps = steps_at(probe.emu, still) - steps_at(probe.emu, t_brake)
         assert still_steps <= STILL_STEPS, still_steps
         check_commands(new)
-        # The restarted controller ramps from 0 N·m, on every state recorded after the
-        # release (the start-up ramp tick by tick, by stamp: the lockstep test). A state
-        # stamped s applied a command of tick n ≤ (s − t_up)/dt + 3 (+1: the newest state
-        # queued before the node spun); holding this arm needs far more than the first ticks.
-        restarted = [s for s in probe.states if s[0] > t_release]
-        assert restarted, 'no joint state after the release'
+        # The restarted controller ramps from 0 N·m, on every state after the release (the
+        # start-up ramp tick by tick, by stamp: the lockstep test). A state stamped s applied
+        # a command of tick n ≤ (s − t_up)/dt + 3 (+1: the newest state queued before the
+        # node spun); holding this arm needs far more than the first ticks.
+        restarted = [s for s in states if s[0] > t_release]
+        assert len(restarted) > 100, 'no joint state after the release'
         for stamp, _, _, _, effort in restarted:
             ticks = (stamp - t_up) * 1e-9 / DT + 4
             assert np.abs(effort).max() <= STEP * ticks + TOL, (stamp, effort, ticks)
         assert np.abs(gravity(restarted[-1][2])).max() > 5 * STEP
         check_ramp(new, 'restart')
-        assert probe.ctl[-1].values['safe_mode_reason'] == ''
         # The resume in the arm's own time: steps from the last report before up to the
         # report of the release (the wall-time figure is printed above).
         up_steps = max(int(d.values['steps']) for d in probe.emu if d.t <= t_up)

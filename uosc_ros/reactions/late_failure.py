@@ -8,8 +8,8 @@ nearest to where they are. If they are within ``OFF_PLAN_BASIN`` tolerances of i
 the plan is taken re-timed to have started τ ago: its Riccati feedback takes the healthy
 joints back onto it while a re-plan from the measured state is computed. A first plan
 from scratch instead leaves the arm to the QP alone for its solve time, and arrives for a
-state the arm has long left (offline, elbow or wrist pitch at q₀, the mask 10–60 ms late,
-0.5 s latency: 48–61 cm RMS from scratch, 0.8–1.8 cm taken late; docs/recovery.md). The
+state the arm has long left (offline, elbow or wrist pitch at q₀, the mask 20–50 ms late,
+0.5 s latency: 58–69 cm RMS from scratch, 0.8–1.2 cm taken late; docs/recovery.md § 6). The
 worker process and the inline source of the offline runner both decide with
 :func:`locate_late`.
 """

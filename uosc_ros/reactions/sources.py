@@ -92,6 +92,11 @@ class InlineRecovery(ReactionSource):
         self.late: LateStart | None = None  # a precomputed plan taken for a failure known late
         self._ticks = 0
 
+    @property
+    def waiting(self) -> bool:
+        """A plan was asked for and has not arrived (the first plan from scratch, a re-plan)."""
+        return self._pending is not None
+
     def _arrival(self, stamp: float, took: float) -> float:
         delay = took if self.latency is None else self.latency
         return stamp + float(np.ceil(delay / TICK - 1e-9) * TICK)

@@ -8,6 +8,8 @@ equilibrium under those torques stays there).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -16,7 +18,12 @@ from uosc_ros.emulator.arm import ArmEmulator
 from uosc_ros.emulator.config import EmulatorConfig
 from uosc_ros.errors import MalformedInputError
 from uosc_ros.model import RobotModel
-from uosc_ros.reactions.equilibrium import EquilibriumKind, EquilibriumQuery, EquilibriumSettings
+from uosc_ros.reactions.equilibrium import (
+    Equilibrium,
+    EquilibriumKind,
+    EquilibriumQuery,
+    EquilibriumSettings,
+)
 from uosc_ros.reactions.equilibrium_search import EquilibriumFinder
 from uosc_ros.resources import urdf_path
 
@@ -169,3 +176,33 @@ def test_bad_queries_are_errors(model: RobotModel) -> None:
         finder.find(EquilibriumQuery(_failed(ELBOW), Q0[:6], None))
     with pytest.raises(MalformedInputError):
         finder.find(EquilibriumQuery(_failed(ELBOW), Q0, np.array([np.nan, 0.0, 0.0])))
+
+
+def test_among_equilibria_that_reach_the_target_one_off_the_stops_comes_first(
+    model: RobotModel, finder: EquilibriumFinder
+) -> None:
+    """The ranking: within ``reach_tolerance`` of e*, an equilibrium off the stops (a plan
+    reaches it) before one on a stop (which leaves the arm to the QP alone), even when the
+    stop's is nearer and hangs; a stable one before an inverted one; and one that reaches
+    before any that does not, whatever its kind. Every candidate here is a real equilibrium
+    of the search from q₀ (the elbow's), relabelled, so only the rule can order them."""
+    found = finder.find(EquilibriumQuery(_failed(ELBOW), Q0, model.ee_position(Q0))).best
+    assert found is not None
+    tol = finder.settings.reach_tolerance
+
+    def labelled(kind: EquilibriumKind, error: float, distance: float) -> Equilibrium:
+        stops = np.zeros(7, dtype=np.int8)
+        if kind is EquilibriumKind.ON_STOP:
+            stops[ELBOW] = 1
+        return dataclasses.replace(
+            found, kind=kind, hand_error=error, distance=distance, stops=stops
+        )
+
+    on_stop = labelled(EquilibriumKind.ON_STOP, 0.0, 0.1)
+    inverted = labelled(EquilibriumKind.INVERTED, 0.5 * tol, 0.3)
+    hanging = labelled(EquilibriumKind.HANGING, 0.5 * tol, 0.5)
+    far = labelled(EquilibriumKind.HANGING, 3.0 * tol, 0.05)
+    ranked = finder._rank([far, on_stop, inverted, hanging])
+    names = {id(c): n for c, n in ((hanging, 'hanging'), (inverted, 'inverted'),
+                                   (on_stop, 'on_stop'), (far, 'far'))}  # fmt: skip
+    assert [names[id(c)] for c in ranked] == ['hanging', 'inverted', 'on_stop', 'far']

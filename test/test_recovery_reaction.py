@@ -9,6 +9,7 @@ state and hand position, and the equilibrium conditions checked with Pinocchio.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -17,12 +18,15 @@ import pytest
 
 from uosc_ros.config import ControllerConfig, Mode, load_controller_config
 from uosc_ros.core.controller import ControllerCore
-from uosc_ros.core.reaction import ReactionQuery
+from uosc_ros.core.reaction import Reaction, ReactionChoice, ReactionQuery
 from uosc_ros.emulator.arm import ArmEmulator
 from uosc_ros.emulator.config import EmulatorConfig
 from uosc_ros.factory import build_core
 from uosc_ros.model import RobotModel
+from uosc_ros.reactions.late_failure import OFF_PLAN_BASIN, Q_TOL, X_TOL, qp_alone_stands
+from uosc_ros.reactions.recovery_choice import FINAL_GAIN, RMS_ALLOWANCE, prefer_qp
 from uosc_ros.reactions.recovery_policy import RecoveryPolicy
+from uosc_ros.reactions.rollout import RolloutError
 from uosc_ros.reactions.sources import InlineRecovery
 from uosc_ros.reactions.worker import ReactionWorker
 from uosc_ros.supervision.diagnostics import LoopStatistics, SupervisorDiagnostics
@@ -278,3 +282,77 @@ def test_a_failure_known_late_takes_the_precomputed_plan_near_it_and_replans() -
         assert 'tolerances off the plan' in worker.diagnostics()['fault_reaction_miss']
     finally:
         worker.close()
+
+
+SHOULDER_PITCH = 0
+
+
+def test_the_qp_alone_is_taken_where_rollouts_predict_it_holds_the_hand_better() -> None:
+    """RShSag failing at q₀: the recovery's plan to its equilibrium is predicted (rollouts on
+    the model, 3 s) to swing the hand where the dynamics QP alone holds it: the reaction is
+    the QP alone (no policy; ``choice.use_plan`` False) and no re-plan is asked. Checked
+    against pybullet closing the loop: the hand's RMS error is within 0.5 cm of the run
+    with fault plans off (the QP alone itself), and the rollout's prediction of the QP
+    alone's RMS is within 0.5 cm of what pybullet measured. The elbow, where the QP alone
+    loses the arm, keeps its plan (predicted RMS below the QP's)."""
+    config = recovery_config()
+    core = build_core(config, reactions='none')
+    source = InlineRecovery(RecoveryPolicy(config, core.model), latency=0.05)
+    core.set_reaction_source(source)
+    ranked = run_failure(core, SHOULDER_PITCH, 3.0)
+    reaction = core.reaction_status.reaction
+    assert reaction is not None and reaction.choice is not None
+    assert not reaction.choice.use_plan and reaction.policy is None
+    assert ranked['recovering'] == 0 and source.replans == 0 and not source.solve_times
+    alone = build_core(load_controller_config(
+        mode='dynamics_qp', osc={'kpj': 0.0}, fault_plan={'enabled': False},
+        dynamics_qp={'task_weight': (100.0, 100.0, 100.0)},
+    ), reactions='none')  # fmt: skip
+    qp = run_failure(alone, SHOULDER_PITCH, 3.0)
+    errors, qp_errors = ranked['errors'], qp['errors']
+    assert isinstance(errors, np.ndarray) and isinstance(qp_errors, np.ndarray)
+    rms = float(np.sqrt(np.mean(errors**2)))
+    qp_rms = float(np.sqrt(np.mean(qp_errors**2)))
+    assert rms <= qp_rms + 5e-3, (rms, qp_rms)
+    assert abs(reaction.choice.rms_qp - qp_rms) < 5e-3, (reaction.choice, qp_rms)
+    una = np.zeros(7, dtype=bool)
+    una[ELBOW] = True
+    x0 = core.model.ee_position(Q0)
+    elbow = source.policy.start(ReactionQuery(Q0, np.zeros(7), x0, None, una, 0.3))
+    assert elbow.choice is not None and elbow.choice.use_plan and elbow.policy is not None
+    assert elbow.choice.rms_plan < elbow.choice.rms_qp
+
+
+def test_a_qp_alone_choice_stands_for_a_failure_known_late_at_the_same_posture() -> None:
+    """``qp_alone_stands``: a precomputed QP-alone choice is taken however late the failure
+    is known (nothing to re-time) while the hand target is the same and the arm within
+    ``OFF_PLAN_BASIN`` × ``Q_TOL`` of the posture it was chosen at; a plan choice, another
+    target or an arm moved further are not."""
+    una = np.zeros(7, dtype=bool)
+    una[SHOULDER_PITCH] = True
+    x0 = np.array([0.3, -0.2, 0.1])
+    chosen = Reaction(una.tobytes(), Q0.copy(), np.zeros(7), x0, 0.3, None,
+                      ReactionChoice(False, 0.02, 0.001, 0.4), 0.5)  # fmt: skip
+    query = ReactionQuery(Q0 + 0.05, np.full(7, 0.8), x0.copy(), None, una, 0.35)
+    assert qp_alone_stands(chosen, query, X_TOL)
+    plan = dataclasses.replace(chosen, choice=ReactionChoice(True, 0.001, 0.02, 0.4))
+    assert not qp_alone_stands(plan, query, X_TOL)
+    assert not qp_alone_stands(dataclasses.replace(chosen, choice=None), query, X_TOL)
+    moved_target = dataclasses.replace(query, x=x0 + 2 * X_TOL)
+    assert not qp_alone_stands(chosen, moved_target, X_TOL)
+    moved_arm = dataclasses.replace(query, q=Q0 + 1.01 * OFF_PLAN_BASIN * Q_TOL)
+    assert not qp_alone_stands(chosen, moved_arm, X_TOL)
+
+
+def test_the_lower_predicted_rms_wins_unless_the_plan_buys_a_better_end_cheaply() -> None:
+    """``prefer_qp``: the QP alone when its predicted RMS is lower, except where the plan's
+    RMS is within RMS_ALLOWANCE of it and the plan ends FINAL_GAIN nearer the target; the
+    plan whenever its RMS is lower, whatever the end."""
+    qp = RolloutError(0.02, 0.05)
+    assert not prefer_qp(RolloutError(0.01, 0.2), qp)  # lower RMS
+    assert prefer_qp(RolloutError(0.03, 0.05), qp)  # higher RMS, no better end
+    cheap = RolloutError(0.02 + 0.5 * RMS_ALLOWANCE, 0.05 - 2 * FINAL_GAIN)
+    assert not prefer_qp(cheap, qp)
+    dear = RolloutError(0.02 + 2 * RMS_ALLOWANCE, 0.0)
+    assert prefer_qp(dear, qp)
+    assert prefer_qp(RolloutError(0.02 + 0.5 * RMS_ALLOWANCE, 0.05 - 0.5 * FINAL_GAIN), qp)

@@ -112,6 +112,8 @@ class ReactionChoice:
     rms_plan: float  # [m] predicted RMS hand error tracking the plan
     rms_qp: float  # [m] predicted RMS hand error of the one-step QP alone
     rollout_time: float  # [s] wall time of both rollouts
+    final_plan: float = float('nan')  # [m] predicted hand error at the rollouts' end
+    final_qp: float = float('nan')
 
 
 @dataclass(frozen=True)

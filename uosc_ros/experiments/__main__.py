@@ -109,6 +109,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--after', type=float, default=None, help='at most this long after failures')
     p.add_argument('--tag', default='grid', help='name of the results and table files')
     p.add_argument(
+        '--random',
+        type=int,
+        default=None,
+        metavar='N',
+        help='N single-joint cases at random postures (COMAN+ and Panda in turn) instead of '
+        "the file's postures and cases",
+    )
+    p.add_argument('--seed', type=int, default=0, help='seed of --random')
+    p.add_argument(
         '--latency',
         type=float,
         default=None,

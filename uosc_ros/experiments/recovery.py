@@ -37,6 +37,7 @@ from uosc_ros.experiments.compare_spec import (
     compare_spec_from_mapping,
 )
 from uosc_ros.experiments.controllers import CoreController
+from uosc_ros.experiments.random_grid import random_cases
 from uosc_ros.experiments.runner import controller_config, make_trajectory
 from uosc_ros.experiments.scenarios import RunSpec
 from uosc_ros.experiments.simulate import Setup, simulate
@@ -79,11 +80,23 @@ class RecoveryResult:
         return self.final <= self.e_star + TOLERANCE
 
 
-def load_recovery_spec(path: str | Path | None = None) -> CompareSpec:
-    """The grid of ``config/scenarios/recovery.yaml`` (or ``path``) as a comparison."""
+def load_recovery_spec(
+    path: str | Path | None = None, random: tuple[int, int] | None = None
+) -> CompareSpec:
+    """The grid of ``config/scenarios/recovery.yaml`` (or ``path``) as a comparison.
+
+    :param random: (N, seed): instead of the file's postures and cases, N random
+        single-joint cases (:mod:`uosc_ros.experiments.random_grid`) under its rows.
+    """
     p = Path(path) if path is not None else config_path('scenarios') / 'recovery.yaml'
     data = dict(yaml.safe_load(p.read_text()) or {})
-    return compare_spec_from_mapping(expand(data), source=str(p))
+    if random is None:
+        return compare_spec_from_mapping(expand(data), source=str(p))
+    count, seed = random
+    fixed = ('postures', 'joints', 'after', 'fail_time', 'robots', 'cases')
+    out = {k: v for k, v in data.items() if k not in fixed}
+    out['cases'] = random_cases(data, count, seed)
+    return compare_spec_from_mapping(out, source=f'{p} (random: {count} cases, seed {seed})')
 
 
 def expand(data: Mapping[str, Any]) -> dict[str, Any]:

@@ -81,7 +81,8 @@ def write_results(results: Sequence[RecoveryResult], out: Path, tag: str) -> Pat
 
 def recovery_command(args: argparse.Namespace) -> int:
     """``uosc-experiments recovery``: run the grid (or some of it), write its tables."""
-    spec = load_recovery_spec(args.spec)
+    random = None if args.random is None else (args.random, args.seed)
+    spec = load_recovery_spec(args.spec, random)
     if args.after is not None or args.cases:
         spec = spec.shortened(args.after if args.after is not None else 1e9, args.cases)
     rows = args.rows

@@ -29,8 +29,9 @@ potential). K positive definite: the failed links hang below their joints (``HAN
 an eigenvalue below −``stiffness_tol``: balanced over the joint, an inverted pendulum held
 only through the coupling (``INVERTED``); otherwise ``NEUTRAL`` (a centre of mass on its
 joint axis). A failed joint on its stop is ``ON_STOP``. Among the candidates within
-``reach_tolerance`` of the best hand error e*, a stable one (hanging, on a stop, neutral) is
-preferred to an inverted one, then the nearest.
+``reach_tolerance`` of the best hand error e*, one off the stops is preferred (a plan reaches
+it; a goal on a stop leaves the arm to the QP alone), then a stable one (hanging, neutral)
+to an inverted one, then the nearest.
 """
 
 from __future__ import annotations
@@ -254,9 +255,10 @@ class EquilibriumFinder:
         e_star = min(c.hand_error for c in found)
         tol = self.settings.reach_tolerance
 
-        def key(c: Equilibrium) -> tuple[bool, bool, float, float]:
+        def key(c: Equilibrium) -> tuple[bool, bool, bool, float, float]:
             reaches = c.hand_error <= e_star + tol
-            return (not reaches, not c.kind.stable, c.distance, c.hand_error)
+            on_stop = c.kind is EquilibriumKind.ON_STOP
+            return (not reaches, on_stop, not c.kind.stable, c.distance, c.hand_error)
 
         return sorted(found, key=key)
 

@@ -57,6 +57,18 @@ class LateStart:
         return self.swing <= basin and self.late < self.window - 0.5e-3
 
 
+def qp_alone_stands(r: Reaction | None, query: ReactionQuery, x_tol: float) -> bool:
+    """``r`` is the QP alone chosen by rollouts for this failure
+    (:mod:`~uosc_ros.reactions.recovery_choice`), for the hand target of ``query`` (within
+    ``x_tol`` [m]) and a posture within ``OFF_PLAN_BASIN`` × ``Q_TOL`` of it: it stands
+    however late the failure is known, since the QP alone is what ran meanwhile on the
+    healthy joints' side (no plan to re-time, nothing to solve from scratch)."""
+    if r is None or r.choice is None or r.choice.use_plan:
+        return False
+    near = float(np.max(np.abs(r.q - query.q))) <= OFF_PLAN_BASIN * Q_TOL
+    return near and float(np.linalg.norm(r.x - query.x)) <= x_tol
+
+
 def locate_late(
     r: Reaction | None,
     query: ReactionQuery,

@@ -25,6 +25,7 @@ from uosc_ros.core.reaction import (
     ReactionQuery,
     ReactionSource,
 )
+from uosc_ros.core.recovery_plan import RecoveryPlan
 from uosc_ros.model import RobotModel
 from uosc_ros.reactions.planner import FaultPlanner
 from uosc_ros.reactions.rollout import rollout_error
@@ -39,10 +40,11 @@ class FixedReaction(ReactionSource):
 
     def __init__(self) -> None:
         self.plan: JointPlan | None = None
+        self.policy: RecoveryPlan | None = None  # a recovery plan's feedback policy
 
     def request(self, query: ReactionQuery) -> Reaction:
         return Reaction(query.unactuated.tobytes(), query.q, query.v, query.x, query.stamp,
-                        self.plan, None, 0.0)  # fmt: skip
+                        self.plan, None, 0.0, policy=self.policy)  # fmt: skip
 
     def poll(self, query: ReactionQuery) -> Reaction:
         return self.request(query)

@@ -50,9 +50,13 @@ class RecoveryLaw(enum.Enum):
     WAIT = 'wait'  # no plan yet: the dynamics QP alone, as before the recovery
 
 
-def recovery_law(status: RecoveryStatus | None, plan: RecoveryPlan | None) -> RecoveryLaw:
-    """The law for a session's status and its newest plan (None: none ready)."""
-    if status is not None and bool(np.any(status.equilibrium.stops != 0)):
+def recovery_law(
+    status: RecoveryStatus | None, plan: RecoveryPlan | None, plan_stop_goals: bool = False
+) -> RecoveryLaw:
+    """The law for a session's status and its newest plan (None: none ready); a goal on a
+    stop is ``STOP`` unless ``plan_stop_goals`` (then its plan, where there is one)."""
+    on_stop = status is not None and bool(np.any(status.equilibrium.stops != 0))
+    if on_stop and (plan is None or not plan_stop_goals):
         return RecoveryLaw.STOP
     return RecoveryLaw.WAIT if plan is None else RecoveryLaw.PLAN
 

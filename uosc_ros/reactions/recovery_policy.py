@@ -7,6 +7,13 @@ at the failure), ``replan`` re-plans a started session from a measured state. Th
 a :class:`~uosc_ros.core.reaction.Reaction` whose ``policy`` is the plan to track when the
 session's law is ``PLAN``, and None for ``STOP`` (a goal on a stop) and when no plan exists
 (the dynamics QP alone); its ``recovery`` note carries e* for the diagnostics.
+
+With ``fault_plan.select`` a plan solved at rest (the worker's precomputation, a failure of
+an arm at rest) is ranked against the QP alone by rollouts on the model
+(:mod:`~uosc_ros.reactions.recovery_choice`); the QP alone predicted better is the answer
+(``policy`` None, ``choice`` says why) and the session is not re-planned. A failure while
+moving takes its plan unranked: the QP alone already runs while that plan is solved, and
+ranking it would make the arm wait twice as long for it.
 """
 
 from __future__ import annotations
@@ -16,7 +23,7 @@ import time
 import numpy as np
 
 from uosc_ros.config import ControllerConfig
-from uosc_ros.core.reaction import Reaction, ReactionQuery, RecoveryNote
+from uosc_ros.core.reaction import Reaction, ReactionChoice, ReactionQuery, RecoveryNote
 from uosc_ros.model import RobotModel
 from uosc_ros.reactions.equilibrium_search import EquilibriumFinder
 from uosc_ros.reactions.policy import TargetPreview
@@ -27,8 +34,10 @@ from uosc_ros.reactions.receding import (
     RecoverySettings,
     recovery_law,
 )
+from uosc_ros.reactions.recovery_choice import RecoveryRanking
 from uosc_ros.reactions.recovery_planner import RecoveryPlanner
 from uosc_ros.reactions.recovery_settings import PlanResult, RecoveryPlanSettings
+from uosc_ros.types import TaskTarget
 
 MOVING_SPEED = 0.05  # [rad/s] above this a failure is "while moving": a short first plan
 MOVING_ITERATIONS = 20  # box-FDDP iterations of that first plan
@@ -52,10 +61,14 @@ class RecoveryPolicy:
         )
         self.planner = RecoveryPlanner(self.model, plan)
         self.finder = EquilibriumFinder(self.model)
+        # A plan to a goal on a stop (its model has no stop) is kept only where the rollouts,
+        # which have the stops, predict it beats the QP alone.
         self.settings = RecoverySettings(
-            replan_period=fp.replan_period, unreachable_error=fp.unreachable_error
-        )
+            replan_period=fp.replan_period, unreachable_error=fp.unreachable_error,
+            plan_stop_goals=fp.select,
+        )  # fmt: skip
         self.sessions: dict[bytes, RecoverySession] = {}
+        self.ranking = RecoveryRanking(config, self.model) if fp.select else None
 
     def start(self, query: ReactionQuery, preview: TargetPreview | None = None) -> Reaction:
         """A new session for ``query.unactuated`` from the state of ``query``.
@@ -71,6 +84,9 @@ class RecoveryPolicy:
         def targets(t: float) -> np.ndarray:
             return held if preview is None else preview(t).x
 
+        def task_targets(t: float) -> TaskTarget:
+            return TaskTarget(held) if preview is None else preview(t)
+
         moving = float(np.max(np.abs(v))) > MOVING_SPEED
         previous = self.sessions.get(key)
         hint = None
@@ -80,7 +96,12 @@ class RecoveryPolicy:
         iterations = MOVING_ITERATIONS if moving else None
         result = session.start(q, v, query.stamp, una, targets, iterations, hint)
         self.sessions[key] = session
-        return self._reaction(key, (q, v, held, query.stamp), session, result, begin)
+        choice = None
+        law = recovery_law(session.status, result.plan, self.settings.plan_stop_goals)
+        if self.ranking is not None and not moving and law is RecoveryLaw.PLAN:
+            assert result.plan is not None  # the PLAN law has one
+            choice = self.ranking.choose(result.plan, query, task_targets)
+        return self._reaction(key, (q, v, held, query.stamp), session, result, begin, choice)
 
     def replan(
         self, key: bytes, state: tuple[np.ndarray, np.ndarray, np.ndarray, float], plan_t0: float
@@ -108,11 +129,20 @@ class RecoveryPolicy:
         session: RecoverySession,
         result: PlanResult,
         begin: float,
+        choice: ReactionChoice | None = None,
     ) -> Reaction:
         q, v, x, stamp = state
         status = session.status
-        law = recovery_law(status, result.plan)
+        law = recovery_law(status, result.plan, self.settings.plan_stop_goals)
         policy = result.plan if law is RecoveryLaw.PLAN else None
+        ranked = ''
+        if choice is not None:
+            ranked = (
+                f', ranked {"plan" if choice.use_plan else "QP alone"} (predicted RMS plan '
+                f'{100 * choice.rms_plan:.2f} / QP {100 * choice.rms_qp:.2f} cm)'
+            )
+            if not choice.use_plan:
+                policy = None
         if status is None:
             note = RecoveryNote(float('inf'), True, f'no recovery: {result.detail}')
         else:
@@ -122,7 +152,7 @@ class RecoveryPolicy:
                 status.e_star,
                 degraded,
                 f'recoverable: e* = {100 * status.e_star:.2f} cm, goal {status.goal.value} '
-                f'({kind}), law {law.value}, plan {result.status.value}',
+                f'({kind}), law {law.value}, plan {result.status.value}{ranked}',
             )
-        return Reaction(key, np.array(q), np.array(v), np.array(x), stamp, None, None,
+        return Reaction(key, np.array(q), np.array(v), np.array(x), stamp, None, choice,
                         time.perf_counter() - begin, policy=policy, recovery=note)  # fmt: skip

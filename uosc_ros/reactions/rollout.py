@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -11,6 +12,14 @@ from uosc_ros.types import TaskTarget
 
 ROLLOUT_DT = 1e-3  # [s] control tick of the rollouts that choose the reaction
 IMPACT_TOL = 1e-12  # [rad/s] speed into a stop left after an impact, as round-off
+
+
+@dataclass(frozen=True)
+class RolloutError:
+    """The hand error of a rollout [m]: RMS over it, and at its last tick."""
+
+    rms: float
+    final: float
 
 
 def rollout_error(
@@ -22,7 +31,20 @@ def rollout_error(
     duration: float,
     dt: float = ROLLOUT_DT,
 ) -> float:
-    """RMS hand error [m] of ``core`` closing the loop on its own model for ``duration``.
+    """RMS hand error [m] of ``core`` closing the loop on its own model (:func:`rollout`)."""
+    return rollout(core, q, v, targets, t0, duration, dt).rms
+
+
+def rollout(
+    core: ControllerCore,
+    q: np.ndarray,
+    v: np.ndarray,
+    targets: Callable[[float], TaskTarget],
+    t0: float,
+    duration: float,
+    dt: float = ROLLOUT_DT,
+) -> RolloutError:
+    """The hand error of ``core`` closing the loop on its own model for ``duration``.
 
     The arm is Pinocchio's ABA under the core's torque, integrated with semi-implicit Euler
     at ``dt``. A joint that reaches a position limit is put on it and stopped by an
@@ -37,19 +59,20 @@ def rollout_error(
     lower, upper = model.limits.lower, model.limits.upper
     q, v = np.array(q, dtype=float), np.array(v, dtype=float)
     n = max(int(round(duration / dt)), 1)
-    total = 0.0
+    total = last = 0.0
     for i in range(n):
         t = t0 + i * dt
         target = targets(t)
         out = core.step(q, v, target, stamp=t)
-        total += float(np.sum((out.x - target.x) ** 2))
+        last = float(np.sum((out.x - target.x) ** 2))
+        total += last
         v += dt * model.forward_dynamics(q, v, out.tau)
         stop_impacts(core.state.A, q, v, lower, upper)  # resting on a stop: before q moves
         q += dt * v
         if np.any(q < lower) or np.any(q > upper):  # arriving at a stop
             np.clip(q, lower, upper, out=q)
             stop_impacts(core.state.A, q, v, lower, upper)
-    return float(np.sqrt(total / n))
+    return RolloutError(float(np.sqrt(total / n)), float(np.sqrt(last)))
 
 
 def stop_impacts(

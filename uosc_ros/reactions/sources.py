@@ -20,7 +20,14 @@ from dataclasses import replace
 import numpy as np
 
 from uosc_ros.core.reaction import Reaction, ReactionQuery, ReactionSource
-from uosc_ros.reactions.late_failure import Q_TOL, V_TOL_FAULT, X_TOL, LateStart, locate_late
+from uosc_ros.reactions.late_failure import (
+    Q_TOL,
+    V_TOL_FAULT,
+    X_TOL,
+    LateStart,
+    locate_late,
+    qp_alone_stands,
+)
 from uosc_ros.reactions.policy import ReactionPolicy, TargetPreview
 from uosc_ros.reactions.recovery_policy import MOVING_SPEED, RecoveryPolicy
 from uosc_ros.reactions.worker import OBSERVE_EVERY
@@ -114,6 +121,10 @@ class InlineRecovery(ReactionSource):
         if moving and single and self._rest is not None:  # what the worker precomputed at rest
             rest = replace(self._rest, unactuated=query.unactuated.copy())
             pre = self.policy.start(rest, self.preview)
+            if qp_alone_stands(pre, query, X_TOL):  # as the worker takes it
+                self.first_time = 0.0
+                self.last, self._pending = pre, None
+                return pre
             late = locate_late(pre, query, (Q_TOL, V_TOL_FAULT), X_TOL)
             if late is not None and late.usable():  # as the worker takes it
                 self.first_time = 0.0

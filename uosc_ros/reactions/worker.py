@@ -49,6 +49,7 @@ from uosc_ros.reactions.late_failure import (
     V_TOL_FAULT,
     X_TOL,
     locate_late,
+    qp_alone_stands,
 )
 from uosc_ros.reactions.worker_child import serve, sigint_ignored
 from uosc_ros.reactions.worker_messages import (
@@ -198,6 +199,10 @@ class ReactionWorker:
             policy = None if r.policy is None else dataclasses.replace(r.policy, t0=query.stamp)
             self.last_miss = ''
             return self._in_force(dataclasses.replace(r, plan=plan, policy=policy), query)
+        if qp_alone_stands(r, query, self.x_tol):
+            assert r is not None  # checked by qp_alone_stands
+            self.last_miss = ''
+            return self._in_force(dataclasses.replace(r, stamp=query.stamp), query)
         tolerance = (self.q_tol, self.v_tol_fault)
         late = locate_late(r, query, tolerance, self.x_tol, self.anchor_window)
         if late is not None and late.usable(self.off_plan_basin):

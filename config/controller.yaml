@@ -6,7 +6,7 @@ uosc_controller:
     urdf: ''                 # empty: the packaged urdf/coman_plus_right_arm.urdf
     joints: [RShSag, RShLat, RShYaw, RElbj, RForearmPlate, RWrj1, RWrj2]
     ee_frame: RBall
-    mode: osc                # gravity | osc | qp | dynamics_qp
+    mode: dynamics_qp        # gravity | osc (eq. 16) | qp (eq. 28-31) | dynamics_qp (docs/recovery.md)
     fault_source: both       # topic (fault_mask) | observer (detected) | both (the union)
     # torque_lower: [...]    # unset: -effort limits of the URDF [N m]
     # torque_upper: [...]    # unset: +effort limits of the URDF [N m]
@@ -25,7 +25,7 @@ uosc_controller:
       x_dd_upper: [100.0, 100.0, 100.0]
     dynamics_qp:             # one QP over joint accelerations, beyond the paper
       solver: daqp           # the same choice of solvers
-      task_weight: [1.0, 100.0, 100.0]  # diag(H) of the hand task
+      task_weight: [100.0, 100.0, 100.0]  # diag(H) of the hand task
       limit_horizon: 0.05    # [s] joint-limit look-ahead
       velocity_horizon: 0.01 # [s] look-ahead of the velocity limits
       braking_acceleration: 30.0  # [rad/s^2] deceleration assumed near a joint limit
@@ -35,14 +35,16 @@ uosc_controller:
       passive_speed_fraction: 0.8   # cap = 0.8 x the speed the others can compensate
       regularisation: 1.0e-6 # weight on q_dd
       posture_weight: 1.0e-4 # weight of the null-space posture/damping task
-    # dynamics_qp's reaction to a failure (uosc_ros.reactions): an optimal-control plan
-    # (Crocoddyl box-FDDP over the horizon) tracked as the QP's posture task, kept only if
-    # rollouts on the model predict it beats the QP alone by fault_plan.gain. The node
-    # computes it in a worker process, ahead of time while the arm rests.
+    # dynamics_qp's reaction to a failure (uosc_ros.reactions). recovery (the default): a
+    # plan to a reachable static equilibrium (Crocoddyl box-FDDP over recovery_horizon),
+    # tracked through its feedback gains and re-planned every replan_period; plan: one
+    # plan over horizon tracked as the QP's posture task. Either is kept only if rollouts
+    # on the model predict it beats the QP alone by fault_plan.gain. The node computes
+    # them in a worker process, ahead of time while the arm rests.
     fault_plan:
       enabled: true
       # precompute: [...]    # unset: every joint's failure is planned ahead at rest
-      kind: plan             # plan | recovery (a plan to a reachable equilibrium, re-planned)
+      kind: recovery         # recovery (a plan to a reachable equilibrium, re-planned) | plan
       recovery_horizon: 2.0  # [s] the recovery plan's horizon
       replan_period: 0.1     # [s] between two re-plans of a recovery
       replan_iterations: 3   # box-FDDP iterations of a re-plan

@@ -33,7 +33,7 @@ def generate_launch_description() -> LaunchDescription:
     share = FindPackageShare(PACKAGE)
     arguments = [
         DeclareLaunchArgument(
-            'mode', default_value='osc', choices=MODES, description='controller mode'
+            'mode', default_value='dynamics_qp', choices=MODES, description='controller mode'
         ),
         DeclareLaunchArgument(
             'clock_mode',

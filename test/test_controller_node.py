@@ -547,7 +547,7 @@ def test_qp_cost_is_published_in_the_qp_modes_only(ros) -> None:
     assert np.all(np.isfinite(costs)) and np.all(costs >= 0.0), costs
 
 
-PLAN = ('-p', 'fault_plan.enabled:=true', '-p', 'node.diagnostics_period:=0.05')
+PLAN = ('-p', 'mode:=osc', '-p', 'fault_plan.enabled:=true', '-p', 'node.diagnostics_period:=0.05')
 
 
 @pytest.mark.parametrize('ros', [PLAN], indirect=True)

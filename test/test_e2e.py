@@ -441,7 +441,8 @@ def test_realtime_failure_prediction_and_loop_rate(
 def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
     ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path
 ) -> None:
-    """Realtime, ``dynamics_qp`` with the fault plan: the controller's worker precomputes
+    """Realtime, ``dynamics_qp`` with today's fault plan (``fault_plan.kind: plan``; the
+    default recovery is the next tests'): the controller's worker precomputes
     the reaction to the yaw's failure while the arm rests (``fault_plan.precompute``: 1/1
     ready); RShYaw then fails and the precomputed plan is tracked at once. The hand, measured from
     the joint states with this test's own model, stays within an RMS error of 1 cm of the
@@ -455,6 +456,8 @@ def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
         'mode:=dynamics_qp',
         '-p',
         'fault_plan.enabled:=true',
+        '-p',
+        'fault_plan.kind:=plan',
         '-p',
         "fault_plan.precompute:=['RShYaw']",
         '-p',
@@ -705,7 +708,8 @@ def test_silent_shoulder_failure_is_detected_within_50_ms_and_held(
 def test_realtime_failure_recovers_through_the_recovery_plan(
     ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path, joint: str
 ) -> None:
-    """Realtime, ``dynamics_qp`` with ``fault_plan.kind: recovery``: the worker precomputes a
+    """Realtime, the controller's defaults (``dynamics_qp``, ``fault_plan.kind: recovery``),
+    only ``fault_plan.precompute`` naming the failing joint: the worker precomputes a
     recovery for the joint at rest (``fault_plan.precompute``: 1/1 ready); the elbow (or the
     wrist pitch) then fails at q₀ (where the QP alone ends 12.8 cm, or 29.9 cm, away
     offline) and the controller tracks the precomputed plan at once and the re-plans after
@@ -716,12 +720,8 @@ def test_realtime_failure_recovers_through_the_recovery_plan(
     re-plans taken."""
     node, executor = ros
     fail = node.create_client(SetBool, f'/arm_emulator/fail/{joint}')
-    args = (
-        '-p', 'mode:=dynamics_qp', '-p', 'fault_plan.enabled:=true',
-        '-p', 'fault_plan.kind:=recovery', '-p', 'osc.kpj:=0.0',
-        '-p', f"fault_plan.precompute:=['{joint}']",
-        '-p', 'dynamics_qp.task_weight:=[100.0, 100.0, 100.0]',
-    )  # fmt: skip
+    # The defaults (dynamics_qp, the recovery), the failing joint alone planned ahead.
+    args = ('-p', f"fault_plan.precompute:=['{joint}']")
     procs = [
         start_node(
             'uosc_ros.nodes.emulator_node',

@@ -33,11 +33,17 @@ pytestmark = [pytest.mark.slow]
 
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # [rad] paper-notes' start posture
 SHY = 2  # RShYaw
+# This module tests today's plan (fault_plan.kind: plan) with the hand-task weights its
+# figures were measured with (the configuration's default before the recovery became it).
+PLAN = {'kind': 'plan'}
+WEIGHTS = {'task_weight': (1.0, 100.0, 100.0)}
 
 
 @pytest.fixture(scope='module')
 def config() -> ControllerConfig:
-    return load_controller_config(mode='dynamics_qp', fault_plan={'enabled': True})
+    return load_controller_config(
+        mode='dynamics_qp', fault_plan={'enabled': True, 'kind': 'plan'}, dynamics_qp=WEIGHTS
+    )
 
 
 @pytest.fixture(scope='module')
@@ -147,7 +153,9 @@ def test_plan_with_per_knot_targets_follows_them(model: RobotModel) -> None:
     assert np.linalg.norm(hand[-1] - x0) > 0.015
     held = planner.plan(Q0, np.zeros(7), x0, una)
     assert np.linalg.norm(model.ee_position(held.q[-1]) - x0) < 3e-3
-    config = load_controller_config(mode='dynamics_qp', fault_plan={'horizon': 0.5})
+    config = load_controller_config(
+        mode='dynamics_qp', fault_plan={'horizon': 0.5, 'kind': 'plan'}, dynamics_qp=WEIGHTS
+    )
     policy = ReactionPolicy(replace(config, fault_plan=replace(config.fault_plan, select=False)))
 
     def preview(t: float) -> TaskTarget:
@@ -178,7 +186,9 @@ def test_a_plan_cut_by_its_iteration_cap_is_flagged_and_still_judged(model: Robo
     )  # fmt: skip
     assert gap > 1e-6, gap
     assert np.all(np.abs(plan.tau) <= model.limits.effort) and np.all(plan.tau[:, SHY] == 0.0)
-    base = load_controller_config(mode='dynamics_qp', fault_plan={'horizon': 0.5})
+    base = load_controller_config(
+        mode='dynamics_qp', fault_plan={'horizon': 0.5, 'kind': 'plan'}, dynamics_qp=WEIGHTS
+    )
     query = ReactionQuery(Q0, np.zeros(7), x0, Q0, una, 0.0)
     kept = ReactionPolicy(replace(base, fault_plan=replace(settings, gain=1.0))).react(query)
     choice = kept.choice
@@ -336,7 +346,9 @@ def test_rollout_of_a_free_falling_arm_is_an_independent_integration(model: Robo
     dynamics), to 1e-9 relative; the fall does hit stops, and rests on them. (A wrong
     integration order, a stop that does not hold, or an impact without the inertia coupling
     changes the RMS by far more.)"""
-    core = ControllerCore(load_controller_config(mode='dynamics_qp'), model)
+    core = ControllerCore(
+        load_controller_config(mode='dynamics_qp', fault_plan=PLAN, dynamics_qp=WEIGHTS), model
+    )
     core.set_fault_mask(np.ones(7))
     lo, hi = model.limits.lower, model.limits.upper
     q0, v0 = Q0.copy(), np.zeros(7)
@@ -453,7 +465,7 @@ def test_closed_loop_shoulder_yaw_failure_is_held_with_the_plan() -> None:
     row = next(r for r in spec.rows if r.label == 'dynamics_qp')
     rms = {}
     for plan in (True, False):
-        controller = {**row.controller, 'fault_plan': {'enabled': plan}}
+        controller = {**row.controller, 'fault_plan': {'enabled': plan, 'kind': 'plan'}}
         log = run_case(case, replace(row, controller=controller))
         after = log.t >= log.t_fail
         err = np.linalg.norm(log.x - log.x_des, axis=1)[after]

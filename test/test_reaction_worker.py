@@ -45,7 +45,7 @@ PLAN_TOL = 1e-9  # the worker's plan against the same solve in-process
 def config() -> ControllerConfig:
     return load_controller_config(
         mode='dynamics_qp',
-        fault_plan={'enabled': True, 'horizon': 0.3},
+        fault_plan={'enabled': True, 'horizon': 0.3, 'kind': 'plan'},  # this module's kind
         dynamics_qp={'task_weight': (100.0, 100.0, 100.0)},
     )
 

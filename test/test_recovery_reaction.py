@@ -345,11 +345,13 @@ def test_a_qp_alone_choice_stands_for_a_failure_known_late_at_the_same_posture()
 
 
 def test_the_lower_predicted_rms_wins_unless_the_plan_buys_a_better_end_cheaply() -> None:
-    """``prefer_qp``: the QP alone when its predicted RMS is lower, except where the plan's
-    RMS is within RMS_ALLOWANCE of it and the plan ends FINAL_GAIN nearer the target; the
-    plan whenever its RMS is lower, whatever the end."""
+    """``prefer_qp``: the plan whenever its predicted RMS is below gain × the QP's, whatever
+    the end; otherwise the QP alone, except where the plan's RMS is within RMS_ALLOWANCE of
+    the QP's and the plan ends FINAL_GAIN nearer the target."""
     qp = RolloutError(0.02, 0.05)
     assert not prefer_qp(RolloutError(0.01, 0.2), qp)  # lower RMS
+    assert prefer_qp(RolloutError(0.018, 0.05), qp)  # lower, not by the gain (0.8)
+    assert not prefer_qp(RolloutError(0.018, 0.05), qp, gain=1.0)
     assert prefer_qp(RolloutError(0.03, 0.05), qp)  # higher RMS, no better end
     cheap = RolloutError(0.02 + 0.5 * RMS_ALLOWANCE, 0.05 - 2 * FINAL_GAIN)
     assert not prefer_qp(cheap, qp)

@@ -46,7 +46,7 @@ class FakeClock:
 
 
 def make(**settings_: Any) -> ControllerSupervisor:
-    core = ControllerCore(load_controller_config())
+    core = ControllerCore(load_controller_config(mode='osc'))
     return ControllerSupervisor(core, SupervisorConfig(**settings_), clock=FakeClock())
 
 
@@ -69,7 +69,7 @@ def check_command(sup: ControllerSupervisor, tau: np.ndarray) -> None:
 
 @pytest.fixture(scope='module')
 def pin_model() -> ControllerCore:
-    return ControllerCore(load_controller_config())
+    return ControllerCore(load_controller_config(mode='osc'))
 
 
 def test_command_is_the_control_law_after_the_start_ramp(pin_model: ControllerCore) -> None:
@@ -78,7 +78,7 @@ def test_command_is_the_control_law_after_the_start_ramp(pin_model: ControllerCo
     sup = make()
     cmd = settle(sup)
     assert not cmd.ramping and cmd.safe_reason == '' and cmd.status == 'ok'
-    ref_core = ControllerCore(load_controller_config())
+    ref_core = ControllerCore(load_controller_config(mode='osc'))
     x0 = ref_core.model.ee_position(Q0)
     out = ref_core.step(Q0, V0, TaskTarget(x0))
     np.testing.assert_allclose(cmd.tau, out.tau, rtol=1e-12, atol=1e-12)
@@ -434,7 +434,7 @@ def test_unknown_mode_is_refused_and_the_law_kept() -> None:
     assert sup.mode == 'osc'
     cmd = sup.on_joint_state(JOINTS, Q0, V0, 1.0)
     assert cmd is not None and not cmd.ramping and cmd.safe_reason == ''
-    ref_core = ControllerCore(load_controller_config())
+    ref_core = ControllerCore(load_controller_config(mode='osc'))
     out = ref_core.step(Q0, V0, TaskTarget(ref_core.model.ee_position(Q0)))
     np.testing.assert_allclose(cmd.tau, out.tau, rtol=1e-12, atol=1e-12)
     for part in ('task_qp', 'dynamics_qp'):

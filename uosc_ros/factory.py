@@ -148,6 +148,7 @@ def failure_reaction_text(config: ControllerConfig) -> str:
         reaction = (
             'tracks a recovery plan to a reachable static equilibrium, re-planned every '
             f'{plan.replan_period:g} s'
+            + (', where rollouts predict it beats the QP alone' if plan.select else '')
             if plan.kind is FaultPlanKind.RECOVERY
             else 'tracks a fault plan where rollouts predict it beats the QP alone'
         )

@@ -35,7 +35,7 @@ rows:
     note: eq. 28-31 with H_a = H_u = diag(1, 100, 100), the weighting of Fig. 5 (config default)
   - label: dynamics_qp
     mode: dynamics_qp
-    controller: {dynamics_qp: {task_weight: [100.0, 100.0, 100.0]}, fault_plan: {enabled: true}}
+    controller: {dynamics_qp: {task_weight: [100.0, 100.0, 100.0]}, fault_plan: {enabled: true, kind: plan}}
     note: one QP over joint accelerations, H = diag(100, 100, 100) as the reference QP, tracking the fault plan (Crocoddyl, 1.5 s, solved at the failure)
   - label: dynamics_qp-1step
     mode: dynamics_qp

@@ -44,7 +44,7 @@ class ControllerConfig:
         COMAN_JOINTS, 'the controlled joints, in the order of arrays', names=True
     )
     ee_frame: str = spec('RBall', 'the hand frame of the 3-D position task')
-    mode: Mode = spec(Mode.OSC, 'control law', choices=MODES, runtime=True)
+    mode: Mode = spec(Mode.DYNAMICS_QP, 'control law', choices=MODES, runtime=True)
     torque_lower: tuple[float, ...] = spec(
         (), 'lower torque limit per joint; empty: −effort limit of the URDF', 'N·m', high=0.0,
         runtime=True,

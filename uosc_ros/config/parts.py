@@ -98,7 +98,7 @@ class DynamicsQpConfig:
         'daqp', 'QP solver: daqp (proxsuite when not installed), proxsuite, or a qpsolvers name'
     )
     task_weight: tuple[float, ...] = spec(
-        (1.0, 100.0, 100.0), 'diag(H) of the hand task, x y z', low=0.0, open_low=True,
+        (100.0, 100.0, 100.0), 'diag(H) of the hand task, x y z', low=0.0, open_low=True,
         runtime=True,
     )  # fmt: skip
     limit_horizon: float = spec(
@@ -176,8 +176,9 @@ class FaultPlanConfig:
         'joint (a failure of another joint is planned when it happens)', names=True,
     )  # fmt: skip
     kind: FaultPlanKind = spec(
-        FaultPlanKind.PLAN, 'plan: one plan at the failure, kept if rollouts predict it helps; '
-        'recovery: a plan to a reachable equilibrium, re-planned', choices=REACTION_KINDS,
+        FaultPlanKind.RECOVERY, 'recovery: a plan to a reachable equilibrium, re-planned; '
+        'plan: one plan at the failure; either kept if rollouts predict it helps',
+        choices=REACTION_KINDS,
     )  # fmt: skip
     recovery_horizon: float = spec(2.0, "the recovery plan's horizon", 's', low=0.0, open_low=True)
     replan_period: float = spec(

@@ -7,10 +7,11 @@ the controller's own model (:func:`~uosc_ros.reactions.rollout.rollout`: Pinocch
 under the core's torque at 1 kHz, stops as inelastic impacts) from the state the plan was
 solved for, for ``RANK_HORIZON``: the plan through the core's plan tracker (its Riccati
 feedback, then its stationary hold; no re-plans, so the plan's prediction is its worst), the
-QP alone through the same core without a plan. The lower predicted RMS hand error wins
-(:func:`prefer_qp`; a plan within 0.5 cm of the QP's RMS that ends 1 cm nearer is kept): a
-law predicted to lose the hand is not chosen over one predicted to hold it, so the outcome
-is predicted no worse than the QP alone's by more than 0.5 cm RMS.
+QP alone through the same core without a plan. The plan is kept where its predicted RMS
+hand error is below ``fault_plan.gain`` × the QP's, or within 0.5 cm of it and ending 1 cm
+nearer (:func:`prefer_qp`): a law predicted to lose the hand is not chosen over one
+predicted to hold it, so the outcome is predicted no worse than the QP alone's by more than
+0.5 cm RMS.
 """
 
 from __future__ import annotations
@@ -35,10 +36,12 @@ RMS_ALLOWANCE = 0.005  # [m] RMS a plan may cost over the QP alone's for a bette
 FINAL_GAIN = 0.01  # [m] ... where it ends at least this much nearer the target
 
 
-def prefer_qp(plan: RolloutError, qp: RolloutError) -> bool:
-    """The QP alone is predicted better: the lower RMS, unless the plan's is within
-    ``RMS_ALLOWANCE`` of it and the plan ends ``FINAL_GAIN`` nearer the target."""
-    if plan.rms < qp.rms:
+def prefer_qp(plan: RolloutError, qp: RolloutError, gain: float = 0.8) -> bool:
+    """The QP alone is predicted better: the plan's RMS is not below ``gain`` × the QP's
+    (``fault_plan.gain``, as for today's plan: where both swing tens of centimetres the
+    rollouts' difference is within what the re-plans and pybullet's contacts change), unless
+    it is within ``RMS_ALLOWANCE`` of it and the plan ends ``FINAL_GAIN`` nearer the target."""
+    if plan.rms < gain * qp.rms:
         return False
     return not (plan.rms <= qp.rms + RMS_ALLOWANCE and plan.final + FINAL_GAIN < qp.final)
 
@@ -83,6 +86,6 @@ class RecoveryRanking:
             errors.append(rollout(core, query.q, query.v, targets, query.stamp, horizon))
         with_plan, alone = errors
         return ReactionChoice(
-            not prefer_qp(with_plan, alone), with_plan.rms, alone.rms,
+            not prefer_qp(with_plan, alone, self.config.fault_plan.gain), with_plan.rms, alone.rms,
             time.perf_counter() - start, with_plan.final, alone.final,
         )  # fmt: skip

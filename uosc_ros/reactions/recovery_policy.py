@@ -19,6 +19,7 @@ ranking it would make the arm wait twice as long for it.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -62,7 +63,7 @@ class RecoveryPolicy:
         self.planner = RecoveryPlanner(self.model, plan)
         self.finder = EquilibriumFinder(self.model)
         # A plan to a goal on a stop (its model has no stop) is kept only where the rollouts,
-        # which have the stops, predict it beats the QP alone.
+        # which have the stops, predict it beats the QP alone (a failure at rest).
         self.settings = RecoverySettings(
             replan_period=fp.replan_period, unreachable_error=fp.unreachable_error,
             plan_stop_goals=fp.select,
@@ -92,13 +93,16 @@ class RecoveryPolicy:
         hint = None
         if moving and previous is not None and previous.status is not None:
             hint = previous.status.equilibrium
-        session = RecoverySession(self.planner, self.finder, self.settings)
+        ranked = self.ranking is not None and not moving
+        # A plan to a goal on a stop only where it is ranked (its model has no stops).
+        settings = replace(self.settings, plan_stop_goals=ranked and self.settings.plan_stop_goals)
+        session = RecoverySession(self.planner, self.finder, settings)
         iterations = MOVING_ITERATIONS if moving else None
         result = session.start(q, v, query.stamp, una, targets, iterations, hint)
         self.sessions[key] = session
         choice = None
-        law = recovery_law(session.status, result.plan, self.settings.plan_stop_goals)
-        if self.ranking is not None and not moving and law is RecoveryLaw.PLAN:
+        law = recovery_law(session.status, result.plan, settings.plan_stop_goals)
+        if self.ranking is not None and ranked and law is RecoveryLaw.PLAN:
             assert result.plan is not None  # the PLAN law has one
             choice = self.ranking.choose(result.plan, query, task_targets)
         return self._reaction(key, (q, v, held, query.stamp), session, result, begin, choice)
@@ -133,7 +137,7 @@ class RecoveryPolicy:
     ) -> Reaction:
         q, v, x, stamp = state
         status = session.status
-        law = recovery_law(status, result.plan, self.settings.plan_stop_goals)
+        law = recovery_law(status, result.plan, session.settings.plan_stop_goals)
         policy = result.plan if law is RecoveryLaw.PLAN else None
         ranked = ''
         if choice is not None:

@@ -34,11 +34,14 @@ from uosc_ros.nodes.processes import claim_domain_id, stop_process_group  # noqa
 
 def windows(reports: list[tuple[int, int, int]], width: float) -> list[tuple[float, int]]:
     """(fresh share, longest stale run [steps]) per ``width`` s of reports, from the first
-    report after control resumed; reports are (steps, steps_without_command, longest run)."""
+    report after control resumed; reports are (steps, steps_without_command, longest run).
+    The report in which the first fresh command arrived is left out: its steps and its
+    longest stale run are the wait for the controller before control resumed."""
     out: list[tuple[float, int]] = []
-    start = next((i for i in range(1, len(reports)) if _fresh(reports, i) > 0), None)
-    if start is None:
+    resumed = next((i for i in range(1, len(reports)) if _fresh(reports, i) > 0), None)
+    if resumed is None:
         return out
+    start = resumed + 1
     per = max(int(round(width / 0.5)), 1)  # reports every 0.5 s
     for a in range(start, len(reports) - per + 1, per):
         b = a + per

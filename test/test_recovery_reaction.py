@@ -19,10 +19,12 @@ import pytest
 from uosc_ros.config import ControllerConfig, Mode, load_controller_config
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.core.reaction import Reaction, ReactionChoice, ReactionQuery
+from uosc_ros.core.recovery_plan import RecoveryPlan
 from uosc_ros.emulator.arm import ArmEmulator
 from uosc_ros.emulator.config import EmulatorConfig
 from uosc_ros.factory import build_core
 from uosc_ros.model import RobotModel
+from uosc_ros.reactions.equilibrium import EquilibriumQuery
 from uosc_ros.reactions.late_failure import OFF_PLAN_BASIN, Q_TOL, X_TOL, qp_alone_stands
 from uosc_ros.reactions.recovery_choice import FINAL_GAIN, RMS_ALLOWANCE, prefer_qp
 from uosc_ros.reactions.recovery_policy import RecoveryPolicy
@@ -358,3 +360,42 @@ def test_the_lower_predicted_rms_wins_unless_the_plan_buys_a_better_end_cheaply(
     dear = RolloutError(0.02 + 2 * RMS_ALLOWANCE, 0.0)
     assert prefer_qp(dear, qp)
     assert prefer_qp(RolloutError(0.02 + 0.5 * RMS_ALLOWANCE, 0.05 - 0.5 * FINAL_GAIN), qp)
+
+
+def test_a_reaction_predicted_to_miss_plans_to_another_equilibrium(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Where the ranked reaction is predicted to end beyond e* + MISS_TOLERANCE, the policy
+    plans to a further candidate equilibrium of the search and ranks it: the elbow at q₀,
+    its best equilibrium's plan reported (by a wrapper around the real rollouts: no real
+    case misses deterministically and fast) as predicted to end 40 cm away. The answer is
+    the plan to another equilibrium (more than 0.01 rad from the first), ranked by the real
+    rollouts (predicted RMS below 2 cm), with the search's e* kept."""
+    config = recovery_config()
+    policy = RecoveryPolicy(config)
+    assert policy.ranking is not None
+    real = policy.ranking.choose
+    plans: list[object] = []
+
+    def choose(plan: RecoveryPlan, query: ReactionQuery, targets: object) -> ReactionChoice:
+        choice = real(plan, query, targets)  # type: ignore[arg-type]
+        plans.append(plan)
+        if len(plans) == 1:  # the best equilibrium's plan, as if it had not converged
+            return dataclasses.replace(choice, rms_plan=0.5, rms_qp=0.6, final_plan=0.4)
+        return choice
+
+    monkeypatch.setattr(policy.ranking, 'choose', choose)
+    una = np.zeros(7, dtype=bool)
+    una[ELBOW] = True
+    x0 = policy.model.ee_position(Q0)
+    query = ReactionQuery(Q0, np.zeros(7), x0, None, una, 0.3)
+    first = policy.finder.find(EquilibriumQuery(una, Q0, x0))
+    assert first.best is not None
+    reaction = policy.start(query)
+    assert len(plans) >= 2
+    session = policy.sessions[una.tobytes()]
+    assert session.status is not None
+    assert np.max(np.abs(session.status.equilibrium.q - first.best.q)) > 1e-2
+    assert reaction.policy is not None and reaction.choice is not None
+    assert reaction.choice.use_plan and reaction.choice.rms_plan < 0.02
+    assert reaction.recovery is not None and reaction.recovery.e_star == first.e_star

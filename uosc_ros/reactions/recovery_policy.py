@@ -13,12 +13,15 @@ an arm at rest) is ranked against the QP alone by rollouts on the model
 (:mod:`~uosc_ros.reactions.recovery_choice`); the QP alone predicted better is the answer
 (``policy`` None, ``choice`` says why) and the session is not re-planned. A failure while
 moving takes its plan unranked: the QP alone already runs while that plan is solved, and
-ranking it would make the arm wait twice as long for it.
+ranking it would make the arm wait twice as long for it. Where the ranked reaction is
+predicted to miss (to end beyond e* + 1 cm), up to two further candidate equilibria of the
+search are planned and ranked, and the first predicted better is taken.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -42,6 +45,8 @@ from uosc_ros.types import TaskTarget
 
 MOVING_SPEED = 0.05  # [rad/s] above this a failure is "while moving": a short first plan
 MOVING_ITERATIONS = 20  # box-FDDP iterations of that first plan
+MISS_TOLERANCE = 0.01  # [m] a ranked reaction predicted to end beyond e* + this is a miss
+ALTERNATIVES = 2  # further candidate equilibria planned and ranked after a predicted miss
 
 
 class RecoveryPolicy:
@@ -99,13 +104,57 @@ class RecoveryPolicy:
         session = RecoverySession(self.planner, self.finder, settings)
         iterations = MOVING_ITERATIONS if moving else None
         result = session.start(q, v, query.stamp, una, targets, iterations, hint)
-        self.sessions[key] = session
         choice = None
         law = recovery_law(session.status, result.plan, settings.plan_stop_goals)
         if self.ranking is not None and ranked and law is RecoveryLaw.PLAN:
             assert result.plan is not None  # the PLAN law has one
             choice = self.ranking.choose(result.plan, query, task_targets)
+            found = self._alternative(session, choice, query, targets, task_targets)
+            if found is not None:
+                session, result, choice = found
+        self.sessions[key] = session
         return self._reaction(key, (q, v, held, query.stamp), session, result, begin, choice)
+
+    def _alternative(
+        self,
+        session: RecoverySession,
+        choice: ReactionChoice,
+        query: ReactionQuery,
+        targets: Callable[[float], np.ndarray],
+        task_targets: Callable[[float], TaskTarget],
+    ) -> tuple[RecoverySession, PlanResult, ReactionChoice] | None:
+        """Where the ranked reaction is predicted to end beyond e* + ``MISS_TOLERANCE`` (the
+        best equilibrium's plan did not converge to a good one, or loses the hand), plan to
+        up to ``ALTERNATIVES`` further candidate equilibria off the stops that reach within
+        ``unreachable_error`` and rank each: the first plan predicted better than the
+        reaction in hand is taken. e* stays the search's."""
+        status, search = session.status, session.search
+        assert self.ranking is not None and status is not None and search is not None
+        final = choice.final_plan if choice.use_plan else choice.final_qp
+        if not final > status.e_star + MISS_TOLERANCE:
+            return None
+        kept = choice.rms_plan if choice.use_plan else choice.rms_qp
+        tried = [status.equilibrium.q]
+        for candidate in search.candidates:
+            if len(tried) > ALTERNATIVES:
+                break
+            if (
+                np.any(candidate.stops != 0)
+                or candidate.hand_error > self.settings.unreachable_error
+                or any(np.max(np.abs(candidate.q - q)) < 1e-2 for q in tried)
+            ):
+                continue
+            tried.append(candidate.q)
+            other = RecoverySession(self.planner, self.finder, session.settings)
+            una = np.asarray(query.unactuated, dtype=bool)
+            result = other.start(query.q, query.v, query.stamp, una, targets, None, candidate)
+            if other.status is None or result.plan is None:
+                continue
+            ranked = self.ranking.choose(result.plan, query, task_targets)
+            if ranked.use_plan and ranked.rms_plan < kept:
+                other.status = replace(other.status, e_star=status.e_star)
+                return other, result, ranked
+        return None
 
     def replan(
         self, key: bytes, state: tuple[np.ndarray, np.ndarray, np.ndarray, float], plan_t0: float

@@ -31,7 +31,11 @@ REPO = Path(__file__).resolve().parents[1]
 if __package__ in (None, ''):  # run as a script from a source checkout
     sys.path.insert(0, str(REPO))
 
-from uosc_ros.nodes.processes import claim_domain_id, stop_process_group  # noqa: E402
+from uosc_ros.nodes.processes import (  # noqa: E402
+    claim_domain_id,
+    domain_lock_fds,
+    stop_process_group,
+)
 
 
 def start(module: str, log: Path, *ros_args: str) -> subprocess.Popen[bytes]:
@@ -40,8 +44,9 @@ def start(module: str, log: Path, *ros_args: str) -> subprocess.Popen[bytes]:
     env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
     args = [sys.executable, '-m', module, '--ros-args', *ros_args]
     return subprocess.Popen(
-        args, stdout=log.open('wb'), stderr=subprocess.STDOUT, env=env, start_new_session=True
-    )
+        args, stdout=log.open('wb'), stderr=subprocess.STDOUT, env=env, start_new_session=True,
+        pass_fds=domain_lock_fds(),
+    )  # fmt: skip
 
 
 def pushes(duration: float, seed: int, max_force: float) -> list[tuple[float, float, np.ndarray]]:

@@ -10,7 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from uosc_ros.nodes.processes import stop_process_group
+from uosc_ros.nodes.processes import domain_lock_fds, stop_process_group
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -31,8 +31,9 @@ def start_node(
         args += ['--ros-args', *ros_args]
     handle = log.open('wb')
     return subprocess.Popen(
-        args, stdout=handle, stderr=subprocess.STDOUT, env=env, start_new_session=True
-    )
+        args, stdout=handle, stderr=subprocess.STDOUT, env=env, start_new_session=True,
+        pass_fds=domain_lock_fds(),
+    )  # fmt: skip
 
 
 def start_executable(path: Path, *args: str, log: Path) -> subprocess.Popen[bytes]:
@@ -45,7 +46,7 @@ def start_executable(path: Path, *args: str, log: Path) -> subprocess.Popen[byte
     handle = log.open('wb')
     return subprocess.Popen(
         [str(path), *args], stdout=handle, stderr=subprocess.STDOUT, env=env,
-        start_new_session=True,
+        start_new_session=True, pass_fds=domain_lock_fds(),
     )  # fmt: skip
 
 

@@ -32,7 +32,7 @@ from std_srvs.srv import SetBool
 
 from uosc_ros.config import COMAN_JOINTS
 from uosc_ros.model import RobotModel
-from uosc_ros.nodes.processes import stop_process_group
+from uosc_ros.nodes.processes import domain_lock_fds, stop_process_group
 from uosc_ros.nodes.ros_util import sensor_qos, time_to_seconds
 from uosc_ros.resources import urdf_path
 
@@ -45,7 +45,7 @@ def _start(module: str, *ros_args: str) -> subprocess.Popen[bytes]:
     root = str(Path(__file__).resolve().parents[2])
     env['PYTHONPATH'] = root + os.pathsep + env.get('PYTHONPATH', '')
     args = [sys.executable, '-m', module, *(['--ros-args', *ros_args] if ros_args else [])]
-    return subprocess.Popen(args, env=env, start_new_session=True)
+    return subprocess.Popen(args, env=env, start_new_session=True, pass_fds=domain_lock_fds())
 
 
 class DemoMonitor(Node):

@@ -43,6 +43,14 @@ def claim_domain_id() -> int:
     raise RuntimeError(f'every ROS domain in {DOMAIN_RANGE} is claimed by a live process')
 
 
+def domain_lock_fds() -> tuple[int, ...]:
+    """The file descriptors of the domain locks this process holds, for ``subprocess``'s
+    ``pass_fds``: a node started with them shares the locks (one open file description), so
+    its domain stays claimed while it lives, even after its launcher died (a benchmark killed
+    without its children: its orphaned emulator then talked to the next claimant's nodes)."""
+    return tuple(handle.fileno() for handle in _held.values())
+
+
 def stop_process_group(proc: subprocess.Popen[bytes], timeout: float = 5.0) -> int | None:
     """SIGINT the process group (a node shuts down cleanly), wait up to ``timeout`` [s], then
     SIGKILL it; return the exit code. The process must have been started with

@@ -25,7 +25,7 @@ from uosc_ros.factory import build_core
 from uosc_ros.model import RobotModel
 from uosc_ros.reactions.planner import FaultPlanner
 from uosc_ros.reactions.policy import ReactionPolicy
-from uosc_ros.reactions.rollout import ROLLOUT_DT, rollout_error, stop_impacts
+from uosc_ros.reactions.rollout import ROLLOUT_DT, rollout, stop_impacts
 from uosc_ros.reactions.sources import InlineReactions
 from uosc_ros.types import TaskTarget
 
@@ -332,7 +332,7 @@ def test_rollout_error_is_the_rms_of_the_sampled_hand_error() -> None:
     def target(t: float) -> TaskTarget:
         return TaskTarget(x0 + c * (t - t0))
 
-    got = rollout_error(core, Q0, np.zeros(7), target, t0, duration)
+    got = rollout(core, Q0, np.zeros(7), target, t0, duration).rms
     n = round(duration / ROLLOUT_DT)
     expected = np.linalg.norm(c) * ROLLOUT_DT * np.sqrt(np.sum(np.arange(n) ** 2.0) / n)
     assert got == pytest.approx(expected, rel=1e-9)
@@ -340,7 +340,7 @@ def test_rollout_error_is_the_rms_of_the_sampled_hand_error() -> None:
 
 def test_rollout_of_a_free_falling_arm_is_an_independent_integration(model: RobotModel) -> None:
     """Every joint failed (the core sends 0 N·m), RShSag 2 mrad below its upper and RElbj
-    2 mrad above its lower stop, both moving in at 1 rad/s: rollout_error equals the RMS
+    2 mrad above its lower stop, both moving in at 1 rad/s: the rollout's RMS equals the RMS
     hand error of the same fall integrated here with Pinocchio's ABA (semi-implicit Euler
     at the rollout's tick) and the stops of independent_impact (Pinocchio's impulse
     dynamics), to 1e-9 relative; the fall does hit stops, and rests on them. (A wrong
@@ -356,7 +356,7 @@ def test_rollout_of_a_free_falling_arm_is_an_independent_integration(model: Robo
     q0[3], v0[3] = lo[3] + 2e-3, -1.0
     target = TaskTarget(model.ee_position(q0) + np.array([0.02, 0.0, -0.01]))
     duration = 0.4
-    got = rollout_error(core, q0, v0, lambda t: target, 0.0, duration)
+    got = rollout(core, q0, v0, lambda t: target, 0.0, duration).rms
     data = model.model.createData()
     q, v = q0.copy(), v0.copy()
     total, impacts = 0.0, 0

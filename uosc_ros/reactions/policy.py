@@ -3,7 +3,7 @@
 The plan (:class:`~uosc_ros.reactions.planner.FaultPlanner`) is solved from the state at
 the failure; with ``fault_plan.select`` both reactions — the dynamics QP tracking the plan,
 and the QP alone — are rolled out on the controller's own model for the plan's horizon
-(:func:`~uosc_ros.reactions.rollout.rollout_error`), and the plan is kept only if its
+(:func:`~uosc_ros.reactions.rollout.rollout`), and the plan is kept only if its
 predicted RMS hand error is below ``fault_plan.gain`` times the QP's: the QP alone is the
 default, and the plan, from a coarser model of the dynamics, has to earn its place.
 """
@@ -17,37 +17,18 @@ from collections.abc import Callable
 import numpy as np
 
 from uosc_ros.config import ControllerConfig, Mode
-from uosc_ros.core.controller import ControllerCore
 from uosc_ros.core.reaction import (
     JointPlan,
     Reaction,
     ReactionChoice,
     ReactionQuery,
-    ReactionSource,
 )
-from uosc_ros.core.recovery_plan import RecoveryPlan
 from uosc_ros.model import RobotModel
 from uosc_ros.reactions.planner import FaultPlanner
-from uosc_ros.reactions.rollout import rollout_error
+from uosc_ros.reactions.rollout import RolloutBench
 from uosc_ros.types import TaskTarget
 
 TargetPreview = Callable[[float], TaskTarget]  # the task target at a future time [s]
-
-
-class FixedReaction(ReactionSource):
-    """A reaction source that answers every failure with one given plan (or the QP alone):
-    what a rollout core tracks."""
-
-    def __init__(self) -> None:
-        self.plan: JointPlan | None = None
-        self.policy: RecoveryPlan | None = None  # a recovery plan's feedback policy
-
-    def request(self, query: ReactionQuery) -> Reaction:
-        return Reaction(query.unactuated.tobytes(), query.q, query.v, query.x, query.stamp,
-                        self.plan, None, 0.0, policy=self.policy)  # fmt: skip
-
-    def poll(self, query: ReactionQuery) -> Reaction:
-        return self.request(query)
 
 
 class ReactionPolicy:
@@ -63,8 +44,7 @@ class ReactionPolicy:
             config.resolved_urdf(), config.ee_frame, list(config.joints)
         )
         self._planner: FaultPlanner | None = None
-        self._rollout: ControllerCore | None = None
-        self._fixed = FixedReaction()
+        self._bench = RolloutBench(self.config, self.model)
 
     @property
     def planner(self) -> FaultPlanner:
@@ -85,7 +65,7 @@ class ReactionPolicy:
         targets = preview or (lambda t: held)
         plan, choice = self._plan(q, v, unactuated, query.stamp, targets)
         if plan is not None and self.config.fault_plan.select:
-            choice = self._choose(plan, q, v, unactuated, query, targets)
+            choice = self._choose(plan, query, targets)
             plan = plan if choice.use_plan else None
         return Reaction(unactuated.tobytes(), q, v, held.x.copy(), query.stamp, plan, choice,
                         time.perf_counter() - start)  # fmt: skip
@@ -107,28 +87,13 @@ class ReactionPolicy:
             return None, None
 
     def _choose(
-        self,
-        plan: JointPlan,
-        q: np.ndarray,
-        v: np.ndarray,
-        unactuated: np.ndarray,
-        query: ReactionQuery,
-        targets: TargetPreview,
+        self, plan: JointPlan, query: ReactionQuery, targets: TargetPreview
     ) -> ReactionChoice:
         """Roll out the plan and the QP alone on the model (module docstring)."""
         start = time.perf_counter()
-        if self._rollout is None:
-            self._rollout = ControllerCore(self.config, self.model, self._fixed)
-            self._rollout.warm_up()
-        rollout = self._rollout
-        rollout.set_fault_mask(unactuated.astype(float))
-        rollout.posture = None if query.posture is None else np.array(query.posture)
-        errors = []
-        for candidate in (plan, None):
-            self._fixed.plan = candidate
-            rollout.tracker.forget()  # the first rollout tick asks the fixed source again
-            horizon = self.config.fault_plan.horizon
-            errors.append(rollout_error(rollout, q, v, targets, query.stamp, horizon))
+        horizon = self.config.fault_plan.horizon
+        candidates = ((plan, None), (None, None))
+        with_plan, alone = self._bench.errors(query, targets, horizon, candidates)
         gain = self.config.fault_plan.gain
-        return ReactionChoice(errors[0] < gain * errors[1], errors[0], errors[1],
+        return ReactionChoice(with_plan.rms < gain * alone.rms, with_plan.rms, alone.rms,
                               time.perf_counter() - start)  # fmt: skip

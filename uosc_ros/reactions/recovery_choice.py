@@ -20,15 +20,11 @@ import dataclasses
 import time
 from collections.abc import Callable
 
-import numpy as np
-
 from uosc_ros.config import ControllerConfig, FaultPlanKind, Mode
-from uosc_ros.core.controller import ControllerCore
 from uosc_ros.core.reaction import ReactionChoice, ReactionQuery
 from uosc_ros.core.recovery_plan import RecoveryPlan
 from uosc_ros.model import RobotModel
-from uosc_ros.reactions.policy import FixedReaction
-from uosc_ros.reactions.rollout import RolloutError, rollout
+from uosc_ros.reactions.rollout import RolloutBench, RolloutError
 from uosc_ros.types import TaskTarget
 
 RANK_HORIZON = 3.0  # [s] rolled out: the plan's 2 s and a second of its hold
@@ -59,8 +55,7 @@ class RecoveryRanking:
         )
         self.config = dataclasses.replace(config, mode=Mode.DYNAMICS_QP, fault_plan=fault_plan)
         self.model = model
-        self._fixed = FixedReaction()
-        self._core: ControllerCore | None = None
+        self._bench = RolloutBench(self.config, model)
 
     def choose(
         self,
@@ -71,20 +66,8 @@ class RecoveryRanking:
     ) -> ReactionChoice:
         """Roll out ``plan`` and the QP alone from the state of ``query``; keep the better."""
         start = time.perf_counter()
-        if self._core is None:
-            self._core = ControllerCore(self.config, self.model, self._fixed)
-            self._core.warm_up()
-        core = self._core
-        core.set_fault_mask(np.asarray(query.unactuated, dtype=float))
-        core.posture = None if query.posture is None else np.array(query.posture)
-        errors = []
-        for candidate in (plan, None):
-            self._fixed.policy = candidate
-            core.tracker.forget()  # the first rollout tick asks the fixed source again
-            if core.plan_tracker is not None:
-                core.plan_tracker.reset()
-            errors.append(rollout(core, query.q, query.v, targets, query.stamp, horizon))
-        with_plan, alone = errors
+        candidates = ((None, plan), (None, None))
+        with_plan, alone = self._bench.errors(query, targets, horizon, candidates)
         return ReactionChoice(
             not prefer_qp(with_plan, alone, self.config.fault_plan.gain), with_plan.rms, alone.rms,
             time.perf_counter() - start, with_plan.final, alone.final,

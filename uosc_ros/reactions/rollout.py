@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from uosc_ros.config import ControllerConfig
 from uosc_ros.core.controller import ControllerCore
+from uosc_ros.core.reaction import JointPlan, Reaction, ReactionQuery, ReactionSource
+from uosc_ros.core.recovery_plan import RecoveryPlan
+from uosc_ros.model import RobotModel
 from uosc_ros.types import TaskTarget
 
 ROLLOUT_DT = 1e-3  # [s] control tick of the rollouts that choose the reaction
@@ -22,17 +26,63 @@ class RolloutError:
     final: float
 
 
-def rollout_error(
-    core: ControllerCore,
-    q: np.ndarray,
-    v: np.ndarray,
-    targets: Callable[[float], TaskTarget],
-    t0: float,
-    duration: float,
-    dt: float = ROLLOUT_DT,
-) -> float:
-    """RMS hand error [m] of ``core`` closing the loop on its own model (:func:`rollout`)."""
-    return rollout(core, q, v, targets, t0, duration, dt).rms
+class FixedReaction(ReactionSource):
+    """A reaction source that answers every failure with one given plan, recovery plan, or
+    neither (the QP alone): what a rollout core tracks."""
+
+    def __init__(self) -> None:
+        self.plan: JointPlan | None = None
+        self.policy: RecoveryPlan | None = None  # a recovery plan's feedback policy
+
+    def request(self, query: ReactionQuery) -> Reaction:
+        return Reaction(query.unactuated.tobytes(), query.q, query.v, query.x, query.stamp,
+                        self.plan, None, 0.0, policy=self.policy)  # fmt: skip
+
+    def poll(self, query: ReactionQuery) -> Reaction:
+        return self.request(query)
+
+
+Candidate = tuple[JointPlan | None, RecoveryPlan | None]  # what FixedReaction answers
+
+
+class RolloutBench:
+    """A core on the arm's own model (built and warmed up at its first use, then reused)
+    whose reaction source answers with one candidate reaction after another: what the
+    rollouts that choose a failure's reaction run.
+
+    :param config: the rollout core's configuration (the chooser's, in ``dynamics_qp``).
+    :param model: the arm's model (the caller's).
+    """
+
+    def __init__(self, config: ControllerConfig, model: RobotModel) -> None:
+        self.config = config
+        self.model = model
+        self.source = FixedReaction()
+        self._core: ControllerCore | None = None
+
+    def errors(
+        self,
+        query: ReactionQuery,
+        targets: Callable[[float], TaskTarget],
+        duration: float,
+        candidates: Sequence[Candidate],
+    ) -> list[RolloutError]:
+        """Each candidate rolled out (:func:`rollout`) from the state of ``query`` with its
+        fault mask and posture, for ``duration``."""
+        if self._core is None:
+            self._core = ControllerCore(self.config, self.model, self.source)
+            self._core.warm_up()
+        core = self._core
+        core.set_fault_mask(np.asarray(query.unactuated, dtype=float))
+        core.posture = None if query.posture is None else np.array(query.posture)
+        out = []
+        for plan, policy in candidates:
+            self.source.plan, self.source.policy = plan, policy
+            core.tracker.forget()  # the first rollout tick asks the fixed source again
+            if core.plan_tracker is not None:
+                core.plan_tracker.reset()
+            out.append(rollout(core, query.q, query.v, targets, query.stamp, duration))
+        return out
 
 
 def rollout(

@@ -42,6 +42,11 @@ setup(
         'mcap>=1.6',  # the recorder's MCAP files
         'mcap-ros2-support>=0.6',  # their ROS 2 (CDR) encoding, without rclpy
     ],
+    extras_require={
+        # Grids on a Dask cluster (uosc_ros.experiments.execution); pip only: Jazzy's rosdep
+        # has no key for Dask, so package.xml does not list it (test_package_xml.py).
+        'cluster': ['dask[distributed]>=2024.1'],
+    },
     zip_safe=True,
     maintainer='uosc_ros maintainers',
     maintainer_email='uosc-ros@example.com',

@@ -135,3 +135,30 @@ def test_package_xml_agrees_with_setup_py() -> None:
     ]
     assert missing == []
     assert root.findtext('export/build_type') == 'ament_python'
+
+
+# The extras of setup.py -> the rosdep keys a ROS user would need for them (checked against
+# the snapshot: none resolves, so they stay pip-only and out of package.xml).
+EXTRA_KEYS = {'cluster': ('python3-dask', 'python3-distributed', 'python3-dask-pip',
+                          'python3-distributed-pip')}  # fmt: skip
+
+
+def extras_require() -> dict[str, list[str]]:
+    """setup.py's ``extras_require``."""
+    for node in ast.walk(ast.parse((ROOT / 'setup.py').read_text())):
+        if isinstance(node, ast.keyword) and node.arg == 'extras_require':
+            value: dict[str, list[str]] = ast.literal_eval(node.value)
+            return value
+    return {}
+
+
+@needs_snapshot
+def test_the_cluster_extra_is_pip_only_because_jazzy_has_no_key_for_dask() -> None:
+    """``pip install uosc_ros[cluster]`` brings Dask; no key for Dask resolves for Jazzy,
+    so package.xml cannot list it (the serial path runs without it, and says how to get it)."""
+    extras = extras_require()
+    assert set(extras) == set(EXTRA_KEYS)
+    assert any(r.startswith('dask[distributed]') for r in extras['cluster'])
+    known = resolvable_keys(SNAPSHOT)
+    assert [k for k in EXTRA_KEYS['cluster'] if k in known] == []
+    assert not any('dask' in k or 'distributed' in k for k in dependency_keys(PACKAGE_XML))

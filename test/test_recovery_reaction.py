@@ -26,6 +26,7 @@ from uosc_ros.factory import build_core
 from uosc_ros.model import RobotModel
 from uosc_ros.reactions.equilibrium import EquilibriumQuery
 from uosc_ros.reactions.late_failure import OFF_PLAN_BASIN, Q_TOL, X_TOL, qp_alone_stands
+from uosc_ros.reactions.plan_clock import FixedLatency
 from uosc_ros.reactions.recovery_choice import FINAL_GAIN, RMS_ALLOWANCE, prefer_qp
 from uosc_ros.reactions.recovery_policy import RecoveryPolicy
 from uosc_ros.reactions.rollout import RolloutError
@@ -94,7 +95,7 @@ def test_core_recovers_an_elbow_failure_through_its_reaction_source() -> None:
     The diagnostics report e* = 0.00 cm (the equilibrium reaches the target)."""
     config = recovery_config()
     core = build_core(config, reactions='none')
-    source = InlineRecovery(RecoveryPolicy(config, core.model), latency=0.05)
+    source = InlineRecovery(RecoveryPolicy(config, core.model), clock=FixedLatency(0.05))
     core.set_reaction_source(source)
     result = run_failure(core, ELBOW, 3.0)
     errors = result['errors']
@@ -128,7 +129,7 @@ def test_an_elbow_failure_known_late_is_recovered_by_the_plan_precomputed_at_res
     plan for a state the arm has left) ends 10–90 cm away (docs/recovery.md)."""
     config = recovery_config()
     core = build_core(config, reactions='none')
-    source = InlineRecovery(RecoveryPolicy(config, core.model), latency=0.5)
+    source = InlineRecovery(RecoveryPolicy(config, core.model), clock=FixedLatency(0.5))
     core.set_reaction_source(source)
     result = run_failure(core, ELBOW, 3.0, announce_delay=delay)
     errors = result['errors']
@@ -145,7 +146,8 @@ def test_stop_goal_leaves_the_failure_to_the_dynamics_qp() -> None:
     hand ends within 5 mm with RShLat on its stop."""
     config = recovery_config()
     core = build_core(config, reactions='none')
-    core.set_reaction_source(InlineRecovery(RecoveryPolicy(config, core.model), latency=0.05))
+    policy = RecoveryPolicy(config, core.model)
+    core.set_reaction_source(InlineRecovery(policy, clock=FixedLatency(0.05)))
     result = run_failure(core, 1, 1.5)
     errors = result['errors']
     assert isinstance(errors, np.ndarray) and isinstance(result['q'], np.ndarray)
@@ -216,11 +218,11 @@ def test_inline_source_waits_for_the_first_plan_of_two_joints() -> None:
     pair = single.copy()
     pair[model.joint_names.index('RWrj1')] = True
 
-    source = InlineRecovery(RecoveryPolicy(config, model), latency=0.05)
+    source = InlineRecovery(RecoveryPolicy(config, model), clock=FixedLatency(0.05))
     first = source.request(ReactionQuery(Q0, rest, x, Q0, single, 0.3))
     assert first is not None and first.key == single.tobytes()
 
-    source = InlineRecovery(RecoveryPolicy(config, model), latency=0.05)
+    source = InlineRecovery(RecoveryPolicy(config, model), clock=FixedLatency(0.05))
     assert source.request(ReactionQuery(Q0, rest, x, Q0, pair, 0.3)) is None
     assert source.poll(ReactionQuery(Q0, rest, x, Q0, pair, 0.349)) is None
     later = source.poll(ReactionQuery(Q0, rest, x, Q0, pair, 0.35))
@@ -299,7 +301,7 @@ def test_the_qp_alone_is_taken_where_rollouts_predict_it_holds_the_hand_better()
     loses the arm, keeps its plan (predicted RMS below the QP's)."""
     config = recovery_config()
     core = build_core(config, reactions='none')
-    source = InlineRecovery(RecoveryPolicy(config, core.model), latency=0.05)
+    source = InlineRecovery(RecoveryPolicy(config, core.model), clock=FixedLatency(0.05))
     core.set_reaction_source(source)
     ranked = run_failure(core, SHOULDER_PITCH, 3.0)
     reaction = core.reaction_status.reaction

@@ -24,6 +24,7 @@ from uosc_ros.emulator.arm import ArmEmulator
 from uosc_ros.emulator.config import EmulatorConfig
 from uosc_ros.factory import build_core
 from uosc_ros.reactions import late_failure
+from uosc_ros.reactions.plan_clock import FixedLatency
 from uosc_ros.reactions.recovery_policy import RecoveryPolicy
 from uosc_ros.reactions.sources import InlineRecovery
 from uosc_ros.types import TaskTarget
@@ -40,7 +41,7 @@ def run(joint: str, delay: float, latency: float, seconds: float) -> tuple[np.nd
         dynamics_qp={'task_weight': (100.0, 100.0, 100.0)},
     )  # fmt: skip
     core = build_core(config, reactions='none')
-    source = InlineRecovery(RecoveryPolicy(config, core.model), latency=latency)
+    source = InlineRecovery(RecoveryPolicy(config, core.model), clock=FixedLatency(latency))
     core.set_reaction_source(source)
     emu = ArmEmulator(EmulatorConfig(initial_q=Q0, watchdog_steps=0))
     x0 = core.model.ee_position(np.array(Q0))

@@ -15,6 +15,10 @@ Examples::
 
 from __future__ import annotations
 
+from uosc_ros.experiments.threads import pin_thread_environment
+
+pin_thread_environment()  # before numpy loads: the grids repeat bit for bit (threads.py)
+
 import argparse
 import sys
 import time
@@ -22,6 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from uosc_ros.errors import UoscError
+from uosc_ros.experiments.execution_cli import add_execution_arguments
 from uosc_ros.experiments.report import ExperimentResult
 from uosc_ros.experiments.runner import DETECTIONS
 from uosc_ros.experiments.scenarios import MISMATCH_CHOICES, PAPER_JOINT_NAMES, load_scenario
@@ -117,13 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
         "the file's postures and cases",
     )
     p.add_argument('--seed', type=int, default=0, help='seed of --random')
-    p.add_argument(
-        '--latency',
-        type=float,
-        default=None,
-        help="[s] the recovery's re-plans arrive this long after their request (default: "
-        'after their measured solve time)',
-    )
+    add_execution_arguments(p)
     p.add_argument(
         '--mismatch',
         type=int,

@@ -6,8 +6,10 @@ product makes the regulation cases (the hand held at its start point, a joint fa
 ``fail_time``, ``after`` seconds after it), and further cases (the triangle with a failure
 mid-way). Each (case, row) runs through the comparison's loop (the factory's core with
 inline reactions, :func:`uosc_ros.experiments.simulate.simulate`); the recovery row's
-reactions are :class:`~uosc_ros.reactions.sources.InlineRecovery`, whose re-plans arrive
-after their measured solve time (or ``latency``), so the machine's load shows in them.
+reactions are :class:`~uosc_ros.reactions.sources.InlineRecovery`, whose delayed plans
+arrive when a plan clock says (:mod:`uosc_ros.reactions.plan_clock`: modelled from the work,
+fixed, or the measured wall time, which lets the machine's load show). Each (case, row) is
+one task of :mod:`uosc_ros.experiments.execution` (serial or on a Dask cluster).
 
 Per case and row: the comparison's metrics (RMS, peak, final hand error from the failure
 on, stop contacts, over-speed and clipped ticks), and for every row e*, the best hand error
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -33,11 +36,18 @@ from uosc_ros.experiments.compare_spec import (
     CaseSpec,
     CompareSpec,
     RowSpec,
-    case_models,
     compare_spec_from_mapping,
 )
 from uosc_ros.experiments.controllers import CoreController
+from uosc_ros.experiments.execution import (
+    ExecutionOptions,
+    GridRun,
+    GridTask,
+    TaskOutcome,
+    run_tasks,
+)
 from uosc_ros.experiments.random_grid import random_cases
+from uosc_ros.experiments.robots import robot_description
 from uosc_ros.experiments.runner import controller_config, make_trajectory
 from uosc_ros.experiments.scenarios import RunSpec
 from uosc_ros.experiments.simulate import Setup, simulate
@@ -45,6 +55,7 @@ from uosc_ros.factory import build_core
 from uosc_ros.model import RobotModel
 from uosc_ros.reactions.equilibrium import EquilibriumQuery
 from uosc_ros.reactions.equilibrium_search import EquilibriumFinder
+from uosc_ros.reactions.plan_clock import PlanClock
 from uosc_ros.reactions.sources import InlineRecovery
 from uosc_ros.resources import config_path
 from uosc_ros.types import Controller
@@ -135,11 +146,12 @@ def run(
     case: CaseSpec,
     row: RowSpec,
     model: RobotModel,
-    latency: float | None = None,
+    clock: PlanClock | None = None,
     mismatch: int | None = None,
 ) -> RecoveryResult:
     """One (case, row): the comparison's run, and the recovery's figures for that row.
 
+    :param clock: when the recovery's delayed plans arrive (None: their wall time).
     :param mismatch: seed of the robustness experiment's mismatch in the emulated arm (the
         controllers keep the nominal model); None: the perfect model. Not for TSID.
     """
@@ -149,7 +161,7 @@ def run(
             raise ConfigError('recovery: the TSID row runs without a model mismatch only')
         log = run_case(case, row, model)
     else:
-        log, source = _run_core(case, row, model, latency, mismatch)
+        log, source = _run_core(case, row, model, clock, mismatch)
     m: CaseMetrics = case_metrics(log)
     result = RecoveryResult(
         case.name, row.label, float('nan'), m.rms_norm, m.peak_norm, m.final_norm,
@@ -173,7 +185,7 @@ def run(
 
 
 def _run_core(
-    case: CaseSpec, row: RowSpec, model: RobotModel, latency: float | None, mismatch: int | None
+    case: CaseSpec, row: RowSpec, model: RobotModel, clock: PlanClock | None, mismatch: int | None
 ) -> tuple[CaseLog, InlineRecovery | None]:
     """:func:`uosc_ros.experiments.compare.run_case` for a core row, with the mismatch, and
     the recovery's source when the row is the recovery."""
@@ -184,8 +196,8 @@ def _run_core(
     trajectory = make_trajectory(sc, model.ee_position(np.array(sc.start_q)))
     core = build_core(config, model, preview=trajectory.sample)
     source = core.reactions if isinstance(core.reactions, InlineRecovery) else None
-    if source is not None:
-        source.latency = latency
+    if source is not None and clock is not None:
+        source.clock = clock
     log = CaseLog.allocate(case, row, model, (core.torque_lower, core.torque_upper))
     controller: Controller = CoreController(core)
     setup = Setup(sc, trajectory, mismatch=mismatch is not None)
@@ -193,26 +205,58 @@ def _run_core(
     return log, source
 
 
+@lru_cache(maxsize=4)
+def arm_model(robot: str) -> RobotModel:
+    """The controller's model of ``robot``, built once per process (a task's worker)."""
+    return robot_description(robot).model()
+
+
+def run_task(
+    case: CaseSpec, row: RowSpec, clock: PlanClock | None, mismatch: int | None
+) -> RecoveryResult:
+    """One (case, row) as a task of the execution layer (the arm's model built where it
+    runs)."""
+    return run(case, row, arm_model(case.scenario.robot), clock, mismatch)
+
+
+def grid_tasks(
+    spec: CompareSpec,
+    rows: Sequence[str] | None = None,
+    clock: PlanClock | None = None,
+    mismatch: int | None = None,
+) -> list[GridTask[RecoveryResult]]:
+    """Every case × row of ``spec`` (rows by label; None: all), case by case."""
+    picked = [r for r in spec.rows if rows is None or r.label in rows]
+    return [GridTask(f'{c.name}/{r.label}', run_task, (c, r, clock, mismatch))
+            for c in spec.cases for r in picked]  # fmt: skip
+
+
+def result_line(r: RecoveryResult) -> str:
+    """One result as the grid prints it."""
+    return (
+        f'{r.case:22s} {r.row:18s} e*={100 * r.e_star:6.2f} rms={100 * r.rms:7.2f} '
+        f'peak={100 * r.peak:7.2f} final={100 * r.final:7.2f} cm stops={r.contact_actuated}'
+        f' overspeed={r.overspeed} clipped={r.clipped} {r.kind} re-plans={r.replans}'
+    )
+
+
 def run_grid(
     spec: CompareSpec,
     rows: Sequence[str] | None = None,
-    latency: float | None = None,
-    progress: bool = True,
+    clock: PlanClock | None = None,
+    options: ExecutionOptions | None = None,
     mismatch: int | None = None,
-) -> list[RecoveryResult]:
-    """Every case × row of ``spec`` (rows by label; None: all)."""
+) -> GridRun[RecoveryResult]:
+    """Every case × row of ``spec``, through the execution layer (default: serial, with a
+    progress bar); the outcomes in the grid's order."""
     from tqdm import tqdm
 
-    models = case_models(spec)
-    picked = [r for r in spec.rows if rows is None or r.label in rows]
-    jobs = [(c, r) for c in spec.cases for r in picked]
-    results = []
-    for case, row in tqdm(jobs, desc='recovery', unit='run', disable=not progress):
-        r = run(case, row, models[case.scenario.robot], latency, mismatch)
-        results.append(r)
-        tqdm.write(
-            f'{r.case:22s} {r.row:18s} e*={100 * r.e_star:6.2f} rms={100 * r.rms:7.2f} '
-            f'peak={100 * r.peak:7.2f} final={100 * r.final:7.2f} cm stops={r.contact_actuated}'
-            f' overspeed={r.overspeed} clipped={r.clipped} {r.kind} re-plans={r.replans}'
-        )
-    return results
+    options = options or ExecutionOptions(workers=1, label='recovery')
+
+    def show(outcome: TaskOutcome[RecoveryResult]) -> None:
+        if outcome.value is not None:
+            tqdm.write(result_line(outcome.value))
+        else:
+            tqdm.write(f'{outcome.name}: {outcome.error}')
+
+    return run_tasks(grid_tasks(spec, rows, clock, mismatch), options, show)

@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from uosc_ros.experiments.execution import GridRun
+from uosc_ros.experiments.execution_cli import execution_options, plan_clock, provenance
+from uosc_ros.experiments.provenance import Provenance
 from uosc_ros.experiments.recovery import (
     TOLERANCE,
     RecoveryResult,
@@ -31,7 +33,7 @@ def summary(results: Sequence[RecoveryResult]) -> list[str]:
     lines = [
         f'| row | cases | final ≤ e* + {CM * TOLERANCE:.0f} cm | mean RMS [cm] | median RMS [cm] '
         '| mean final [cm] | cases with stops | over-speed cases | clipped cases '
-        '| re-plan p50 / p99 [ms] | re-plan rate [Hz] |',
+        '| re-plan p50 / p99 [ms, wall] | re-plan rate [Hz] |',
         '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |',
     ]
     for row in dict.fromkeys(r.row for r in results):
@@ -55,8 +57,8 @@ def table(results: Sequence[RecoveryResult]) -> list[str]:
     lines = summary(results) + [
         '',
         '| case | row | e* [cm] | goal | RMS [cm] | peak [cm] | final [cm] | stop ticks '
-        '| over-speed ticks | clipped ticks | first plan [s] | re-plans p50 / p99 [ms] '
-        '| rate [Hz] |',
+        '| over-speed ticks | clipped ticks | first plan [s, wall] '
+        '| re-plans p50 / p99 [ms, wall] | rate [Hz] |',
         '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |',
     ]
     for r in results:
@@ -70,17 +72,40 @@ def table(results: Sequence[RecoveryResult]) -> list[str]:
     return lines
 
 
-def write_results(results: Sequence[RecoveryResult], out: Path, tag: str) -> Path:
-    """``<out>/results-<tag>.json`` and ``<out>/table-<tag>.md``; returns the table's path."""
+WALL_FIELDS = ('first_plan', 'solves')  # wall times: they differ from run to run
+
+
+def comparable(result: RecoveryResult) -> dict[str, object]:
+    """A result without its wall-time fields: what two runs of a grid must agree on."""
+    return {k: v for k, v in asdict(result).items() if k not in WALL_FIELDS}
+
+
+def write_results(
+    run: GridRun[RecoveryResult], out: Path, tag: str, provenance: Provenance | None = None
+) -> Path:
+    """``<out>/results-<tag>.json`` (the provenance, the tasks retried or failed, the
+    results) and ``<out>/table-<tag>.md``; returns the table's path."""
     out.mkdir(parents=True, exist_ok=True)
-    (out / f'results-{tag}.json').write_text(json.dumps([asdict(r) for r in results]))
+    results = run.values()
+    data = {
+        'provenance': None if provenance is None else provenance.as_dict(),
+        'wall_time': run.wall_time,
+        'tasks': [{'name': o.name, 'attempts': o.attempts, 'error': o.error, 'worker': o.worker}
+                  for o in run.outcomes if o.attempts > 1 or not o.ok],
+        'results': [asdict(r) for r in results],
+    }  # fmt: skip
+    (out / f'results-{tag}.json').write_text(json.dumps(data, indent=None))
     path = out / f'table-{tag}.md'
-    path.write_text('\n'.join(table(results)) + '\n')
+    lines = table(results)
+    if run.problems():
+        lines += ['', 'Tasks retried or failed:', ''] + [f'- {p}' for p in run.problems()]
+    path.write_text('\n'.join(lines) + '\n')
     return path
 
 
 def recovery_command(args: argparse.Namespace) -> int:
-    """``uosc-experiments recovery``: run the grid (or some of it), write its tables."""
+    """``uosc-experiments recovery``: run the grid (or some of it), write its tables; exits
+    1 when a task failed (its error is in the results and the table)."""
     random = None if args.random is None else (args.random, args.seed)
     spec = load_recovery_spec(args.spec, random)
     if args.after is not None or args.cases:
@@ -90,9 +115,14 @@ def recovery_command(args: argparse.Namespace) -> int:
         from uosc_ros.peers.tsid_client import tsid_python
 
         tsid_python()  # raises TsidUnavailableError (a UoscError) with the fix
-    t0 = time.perf_counter()
-    results = run_grid(spec, rows, args.latency, not args.no_progress, args.mismatch)
-    path = write_results(results, args.out, args.tag)
-    print('\n'.join(summary(results)))
-    print(f'recovery: {len(results)} runs in {time.perf_counter() - t0:.1f} s -> {path}')
-    return 0
+    clock, timing = plan_clock(args)
+    options = execution_options(args, 'recovery')
+    run = run_grid(spec, rows, clock, options, args.mismatch)
+    seed = args.seed if args.random is not None else args.mismatch
+    path = write_results(run, args.out, args.tag, provenance(run.executor, timing, seed))
+    print('\n'.join(summary(run.values())))
+    print('\n'.join(run.problems()))
+    n = len(run.outcomes)
+    print(f'recovery: {n} runs in {run.wall_time:.1f} s ({n / run.wall_time:.2f} tasks/s, '
+          f'{run.executor}, timing {timing["mode"]}) -> {path}')  # fmt: skip
+    return 0 if all(o.ok for o in run.outcomes) else 1

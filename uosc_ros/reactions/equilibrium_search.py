@@ -51,6 +51,7 @@ from uosc_ros.reactions.equilibrium import (
     EquilibriumSettings,
     Evaluator,
 )
+from uosc_ros.reactions.plan_clock import METER
 
 
 class EquilibriumFinder:
@@ -202,6 +203,7 @@ class EquilibriumFinder:
             constraints=constraints,
             options={'maxiter': s.max_iterations, 'ftol': 1e-14},
         )
+        METER.evaluations += int(result.nfev)  # the modelled latency's work
         q = self._polish(np.clip(result.x, lo, hi), free, lo, hi)
         if q is None or np.min(inequalities(q)) < -1e-6:
             return None

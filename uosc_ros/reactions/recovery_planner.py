@@ -45,6 +45,7 @@ import numpy as np
 from uosc_ros.core.recovery_plan import RecoveryPlan
 from uosc_ros.errors import MalformedInputError
 from uosc_ros.model import RobotModel
+from uosc_ros.reactions.plan_clock import METER
 from uosc_ros.reactions.planner import import_crocoddyl
 from uosc_ros.reactions.recovery_guess import (
     Guess,
@@ -213,7 +214,9 @@ class RecoveryPlanner:
         try:
             converged = bool(solver.solve(xs0, us0, iterations, feasible))
         except self._croc.Exception as exc:
+            METER.ddp += s.knots  # the failed solve's first pass, at least
             return PlanResult(PlanStatus.SOLVER_FAILED, None, f'recovery plan: {exc}')
+        METER.ddp += (int(solver.iter) + 1) * s.knots  # the modelled latency's work
         xs, us = np.array(solver.xs), np.array(solver.us)
         # Converged, the last step was negligible and the solver's gains belong to the returned
         # trajectory; otherwise they are one step stale and are swept again.

@@ -12,6 +12,7 @@ from uosc_ros.core.controller import ControllerCore
 from uosc_ros.core.reaction import JointPlan, Reaction, ReactionQuery, ReactionSource
 from uosc_ros.core.recovery_plan import RecoveryPlan
 from uosc_ros.model import RobotModel
+from uosc_ros.reactions.plan_clock import METER
 from uosc_ros.types import TaskTarget
 
 ROLLOUT_DT = 1e-3  # [s] control tick of the rollouts that choose the reaction
@@ -122,6 +123,7 @@ def rollout(
         if np.any(q < lower) or np.any(q > upper):  # arriving at a stop
             np.clip(q, lower, upper, out=q)
             stop_impacts(core.state.A, q, v, lower, upper)
+    METER.rollout += n  # the modelled latency's work
     return RolloutError(float(np.sqrt(total / n)), float(np.sqrt(last)))
 
 

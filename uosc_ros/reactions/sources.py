@@ -4,12 +4,14 @@
 the worker's timing in simulated time (module :mod:`uosc_ros.reactions.worker`): the first
 plan of a single-joint failure from rest is used at once (the worker precomputes those at
 rest); a first plan while moving or of several joints failing at once, and every re-plan,
-become available only ``latency`` after their request (default: their measured solve
-time), one request at a time, every ``replan_period``. A single-joint failure while moving
-(known late: the arm swung since) first starts, untimed, the session the worker would have
-precomputed at the last rest state it saw; if the arm is near that plan
-(:func:`~uosc_ros.reactions.late_failure.locate_late`) it is taken at once, re-timed, and
-re-planned, as the worker does; otherwise its equilibrium seeds the timed first plan.
+become available only after the delay the source's plan clock gives
+(:mod:`uosc_ros.reactions.plan_clock`: the measured solve time by default, a fixed latency,
+or the modelled cost of the work done), one request at a time, every ``replan_period``. A
+single-joint failure while moving (known late: the arm swung since) first starts, untimed,
+the session the worker would have precomputed at the last rest state it saw; if the arm
+is near that plan (:func:`~uosc_ros.reactions.late_failure.locate_late`) it is taken at
+once, re-timed, and re-planned, as the worker does; otherwise its equilibrium seeds the
+timed first plan.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from uosc_ros.reactions.late_failure import (
     locate_late,
     qp_alone_stands,
 )
+from uosc_ros.reactions.plan_clock import METER, PlanClock, WallClock, Work
 from uosc_ros.reactions.policy import ReactionPolicy, TargetPreview
 from uosc_ros.reactions.recovery_policy import MOVING_SPEED, RecoveryPolicy
 from uosc_ros.reactions.worker import OBSERVE_EVERY
@@ -75,19 +78,19 @@ class InlineRecovery(ReactionSource):
 
     :param policy: the recovery sessions.
     :param preview: the task target at future times, when the caller knows it.
-    :param latency: [s] every delayed plan arrives this long after its request; None: after
-        its measured solve time (the machine's load then shows in the results).
+    :param clock: when a delayed plan arrives; None: after its measured solve time (the
+        machine's load then shows in the results).
     """
 
     def __init__(
         self,
         policy: RecoveryPolicy,
         preview: TargetPreview | None = None,
-        latency: float | None = None,
+        clock: PlanClock | None = None,
     ) -> None:
         self.policy = policy
         self.preview = preview
-        self.latency = latency
+        self.clock: PlanClock = WallClock() if clock is None else clock
         self.period = policy.config.fault_plan.replan_period
         self.last: Reaction | None = None  # the reaction in force
         self._pending: tuple[float, Reaction] | None = None  # (arrival, reaction)
@@ -104,8 +107,8 @@ class InlineRecovery(ReactionSource):
         """A plan was asked for and has not arrived (the first plan from scratch, a re-plan)."""
         return self._pending is not None
 
-    def _arrival(self, stamp: float, took: float) -> float:
-        delay = took if self.latency is None else self.latency
+    def _arrival(self, stamp: float, took: float, work: Work) -> float:
+        delay = self.clock.delay(took, work)
         return stamp + float(np.ceil(delay / TICK - 1e-9) * TICK)
 
     def observe(self, query: ReactionQuery) -> None:
@@ -132,14 +135,16 @@ class InlineRecovery(ReactionSource):
                 self.last, self._pending = late.reaction, None
                 self._next = query.stamp  # re-planned from the measured state at once
                 return late.reaction
+        before = METER.read()
         reaction = self.policy.start(query, self.preview)
+        work = METER.read() - before
         self.first_time = reaction.compute_time
         self._next = query.stamp  # re-planned from the measured state at once
         if not moving and single:
             self.last, self._pending = reaction, None  # precomputed at rest by the worker
             return reaction
         self.last = None
-        self._pending = (self._arrival(query.stamp, reaction.compute_time), reaction)
+        self._pending = (self._arrival(query.stamp, reaction.compute_time, work), reaction)
         return None
 
     def poll(self, query: ReactionQuery) -> Reaction | None:
@@ -161,12 +166,13 @@ class InlineRecovery(ReactionSource):
             and current.policy is not None
             and query.stamp >= self._next - 1e-9
         ):
-            start = time.perf_counter()
+            before, start = METER.read(), time.perf_counter()
             state = (query.q.copy(), query.v.copy(), query.x.copy(), query.stamp)
             replanned = self.policy.replan(current.key, state, current.policy.t0)
             took = time.perf_counter() - start
             self.solve_times.append(took)
             if replanned is not None:
-                self._pending = (self._arrival(query.stamp, took), replanned)
+                work = METER.read() - before
+                self._pending = (self._arrival(query.stamp, took, work), replanned)
             self._next = query.stamp + self.period
         return newer

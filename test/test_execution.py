@@ -245,3 +245,57 @@ def _kill_after(proc: subprocess.Popen[bytes], seconds: float) -> object:
     thread = threading.Thread(target=kill)
     thread.start()
     return thread
+
+
+def test_ctrl_c_stops_the_grid_and_its_local_cluster(tmp_path: Path) -> None:
+    """SIGINT to ``uosc-experiments recovery --workers 2`` while its tasks run: the command
+    exits with 130 and leaves no process behind (the LocalCluster's nanny and workers)."""
+    cmd = [sys.executable, '-m', 'uosc_ros.experiments', 'recovery', '--random', '6', '--seed',
+           '3', '--rows', 'recovery', '--workers', '2', '--latency', '0.1', '--out',
+           str(tmp_path), '--no-progress']  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and len(_workers(proc.pid)) < 2:
+            time.sleep(0.2)  # the two worker processes are up
+        time.sleep(3.0)  # tasks running
+        children = _descendants(proc.pid)
+        assert len(_workers(proc.pid)) == 2, children
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err[-2000:]
+    assert 'interrupted; tasks cancelled, cluster closed' in err
+    time.sleep(1.0)
+    assert [pid for pid in children if _alive(pid)] == []
+
+
+def _descendants(pid: int) -> list[int]:
+    out = subprocess.run(['pgrep', '-P', str(pid)], capture_output=True, text=True).stdout
+    kids = [int(p) for p in out.split()]
+    return kids + [g for k in kids for g in _descendants(k)]
+
+
+def _workers(pid: int) -> list[int]:
+    """The descendants of ``pid`` that multiprocessing spawned (the Dask workers)."""
+    found = []
+    for child in _descendants(pid):
+        try:
+            if b'spawn_main' in Path(f'/proc/{child}/cmdline').read_bytes():
+                found.append(child)
+        except OSError:
+            pass
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    state = (
+        Path(f'/proc/{pid}/stat').read_text().split()[2] if Path(f'/proc/{pid}').exists() else 'X'
+    )
+    return state not in ('Z', 'X')

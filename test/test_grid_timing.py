@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 from uosc_ros.experiments.provenance import code_version, machine
-from uosc_ros.experiments.recovery import arm_model, load_recovery_spec, run
+from uosc_ros.experiments.recovery import load_recovery_spec, run
 from uosc_ros.experiments.recovery_report import comparable
+from uosc_ros.experiments.robots import arm_model
 from uosc_ros.experiments.timing_calibration import RecordingClock, fit
 from uosc_ros.reactions.plan_clock import METER, ModelledLatency, Work
 

@@ -142,11 +142,15 @@ def test_recovery_command_writes_the_table(tmp_path: Path) -> None:
     code = main([
         'recovery', '--rows', 'recovery', 'dynamics_qp-1step', '--cases', 'q0-RElbj',
         '--after', '1.0', '--latency', '0.05', '--out', str(tmp_path), '--no-progress',
+        '--workers', '1',
     ])  # fmt: skip
     assert code == 0
     text = (tmp_path / 'table-grid.md').read_text()
     assert '| q0-RElbj | recovery | 0.00 |' in text and '| q0-RElbj | dynamics_qp-1step |' in text
-    results = {r['row']: r for r in json.loads((tmp_path / 'results-grid.json').read_text())}
+    data = json.loads((tmp_path / 'results-grid.json').read_text())
+    results = {r['row']: r for r in data['results']}
+    assert data['provenance']['timing'] == {'mode': 'fixed', 'seconds': 0.05, 'name': 'fixed'}
+    assert data['provenance']['executor'] == 'serial' and data['tasks'] == []
     assert results['recovery']['final'] < results['dynamics_qp-1step']['final']
     assert results['recovery']['replans'] >= 5
 

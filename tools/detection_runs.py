@@ -28,6 +28,7 @@ from uosc_ros.core.controller import ControllerCore
 from uosc_ros.detection import DetectionConfig, FaultDetector, ResidualPattern
 from uosc_ros.emulator.arm import ArmEmulator
 from uosc_ros.emulator.config import EmulatorConfig, ModelMismatch
+from uosc_ros.experiments.execution import ExecutionOptions, GridTask, run_tasks
 from uosc_ros.factory import build_core
 from uosc_ros.model import RobotModel
 from uosc_ros.reactions.policy import TargetPreview
@@ -72,6 +73,13 @@ class Case:
     fraction: float
     triangle: bool = False
     mismatch: bool = False
+
+    @property
+    def name(self) -> str:
+        """A task name: mode/posture/joint/fraction (and the mismatch)."""
+        return f'{self.mode}/{self.posture}/{self.joint}/{self.fraction:g}' + (
+            '/mismatch' if self.mismatch else ''
+        )
 
     @property
     def t_fail(self) -> float:
@@ -223,12 +231,22 @@ def grid_cases(modes: list[str], mismatch: bool) -> list[Case]:
     return cases
 
 
-def run_grid(cases: list[Case], config: DetectionConfig) -> list[CaseResult]:
-    results = []
-    for case in tqdm(cases, desc='grid', unit='case', mininterval=5):
-        silent, announced = simulate(case, False, config), simulate(case, True, config)
-        results.append(CaseResult(case, silent, announced))
-    return results
+def case_result(case: Case, config: DetectionConfig) -> CaseResult:
+    """One case, silent and announced (a task of the execution layer)."""
+    return CaseResult(case, simulate(case, False, config), simulate(case, True, config))
+
+
+def run_grid(
+    cases: list[Case], config: DetectionConfig, options: ExecutionOptions | None = None
+) -> list[CaseResult]:
+    """Every case, through the execution layer (default: serial), in the cases' order;
+    raises when a case failed after its retry (the grid's figures need every case)."""
+    options = options or ExecutionOptions(workers=1, label='grid')
+    run = run_tasks([GridTask(c.name, case_result, (c, config)) for c in cases], options)
+    failed = [p for p in run.problems() if p.startswith('failed')]
+    if failed:
+        raise RuntimeError('detection grid: ' + '; '.join(failed))
+    return run.values()
 
 
 class RepeatingTriangle:

@@ -9,6 +9,7 @@ with ``fault_plan`` off) and ``dynamics_qp+plan`` (the fault plan on, solved inl
 core learns of the failure; slow, so only on q0 and the triangle).
 
     nice -n 15 python tools/evaluate_detection.py grid [--mismatch] [--modes osc ...]
+        [--workers N | --scheduler tcp://HOST:PORT]     # the grid's cases as tasks
     nice -n 15 python tools/evaluate_detection.py false-alarms [--minutes 10]
     nice -n 15 python tools/evaluate_detection.py plot
     nice -n 15 python tools/evaluate_detection.py all      # everything in the docs
@@ -26,10 +27,15 @@ if __package__ in (None, ''):  # run as a script from a source checkout
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from uosc_ros.experiments.threads import pin_thread_environment
+
+pin_thread_environment()  # before numpy loads (uosc_ros/experiments/threads.py)
+
 from detection_report import false_alarm_lines, grid_summary, grid_table, plot_residuals
 from detection_runs import MODES, false_alarm_run, grid_cases, run_grid
 
 from uosc_ros.detection import DetectionConfig
+from uosc_ros.experiments.execution_cli import add_execution_arguments, execution_options
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -40,12 +46,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--mismatch', action='store_true', help='grid with the mismatch')
     parser.add_argument('--minutes', type=float, default=10.0)
     parser.add_argument('--seed', type=int, default=0)
+    add_execution_arguments(parser, timing=False)
     args = parser.parse_args(argv)
     config = DetectionConfig()
     args.out.mkdir(parents=True, exist_ok=True)
     if args.what in ('grid', 'all'):
         for mismatch in (False, True) if args.what == 'all' else (args.mismatch,):
-            results = run_grid(grid_cases(args.modes, mismatch), config)
+            options = execution_options(args, 'grid')
+            results = run_grid(grid_cases(args.modes, mismatch), config, options)
             tag = 'grid-mismatch' if mismatch else 'grid'
             title = '# Detection grid' + (' with the robustness mismatch' if mismatch else '')
             summary = grid_summary(results)

@@ -11,6 +11,7 @@ the cases whose missing torque exceeds the threshold, wrong isolations, latches 
 joints in the aftermath, and false alarms of the calibration run.
 
     nice -n 15 python tools/sweep_detection.py [--cache /tmp/detection-sweep]
+        [--workers N | --scheduler tcp://HOST:PORT]     # the recordings as tasks
 """
 
 from __future__ import annotations
@@ -29,6 +30,10 @@ if __package__ in (None, ''):  # run as a script from a source checkout
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from uosc_ros.experiments.threads import pin_thread_environment
+
+pin_thread_environment()  # before numpy loads (uosc_ros/experiments/threads.py)
+
 from detection_runs import (
     DT,
     NAMED_POSTURES,
@@ -45,6 +50,8 @@ from uosc_ros.config import COMAN_JOINTS
 from uosc_ros.detection import DetectionConfig, FaultDetector
 from uosc_ros.emulator.arm import ArmEmulator
 from uosc_ros.emulator.config import EmulatorConfig, ModelMismatch
+from uosc_ros.experiments.execution import GridTask, run_tasks
+from uosc_ros.experiments.execution_cli import add_execution_arguments, execution_options
 from uosc_ros.model import RobotModel
 from uosc_ros.trajectory import HoldPosition, Trajectory, TriangleTrajectory
 
@@ -188,16 +195,26 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--cache', type=Path, default=Path('/tmp/detection-sweep'))
     parser.add_argument('--out', type=Path, default=Path('docs/fault-detection/sweep.md'))
+    add_execution_arguments(parser, timing=False)
     args = parser.parse_args(argv)
     args.cache.mkdir(parents=True, exist_ok=True)
     path = args.cache / 'recordings.pkl'
     recordings = pickle.loads(path.read_bytes()) if path.exists() else {}
+    options = execution_options(args, 'record')
+
+    def record_all(mismatch: bool, told: bool = False) -> list[Recording]:
+        cases = grid_cases(['osc'], mismatch)
+        tasks = [GridTask(c.name, record_case, (c, told)) for c in cases]
+        run = run_tasks(tasks, options)
+        failed = [p for p in run.problems() if p.startswith('failed')]
+        if failed:
+            raise RuntimeError('sweep recordings: ' + '; '.join(failed))
+        return run.values()
+
     makers = {
-        False: lambda: [record_case(c) for c in tqdm(grid_cases(['osc'], False), desc='record')],
-        True: lambda: [record_case(c) for c in tqdm(grid_cases(['osc'], True), desc='record')],
-        'aftermath': lambda: [
-            record_case(c, told=True) for c in tqdm(grid_cases(['osc'], True), desc='aftermath')
-        ],
+        False: lambda: record_all(False),
+        True: lambda: record_all(True),
+        'aftermath': lambda: record_all(True, told=True),
         'calibration': record_calibration,
     }
     for key, make in makers.items():

@@ -23,14 +23,21 @@ import argparse
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 from uosc_ros.errors import UoscError
-from uosc_ros.experiments.execution_cli import add_execution_arguments
+from uosc_ros.experiments.execution import GridTask, TaskOutcome, run_tasks
+from uosc_ros.experiments.execution_cli import add_execution_arguments, execution_options
 from uosc_ros.experiments.report import ExperimentResult
 from uosc_ros.experiments.runner import DETECTIONS
-from uosc_ros.experiments.scenarios import MISMATCH_CHOICES, PAPER_JOINT_NAMES, load_scenario
-from uosc_ros.experiments.suite import ALL_SCENARIOS, run_experiment, write_summary
+from uosc_ros.experiments.scenarios import MISMATCH_CHOICES, PAPER_JOINT_NAMES
+from uosc_ros.experiments.suite import (
+    ALL_SCENARIOS,
+    ExperimentSettings,
+    experiment_task,
+    write_summary,
+)
 
 SINGLE = ('free-swing', 'regulation', 'tracking', 'weightings', 'robustness')
 POSTURES = {
@@ -68,6 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     common.add_argument('--duration', type=float, default=None, help='simulated seconds per run')
     common.add_argument('--no-progress', action='store_true', help='no progress bar')
+    add_execution_arguments(common, timing=False)  # one task per scenario
     common.add_argument('--no-snapshots', action='store_true', help='skip the arm pictures')
     common.add_argument('--no-csv', action='store_true', help='skip the CSV time series')
     common.add_argument(
@@ -104,8 +112,10 @@ def build_parser() -> argparse.ArgumentParser:
         '--timing-repeats',
         type=int,
         default=3,
-        help='replays of dynamics_qp and TSID for the compute times (0: none)',
+        help='replays of dynamics_qp and TSID for the compute times (0: none; on several '
+        'workers they share the cores: take compute times from --workers 1)',
     )
+    add_execution_arguments(p)
     p = sub.add_parser('recovery', help='config/scenarios/recovery.yaml: the recovery grid')
     p.add_argument('--out', type=Path, default=Path('out/recovery'), help='output dir')
     p.add_argument('--spec', default=None, help='grid file (default: recovery.yaml)')
@@ -145,8 +155,16 @@ def scenario_names(args: argparse.Namespace) -> tuple[str, ...]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``uosc-experiments``; returns the process exit code."""
-    args = build_parser().parse_args(argv)
+    """Entry point of ``uosc-experiments``; returns the process exit code (130 after
+    Ctrl-C, once the tasks are cancelled and the local cluster is closed)."""
+    try:
+        return _main(build_parser().parse_args(argv))
+    except KeyboardInterrupt:
+        print('uosc-experiments: interrupted; tasks cancelled, cluster closed', file=sys.stderr)
+        return 130
+
+
+def _main(args: argparse.Namespace) -> int:
     if args.command in ('compare', 'recovery'):
         from uosc_ros.experiments.compare_report import compare_command
         from uosc_ros.experiments.recovery_report import recovery_command
@@ -157,34 +175,40 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f'uosc-experiments: {exc}', file=sys.stderr)
             return 2
     t0 = time.perf_counter()
-    results: dict[str, ExperimentResult] = {}
+    options = execution_options(args, 'experiments')
+    settings = ExperimentSettings(
+        args.out, args.duration, args.fail_joint, args.mismatch,
+        progress=not args.no_progress and options.serial, snapshots=not args.no_snapshots,
+        csv=not args.no_csv, mcap=args.mcap, detection=args.detection,
+    )  # fmt: skip
+    tasks = [GridTask(name, experiment_task, (name, settings)) for name in scenario_names(args)]
     try:
-        for name in scenario_names(args):
-            scenario = load_scenario(name).with_overrides(args.duration, args.fail_joint)
-            result = run_experiment(
-                scenario,
-                args.out,
-                mismatch=args.mismatch,
-                progress=not args.no_progress,
-                snapshots=not args.no_snapshots,
-                csv=not args.no_csv,
-                mcap=args.mcap,
-                detection=args.detection,
-            )
-            results[scenario.name] = result
-            print(
-                f'{scenario.name}: {result.simulated_time:.1f} simulated s in '
-                f'{result.wall_time:.1f} s ({result.simulated_time / result.wall_time:.2f}x) '
-                f'-> {result.markdown}' + ''.join(f'\n  {path}' for path in result.recordings),
-                flush=True,
-            )
+        # serial: each run's own progress bar; on a cluster: one bar over the scenarios
+        bar = replace(options, progress=options.progress and not options.serial)
+        run = run_tasks(tasks, bar, _print_experiment)
     except UoscError as exc:
         print(f'uosc-experiments: {exc}', file=sys.stderr)
         return 2
+    results = {o.value.scenario.name: o.value for o in run.outcomes if o.value is not None}
     total = time.perf_counter() - t0
     if args.command == 'all':
-        print(f'summary -> {write_summary(results, args.out, total)} ({total:.1f} s)')
-    return 0
+        print(f'summary -> {write_summary(results, args.out, total)} ({total:.1f} s, '
+              f'{options.executor})')  # fmt: skip
+    for problem in run.problems():
+        print(f'uosc-experiments: {problem}', file=sys.stderr)
+    return 0 if all(o.ok for o in run.outcomes) else 2
+
+
+def _print_experiment(outcome: TaskOutcome[ExperimentResult]) -> None:
+    result = outcome.value
+    if result is None:
+        return
+    print(
+        f'{result.scenario.name}: {result.simulated_time:.1f} simulated s in '
+        f'{result.wall_time:.1f} s ({result.simulated_time / result.wall_time:.2f}x) '
+        f'-> {result.markdown}' + ''.join(f'\n  {path}' for path in result.recordings),
+        flush=True,
+    )
 
 
 if __name__ == '__main__':

@@ -60,7 +60,7 @@ def run_on_dask(
                     f'no Dask scheduler at {options.scheduler}: {exc}'
                 ) from exc
             with client:
-                return _run(client, tasks, options, on_result, options.scheduler)
+                return _run(client, tasks, options, on_result)
         n = options.worker_count
         with (
             distributed.LocalCluster(
@@ -69,7 +69,7 @@ def run_on_dask(
             ) as cluster,
             distributed.Client(cluster) as client,
         ):  # fmt: skip
-            return _run(client, tasks, options, on_result, f'local cluster of {n} workers')
+            return _run(client, tasks, options, on_result)
 
 
 def accepted_workers(client: Any) -> tuple[list[str], list[str]]:
@@ -90,7 +90,6 @@ def _run(
     tasks: Sequence[GridTask[T]],
     options: ExecutionOptions,
     on_result: Callable[[TaskOutcome[T]], None] | None,
-    executor: str,
 ) -> tuple[list[TaskOutcome[T]], str, list[str]]:
     from distributed import as_completed
     from tqdm import tqdm
@@ -100,34 +99,38 @@ def _run(
     version = code_version()
     run = uuid.uuid4().hex[:8]  # keys (and their start events) unique to this grid
     index: dict[str, int] = {}
-    futures = []
+    pending: dict[str, Any] = {}  # key -> future, until its result is here
     for i, task in enumerate(tasks):
         key = f'uosc-{run}-{i}-{task.name}'
         index[key] = i
-        futures.append(client.submit(
+        pending[key] = client.submit(
             execute, task.fn, task.args, version, task.name, key=key, pure=False,
             workers=ok, retries=options.retries,
-        ))  # fmt: skip
+        )  # fmt: skip
     outcomes: list[TaskOutcome[T]] = [TaskOutcome(t.name) for t in tasks]
     bar = tqdm(total=len(tasks), desc=options.label, unit='task', disable=not options.progress)
     try:
-        for future in as_completed(futures):
+        for future in as_completed(list(pending.values())):
             outcome = outcomes[index[future.key]]
             if future.status == 'finished':
                 outcome.value = future.result()
             else:
                 exc = future.exception()
                 outcome.error = f'{type(exc).__name__}: {exc}'
+            # Released once here: a result kept on a worker that dies later would be
+            # computed again (a second start that is not a retry).
+            del pending[future.key]
+            future.release()
             bar.update()
             if on_result is not None:
                 on_result(outcome)
     except KeyboardInterrupt:
-        client.cancel(futures, force=True)
+        client.cancel(list(pending.values()), force=True)
         raise
     finally:
         bar.close()
     _attempts(client, list(index), outcomes)
-    return outcomes, executor, refused
+    return outcomes, options.executor, refused
 
 
 def _attempts(client: Any, keys: list[str], outcomes: list[TaskOutcome[T]]) -> None:

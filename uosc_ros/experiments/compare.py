@@ -47,13 +47,16 @@ from uosc_ros.experiments.compare_spec import (
     start_posture_violations,
 )
 from uosc_ros.experiments.controllers import CoreController
+from uosc_ros.experiments.execution import ExecutionOptions, GridTask, run_tasks
+from uosc_ros.experiments.robots import arm_model
 from uosc_ros.experiments.runner import controller_config, make_trajectory
 from uosc_ros.experiments.scenarios import RunSpec
 from uosc_ros.experiments.simulate import Setup, Tick, simulate
 from uosc_ros.factory import build_core
 from uosc_ros.model import RobotModel
 from uosc_ros.peers.tsid_client import TsidPeer, TsidSettings
-from uosc_ros.reactions.sources import LoggedReactions
+from uosc_ros.reactions.plan_clock import PlanClock
+from uosc_ros.reactions.sources import InlineRecovery, LoggedReactions
 from uosc_ros.types import Controller
 
 CLIP_TOL = 1e-6  # [N·m] raw torque beyond a limit by more than this counts as clipped
@@ -180,14 +183,18 @@ def run_case(
     row: RowSpec,
     model: RobotModel | None = None,
     on_tick: Callable[[], object] | None = None,
+    clock: PlanClock | None = None,
 ) -> CaseLog:
-    """Simulate one row on one case (see the module docstring)."""
+    """Simulate one row on one case (see the module docstring); ``clock``: when a
+    recovery row's delayed plans arrive (None: after their wall time)."""
     sc = case.scenario
     config = controller_config(sc, RunSpec(row.label, row.core_mode, row.controller))
     model = model or RobotModel(config.resolved_urdf(), config.ee_frame, list(config.joints))
     q0 = np.array(sc.start_q)
     trajectory = make_trajectory(sc, model.ee_position(q0))
     core = None if row.is_peer else build_core(config, model, preview=trajectory.sample)
+    if core is not None and clock is not None and isinstance(core.reactions, InlineRecovery):
+        core.reactions.clock = clock
     effort = model.limits.effort
     limits = (core.torque_lower, core.torque_upper) if core is not None else (-effort, effort)
     log = CaseLog.allocate(case, row, model, limits)
@@ -256,47 +263,45 @@ def replay_compute(case: CaseSpec, row: RowSpec, log: CaseLog, repeats: int = 3)
     return best
 
 
+def compare_task(case: CaseSpec, row: RowSpec, repeats: int, clock: PlanClock | None) -> CaseLog:
+    """One (case, row) of the comparison as a task of the execution layer: the run on the
+    case's arm, and ``repeats`` replays of its compute time (0: none)."""
+    log = run_case(case, row, arm_model(case.scenario.robot), clock=clock)
+    if repeats:
+        log.compute_replay = replay_compute(case, row, log, repeats)
+    return log
+
+
 def run_compare(
     spec: CompareSpec,
     progress: bool = True,
-    model: RobotModel | None = None,
     replay: Sequence[str] = (),
     repeats: int = 3,
+    options: ExecutionOptions | None = None,
+    clock: PlanClock | None = None,
 ) -> dict[tuple[str, str], CaseLog]:
-    """Every row on every case, keyed by (case, row); checks the start postures first.
+    """Every row on every case, keyed by (case, row) in the spec's order, through the
+    execution layer (default: serial); checks the start postures first.
 
     :param replay: labels of the rows whose compute time is also measured by
-        :func:`replay_compute` (``repeats`` times).
-
-    :param model: the controller's model for every case; None: each case's arm's
-        (:func:`~uosc_ros.experiments.compare_spec.case_models`).
-
-    :raises ConfigError: a start posture closer than ``start_margin`` to a joint limit.
+        :func:`replay_compute` (``repeats`` times): on a cluster these replays share the
+        machine's cores with other tasks, so their figures are the serial run's only.
+    :param clock: when a recovery row's delayed plans arrive (None: their wall time).
+    :raises ConfigError: a start posture closer than ``start_margin`` to a joint limit, or
+        a task that failed (after its retry).
     """
     models = case_models(spec)
-    if model is not None:
-        models = dict.fromkeys(models, model)
     bad = start_posture_violations(spec, models)
     if bad:
         raise ConfigError(f'start postures too close to a limit: {bad}')
-    total = sum(int(round(c.scenario.duration / c.scenario.dt)) for c in spec.cases)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total * len(spec.rows), desc='compare', unit='step', unit_scale=True)
-    logs = {}
-    try:
-        for case in spec.cases:
-            for row in spec.rows:
-                if bar is not None:
-                    bar.set_postfix_str(f'{case.name}/{row.label}')
-                tick = bar.update if bar is not None else None
-                log = run_case(case, row, models[case.scenario.robot], on_tick=tick)
-                if row.label in replay:
-                    log.compute_replay = replay_compute(case, row, log, repeats)
-                logs[case.name, row.label] = log
-    finally:
-        if bar is not None:
-            bar.close()
-    return logs
+    options = options or ExecutionOptions(workers=1, progress=progress, label='compare')
+    tasks = [GridTask(f'{c.name}/{r.label}', compare_task,
+                      (c, r, repeats if r.label in replay else 0, clock))
+             for c in spec.cases for r in spec.rows]  # fmt: skip
+    run = run_tasks(tasks, options)
+    failed = [p for p in run.problems() if p.startswith('failed')]
+    if failed:
+        raise ConfigError('compare: ' + '; '.join(failed))
+    return {(c.name, r.label): o.value for (c, r), o in
+            zip(((c, r) for c in spec.cases for r in spec.rows), run.outcomes, strict=True)
+            if o.value is not None}  # fmt: skip

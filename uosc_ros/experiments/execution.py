@@ -23,7 +23,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Generic, TypeVar
 
 from uosc_ros.errors import UoscError
@@ -71,9 +71,22 @@ class ExecutionOptions:
     def serial(self) -> bool:
         return self.scheduler is None and self.worker_count == 1
 
+    def for_tasks(self, count: int) -> ExecutionOptions:
+        """No more local workers than tasks (one task: in-process, no cluster)."""
+        if self.scheduler is not None or self.worker_count <= count:
+            return self
+        return replace(self, workers=max(count, 1))
+
     @property
     def worker_count(self) -> int:
         return self.workers if self.workers is not None else (os.cpu_count() or 1)
+
+    @property
+    def executor(self) -> str:
+        """'serial', 'local cluster of N workers', or the scheduler's address."""
+        if self.scheduler is not None:
+            return self.scheduler
+        return 'serial' if self.serial else f'local cluster of {self.worker_count} workers'
 
 
 @dataclass
@@ -143,6 +156,7 @@ def run_tasks(
 ) -> GridRun[T]:
     """Run ``tasks`` (module docstring); ``on_result`` sees each outcome as it arrives."""
     t0 = time.perf_counter()
+    options = options.for_tasks(len(tasks))
     if options.serial:
         outcomes = _serial(tasks, options, on_result)
         return GridRun(outcomes, 'serial', time.perf_counter() - t0)

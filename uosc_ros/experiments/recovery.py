@@ -22,7 +22,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -47,7 +46,7 @@ from uosc_ros.experiments.execution import (
     run_tasks,
 )
 from uosc_ros.experiments.random_grid import random_cases
-from uosc_ros.experiments.robots import robot_description
+from uosc_ros.experiments.robots import arm_model
 from uosc_ros.experiments.runner import controller_config, make_trajectory
 from uosc_ros.experiments.scenarios import RunSpec
 from uosc_ros.experiments.simulate import Setup, simulate
@@ -203,12 +202,6 @@ def _run_core(
     setup = Setup(sc, trajectory, mismatch=mismatch is not None)
     log.wall_time = simulate(setup, controller, CaseRecorder(log, model, None))
     return log, source
-
-
-@lru_cache(maxsize=4)
-def arm_model(robot: str) -> RobotModel:
-    """The controller's model of ``robot``, built once per process (a task's worker)."""
-    return robot_description(robot).model()
 
 
 def run_task(

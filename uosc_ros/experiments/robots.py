@@ -23,6 +23,7 @@ import os
 import xml.etree.ElementTree as ElementTree
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -116,3 +117,10 @@ def robot_description(name: str) -> RobotDescription:
         return ROBOTS[name]
     except KeyError:
         raise ConfigError(f'unknown robot {name!r}; known: {sorted(ROBOTS)}') from None
+
+
+@lru_cache(maxsize=4)
+def arm_model(name: str) -> RobotModel:
+    """The controller's model of the arm ``name``, built once per process (a grid task's
+    worker builds it where it runs instead of receiving it)."""
+    return robot_description(name).model()

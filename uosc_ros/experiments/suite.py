@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from uosc_ros.experiments import metrics as metrics_mod
@@ -11,7 +12,7 @@ from uosc_ros.experiments.mcap_export import write_run_mcap
 from uosc_ros.experiments.plots import plot_scenario
 from uosc_ros.experiments.report import ExperimentResult, experiment_markdown, summary_markdown
 from uosc_ros.experiments.runner import Detection, run_scenario
-from uosc_ros.experiments.scenarios import Scenario
+from uosc_ros.experiments.scenarios import Scenario, load_scenario
 
 # What `all` runs, in order (config/scenarios/<name>.yaml).
 ALL_SCENARIOS: tuple[str, ...] = (
@@ -63,6 +64,31 @@ def run_experiment(
     result.wall_time = time.perf_counter() - t0
     result.markdown = experiment_markdown(result, out_dir)
     return result
+
+
+@dataclass(frozen=True)
+class ExperimentSettings:
+    """What the command line says about every scenario of a run (see :func:`run_experiment`)."""
+
+    out_dir: Path
+    duration: float | None = None  # simulated seconds per run; None: the scenario's
+    fail_joint: str | None = None  # None: the scenario's
+    mismatch: str | None = None
+    progress: bool = True
+    snapshots: bool = True
+    csv: bool = True
+    mcap: bool = False
+    detection: Detection = 'off'
+
+
+def experiment_task(name: str, settings: ExperimentSettings) -> ExperimentResult:
+    """One scenario (by name or path) as a task of the execution layer."""
+    scenario = load_scenario(name).with_overrides(settings.duration, settings.fail_joint)
+    return run_experiment(
+        scenario, settings.out_dir, mismatch=settings.mismatch, progress=settings.progress,
+        snapshots=settings.snapshots, csv=settings.csv, mcap=settings.mcap,
+        detection=settings.detection,
+    )  # fmt: skip
 
 
 def write_summary(results: dict[str, ExperimentResult], out_dir: Path, total_wall: float) -> Path:

@@ -23,7 +23,8 @@ import numpy as np
 from scipy.optimize import nnls
 
 from uosc_ros.experiments.provenance import code_version, machine
-from uosc_ros.experiments.recovery import arm_model, load_recovery_spec, run
+from uosc_ros.experiments.recovery import load_recovery_spec, run
+from uosc_ros.experiments.robots import arm_model
 from uosc_ros.reactions.plan_clock import ModelledLatency, WallClock, Work
 
 CASES = ('triangle-RElbj', 'q0-RElbj+RWrj1', 'q0-RShYaw+RWrj1', 'q0-RShSag', 'q0-RElbj',

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The project's test command: install into .venv, lint, type-check, run the test suite
-# (in file order; RANDOM_ORDER_SEED=<seed> shuffles it with pytest-random-order).
+# in a random order whose seed it prints (RANDOM_ORDER_SEED=<seed> repeats one, =off: file order).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup_venv.sh
@@ -9,14 +9,13 @@ echo '== ruff'
 ruff check uosc_ros test benchmarks tools scripts
 echo '== mypy'
 mypy
-if [ -n "${RANDOM_ORDER_SEED:-}" ]; then
-  # A shuffled run (pytest-random-order). Not CI's default yet: with the tests shuffled
-  # across the classes of test_reliability.py, their class-scoped live nodes are set up
-  # again and again and TestLockstep's transition test sees another test's leftovers.
-  echo "== pytest (random order, seed $RANDOM_ORDER_SEED)"
-  python -m pytest -q -p no:cacheprovider -p random_order \
-    --random-order-seed="$RANDOM_ORDER_SEED" "$@"
-else
-  echo '== pytest (file order; RANDOM_ORDER_SEED=<n> shuffles)'
+# Shuffled (pytest-random-order: the files, and the tests within each file) with a seed of
+# its own each run unless RANDOM_ORDER_SEED gives one; RANDOM_ORDER_SEED=off keeps file order.
+seed=${RANDOM_ORDER_SEED:-$(( (RANDOM * 32768 + RANDOM) % 1000000 ))}
+if [ "$seed" = off ]; then
+  echo '== pytest (file order)'
   python -m pytest -q -p no:cacheprovider "$@"
+else
+  echo "== pytest (random order, seed $seed: RANDOM_ORDER_SEED=$seed repeats this order)"
+  python -m pytest -q -p no:cacheprovider -p random_order --random-order-seed="$seed" "$@"
 fi

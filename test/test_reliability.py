@@ -70,7 +70,12 @@ EMULATOR = 'uosc_ros.nodes.emulator_node'
 UP_LINE = re.compile(
     rb'\[(\d+)\.(\d+)\] \[(?:uosc_controller|arm_emulator)\]: \w+ (?:emulator )?up'
 )
-pytestmark = [pytest.mark.timeout(180), pytest.mark.ros, pytest.mark.slow]
+# random_order(disabled): the file keeps its order under --random-order (it is shuffled
+# among the files as a whole): each class starts its live nodes once and its tests walk
+# them through a life cycle in order (inputs, then a latched fault and its reset;
+# lockstep, then the switch to realtime), each starting where the one before left them.
+pytestmark = [pytest.mark.timeout(180), pytest.mark.ros, pytest.mark.slow,
+              pytest.mark.random_order(disabled=True)]  # fmt: skip
 
 
 def _pin_model() -> tuple[Any, Any, np.ndarray]:

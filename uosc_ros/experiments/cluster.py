@@ -65,7 +65,7 @@ def run_on_dask(
         with (
             distributed.LocalCluster(
                 n_workers=n, threads_per_worker=1, processes=True, dashboard_address=':0',
-                silence_logs=logging.ERROR,
+                silence_logs=logging.CRITICAL,  # the outcomes carry the errors
             ) as cluster,
             distributed.Client(cluster) as client,
         ):  # fmt: skip

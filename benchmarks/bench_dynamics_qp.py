@@ -47,7 +47,7 @@ from uosc_ros.dynamics_qp.problem import SLACK_TOL
 from uosc_ros.dynamics_qp.solver import DynamicsQp, DynamicsQpSolution
 from uosc_ros.factory import build_core
 from uosc_ros.model import RobotModel, RobotState
-from uosc_ros.osc.reference import null_space_acceleration
+from uosc_ros.osc.spec import null_space_acceleration
 from uosc_ros.osc.terms import OscTerms, UnderactuatedOsc
 from uosc_ros.types import Actuation, TaskTarget
 

@@ -30,7 +30,7 @@ if __package__ in (None, ''):  # run as a script from a source checkout
 
 from uosc_ros.config import load_controller_config
 from uosc_ros.model import RobotModel, RobotState
-from uosc_ros.osc.reference import null_space_acceleration
+from uosc_ros.osc.spec import null_space_acceleration
 from uosc_ros.osc.terms import OscTerms, UnderactuatedOsc
 from uosc_ros.qp.proxsuite_backend import ProxsuiteBackend
 from uosc_ros.task_qp.solver import TaskQp

@@ -25,7 +25,7 @@ from uosc_ros.dynamics_qp.solver import (
 )
 from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.model import RobotModel, RobotState
-from uosc_ros.osc.reference import null_space_acceleration, task_reference
+from uosc_ros.osc.spec import null_space_acceleration, task_reference
 from uosc_ros.osc.terms import OscTerms, UnderactuatedOsc
 from uosc_ros.qp.factory import make_backend
 from uosc_ros.safe import SAFE_DAMPING, safe_torque

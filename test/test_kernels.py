@@ -1,6 +1,6 @@
 """Every compiled kernel of the tick against the plain NumPy specification, and the registry.
 
-``uosc_ros.osc.reference`` is the executable specification of eq. 4–16 and 25 (explicit
+``uosc_ros.osc.spec`` is the executable specification of eq. 4–16 and 25 (explicit
 inverses); the kernels of ``uosc_ros.osc.kernels`` compute the same by Cholesky and Schur
 complements. Random states of both arms (COMAN+ and the Franka Panda), random targets and
 random fault masks with 0 … k failed joints; tolerances relative to the size of what is
@@ -25,8 +25,7 @@ from uosc_ros.core.guard import guard_torque
 from uosc_ros.core.reaction import JointPlan, plan_reference
 from uosc_ros.factory import build_core
 from uosc_ros.model import RobotModel
-from uosc_ros.osc import kernels
-from uosc_ros.osc import reference as spec
+from uosc_ros.osc import kernels, spec
 from uosc_ros.osc.terms import UnderactuatedOsc
 from uosc_ros.resources import urdf_path
 from uosc_ros.types import Actuation, RobotState, TaskTarget
@@ -114,7 +113,7 @@ def test_torque_and_decomposition_kernels_are_the_specification(
     arm: RobotModel, failed: int
 ) -> None:
     """Eq. 16 (``osc_torque`` and ``null_space_torque``), eq. 25 and the prediction
-    (``decompose``) and eq. 11 with the null-space reference (``references``) equal the
+    (``decompose``) and eq. 11 with the null-space reference (``task_accelerations``) equal the
     specification on random references."""
     osc = UnderactuatedOsc(RCOND)
     rng = np.random.default_rng(20 + failed)
@@ -127,8 +126,9 @@ def test_torque_and_decomposition_kernels_are_the_specification(
         posture = state.q + rng.uniform(-0.3, 0.3, arm.nv)
         gains = (400.0, 40.0, 25.0, 40.0)
         x_dd, q_dd0 = np.empty(3), np.empty(arm.nv)
-        kernels.references(gains, (state.x, state.xd, state.q, state.v),
-                           (target.x, target.xd, target.xdd), posture, (x_dd, q_dd0))  # fmt: skip
+        measured = (state.x, state.xd, state.q, state.v)
+        wanted = (target.x, target.xd, target.xdd)
+        kernels.task_accelerations(gains, measured, wanted, posture, (x_dd, q_dd0))
         x_ref = spec.task_reference(400.0, 40.0, state.x, state.xd, target)
         q_ref = spec.null_space_acceleration(25.0, 40.0, state.q, state.v, posture)
         assert close(x_dd, x_ref) and close(q_dd0, q_ref)

@@ -18,7 +18,7 @@ import numpy as np
 from uosc_ros.config import load_controller_config
 from uosc_ros.dynamics_qp.solver import PROXSUITE_OPTIONS, RHO_RANGE, DynamicsQp
 from uosc_ros.model import RobotModel
-from uosc_ros.osc.reference import null_space_acceleration
+from uosc_ros.osc.spec import null_space_acceleration
 from uosc_ros.osc.terms import UnderactuatedOsc
 from uosc_ros.types import Actuation
 
@@ -35,7 +35,7 @@ import numpy as np
 from uosc_ros.config import load_controller_config
 from uosc_ros.dynamics_qp.solver import DynamicsQp
 from uosc_ros.model import RobotModel
-from uosc_ros.osc.reference import null_space_acceleration
+from uosc_ros.osc.spec import null_space_acceleration
 from uosc_ros.osc.terms import UnderactuatedOsc
 from uosc_ros.qp.factory import make_backend
 from uosc_ros.types import Actuation

@@ -1,7 +1,7 @@
 """Under-actuated OSC (eq. 4–16, 25) on the COMAN+ right arm and the Franka Panda.
 
 Every check compares the code with an independent computation from explicit matrices
-(``uosc_ros.osc.reference``: ``np.linalg.inv`` of A, W, Λ⁻¹ and Ĵ W⁻¹ Ĵᵀ, the paper's
+(``uosc_ros.osc.spec``: ``np.linalg.inv`` of A, W, Λ⁻¹ and Ĵ W⁻¹ Ĵᵀ, the paper's
 formulas read literally), never with the code's own Cholesky / Schur-complement path.
 Random states cover the joint ranges, |q̇| ≤ 2 rad/s and random fault masks: 0 … k−3
 failed joints (where Ĵ W⁻¹ Ĵᵀ is invertible and the paper's properties hold) and
@@ -30,7 +30,7 @@ from scipy.optimize import minimize
 from uosc_ros.config import COMAN_JOINTS
 from uosc_ros.errors import MalformedInputError
 from uosc_ros.model import RobotModel, RobotState
-from uosc_ros.osc.reference import ExplicitTerms
+from uosc_ros.osc.spec import ExplicitTerms
 from uosc_ros.osc.terms import OscTerms, UnderactuatedOsc
 from uosc_ros.resources import urdf_path
 from uosc_ros.types import Actuation
@@ -85,7 +85,7 @@ def osc() -> UnderactuatedOsc:
 
 
 def explicit(state: RobotState, mask: np.ndarray) -> ExplicitTerms:
-    """The paper's matrices from explicit inverses (uosc_ros.osc.reference)."""
+    """The paper's matrices from explicit inverses (uosc_ros.osc.spec)."""
     return ExplicitTerms.of(state.A, state.J, mask == 1.0, RCOND)
 
 

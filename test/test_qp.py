@@ -18,7 +18,7 @@ from uosc_ros.config import TaskQpConfig, load_controller_config
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.errors import ConfigError
 from uosc_ros.model import RobotModel, RobotState
-from uosc_ros.osc.reference import (
+from uosc_ros.osc.spec import (
     ExplicitTerms,
     null_space_acceleration,
     osc_torque,

@@ -18,7 +18,7 @@ import pytest
 from uosc_ros.config import COMAN_JOINTS, load_controller_config
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.model import RobotModel, RobotState
-from uosc_ros.osc.reference import null_space_acceleration, task_reference
+from uosc_ros.osc.spec import null_space_acceleration, task_reference
 from uosc_ros.osc.terms import UnderactuatedOsc
 from uosc_ros.peers.naive_osc import NaiveGains, NaiveOsc
 from uosc_ros.peers.tsid_client import (

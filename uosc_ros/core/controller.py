@@ -5,7 +5,7 @@ is what runs on the robot. One tick (:meth:`ControllerCore.step`)::
 
     RobotModel.update        A, b, g, J, J̇q̇, x (Pinocchio)
     UnderactuatedOsc.terms   eq. 4–14 and ẍ_u2
-    references               ẍ* (eq. 11), q̈₀ (null space), or a fault plan's q̈₀
+    task_accelerations       ẍ* (eq. 11), q̈₀ (null space), or a fault plan's q̈₀
     law.solve                gravity | osc (eq. 16) | qp (eq. 28–31) | dynamics_qp
     guard_torque             finite, within limits, exactly 0 on un-actuated joints
     decompose                eq. 25 for the reference used and the torque sent
@@ -35,7 +35,7 @@ from uosc_ros.core.tracker import ReactionStatus, ReactionTracker
 from uosc_ros.dynamics_qp.solver import DynamicsQp, DynamicsQpSolution
 from uosc_ros.errors import ConfigError
 from uosc_ros.model import RobotModel
-from uosc_ros.osc.kernels import references
+from uosc_ros.osc.kernels import task_accelerations
 from uosc_ros.osc.terms import OscTerms, UnderactuatedOsc
 from uosc_ros.safe import safe_torque
 from uosc_ros.task_qp.solver import TaskQp
@@ -249,7 +249,8 @@ class ControllerCore:
         x_dd_ref, q_dd_null = np.empty(3), np.empty(k)
         assert self.posture is not None
         wanted = (target.x, target.xd, target.xdd)
-        references(self._gains, self._measured, wanted, self.posture, (x_dd_ref, q_dd_null))
+        out = (x_dd_ref, q_dd_null)
+        task_accelerations(self._gains, self._measured, wanted, self.posture, out)
         plan = policy = None
         if self._reactions_on:
             query = self._query

@@ -1,6 +1,6 @@
 """Under-actuated operational space control of the seed paper (eq. 4–16) and eq. 25.
 
-Modules: :mod:`~uosc_ros.osc.reference` (the equations in plain NumPy, the executable
+Modules: :mod:`~uosc_ros.osc.spec` (the equations in plain NumPy, the executable
 specification), :mod:`~uosc_ros.osc.kernels` (the same compiled, for the 1 kHz path) and
 :mod:`~uosc_ros.osc.terms` (the per-tick workspace and the law of eq. 16 on top of them).
 

@@ -1,6 +1,6 @@
 """Compiled kernels of eq. 4–16 and 25 (see :mod:`uosc_ros.osc` for the conventions).
 
-The readable specification of every quantity here is :mod:`uosc_ros.osc.reference`; these
+The readable specification of every quantity here is :mod:`uosc_ros.osc.spec`; these
 compute the same by factorisations: A is factorised once (Cholesky) and solved against
 [Jᵀ | b + g], and W⁻¹ = (S A⁻¹ Sᵀ)⁻¹ is the Schur complement A_aa − A_au A_uu⁻¹ A_ua, so no
 k×k inverse is ever formed. Grouped arguments are plain tuples of arrays (numba unboxes
@@ -164,14 +164,14 @@ def null_space_torque(
     return out
 
 
-def _references_example() -> tuple[object, ...]:
+def _task_accelerations_example() -> tuple[object, ...]:
     three, seven = np.zeros(N), np.zeros(K)
     gains = (400.0, 40.0, 0.0, 40.0)
     return gains, (three, three, seven, seven), (three, three, three), seven, (three, seven)
 
 
-@kernel(example=_references_example)
-def references(
+@kernel(example=_task_accelerations_example)
+def task_accelerations(
     gains: tuple[float, float, float, float],
     measured: tuple[np.ndarray, ...],
     target: tuple[np.ndarray, ...],

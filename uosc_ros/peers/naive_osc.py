@@ -1,6 +1,6 @@
 """The "naive Python" peer: eq. 16 written the textbook way, for comparison only.
 
-The package's executable specification (:mod:`uosc_ros.osc.reference`: every inverse an
+The package's executable specification (:mod:`uosc_ros.osc.spec`: every inverse an
 explicit ``np.linalg.inv``, S a dense selection matrix, nothing factorised once and reused)
 on Pinocchio's A, b + g, J and J̇q̇ recomputed from scratch every tick: what a first
 implementation looks like. It is what the benchmark's "naive NumPy" row times, and it is an
@@ -19,7 +19,7 @@ import pinocchio as pin
 
 from uosc_ros.config import COMAN_JOINTS
 from uosc_ros.errors import ConfigError
-from uosc_ros.osc import reference as eq
+from uosc_ros.osc import spec as eq
 from uosc_ros.resources import urdf_path
 from uosc_ros.types import ControllerStep, Decomposition, TaskTarget
 

@@ -158,7 +158,7 @@ def live_run(joint: str, seconds: float, rest_timeout: float) -> LiveRun:
             if worker.replans_sent > sent:
                 sent = worker.replans_sent
                 sent_wall[stamp] = now
-            reaction = core.tracker.last
+            reaction = core.failure_reactions.last
             if reaction is not None and reaction is not last:
                 last = reaction
                 run.taken.append((stamp, reaction))

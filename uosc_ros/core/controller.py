@@ -27,11 +27,11 @@ import numpy as np
 from uosc_ros import jit
 from uosc_ros.config import ControllerConfig, FaultPlanKind, Mode
 from uosc_ros.config.changes import check_runtime_changes
+from uosc_ros.core.failure_reactions import FailureReactions, ReactionStatus
 from uosc_ros.core.guard import guard_torque
 from uosc_ros.core.laws import ControlLaw, Eq16Law, GravityLaw
 from uosc_ros.core.plan_tracking import PlanTracker
 from uosc_ros.core.reaction import NoReactions, ReactionQuery, ReactionSource, plan_reference
-from uosc_ros.core.tracker import ReactionStatus, ReactionTracker
 from uosc_ros.dynamics_qp.solver import DynamicsQp, DynamicsQpSolution
 from uosc_ros.errors import ConfigError
 from uosc_ros.model import RobotModel
@@ -85,7 +85,7 @@ class ControllerCore:
             ),
         }
         self._use_mode(config.mode)
-        self.tracker = ReactionTracker(reactions or NoReactions())
+        self.failure_reactions = FailureReactions(reactions or NoReactions())
         self.plan_tracker: PlanTracker | None = None  # a recovery's policy, when configured
         if config.fault_plan.enabled and config.fault_plan.kind is FaultPlanKind.RECOVERY:
             self.plan_tracker = PlanTracker(
@@ -108,12 +108,12 @@ class ControllerCore:
     @property
     def reactions(self) -> ReactionSource:
         """Where fault reactions come from."""
-        return self.tracker.source
+        return self.failure_reactions.source
 
     def set_reaction_source(self, source: ReactionSource) -> None:
         """Take reactions from ``source`` from the next tick on (the current one is asked
         again if a joint has failed)."""
-        self.tracker = ReactionTracker(source)
+        self.failure_reactions = FailureReactions(source)
 
     def set_fault_mask(self, mask: np.ndarray | list[float]) -> bool:
         """Apply a fault mask (1.0 = un-actuated); return True when it changed anything.
@@ -223,7 +223,7 @@ class ControllerCore:
     @property
     def reaction_status(self) -> ReactionStatus:
         """The current failure's reaction (see :class:`ReactionStatus`)."""
-        return self.tracker.status
+        return self.failure_reactions.status
 
     # -- the tick -----------------------------------------------------------------------
 
@@ -255,8 +255,8 @@ class ControllerCore:
         if self._reactions_on:
             query = self._query
             query.x, query.posture, query.stamp = target.x, self.posture, stamp
-            plan = self.tracker.update(query, self._dynamics_qp)
-            policy = self.tracker.policy if self.plan_tracker is not None else None
+            plan = self.failure_reactions.update(query, self._dynamics_qp)
+            policy = self.failure_reactions.policy if self.plan_tracker is not None else None
         if plan is not None:
             ref = self._plan_ref
             plan_reference(stamp, plan.kernel_plan, (state.q, state.v), self._plan_gains,
@@ -286,7 +286,7 @@ class ControllerCore:
             ):
                 # A failed joint rests on its stop, which holds it: the plan (made without
                 # stops) is over; the QP's own posture task takes the arm from here.
-                self.tracker.end_plan()
+                self.failure_reactions.end_plan()
             if not solution.found:
                 status = TickStatus.SOLVER_FALLBACK
         tau = np.empty(k)

@@ -206,7 +206,7 @@ def run_case(
             controller = stack.enter_context(_peer(config, row, q0, sc.dt))
         recorder = CaseRecorder(log, model, on_tick)
         log.wall_time = simulate(Setup(sc, trajectory), controller, recorder)
-    reaction = None if core is None else core.tracker.last
+    reaction = None if core is None else core.failure_reactions.last
     if reaction is not None and core is not None and core.config.fault_plan.enabled:
         choice = reaction.choice
         log.reaction_time = reaction.compute_time

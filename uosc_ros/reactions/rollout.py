@@ -79,7 +79,7 @@ class RolloutBench:
         out = []
         for plan, policy in candidates:
             self.source.plan, self.source.policy = plan, policy
-            core.tracker.forget()  # the first rollout tick asks the fixed source again
+            core.failure_reactions.forget()  # the first rollout tick asks the fixed source again
             if core.plan_tracker is not None:
                 core.plan_tracker.reset()
             out.append(rollout(core, query.q, query.v, targets, query.stamp, duration))

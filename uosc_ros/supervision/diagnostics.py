@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from uosc_ros.config import FaultSource, Mode, TextEnum
-from uosc_ros.core.tracker import ReactionStatus
+from uosc_ros.core.failure_reactions import ReactionStatus
 from uosc_ros.supervision.states import InputProblem, SafeReason
 from uosc_ros.types import TickStatus
 

@@ -33,7 +33,7 @@ class ReactionStatus:
         return 'plan' if planned else 'QP'
 
 
-class ReactionTracker:
+class FailureReactions:
     """Asks ``source`` for the reaction to each new set of failed joints and keeps it.
 
     While no joint has failed (or the mode has no reactions) the source only observes. At a

@@ -164,7 +164,7 @@ def live_run(joint: str, seconds: float, rest_timeout: float) -> LiveRun:
                 run.taken.append((stamp, reaction))
                 if run.first_plan_ticks < 0:
                     run.first_plan_ticks = i - 1 - fail_tick
-                    run.first_plan_policy = reaction.policy is not None
+                    run.first_plan_policy = reaction.recovery_plan is not None
                     if reaction.recovery is not None:
                         run.recoverable = reaction.recovery.recoverable
             if worker.replans_taken > taken:

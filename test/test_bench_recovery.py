@@ -47,7 +47,7 @@ def test_replay_tracks_a_plan_only_in_the_plan_variants() -> None:
     fail = bench.BEFORE * bench.DT
     query = ReactionQuery(q0, np.zeros(7), model.ee_position(q0), q0, una, fail)
     reaction = RecoveryPolicy(config, model).start(query)
-    assert reaction.policy is not None
+    assert reaction.recovery_plan is not None
     run = bench.LiveRun()
     n = bench.BEFORE + 200
     run.q = [q0.copy() for _ in range(n)]

@@ -153,7 +153,7 @@ def test_stop_goal_leaves_the_failure_to_the_dynamics_qp() -> None:
     assert isinstance(errors, np.ndarray) and isinstance(result['q'], np.ndarray)
     assert result['recovering'] == 0
     status = core.reaction_status
-    assert status.reaction is not None and status.reaction.policy is None
+    assert status.reaction is not None and status.reaction.recovery_plan is None
     assert status.chosen == 'QP'
     assert errors[-1] < 5e-3
     assert result['q'][1] >= core.model.limits.upper[1] - 2e-3
@@ -182,9 +182,9 @@ def test_worker_precomputes_recoveries_at_rest_and_replans_after_a_failure() -> 
         assert len(worker.ready) == 7, worker.diagnostics()
         una = np.eye(7, dtype=bool)[ELBOW]
         reaction = worker.request(ReactionQuery(Q0, np.zeros(7), x, Q0, una, stamp))
-        assert reaction is not None and reaction.policy is not None
-        assert reaction.policy.t0 == stamp
-        q_e = reaction.policy.equilibrium
+        assert reaction is not None and reaction.recovery_plan is not None
+        assert reaction.recovery_plan.t0 == stamp
+        q_e = reaction.recovery_plan.equilibrium
         data = model.model.createData()
         g = np.array(pin.computeGeneralizedGravity(model.model, data, q_e))
         assert abs(g[ELBOW]) < 1e-8
@@ -196,8 +196,8 @@ def test_worker_precomputes_recoveries_at_rest_and_replans_after_a_failure() -> 
             stamp += 1e-3
             newer = worker.refresh(ReactionQuery(Q0, np.zeros(7), x, Q0, una, stamp))
             time.sleep(1e-3)
-        assert newer is not None and newer.policy is not None
-        assert stamp > newer.stamp >= reaction.stamp and newer.policy.t0 == newer.stamp
+        assert newer is not None and newer.recovery_plan is not None
+        assert stamp > newer.stamp >= reaction.stamp and newer.recovery_plan.t0 == newer.stamp
         assert worker.diagnostics()['recovery_replans'].startswith('1/')
     finally:
         worker.close()
@@ -263,19 +263,19 @@ def test_a_failure_known_late_takes_the_precomputed_plan_near_it_and_replans() -
         assert worker.diagnostics()['fault_reactions_ready'] == '1/1', worker.diagnostics()
         assert len(worker.ready) == 1
         una = np.eye(7, dtype=bool)[ELBOW]
-        plan = next(iter(worker.ready.values())).policy
+        plan = next(iter(worker.ready.values())).recovery_plan
         assert plan is not None
         _, x40 = plan.reference(plan.t0 + 0.040)
         q40, v40 = x40[:7], x40[7:]
         on_plan = worker.request(ReactionQuery(q40, v40, x, Q0, una, stamp))
-        assert on_plan is not None and on_plan.policy is not None
-        assert on_plan.policy.t0 == pytest.approx(stamp - 0.040, abs=1.5e-3)
+        assert on_plan is not None and on_plan.recovery_plan is not None
+        assert on_plan.recovery_plan.t0 == pytest.approx(stamp - 0.040, abs=1.5e-3)
         assert worker.diagnostics()['fault_reactions_retimed'] == '1'
         held = v40.copy()
         held[0] += 1.0  # the shoulder pitch held instead of following the plan
         off = worker.request(ReactionQuery(q40, held, x, Q0, una, stamp))
-        assert off is not None and off.policy is not None
-        assert off.policy.t0 == pytest.approx(stamp - 0.040, abs=0.01)  # the nearest τ
+        assert off is not None and off.recovery_plan is not None
+        assert off.recovery_plan.t0 == pytest.approx(stamp - 0.040, abs=0.01)  # the nearest τ
         diag = worker.diagnostics()
         assert diag['fault_reactions_off_plan'] == '1', diag
         assert 'tolerances off the precomputed plan' in diag['fault_reaction_miss'], diag
@@ -306,7 +306,7 @@ def test_the_qp_alone_is_taken_where_rollouts_predict_it_holds_the_hand_better()
     ranked = run_failure(core, SHOULDER_PITCH, 3.0)
     reaction = core.reaction_status.reaction
     assert reaction is not None and reaction.choice is not None
-    assert not reaction.choice.use_plan and reaction.policy is None
+    assert not reaction.choice.use_plan and reaction.recovery_plan is None
     assert ranked['recovering'] == 0 and source.replans == 0 and not source.solve_times
     alone = build_core(load_controller_config(
         mode='dynamics_qp', osc={'kpj': 0.0}, fault_plan={'enabled': False},
@@ -323,7 +323,7 @@ def test_the_qp_alone_is_taken_where_rollouts_predict_it_holds_the_hand_better()
     una[ELBOW] = True
     x0 = core.model.ee_position(Q0)
     elbow = source.policy.start(ReactionQuery(Q0, np.zeros(7), x0, None, una, 0.3))
-    assert elbow.choice is not None and elbow.choice.use_plan and elbow.policy is not None
+    assert elbow.choice is not None and elbow.choice.use_plan and elbow.recovery_plan is not None
     assert elbow.choice.rms_plan < elbow.choice.rms_qp
 
 
@@ -398,6 +398,6 @@ def test_a_reaction_predicted_to_miss_plans_to_another_equilibrium(
     session = policy.sessions[una.tobytes()]
     assert session.status is not None
     assert np.max(np.abs(session.status.equilibrium.q - first.best.q)) > 1e-2
-    assert reaction.policy is not None and reaction.choice is not None
+    assert reaction.recovery_plan is not None and reaction.choice is not None
     assert reaction.choice.use_plan and reaction.choice.rms_plan < 0.02
     assert reaction.recovery is not None and reaction.recovery.e_star == first.e_star

@@ -13,7 +13,7 @@ is what runs on the robot. One tick (:meth:`ControllerCore.step`)::
 Whatever the mode, the returned torque is finite, inside the torque limits, and exactly
 zero on un-actuated joints. Fault reactions (``dynamics_qp`` with ``fault_plan.enabled``)
 come from the :class:`~uosc_ros.core.reaction.ReactionSource` the core holds; a recovery
-plan's policy (``fault_plan.kind: recovery``) is tracked by its own dynamics QP
+plan's feedback law (``fault_plan.kind: recovery``) is tracked by its own dynamics QP
 (:class:`~uosc_ros.core.plan_tracking.PlanTracker`) instead of the mode's law.
 """
 
@@ -86,7 +86,7 @@ class ControllerCore:
         }
         self._use_mode(config.mode)
         self.failure_reactions = FailureReactions(reactions or NoReactions())
-        self.plan_tracker: PlanTracker | None = None  # a recovery's policy, when configured
+        self.plan_tracker: PlanTracker | None = None  # a recovery plan's feedback law, when configured
         if config.fault_plan.enabled and config.fault_plan.kind is FaultPlanKind.RECOVERY:
             self.plan_tracker = PlanTracker(
                 config.dynamics_qp, self.model, self.torque_lower, self.torque_upper
@@ -251,12 +251,14 @@ class ControllerCore:
         wanted = (target.x, target.xd, target.xdd)
         out = (x_dd_ref, q_dd_null)
         task_accelerations(self._gains, self._measured, wanted, self.posture, out)
-        plan = policy = None
+        plan = recovery_plan = None
         if self._reactions_on:
             query = self._query
             query.x, query.posture, query.stamp = target.x, self.posture, stamp
             plan = self.failure_reactions.update(query, self._dynamics_qp)
-            policy = self.failure_reactions.policy if self.plan_tracker is not None else None
+            recovery_plan = (
+                self.failure_reactions.recovery_plan if self.plan_tracker is not None else None
+            )
         if plan is not None:
             ref = self._plan_ref
             plan_reference(stamp, plan.kernel_plan, (state.q, state.v), self._plan_gains,
@@ -272,15 +274,15 @@ class ControllerCore:
             if self._gravity:
                 x_dd_ref[:] = 0.0
             weight = self.config.fault_plan.weight if plan is not None else None
-            if policy is not None and self.plan_tracker is not None:
-                # A recovery plan's feedback policy through the tracker's dynamics QP.
-                tracked = self.plan_tracker.track(policy, stamp, state, terms)
+            if recovery_plan is not None and self.plan_tracker is not None:
+                # A recovery plan's feedback law through the tracker's dynamics QP.
+                tracked = self.plan_tracker.track(recovery_plan, stamp, state, terms)
                 assert tracked.solution is not None  # track always solves (direct() does not)
                 solution = tracked.solution
             else:
                 solution = self._law.solve(state, terms, x_dd_ref, q_dd_null, weight)
             if (
-                (plan is not None or policy is not None)
+                (plan is not None or recovery_plan is not None)
                 and isinstance(solution, DynamicsQpSolution)
                 and solution.stop_contact
             ):
@@ -315,7 +317,7 @@ class ControllerCore:
             solution=solution,
             task_condition=terms.task_condition,
             compute_time=time.perf_counter() - t0,
-            plan_active=plan is not None or policy is not None,
+            plan_active=plan is not None or recovery_plan is not None,
         )
 
     def safe_torque(self) -> np.ndarray:

@@ -20,13 +20,13 @@ class ReactionStatus:
 
     @property
     def chosen(self) -> str:
-        """'plan', 'QP' (the QP alone), 'recovery' (a recovery plan's policy) or 'pending';
+        """'plan', 'QP' (the QP alone), 'recovery' (a recovery plan's feedback law) or 'pending';
         '' without a failure."""
         if not self.failed:
             return ''
         if self.pending or self.reaction is None:
             return 'pending'
-        if self.reaction.policy is not None and self.tracking:
+        if self.reaction.recovery_plan is not None and self.tracking:
             return 'recovery'
         choice = self.reaction.choice
         planned = self.reaction.plan is not None and (choice is None or choice.use_plan)
@@ -47,15 +47,15 @@ class FailureReactions:
         self._pending = False
         self._reaction: Reaction | None = None
         self._plan: JointPlan | None = None
-        self._policy: RecoveryPlan | None = None
+        self._recovery_plan: RecoveryPlan | None = None
         self._refreshed = 0
         self._ended = False  # the plan was ended (stop contact): re-plans are not taken either
         self.last: Reaction | None = None  # the last reaction taken (kept after recovery)
 
     @property
-    def policy(self) -> RecoveryPlan | None:
-        """The recovery policy to track this tick (None: none)."""
-        return self._policy
+    def recovery_plan(self) -> RecoveryPlan | None:
+        """The recovery plan to track this tick (None: none)."""
+        return self._recovery_plan
 
     def update(self, query: ReactionQuery, active: bool) -> JointPlan | None:
         """The plan to track this tick. ``active``: the mode uses reactions."""
@@ -81,23 +81,23 @@ class FailureReactions:
     def _take(self, reaction: Reaction | None) -> None:
         if reaction is not None:
             self._reaction = self.last = reaction
-            self._plan, self._policy = reaction.plan, reaction.policy
+            self._plan, self._recovery_plan = reaction.plan, reaction.recovery_plan
             self._pending = False
 
     def end_plan(self) -> None:
         """Stop tracking the plan (a failed joint rests on its stop, which the plan ignores)."""
-        self._plan = self._policy = None
+        self._plan = self._recovery_plan = None
         self._ended = True
 
     def forget(self) -> None:
         """Treat the current failure as new on the next tick (the source asked again)."""
         self._key, self._pending, self._reaction = None, False, None
-        self._plan = self._policy = None
+        self._plan = self._recovery_plan = None
         self._ended, self._refreshed = False, 0
 
     @property
     def status(self) -> ReactionStatus:
-        tracking = self._plan is not None or self._policy is not None
+        tracking = self._plan is not None or self._recovery_plan is not None
         return ReactionStatus(
             self._key is not None, self._pending, self._reaction, tracking, self._refreshed
         )

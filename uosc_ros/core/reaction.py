@@ -144,7 +144,7 @@ class Reaction:
     plan: JointPlan | None  # None: the QP alone (chosen, or the plan failed)
     choice: ReactionChoice | None
     compute_time: float  # [s] wall time of plan and rollouts
-    policy: RecoveryPlan | None = None  # a recovery plan's feedback policy to track
+    recovery_plan: RecoveryPlan | None = None  # a recovery plan (its feedback law) to track
     recovery: RecoveryNote | None = None  # set by a recovery (fault_plan.kind: recovery)
 
 

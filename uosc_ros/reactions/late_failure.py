@@ -80,10 +80,10 @@ def locate_late(
     1 ms grid, :meth:`~uosc_ros.core.recovery_plan.RecoveryPlan.nearest`), ``r`` re-timed
     to it; None if ``r`` has no recovery plan or holds another hand target (beyond
     ``x_tol`` [m]). ``tolerance`` = (q_tol [rad], q̇_tol [rad/s])."""
-    if r is None or r.policy is None or np.linalg.norm(r.x - query.x) > x_tol:
+    if r is None or r.recovery_plan is None or np.linalg.norm(r.x - query.x) > x_tol:
         return None
-    plan = r.policy
+    plan = r.recovery_plan
     tau, swing = plan.nearest(query.q, query.v, tolerance, window, plan.unactuated)
     distance = plan.distance(plan.t0 + tau, query.q, query.v, tolerance)
-    policy = dataclasses.replace(plan, t0=query.stamp - tau)
-    return LateStart(dataclasses.replace(r, policy=policy), tau, distance, swing, window)
+    retimed = dataclasses.replace(plan, t0=query.stamp - tau)
+    return LateStart(dataclasses.replace(r, recovery_plan=retimed), tau, distance, swing, window)

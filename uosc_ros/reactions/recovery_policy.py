@@ -187,7 +187,7 @@ class RecoveryPolicy:
         q, v, x, stamp = state
         status = session.status
         law = recovery_law(status, result.plan, session.settings.plan_stop_goals)
-        policy = result.plan if law is RecoveryLaw.PLAN else None
+        recovery_plan = result.plan if law is RecoveryLaw.PLAN else None
         ranked = ''
         if choice is not None:
             ranked = (
@@ -195,7 +195,7 @@ class RecoveryPolicy:
                 f'{100 * choice.rms_plan:.2f} / QP {100 * choice.rms_qp:.2f} cm)'
             )
             if not choice.use_plan:
-                policy = None
+                recovery_plan = None
         if status is None:
             note = RecoveryNote(float('inf'), True, f'no recovery: {result.detail}')
         else:
@@ -208,4 +208,5 @@ class RecoveryPolicy:
                 f'({kind}), law {law.value}, plan {result.status.value}{ranked}',
             )
         return Reaction(key, np.array(q), np.array(v), np.array(x), stamp, None, choice,
-                        time.perf_counter() - begin, policy=policy, recovery=note)  # fmt: skip
+                        time.perf_counter() - begin, recovery_plan=recovery_plan,
+                        recovery=note)  # fmt: skip

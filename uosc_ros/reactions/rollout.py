@@ -33,11 +33,11 @@ class FixedReaction(ReactionSource):
 
     def __init__(self) -> None:
         self.plan: JointPlan | None = None
-        self.policy: RecoveryPlan | None = None  # a recovery plan's feedback policy
+        self.recovery_plan: RecoveryPlan | None = None  # a recovery plan (its feedback law)
 
     def request(self, query: ReactionQuery) -> Reaction:
         return Reaction(query.unactuated.tobytes(), query.q, query.v, query.x, query.stamp,
-                        self.plan, None, 0.0, policy=self.policy)  # fmt: skip
+                        self.plan, None, 0.0, recovery_plan=self.recovery_plan)  # fmt: skip
 
     def poll(self, query: ReactionQuery) -> Reaction:
         return self.request(query)
@@ -77,8 +77,8 @@ class RolloutBench:
         core.set_fault_mask(np.asarray(query.unactuated, dtype=float))
         core.posture = None if query.posture is None else np.array(query.posture)
         out = []
-        for plan, policy in candidates:
-            self.source.plan, self.source.policy = plan, policy
+        for plan, recovery_plan in candidates:
+            self.source.plan, self.source.recovery_plan = plan, recovery_plan
             core.failure_reactions.forget()  # the first rollout tick asks the fixed source again
             if core.plan_tracker is not None:
                 core.plan_tracker.reset()

@@ -163,12 +163,12 @@ class InlineRecovery(ReactionSource):
         if (
             self._pending is None
             and current is not None
-            and current.policy is not None
+            and current.recovery_plan is not None
             and query.stamp >= self._next - 1e-9
         ):
             before, start = METER.read(), time.perf_counter()
             state = (query.q.copy(), query.v.copy(), query.x.copy(), query.stamp)
-            replanned = self.policy.replan(current.key, state, current.policy.t0)
+            replanned = self.policy.replan(current.key, state, current.recovery_plan.t0)
             took = time.perf_counter() - start
             self.solve_times.append(took)
             if replanned is not None:

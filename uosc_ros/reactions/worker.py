@@ -196,9 +196,13 @@ class ReactionWorker:
         r = self.ready.get(key)
         if r is not None and self._valid(r, q, v, x, self.v_tol_fault):
             plan = None if r.plan is None else dataclasses.replace(r.plan, t0=query.stamp)
-            policy = None if r.policy is None else dataclasses.replace(r.policy, t0=query.stamp)
+            recovery_plan = r.recovery_plan
+            if recovery_plan is not None:
+                recovery_plan = dataclasses.replace(recovery_plan, t0=query.stamp)
             self.last_miss = ''
-            return self._in_force(dataclasses.replace(r, plan=plan, policy=policy), query)
+            return self._in_force(
+                dataclasses.replace(r, plan=plan, recovery_plan=recovery_plan), query
+            )
         if qp_alone_stands(r, query, self.x_tol):
             assert r is not None  # checked by qp_alone_stands
             self.last_miss = ''
@@ -283,11 +287,11 @@ class ReactionWorker:
             newer = None
         if (
             self._replan_out is None
-            and taken.policy is not None
+            and taken.recovery_plan is not None
             and query.stamp >= self._next_replan
         ):
             q, v, x = query.q.copy(), query.v.copy(), query.x.copy()
-            self._send(ReplanRequest(key, q, v, x, query.stamp, taken.policy.t0))
+            self._send(ReplanRequest(key, q, v, x, query.stamp, taken.recovery_plan.t0))
             self._replan_out = query.stamp
             self._next_replan = query.stamp + self.replan_period
             self.replans_sent += 1

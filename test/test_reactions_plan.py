@@ -104,7 +104,7 @@ def test_plan_is_a_rollout_ending_at_the_equilibrium(
 def test_the_hold_law_after_the_plan_holds_the_equilibrium(
     model: RobotModel, failed: np.ndarray, plan: RecoveryPlan
 ) -> None:
-    """After the plan's end its policy is the hold law Γ_e − K_∞(x − x_e): at the goal at
+    """After the plan's end its feedback law is the hold law Γ_e − K_∞(x − x_e): at the goal at
     rest it is Γ_e, exactly 0 on the failed joint and the gravity torque g(q_e) on the
     others (Pinocchio), and under it the arm is at rest there (ABA: |q̈| ≤ 1e-3 rad/s²,
     the equilibrium search's tolerance on the passive joint's gravity torque). A hold
@@ -120,19 +120,19 @@ def test_the_hold_law_after_the_plan_holds_the_equilibrium(
 
 
 def _deviation(
-    model: RobotModel, plan: RecoveryPlan, kick: np.ndarray, policy: Callable[..., np.ndarray]
+    model: RobotModel, plan: RecoveryPlan, kick: np.ndarray, law: Callable[..., np.ndarray]
 ) -> float:
-    """|x − x_k| at the plan's end, rolled out by RK4 from x₀ + kick under ``policy``."""
+    """|x − x_k| at the plan's end, rolled out by RK4 from x₀ + kick under ``law``."""
     x = plan.xs[0] + kick
     for i in range(plan.knots):
-        tau = policy(i, x)
+        tau = law(i, x)
         tau[plan.unactuated] = 0.0
         x = _rk4(model, x, tau, plan.dt)
     return float(np.max(np.abs(x - plan.xs[-1])))
 
 
 def test_gains_stabilise_the_plan(model: RobotModel, plan: RecoveryPlan) -> None:
-    """From a start 0.05 rad off on the failed joint, the plan's policy u_k − K_k(x − x_k)
+    """From a start 0.05 rad off on the failed joint, the plan's feedback law u_k − K_k(x − x_k)
     brings the state back to the plan's end (≤ 20 % of the kick) while the open-loop torques
     leave it swinging (> 50 %): the gains are those of the returned trajectory."""
     kick = np.zeros(14)
@@ -144,7 +144,7 @@ def test_gains_stabilise_the_plan(model: RobotModel, plan: RecoveryPlan) -> None
     assert closed < 0.2 * 0.05 < 0.5 * 0.05 < opened
 
 
-def test_tracker_reproduces_the_policy_inside_the_limits(
+def test_tracker_reproduces_the_feedback_law_inside_the_limits(
     model: RobotModel, failed: np.ndarray, plan: RecoveryPlan
 ) -> None:
     """Where no limit row is active, the tracking QP returns the plan's feedback torque to
@@ -301,10 +301,10 @@ def test_a_goal_on_a_stop_is_left_to_the_dynamics_qp(model: RobotModel) -> None:
     assert contacts == 0
 
 
-def test_policy_at_the_knots_is_the_plan(plan: RecoveryPlan) -> None:
+def test_feedback_at_the_knots_is_the_plan(plan: RecoveryPlan) -> None:
     """Re-timed to a start that is not a multiple of dt (t0 = 0.3 s, as at a failure), the
-    policy at t0 + i·dt (computed in floating point) on the plan's own state x_i is exactly the
-    planned torque Γ_i: the knot is not taken for the end of knot i − 1."""
+    feedback law at t0 + i·dt (computed in floating point) on the plan's own state x_i is
+    exactly the planned torque Γ_i: the knot is not taken for the end of knot i − 1."""
     from dataclasses import replace
 
     retimed = replace(plan, t0=0.3)
@@ -314,14 +314,14 @@ def test_policy_at_the_knots_is_the_plan(plan: RecoveryPlan) -> None:
         np.testing.assert_allclose(tau, plan.us[i], rtol=0.0, atol=1e-9)
 
 
-def test_compiled_policy_torque_is_the_plans_policy_clipped() -> None:
-    """``clipped_policy_torque`` (the 1 kHz path's compiled policy) equals
+def test_compiled_feedback_torque_is_the_plans_feedback_clipped() -> None:
+    """``clipped_feedback_torque`` (the 1 kHz path's compiled feedback law) equals
     ``RecoveryPlan.feedback_torque`` clipped to the limits with the failed joints at 0, to
     1e-12 N·m, on a random plan (no solve: random knots, torques and gains) at times
     before the start, exactly on knots, between knots and after the end, with limits
     tight enough that some torques are clipped; its flag says whether the clip changed a
     torque."""
-    from uosc_ros.core.plan_tracking import clipped_policy_torque, policy_arrays
+    from uosc_ros.core.plan_tracking import clipped_feedback_torque, feedback_arrays
 
     rng = np.random.default_rng(5)
     k, n = 7, 20
@@ -339,7 +339,7 @@ def test_compiled_policy_torque_is_the_plans_policy_clipped() -> None:
         hold_torque=np.where(unactuated, 0.0, rng.normal(0.0, 5.0, k)), hold_gain=hold_gain,
         cost=0.0, iterations=0, solve_time=0.0, converged=True,
     )  # fmt: skip
-    arrays = policy_arrays(plan)
+    arrays = feedback_arrays(plan)
     limit = np.full(k, 12.0)
     times = [0.0, 0.3, *(0.3 + i * 0.01 for i in range(n)), 0.3047, 0.4999, 0.5, 0.7]
     out = np.zeros(k)
@@ -349,7 +349,7 @@ def test_compiled_policy_torque_is_the_plans_policy_clipped() -> None:
         raw = plan.feedback_torque(t, q, v)
         expected = np.clip(raw, -limit, limit)
         expected[unactuated] = 0.0
-        saturated = clipped_policy_torque(t, arrays, (q, v), (-limit, limit), out)
+        saturated = clipped_feedback_torque(t, arrays, (q, v), (-limit, limit), out)
         np.testing.assert_allclose(out, expected, rtol=0.0, atol=1e-12)
         assert np.all(out[unactuated] == 0.0)
         assert saturated == bool(np.any(expected != raw)), t
@@ -387,13 +387,13 @@ def test_a_recovery_plan_known_late_is_retimed_to_where_the_arm_is_on_it() -> No
     assert plan.nearest(x150[:k], x150[k:], tolerance, 0.1)[1] > 1.0
 
 
-def test_compiled_policy_torque_is_zero_on_failed_joints_whatever_the_plan() -> None:
-    """``clipped_policy_torque`` gives exactly 0 N·m on a failed joint even for a plan whose
+def test_compiled_feedback_torque_is_zero_on_failed_joints_whatever_the_plan() -> None:
+    """``clipped_feedback_torque`` gives exactly 0 N·m on a failed joint even for a plan whose
     torques and gains on that joint are not zero (the planner zeroes them; the 1 kHz law
     does not rely on it), before the end and after it (the hold law), and the actuated
     joints' torques are those of the same plan with the failed rows zeroed. Breaking the
     zero: the failed joint gets the plan's torque for it, clipped to its limit."""
-    from uosc_ros.core.plan_tracking import clipped_policy_torque, policy_arrays
+    from uosc_ros.core.plan_tracking import clipped_feedback_torque, feedback_arrays
 
     rng = np.random.default_rng(7)
     k, n = 7, 10
@@ -406,7 +406,7 @@ def test_compiled_policy_torque_is_zero_on_failed_joints_whatever_the_plan() -> 
         hold_torque=rng.normal(0.0, 5.0, k), hold_gain=rng.normal(0.0, 2.0, (k, 2 * k)),
         cost=0.0, iterations=0, solve_time=0.0, converged=True,
     )  # fmt: skip
-    arrays = policy_arrays(plan)
+    arrays = feedback_arrays(plan)
     zeroed = list(arrays)
     for i in (3, 4):  # us, gains: the failed joints' rows
         zeroed[i] = arrays[i].copy()
@@ -418,8 +418,8 @@ def test_compiled_policy_torque_is_zero_on_failed_joints_whatever_the_plan() -> 
     out, expected = np.zeros(k), np.zeros(k)
     for t in (0.0, 0.035, 0.05, 0.2):
         q, v = rng.normal(0.0, 0.5, k), rng.normal(0.0, 1.0, k)
-        clipped_policy_torque(t, arrays, (q, v), limits, out)
-        clipped_policy_torque(t, tuple(zeroed), (q, v), limits, expected)
+        clipped_feedback_torque(t, arrays, (q, v), limits, out)
+        clipped_feedback_torque(t, tuple(zeroed), (q, v), limits, expected)
         assert np.all(out[unactuated] == 0.0), t
         np.testing.assert_array_equal(out, expected)
         assert np.all(out[~unactuated] != 0.0)

@@ -598,7 +598,7 @@ MUTATIONS = (
         TRACK,
         '        if unactuated[i] > 0.5:\n            out[i] = 0.0',
         '        if unactuated[i] > 1.5:\n            out[i] = 0.0',
-        (T_RP + 'test_compiled_policy_torque_is_zero_on_failed_joints_whatever_the_plan',),
+        (T_RP + 'test_compiled_feedback_torque_is_zero_on_failed_joints_whatever_the_plan',),
         ci=True,
     ),
     Mutation(
@@ -607,7 +607,7 @@ MUTATIONS = (
         TRACK,
         'np.floor(s + KNOT_TOL)',
         'np.floor(s)',
-        (T_RP + 'test_compiled_policy_torque_is_the_plans_policy_clipped',),
+        (T_RP + 'test_compiled_feedback_torque_is_the_plans_feedback_clipped',),
     ),
     Mutation(
         'track-end',
@@ -615,7 +615,7 @@ MUTATIONS = (
         TRACK,
         '    if t >= t0 + dt * knots:',
         '    if t > t0 + dt * knots + dt:',
-        (T_RP + 'test_compiled_policy_torque_is_the_plans_policy_clipped',),
+        (T_RP + 'test_compiled_feedback_torque_is_the_plans_feedback_clipped',),
     ),
     Mutation(
         'track-task-bias',
@@ -623,7 +623,7 @@ MUTATIONS = (
         TRACK,
         '        self._x_dd[:] = state.J @ q_dd + state.jdot_qdot',
         '        self._x_dd[:] = state.J @ q_dd',
-        (T_RP + 'test_tracker_reproduces_the_policy_inside_the_limits',),
+        (T_RP + 'test_tracker_reproduces_the_feedback_law_inside_the_limits',),
     ),
     # -- the task QP ---------------------------------------------------------------------------
     Mutation(

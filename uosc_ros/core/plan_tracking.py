@@ -1,4 +1,4 @@
-"""The 1 kHz law that tracks a recovery plan's feedback policy inside every limit.
+"""The 1 kHz law that tracks a recovery plan's feedback law inside every limit.
 
 The plan (:class:`~uosc_ros.core.recovery_plan.RecoveryPlan`, made by
 ``uosc_ros.reactions.recovery_planner``) gives at time t the torque
@@ -60,7 +60,7 @@ class TrackingOutput:
     solution: DynamicsQpSolution | None  # None for the direct law
 
 
-PolicyArrays = tuple[
+FeedbackArrays = tuple[
     float,
     float,
     np.ndarray,
@@ -73,8 +73,8 @@ PolicyArrays = tuple[
 ]  # (t0, dt, xs, us, gains, unactuated as 0/1, q_e, Γ_e, K_∞) of a RecoveryPlan
 
 
-def policy_arrays(plan: RecoveryPlan) -> PolicyArrays:
-    """The plan's arrays as :func:`clipped_policy_torque` takes them."""
+def feedback_arrays(plan: RecoveryPlan) -> FeedbackArrays:
+    """The plan's arrays as :func:`clipped_feedback_torque` takes them."""
     return (
         float(plan.t0), float(plan.dt),
         np.ascontiguousarray(plan.xs, dtype=float), np.ascontiguousarray(plan.us, dtype=float),
@@ -85,7 +85,7 @@ def policy_arrays(plan: RecoveryPlan) -> PolicyArrays:
     )  # fmt: skip
 
 
-def _policy_example() -> tuple[object, ...]:
+def _feedback_example() -> tuple[object, ...]:
     k, n = 7, 2
     z = np.zeros(k)
     plan = (
@@ -95,10 +95,10 @@ def _policy_example() -> tuple[object, ...]:
     return 0.0, plan, (z, z), (-np.ones(k), np.ones(k)), z.copy()
 
 
-@kernel(example=_policy_example)
-def clipped_policy_torque(
+@kernel(example=_feedback_example)
+def clipped_feedback_torque(
     t: float,
-    plan: PolicyArrays,
+    plan: FeedbackArrays,
     measured: tuple[np.ndarray, np.ndarray],
     limits: tuple[np.ndarray, np.ndarray],
     out: np.ndarray,
@@ -151,7 +151,7 @@ def clipped_policy_torque(
 
 
 class PlanTracker:
-    """Tracks a plan's policy through the dynamics QP (module docstring).
+    """Tracks a plan's feedback law through the dynamics QP (module docstring).
 
     :param config: the controller's dynamics-QP settings; the tracker's own QP takes them
         with the failed joints' rows of :class:`TrackingSettings`.
@@ -176,7 +176,7 @@ class PlanTracker:
         self._tau_ref = np.zeros(model.nv)  # Γ_ref of the last tick (overwritten per tick)
         self._limits = (self.torque_lower, self.torque_upper)
         self._plan: RecoveryPlan | None = None  # the plan whose arrays are cached
-        self._plan_arrays: PolicyArrays | None = None
+        self._plan_arrays: FeedbackArrays | None = None
 
     def qp_config(self, config: DynamicsQpConfig) -> DynamicsQpConfig:
         """The tracking QP's settings: ``config`` with the failed joints' rows relaxed."""
@@ -210,9 +210,9 @@ class PlanTracker:
         """Γ_ref of the plan at t, clipped to the limits (failed joints 0), and whether it
         had to be clipped. The array is the tracker's, overwritten on the next call."""
         if plan is not self._plan or self._plan_arrays is None:
-            self._plan, self._plan_arrays = plan, policy_arrays(plan)
+            self._plan, self._plan_arrays = plan, feedback_arrays(plan)
         out = self._tau_ref
-        saturated = clipped_policy_torque(
+        saturated = clipped_feedback_torque(
             t, self._plan_arrays, (state.q, state.v), self._limits, out
         )
         return out, bool(saturated)

@@ -1,7 +1,7 @@
-"""A recovery plan as the core tracks it: knots, torques and the feedback gains of its policy.
+"""A recovery plan as the core tracks it: knots, torques and the gains of its feedback law.
 
 Made above the core (:mod:`uosc_ros.reactions.recovery_planner`: a box-FDDP plan to a static
-equilibrium); here only what the 1 kHz law needs to evaluate the policy
+equilibrium); here only what the 1 kHz law needs to evaluate the feedback law
 
     Γ = Γ_k − K_k ((q, q̇) − x_ref(t))        (Γ_e − K_∞ ((q, q̇) − x_e) after the end),
 
@@ -47,7 +47,7 @@ class RecoveryPlan:
         """Knot index k of time t and the state reference x_ref(t) (linear between knots;
         before t0 the first state, after the end the last). A time within ``KNOT_TOL`` knots
         of a knot is that knot's: t0 + i·dt computed in floating point must give knot i, not
-        the end of knot i − 1 with the torque of i − 1 (a rollout of the plan's own policy
+        the end of knot i − 1 with the torque of i − 1 (a rollout of the plan's own feedback law
         then leaves the plan)."""
         s = (t - self.t0) / self.dt
         k = int(min(max(np.floor(s + KNOT_TOL), 0), self.knots - 1))

@@ -9,7 +9,7 @@
   equilibrium to the current configuration and the plan drops its hand cost: the arm is
   brought to rest there instead of chasing a target it cannot hold (``RecoveryGoal.NEAREST``);
 - :meth:`RecoverySession.replan` (every ``replan_period`` from the measured state): the same
-  problem warm-started from the previous plan rolled out under its own policy, a few
+  problem warm-started from the previous plan rolled out under its own feedback law, a few
   iterations; when the target at the horizon's end has moved (a trajectory), the goal
   equilibrium is first re-solved locally from the previous one.
 
@@ -44,7 +44,7 @@ TargetFunction = Callable[[float], np.ndarray]  # t [s] → hand target [m] (3,)
 class RecoveryLaw(enum.Enum):
     """Which 1 kHz law a recovery calls for (``uosc_ros.reactions.tracking``)."""
 
-    PLAN = 'plan'  # track the newest plan's policy (PlanTracker.track)
+    PLAN = 'plan'  # track the newest plan's feedback law (PlanTracker.track)
     STOP = 'stop'  # the goal rests a failed joint on its stop: the dynamics QP alone (the
     # core's law with its stop contacts), no plan: a plan without stops was worse
     WAIT = 'wait'  # no plan yet: the dynamics QP alone, as before the recovery

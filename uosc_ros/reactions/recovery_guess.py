@@ -2,10 +2,10 @@
 
 - :func:`cold_guess`: rest along the smoothstep path from q₀ to the equilibrium q_e, torque
   Γ_e (infeasible: FDDP closes the gaps);
-- :func:`closed_loop_rollout`: the previous plan's policy rolled out on the plan's own model
+- :func:`closed_loop_rollout`: the previous plan's feedback law rolled out on the plan's own model
   from the new x₀ (feasible and close to the optimum; None when it diverges);
 - :func:`shifted_guess`: the previous plan shifted in time, with one gap at x₀;
-- :func:`stationary_gain`: K_∞ of the discrete LQR at (x_e, Γ_e), the policy after the end.
+- :func:`stationary_gain`: K_∞ of the discrete LQR at (x_e, Γ_e), the feedback law after the end.
 """
 
 from __future__ import annotations
@@ -54,8 +54,8 @@ def closed_loop_rollout(
     torque_box: tuple[np.ndarray, np.ndarray],
     velocity_limit: np.ndarray,
 ) -> Guess | None:
-    """The previous plan's policy rolled out on the shooting problem's own models from x₀ at
-    t₀ (its stationary hold policy after its end), torques clipped to ``torque_box``; None
+    """The previous plan's feedback law rolled out on the shooting problem's own models from x₀ at
+    t₀ (its stationary hold law after its end), torques clipped to ``torque_box``; None
     if the state leaves ``DIVERGED_SPEED`` × the velocity limits or is not finite."""
     k = velocity_limit.shape[0]
     limit = DIVERGED_SPEED * np.r_[np.full(k, np.inf), velocity_limit]

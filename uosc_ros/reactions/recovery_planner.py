@@ -16,19 +16,19 @@ actuated joints, and for the failed ones ``passive_margin`` inside their stops (
 no stops: a plan through one meets the real stop's impact) and ``passive_speed_fraction``
 q̇_max; the box always leaves ``GOAL_CLEARANCE`` around q_e. The acceleration term keeps the
 plan from chattering along a barrier. The horizon N Δt is long enough to damp the swing and
-carry the passive link to q_e. After the horizon the plan's policy is the stationary LQR of
+carry the passive link to q_e. After the horizon the plan's feedback law is the stationary LQR of
 the last knot's model and costs at (x_e, Γ_e) (``RecoveryPlan.hold_gain``).
 
 It is solved with Crocoddyl's box-FDDP. A first plan (precomputed at rest for every single
 failure, or cold at a failure) starts from the straight joint-space path to q_e, smoothed
 in time, with Γ_e (an infeasible guess: FDDP closes the gaps). A re-plan from a newly
 measured state starts from the previous plan shifted in time and rolled out in closed loop
-under its own feedback policy (below) from the new x₀, so the guess is feasible and close
+under its own feedback law (below) from the new x₀, so the guess is feasible and close
 to the optimum, and a few iterations suffice (when that rollout diverges, the previous plan
 shifted in time, with one gap at x₀).
 
 The plan keeps the feedback gains K_k of the Riccati sweep (``RecoveryPlan.gains``); the arm
-tracks the policy Γ = Γ_k − K_k (x − x_k). After the last iteration the solver's K belongs
+tracks the feedback law Γ = Γ_k − K_k (x − x_k). After the last iteration the solver's K belongs
 to the iterate before its final step, so the sweep is run once more on the returned
 trajectory (``computeDirection`` at that candidate) and those gains are kept: with the stale
 ones a plan of three iterations sent the arm away within 0.3 s (docs/recovery.md).

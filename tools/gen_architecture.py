@@ -44,7 +44,7 @@ LAYERS: tuple[tuple[tuple[str, str], ...], ...] = (
         ('emulator', 'the pybullet arm (ROS-free)'),
     ),
     (
-        ('osc', 'eq. 4–16 and 25: reference (plain NumPy spec), kernels, terms'),
+        ('osc', 'eq. 4–16 and 25: spec (the plain NumPy specification), kernels, terms'),
         ('qp', '`QpProblem` / `QpResult`, one module per solver backend, soft rows'),
         ('visualization', "the live view's geometry from forward kinematics (no messages)"),
     ),

@@ -86,7 +86,7 @@ class ControllerCore:
         }
         self._use_mode(config.mode)
         self.failure_reactions = FailureReactions(reactions or NoReactions())
-        self.plan_tracker: PlanTracker | None = None  # a recovery plan's feedback law, when configured
+        self.plan_tracker: PlanTracker | None = None  # a recovery plan's feedback law
         if config.fault_plan.enabled and config.fault_plan.kind is FaultPlanKind.RECOVERY:
             self.plan_tracker = PlanTracker(
                 config.dynamics_qp, self.model, self.torque_lower, self.torque_upper

@@ -81,7 +81,7 @@ class LiveRun:
     ready_time: float = np.nan  # [s] wall, worker start → 7/7 recoveries ready
     ready: int = 0
     first_plan_ticks: int = -1  # ticks from the failure until a reaction was taken (0: at once)
-    first_plan_policy: bool = False  # that reaction carries a plan to track
+    first_has_recovery_plan: bool = False  # that reaction carries a plan to track
     recoverable: str = ''
     miss: str = ''
     replans_sent: int = 0
@@ -164,7 +164,7 @@ def live_run(joint: str, seconds: float, rest_timeout: float) -> LiveRun:
                 run.taken.append((stamp, reaction))
                 if run.first_plan_ticks < 0:
                     run.first_plan_ticks = i - 1 - fail_tick
-                    run.first_plan_policy = reaction.recovery_plan is not None
+                    run.first_has_recovery_plan = reaction.recovery_plan is not None
                     if reaction.recovery is not None:
                         run.recoverable = reaction.recovery.recoverable
             if worker.replans_taken > taken:
@@ -310,7 +310,7 @@ def report_live(run: LiveRun, joint: str, seconds: float) -> None:
     print(f'| 7 recoveries precomputed at rest, worker start → ready [s] | '
           f'{run.ready_time:.1f} ({run.ready}/7) |')  # fmt: skip
     notes = '; '.join(x for x in (run.recoverable, run.miss) if x)
-    print(f'| first plan | {first}; tracks a plan: {run.first_plan_policy}; {notes} |')
+    print(f'| first plan | {first}; tracks a plan: {run.first_has_recovery_plan}; {notes} |')
     print(f'| re-plans taken / sent | {len(run.latency_wall)} / {run.replans_sent} |')
     print(f'| re-plan rate [Hz] (taken per simulated s; loop {seconds / run.fail_wall:.2f} '
           f'× realtime) | {rate:.1f} |')  # fmt: skip

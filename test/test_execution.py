@@ -66,10 +66,10 @@ def worker_pid() -> int:
 
 def other_version() -> None:
     """Make this worker report another code version (as if it ran other code)."""
-    from uosc_ros.experiments import execution
+    from uosc_ros.experiments import tasks
 
     provenance.code_version = lambda: 'another-version'  # type: ignore[assignment]
-    execution.code_version = provenance.code_version  # type: ignore[attr-defined]
+    tasks.code_version = provenance.code_version  # type: ignore[attr-defined]
 
 
 def tasks_squares(n: int = 8) -> list[GridTask[int]]:
@@ -166,16 +166,20 @@ def test_a_worker_of_another_code_version_is_refused() -> None:
                                                         progress=False))  # fmt: skip
 
 
-def test_without_dask_the_cluster_says_how_to_get_it(monkeypatch: pytest.MonkeyPatch) -> None:
-    """With distributed not importable, asking for workers raises the install hint; the
-    serial path still runs."""
+def test_without_dask_the_cluster_says_how_to_get_it(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """With distributed not importable: asking for two workers raises the install hint;
+    saying nothing runs the grid in-process and prints the hint; ``--workers 1`` runs
+    without a word."""
     monkeypatch.setitem(sys.modules, 'distributed', None)
     with pytest.raises(ClusterUnavailableError, match=r'uosc_ros\[cluster\]'):
         run_tasks(tasks_squares(2), ExecutionOptions(workers=2, progress=False))
-    assert run_tasks(tasks_squares(2), ExecutionOptions(workers=1, progress=False)).values() == [
-        0,
-        1,
-    ]
+    run = run_tasks(tasks_squares(3), ExecutionOptions(progress=False))
+    assert run.executor == 'serial' and run.values() == [0, 1, 4]
+    assert 'uosc_ros[cluster]' in capsys.readouterr().err
+    run = run_tasks(tasks_squares(2), ExecutionOptions(workers=1, progress=False))
+    assert run.values() == [0, 1] and capsys.readouterr().err == ''
 
 
 def test_an_unreachable_scheduler_is_a_clear_error() -> None:

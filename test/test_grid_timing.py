@@ -136,3 +136,34 @@ def test_the_grid_is_identical_on_one_worker_and_on_two(tmp_path: Path) -> None:
         assert timing['model'] == asdict(MODEL)
         assert p['threads'] == {'OMP_NUM_THREADS': '1', 'OPENBLAS_NUM_THREADS': '1',
                                 'MKL_NUM_THREADS': '1'}  # fmt: skip
+
+
+SERIAL_CHECK = """
+import sys
+from uosc_ros.experiments.threads import pin_thread_environment
+pin_thread_environment()
+from uosc_ros.experiments.execution import ExecutionOptions
+from uosc_ros.experiments.recovery import load_recovery_spec, run, run_grid
+from uosc_ros.experiments.recovery_report import comparable
+from uosc_ros.experiments.robots import arm_model
+from uosc_ros.reactions.plan_clock import FixedLatency
+spec = load_recovery_spec().shortened(0.6, ['q0-RElbj', 'q0-RElbj+RWrj1'])
+rows = ['recovery', 'dynamics_qp-1step']
+clock = FixedLatency(0.05)
+direct = [comparable(run(c, r, arm_model(c.scenario.robot), clock))
+          for c in spec.cases for r in spec.rows if r.label in rows]
+grid = run_grid(spec, rows, clock, ExecutionOptions(workers=1, progress=False))
+assert [comparable(v) for v in grid.values()] == direct, 'serial grid != direct loop'
+assert grid.executor == 'serial' and 'distributed' not in sys.modules, 'Dask was loaded'
+print('ok', len(direct))
+"""
+
+
+def test_the_serial_path_is_the_plain_loop_and_loads_no_dask() -> None:
+    """``--workers 1``: the execution layer's serial path gives, case by case and row by
+    row, exactly the results of calling the grid's run in a loop (what the grid did before
+    the layer existed), and never imports Dask (a fresh process, threads pinned)."""
+    done = subprocess.run([sys.executable, '-c', SERIAL_CHECK], capture_output=True,
+                          text=True, timeout=500)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.split()[-2:] == ['ok', '4']

@@ -15,6 +15,7 @@ from uosc_ros.experiments.recovery import _run_core, load_recovery_spec, run
 from uosc_ros.experiments.robots import PANDA_JOINTS, panda_urdf, robot_description
 from uosc_ros.experiments.scenarios import scenario_from_mapping
 from uosc_ros.model import RobotModel
+from uosc_ros.reactions.plan_clock import FixedLatency
 from uosc_ros.resources import urdf_path
 
 
@@ -85,7 +86,7 @@ def test_panda_case_runs_through_the_core() -> None:
     spec = load_recovery_spec().shortened(0.5, ['panda-panda_joint5'])
     case = spec.cases[0]
     row = next(r for r in spec.rows if r.label == 'recovery')
-    result = run(case, row, robot_description('panda').model(), latency=0.05)
+    result = run(case, row, robot_description('panda').model(), FixedLatency(0.05))
     assert result.failed_torque == 0.0
     assert result.peak < 0.05 and result.contact_actuated == 0
     assert result.e_star < 1e-3 and result.replans >= 3
@@ -102,7 +103,7 @@ def test_two_joint_case_runs_through_the_core() -> None:
     case = spec.cases[0]
     row = next(r for r in spec.rows if r.label == 'recovery')
     model = RobotModel(urdf_path(), 'RBall')
-    log, source = _run_core(case, row, model, 0.05, None)
+    log, source = _run_core(case, row, model, FixedLatency(0.05), None)
     assert source is not None
     both = [model.joint_names.index('RElbj'), model.joint_names.index('RWrj1')]
     assert sorted(np.flatnonzero(log.failed).tolist()) == sorted(both)

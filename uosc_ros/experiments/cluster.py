@@ -15,7 +15,8 @@ import uuid
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
-from uosc_ros.experiments.execution import (
+from uosc_ros.experiments.provenance import code_version
+from uosc_ros.experiments.tasks import (
     CLUSTER_HINT,
     START_TOPIC,
     ClusterUnavailableError,
@@ -25,7 +26,6 @@ from uosc_ros.experiments.execution import (
     TaskOutcome,
     execute,
 )
-from uosc_ros.experiments.provenance import code_version
 
 T = TypeVar('T')
 CONNECT_TIMEOUT = 30.0  # [s] to reach a scheduler given by address
@@ -37,7 +37,9 @@ def _distributed() -> Any:
         import dask
         import distributed
     except ImportError as exc:
-        raise ClusterUnavailableError(f'the cluster needs Dask: {CLUSTER_HINT}') from exc
+        raise ClusterUnavailableError(
+            f'the cluster needs Dask: {CLUSTER_HINT}; or run with --workers 1'
+        ) from exc
     return dask, distributed
 
 

@@ -4,7 +4,8 @@ A grid is a sequence of :class:`GridTask` (a name, a picklable function and its 
 each independent of the others. :func:`run_tasks` runs them and returns one
 :class:`TaskOutcome` per task **in the order of the grid**, whatever order they finished in:
 
-- ``workers == 1`` and no scheduler: in this process, one after the other, without Dask;
+- ``workers == 1`` and no scheduler: in this process, one after the other, without Dask
+  (also when nothing was said and Dask is not installed, with a line saying how to get it);
 - otherwise on Dask's ``distributed``: a ``LocalCluster`` of ``workers`` processes (one
   thread each; default: the machine's cores), or the running cluster at ``scheduler``
   (``tcp://HOST:PORT``, started with ``dask scheduler`` / ``dask worker``).
@@ -20,88 +21,27 @@ it runs. Ctrl-C cancels the tasks and closes the cluster before it propagates.
 
 from __future__ import annotations
 
-import os
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Generic, TypeVar
+from typing import Generic, TypeVar
 
-from uosc_ros.errors import UoscError
 from uosc_ros.experiments.provenance import code_version
-from uosc_ros.experiments.threads import thread_environment, threads_pinned
+from uosc_ros.experiments.tasks import (
+    CLUSTER_HINT,
+    ClusterUnavailableError,
+    CodeVersionError,
+    ExecutionOptions,
+    GridTask,
+    TaskOutcome,
+    UnpinnedThreadsError,
+    execute,
+)
 
 T = TypeVar('T')
-START_TOPIC = 'uosc-task-start'  # scheduler event of every attempt
-CLUSTER_HINT = 'pip install "uosc_ros[cluster]" (Dask distributed), or run with --workers 1'
-
-
-class ClusterUnavailableError(UoscError):
-    """Dask's distributed is not installed, or the scheduler cannot be reached."""
-
-
-class CodeVersionError(UoscError):
-    """A worker runs other code than the client."""
-
-
-class UnpinnedThreadsError(UoscError):
-    """A worker's BLAS, OpenMP or numba thread count is not 1 (its results could differ in
-    the last bits from the others')."""
-
-
-@dataclass(frozen=True)
-class GridTask(Generic[T]):
-    """One independent piece of a grid: ``fn(*args)``."""
-
-    name: str
-    fn: Callable[..., T]
-    args: tuple[Any, ...] = ()
-
-
-@dataclass(frozen=True)
-class ExecutionOptions:
-    """How to run a grid."""
-
-    workers: int | None = None  # None: the machine's cores; 1: in-process without Dask
-    scheduler: str | None = None  # tcp://HOST:PORT of a running cluster
-    retries: int = 1  # further attempts of a task that raised or whose worker died
-    progress: bool = True
-    label: str = 'grid'  # the progress bar's
-
-    @property
-    def serial(self) -> bool:
-        return self.scheduler is None and self.worker_count == 1
-
-    def for_tasks(self, count: int) -> ExecutionOptions:
-        """No more local workers than tasks (one task: in-process, no cluster)."""
-        if self.scheduler is not None or self.worker_count <= count:
-            return self
-        return replace(self, workers=max(count, 1))
-
-    @property
-    def worker_count(self) -> int:
-        return self.workers if self.workers is not None else (os.cpu_count() or 1)
-
-    @property
-    def executor(self) -> str:
-        """'serial', 'local cluster of N workers', or the scheduler's address."""
-        if self.scheduler is not None:
-            return self.scheduler
-        return 'serial' if self.serial else f'local cluster of {self.worker_count} workers'
-
-
-@dataclass
-class TaskOutcome(Generic[T]):
-    """What became of one task: its value, or the error of its last attempt."""
-
-    name: str
-    value: T | None = None
-    error: str = ''  # '' when it succeeded
-    attempts: int = 1
-    worker: str = ''  # where its last attempt ran ('' in-process)
-
-    @property
-    def ok(self) -> bool:
-        return not self.error
+__all__ = ['ClusterUnavailableError', 'CodeVersionError', 'ExecutionOptions', 'GridRun',
+           'GridTask', 'TaskOutcome', 'UnpinnedThreadsError', 'execute', 'run_tasks']  # fmt: skip
 
 
 @dataclass
@@ -128,27 +68,6 @@ class GridRun(Generic[T]):
         return lines
 
 
-def execute(fn: Callable[..., T], args: tuple[Any, ...], version: str, name: str) -> T:
-    """One attempt of a task where it runs: the code version checked; on a Dask worker the
-    thread variables checked and the start logged to the scheduler."""
-    if code_version() != version:
-        raise CodeVersionError(f'{name}: this worker runs code {code_version()}, not {version}')
-    try:
-        from distributed import get_worker
-
-        worker = get_worker()
-        if not threads_pinned():
-            raise UnpinnedThreadsError(
-                f'{name}: worker {worker.address} runs with {thread_environment()}; start '
-                'it under a nanny (the default of dask worker) or with these variables at 1'
-            )
-        key = str(worker.get_current_task())
-        worker.log_event(START_TOPIC, {'key': key, 'worker': worker.address})
-    except (ImportError, ValueError):  # not on a Dask worker
-        pass
-    return fn(*args)
-
-
 def run_tasks(
     tasks: Sequence[GridTask[T]],
     options: ExecutionOptions,
@@ -157,6 +76,11 @@ def run_tasks(
     """Run ``tasks`` (module docstring); ``on_result`` sees each outcome as it arrives."""
     t0 = time.perf_counter()
     options = options.for_tasks(len(tasks))
+    if options.workers is None and options.scheduler is None and not dask_available():
+        # Nothing asked for a cluster: run here, and say how to get one.
+        print(f'uosc-experiments: running in this process; for workers, {CLUSTER_HINT}',
+              file=sys.stderr)  # fmt: skip
+        options = replace(options, workers=1)
     if options.serial:
         outcomes = _serial(tasks, options, on_result)
         return GridRun(outcomes, 'serial', time.perf_counter() - t0)
@@ -164,6 +88,15 @@ def run_tasks(
 
     outcomes, executor, refused = run_on_dask(tasks, options, on_result)
     return GridRun(outcomes, executor, time.perf_counter() - t0, refused)
+
+
+def dask_available() -> bool:
+    """Whether Dask's distributed can be imported here."""
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def _serial(

@@ -19,3 +19,5 @@ else
   echo "== pytest (random order, seed $seed: RANDOM_ORDER_SEED=$seed repeats this order)"
   python -m pytest -q -p no:cacheprovider -p random_order --random-order-seed="$seed" "$@"
 fi
+echo '== mutation check (CI subset: each mutation must fail its tests)'
+python tools/mutation_check.py --subset ci

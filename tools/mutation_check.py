@@ -594,7 +594,7 @@ MUTATIONS = (
     ),
     Mutation(
         'track-failed-zero',
-        "plan tracking: the policy's torque not zeroed on the failed joints",
+        "plan tracking: the feedback law's torque not zeroed on the failed joints",
         TRACK,
         '        if unactuated[i] > 0.5:\n            out[i] = 0.0',
         '        if unactuated[i] > 1.5:\n            out[i] = 0.0',

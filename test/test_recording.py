@@ -90,15 +90,16 @@ def test_schema_text_is_the_complete_definition() -> None:
 
 def test_messages_round_trip_through_rclpy_deserialize(tmp_path: Path) -> None:
     """A message written as an object comes back, through rclpy's own deserializer, equal to
-    the original; one written as rclpy-serialized CDR comes back byte for byte; both read
-    by the mcap library's seeking reader with the ROS 2 decoder and its summary count."""
+    the original; one written as rclpy-serialized CDR comes back byte for byte, with the
+    publish time it was given (an object's publish time is its log time); both read by the
+    mcap library's seeking reader with the ROS 2 decoder and its summary count."""
     path = tmp_path / 'r.mcap'
     messages = sample_messages()
     serialized = [serialize_message(msg) for msg in messages]  # (padding bytes vary by call)
     with McapRecording(RecordingConfig(path)) as rec:
         for i, msg in enumerate(messages):
             rec.write_message(f'/obj/{i}', type_name(msg), 1000 + i, msg)
-            rec.write_cdr(f'/cdr/{i}', type_name(msg), 2000 + i, serialized[i])
+            rec.write_cdr(f'/cdr/{i}', type_name(msg), 2000 + i, serialized[i], 1500 + i)
     contents = read_messages(path)
     assert contents.complete
     for i, msg in enumerate(messages):
@@ -108,6 +109,7 @@ def test_messages_round_trip_through_rclpy_deserialize(tmp_path: Path) -> None:
         assert cdr.data == serialized[i]
         assert deserialize_message(cdr.data, type(msg)) == msg
         assert (obj.log_time_ns, cdr.log_time_ns) == (1000 + i, 2000 + i)
+        assert (obj.publish_time_ns, cdr.publish_time_ns) == (1000 + i, 1500 + i)
         assert obj.type_name == type_name(msg)
     with path.open('rb') as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])

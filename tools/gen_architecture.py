@@ -70,7 +70,8 @@ LAYERS: tuple[tuple[tuple[str, str], ...], ...] = (
                     'the next step'),
     ),
     (
-        ('experiments', 'the one experiment loop (simulate), runner, comparison, reports'),
+        ('experiments', 'the one experiment loop (simulate), runner, comparison, reports; '
+                        "the grids' execution layer (serial or Dask) and provenance"),
         ('peers', 'TSID (its own process) and the naive NumPy OSC, as experiment controllers'),
     ),
     (

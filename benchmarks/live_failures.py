@@ -13,7 +13,10 @@ are recorded after the failure took effect. Printed per run:
   failure (the emulator's ``failed_after_stamp``) to the detection time the controller
   reports, and whether the failed joint alone was latched;
 - the hand's RMS and final distance [cm] from where it was at the failure (forward
-  kinematics of the recorded positions, this script's own model).
+  kinematics of the recorded positions, this script's own model);
+- the mask delay [ms]: from the failure's state to the first state the controller answered
+  with exactly 0 N·m on the failed joint (its per-tick trace, ``UOSC_TRACE_DIR``): how late
+  the controller knew, the offline grid's ``--announce-delay``.
 
     python benchmarks/live_failures.py [--postures q0,raised,wrist] [--joints all]
         [--silent] [--seconds 3] [--controller-args "-p mode:=osc"] [--out runs.json]
@@ -64,6 +67,7 @@ class LiveRun:
     false_latches: list[str]
     detected: list[str]
     delay_ms: float | None  # silent: detection time − last state before the failure
+    mask_delay_ms: float | None  # first state answered with 0 on the joint − the failure's
     rms_cm: float
     final_cm: float
     peak_cm: float
@@ -102,10 +106,13 @@ def run_case(  # noqa: PLR0915 (one live run, read top to bottom)
         ctl_args += ['-p', which[0], '-p', which[1], '-p', f'ee_frame:={robot.hand_frame}']
     if args.silent:
         emu_args += ['-p', 'announce_faults:=false']
+    traces = logs / f'{tag}-trace'
+    os.environ['UOSC_TRACE_DIR'] = str(traces)  # the controller's per-tick trace
     procs = [
         start('uosc_ros.nodes.emulator_node', logs / f'{tag}-emulator.log', *emu_args),
         start('uosc_ros.nodes.controller_node', logs / f'{tag}-controller.log', *ctl_args),
     ]
+    os.environ.pop('UOSC_TRACE_DIR')
     node = rclpy.create_node('live_failure_probe')
     deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
     js: list[tuple[int, np.ndarray, np.ndarray]] = []  # stamp [ns], q, effort
@@ -181,6 +188,14 @@ def run_case(  # noqa: PLR0915 (one live run, read top to bottom)
     hold = model.ee_position(before[-1][1])
     err = np.array([np.linalg.norm(model.ee_position(row[1]) - hold) for row in after])
     detected_names = [joints[i] for i in sorted(detected)]
+    mask_delay = None
+    trace_file = traces / 'uosc_controller.npz'
+    if trace_file.is_file():
+        trace = np.load(trace_file)
+        stamps, tau = trace['stamp_ns'], trace['tau']
+        zero = np.flatnonzero((stamps > t_fail) & (tau[:, k] == 0.0))
+        if zero.size:
+            mask_delay = 1e-6 * float(stamps[zero[0]] - t_fail)
     delay = None
     if args.silent and loop.get('detection.joint') == joint:
         delay = 1e3 * (float(loop['detection.time_s']) - t_fail * 1e-9)
@@ -191,6 +206,7 @@ def run_case(  # noqa: PLR0915 (one live run, read top to bottom)
         false_latches=[joints[i] for i in sorted(detected) if i != k],
         detected=detected_names,
         delay_ms=delay,
+        mask_delay_ms=mask_delay,
         rms_cm=100 * float(np.sqrt(np.mean(err**2))),
         final_cm=100 * float(err[-1]),
         peak_cm=100 * float(err.max()),
@@ -230,6 +246,8 @@ def main() -> int:
                 run = run_case(posture, joint, args, logs)
                 runs.append(run)
                 delay = '' if run.delay_ms is None else f' delay {run.delay_ms:.1f} ms'
+                if run.mask_delay_ms is not None:
+                    delay += f' mask {run.mask_delay_ms:.0f} ms late'
                 print(f'{posture:7s} {joint:14s} false latches {run.false_latches or "none"}'
                       f'{delay}; hand RMS {run.rms_cm:.2f} cm, final {run.final_cm:.2f} cm, '
                       f'peak {run.peak_cm:.2f} cm; {run.states} states; reaction '
@@ -247,6 +265,11 @@ def main() -> int:
         if delays:
             print(f'detection delay p50 {np.percentile(delays, 50):.1f} ms, p99 '
                   f'{np.percentile(delays, 99):.1f} ms over {len(delays)} runs')  # fmt: skip
+    masks = [r.mask_delay_ms for r in runs if r.mask_delay_ms is not None]
+    if masks:
+        print(f'mask delay (failure -> the controller answering with 0 on the joint) p50 '
+              f'{np.percentile(masks, 50):.0f} ms, max {max(masks):.0f} ms over '
+              f'{len(masks)} runs')  # fmt: skip
     if args.out is not None:
         args.out.write_text(json.dumps([asdict(r) for r in runs], indent=1))
     return 1 if lost else 0

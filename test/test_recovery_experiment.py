@@ -11,7 +11,12 @@ from uosc_ros.emulator.arm import ArmEmulator
 from uosc_ros.emulator.config import EmulatorConfig
 from uosc_ros.errors import ConfigError
 from uosc_ros.experiments.__main__ import main
-from uosc_ros.experiments.recovery import _run_core, load_recovery_spec, run
+from uosc_ros.experiments.recovery import (
+    LIVE_ANNOUNCE_DELAY,
+    _run_core,
+    load_recovery_spec,
+    run,
+)
 from uosc_ros.experiments.robots import PANDA_JOINTS, panda_urdf, robot_description
 from uosc_ros.experiments.scenarios import scenario_from_mapping
 from uosc_ros.model import RobotModel
@@ -150,7 +155,8 @@ def test_recovery_command_writes_the_table(tmp_path: Path) -> None:
     assert '| q0-RElbj | recovery | 0.00 |' in text and '| q0-RElbj | dynamics_qp-1step |' in text
     data = json.loads((tmp_path / 'results-grid.json').read_text())
     results = {r['row']: r for r in data['results']}
-    assert data['provenance']['timing'] == {'mode': 'fixed', 'seconds': 0.05, 'name': 'fixed'}
+    assert data['provenance']['timing'] == {'mode': 'fixed', 'seconds': 0.05, 'name': 'fixed',
+                                            'announce_delay': LIVE_ANNOUNCE_DELAY}  # fmt: skip
     assert data['provenance']['executor'] == 'serial' and data['tasks'] == []
     assert results['recovery']['final'] < results['dynamics_qp-1step']['final']
     assert results['recovery']['replans'] >= 5
@@ -170,3 +176,24 @@ def test_a_scenario_names_a_known_arm_and_its_joints() -> None:
         scenario_from_mapping({**base, 'robot': 'panda', 'failure': {'joint': 'RElbj'}})
     with pytest.raises(ConfigError, match=r"unknown robot 'ur5'.*coman.*panda"):
         scenario_from_mapping({**base, 'robot': 'ur5'})
+
+
+def test_the_grid_tells_the_controller_of_the_failure_announce_delay_late() -> None:
+    """``announce_delay`` (the CLI's ``--announce-delay``, default the live nodes' 1 ms):
+    the elbow's command is the law's own (not 0) for the 30 ms after the failure in which
+    the controller does not know of it yet, and exactly 0 N·m from the tick it is told on;
+    told on time (0), it is 0 from the failure's tick. (The emulator applies nothing on the
+    failed joint either way.)"""
+    spec = load_recovery_spec().shortened(0.2, ['q0-RElbj'])
+    case = spec.cases[0]
+    row = next(r for r in spec.rows if r.label == 'recovery')
+    model = RobotModel(urdf_path(), 'RBall')
+    for delay in (0.03, 0.0):
+        log, _ = _run_core(case, row, model, FixedLatency(0.05), None, delay)
+        k = int(np.flatnonzero(log.failed)[0])
+        after = log.t >= log.t_fail - 0.5 * log.dt
+        told = log.t >= log.t_fail + delay - 0.5 * log.dt
+        assert np.all(log.tau[told, k] == 0.0)
+        unknown = after & ~told  # the failure happened, the controller not told yet
+        assert np.count_nonzero(unknown) == round(delay / log.dt)
+        assert np.all(log.tau[unknown, k] != 0.0)

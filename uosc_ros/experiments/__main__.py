@@ -29,6 +29,7 @@ from pathlib import Path
 from uosc_ros.errors import UoscError
 from uosc_ros.experiments.execution import GridTask, TaskOutcome, run_tasks
 from uosc_ros.experiments.execution_cli import add_execution_arguments, execution_options
+from uosc_ros.experiments.recovery import LIVE_ANNOUNCE_DELAY
 from uosc_ros.experiments.report import ExperimentResult
 from uosc_ros.experiments.runner import DETECTIONS
 from uosc_ros.experiments.scenarios import MISMATCH_CHOICES, PAPER_JOINT_NAMES
@@ -132,6 +133,15 @@ def build_parser() -> argparse.ArgumentParser:
         "the file's postures and cases",
     )
     p.add_argument('--seed', type=int, default=0, help='seed of --random')
+    p.add_argument(
+        '--announce-delay',
+        type=float,
+        default=LIVE_ANNOUNCE_DELAY,
+        metavar='S',
+        help="[s] from a failure to the controller's fault mask, as on the live nodes "
+        f'(default {LIVE_ANNOUNCE_DELAY:g} s, measured there; 0: told on the same tick). '
+        'The TSID row is told on time',
+    )
     add_execution_arguments(p)
     p.add_argument(
         '--mismatch',

@@ -60,6 +60,10 @@ from uosc_ros.resources import config_path
 from uosc_ros.types import Controller
 
 TOLERANCE = 0.01  # [m] a case is recovered when its final error is ≤ e* + this
+# [s] from a failure to the controller's mask on the live nodes (the emulator's service,
+# its fault_mask topic, the controller's next state): benchmarks/live_failures.py's mask
+# delay, docs/recovery.md § 9; the CLI's default, so that the grid predicts live runs.
+LIVE_ANNOUNCE_DELAY = 0.001  # p50 of 9 live runs on 2026-12-24 (max 2 ms)
 # The robustness experiment's model mismatch (config/scenarios/robustness.yaml), seeded.
 MISMATCH = {'mass_scale_spread': 0.1, 'joint_friction': 0.2, 'joint_damping': 0.05,
             'encoder_noise': 1e-4, 'velocity_noise': 0.01}  # fmt: skip
@@ -147,12 +151,15 @@ def run(
     model: RobotModel,
     clock: PlanClock | None = None,
     mismatch: int | None = None,
+    announce_delay: float = 0.0,
 ) -> RecoveryResult:
     """One (case, row): the comparison's run, and the recovery's figures for that row.
 
     :param clock: when the recovery's delayed plans arrive (None: their wall time).
     :param mismatch: seed of the robustness experiment's mismatch in the emulated arm (the
         controllers keep the nominal model); None: the perfect model. Not for TSID.
+    :param announce_delay: [s] from the failure to the controller's mask (the live nodes'
+        trip of the announcement, ``--announce-delay``); TSID is told on time.
     """
     source: InlineRecovery | None = None
     if row.is_peer:
@@ -160,7 +167,7 @@ def run(
             raise ConfigError('recovery: the TSID row runs without a model mismatch only')
         log = run_case(case, row, model)
     else:
-        log, source = _run_core(case, row, model, clock, mismatch)
+        log, source = _run_core(case, row, model, clock, mismatch, announce_delay)
     m: CaseMetrics = case_metrics(log)
     result = RecoveryResult(
         case.name, row.label, float('nan'), m.rms_norm, m.peak_norm, m.final_norm,
@@ -184,10 +191,16 @@ def run(
 
 
 def _run_core(
-    case: CaseSpec, row: RowSpec, model: RobotModel, clock: PlanClock | None, mismatch: int | None
+    case: CaseSpec,
+    row: RowSpec,
+    model: RobotModel,
+    clock: PlanClock | None,
+    mismatch: int | None,
+    announce_delay: float = 0.0,
 ) -> tuple[CaseLog, InlineRecovery | None]:
-    """:func:`uosc_ros.experiments.compare.run_case` for a core row, with the mismatch, and
-    the recovery's source when the row is the recovery."""
+    """:func:`uosc_ros.experiments.compare.run_case` for a core row, with the mismatch and
+    the controller told of the failure ``announce_delay`` [s] after it, and the recovery's
+    source when the row is the recovery."""
     sc = case.scenario
     if mismatch is not None:
         sc = replace(sc, mismatch={**MISMATCH, 'seed': mismatch})
@@ -199,17 +212,21 @@ def _run_core(
         source.clock = clock
     log = CaseLog.allocate(case, row, model, (core.torque_lower, core.torque_upper))
     controller: Controller = CoreController(core)
-    setup = Setup(sc, trajectory, mismatch=mismatch is not None)
+    setup = Setup(sc, trajectory, mismatch=mismatch is not None, announce_delay=announce_delay)
     log.wall_time = simulate(setup, controller, CaseRecorder(log, model, None))
     return log, source
 
 
 def run_task(
-    case: CaseSpec, row: RowSpec, clock: PlanClock | None, mismatch: int | None
+    case: CaseSpec,
+    row: RowSpec,
+    clock: PlanClock | None,
+    mismatch: int | None,
+    announce_delay: float = 0.0,
 ) -> RecoveryResult:
     """One (case, row) as a task of the execution layer (the arm's model built where it
     runs)."""
-    return run(case, row, arm_model(case.scenario.robot), clock, mismatch)
+    return run(case, row, arm_model(case.scenario.robot), clock, mismatch, announce_delay)
 
 
 def grid_tasks(
@@ -217,10 +234,11 @@ def grid_tasks(
     rows: Sequence[str] | None = None,
     clock: PlanClock | None = None,
     mismatch: int | None = None,
+    announce_delay: float = 0.0,
 ) -> list[GridTask[RecoveryResult]]:
     """Every case × row of ``spec`` (rows by label; None: all), case by case."""
     picked = [r for r in spec.rows if rows is None or r.label in rows]
-    return [GridTask(f'{c.name}/{r.label}', run_task, (c, r, clock, mismatch))
+    return [GridTask(f'{c.name}/{r.label}', run_task, (c, r, clock, mismatch, announce_delay))
             for c in spec.cases for r in picked]  # fmt: skip
 
 
@@ -239,6 +257,7 @@ def run_grid(
     clock: PlanClock | None = None,
     options: ExecutionOptions | None = None,
     mismatch: int | None = None,
+    announce_delay: float = 0.0,
 ) -> GridRun[RecoveryResult]:
     """Every case × row of ``spec``, through the execution layer (default: serial, with a
     progress bar); the outcomes in the grid's order."""
@@ -252,4 +271,4 @@ def run_grid(
         else:
             tqdm.write(f'{outcome.name}: {outcome.error}')
 
-    return run_tasks(grid_tasks(spec, rows, clock, mismatch), options, show)
+    return run_tasks(grid_tasks(spec, rows, clock, mismatch, announce_delay), options, show)

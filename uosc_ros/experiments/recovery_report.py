@@ -117,8 +117,9 @@ def recovery_command(args: argparse.Namespace) -> int:
         tsid_python()  # raises TsidUnavailableError (a UoscError) with the fix
     clock, timing = plan_clock(args)
     options = execution_options(args, 'recovery')
-    run = run_grid(spec, rows, clock, options, args.mismatch)
+    run = run_grid(spec, rows, clock, options, args.mismatch, args.announce_delay)
     seed = args.seed if args.random is not None else args.mismatch
+    timing = {**timing, 'announce_delay': args.announce_delay}
     path = write_results(run, args.out, args.tag, provenance(run.executor, timing, seed))
     print('\n'.join(summary(run.values())))
     print('\n'.join(run.problems()))

@@ -254,3 +254,30 @@ def test_runner_samples_decode_to_the_arrays_given(tmp_path: Path) -> None:
         summary = make_reader(f).get_summary()
     assert summary is not None and summary.statistics is not None
     assert summary.statistics.message_count == len(written)
+
+
+def test_a_file_cut_anywhere_reads_to_a_prefix_of_its_messages(tmp_path: Path) -> None:
+    """What a reader sees of a file the recorder is still writing: the finished file cut at
+    every 97th byte (inside a record's header, inside a chunk's compressed data, between
+    records), or with zeros after the cut (its length already there, its bytes not yet: a
+    chunk's data that the zstd decoder rejects as a partial frame), reads without raising,
+    to a prefix of the messages, and as incomplete; the whole file reads complete."""
+    path = tmp_path / 'whole.mcap'
+    with McapRecording(RecordingConfig(path, chunk_bytes=2048)) as rec:
+        for i in range(400):
+            rec.write_message('/f', 'std_msgs/msg/Float64MultiArray', i, {'data': [float(i)]})
+    data = path.read_bytes()
+    everything = [float(i) for i in range(400)]
+    cut = tmp_path / 'cut.mcap'
+    lengths = set()
+    for size in range(16, len(data), 97):
+        # cut there, or the rest not yet written: the file as long as it will be, zeros
+        # beyond the cut (a reader that races the writer's page copies can see that)
+        for image in (data[:size], data[:size] + bytes(len(data) - size)):
+            cut.write_bytes(image)
+            contents = read_messages(cut)
+            values = [m.message.data[0] for m in contents.messages]
+            assert not contents.complete and values == everything[: len(values)], size
+            lengths.add(len(values))
+    assert len(lengths) > 3  # the cuts fell inside different chunks
+    assert read_messages(path).complete and len(read_messages(path).messages) == 400

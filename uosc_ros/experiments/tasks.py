@@ -29,7 +29,7 @@ class CodeVersionError(UoscError):
 
 
 class UnpinnedThreadsError(UoscError):
-    """A worker's BLAS, OpenMP or numba thread count is not 1 (its results could differ in
+    """A worker's BLAS or OpenMP thread count is not 1 (its results could differ in
     the last bits from the others')."""
 
 

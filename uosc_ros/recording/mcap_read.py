@@ -36,6 +36,28 @@ class RecordedMessage:
     message: Any  # decoded (fields as attributes), None when not decoded
 
 
+def _decompression_errors() -> tuple[type[Exception], ...]:
+    """The errors a chunk's decompressor raises on partial or not yet written data."""
+    errors: list[type[Exception]] = []
+    try:
+        import zstandard
+
+        errors.append(zstandard.ZstdError)
+    except ImportError:  # the mcap library then reads no zstd chunks either
+        pass
+    try:
+        import lz4.frame  # noqa: F401
+
+        errors.append(RuntimeError)  # lz4.frame reports a bad frame as RuntimeError
+    except ImportError:
+        pass
+    return tuple(errors)
+
+
+# What reading a cut file, or one whose writer is still at work, can raise.
+CUT_ERRORS: tuple[type[Exception], ...] = (EndOfFile, struct.error, *_decompression_errors())
+
+
 @dataclass(frozen=True)
 class RecordingContents:
     """The messages of one file, in file order, and whether the file was finished."""
@@ -89,8 +111,10 @@ def read_messages(path: Path, decode: bool = True) -> RecordingContents:
                     )
                 elif isinstance(record, Footer):
                     complete = True
-        except (EndOfFile, struct.error):
-            complete = False  # cut inside a record: what came before it is complete
+        except CUT_ERRORS:
+            # Cut inside a record, or a chunk whose bytes are not all written yet (a file
+            # read while its writer works): what came before it is complete.
+            complete = False
     return RecordingContents(messages, complete)
 
 

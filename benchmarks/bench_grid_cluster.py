@@ -24,6 +24,12 @@ import tempfile
 import time
 from pathlib import Path
 
+REPO = Path(__file__).resolve().parents[1]
+if __package__ in (None, ''):  # run as a script from a source checkout
+    sys.path.insert(0, str(REPO))
+
+from uosc_ros.nodes.processes import stop_process_group  # noqa: E402
+
 WALL_FIELDS = ('first_plan', 'solves')
 
 
@@ -81,10 +87,7 @@ def main(argv: list[str] | None = None) -> int:
             killer.join()
         finally:
             for p in procs:
-                if p.poll() is None:
-                    os.killpg(p.pid, signal.SIGTERM)
-            for p in procs:
-                p.wait(timeout=60)
+                stop_process_group(p)
         t1, _, serial = grid(args, Path(tmp) / 'serial', ['--workers', '1'])
 
     def strip(rows: list[dict]) -> list[dict]:  # type: ignore[type-arg]

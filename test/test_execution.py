@@ -16,6 +16,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import psutil
 import pytest
 
 distributed = pytest.importorskip('distributed')  # requirements-dev.txt installs it
@@ -29,6 +30,7 @@ from uosc_ros.experiments.execution import (  # noqa: E402
     execute,
     run_tasks,
 )
+from uosc_ros.nodes.processes import stop_process_group  # noqa: E402
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -215,7 +217,7 @@ def test_a_hand_started_cluster_survives_a_killed_worker(tmp_path: Path) -> None
             address = client.scheduler.address
             pids = client.run(worker_pid)
         victim_pid = pids[sorted(pids)[0]]
-        victim = next(p for p in procs[1:] if _has_child(p.pid, victim_pid))
+        victim = next(p for p in procs[1:] if victim_pid in _family(p.pid))
         tasks = [GridTask(f't{i}', square_after, (i, 1.0)) for i in range(6)]
         killer = _kill_after(victim, 0.6)
         run = run_tasks(tasks, ExecutionOptions(scheduler=address, progress=False))
@@ -228,15 +230,7 @@ def test_a_hand_started_cluster_survives_a_killed_worker(tmp_path: Path) -> None
         ]
     finally:
         for p in procs:
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in procs:
-            p.wait(timeout=30)
-
-
-def _has_child(parent: int, pid: int) -> bool:
-    out = subprocess.run(['pgrep', '-P', str(parent)], capture_output=True, text=True).stdout
-    return str(pid) in out.split() or pid == parent
+            stop_process_group(p)
 
 
 def _kill_after(proc: subprocess.Popen[bytes], seconds: float) -> object:
@@ -276,30 +270,29 @@ def test_ctrl_c_stops_the_grid_and_its_local_cluster(tmp_path: Path) -> None:
     assert [pid for pid in children if _alive(pid)] == []
 
 
+def _family(pid: int) -> set[int]:
+    """``pid`` and its descendants."""
+    return {pid} | {c.pid for c in psutil.Process(pid).children(recursive=True)}
+
+
 def _descendants(pid: int) -> list[int]:
-    out = subprocess.run(['pgrep', '-P', str(pid)], capture_output=True, text=True).stdout
-    kids = [int(p) for p in out.split()]
-    return kids + [g for k in kids for g in _descendants(k)]
+    return [c.pid for c in psutil.Process(pid).children(recursive=True)]
 
 
 def _workers(pid: int) -> list[int]:
     """The descendants of ``pid`` that multiprocessing spawned (the Dask workers)."""
     found = []
-    for child in _descendants(pid):
+    for child in psutil.Process(pid).children(recursive=True):
         try:
-            if b'spawn_main' in Path(f'/proc/{child}/cmdline').read_bytes():
-                found.append(child)
-        except OSError:
+            if 'spawn_main' in ' '.join(child.cmdline()):
+                found.append(child.pid)
+        except psutil.NoSuchProcess:
             pass
     return found
 
 
 def _alive(pid: int) -> bool:
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
+        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
         return False
-    state = (
-        Path(f'/proc/{pid}/stat').read_text().split()[2] if Path(f'/proc/{pid}').exists() else 'X'
-    )
-    return state not in ('Z', 'X')

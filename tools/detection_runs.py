@@ -243,9 +243,8 @@ def run_grid(
     raises when a case failed after its retry (the grid's figures need every case)."""
     options = options or ExecutionOptions(workers=1, label='grid')
     run = run_tasks([GridTask(c.name, case_result, (c, config)) for c in cases], options)
-    failed = [p for p in run.problems() if p.startswith('failed')]
-    if failed:
-        raise RuntimeError('detection grid: ' + '; '.join(failed))
+    if not run.ok:
+        raise RuntimeError('detection grid: ' + '; '.join(run.failures()))
     return run.values()
 
 

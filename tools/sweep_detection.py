@@ -206,9 +206,8 @@ def main(argv: list[str] | None = None) -> int:
         cases = grid_cases(['osc'], mismatch)
         tasks = [GridTask(c.name, record_case, (c, told)) for c in cases]
         run = run_tasks(tasks, options)
-        failed = [p for p in run.problems() if p.startswith('failed')]
-        if failed:
-            raise RuntimeError('sweep recordings: ' + '; '.join(failed))
+        if not run.ok:
+            raise RuntimeError('sweep recordings: ' + '; '.join(run.failures()))
         return run.values()
 
     makers = {

@@ -206,7 +206,7 @@ def _main(args: argparse.Namespace) -> int:
               f'{options.executor})')  # fmt: skip
     for problem in run.problems():
         print(f'uosc-experiments: {problem}', file=sys.stderr)
-    return 0 if all(o.ok for o in run.outcomes) else 2
+    return 0 if run.ok else 2
 
 
 def _print_experiment(outcome: TaskOutcome[ExperimentResult]) -> None:

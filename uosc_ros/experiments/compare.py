@@ -299,9 +299,8 @@ def run_compare(
                       (c, r, repeats if r.label in replay else 0, clock))
              for c in spec.cases for r in spec.rows]  # fmt: skip
     run = run_tasks(tasks, options)
-    failed = [p for p in run.problems() if p.startswith('failed')]
-    if failed:
-        raise ConfigError('compare: ' + '; '.join(failed))
+    if not run.ok:
+        raise ConfigError('compare: ' + '; '.join(run.failures()))
     return {(c.name, r.label): o.value for (c, r), o in
             zip(((c, r) for c in spec.cases for r in spec.rows), run.outcomes, strict=True)
             if o.value is not None}  # fmt: skip

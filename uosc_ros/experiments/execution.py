@@ -57,15 +57,18 @@ class GridRun(Generic[T]):
         """The values of the tasks that succeeded, in the grid's order."""
         return [o.value for o in self.outcomes if o.ok and o.value is not None]
 
+    @property
+    def ok(self) -> bool:
+        """Every task succeeded (some perhaps on their retry)."""
+        return all(o.ok for o in self.outcomes)
+
+    def failures(self) -> list[str]:
+        """One line per task that failed after its retries."""
+        return [o.problem for o in self.outcomes if not o.ok]
+
     def problems(self) -> list[str]:
-        """One line per task retried or failed (what the reports print)."""
-        lines = []
-        for o in self.outcomes:
-            if not o.ok:
-                lines.append(f'failed after {o.attempts} attempts: {o.name}: {o.error}')
-            elif o.attempts > 1:
-                lines.append(f'retried: {o.name} ({o.attempts} attempts, ended on {o.worker})')
-        return lines
+        """One line per task retried or failed, in the grid's order (what reports print)."""
+        return [o.problem for o in self.outcomes if o.problem]
 
 
 def run_tasks(

@@ -91,7 +91,7 @@ def write_results(
         'provenance': None if provenance is None else provenance.as_dict(),
         'wall_time': run.wall_time,
         'tasks': [{'name': o.name, 'attempts': o.attempts, 'error': o.error, 'worker': o.worker}
-                  for o in run.outcomes if o.attempts > 1 or not o.ok],
+                  for o in run.outcomes if o.problem],
         'results': [asdict(r) for r in results],
     }  # fmt: skip
     (out / f'results-{tag}.json').write_text(json.dumps(data, indent=None))
@@ -126,4 +126,4 @@ def recovery_command(args: argparse.Namespace) -> int:
     n = len(run.outcomes)
     print(f'recovery: {n} runs in {run.wall_time:.1f} s ({n / run.wall_time:.2f} tasks/s, '
           f'{run.executor}, timing {timing["mode"]}) -> {path}')  # fmt: skip
-    return 0 if all(o.ok for o in run.outcomes) else 1
+    return 0 if run.ok else 1

@@ -88,6 +88,15 @@ class TaskOutcome(Generic[T]):
     def ok(self) -> bool:
         return not self.error
 
+    @property
+    def problem(self) -> str:
+        """The line a report prints for it: failed, retried, or '' (first attempt ok)."""
+        if not self.ok:
+            return f'failed after {self.attempts} attempts: {self.name}: {self.error}'
+        if self.attempts > 1:
+            return f'retried: {self.name} ({self.attempts} attempts, ended on {self.worker})'
+        return ''
+
 
 def execute(fn: Callable[..., T], args: tuple[Any, ...], version: str, name: str) -> T:
     """One attempt of a task where it runs: the code version checked; on a Dask worker the

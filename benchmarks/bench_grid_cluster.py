@@ -28,9 +28,9 @@ REPO = Path(__file__).resolve().parents[1]
 if __package__ in (None, ''):  # run as a script from a source checkout
     sys.path.insert(0, str(REPO))
 
-from uosc_ros.nodes.processes import stop_process_group  # noqa: E402
+from bench_grid_workers import grid, identical  # noqa: E402 (the same grid command)
 
-WALL_FIELDS = ('first_plan', 'solves')
+from uosc_ros.nodes.processes import stop_process_group  # noqa: E402
 
 
 def dask(*args: str) -> subprocess.Popen[bytes]:
@@ -40,16 +40,6 @@ def dask(*args: str) -> subprocess.Popen[bytes]:
     exe = Path(sys.executable).with_name('dask')
     return subprocess.Popen([str(exe), *args], env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
-
-
-def grid(args: argparse.Namespace, out: Path, where: list[str]) -> tuple[float, int, dict]:  # type: ignore[type-arg]
-    cmd = [sys.executable, '-m', 'uosc_ros.experiments', 'recovery', '--random',
-           str(args.random), '--seed', str(args.seed), '--rows', *args.rows, '--after',
-           str(args.after), '--out', str(out), '--no-progress', *where]  # fmt: skip
-    print('$', ' '.join(cmd[2:]), flush=True)
-    t0 = time.perf_counter()
-    code = subprocess.run(cmd, stdout=subprocess.DEVNULL).returncode
-    return time.perf_counter() - t0, code, json.loads((out / 'results-grid.json').read_text())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,17 +73,14 @@ def main(argv: list[str] | None = None) -> int:
 
             killer = threading.Thread(target=kill, daemon=True)
             killer.start()
-            tc, code, cluster = grid(args, Path(tmp) / 'cluster', ['--scheduler', address])
+            where = ['--scheduler', address]
+            tc, code, cluster = grid(args, Path(tmp) / 'cluster', where, check=False)
             killer.join()
         finally:
             for p in procs:
                 stop_process_group(p)
         t1, _, serial = grid(args, Path(tmp) / 'serial', ['--workers', '1'])
-
-    def strip(rows: list[dict]) -> list[dict]:  # type: ignore[type-arg]
-        return [{k: v for k, v in r.items() if k not in WALL_FIELDS} for r in rows]
-
-    same = strip(serial['results']) == strip(cluster['results'])
+    same = identical(serial, cluster)
     n = len(serial['results'])
     print(f'cluster ({address}, one of 2 workers killed): {tc:.1f} s, exit {code}, '
           f'{len(cluster["results"])}/{n} results')  # fmt: skip

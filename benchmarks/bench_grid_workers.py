@@ -20,20 +20,33 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
-WALL_FIELDS = ('first_plan', 'solves')
+REPO = Path(__file__).resolve().parents[1]
+if __package__ in (None, ''):  # run as a script from a source checkout
+    sys.path.insert(0, str(REPO))
+
+from uosc_ros.experiments.recovery_report import without_wall  # noqa: E402
 
 
-def grid(args: argparse.Namespace, out: Path, where: list[str]) -> tuple[float, dict[str, object]]:
-    """One run of the grid: (wall time of the command [s], its results file)."""
+def grid(
+    args: argparse.Namespace, out: Path, where: list[str], check: bool = True
+) -> tuple[float, int, dict[str, Any]]:
+    """One run of the grid: (wall time of the command [s], its exit code, its results
+    file); ``check``: a failed command raises."""
     cmd = [sys.executable, '-m', 'uosc_ros.experiments', 'recovery', '--random',
            str(args.random), '--seed', str(args.seed), '--rows', *args.rows, '--after',
            str(args.after), '--out', str(out), '--no-progress', *where]  # fmt: skip
     print('$', ' '.join(cmd[2:]), flush=True)
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    code = subprocess.run(cmd, check=check, stdout=subprocess.DEVNULL).returncode
     wall = time.perf_counter() - t0
-    return wall, json.loads((out / 'results-grid.json').read_text())
+    return wall, code, json.loads((out / 'results-grid.json').read_text())
+
+
+def identical(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Two results files agree on every result but the wall-time fields."""
+    return [without_wall(r) for r in a['results']] == [without_wall(r) for r in b['results']]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -49,22 +62,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.scheduler:
         parallel = ['--scheduler', args.scheduler]
     with tempfile.TemporaryDirectory() as tmp:
-        t1, one = grid(args, Path(tmp) / 'one', ['--workers', '1'])
-        tn, many = grid(args, Path(tmp) / 'many', parallel)
-    r1, rn = one['results'], many['results']
-    assert isinstance(r1, list) and isinstance(rn, list)
-
-    def strip(rows: list[dict[str, object]]) -> list[dict[str, object]]:
-        return [{k: v for k, v in r.items() if k not in WALL_FIELDS} for r in rows]
-
-    same = strip(r1) == strip(rn)
-    n = len(r1)
+        t1, _, one = grid(args, Path(tmp) / 'one', ['--workers', '1'])
+        tn, _, many = grid(args, Path(tmp) / 'many', parallel)
+    same = identical(one, many)
+    n = len(one['results'])
     prov = many['provenance']
-    assert isinstance(prov, dict)
     print(
         f'tasks: {n} ({args.random} cases x {len(args.rows)} rows), timing '
         f'{prov["timing"]["mode"]}, code {prov["code_version"]}, {prov["machine"]}'
-    )  # type: ignore[index]
+    )
     print(f'--workers 1: {t1:.1f} s ({n / t1:.2f} tasks/s)')
     print(f'{" ".join(parallel)}: {tn:.1f} s ({n / tn:.2f} tasks/s, {prov["executor"]})')
     print(f'ratio: {t1 / tn:.2f}x')

@@ -16,7 +16,7 @@ import pytest
 
 from uosc_ros.experiments.provenance import code_version, machine
 from uosc_ros.experiments.recovery import load_recovery_spec, run
-from uosc_ros.experiments.recovery_report import comparable
+from uosc_ros.experiments.recovery_report import comparable, without_wall
 from uosc_ros.experiments.robots import arm_model
 from uosc_ros.experiments.timing_calibration import RecordingClock, fit
 from uosc_ros.reactions.plan_clock import METER, ModelledLatency, Work
@@ -117,10 +117,7 @@ def test_the_grid_is_identical_on_one_worker_and_on_two(tmp_path: Path) -> None:
     one, two = _grid(tmp_path, 1), _grid(tmp_path, 2)
     r1, r2 = one['results'], two['results']
     assert isinstance(r1, list) and isinstance(r2, list) and len(r1) == len(r2) == 6
-    wall = ('first_plan', 'solves')
-    assert [{k: v for k, v in r.items() if k not in wall} for r in r1] == [
-        {k: v for k, v in r.items() if k not in wall} for r in r2
-    ]
+    assert [without_wall(r) for r in r1] == [without_wall(r) for r in r2]
     order = [c.name for c in load_recovery_spec().shortened(0.8, [*CASES, 'q0-RShSag']).cases]
     assert [(r['case'], r['row']) for r in r1] == [
         (c, row) for c in order for row in ('dynamics_qp-1step', 'recovery')
@@ -144,7 +141,7 @@ from uosc_ros.experiments.threads import pin_thread_environment
 pin_thread_environment()
 from uosc_ros.experiments.execution import ExecutionOptions
 from uosc_ros.experiments.recovery import load_recovery_spec, run, run_grid
-from uosc_ros.experiments.recovery_report import comparable
+from uosc_ros.experiments.recovery_report import comparable, without_wall
 from uosc_ros.experiments.robots import arm_model
 from uosc_ros.reactions.plan_clock import FixedLatency
 spec = load_recovery_spec().shortened(0.6, ['q0-RElbj', 'q0-RElbj+RWrj1'])

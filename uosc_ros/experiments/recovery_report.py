@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 
@@ -75,9 +75,15 @@ def table(results: Sequence[RecoveryResult]) -> list[str]:
 WALL_FIELDS = ('first_plan', 'solves')  # wall times: they differ from run to run
 
 
+def without_wall(row: Mapping[str, object]) -> dict[str, object]:
+    """A result's fields (as in ``results-*.json``) but its wall-time ones: what two runs of
+    a grid must agree on."""
+    return {k: v for k, v in row.items() if k not in WALL_FIELDS}
+
+
 def comparable(result: RecoveryResult) -> dict[str, object]:
-    """A result without its wall-time fields: what two runs of a grid must agree on."""
-    return {k: v for k, v in asdict(result).items() if k not in WALL_FIELDS}
+    """:func:`without_wall` of a result."""
+    return without_wall(asdict(result))
 
 
 def write_results(

@@ -144,6 +144,32 @@ def test_gains_stabilise_the_plan(model: RobotModel, plan: RecoveryPlan) -> None
     assert closed < 0.2 * 0.05 < 0.5 * 0.05 < opened
 
 
+@pytest.mark.parametrize(('cap', 'bound'), [(10, 0.5), (20, 2e-4)])
+def test_a_plan_cut_by_its_iteration_cap_has_the_gains_of_its_own_trajectory(
+    model: RobotModel, failed: np.ndarray, cap: int, bound: float
+) -> None:
+    """A plan stopped by its iteration cap carries the Riccati gains swept at the trajectory
+    it returns, not the solver's last ones (computed one step earlier, at the trajectory
+    before the last step). Rolled out by RK4 from x₀ + 0.05 rad on the failed joint under
+    u_k − K_k(x − x_k), it ends within ``bound`` of its last state: 0.5 rad while its
+    trajectory still has gaps (10 iterations; the stale gains end 3.8 rad off), 2e-4 rad
+    once it is a rollout (20 iterations; stale: 9e-4, fresh: 4e-5)."""
+    target = model.ee_position(Q0)
+    eq = EquilibriumFinder(model).find(EquilibriumQuery(failed, Q0, target)).best
+    assert eq is not None
+    result = RecoveryPlanner(model, SETTINGS).plan(
+        PlanRequest(Q0, np.zeros(7), 0.0, failed, eq.q, target, max_iterations=cap)
+    )
+    assert result.status is PlanStatus.ITERATION_CAP and result.plan is not None
+    plan = result.plan
+    kick = np.zeros(14)
+    kick[WRIST_PITCH] = 0.05
+    closed = _deviation(
+        model, plan, kick, lambda i, x: plan.us[i] - plan.gains[i] @ (x - plan.xs[i])
+    )
+    assert closed < bound
+
+
 def test_tracker_reproduces_the_feedback_law_inside_the_limits(
     model: RobotModel, failed: np.ndarray, plan: RecoveryPlan
 ) -> None:

@@ -590,7 +590,7 @@ MUTATIONS = (
         RPL,
         'gains = np.array(solver.K) if converged else self._gains(solver)',
         'gains = np.array(solver.K)',
-        (T_RP + 'test_gains_stabilise_the_plan',),
+        (T_RP + 'test_a_plan_cut_by_its_iteration_cap_has_the_gains_of_its_own_trajectory',),
     ),
     Mutation(
         'track-failed-zero',

@@ -176,9 +176,11 @@ def test_stops_and_over_speed_block_evidence(model: RobotModel) -> None:
     assert hold > 2
     assert classify(-0.2, z) is ResidualPattern.JOINT_FAILURE
     assert classify(-0.01, z) is ResidualPattern.QUIET  # on the stop (upper limit 0)
-    assert classify(-0.2, z) is ResidualPattern.QUIET  # off it, residual still carries it
-    for _ in range(hold):  # back under, but the arrival's impact hold runs first
-        assert classify(-0.2, np.zeros(model.nv)) is ResidualPattern.QUIET
+    for _ in range(hold):  # off it: the arrival's impact hold runs first
+        assert classify(-0.2, z) is ResidualPattern.QUIET
+    assert isolator.hold_left == 0
+    assert classify(-0.2, z) is ResidualPattern.QUIET  # the residual still carries it: blocked
+    assert classify(-0.2, np.zeros(model.nv)) is ResidualPattern.QUIET  # back under
     assert classify(-0.2, z) is ResidualPattern.JOINT_FAILURE  # released
     fast = np.zeros(model.nv)
     fast[6] = 2.5 * model.limits.velocity[6]

@@ -84,6 +84,7 @@ uosc_controller:
       velocity_noise: 0.01   # [rad/s] expected velocity noise (std)
       noise_sigmas: 6.0      # noise standard deviations a residual must exceed
       persistence: 3         # ticks naming the same joint before it latches
+      confirmation_excess: 2.0  # sum of (|residual|/threshold - 1) over those ticks before it latches
       min_evidence_rows: 5   # fewer evidence rows declare nothing (a hand force has 3 components)
       max_hand_force: 36.0   # [N] largest push at the hand explained as a push
       isolation_margin: 0.1  # a failure must fit better than a hand force by this
@@ -96,6 +97,8 @@ uosc_controller:
       fraction_window: 64    # ticks of the delivered-fraction fit
       max_fraction: 0.5      # largest delivered fraction that still latches
       use_reported_effort: true  # pair a state with its message's effort (the torque in force)
+      hand_load_time: 5.0    # [s] time constant of the steady hand load (payload) estimate; 0: none
+      max_hand_load: 20.0    # [N] largest steady hand load the estimate may reach
     node:                    # the ROS node itself
       executor: events       # events (rclpy's EventsExecutor) | single
       staleness_period: 0.01 # [s] staleness poll (and safe-command) period

@@ -43,6 +43,7 @@ class LoopLog:
     z: list[np.ndarray] = field(default_factory=list)
     thresholds: list[np.ndarray] = field(default_factory=list)
     latches: list[DetectedFailure] = field(default_factory=list)
+    hand_loads: list[np.ndarray] = field(default_factory=list)
     mask: np.ndarray = field(default_factory=lambda: np.zeros(7))
     detector: FaultDetector | None = None
 
@@ -62,6 +63,7 @@ def run_loop(
     drop: float = 0.0,
     effort: bool = True,
     late: bool = False,
+    payload: float = 0.0,
 ) -> LoopLog:
     """Run the loop; ``fail`` = (joint, time [s], torque fraction), ``push`` = (on, off [s],
     force [N]); ``tell``: the core gets the detected mask; ``announce``: the core and the
@@ -73,10 +75,13 @@ def run_loop(
     never reach the controller (seeded; no command answers them, so the arm keeps the last
     one); ``effort``: the detector is given the drives' reported effort of the step before
     each state (the node's ``use_reported_effort``), else the last command sent; ``late``:
-    every command reaches the arm one tick late (the arm applies the one before it)."""
+    every command reaches the arm one tick late (the arm applies the one before it);
+    ``payload``: an unmodelled mass [kg] at the hand (``ArmEmulator.set_payload``)."""
     core = ControllerCore(load_controller_config(mode='osc', fault_plan={'enabled': False}))
     emu = ArmEmulator(EmulatorConfig(initial_q=q0, mismatch=mismatch or ModelMismatch()))
     emu.reset(np.array(q0))
+    if payload > 0.0:
+        emu.set_payload(payload)
     emu.silent_drives = not announce  # a failure nobody announces: the drive reports its command
     detector = FaultDetector(core.model.nv, core.model.limits, config or DetectionConfig(), DT)
     x0 = core.model.ee_position(np.array(q0))
@@ -109,6 +114,7 @@ def run_loop(
             result = detector.step(core.state, reported if effort else tau_prev, t)
             log.patterns.append(result.pattern)
             log.forces.append(result.force.copy())
+            log.hand_loads.append(result.hand_load.copy())
             log.z.append(detector.z.copy())
             log.thresholds.append(detector.isolator.threshold.copy())
             if result.new_failure is not None:

@@ -89,10 +89,11 @@ def test_a_failure_that_only_a_large_force_would_explain_latches() -> None:
 
 def test_a_failure_that_fits_better_than_a_force_wins() -> None:
     """Where the hand force also explains a RShLat failure within the thresholds, the failure
-    is chosen when it fits better by isolation_margin: it latches within 20 ms. Breaking the
-    comparison (a force always preferred, both margins huge): no latch within 40 ms."""
+    is chosen when it fits better by isolation_margin: it latches within 30 ms (24 ms, 18
+    ms without the confirmation excess). Breaking the comparison (a force always preferred,
+    both margins huge): no latch within 40 ms."""
     fast = run_loop(YAWED, fail=('RShLat', T_FAIL, 0.3))
-    assert fast.latches and fast.latches[0].time - T_FAIL <= 0.020
+    assert fast.latches and fast.latches[0].time - T_FAIL <= 0.030
     config = DetectionConfig(isolation_margin=100.0, combined_margin=100.0)
     slow = run_loop(YAWED, fail=('RShLat', T_FAIL, 0.3), config=config)
     assert not slow.latches or slow.latches[0].time - T_FAIL > 0.040
@@ -128,12 +129,15 @@ def test_a_torque_helping_the_command_is_not_a_lost_actuator() -> None:
 
 def test_mismatch_and_noise_stay_under_the_thresholds() -> None:
     """The robustness experiment's mismatch and sensor noise, the triangle, no failure: no
-    latch with the default thresholds. Breaking the thresholds (κ = 1, floor 0.05 N·m):
-    latches (the test can fail)."""
+    latch with the default thresholds. Breaking the thresholds (κ = 1, floor 0.05 N·m) and
+    the confirmation excess (0): latches (the test can fail). Either guard alone holds:
+    the low thresholds with the default excess latch nothing either."""
     log = run_loop(Q0, duration=2.0, triangle=True, mismatch=ROBUSTNESS)
     assert not log.latches
-    low = DetectionConfig(noise_sigmas=1.0, threshold_floor=(0.05,))
+    low = DetectionConfig(noise_sigmas=1.0, threshold_floor=(0.05,), confirmation_excess=0.0)
     assert run_loop(Q0, duration=2.0, triangle=True, mismatch=ROBUSTNESS, config=low).latches
+    low = DetectionConfig(noise_sigmas=1.0, threshold_floor=(0.05,))
+    assert not run_loop(Q0, duration=2.0, triangle=True, mismatch=ROBUSTNESS, config=low).latches
 
 
 def test_latched_until_reset_and_announced_failures_are_not_latched() -> None:
@@ -242,16 +246,19 @@ def test_a_residual_helping_the_command_is_no_lost_torque(model: RobotModel) -> 
 
 
 def test_a_failure_latches_after_persistence_ticks_of_the_same_joint(model: RobotModel) -> None:
-    """``persist`` names a joint on the ``persistence``-th consecutive tick naming it, not
-    before; a tick naming another joint, or none, starts the run again. Breaking it: a
-    one-tick blip latches, or ticks naming different joints add up to a latch."""
+    """``persist`` names a joint on the ``persistence``-th consecutive tick naming it when its
+    missing torque is well over its threshold (3 θ: the confirmation excess, 2 per tick, is
+    gathered at once), not before; a tick naming another joint, or none, starts the run
+    again. Breaking it: a one-tick blip latches, or ticks naming different joints add up
+    to a latch."""
     isolator, *_ = _lost_shlat(model)
+    isolator.threshold[:] = 1.0  # [N·m] θ of the ticks below
     p = isolator.config.persistence
     assert p >= 2
 
     def naming(joint: int) -> TickDecision:
         pattern = ResidualPattern.QUIET if joint < 0 else ResidualPattern.JOINT_FAILURE
-        return TickDecision(pattern, joint, 1.0, np.zeros(3))
+        return TickDecision(pattern, joint, 3.0, np.zeros(3))
 
     for _ in range(p - 1):
         assert isolator.persist(naming(SHLAT)) == -1
@@ -264,6 +271,31 @@ def test_a_failure_latches_after_persistence_ticks_of_the_same_joint(model: Robo
         for _ in range(p - 1):
             assert isolator.persist(naming(SHLAT)) == -1
         assert isolator.persist(naming(SHLAT)) == SHLAT
+
+
+def test_a_residual_barely_over_its_threshold_needs_the_confirmation_excess(
+    model: RobotModel,
+) -> None:
+    """A run naming RShLat with its missing torque 1.05 θ gathers 0.05 of excess per tick:
+    it becomes a candidate on the tick its sum reaches ``confirmation_excess`` (2.0: the
+    40th), not at ``persistence`` ticks, and again every ``persistence`` ticks after; one
+    at 1.5 θ on the 4th (ceil(2 / 0.5)). Breaking the excess: the marginal run — the model
+    error of a fast reversal, which crosses its threshold for a few ticks — is a candidate
+    at the 3rd tick."""
+    isolator, *_ = _lost_shlat(model)
+    isolator.threshold[:] = 1.0
+    config = isolator.config
+    p = config.persistence
+
+    def run(ratio: float, ticks: int) -> list[int]:
+        isolator.reset()
+        decision = TickDecision(ResidualPattern.JOINT_FAILURE, SHLAT, ratio, np.zeros(3))
+        return [i + 1 for i in range(ticks) if isolator.persist(decision) == SHLAT]
+
+    first = int(np.ceil(config.confirmation_excess / 0.05 - 1e-9))
+    assert first > p
+    assert run(1.05, first + 2 * p) == [first, first + p, first + 2 * p]
+    assert run(1.5, 10)[0] == max(p, int(np.ceil(config.confirmation_excess / 0.5 - 1e-9)))
 
 
 def test_a_stop_arrival_of_any_joint_holds_every_row_for_impact_hold(model: RobotModel) -> None:

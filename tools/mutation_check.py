@@ -66,6 +66,8 @@ WORKER = 'uosc_ros/reactions/worker.py'
 ARM = 'uosc_ros/emulator/arm.py'
 JS = 'uosc_ros/supervision/joint_state.py'
 ISO = 'uosc_ros/detection/isolation.py'
+DET = 'uosc_ros/detection/detector.py'
+LOAD = 'uosc_ros/detection/hand_load.py'
 DK = 'uosc_ros/detection/kernels.py'
 RPL = 'uosc_ros/reactions/recovery_planner.py'
 TRACK = 'uosc_ros/core/plan_tracking.py'
@@ -82,6 +84,11 @@ T_PLAN = 'test/test_fault_plan.py::'
 T_WORKER = 'test/test_reaction_worker.py::'
 T_EMU = 'test/test_emulator.py::'
 T_ISO = 'test/test_fault_isolation.py::'
+T_LOAD = 'test/test_hand_load.py::'
+RUN_CANDIDATE = (  # FaultIsolator.persist: when a run becomes a candidate
+    '            if self._run_length < cfg.persistence or self._run_excess < '
+    'cfg.confirmation_excess:'
+)
 T_RP = 'test/test_reactions_plan.py::'
 T_QP = 'test/test_qp.py::'
 T_FUZZ = 'test/test_emulator_fuzz.py::'
@@ -538,16 +545,43 @@ MUTATIONS = (
         'det-persistence',
         'detector: a failure latches on its first tick (no persistence)',
         ISO,
-        '        if self._run_length % self.config.persistence == 0:',
-        '        if self._run_length >= 1:',
+        RUN_CANDIDATE,
+        '            if self._run_excess < cfg.confirmation_excess:',
         (T_ISO + 'test_a_failure_latches_after_persistence_ticks_of_the_same_joint',),
+        ci=True,
+    ),
+    Mutation(
+        'det-confirm-excess',
+        "detector: a run latches without the residual's excess over its threshold",
+        ISO,
+        RUN_CANDIDATE,
+        '            if self._run_length < cfg.persistence:',
+        (T_ISO + 'test_a_residual_barely_over_its_threshold_needs_the_confirmation_excess',),
+        ci=True,
+    ),
+    Mutation(
+        'det-load-kept',
+        'detector: the learnt hand load is left in the decision signal',
+        DET,
+        '        self.hand_load.remove(self.smoothed, state.J, self.z)',
+        '        np.copyto(self.z, self.smoothed)',
+        (T_LOAD + 'test_a_load_learnt_in_one_posture_is_taken_out_in_another',),
+        ci=True,
+    ),
+    Mutation(
+        'det-load-unseen',
+        'detector: the hand load learnt from rows that do not see every direction',
+        LOAD,
+        'MIN_EIGENVALUE = 2e-3',
+        'MIN_EIGENVALUE = 0.0',
+        (T_LOAD + 'test_no_load_is_learnt_from_rows_that_do_not_see_every_direction',),
         ci=True,
     ),
     Mutation(
         'det-persistence-run',
         'detector: a run is not restarted when another joint is named',
         ISO,
-        '            self._run_joint, self._run_length = joint, 1',
+        '            self._run_joint, self._run_length, self._run_excess = joint, 1, 0.0',
         '            self._run_joint, self._run_length = joint, self._run_length + 1',
         (T_ISO + 'test_a_failure_latches_after_persistence_ticks_of_the_same_joint',),
     ),

@@ -58,6 +58,11 @@ class DetectionConfig:
     )
     noise_sigmas: float = spec(6.0, 'noise standard deviations a residual must exceed', low=0.0)
     persistence: int = spec(3, 'consecutive ticks naming a joint before it latches', low=1)
+    confirmation_excess: float = spec(
+        2.0, "the residual's excess over its threshold, sum over the run of (|m|/theta - 1), "
+        'a failure must gather before it latches: a transient barely over the threshold '
+        'does not', low=0.0,
+    )  # fmt: skip
     min_evidence_rows: int = spec(
         5, 'fewest evidence rows with which a failure is told from a hand force (3 + 2)', low=1
     )
@@ -107,6 +112,18 @@ class DetectionConfig:
         'error in a fast motion fakes it)', low=0.0, high=1.0, open_low=True,
     )  # fmt: skip
 
+    hand_load_time: float = spec(
+        5.0,
+        'time constant of the estimate of a steady load at the hand (a payload), taken out '
+        'of the residual before the isolation; 0: no estimate',
+        's',
+        low=0.0,
+    )
+    max_hand_load: float = spec(
+        20.0, 'largest steady load at the hand the estimate may reach', 'N',
+        low=0.0, open_low=True,
+    )  # fmt: skip
+
     def __post_init__(self) -> None:
         object.__setattr__(self, 'threshold_floor', tuple(float(x) for x in self.threshold_floor))
         for name in ('observer_gain', 'smoothing_gain'):
@@ -126,6 +143,8 @@ class DetectionConfig:
             'isolation_margin',
             'combined_margin',
             'impact_hold',
+            'hand_load_time',
+            'confirmation_excess',
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
@@ -136,6 +155,9 @@ class DetectionConfig:
         force = self.max_hand_force
         if not (math.isfinite(force) and force > 0.0):
             raise ConfigError(f'detection.max_hand_force must be positive [N], got {force}')
+        load = self.max_hand_load
+        if not (math.isfinite(load) and load > 0.0):
+            raise ConfigError(f'detection.max_hand_load must be positive [N], got {load}')
         if not 0.0 <= self.min_separation <= 1.0:
             raise ConfigError(
                 f'detection.min_separation must be in [0, 1], got {self.min_separation}'

@@ -19,6 +19,7 @@ import numpy as np
 
 from uosc_ros.config.detection import DetectionConfig
 from uosc_ros.detection.fraction import estimate_fraction
+from uosc_ros.detection.hand_load import HandLoad
 from uosc_ros.detection.isolation import FaultIsolator, ResidualPattern, noise_gain
 from uosc_ros.detection.momentum_observer import MomentumObserver
 from uosc_ros.types import Actuation, JointLimits, RobotState
@@ -53,13 +54,15 @@ class DetectionResult:
     """The detector's output for one tick.
 
     ``mask`` uses the ``Actuation`` convention (1.0 = detected un-actuated); ``force`` is the
-    hand force [N] of this tick's pattern (zero unless it has a force); ``failures`` are the
+    hand force [N] of this tick's pattern with the steady load (zero unless the pattern has
+    a force); ``hand_load`` the steady load F̄ [N] alone (``hand_load``); ``failures`` are the
     latched failures in order of detection, ``new_failure`` the one that latched this tick.
     """
 
     mask: np.ndarray
     pattern: ResidualPattern = ResidualPattern.QUIET
     force: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    hand_load: np.ndarray = field(default_factory=lambda: np.zeros(3))
     failures: tuple[DetectedFailure, ...] = ()
     new_failure: DetectedFailure | None = None
 
@@ -93,7 +96,9 @@ class FaultDetector:
         self.isolator = FaultIsolator(nv, cfg, limits, noise_gain(cfg, dt), dt)
         self.nv = nv
         self._a = cfg.smoothing_gain * dt
-        self.z = np.zeros(nv)  # decision signal [N·m]
+        self.hand_load = HandLoad(cfg, dt)  # the steady hand force F̄, out of z
+        self.smoothed = np.zeros(nv)  # the residual through the second stage [N·m]
+        self.z = np.zeros(nv)  # decision signal: smoothed − Jᵀ F̄ [N·m]
         self.command_smoothed = np.zeros(nv)  # c through the same two stages [N·m]
         self.inertial_smoothed = np.zeros(nv)  # A q̈ through the same two stages [N·m]
         self._tmp = np.zeros(nv)
@@ -132,14 +137,16 @@ class FaultDetector:
         isolator.announced[:] = announced
 
     def restart(self) -> None:
-        """Forget the latches and the residual history."""
+        """Forget the latches, the residual history and the hand load."""
         self.reset()
         self.resync()
+        self.hand_load.reset()
 
     def resync(self) -> None:
         """Forget the residual history, keep the latches: after a gap in the measurements or
         a command the observer did not see, the next step only stores its state."""
         self.observer.reset()
+        self.smoothed[:] = 0.0
         self.z[:] = 0.0
         self.command_smoothed[:] = 0.0
         self.inertial_smoothed[:] = 0.0
@@ -178,9 +185,10 @@ class FaultDetector:
             return result
         r = self.observer.update(state, tau_prev)
         a, tmp = self._a, self._tmp
-        np.subtract(r, self.z, out=tmp)
+        np.subtract(r, self.smoothed, out=tmp)
         tmp *= a
-        self.z += tmp
+        self.smoothed += tmp
+        self.hand_load.remove(self.smoothed, state.J, self.z)
         np.subtract(self.observer.command_filtered, self.command_smoothed, out=tmp)
         tmp *= a
         self.command_smoothed += tmp
@@ -195,14 +203,22 @@ class FaultDetector:
         np.abs(state.b, out=tmp)
         dynamics += tmp
         head = self._head
-        # One sample per single-step measurement (the fraction fit's sums are over steps).
-        np.copyto(self._d_hist[head], self.observer.disturbance)
+        # One sample per single-step measurement (the fraction fit's sums are over steps),
+        # the hand load taken out as from z.
+        self.hand_load.remove(self.observer.disturbance, state.J, self._d_hist[head])
         np.copyto(self._tau_hist[head], tau_prev)
         self._head = (head + 1) % self._d_hist.shape[0]
         self._filled = min(self._filled + 1, self._d_hist.shape[0])
-        decision = self.isolator.classify(self.z, self.command_smoothed, state)
+        isolator = self.isolator
+        decision = isolator.classify(self.z, self.command_smoothed, state)
+        self.hand_load.learn(
+            decision.pattern, self.z, isolator.threshold, state.J, isolator.evidence
+        )
         result.pattern = decision.pattern
         result.force[:] = decision.force
+        if decision.pattern in (ResidualPattern.EXTERNAL_FORCE, ResidualPattern.FAILURE_AND_FORCE):
+            result.force += self.hand_load.force
+        result.hand_load[:] = self.hand_load.force
         joint = self.isolator.persist(decision)
         if joint >= 0:
             failure = self._confirm(joint, decision.missing, stamp)

@@ -40,7 +40,9 @@ is therefore confirmed only by a residual that persists after that transient is 
 With fewer than ``min_evidence_rows`` evidence rows (a hand force has three components:
 with four rows or fewer it explains almost any residual of the others) the tick is
 ``UNEXPLAINED``. A failure latches after ``persistence`` consecutive ticks naming the same
-joint; it stays until :meth:`FaultIsolator.reset`.
+joint whose residual has, summed over those ticks, exceeded its threshold by
+``confirmation_excess`` thresholds (:meth:`FaultIsolator.persist`); it stays until
+:meth:`FaultIsolator.reset`.
 """
 
 from __future__ import annotations
@@ -125,6 +127,8 @@ class FaultIsolator:
         self._excluded = np.zeros(nv, dtype=bool)
         self._run_joint = -1
         self._run_length = 0
+        self._run_excess = 0.0  # Σ (|m|/θ − 1) over the run
+        self._candidate_since = -1  # run length at which it became a candidate
         self._none = TickDecision(ResidualPattern.QUIET, -1, 0.0, np.zeros(3))
         self._unexplained = TickDecision(ResidualPattern.UNEXPLAINED, -1, 0.0, np.zeros(3))
         self._force = np.zeros(3)  # the kernel's output
@@ -134,7 +138,7 @@ class FaultIsolator:
         self.latched[:] = False
         self.blocked[:] = False
         self.hold_left = 0
-        self._run_joint, self._run_length = -1, 0
+        self._run_joint, self._run_length, self._run_excess = -1, 0, 0.0
 
     def screen(self, z: np.ndarray, c: np.ndarray, state: RobotState) -> bool:
         """Update the thresholds θ_i = floor_i + ρ (|c_i| + D_i) + ν |q̇_i| + κ σ_v G ‖A_i,:(q)‖
@@ -198,25 +202,40 @@ class FaultIsolator:
         return TickDecision(_PATTERNS[code], joint, missing, self._force.copy())
 
     def persist(self, decision: TickDecision) -> int:
-        """Advance the persistence run; return the joint whose run has just reached
-        ``persistence`` ticks (and again every ``persistence`` ticks while it lasts), else
-        −1. The caller confirms it with :meth:`latch`."""
+        """Advance the persistence run; return the joint whose run has just become a
+        candidate — at least ``persistence`` ticks naming it and an excess Σ (|m|/θ − 1)
+        of its missing-torque estimate over its threshold, summed over the run, of at
+        least ``confirmation_excess`` — and again every ``persistence`` ticks while it
+        lasts, else −1. The caller confirms it with :meth:`latch`.
+
+        The excess is a sequential test on the residual's size: a lost heavy drive is many
+        thresholds over within a few ticks, while the model error of a fast reversal or an
+        impact rises barely over its threshold and falls again; the first latches in
+        ``persistence`` ticks, the second would need (excess / (ζ − 1)) ticks of it."""
         joint = decision.joint
         if joint < 0 or self.latched[joint] or self.announced[joint]:
-            self._run_joint, self._run_length = -1, 0
+            self._run_joint, self._run_length, self._run_excess = -1, 0, 0.0
             return -1
         if joint == self._run_joint:
             self._run_length += 1
         else:
-            self._run_joint, self._run_length = joint, 1
-        if self._run_length % self.config.persistence == 0:
+            self._run_joint, self._run_length, self._run_excess = joint, 1, 0.0
+            self._candidate_since = -1
+        theta = max(float(self.threshold[joint]), 1e-12)
+        self._run_excess += max(abs(decision.missing) / theta - 1.0, 0.0)
+        cfg = self.config
+        if self._candidate_since < 0:
+            if self._run_length < cfg.persistence or self._run_excess < cfg.confirmation_excess:
+                return -1
+            self._candidate_since = self._run_length
+        if (self._run_length - self._candidate_since) % cfg.persistence == 0:
             return joint
         return -1
 
     def latch(self, joint: int) -> None:
         """Declare ``joint`` failed (until :meth:`reset`)."""
         self.latched[joint] = True
-        self._run_joint, self._run_length = -1, 0
+        self._run_joint, self._run_length, self._run_excess = -1, 0, 0.0
 
 
 def noise_gain(config: DetectionConfig, dt: float, taps: int = 20000) -> float:

@@ -109,6 +109,72 @@ def _solve3(m: np.ndarray, b: np.ndarray, out: np.ndarray) -> bool:
     return True
 
 
+def _normal_example() -> tuple[object, ...]:
+    z, _, theta, jac, _ = _isolate_example()[:5]
+    rows = np.arange(K)  # every row evidence
+    return z, theta, jac, rows, (np.empty(K), np.empty((3, K)), np.zeros((3, 3)), np.zeros(3))
+
+
+@kernel(example=_normal_example)
+def _normal_equations(
+    z: np.ndarray,
+    theta: np.ndarray,
+    jac: np.ndarray,
+    rows: np.ndarray,
+    out: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+) -> None:
+    """The weighted least squares of a hand force F on the rows ``rows``: each row scaled by
+    1/θ_i, ζ = z/θ and W Jᵀ written to ``out[0]``, ``out[1]``; the normal equations
+    (J W² Jᵀ + ridge) F = J W ζ added into ``out[2]`` (gram) and ``out[3]`` (rhs), which
+    the caller zeroes."""
+    zr, jw, gram, rhs = out
+    n = rows.size
+    for col in range(n):
+        i = rows[col]
+        zr[col] = z[i] / theta[i]
+        for a in range(3):
+            jw[a, col] = jac[a, i] / theta[i]
+    for a in range(3):
+        for col in range(n):
+            rhs[a] += jw[a, col] * zr[col]
+            for b in range(3):
+                gram[a, b] += jw[a, col] * jw[b, col]
+        gram[a, a] += RIDGE
+
+
+def _fit_example() -> tuple[object, ...]:
+    z, c, theta, jac, evidence = _isolate_example()[:5]
+    return z, theta, jac, evidence, 2e-3, np.zeros(3)
+
+
+@kernel(example=_fit_example)
+def hand_force(
+    z: np.ndarray,
+    theta: np.ndarray,
+    jac: np.ndarray,
+    evidence: np.ndarray,
+    min_eigenvalue: float,
+    out: np.ndarray,
+) -> bool:
+    """The weighted least-squares hand force F̂ = argmin Σ_i∈evidence ((z_i − (Jᵀ F)_i)/θ_i)²
+    [N] into ``out``; False (``out`` untouched) unless every direction of F is observed:
+    the smallest eigenvalue of the normal matrix J W² Jᵀ at least ``min_eigenvalue``
+    [1/N²] (where the evidence rows hardly see a direction, its component of F̂ is the
+    residual's noise over √λ_min)."""
+    rows = np.flatnonzero(evidence)
+    n = rows.size
+    gram = np.zeros((3, 3))
+    rhs = np.zeros(3)
+    _normal_equations(z, theta, jac, rows, (np.empty(n), np.empty((3, n)), gram, rhs))
+    if np.linalg.eigvalsh(gram)[0] < min_eigenvalue:
+        return False
+    force = np.zeros(3)
+    if not _solve3(gram, rhs, force):
+        return False
+    out[:] = force
+    return True
+
+
 @kernel(example=lambda: (-1.0, 2.0, 0.4, 0.2))
 def _lost_torque(missing: float, command: float, theta: float, overload: float) -> bool:
     return missing * command < 0.0 and abs(missing) <= (1.0 + overload) * abs(command) + theta
@@ -138,19 +204,9 @@ def isolate(
     n = rows.size
     zr = np.empty(n)
     jw = np.empty((3, n))
-    for col in range(n):
-        i = rows[col]
-        zr[col] = z[i] / theta[i]
-        for a in range(3):
-            jw[a, col] = jac[a, i] / theta[i]
     gram = np.zeros((3, 3))
     rhs = np.zeros(3)
-    for a in range(3):
-        for col in range(n):
-            rhs[a] += jw[a, col] * zr[col]
-            for b in range(3):
-                gram[a, b] += jw[a, col] * jw[b, col]
-        gram[a, a] += RIDGE
+    _normal_equations(z, theta, jac, rows, (zr, jw, gram, rhs))
     force = np.zeros(3)
     _solve3(gram, rhs, force)
     misfit = 0.0

@@ -19,6 +19,9 @@ failures, restores, pushes, stop arrivals, and every false latch (time, joint, m
 episode).
 
     python tools/false_alarm_run.py [--minutes 10] [--seed 0] [--mismatch] [--payload 0.5]
+
+The recovery's delayed plans arrive after the modelled latency of ``uosc-experiments
+recovery`` (``--timing``), so a run repeats tick for tick whatever the machine's load.
 """
 
 from __future__ import annotations
@@ -39,7 +42,9 @@ if __package__ in (None, ''):  # run as a script from a source checkout
 from uosc_ros.config import COMAN_JOINTS, load_controller_config  # noqa: E402
 from uosc_ros.emulator.arm import ArmEmulator  # noqa: E402
 from uosc_ros.emulator.config import EmulatorConfig, ModelMismatch  # noqa: E402
+from uosc_ros.experiments.execution_cli import TIMINGS, plan_clock  # noqa: E402
 from uosc_ros.factory import build_stack  # noqa: E402
+from uosc_ros.reactions.sources import InlineRecovery  # noqa: E402
 
 DT = 1e-3
 Q0 = (0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0)
@@ -92,10 +97,14 @@ def run(args: argparse.Namespace) -> Tally:  # noqa: PLR0915 (one loop, read top
     modes = args.modes.split(',')
     law = {m: 'dynamics_qp' if m == 'recovery' else m for m in modes}
     config = load_controller_config(
-        mode=law[modes[0]], fault_plan={'enabled': 'recovery' in modes, 'kind': 'recovery'}
+        mode=law[modes[0]],
+        fault_plan={'enabled': 'recovery' in modes, 'kind': 'recovery'},
+        detection=dict(args.detection),
     )
     stack = build_stack(config, reactions='inline')  # one stack: the node's, never rebuilt
     stack.warm_up()
+    if isinstance(stack.core.reactions, InlineRecovery):  # the same run on any machine load
+        stack.core.reactions.clock = plan_clock(args)[0]
     sup = stack.supervisor
     emu = ArmEmulator(
         EmulatorConfig(initial_q=Q0, mismatch=ROBUSTNESS if args.mismatch else ModelMismatch())
@@ -184,6 +193,16 @@ def run(args: argparse.Namespace) -> Tally:  # noqa: PLR0915 (one loop, read top
     return tally
 
 
+def _setting(text: str) -> tuple[str, object]:
+    """NAME=VALUE of ``--detection``, the value read as YAML (a number, a list, a bool)."""
+    import yaml
+
+    name, sep, value = text.partition('=')
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f'expected NAME=VALUE, got {text!r}')
+    return name, yaml.safe_load(value)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--minutes', type=float, default=10.0, help='simulated minutes')
@@ -196,6 +215,16 @@ def main() -> int:
         '--silent', action='store_true', help='failures not announced (the detector alone)'
     )
     parser.add_argument('--modes', default='osc,recovery', help='osc, qp, dynamics_qp, recovery')
+    parser.add_argument(
+        '--timing', choices=TIMINGS, default='modelled',
+        help="when the recovery's delayed plans reach the loop (uosc-experiments recovery "
+        '--timing): modelled (default, repeatable), fixed (--latency), wall (the load decides)',
+    )  # fmt: skip
+    parser.add_argument('--latency', type=float, default=None, help='[s] with --timing fixed')
+    parser.add_argument(
+        '--detection', type=_setting, action='append', default=[], metavar='NAME=VALUE',
+        help='a detection setting other than its default (repeatable), e.g. persistence=10',
+    )  # fmt: skip
     parser.add_argument('--out', type=Path, default=None, help='JSON of the tally')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
     args = parser.parse_args()

@@ -30,11 +30,13 @@ class DetectionConfig:
     ``viscous_threshold`` |q̇_i| + ``noise_sigmas`` · ``velocity_noise`` · G ‖A_i,:(q)‖, G
     [1/s] the white-noise gain of the two stages (``isolation.noise_gain``), D_i the row's
     dynamics: the inertial torque (A q̈)_i through the same two stages, in magnitude, plus
-    |b_i| (Coriolis and centrifugal). A failure
-    latches after ``persistence`` ticks naming the same joint and only if the change-point
-    fit of the delivered fraction (``fraction``) over ``fraction_window`` ticks lies in
-    [−overload, max_fraction]. See ``uosc_ros.detection.isolation`` for the rules the
-    margins enter.
+    |b_i| (Coriolis and centrifugal). A failure latches after ``persistence`` ticks naming
+    the same joint whose missing torque m has exceeded its threshold by Σ (|m|/θ − 1) ≥
+    ``confirmation_excess`` over them, and only if the change-point fit of the delivered
+    fraction (``fraction``) over ``fraction_window`` ticks lies in [−overload,
+    max_fraction]. A steady load at the hand (``hand_load_time``, ``max_hand_load``:
+    ``detection.hand_load``) is taken out of z first. See ``uosc_ros.detection.isolation``
+    for the rules the margins enter.
     """
 
     observer_gain: float = spec(

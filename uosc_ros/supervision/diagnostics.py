@@ -76,6 +76,7 @@ class DetectionDiagnostics:
     pattern: str  # the last tick's residual pattern ('quiet', 'external_force', ...)
     # detected joints that the announced mask, while it announces a failure, shows healthy
     disagreement: tuple[str, ...] = ()
+    hand_load: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [N] the steady load F̄, world
 
     def key_values(self) -> dict[str, str]:
         """The ``/diagnostics`` keys (``detection.*``)."""
@@ -84,6 +85,7 @@ class DetectionDiagnostics:
             'detection.detected_joints': ','.join(self.detected_joints),
             'detection.disagreement': ','.join(self.disagreement),
             'detection.residual_pattern': self.pattern,
+            'detection.hand_load_n': ' '.join(f'{x:.2f}' for x in self.hand_load),
         }
         if self.joint:
             values['detection.joint'] = self.joint

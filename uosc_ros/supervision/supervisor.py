@@ -357,6 +357,7 @@ class ControllerSupervisor:
         if faults.detector is None:
             return None
         latest = faults.failures[-1] if faults.failures else None
+        load = faults.detector.result.hand_load
         return DetectionDiagnostics(
             source=faults.source,
             detected_joints=tuple(self.joints[f.joint] for f in faults.failures),
@@ -366,6 +367,7 @@ class ControllerSupervisor:
             fraction=float('nan') if latest is None else latest.fraction,
             pattern=faults.detector.result.pattern.value,
             disagreement=tuple(self.joints[j] for j in faults.disagreement()),
+            hand_load=(float(load[0]), float(load[1]), float(load[2])),
         )
 
     # -- internals ----------------------------------------------------------------------

@@ -53,8 +53,12 @@ class HandLoad:
         self.force = np.zeros(3)  # F̄ [N], world frame
         time_constant = config.hand_load_time
         self._rate = 0.0 if time_constant == 0.0 else min(dt / time_constant, 1.0)
-        self._max = config.max_hand_load
-        self._rows = config.min_evidence_rows
+        self._settings = (
+            int(config.min_evidence_rows),
+            MIN_EIGENVALUE,
+            self._rate,
+            float(config.max_hand_load),
+        )
         self._fit = np.zeros(3)
 
     @property
@@ -67,8 +71,7 @@ class HandLoad:
 
     def remove(self, z_raw: np.ndarray, jac: np.ndarray, out: np.ndarray) -> np.ndarray:
         """out = z_raw − Jᵀ F̄ (``jac``: the hand's 3 × k position Jacobian)."""
-        np.dot(self.force, jac, out=out)
-        np.subtract(z_raw, out, out=out)
+        kernels.remove_load(z_raw, jac, self.force, out)
         return out
 
     def learn(
@@ -80,18 +83,7 @@ class HandLoad:
         evidence: np.ndarray,
     ) -> None:
         """One step of F̄ from this tick's decision signal ``z`` (F̄ already taken out), its
-        pattern, thresholds and evidence rows."""
+        pattern, thresholds and evidence rows (``kernels.learn_load``)."""
         if self._rate == 0.0 or pattern not in _LEARNS:
             return
-        if np.count_nonzero(evidence) < self._rows:
-            return  # an impact hold or too few rows: nothing to learn from
-        if not kernels.hand_force(z, threshold, jac, evidence, MIN_EIGENVALUE, self._fit):
-            return
-        size = float(np.linalg.norm(self._fit))
-        if size > self._max:  # one tick's fit moves F̄ by at most rate × max_hand_load
-            self._fit *= self._max / size
-        self._fit *= self._rate
-        self.force += self._fit
-        size = float(np.linalg.norm(self.force))
-        if size > self._max:
-            self.force *= self._max / size
+        kernels.learn_load(z, threshold, jac, evidence, self._settings, self.force, self._fit)

@@ -15,9 +15,10 @@ nothing (``QUIET``, ``EXTERNAL_FORCE``) on at least ``min_evidence_rows`` eviden
 that see every direction of F (``MIN_EIGENVALUE``); on every other tick (one naming a
 joint, an unexplained one, an impact hold, too few rows, a posture whose evidence rows
 hardly see one direction — an arm resting on a stop with the wrist rows left) F̄ holds.
-One tick's |F̂| and |F̄| are at most ``max_hand_load``. The isolation decides on z − Jᵀ F̄. In world
-coordinates F̄ is the same whatever the posture, so a load learnt before a failure still
-explains its share of the residual after the arm has fallen into a new posture.
+One tick's |F̂| and |F̄| are at most ``max_hand_load``. The isolation decides on z − Jᵀ F̄.
+In world coordinates F̄ is the same whatever the posture, so a load learnt before a
+failure still explains its share of the residual after the arm has fallen into a new
+posture.
 
 What this costs: a push lasting t_p moves F̄ by t_p / T of its force (then decays back over
 T while the residual is quiet); the residual of a silent failure still under its threshold
@@ -30,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 from uosc_ros.config.detection import DetectionConfig
-from uosc_ros.detection import kernels
+from uosc_ros.detection import load_kernels
 from uosc_ros.detection.isolation import ResidualPattern
 
 _LEARNS = (ResidualPattern.QUIET, ResidualPattern.EXTERNAL_FORCE)
@@ -61,17 +62,13 @@ class HandLoad:
         )
         self._fit = np.zeros(3)
 
-    @property
-    def enabled(self) -> bool:
-        return self._rate > 0.0
-
     def reset(self) -> None:
         """Forget the load (a restart of the detector)."""
         self.force[:] = 0.0
 
     def remove(self, z_raw: np.ndarray, jac: np.ndarray, out: np.ndarray) -> np.ndarray:
         """out = z_raw − Jᵀ F̄ (``jac``: the hand's 3 × k position Jacobian)."""
-        kernels.remove_load(z_raw, jac, self.force, out)
+        load_kernels.remove_load(z_raw, jac, self.force, out)
         return out
 
     def learn(
@@ -83,7 +80,7 @@ class HandLoad:
         evidence: np.ndarray,
     ) -> None:
         """One step of F̄ from this tick's decision signal ``z`` (F̄ already taken out), its
-        pattern, thresholds and evidence rows (``kernels.learn_load``)."""
+        pattern, thresholds and evidence rows (``load_kernels.learn_load``)."""
         if self._rate == 0.0 or pattern not in _LEARNS:
             return
-        kernels.learn_load(z, threshold, jac, evidence, self._settings, self.force, self._fit)
+        load_kernels.learn_load(z, threshold, jac, evidence, self._settings, self.force, self._fit)

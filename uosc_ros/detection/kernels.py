@@ -1,6 +1,7 @@
 """Compiled kernels (numba) of the isolation: the per-tick thresholds and evidence, and the
 least squares of rules 2–5 — the only implementation of the equations of
-``uosc_ros.detection.isolation`` (see there for the math).
+``uosc_ros.detection.isolation`` (see there for the math). The weighted normal equations of
+a hand force are shared with the steady hand load's kernels (``load_kernels``).
 
 Everything is k ≈ 7 joints and 3 × 3 normal equations, where NumPy's per-call overhead would
 dominate (≈ 90 µs per tick with a push at the hand in NumPy, a few µs here).
@@ -26,7 +27,7 @@ def _screen_example() -> tuple[object, ...]:
         np.zeros(K), flags.copy())  # fmt: skip
 
 
-def _isolate_example() -> tuple[object, ...]:
+def isolate_example() -> tuple[object, ...]:
     z = np.zeros(K)
     z[0] = 2.0
     jac = np.arange(3.0 * K).reshape(3, K) / K
@@ -82,7 +83,7 @@ def screen(
 
 
 @kernel(example=lambda: (np.eye(3), np.ones(3), np.zeros(3)))
-def _solve3(m: np.ndarray, b: np.ndarray, out: np.ndarray) -> bool:
+def solve3(m: np.ndarray, b: np.ndarray, out: np.ndarray) -> bool:
     """Solve the symmetric positive definite 3 × 3 system m x = b by Cholesky; False if not
     positive definite."""
     l00 = m[0, 0]
@@ -110,13 +111,13 @@ def _solve3(m: np.ndarray, b: np.ndarray, out: np.ndarray) -> bool:
 
 
 def _normal_example() -> tuple[object, ...]:
-    z, _, theta, jac, _ = _isolate_example()[:5]
+    z, _, theta, jac, _ = isolate_example()[:5]
     rows = np.arange(K)  # every row evidence
     return z, theta, jac, rows, (np.empty(K), np.empty((3, K)), np.zeros((3, 3)), np.zeros(3))
 
 
 @kernel(example=_normal_example)
-def _normal_equations(
+def normal_equations(
     z: np.ndarray,
     theta: np.ndarray,
     jac: np.ndarray,
@@ -142,90 +143,12 @@ def _normal_equations(
         gram[a, a] += RIDGE
 
 
-def _fit_example() -> tuple[object, ...]:
-    z, c, theta, jac, evidence = _isolate_example()[:5]
-    return z, theta, jac, evidence, 2e-3, np.zeros(3)
-
-
-@kernel(example=_fit_example)
-def hand_force(
-    z: np.ndarray,
-    theta: np.ndarray,
-    jac: np.ndarray,
-    evidence: np.ndarray,
-    min_eigenvalue: float,
-    out: np.ndarray,
-) -> bool:
-    """The weighted least-squares hand force F̂ = argmin Σ_i∈evidence ((z_i − (Jᵀ F)_i)/θ_i)²
-    [N] into ``out``; False (``out`` untouched) unless every direction of F is observed:
-    the smallest eigenvalue of the normal matrix J W² Jᵀ at least ``min_eigenvalue``
-    [1/N²] (where the evidence rows hardly see a direction, its component of F̂ is the
-    residual's noise over √λ_min)."""
-    rows = np.flatnonzero(evidence)
-    n = rows.size
-    gram = np.zeros((3, 3))
-    rhs = np.zeros(3)
-    _normal_equations(z, theta, jac, rows, (np.empty(n), np.empty((3, n)), gram, rhs))
-    if np.linalg.eigvalsh(gram)[0] < min_eigenvalue:
-        return False
-    force = np.zeros(3)
-    if not _solve3(gram, rhs, force):
-        return False
-    out[:] = force
-    return True
-
-
-def _load_example() -> tuple[object, ...]:
-    z, c, theta, jac, evidence = _isolate_example()[:5]
-    return z, theta, jac, evidence, (5, 2e-3, 1e-3, 20.0), np.zeros(3), np.zeros(3)
-
-
-@kernel(example=_load_example)
-def learn_load(
-    z: np.ndarray,
-    theta: np.ndarray,
-    jac: np.ndarray,
-    evidence: np.ndarray,
-    settings: tuple[int, float, float, float],
-    load: np.ndarray,
-    fit: np.ndarray,
-) -> bool:
-    """One step of the steady hand load F̄ (``load``, updated) of ``detection.hand_load``
-    from the decision signal z (F̄ already out): F̄ += rate · F̂, |F̂| and |F̄| capped at
-    ``max_load``, when at least ``min_rows`` evidence rows see every direction
-    (:func:`hand_force`); whether it moved. ``fit`` is scratch (3,).
-
-    :param settings: (min_rows, min_eigenvalue [1/N²], rate = dt / T, max_load [N]).
-    """
-    min_rows, min_eigenvalue, rate, max_load = settings
-    if np.count_nonzero(evidence) < min_rows:
-        return False
-    if not hand_force(z, theta, jac, evidence, min_eigenvalue, fit):
-        return False
-    size = np.sqrt(fit[0] * fit[0] + fit[1] * fit[1] + fit[2] * fit[2])
-    scale = rate * (max_load / size if size > max_load else 1.0)
-    for a in range(3):
-        load[a] += scale * fit[a]
-    size = np.sqrt(load[0] * load[0] + load[1] * load[1] + load[2] * load[2])
-    if size > max_load:
-        for a in range(3):
-            load[a] *= max_load / size
-    return True
-
-
-@kernel(example=lambda: (np.zeros(K), np.zeros((3, K)), np.zeros(3), np.zeros(K)))
-def remove_load(z_raw: np.ndarray, jac: np.ndarray, load: np.ndarray, out: np.ndarray) -> None:
-    """out = z_raw − Jᵀ F̄ (``jac`` the 3 × k hand Jacobian, ``load`` F̄)."""
-    for i in range(z_raw.shape[0]):
-        out[i] = z_raw[i] - (jac[0, i] * load[0] + jac[1, i] * load[1] + jac[2, i] * load[2])
-
-
 @kernel(example=lambda: (-1.0, 2.0, 0.4, 0.2))
 def _lost_torque(missing: float, command: float, theta: float, overload: float) -> bool:
     return missing * command < 0.0 and abs(missing) <= (1.0 + overload) * abs(command) + theta
 
 
-@kernel(example=_isolate_example)
+@kernel(example=isolate_example)
 def isolate(
     z: np.ndarray,
     c: np.ndarray,
@@ -251,9 +174,9 @@ def isolate(
     jw = np.empty((3, n))
     gram = np.zeros((3, 3))
     rhs = np.zeros(3)
-    _normal_equations(z, theta, jac, rows, (zr, jw, gram, rhs))
+    normal_equations(z, theta, jac, rows, (zr, jw, gram, rhs))
     force = np.zeros(3)
-    _solve3(gram, rhs, force)
+    solve3(gram, rhs, force)
     misfit = 0.0
     for col in range(n):
         misfit = max(misfit, abs(zr[col] - (jw[0, col] * force[0] + jw[1, col] * force[1]
@@ -285,7 +208,7 @@ def isolate(
         j = np.empty(3)
         for col in range(n):
             j[:] = jw[:, col]
-            if not _solve3(gram, j, m_inv_j):
+            if not solve3(gram, j, m_inv_j):
                 continue
             leverage = j[0] * m_inv_j[0] + j[1] * m_inv_j[1] + j[2] * m_inv_j[2]
             if np.sqrt(max(1.0 - leverage, 0.0)) < min_separation:
@@ -294,7 +217,7 @@ def isolate(
                 rhs_i[a] = rhs[a] - j[a] * zr[col]
                 for b in range(3):
                     gram_i[a, b] = gram[a, b] - j[a] * j[b]
-            if not _solve3(gram_i, rhs_i, force_i):
+            if not solve3(gram_i, rhs_i, force_i):
                 continue
             misfit_i = 0.0
             for other in range(n):

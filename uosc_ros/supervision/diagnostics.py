@@ -76,7 +76,7 @@ class DetectionDiagnostics:
     pattern: str  # the last tick's residual pattern ('quiet', 'external_force', ...)
     # detected joints that the announced mask, while it announces a failure, shows healthy
     disagreement: tuple[str, ...] = ()
-    hand_load: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [N] the steady load F̄, world
+    hand_load: tuple[float, ...] = (0.0, 0.0, 0.0)  # [N] the steady load F̄ at the hand, world
 
     def key_values(self) -> dict[str, str]:
         """The ``/diagnostics`` keys (``detection.*``)."""

@@ -26,6 +26,7 @@ import numpy as np
 
 from uosc_ros.config import ControllerConfig, FaultSource
 from uosc_ros.detection import DetectedFailure, FaultDetector
+from uosc_ros.supervision.diagnostics import DetectionDiagnostics
 from uosc_ros.types import Actuation, JointLimits, RobotState
 
 
@@ -108,6 +109,25 @@ class FaultSources:
         if self.detector is None:
             return None
         return self.detector.step(state, tau_sent, stamp).new_failure
+
+    def diagnostics(self, joints: tuple[str, ...] | list[str]) -> DetectionDiagnostics | None:
+        """What the detector reports on ``/diagnostics`` (None without a detector), with the
+        joints named ``joints`` (the model's order)."""
+        if self.detector is None:
+            return None
+        failures, result = self.failures, self.detector.result
+        latest = failures[-1] if failures else None
+        return DetectionDiagnostics(
+            source=self.source,
+            detected_joints=tuple(joints[f.joint] for f in failures),
+            joint='' if latest is None else joints[latest.joint],
+            time=float('nan') if latest is None else latest.time,
+            onset=float('nan') if latest is None else latest.onset,
+            fraction=float('nan') if latest is None else latest.fraction,
+            pattern=result.pattern.value,
+            disagreement=tuple(joints[j] for j in self.disagreement()),
+            hand_load=tuple(result.hand_load.tolist()),
+        )
 
     def resync(self) -> None:
         """Restart the residual (a command was sent that no measurement pairs with)."""

@@ -43,7 +43,6 @@ from uosc_ros.errors import MalformedInputError
 from uosc_ros.model import all_finite
 from uosc_ros.references import ReferenceGenerator
 from uosc_ros.supervision.diagnostics import (
-    DetectionDiagnostics,
     LoopStatistics,
     LoopWindow,
     SupervisorDiagnostics,
@@ -349,25 +348,7 @@ class ControllerSupervisor:
             loop=self.statistics(),
             reaction=core.reaction_status if core.config.fault_plan.enabled else None,
             reaction_source=core.reactions.diagnostics(),
-            detection=self._detection_diagnostics(),
-        )
-
-    def _detection_diagnostics(self) -> DetectionDiagnostics | None:
-        faults = self.faults
-        if faults.detector is None:
-            return None
-        latest = faults.failures[-1] if faults.failures else None
-        load = faults.detector.result.hand_load
-        return DetectionDiagnostics(
-            source=faults.source,
-            detected_joints=tuple(self.joints[f.joint] for f in faults.failures),
-            joint='' if latest is None else self.joints[latest.joint],
-            time=float('nan') if latest is None else latest.time,
-            onset=float('nan') if latest is None else latest.onset,
-            fraction=float('nan') if latest is None else latest.fraction,
-            pattern=faults.detector.result.pattern.value,
-            disagreement=tuple(self.joints[j] for j in faults.disagreement()),
-            hand_load=(float(load[0]), float(load[1]), float(load[2])),
+            detection=self.faults.diagnostics(self.joints),
         )
 
     # -- internals ----------------------------------------------------------------------

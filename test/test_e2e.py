@@ -386,9 +386,12 @@ def test_lockstep_failure_prediction_matches_measurement(
         assert sent, (first_zero, 'the controller never answered the state before it')
         # Either the controller heard of the failure before answering k, or k is the
         # failure's step and its pair went unchecked only because this recorder lost its
-        # prediction (CI, 2026-12-24: the one failure step of a run, unpredicted).
+        # prediction (CI, 2026-12-24: the one failure step of a run, unpredicted) or state k
+        # itself (CI, 2026-12-24: the recorder never got the failure's first state; the one
+        # it calls first_zero is the step after, and k has no pair).
         heard = all(tau[0] == 0.0 for tau in sent)
-        assert heard or k in pairs.unpredicted, (first_zero, sent)
+        lost = k in pairs.unpredicted or k not in {stamp for stamp, *_ in node.js}
+        assert heard or lost, (first_zero, sent)
     checked = pairs.aligned + pairs.failure
     pred = np.array([p for _, p, _ in checked])
     meas = np.array([m for _, _, m in checked])

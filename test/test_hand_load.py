@@ -124,3 +124,21 @@ def test_the_payload_of_the_real_arm_is_learnt_as_its_weight() -> None:
     assert detector is not None
     assert np.all(np.abs(detector.z) <= 0.1 * detector.isolator.threshold)
     assert np.max(np.abs(detector.smoothed)) > 0.5
+
+
+def test_the_diagnostics_report_the_learnt_load(model: RobotModel) -> None:
+    """``/diagnostics`` carries the steady load the detector takes out
+    (``detection.hand_load_n``, x y z in newtons): after 3 s of the 1 kg load at q0 with the
+    node's detection settings (T = 5 s: 1 − e^(−3/5) = 45 % of it), the z component reads
+    −4.4 ± 0.1 N."""
+    from uosc_ros.config import load_controller_config
+    from uosc_ros.supervision.faults import FaultSources
+
+    sources = FaultSources(load_controller_config(), model.limits)
+    assert sources.detector is not None
+    _hold(model, sources.detector, np.array(Q0), [], 0.0, 3.0)
+    diagnostics = sources.diagnostics(list(COMAN_JOINTS))
+    assert diagnostics is not None
+    x, y, z = (float(v) for v in diagnostics.key_values()['detection.hand_load_n'].split())
+    expected = -9.81 * (1.0 - np.exp(-3.0 / 5.0))
+    assert abs(x) < 0.05 and abs(y) < 0.05 and z == pytest.approx(expected, abs=0.1)

@@ -755,10 +755,15 @@ def lockstep_rig(probe: Probe, tmp_path_factory: pytest.TempPathFactory) -> Iter
 
 @pytest.fixture
 def lockstep_arm(lockstep_rig: Rig, probe: Probe) -> Rig:
-    """The class's loop as each test finds it: no joint failed (restore_all), back in
-    control (status ok on /diagnostics), mode osc, the arm at rest (|q̇| < 0.01 rad/s on 50
-    states), the probe's records cleared."""
+    """The class's loop as each test finds it: no joint failed (restore_all, then the
+    operator's ``~/reset``, which clears what the detector may have latched while five
+    joints were failed and the arm fell in the test before: what it cleared is printed and
+    is in the message if the arm does not come to rest), back in control (status ok on
+    /diagnostics), mode osc, the arm at rest (|q̇| < 0.01 rad/s on 50 states), the probe's
+    records cleared."""
     assert probe.call(Trigger, '/arm_emulator/restore_all', Trigger.Request()).success
+    cleared = probe.call(Trigger, '/uosc_controller/reset', Trigger.Request()).message
+    print(f'\nlockstep fixture: ~/reset: {cleared}')
     assert probe.set_mode('osc')
     start = probe.now_ns()
     assert probe.pump(
@@ -774,7 +779,7 @@ def lockstep_arm(lockstep_rig: Rig, probe: Probe) -> Rig:
         recent = probe.states[mark:][-50:]
         return len(recent) == 50 and max(np.abs(r[3]).max() for r in recent) < 1e-2
 
-    assert probe.pump(60.0, until=at_rest), 'the arm does not come to rest'
+    assert probe.pump(60.0, until=at_rest), ('the arm does not come to rest', cleared)
     probe.clear()
     return lockstep_rig
 

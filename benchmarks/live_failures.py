@@ -13,13 +13,20 @@ are recorded after the failure took effect. Printed per run:
   failure (the emulator's ``failed_after_stamp``) to the detection time the controller
   reports, and whether the failed joint alone was latched;
 - the hand's RMS and final distance [cm] from where it was at the failure (forward
-  kinematics of the recorded positions, this script's own model);
+  kinematics of the recorded positions, this script's own model); with ``--triangle T``
+  the Fig. 5 triangle is started (``~/start_triangle``) after the settling and the joint
+  fails T s into it (a failure while moving), and the distance is to the controller's
+  reference at each state (``~/ee_reference``, the newest sample at or before it);
 - the mask delay [ms]: from the failure's state to the first state the controller answered
   with exactly 0 N·m on the failed joint (its per-tick trace, ``UOSC_TRACE_DIR``): how late
   the controller knew, the offline grid's ``--announce-delay``.
 
     python benchmarks/live_failures.py [--postures q0,raised,wrist] [--joints all]
-        [--silent] [--seconds 3] [--controller-args "-p mode:=osc"] [--out runs.json]
+        [--silent] [--seconds 3] [--triangle 1.5] [--controller-args "-p mode:=osc"]
+        [--record DIR] [--out runs.json]
+
+With ``--record DIR`` the recorder node (``uosc_recorder``, its default topics) writes each
+run to ``DIR/<posture>-<joint>.mcap``.
 
 Exit status 1 if any run had a false latch (or, silent, missed the failed joint).
 """
@@ -75,6 +82,7 @@ class LiveRun:
     reaction: str  # the controller's fault_reaction diagnostics value at the end
     miss: str  # why no precomputed reaction was taken at the failure, if none was
     disagreements: str  # the controller's detection.disagreement value at the end
+    triangle: float | None = None  # [s] into the triangle the joint failed (None: at rest)
 
     @property
     def lost(self) -> bool:
@@ -86,10 +94,11 @@ def run_case(  # noqa: PLR0915 (one live run, read top to bottom)
 ) -> LiveRun:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
-    from std_srvs.srv import SetBool
+    from std_srvs.srv import SetBool, Trigger
 
     from uosc_ros.experiments.robots import robot_description
     from uosc_ros.nodes.ros_util import fault_mask_qos
@@ -108,7 +117,16 @@ def run_case(  # noqa: PLR0915 (one live run, read top to bottom)
         emu_args += ['-p', 'announce_faults:=false']
     traces = logs / f'{tag}-trace'
     os.environ['UOSC_TRACE_DIR'] = str(traces)  # the controller's per-tick trace
-    procs = [
+    procs = []
+    if args.record is not None:  # first: the recorder hears the whole run
+        args.record.mkdir(parents=True, exist_ok=True)
+        mcap = args.record / f'{tag}{"" if args.triangle is None else "-triangle"}.mcap'
+        mcap.unlink(missing_ok=True)  # the recorder never overwrites
+        recorder = ['-p', f'output:={mcap}']
+        procs.append(
+            start('uosc_ros.nodes.recorder_node', logs / f'{tag}-recorder.log', *recorder)
+        )
+    procs += [
         start('uosc_ros.nodes.emulator_node', logs / f'{tag}-emulator.log', *emu_args),
         start('uosc_ros.nodes.controller_node', logs / f'{tag}-controller.log', *ctl_args),
     ]
@@ -119,6 +137,12 @@ def run_case(  # noqa: PLR0915 (one live run, read top to bottom)
     detected: set[int] = set()
     loop: dict[str, str] = {}
     arm: dict[str, str] = {}
+
+    refs: list[tuple[int, np.ndarray]] = []  # stamp [ns], the controller's hand reference
+
+    def on_ref(m: PointStamped) -> None:
+        stamp = int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec)
+        refs.append((stamp, np.array([m.point.x, m.point.y, m.point.z])))
 
     def on_js(m: JointState) -> None:
         stamp = int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec)
@@ -141,6 +165,7 @@ def run_case(  # noqa: PLR0915 (one live run, read top to bottom)
         Float64MultiArray, '/uosc_controller/detected_fault_mask', on_detected, fault_mask_qos()
     )
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+    node.create_subscription(PointStamped, '/uosc_controller/ee_reference', on_ref, deep)
     fail = node.create_client(SetBool, f'/arm_emulator/fail/{joint}')
     k = joints.index(joint)
     try:
@@ -164,6 +189,18 @@ def run_case(  # noqa: PLR0915 (one live run, read top to bottom)
             rclpy.spin_once(node, timeout_sec=0.05)
         if not fail.wait_for_service(timeout_sec=30.0):
             raise RuntimeError(f'{tag}: no fail service')
+        if args.triangle is not None:
+            start_triangle = node.create_client(Trigger, '/uosc_controller/start_triangle')
+            if not start_triangle.wait_for_service(timeout_sec=30.0):
+                raise RuntimeError(f'{tag}: no start_triangle service')
+            started = start_triangle.call_async(Trigger.Request())
+            rclpy.spin_until_future_complete(node, started, timeout_sec=30.0)
+            answer = started.result()
+            if answer is None or not answer.success:
+                raise RuntimeError(f'{tag}: the triangle did not start: {answer}')
+            moving = time.monotonic() + args.triangle
+            while time.monotonic() < moving:
+                rclpy.spin_once(node, timeout_sec=0.01)
         future = fail.call_async(SetBool.Request(data=True))
         rclpy.spin_until_future_complete(node, future, timeout_sec=30.0)
         key = f'failed_after_stamp.{joint}'
@@ -186,7 +223,14 @@ def run_case(  # noqa: PLR0915 (one live run, read top to bottom)
     before = [row for row in rows if row[0] <= t_fail]
     after = [row for row in rows if t_fail < row[0] <= t_fail + args.seconds * 1e9]
     hold = model.ee_position(before[-1][1])
-    err = np.array([np.linalg.norm(model.ee_position(row[1]) - hold) for row in after])
+    if args.triangle is None:
+        err = np.array([np.linalg.norm(model.ee_position(row[1]) - hold) for row in after])
+    else:  # the reference the controller had at each state
+        ref_stamps = np.array([r[0] for r in refs])
+        newest = np.clip(np.searchsorted(ref_stamps, [row[0] for row in after], 'right') - 1,
+                         0, len(refs) - 1)  # fmt: skip
+        err = np.array([np.linalg.norm(model.ee_position(row[1]) - refs[i][1])
+                        for row, i in zip(after, newest, strict=True)])  # fmt: skip
     detected_names = [joints[i] for i in sorted(detected)]
     mask_delay = None
     trace_file = traces / 'uosc_controller.npz'
@@ -214,6 +258,7 @@ def run_case(  # noqa: PLR0915 (one live run, read top to bottom)
         reaction=loop.get('fault_reaction', ''),
         miss=loop.get('fault_reaction_miss', ''),
         disagreements=loop.get('detection.disagreement', ''),
+        triangle=args.triangle,
     )
 
 
@@ -225,9 +270,14 @@ def main() -> int:
     parser.add_argument('--robot', default='coman', help='coman or panda (experiments/robots.py)')
     parser.add_argument('--seconds', type=float, default=3.0, help='recorded after the failure')
     parser.add_argument('--settle', type=float, default=1.5, help='[s] held before the failure')
+    parser.add_argument(
+        '--triangle', type=float, default=None, metavar='T',
+        help='[s] start the Fig. 5 triangle and fail the joint T s into it',
+    )  # fmt: skip
     parser.add_argument('--controller-args', default='', help='ROS args of the controller')
     parser.add_argument('--ready-timeout', type=float, default=400.0)
     parser.add_argument('--out', type=Path, default=None, help='JSON of every run')
+    parser.add_argument('--record', type=Path, default=None, help='MCAP of each run in this dir')
     args = parser.parse_args()
     os.environ.setdefault('ROS_DOMAIN_ID', str(claim_domain_id()))
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'

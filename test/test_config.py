@@ -127,7 +127,9 @@ def test_every_scenario_file_configures_a_valid_controller() -> None:
 
     # compare.yaml and recovery.yaml are grids (rows x cases), loaded by their experiments.
     names = sorted(
-        p.stem for p in scenario_dir().glob('*.yaml') if p.stem not in ('compare', 'recovery')
+        p.stem
+        for p in scenario_dir().glob('*.yaml')
+        if p.stem not in ('compare', 'recovery', 'recovery-moving')
     )
     assert len(names) >= 6
     for name in names:

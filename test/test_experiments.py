@@ -55,9 +55,9 @@ def after_failure(log: runner.RunLog) -> np.ndarray:
 
 def test_every_scenario_file_loads() -> None:
     """Each packaged scenario parses, names a real joint, and `all` covers them all."""
-    # compare.yaml and recovery.yaml are the rows x cases files of `uosc-experiments compare`
+    # compare.yaml and recovery*.yaml are the rows x cases files of `uosc-experiments compare`
     # and `uosc-experiments recovery`, not scenarios.
-    grids = ('compare', 'recovery')
+    grids = ('compare', 'recovery', 'recovery-moving')
     names = sorted(p.stem for p in scenario_dir().glob('*.yaml') if p.stem not in grids)
     assert sorted(ALL_SCENARIOS) == names
     for name in names:

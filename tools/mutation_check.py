@@ -63,6 +63,7 @@ SUP = 'uosc_ros/supervision/supervisor.py'
 DQP = 'uosc_ros/dynamics_qp/solver.py'
 ROLL = 'uosc_ros/reactions/rollout.py'
 WORKER = 'uosc_ros/reactions/worker.py'
+WHATIF = 'uosc_ros/reactions/what_if.py'
 ARM = 'uosc_ros/emulator/arm.py'
 JS = 'uosc_ros/supervision/joint_state.py'
 ISO = 'uosc_ros/detection/isolation.py'
@@ -82,6 +83,7 @@ T_SUP = 'test/test_supervisor.py::'
 T_DQP = 'test/test_dynamics_qp.py::'
 T_PLAN = 'test/test_fault_plan.py::'
 T_WORKER = 'test/test_reaction_worker.py::'
+T_WHATIF = 'test/test_what_if.py::'
 T_EMU = 'test/test_emulator.py::'
 T_ISO = 'test/test_fault_isolation.py::'
 T_LOAD = 'test/test_hand_load.py::'
@@ -280,6 +282,50 @@ MUTATIONS = (
         '        if np.max(np.abs(query.v)) > self.v_tol:',
         '        if False:',
         (T_WORKER + 'test_a_moving_arm_is_not_precomputed',),
+    ),
+    Mutation(
+        'whatif-never-taken',
+        'what-if: a failure while moving never takes a what-if plan',
+        WHATIF,
+        '    if r is None or r.recovery_plan is None or not moving_before:',
+        '    if True:',
+        (T_WHATIF + 'test_a_what_if_plan_is_taken_only_while_fresh_near_and_made_while_moving',),
+        ci=True,
+    ),
+    Mutation(
+        'whatif-any-age',
+        'what-if: a what-if plan of any age is taken',
+        WHATIF,
+        '    if moving(r.v) and not 0.0 <= query.stamp - r.stamp <= WHATIF_AGE:',
+        '    if False:',
+        (T_WHATIF + 'test_a_what_if_plan_is_taken_only_while_fresh_near_and_made_while_moving',),
+        ci=True,
+    ),
+    Mutation(
+        'whatif-no-skip',
+        'what-if: joints whose reaction at rest is the QP alone get what-if plans too',
+        WHATIF,
+        '            if unactuated.tobytes() not in skip:',
+        '            if True:',
+        (T_WHATIF + 'test_the_rotation_asks_one_joint_at_a_time_in_turn',),
+        ci=True,
+    ),
+    Mutation(
+        'recovery-held-target',
+        "recovery: the worker's re-plans keep the target of the session's start",
+        'uosc_ros/reactions/recovery_policy.py',
+        '        if key in self._held:  # no preview',
+        '        if False:  # no preview',
+        (T_WHATIF + 'test_a_replan_without_a_preview_aims_at_the_target_it_is_given',),
+        ci=True,
+    ),
+    Mutation(
+        'whatif-inline-off',
+        'inline recovery: a failure mid-triangle ignores the what-if plans',
+        'uosc_ros/reactions/sources.py',
+        '                taken = take_what_if(r, query, self.moving)',
+        '                taken = None',
+        (T_WHATIF + 'test_a_failure_mid_triangle_is_recovered_through_its_what_if_plan',),
     ),
     Mutation(
         'worker-close',

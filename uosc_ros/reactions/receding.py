@@ -11,7 +11,9 @@
 - :meth:`RecoverySession.replan` (every ``replan_period`` from the measured state): the same
   problem warm-started from the previous plan rolled out under its own feedback law, a few
   iterations; when the target at the horizon's end has moved (a trajectory), the goal
-  equilibrium is first re-solved locally from the previous one.
+  equilibrium is first re-solved locally from the previous one;
+- :meth:`RecoverySession.refresh` (while the healthy arm moves, ahead of a failure): the
+  plan re-timed to a failure now, re-planned the same way from the current state.
 
 Who runs it decides the timing: the tracker applies the newest plan as soon as it arrives
 and never waits for one.
@@ -185,12 +187,39 @@ class RecoverySession:
         coupling (with unmodelled friction that drove the arm to its torque limits)."""
         return self._unactuated if goal.kind is EquilibriumKind.NEUTRAL else None
 
+    def retarget(self, targets: TargetFunction) -> None:
+        """The hand target of the re-plans from now on (a caller without a preview of the
+        trajectory gives the target it holds now)."""
+        self._targets = targets
+
     def retime(self, t0: float) -> RecoveryPlan | None:
         """The current plan re-timed to start at t0 (a plan precomputed at rest, used at the
         failure: the arm has not moved since); None without a plan."""
         if self.plan is not None:
             self.plan = replace(self.plan, t0=float(t0))
         return self.plan
+
+    def refresh(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        t: float,
+        targets: TargetFunction,
+        iterations: int | None = None,
+    ) -> PlanResult:
+        """A what-if re-plan while the arm is healthy and moving: the failure assumed at t
+        from (q, q̇), toward ``targets``, warm-started from this session's plan re-timed to
+        start at t (the same few iterations as a re-plan). A failed refresh leaves the
+        previous plan, still timed to its own start."""
+        if self.plan is None:
+            return PlanResult(PlanStatus.NOT_STARTED, None, 'refresh before a started plan')
+        previous_targets, previous_plan = self._targets, self.plan
+        self._targets = targets
+        self.retime(t)
+        result = self.replan(q, v, t, iterations)
+        if result.plan is None:
+            self._targets, self.plan = previous_targets, previous_plan
+        return result
 
     def replan(
         self, q: np.ndarray, v: np.ndarray, t: float, iterations: int | None = None

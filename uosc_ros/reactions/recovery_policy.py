@@ -41,9 +41,10 @@ from uosc_ros.reactions.receding import (
 from uosc_ros.reactions.recovery_choice import RecoveryRanking
 from uosc_ros.reactions.recovery_planner import RecoveryPlanner
 from uosc_ros.reactions.recovery_settings import PlanResult, RecoveryPlanSettings
+from uosc_ros.reactions.what_if import WHATIF_ITERATIONS
+from uosc_ros.reactions.what_if import moving as is_moving
 from uosc_ros.types import TaskTarget
 
-MOVING_SPEED = 0.05  # [rad/s] above this a failure is "while moving": a short first plan
 MOVING_ITERATIONS = 20  # box-FDDP iterations of that first plan
 MISS_TOLERANCE = 0.01  # [m] a ranked reaction predicted to end beyond e* + this is a miss
 ALTERNATIVES = 2  # further candidate equilibria planned and ranked after a predicted miss
@@ -74,6 +75,9 @@ class RecoveryPolicy:
             plan_stop_goals=fp.select,
         )  # fmt: skip
         self.sessions: dict[bytes, RecoverySession] = {}
+        # Sessions started without a preview of the target (the worker's): their re-plans
+        # aim at the target of the state they are given (a trajectory goes on meanwhile).
+        self._held: set[bytes] = set()
         self.ranking = RecoveryRanking(config, self.model) if fp.select else None
 
     def start(self, query: ReactionQuery, preview: TargetPreview | None = None) -> Reaction:
@@ -93,7 +97,7 @@ class RecoveryPolicy:
         def task_targets(t: float) -> TaskTarget:
             return TaskTarget(held) if preview is None else preview(t)
 
-        moving = float(np.max(np.abs(v))) > MOVING_SPEED
+        moving = is_moving(v)  # a failure while moving: a short first plan, unranked
         previous = self.sessions.get(key)
         hint = None
         if moving and previous is not None and previous.status is not None:
@@ -113,7 +117,39 @@ class RecoveryPolicy:
             if found is not None:
                 session, result, choice = found
         self.sessions[key] = session
+        self._hold(key, preview)
         return self._reaction(key, (q, v, held, query.stamp), session, result, begin, choice)
+
+    def _hold(self, key: bytes, preview: TargetPreview | None) -> None:
+        if preview is None:
+            self._held.add(key)
+        else:
+            self._held.discard(key)
+
+    def what_if(self, query: ReactionQuery, preview: TargetPreview | None = None) -> Reaction:
+        """A what-if plan while the healthy arm moves: the failure of ``query.unactuated``
+        assumed at ``query.stamp`` from its state. The session of that failure is re-timed to
+        now and refreshed from this state (``replan_iterations``, warm-started:
+        :meth:`RecoverySession.refresh`); without a session, or with one that has no plan or
+        whose refresh fails, a session is started from here (``MOVING_ITERATIONS``,
+        unranked, as a failure while moving). Kept fresh along a motion, it is the plan a
+        failure while moving takes at once (:mod:`uosc_ros.reactions.what_if`)."""
+        begin = time.perf_counter()
+        key = np.asarray(query.unactuated, dtype=bool).tobytes()
+        session = self.sessions.get(key)
+        if session is None or session.plan is None:
+            return self.start(query, preview)
+        held = np.array(query.x, dtype=float)
+
+        def targets(t: float) -> np.ndarray:
+            return held if preview is None else preview(t).x
+
+        q, v = np.array(query.q, dtype=float), np.array(query.v, dtype=float)
+        result = session.refresh(q, v, query.stamp, targets, WHATIF_ITERATIONS)
+        if result.plan is None:
+            return self.start(query, preview)
+        self._hold(key, preview)
+        return self._reaction(key, (q, v, held, query.stamp), session, result, begin)
 
     def _alternative(
         self,
@@ -170,6 +206,9 @@ class RecoveryPolicy:
         if session.plan.t0 != plan_t0:
             session.retime(plan_t0)
         q, v, x, stamp = state
+        if key in self._held:  # no preview: the target the controller holds now
+            held = np.array(x, dtype=float)
+            session.retarget(lambda t: held)
         result = session.replan(np.asarray(q, dtype=float), np.asarray(v, dtype=float), stamp)
         if result.plan is None:
             return None

@@ -11,7 +11,9 @@ single-joint failure while moving (known late: the arm swung since) first starts
 the session the worker would have precomputed at the last rest state it saw; if the arm
 is near that plan (:func:`~uosc_ros.reactions.late_failure.locate_late`) it is taken at
 once, re-timed, and re-planned, as the worker does; otherwise its equilibrium seeds the
-timed first plan.
+timed first plan. While the healthy arm moves, the source keeps what-if plans fresh as the
+worker does (:mod:`uosc_ros.reactions.what_if`: one joint at a time, each arriving after the
+clock's delay), and a single-joint failure while moving takes its joint's newest one first.
 """
 
 from __future__ import annotations
@@ -32,7 +34,14 @@ from uosc_ros.reactions.late_failure import (
 )
 from uosc_ros.reactions.plan_clock import METER, PlanClock, WallClock, Work
 from uosc_ros.reactions.policy import ReactionPolicy, TargetPreview
-from uosc_ros.reactions.recovery_policy import MOVING_SPEED, RecoveryPolicy
+from uosc_ros.reactions.recovery_policy import RecoveryPolicy
+from uosc_ros.reactions.what_if import (
+    WhatIfRotation,
+    moving,
+    ranked_qp_alone,
+    single_failures,
+    take_what_if,
+)
 from uosc_ros.reactions.worker import OBSERVE_EVERY
 
 TICK = 1e-3  # [s] a plan's arrival is rounded up to the next tick
@@ -101,6 +110,11 @@ class InlineRecovery(ReactionSource):
         self._rest: ReactionQuery | None = None  # the last state at rest (copies)
         self.late: LateStart | None = None  # a precomputed plan taken for a failure known late
         self._ticks = 0
+        self.rotation = WhatIfRotation(single_failures(policy.config))
+        self._what_if: tuple[float, Reaction] | None = None  # (arrival, the one in flight)
+        self.what_ifs: dict[bytes, Reaction] = {}  # the newest arrived, per failure
+        self._at_rest: dict[bytes, Reaction] = {}  # the worker's precomputation at rest
+        self.moving = False  # the arm moved at the last healthy look (every OBSERVE_EVERY)
 
     @property
     def waiting(self) -> bool:
@@ -113,34 +127,85 @@ class InlineRecovery(ReactionSource):
 
     def observe(self, query: ReactionQuery) -> None:
         self._ticks += 1
-        if self._ticks % OBSERVE_EVERY == 0 and float(np.max(np.abs(query.v))) <= MOVING_SPEED:
-            p = None if query.posture is None else query.posture.copy()
-            self._rest = ReactionQuery(query.q.copy(), query.v.copy(), query.x.copy(), p,
-                                       query.unactuated.copy(), query.stamp)  # fmt: skip
+        if self._what_if is not None and query.stamp >= self._what_if[0] - 1e-9:
+            arrived = self._what_if[1]
+            self.what_ifs[arrived.key], self._what_if = arrived, None
+            self.rotation.answered(arrived.stamp)
+        at_rest = not moving(query.v)
+        if at_rest and self._rest is None:  # the first state at rest (the worker's first batch)
+            self._rest = _copy(query)
+        if self._ticks % OBSERVE_EVERY:
+            return
+        self.moving = not at_rest  # the worker's last healthy look
+        if at_rest:
+            self._rest = _copy(query)
+            return
+        skip = {k for k, r in self._at_rest.items() if ranked_qp_alone(r)}
+        unactuated = self.rotation.due(query.stamp, skip)
+        if unactuated is None:
+            return
+        key = unactuated.tobytes()
+        rest = self._rest_reaction(key, unactuated) if key not in self.what_ifs else None
+        if ranked_qp_alone(rest):
+            self.rotation.answered(query.stamp)  # the worker skips it: the QP alone stands
+            return
+        before = METER.read()  # the worker's what-if request of this tick
+        asked = replace(_copy(query), unactuated=unactuated.copy())
+        reaction = self.policy.what_if(asked, self.preview)
+        work = METER.read() - before
+        self._what_if = (self._arrival(query.stamp, reaction.compute_time, work), reaction)
+
+    def _rest_reaction(self, key: bytes, unactuated: np.ndarray) -> Reaction | None:
+        """The reaction the worker precomputed at the last rest state (untimed: at rest)."""
+        rest = self._rest
+        if rest is None:
+            return None
+        r = self._at_rest.get(key)
+        if (
+            r is None
+            or np.max(np.abs(r.q - rest.q)) > Q_TOL
+            or np.linalg.norm(r.x - rest.x) > X_TOL
+        ):
+            r = self.policy.start(replace(rest, unactuated=unactuated.copy()), self.preview)
+            self._at_rest[key] = r
+            self.what_ifs.pop(key, None)  # the precomputation replaced the session
+        return r
+
+    def _ready(self, key: bytes, unactuated: np.ndarray) -> Reaction | None:
+        """The worker's newest reaction for ``key``: a what-if plan, or the rest one."""
+        rest = self._rest_reaction(key, unactuated)
+        what_if = self.what_ifs.get(key)
+        if what_if is not None and (rest is None or what_if.stamp > rest.stamp):
+            return what_if
+        return rest
 
     def request(self, query: ReactionQuery) -> Reaction | None:
-        moving = float(np.max(np.abs(query.v))) > MOVING_SPEED
+        is_moving = moving(query.v)
         single = int(np.count_nonzero(query.unactuated)) == 1  # the worker precomputes these
-        if moving and single and self._rest is not None:  # what the worker precomputed at rest
-            rest = replace(self._rest, unactuated=query.unactuated.copy())
-            pre = self.policy.start(rest, self.preview)
-            if qp_alone_stands(pre, query, X_TOL):  # as the worker takes it
+        if is_moving and single:  # what the worker holds for it: the rest plan, a what-if
+            r = self._ready(query.unactuated.tobytes(), query.unactuated)
+            if qp_alone_stands(r, query, X_TOL) or (self.moving and ranked_qp_alone(r)):
+                assert r is not None  # checked by qp_alone_stands, ranked_qp_alone
                 self.first_time = 0.0
-                self.last, self._pending = pre, None
-                return pre
-            late = locate_late(pre, query, (Q_TOL, V_TOL_FAULT), X_TOL)
-            if late is not None and late.usable():  # as the worker takes it
+                self.last, self._pending = r, None
+                return r
+            late = locate_late(r, query, (Q_TOL, V_TOL_FAULT), X_TOL)
+            taken = late.reaction if late is not None and late.usable() else None
+            self.late = late if taken is not None else None
+            if taken is None:
+                taken = take_what_if(r, query, self.moving)
+                self.rotation.taken += taken is not None
+            if taken is not None:  # as the worker takes it
                 self.first_time = 0.0
-                self.late = late
-                self.last, self._pending = late.reaction, None
+                self.last, self._pending = taken, None
                 self._next = query.stamp  # re-planned from the measured state at once
-                return late.reaction
+                return taken
         before = METER.read()
         reaction = self.policy.start(query, self.preview)
         work = METER.read() - before
         self.first_time = reaction.compute_time
         self._next = query.stamp  # re-planned from the measured state at once
-        if not moving and single:
+        if not is_moving and single:
             self.last, self._pending = reaction, None  # precomputed at rest by the worker
             return reaction
         self.last = None
@@ -176,3 +241,10 @@ class InlineRecovery(ReactionSource):
                 self._pending = (self._arrival(query.stamp, took, work), replanned)
             self._next = query.stamp + self.period
         return newer
+
+
+def _copy(query: ReactionQuery) -> ReactionQuery:
+    """A query that outlives the tick (the core's buffers are reused)."""
+    posture = None if query.posture is None else query.posture.copy()
+    return ReactionQuery(query.q.copy(), query.v.copy(), query.x.copy(), posture,
+                         query.unactuated.copy(), query.stamp)  # fmt: skip

@@ -17,7 +17,12 @@ controller cannot. :class:`ReactionWorker` runs the same policy in a child proce
   have started τ ago; one the arm is near, within ``off_plan_basin`` tolerances (the
   healthy joints held while the announcement travelled), is taken the same way and
   re-planned from the measured state at once (:mod:`uosc_ros.reactions.late_failure`);
-- otherwise (a moving arm, two joints at once) it is computed on demand from the state
+- while the healthy arm moves (``fault_plan.kind: recovery``), it keeps one what-if plan
+  per single joint fresh along the motion, one joint at a time
+  (:mod:`uosc_ros.reactions.what_if`); a failure while moving takes its joint's newest one
+  re-timed to the failure and re-plans it from the measured state at once;
+- otherwise (a failure while moving without a what-if plan, two joints at once) it is
+  computed on demand from the state
   at the failure, while the QP runs alone; a plan that arrives late is taken only if the
   arm is still within ``late_tol`` of where the plan says it should be by then, and asked
   for again from the new state otherwise.
@@ -51,6 +56,13 @@ from uosc_ros.reactions.late_failure import (
     locate_late,
     qp_alone_stands,
 )
+from uosc_ros.reactions.what_if import (
+    WhatIfRotation,
+    moving,
+    ranked_qp_alone,
+    single_failures,
+    take_what_if,
+)
 from uosc_ros.reactions.worker_child import serve, sigint_ignored
 from uosc_ros.reactions.worker_messages import (
     Batch,
@@ -60,6 +72,8 @@ from uosc_ros.reactions.worker_messages import (
     Replanned,
     ReplanRequest,
     ToChild,
+    WhatIf,
+    WhatIfPlanned,
 )
 
 OBSERVE_EVERY = 50  # healthy ticks between two looks at the worker's pipe
@@ -100,8 +114,7 @@ class ReactionWorker:
             self._process.start()
         child.close()
         self.k = len(config.joints)
-        planned = config.fault_plan.precompute or config.joints
-        self._singles = [np.asarray([j == name for j in config.joints]) for name in planned]
+        self._singles = single_failures(config)
         self.ready: dict[bytes, Reaction] = {}
         self._pending: dict[bytes, float] = {}  # key → stamp of the outstanding request
         self._batch_stamp = -np.inf
@@ -119,6 +132,8 @@ class ReactionWorker:
         self.replans_sent = 0
         self.replans_taken = 0
         self.replan_latency: deque[float] = deque(maxlen=200)  # [s] request → arrival (sim)
+        self.rotation = WhatIfRotation(self._singles if self.recovery else [])
+        self.moving = False  # the arm moved at the last healthy look (every OBSERVE_EVERY)
 
     # -- the pipe --------------------------------------------------------------------------
 
@@ -126,6 +141,11 @@ class ReactionWorker:
         try:
             while self._conn.poll():
                 msg: FromChild = self._conn.recv()
+                if isinstance(msg, WhatIfPlanned):
+                    self.rotation.answered(msg.stamp)
+                    if msg.reaction is not None:
+                        self.ready[msg.key] = msg.reaction
+                    continue
                 if isinstance(msg, Replanned):
                     if self._replan_out == msg.stamp:
                         self._replan_out = None
@@ -170,10 +190,15 @@ class ReactionWorker:
         if self._ticks % OBSERVE_EVERY:
             return
         self._drain()
+        self.moving = bool(np.max(np.abs(query.v)) > self.v_tol)
+        if np.max(np.abs(query.v)) > self.v_tol:  # moving: what-if plans along the motion
+            qp_alone = {k for k, r in self.ready.items() if ranked_qp_alone(r)}
+            unactuated = self.rotation.due(query.stamp, qp_alone)
+            if unactuated is not None:
+                self._send(WhatIf(Job.of(unactuated, query, False)))
+            return
         if self._pending or query.stamp - self._batch_stamp < self.refresh_period:
             return
-        if np.max(np.abs(query.v)) > self.v_tol:
-            return  # moving: a plan from here would be stale by the failure
         stale = [u for u in self.singles() if not self._fresh(u.tobytes(), query)]
         if not stale:
             return
@@ -203,8 +228,8 @@ class ReactionWorker:
             return self._in_force(
                 dataclasses.replace(r, plan=plan, recovery_plan=recovery_plan), query
             )
-        if qp_alone_stands(r, query, self.x_tol):
-            assert r is not None  # checked by qp_alone_stands
+        if qp_alone_stands(r, query, self.x_tol) or (self.moving and ranked_qp_alone(r)):
+            assert r is not None  # checked by qp_alone_stands, ranked_qp_alone
             self.last_miss = ''
             return self._in_force(dataclasses.replace(r, stamp=query.stamp), query)
         tolerance = (self.q_tol, self.v_tol_fault)
@@ -222,6 +247,16 @@ class ReactionWorker:
                     'the precomputed plan: tracked, re-planned at once'
                 )
             return self._in_force(late.reaction, query)
+        what_if = take_what_if(r, query, self.moving)
+        if what_if is not None:  # kept fresh along the motion
+            assert r is not None  # take_what_if checked it
+            self.rotation.taken += 1
+            made = 'what-if plan' if moving(r.v) else 'plan precomputed at rest'
+            self.last_miss = (
+                f'a failure while moving: the {made} {1e3 * (query.stamp - r.stamp):.0f} ms '
+                'old taken, re-planned at once'
+            )
+            return self._in_force(what_if, query)
         self.last_miss = (
             'none precomputed'
             if r is None
@@ -323,6 +358,7 @@ class ReactionWorker:
             values['fault_reactions_retimed'] = str(self.anchored)
             values['fault_reactions_off_plan'] = str(self.off_plan)
             values['recovery_replans'] = f'{self.replans_taken}/{self.replans_sent}'
+            values['fault_reactions_what_if'] = f'{self.rotation.taken}/{self.rotation.sent}'
             if self.replan_latency:
                 late = np.array(self.replan_latency)
                 values['recovery_replan_latency_p50_ms'] = f'{1e3 * np.median(late):.0f}'

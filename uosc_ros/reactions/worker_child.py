@@ -3,8 +3,8 @@
 ``serve`` runs in the spawned, niced process: it builds the reaction policy of the
 configuration (``ReactionPolicy``, or ``RecoveryPolicy`` for ``fault_plan.kind:
 recovery``), answers precompute batches and urgent requests with reactions, and a recovery's
-re-plans at once, ahead of any queued job. ``sigint_ignored`` keeps a Ctrl-C during the
-spawn from becoming a traceback in the child.
+re-plans and what-if plans at once, ahead of any queued job. ``sigint_ignored`` keeps a
+Ctrl-C during the spawn from becoming a traceback in the child.
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ from uosc_ros.reactions.worker_messages import (
     Replanned,
     ReplanRequest,
     ToChild,
+    WhatIf,
+    WhatIfPlanned,
 )
 
 
@@ -80,6 +82,14 @@ def serve(conn: Connection, config: ControllerConfig, nice: int) -> None:  # pra
                         except Exception:  # a failed re-plan leaves the plan in force
                             replanned = None
                     conn.send(Replanned(msg.key, msg.stamp, replanned))
+                elif isinstance(msg, WhatIf):  # while moving: at once, ahead of jobs
+                    what_if = None
+                    if isinstance(policy, RecoveryPolicy):
+                        try:
+                            what_if = policy.what_if(msg.job.query())
+                        except Exception:  # no what-if plan: a failure plans from scratch
+                            what_if = None
+                    conn.send(WhatIfPlanned(msg.job.key, msg.job.stamp, what_if))
                 elif isinstance(msg, Batch):  # a new batch replaces what is left of the old
                     jobs = deque(j for j in jobs if j.urgent) + deque(msg.jobs)
                 else:

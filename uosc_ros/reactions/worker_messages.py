@@ -3,9 +3,10 @@
 
 Each is a small frozen dataclass, pickled through the ``multiprocessing`` pipe; the child
 tells them apart by type. To the child: :class:`Batch` (precomputation at rest), a
-:class:`Job` alone (urgent: asked at a failure), :class:`NewConfig`, :class:`ReplanRequest`,
-and ``None`` (stop). From the child: a :class:`~uosc_ros.core.reaction.Reaction` per job,
-a :class:`Replanned` per re-plan request.
+:class:`Job` alone (urgent: asked at a failure), :class:`WhatIf` (a what-if plan while
+moving), :class:`NewConfig`, :class:`ReplanRequest`, and ``None`` (stop). From the child: a
+:class:`~uosc_ros.core.reaction.Reaction` per job, a :class:`Replanned` per re-plan request,
+a :class:`WhatIfPlanned` per what-if.
 """
 
 from __future__ import annotations
@@ -82,5 +83,22 @@ class Replanned:
     reaction: Reaction | None
 
 
-ToChild = Batch | Job | NewConfig | ReplanRequest | None
-FromChild = Reaction | Replanned
+@dataclass(frozen=True, eq=False)
+class WhatIf:
+    """A what-if plan while the healthy arm moves (:mod:`uosc_ros.reactions.what_if`): the
+    failure of ``job.unactuated`` assumed from the job's state, at once, ahead of any job."""
+
+    job: Job
+
+
+@dataclass(frozen=True, eq=False)
+class WhatIfPlanned:
+    """The answer to a :class:`WhatIf` (``reaction`` None: it failed)."""
+
+    key: bytes
+    stamp: float  # [s] of the request's state
+    reaction: Reaction | None
+
+
+ToChild = Batch | Job | NewConfig | ReplanRequest | WhatIf | None
+FromChild = Reaction | Replanned | WhatIfPlanned

@@ -83,6 +83,7 @@ class LiveRun:
     miss: str  # why no precomputed reaction was taken at the failure, if none was
     disagreements: str  # the controller's detection.disagreement value at the end
     triangle: float | None = None  # [s] into the triangle the joint failed (None: at rest)
+    what_if: str = ''  # the controller's fault_reactions_what_if (taken / sent) at the end
 
     @property
     def lost(self) -> bool:
@@ -259,6 +260,7 @@ def run_case(  # noqa: PLR0915 (one live run, read top to bottom)
         miss=loop.get('fault_reaction_miss', ''),
         disagreements=loop.get('detection.disagreement', ''),
         triangle=args.triangle,
+        what_if=loop.get('fault_reactions_what_if', ''),
     )
 
 
@@ -301,7 +303,9 @@ def main() -> int:
                 print(f'{posture:7s} {joint:14s} false latches {run.false_latches or "none"}'
                       f'{delay}; hand RMS {run.rms_cm:.2f} cm, final {run.final_cm:.2f} cm, '
                       f'peak {run.peak_cm:.2f} cm; {run.states} states; reaction '
-                      f'{run.reaction or "-"} {run.miss}', flush=True)  # fmt: skip
+                      f'{run.reaction or "-"} {run.miss}'
+                      f'{"; what-if plans " + run.what_if if run.what_if else ""}',
+                      flush=True)  # fmt: skip
     finally:
         rclpy.try_shutdown()
     lost = [r for r in runs if r.lost]

@@ -27,6 +27,7 @@ from uosc_ros.core.controller import ControllerCore
 from uosc_ros.core.reaction import Reaction, ReactionQuery
 from uosc_ros.model import RobotModel
 from uosc_ros.reactions.policy import ReactionPolicy
+from uosc_ros.reactions.what_if import REST_DWELL
 from uosc_ros.reactions.worker import OBSERVE_EVERY, ReactionWorker
 from uosc_ros.types import TaskTarget
 
@@ -233,7 +234,8 @@ def test_a_plan_arriving_late_is_asked_for_again(
 def test_a_moving_arm_is_not_precomputed(worker: ReactionWorker, x_hold: np.ndarray) -> None:
     """Healthy ticks with the arm moving faster than v_tol send no precomputation (a plan
     from a moving state would be stale by the failure); the same ticks at rest send one
-    batch of every single failure. (Without the skip the moving ticks would send it.)"""
+    batch of every single failure once the arm has rested ``REST_DWELL`` (a motion's
+    turning point is no rest). (Without the skip the moving ticks would send it.)"""
     moving = 2.0 * worker.v_tol * np.ones(K)
     stamp = 0.0
     for _ in range(3 * OBSERVE_EVERY):
@@ -241,6 +243,11 @@ def test_a_moving_arm_is_not_precomputed(worker: ReactionWorker, x_hold: np.ndar
         worker.observe(ReactionQuery(Q0, moving, x_hold, Q0, HEALTHY, stamp))
     assert worker.batches == 0 and not worker._pending
     assert worker.diagnostics()['fault_reaction_batches'] == '0'
+    dwell = int(round(REST_DWELL / 1e-3))
+    for _ in range(dwell):
+        stamp += 1e-3
+        worker.observe(query(Q0, x_hold, stamp))
+    assert worker.batches == 0  # a turning point of a motion is no rest yet
     for _ in range(OBSERVE_EVERY):
         stamp += 1e-3
         worker.observe(query(Q0, x_hold, stamp))

@@ -18,6 +18,7 @@ from uosc_ros.config import ControllerConfig, load_controller_config
 from uosc_ros.core.reaction import Reaction, ReactionQuery
 from uosc_ros.experiments.recovery import load_recovery_spec, run
 from uosc_ros.experiments.robots import arm_model
+from uosc_ros.reactions import sources as sources_module
 from uosc_ros.reactions.plan_clock import FixedLatency
 from uosc_ros.reactions.recovery_policy import RecoveryPolicy
 from uosc_ros.reactions.sources import InlineRecovery
@@ -150,6 +151,8 @@ def _triangle_elbow(what_ifs: bool) -> tuple[float, float, InlineRecovery]:
 
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(InlineRecovery, '__init__', keep)
+        if not what_ifs:  # nor the rest plans early in a motion: the first plan from scratch
+            patch.setattr(sources_module, 'take_what_if', lambda *args: None)
         result = run(case, row, arm_model(case.scenario.robot), FixedLatency(0.1), None, 1e-3)
     return result.rms, result.final, sources[0]
 

@@ -279,8 +279,8 @@ MUTATIONS = (
         'worker-moving-arm',
         'worker: a moving arm is precomputed',
         WORKER,
-        '        if np.max(np.abs(query.v)) > self.v_tol:',
-        '        if False:',
+        '        if self.moving:  # what-if plans along the motion',
+        '        if False:  # what-if plans along the motion',
         (T_WORKER + 'test_a_moving_arm_is_not_precomputed',),
     ),
     Mutation(
@@ -326,6 +326,14 @@ MUTATIONS = (
         '                taken = take_what_if(r, query, self.moving)',
         '                taken = None',
         (T_WHATIF + 'test_a_failure_mid_triangle_is_recovered_through_its_what_if_plan',),
+    ),
+    Mutation(
+        'worker-rest-dwell',
+        "worker: a motion's turning point is precomputed as a rest",
+        WORKER,
+        '        if query.stamp - self._rest_since < REST_DWELL:',
+        '        if False:',
+        (T_WORKER + 'test_a_moving_arm_is_not_precomputed',),
     ),
     Mutation(
         'worker-close',

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from uosc_ros.core.reaction import Reaction, ReactionQuery
-from uosc_ros.reactions.what_if import moving
 
 ANCHOR_WINDOW = 0.2  # [s] how late a failure may be known for a precomputed plan to be taken
 # Tolerances (× q_tol, q̇_tol: 0.3 rad, 7.5 rad/s by default) within which the failed joints'
@@ -63,13 +62,11 @@ def qp_alone_stands(r: Reaction | None, query: ReactionQuery, x_tol: float) -> b
     (:mod:`~uosc_ros.reactions.recovery_choice`), for the hand target of ``query`` (within
     ``x_tol`` [m]) and a posture within ``OFF_PLAN_BASIN`` × ``Q_TOL`` of it: it stands
     however late the failure is known, since the QP alone is what ran meanwhile on the
-    healthy joints' side (no plan to re-time, nothing to solve from scratch). While the arm
-    moves (a trajectory: its target moves with it) the posture alone decides."""
+    healthy joints' side (no plan to re-time, nothing to solve from scratch)."""
     if r is None or r.choice is None or r.choice.use_plan:
         return False
     near = float(np.max(np.abs(r.q - query.q))) <= OFF_PLAN_BASIN * Q_TOL
-    same_target = float(np.linalg.norm(r.x - query.x)) <= x_tol
-    return near and (same_target or moving(query.v, query.unactuated))
+    return near and float(np.linalg.norm(r.x - query.x)) <= x_tol
 
 
 def locate_late(

@@ -36,6 +36,7 @@ from uosc_ros.reactions.plan_clock import METER, PlanClock, WallClock, Work
 from uosc_ros.reactions.policy import ReactionPolicy, TargetPreview
 from uosc_ros.reactions.recovery_policy import RecoveryPolicy
 from uosc_ros.reactions.what_if import (
+    REST_DWELL,
     WhatIfRotation,
     moving,
     ranked_qp_alone,
@@ -115,6 +116,7 @@ class InlineRecovery(ReactionSource):
         self.what_ifs: dict[bytes, Reaction] = {}  # the newest arrived, per failure
         self._at_rest: dict[bytes, Reaction] = {}  # the worker's precomputation at rest
         self.moving = False  # the arm moved at the last healthy look (every OBSERVE_EVERY)
+        self._rest_since: float | None = -np.inf  # stamp since which the arm rests
 
     @property
     def waiting(self) -> bool:
@@ -138,8 +140,12 @@ class InlineRecovery(ReactionSource):
             return
         self.moving = not at_rest  # the worker's last healthy look
         if at_rest:
-            self._rest = _copy(query)
+            if self._rest_since is None:
+                self._rest_since = query.stamp
+            if query.stamp - self._rest_since >= REST_DWELL:  # as the worker precomputes
+                self._rest = _copy(query)
             return
+        self._rest_since = None
         skip = {k for k, r in self._at_rest.items() if ranked_qp_alone(r)}
         unactuated = self.rotation.due(query.stamp, skip)
         if unactuated is None:

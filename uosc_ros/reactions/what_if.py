@@ -11,9 +11,10 @@ joint's previous plan). At a failure while moving, the newest what-if plan of th
 joint, at most ``WHATIF_AGE`` old and started within ``WHATIF_BASIN`` of the posture, is
 taken at once re-timed to the failure (:func:`take_what_if`) and re-planned from the
 measured state at once; its feedback holds the arm meanwhile. A plan is at most one
-rotation plus its solve time old (7 joints: ≈ 0.8 s); offline, taking one that old costs the
-elbow's triangle 2.1 against 1.1 cm RMS for a fresh one (docs/recovery.md § "A failure while
-moving").
+rotation plus its solve time old (offline ≈ 0.7 s; live, both nodes on two cores, the
+niced worker's refreshes take ≈ 0.3 s: ≈ 1.1 s); offline, a plan that old still recovers the
+elbow mid-triangle (docs/recovery.md § 10). The rest is precomputed again only after
+``REST_DWELL`` at rest, so a motion's turning points do not start a batch of ranked plans.
 """
 
 from __future__ import annotations
@@ -29,6 +30,10 @@ MOVING_SPEED = 0.05  # [rad/s] the arm moves: at rest plans are ranked, moving o
 WHATIF_PERIOD = 0.1  # [s] between two what-if requests (one joint each, in turn)
 WHATIF_ITERATIONS = 3  # box-FDDP iterations of a refresh (warm-started)
 WHATIF_AGE = 1.5  # [s] the oldest what-if plan a failure takes
+# [s] at rest this long before the rest is precomputed again: a motion's turning points
+# (the triangle's corners) are no rest, and a batch of ranked plans started there would
+# keep the worker from the what-if plans for seconds
+REST_DWELL = 0.5
 WHATIF_BASIN = 0.5  # [rad] its start posture's largest joint difference to the failure's
 
 

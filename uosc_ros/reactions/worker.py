@@ -57,6 +57,7 @@ from uosc_ros.reactions.late_failure import (
     qp_alone_stands,
 )
 from uosc_ros.reactions.what_if import (
+    REST_DWELL,
     WhatIfRotation,
     moving,
     ranked_qp_alone,
@@ -134,6 +135,7 @@ class ReactionWorker:
         self.replan_latency: deque[float] = deque(maxlen=200)  # [s] request → arrival (sim)
         self.rotation = WhatIfRotation(self._singles if self.recovery else [])
         self.moving = False  # the arm moved at the last healthy look (every OBSERVE_EVERY)
+        self._rest_since: float | None = -np.inf  # stamp since which the arm rests
 
     # -- the pipe --------------------------------------------------------------------------
 
@@ -191,12 +193,20 @@ class ReactionWorker:
             return
         self._drain()
         self.moving = bool(np.max(np.abs(query.v)) > self.v_tol)
-        if np.max(np.abs(query.v)) > self.v_tol:  # moving: what-if plans along the motion
+        if self.moving:  # what-if plans along the motion
+            self._rest_since = None
+            if self._pending:  # the precomputation at rest is stale: drop what is queued
+                self._send(Batch(()))
+                self._pending.clear()
             qp_alone = {k for k, r in self.ready.items() if ranked_qp_alone(r)}
             unactuated = self.rotation.due(query.stamp, qp_alone)
             if unactuated is not None:
                 self._send(WhatIf(Job.of(unactuated, query, False)))
             return
+        if self._rest_since is None:
+            self._rest_since = query.stamp
+        if query.stamp - self._rest_since < REST_DWELL:
+            return  # a turning point of a motion is no rest
         if self._pending or query.stamp - self._batch_stamp < self.refresh_period:
             return
         stale = [u for u in self.singles() if not self._fresh(u.tobytes(), query)]

@@ -129,7 +129,7 @@ class RecoveryPolicy:
     def what_if(self, query: ReactionQuery, preview: TargetPreview | None = None) -> Reaction:
         """A what-if plan while the healthy arm moves: the failure of ``query.unactuated``
         assumed at ``query.stamp`` from its state. The session of that failure is re-timed to
-        now and refreshed from this state (``replan_iterations``, warm-started:
+        now and refreshed from this state (``WHATIF_ITERATIONS``, warm-started:
         :meth:`RecoverySession.refresh`); without a session, or with one that has no plan or
         whose refresh fails, a session is started from here (``MOVING_ITERATIONS``,
         unranked, as a failure while moving). Kept fresh along a motion, it is the plan a

@@ -37,11 +37,9 @@ REST_DWELL = 0.5
 WHATIF_BASIN = 0.5  # [rad] its start posture's largest joint difference to the failure's
 
 
-def moving(v: np.ndarray, unactuated: np.ndarray | None = None) -> bool:
-    """The arm moves (``MOVING_SPEED``); with ``unactuated``, its healthy joints (a failed
-    joint swinging before the failure was known is no motion of the arm's)."""
-    speed = np.abs(v) if unactuated is None else np.abs(v[~np.asarray(unactuated, dtype=bool)])
-    return float(np.max(speed, initial=0.0)) > MOVING_SPEED
+def moving(v: np.ndarray) -> bool:
+    """The arm moves (``MOVING_SPEED``)."""
+    return float(np.max(np.abs(v), initial=0.0)) > MOVING_SPEED
 
 
 def single_failures(config: ControllerConfig) -> list[np.ndarray]:

@@ -30,7 +30,7 @@ from uosc_ros.reactions.what_if import (
     WhatIfRotation,
     take_what_if,
 )
-from uosc_ros.reactions.worker import ReactionWorker
+from uosc_ros.reactions.worker import OBSERVE_EVERY, ReactionWorker
 
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # [rad]
 ELBOW = 3
@@ -201,6 +201,9 @@ def test_the_worker_keeps_what_if_plans_along_a_motion_and_a_failure_takes_one()
         assert key in worker.ready, worker.diagnostics()
         made = worker.ready[key]
         assert made.stamp > 0.0 and np.max(np.abs(made.v)) > 0.05
+        # A rest job under way when the motion began answers after the what-ifs: not kept.
+        worker._keep(dataclasses.replace(made, stamp=made.stamp - 0.5, v=np.zeros(7)))
+        assert worker.ready[key] is made
         stamp = made.stamp + 0.2
         reaction = worker.request(moving_query(elbow()))
         assert reaction is not None and reaction.recovery_plan is not None
@@ -212,6 +215,15 @@ def test_the_worker_keeps_what_if_plans_along_a_motion_and_a_failure_takes_one()
             stamp += 1e-3
             worker.refresh(moving_query(elbow()))
         assert worker.replans_sent == 1
+        # The arm restarts on a new time base: the plans of the old one are forgotten and
+        # the rotation asks again at once.
+        sent = worker.rotation.sent
+        stamp = 1e-3
+        for _ in range(OBSERVE_EVERY):
+            stamp += 1e-3
+            worker.observe(moving_query(healthy))
+        assert all(r.stamp <= stamp for r in worker.ready.values())
+        assert worker.rotation.sent == sent + 1
     finally:
         worker.close()
 

@@ -159,6 +159,14 @@ class ReactionQuery:
     unactuated: np.ndarray  # bool (k,) the failed joints
     stamp: float  # [s]
 
+    def copy(self, unactuated: np.ndarray | None = None) -> ReactionQuery:
+        """A query that outlives the tick (the core's buffers are reused), for the failure
+        of ``unactuated`` if given."""
+        posture = None if self.posture is None else np.array(self.posture, dtype=float)
+        una = self.unactuated if unactuated is None else unactuated
+        return ReactionQuery(self.q.copy(), self.v.copy(), self.x.copy(), posture,
+                             np.array(una, dtype=bool), self.stamp)  # fmt: skip
+
 
 class ReactionSource(Protocol):
     """Where the core's fault reactions come from; none of the calls may block the tick for

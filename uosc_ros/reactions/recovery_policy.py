@@ -90,13 +90,7 @@ class RecoveryPolicy:
         una = np.array(query.unactuated, dtype=bool)
         key = una.tobytes()
         held = np.array(query.x, dtype=float)
-
-        def targets(t: float) -> np.ndarray:
-            return held if preview is None else preview(t).x
-
-        def task_targets(t: float) -> TaskTarget:
-            return TaskTarget(held) if preview is None else preview(t)
-
+        targets, task_targets = _aims(held, preview)
         moving = is_moving(v)  # a failure while moving: a short first plan, unranked
         previous = self.sessions.get(key)
         hint = None
@@ -140,10 +134,7 @@ class RecoveryPolicy:
         if session is None or session.plan is None:
             return self.start(query, preview)
         held = np.array(query.x, dtype=float)
-
-        def targets(t: float) -> np.ndarray:
-            return held if preview is None else preview(t).x
-
+        targets = _aims(held, preview)[0]
         q, v = np.array(query.q, dtype=float), np.array(query.v, dtype=float)
         result = session.refresh(q, v, query.stamp, targets, WHATIF_ITERATIONS)
         if result.plan is None:
@@ -249,3 +240,18 @@ class RecoveryPolicy:
         return Reaction(key, np.array(q), np.array(v), np.array(x), stamp, None, choice,
                         time.perf_counter() - begin, recovery_plan=recovery_plan,
                         recovery=note)  # fmt: skip
+
+
+def _aims(
+    held: np.ndarray, preview: TargetPreview | None
+) -> tuple[Callable[[float], np.ndarray], Callable[[float], TaskTarget]]:
+    """The hand target at time t as a point and as a ``TaskTarget``: the preview's, or
+    ``held`` at every time without one."""
+
+    def targets(t: float) -> np.ndarray:
+        return held if preview is None else preview(t).x
+
+    def task_targets(t: float) -> TaskTarget:
+        return TaskTarget(held) if preview is None else preview(t)
+
+    return targets, task_targets

@@ -135,7 +135,7 @@ class InlineRecovery(ReactionSource):
             self.rotation.answered(arrived.stamp)
         at_rest = not moving(query.v)
         if at_rest and self._rest is None:  # the first state at rest (the worker's first batch)
-            self._rest = _copy(query)
+            self._rest = query.copy()
         if self._ticks % OBSERVE_EVERY:
             return
         self.moving = not at_rest  # the worker's last healthy look
@@ -143,7 +143,7 @@ class InlineRecovery(ReactionSource):
             if self._rest_since is None:
                 self._rest_since = query.stamp
             if query.stamp - self._rest_since >= REST_DWELL:  # as the worker precomputes
-                self._rest = _copy(query)
+                self._rest = query.copy()
             return
         self._rest_since = None
         skip = {k for k, r in self._at_rest.items() if ranked_qp_alone(r)}
@@ -156,7 +156,7 @@ class InlineRecovery(ReactionSource):
             self.rotation.answered(query.stamp)  # the worker skips it: the QP alone stands
             return
         before = METER.read()  # the worker's what-if request of this tick
-        asked = replace(_copy(query), unactuated=unactuated.copy())
+        asked = query.copy(unactuated)
         reaction = self.policy.what_if(asked, self.preview)
         work = METER.read() - before
         self._what_if = (self._arrival(query.stamp, reaction.compute_time, work), reaction)
@@ -247,10 +247,3 @@ class InlineRecovery(ReactionSource):
                 self._pending = (self._arrival(query.stamp, took, work), replanned)
             self._next = query.stamp + self.period
         return newer
-
-
-def _copy(query: ReactionQuery) -> ReactionQuery:
-    """A query that outlives the tick (the core's buffers are reused)."""
-    posture = None if query.posture is None else query.posture.copy()
-    return ReactionQuery(query.q.copy(), query.v.copy(), query.x.copy(), posture,
-                         query.unactuated.copy(), query.stamp)  # fmt: skip

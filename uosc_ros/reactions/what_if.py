@@ -80,6 +80,11 @@ class WhatIfRotation:
                 return unactuated
         return None
 
+    def restart(self) -> None:
+        """A new time base: the next request may go now, none is awaited."""
+        self._last = -np.inf
+        self.in_flight = None
+
     def answered(self, stamp: float) -> None:
         """The request of ``stamp`` was answered (the next may go)."""
         if self.in_flight is not None and stamp >= self.in_flight:

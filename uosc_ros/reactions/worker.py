@@ -120,6 +120,7 @@ class ReactionWorker:
         self._pending: dict[bytes, float] = {}  # key → stamp of the outstanding request
         self._batch_stamp = -np.inf
         self._ticks = 0
+        self._seen = -np.inf  # [s] the stamp of the last look
         self.batches = 0  # precompute batches sent
         self.last_miss = ''  # why the last failure found no usable precomputed reaction
         self.reconfigured = 0  # configurations sent since start
@@ -146,7 +147,7 @@ class ReactionWorker:
                 if isinstance(msg, WhatIfPlanned):
                     self.rotation.answered(msg.stamp)
                     if msg.reaction is not None:
-                        self.ready[msg.key] = msg.reaction
+                        self._keep(msg.reaction)
                     continue
                 if isinstance(msg, Replanned):
                     if self._replan_out == msg.stamp:
@@ -155,11 +156,18 @@ class ReactionWorker:
                         self._replanned[msg.key] = msg.reaction
                     continue
                 r = msg
-                self.ready[r.key] = r
+                self._keep(r)
                 if self._pending.get(r.key, np.inf) <= r.stamp:
                     del self._pending[r.key]
         except (EOFError, OSError):
             pass  # the worker died: no more plans, the QP alone runs
+
+    def _keep(self, r: Reaction) -> None:
+        """Keep ``r`` unless a reaction from a later state is already kept: a rest job
+        under way when the arm began to move answers after the what-ifs that followed it."""
+        kept = self.ready.get(r.key)
+        if kept is None or kept.stamp <= r.stamp:
+            self.ready[r.key] = r
 
     def _send(self, msg: ToChild) -> None:
         try:
@@ -192,6 +200,9 @@ class ReactionWorker:
         if self._ticks % OBSERVE_EVERY:
             return
         self._drain()
+        if query.stamp < self._seen:
+            self._new_timeline()
+        self._seen = query.stamp
         self.moving = bool(np.max(np.abs(query.v)) > self.v_tol)
         if self.moving:  # what-if plans along the motion
             self._rest_since = None
@@ -218,6 +229,15 @@ class ReactionWorker:
         for job in jobs:
             self._pending[job.key] = query.stamp
         self._send(Batch(jobs))
+
+    def _new_timeline(self) -> None:
+        """The clock went back (an arm restarted on a new time base): what was planned
+        and when belongs to the old one."""
+        self.ready.clear()
+        self._pending.clear()
+        self._rest_since = None
+        self._batch_stamp = -np.inf
+        self.rotation.restart()
 
     def _fresh(self, key: bytes, query: ReactionQuery) -> bool:
         r = self.ready.get(key)

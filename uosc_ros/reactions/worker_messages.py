@@ -35,9 +35,9 @@ class Job:
     @classmethod
     def of(cls, unactuated: np.ndarray, query: ReactionQuery, urgent: bool) -> Job:
         """The job of a failure of ``unactuated`` from the state of ``query`` (copied)."""
-        posture = None if query.posture is None else np.array(query.posture)
-        return cls(unactuated.tobytes(), unactuated.copy(), query.q.copy(), query.v.copy(),
-                   query.x.copy(), posture, query.stamp, urgent)  # fmt: skip
+        q = query.copy(unactuated)
+        return cls(q.unactuated.tobytes(), q.unactuated, q.q, q.v, q.x, q.posture, q.stamp,
+                   urgent)  # fmt: skip
 
     def query(self) -> ReactionQuery:
         return ReactionQuery(self.q, self.v, self.x, self.posture, self.unactuated, self.stamp)

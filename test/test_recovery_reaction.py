@@ -22,7 +22,7 @@ from uosc_ros.core.reaction import Reaction, ReactionChoice, ReactionQuery
 from uosc_ros.core.recovery_plan import RecoveryPlan
 from uosc_ros.emulator.arm import ArmEmulator
 from uosc_ros.emulator.config import EmulatorConfig
-from uosc_ros.factory import build_core
+from uosc_ros.factory import build_core, build_stack
 from uosc_ros.model import RobotModel
 from uosc_ros.reactions.equilibrium import EquilibriumQuery
 from uosc_ros.reactions.late_failure import OFF_PLAN_BASIN, Q_TOL, X_TOL, qp_alone_stands
@@ -401,3 +401,50 @@ def test_a_reaction_predicted_to_miss_plans_to_another_equilibrium(
     assert reaction.recovery_plan is not None and reaction.choice is not None
     assert reaction.choice.use_plan and reaction.choice.rms_plan < 0.02
     assert reaction.recovery is not None and reaction.recovery.e_star == first.e_star
+
+
+def test_a_restore_after_a_recovery_ramps_back_to_the_nominal_law() -> None:
+    """The defaults' stack (supervisor, core, inline recovery), the shoulder pitch failed at
+    q₀ (announced one tick late) and restored 2.5 s later, once recovered: the command of
+    every joint moves by at most ``torque_rate_limit`` · dt per tick across the restore (the
+    reaction's law and the nominal one differ by 14.5 N·m on the shoulder pitch: one step
+    without the ramp), the emulator's hand stays within 2 mm of where it was, and 1 s later
+    the nominal law passes through unramped."""
+    config = load_controller_config()
+    stack = build_stack(config, reactions='inline')
+    stack.warm_up()
+    assert isinstance(stack.core.reactions, InlineRecovery)
+    stack.core.reactions.clock = FixedLatency(0.05)
+    sup, model = stack.supervisor, stack.core.model
+    emu = ArmEmulator(EmulatorConfig(initial_q=tuple(Q0), watchdog_steps=0))
+    names, joint, dt = list(config.joints), 0, 1e-3
+    fail, restore, end = 300, 2800, 3800
+    step = config.supervisor.torque_rate_limit * dt
+    mask, last, hand_before = np.zeros(7), np.zeros(7), np.zeros(3)
+    cmd = None
+    try:
+        for i in range(end):
+            if i == fail:
+                emu.fail_joint(names[joint])
+            if i == restore:
+                emu.fail_joint(names[joint], False)
+            if i in (fail + 1, restore + 1):
+                mask[joint] = float(i == fail + 1)
+                sup.on_fault_mask(mask)
+            m = emu.measure()
+            cmd = sup.on_joint_state(names, m.q, m.v, i * dt, m.effort)
+            assert cmd is not None
+            if i == restore:
+                hand_before = model.ee_position(m.q)
+            if restore <= i <= restore + 200:
+                assert np.max(np.abs(cmd.tau - last)) <= step + 1e-9, i
+                drift = np.linalg.norm(model.ee_position(m.q) - hand_before)
+                assert drift <= 2e-3, (i, drift)
+            last = cmd.tau.copy()
+            emu.set_command(cmd.tau)
+            emu.step()
+    finally:
+        emu.close()
+        stack.close()
+    assert cmd is not None and not cmd.ramping and cmd.output is not None
+    np.testing.assert_allclose(cmd.tau, cmd.output.tau, rtol=0.0, atol=1e-12)

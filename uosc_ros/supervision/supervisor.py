@@ -15,8 +15,9 @@ what it returns, so every safety rule below is testable without ROS:
   the control law, a QP fallback persisting ``qp_fail_ticks`` ticks — latch safe mode until
   :meth:`ControllerSupervisor.reset`.
 - Every transition (start-up from zero torque, control ↔ safe mode, mode switch, the core
-  dropping the task) starts a ramp: the command moves towards its target by at most
-  ``torque_rate_limit · tick_period`` per tick until it has caught up. Between transitions
+  dropping the task, a failed joint restored or released) starts a ramp: the command moves
+  towards its target by at most ``torque_rate_limit · tick_period`` per tick until it has
+  caught up. Between transitions
   the control law passes through unchanged, so the published prediction of eq. 25 stays
   exact. A joint that has just become un-actuated gets 0 N·m at once, not after a ramp.
 - Failed joints come from the announced ``fault_mask``, the momentum-residual detector, or
@@ -213,7 +214,7 @@ class ControllerSupervisor:
         except MalformedInputError:
             self._reject(InputProblem.FAULT_MASK_VALUES)
             return False
-        self.core.set_fault_mask(self.faults.combined())
+        self._apply_mask()
         return True
 
     def tick_missed(self, count: int = 1) -> Command | None:
@@ -261,7 +262,7 @@ class ControllerSupervisor:
         self._latched = None
         self._qp_fail = 0
         if self.faults.reset():
-            self.core.set_fault_mask(self.faults.combined())
+            self._apply_mask()
             was = True
         return was
 
@@ -429,7 +430,17 @@ class ControllerSupervisor:
 
     def _observe(self, tau_sent: np.ndarray, stamp: float) -> None:
         if self.faults.observe(self.core.state, tau_sent, stamp) is not None:
-            self.core.set_fault_mask(self.faults.combined())
+            self._apply_mask()
+
+    def _apply_mask(self) -> None:
+        """Give the core the combined mask. A joint actuated again (restored by the drives,
+        released by ``reset``) starts the transition ramp: its torque returns from the
+        0 N·m it had and the others from the reaction's law, not in one step (a shoulder
+        pitch restored after its recovery: 5–15 N·m in one tick without the ramp)."""
+        before = self.core.actuation.unactuated.copy()
+        self.core.set_fault_mask(self.faults.combined())
+        if np.any(before & ~self.core.actuation.unactuated):
+            self._ramping = True
 
     def _latched_command(self, stamp: float) -> Command:
         tau = self._finish(self.core.safe_torque(), 1, LATCHED)

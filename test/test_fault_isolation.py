@@ -24,6 +24,8 @@ from uosc_ros.resources import urdf_path
 T_FAIL = 0.3
 SHLAT = COMAN_JOINTS.index('RShLat')
 SHSAG = COMAN_JOINTS.index('RShSag')
+SHYAW = COMAN_JOINTS.index('RShYaw')
+ELBOW = COMAN_JOINTS.index('RElbj')
 PUSH = (6.0, -12.0, 9.0)  # [N], 16.2 N
 MIMIC = (9.3, 1.06, -19.4)  # [N] at q0: the residual of a lost RShSag holding 4.7 N·m
 
@@ -438,3 +440,69 @@ def test_a_restored_or_released_joint_waits_for_its_residual(model: RobotModel) 
         assert isolator.classify(z, c, state).pattern is ResidualPattern.QUIET, release
         isolator.classify(np.zeros(model.nv), c, state)  # back under its threshold
         assert isolator.classify(z, c, state).pattern is ResidualPattern.JOINT_FAILURE
+
+
+def test_a_push_the_rows_barely_see_is_fitted_within_the_force_bound(model: RobotModel) -> None:
+    """A tick of the 10-minute false-alarm run (seed 0, 246.59 s: RElbj announced failed,
+    RShSag resting on its stop, a 7.9 N push at the hand, the wrist spinning): the five
+    evidence rows barely see one direction of a hand force, and the least-squares force of
+    every row's residual (NumPy's, unconstrained) is 57 N, past ``max_hand_force``, while
+    RShYaw alone is over its threshold, opposed to its command. Read as "no push fits", that
+    tick was a RShYaw failure, and 26 such ticks latched the healthy joint. The fit within
+    the bound explains the residual as a push (every misfit ≤ 1). Breaking the bound (the
+    unconstrained fit, then its norm checked): JOINT_FAILURE of RShYaw."""
+    config = DetectionConfig()
+    isolator = FaultIsolator(model.nv, config, model.limits, noise_gain(config, DT), DT)
+    state = model.new_state()
+    q = np.array([1.606, -3.135, 0.009, -1.96, 0.26, -0.026, 0.054])
+    v = np.array([0.007, 0.49, -0.794, 3.335, -0.175, -5.551, 0.02])
+    model.update(state, q, v)
+    c = np.array([140.0, 3.619, 3.467, 0.0, -0.208, -1.106, -0.049])
+    z = np.array([-164.063, -1.158, -2.946, -0.147, -0.031, 0.785, -0.047])
+    isolator.dynamics[:] = [8.5, 0.974, 2.837, 5.395, 0.331, 1.44, 0.098]
+    isolator.announced[ELBOW] = True
+    isolator.classify(z, c, state)  # RShSag arrives at its stop: the impact hold
+    isolator.hold_left = 0  # long over in the run
+    decision = isolator.classify(z, c, state)
+    evidence, theta = isolator.evidence, isolator.threshold
+    assert list(np.flatnonzero(evidence)) == [1, 2, 4, 5, 6]  # RShSag on its stop
+    over = np.flatnonzero(evidence & (np.abs(z) > theta))
+    assert list(over) == [SHYAW] and z[SHYAW] * c[SHYAW] < 0.0
+    weighted = state.J[:, evidence].T / theta[evidence, None]
+    free, *_ = np.linalg.lstsq(weighted, z[evidence] / theta[evidence], rcond=None)
+    assert np.linalg.norm(free) > config.max_hand_force
+    assert decision.pattern is ResidualPattern.EXTERNAL_FORCE
+    assert np.linalg.norm(decision.force) <= config.max_hand_force * (1.0 + 1e-9)
+    fitted = state.J[:, evidence].T @ decision.force
+    assert np.max(np.abs(z[evidence] - fitted) / theta[evidence]) <= 1.0
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_the_bounded_force_is_the_least_squares_force_within_the_ball(seed: int) -> None:
+    """``kernels.bounded_force`` against SciPy's SLSQP on min |W F − y|² subject to |F| ≤
+    F_max, for rows that see one direction of a force 100 times less than the others: the
+    same force to 1e-4 N, and the unconstrained solution where it lies inside."""
+    from scipy.optimize import minimize
+
+    from uosc_ros.detection.kernels import bounded_force
+
+    rng = np.random.default_rng(seed)
+    u, _ = np.linalg.qr(rng.normal(size=(5, 3)))
+    basis, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    weighted = u @ np.diag([0.3, 0.1, 0.001]) @ basis.T  # W: 5 rows, 3 force components
+    y = weighted @ rng.normal(0.0, 10.0, 3) + rng.normal(0.0, 0.3, 5)
+    gram, rhs = weighted.T @ weighted, weighted.T @ y
+    for max_force in (36.0, 1e6):
+        out = np.zeros(3)
+        bounded_force(gram, rhs, max_force, out)
+        reference = minimize(
+            lambda f: float(np.sum((weighted @ f - y) ** 2)),
+            np.zeros(3),
+            method='SLSQP',
+            constraints=({'type': 'ineq', 'fun': lambda f, m=max_force: m * m - f @ f},),
+            options={'ftol': 1e-14, 'maxiter': 500},
+        ).x
+        if max_force > 1e5:
+            reference = np.linalg.lstsq(weighted, y, rcond=None)[0]
+        assert np.linalg.norm(out) <= max_force * (1.0 + 1e-9)
+        np.testing.assert_allclose(out, reference, atol=1e-4 * max(1.0, np.linalg.norm(reference)))

@@ -33,6 +33,7 @@ from uosc_ros.reactions.rollout import RolloutError
 from uosc_ros.reactions.sources import InlineRecovery
 from uosc_ros.reactions.worker import ReactionWorker
 from uosc_ros.supervision.diagnostics import LoopStatistics, SupervisorDiagnostics
+from uosc_ros.supervision.ramp import RESTORE_TICKS
 from uosc_ros.types import TaskTarget, TickStatus
 
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # [rad]
@@ -403,13 +404,15 @@ def test_a_reaction_predicted_to_miss_plans_to_another_equilibrium(
     assert reaction.recovery is not None and reaction.recovery.e_star == first.e_star
 
 
-def test_a_restore_after_a_recovery_ramps_back_to_the_nominal_law() -> None:
+def test_a_restore_after_a_recovery_blends_back_to_the_nominal_law() -> None:
     """The defaults' stack (supervisor, core, inline recovery), the shoulder pitch failed at
-    q₀ (announced one tick late) and restored 2.5 s later, once recovered: the command of
-    every joint moves by at most ``torque_rate_limit`` · dt per tick across the restore (the
-    reaction's law and the nominal one differ by 14.5 N·m on the shoulder pitch: one step
-    without the ramp), the emulator's hand stays within 2 mm of where it was, and 1 s later
-    the nominal law passes through unramped."""
+    q₀ (announced one tick late) and restored 2.5 s later, once recovered. The reaction's
+    law and the nominal one differ by up to 14.5 N·m on a joint: the core's output jumps once.
+    Across the restore no joint's command moves by more than ``torque_rate_limit`` · dt plus
+    the law's own largest change in the other ticks (one 14.5 N·m step without it),
+    the emulator's hand
+    stays within 2 mm of where it was, and within ``RESTORE_TICKS`` the command is the law
+    again, to the bit."""
     config = load_controller_config()
     stack = build_stack(config, reactions='inline')
     stack.warm_up()
@@ -418,10 +421,10 @@ def test_a_restore_after_a_recovery_ramps_back_to_the_nominal_law() -> None:
     sup, model = stack.supervisor, stack.core.model
     emu = ArmEmulator(EmulatorConfig(initial_q=tuple(Q0), watchdog_steps=0))
     names, joint, dt = list(config.joints), 0, 1e-3
-    fail, restore, end = 300, 2800, 3800
+    fail, restore, end = 300, 2800, 3000
     step = config.supervisor.torque_rate_limit * dt
-    mask, last, hand_before = np.zeros(7), np.zeros(7), np.zeros(3)
-    cmd = None
+    mask, hand_before = np.zeros(7), np.zeros(3)
+    sent, law = [], []
     try:
         for i in range(end):
             if i == fail:
@@ -433,18 +436,24 @@ def test_a_restore_after_a_recovery_ramps_back_to_the_nominal_law() -> None:
                 sup.on_fault_mask(mask)
             m = emu.measure()
             cmd = sup.on_joint_state(names, m.q, m.v, i * dt, m.effort)
-            assert cmd is not None
+            assert cmd is not None and cmd.output is not None
             if i == restore:
                 hand_before = model.ee_position(m.q)
-            if restore <= i <= restore + 200:
-                assert np.max(np.abs(cmd.tau - last)) <= step + 1e-9, i
+            if i >= restore:
                 drift = np.linalg.norm(model.ee_position(m.q) - hand_before)
                 assert drift <= 2e-3, (i, drift)
-            last = cmd.tau.copy()
+            sent.append(cmd.tau.copy())
+            law.append(cmd.output.tau.copy())
             emu.set_command(cmd.tau)
             emu.step()
     finally:
         emu.close()
         stack.close()
-    assert cmd is not None and not cmd.ramping and cmd.output is not None
-    np.testing.assert_allclose(cmd.tau, cmd.output.tau, rtol=0.0, atol=1e-12)
+    tau, out = np.array(sent), np.array(law)
+    law_steps = np.max(np.abs(np.diff(out[restore:], axis=0)), axis=1)
+    assert law_steps.max() > 5.0 * step  # the law itself jumps: the blend has work to do
+    smooth = np.sort(law_steps)[-2]  # the law's own change per tick, its one jump left out
+    assert np.max(np.abs(np.diff(tau[restore:], axis=0))) <= step + smooth + 1e-9
+    np.testing.assert_array_equal(
+        tau[restore + 1 + RESTORE_TICKS :], out[restore + 1 + RESTORE_TICKS :]
+    )

@@ -13,8 +13,11 @@ normalised residual ζ = z / θ, each tick is one of (``ResidualPattern``), trie
    cannot lose more than it was asked for; a push on one joint need not oppose the command)
    — and a hand force does not explain z as well (next item).
 3. ``EXTERNAL_FORCE``: z ≈ Jᵀ F, a force at the hand: F̂ is the weighted least-squares force
-   (rows scaled by 1/θ); it explains z when every |ζ_j − (Jᵀ F̂)_j / θ_j| ≤ 1 and |F̂| ≤
-   ``max_hand_force``. When both explain z, the failure of joint i is preferred only if its
+   (rows scaled by 1/θ) within the ball |F| ≤ ``max_hand_force`` (``kernels.bounded_force``:
+   where the evidence rows barely see one direction of a force, the unconstrained fit
+   swings far along it from tick to tick, past the bound, while a push inside it fits as
+   well); it explains z when every |ζ_j − (Jᵀ F̂)_j / θ_j| ≤ 1. When both explain z, the
+   failure of joint i is preferred only if its
    misfit (the largest |ζ_j|, j ≠ i) is smaller than the force's by ``isolation_margin``:
    where a joint's residual direction lies (almost) in the span of Jᵀ, a push and that
    joint's failure look the same, and then only a force larger than any expected push tells

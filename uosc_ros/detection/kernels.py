@@ -110,6 +110,35 @@ def solve3(m: np.ndarray, b: np.ndarray, out: np.ndarray) -> bool:
     return True
 
 
+@kernel(example=lambda: (np.eye(3), np.full(3, 40.0), 36.0, np.zeros(3)))
+def bounded_force(gram: np.ndarray, rhs: np.ndarray, max_force: float, out: np.ndarray) -> None:
+    """The least-squares hand force of the normal equations gram F = rhs within the ball
+    |F| ≤ ``max_force`` [N]: the unconstrained solution where it lies inside, else the
+    ridge solution (gram + μ I) F = rhs whose norm is ``max_force`` (|F(μ)| decreases in
+    μ; bisection on μ ∈ [0, |rhs| / max_force], where |F| ≤ |rhs| / μ). Where the evidence
+    rows barely see one direction of a force, the unconstrained fit swings far along it
+    from tick to tick; whether some push that could happen explains z is this fit's
+    question."""
+    solve3(gram, rhs, out)
+    norm = np.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2])
+    if norm <= max_force:
+        return
+    shifted = gram.copy()
+    lo, hi = 0.0, np.sqrt(rhs[0] * rhs[0] + rhs[1] * rhs[1] + rhs[2] * rhs[2]) / max_force
+    for _ in range(50):  # relative width 1e-15 of the bracket
+        mu = 0.5 * (lo + hi)
+        for a in range(3):
+            shifted[a, a] = gram[a, a] + mu
+        solve3(shifted, rhs, out)
+        if out[0] * out[0] + out[1] * out[1] + out[2] * out[2] > max_force * max_force:
+            lo = mu
+        else:
+            hi = mu
+    for a in range(3):
+        shifted[a, a] = gram[a, a] + hi
+    solve3(shifted, rhs, out)
+
+
 def _normal_example() -> tuple[object, ...]:
     z, _, theta, jac, _ = isolate_example()[:5]
     rows = np.arange(K)  # every row evidence
@@ -176,12 +205,12 @@ def isolate(
     rhs = np.zeros(3)
     normal_equations(z, theta, jac, rows, (zr, jw, gram, rhs))
     force = np.zeros(3)
-    solve3(gram, rhs, force)
+    bounded_force(gram, rhs, max_force, force)
     misfit = 0.0
     for col in range(n):
         misfit = max(misfit, abs(zr[col] - (jw[0, col] * force[0] + jw[1, col] * force[1]
                                             + jw[2, col] * force[2])))  # fmt: skip
-    push = misfit <= 1.0 and np.sqrt(np.sum(force * force)) <= max_force
+    push = misfit <= 1.0
     # 2. One joint alone over its threshold, with the signature of lost torque.
     over = -1
     count = 0

@@ -77,3 +77,47 @@ def ramp_torque(
         if value != target[i]:
             changed = True
     return ramping, changed
+
+
+RESTORE_TICKS = 100  # the longest a restore's blend lasts [ticks]
+
+
+class RestoreBlend:
+    """The return to the law when joints are actuated again (restored by the drives,
+    released by ``reset``): the law's torque changes at once on every joint (the reaction to
+    the failure and the nominal law differ by up to ~15 N·m, a restored joint returns from
+    its 0 N·m). At the first tick after it the difference Δ = τ_sent − τ_law is taken, and
+    the command is τ_law + Δ (n − i) / n at the i-th tick, n = ⌈max |Δ| / step⌉ ≤
+    ``RESTORE_TICKS``: each tick moves by at most ``step`` more than the law itself, and
+    the blend ends after n ticks whatever the law does. A decaying offset, not a rate
+    limit: a rate limit on a moving arm may never catch up with a law whose torque changes
+    faster, and a lagging torque in the loop destabilises the arm (seen in the false-alarm
+    run: a restore during the triangle under ``dynamics_qp`` behind such a ramp, the healthy
+    arm thrashing at 20–38 rad/s); the offset leaves the law's feedback as it is."""
+
+    def __init__(self, k: int) -> None:
+        self._offset = np.zeros(k)
+        self._pending = False
+        self._ticks = 0  # n
+        self._left = 0  # ticks of the blend still to run
+
+    @property
+    def active(self) -> bool:
+        return self._pending or self._left > 0
+
+    def start(self) -> None:
+        """Blend from the next tick on."""
+        self._pending = True
+
+    def shape(self, target: np.ndarray, last: np.ndarray, step: float, out: np.ndarray) -> None:
+        """``out`` = the law's ``target`` plus this tick's share of Δ; ``last`` is the torque
+        sent at the tick before, ``step`` [N·m] the largest extra change per tick."""
+        if self._pending:
+            np.subtract(last, target, out=self._offset)
+            largest = float(np.max(np.abs(self._offset), initial=0.0))
+            self._ticks = min(max(int(np.ceil(largest / max(step, 1e-12))), 1), RESTORE_TICKS)
+            self._left = self._ticks
+            self._pending = False
+        self._left -= 1
+        np.multiply(self._offset, self._left / self._ticks, out=out)
+        out += target

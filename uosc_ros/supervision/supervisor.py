@@ -15,9 +15,9 @@ what it returns, so every safety rule below is testable without ROS:
   the control law, a QP fallback persisting ``qp_fail_ticks`` ticks — latch safe mode until
   :meth:`ControllerSupervisor.reset`.
 - Every transition (start-up from zero torque, control ↔ safe mode, mode switch, the core
-  dropping the task, a failed joint restored or released) starts a ramp: the command moves
-  towards its target by at most ``torque_rate_limit · tick_period`` per tick until it has
-  caught up. Between transitions
+  dropping the task) starts a ramp: the command moves towards its target by at most
+  ``torque_rate_limit · tick_period`` per tick until it has caught up; after a joint is
+  restored or released the law is blended in within 0.1 s (``RestoreBlend``). Between transitions
   the control law passes through unchanged, so the published prediction of eq. 25 stays
   exact. A joint that has just become un-actuated gets 0 N·m at once, not after a ramp.
 - Failed joints come from the announced ``fault_mask``, the momentum-residual detector, or
@@ -50,7 +50,7 @@ from uosc_ros.supervision.diagnostics import (
 )
 from uosc_ros.supervision.faults import FaultSources
 from uosc_ros.supervision.joint_state import JointStateParser
-from uosc_ros.supervision.ramp import ramp_torque
+from uosc_ros.supervision.ramp import RestoreBlend, ramp_torque
 from uosc_ros.supervision.states import (
     CommandSource,
     Drive,
@@ -123,6 +123,8 @@ class ControllerSupervisor:
         self._limits = (core.torque_lower, core.torque_upper)
         self._target_tau = np.zeros(self.k)
         self._last_tau = np.zeros(self.k)  # the arm starts without command: ramp from 0
+        self._restore = RestoreBlend(self.k)  # the return to the law after a restore
+        self._blended = np.zeros(self.k)
         # The detector's tick can wait until the command is out (``defer_detection``, set by
         # the node): its result is used from the next tick on either way.
         self.defer_detection = False
@@ -433,14 +435,12 @@ class ControllerSupervisor:
             self._apply_mask()
 
     def _apply_mask(self) -> None:
-        """Give the core the combined mask. A joint actuated again (restored by the drives,
-        released by ``reset``) starts the transition ramp: its torque returns from the
-        0 N·m it had and the others from the reaction's law, not in one step (a shoulder
-        pitch restored after its recovery: 5–15 N·m in one tick without the ramp)."""
+        """Give the core the combined mask; a joint actuated again starts the blend back to
+        the law (``RestoreBlend``; without it, 11–15 N·m in one tick after a recovery)."""
         before = self.core.actuation.unactuated.copy()
         self.core.set_fault_mask(self.faults.combined())
         if np.any(before & ~self.core.actuation.unactuated):
-            self._ramping = True
+            self._restore.start()
 
     def _latched_command(self, stamp: float) -> Command:
         tau = self._finish(self.core.safe_torque(), 1, LATCHED)
@@ -468,6 +468,11 @@ class ControllerSupervisor:
             self._ramping = True
         step = self.settings.torque_rate_limit * self.settings.tick_period * ticks
         buf = self._target_tau
+        blending = self._restore.active
+        if blending:
+            self._restore.shape(np.asarray(target, dtype=np.float64), self._last_tau,
+                                float(step), self._blended)  # fmt: skip
+            target = self._blended
         self._ramping, self._changed = ramp_torque(
             np.asarray(target, dtype=np.float64),
             self._last_tau,
@@ -476,6 +481,7 @@ class ControllerSupervisor:
             (self._ramping, float(step)),
             buf,
         )
+        self._changed |= blending
         return buf.copy()
 
     def _safe_fallback(self, stamp: float) -> Command:

@@ -79,6 +79,7 @@ CN = 'uosc_ros/nodes/controller_node.py'
 REC = 'uosc_ros/nodes/recorder_node.py'
 NCDR = 'uosc_ros/nodes/cdr.py'
 RCDR = 'uosc_ros/recording/cdr.py'
+RAMP = 'uosc_ros/supervision/ramp.py'
 T_SUP = 'test/test_supervisor.py::'
 T_DQP = 'test/test_dynamics_qp.py::'
 T_PLAN = 'test/test_fault_plan.py::'
@@ -98,6 +99,7 @@ T_EN = 'test/test_emulator_node.py::'
 T_CN = 'test/test_controller_node.py::'
 T_REC = 'test/test_recorder_node.py::'
 T_CDR = 'test/test_cdr.py::'
+T_RR = 'test/test_recovery_reaction.py::'
 MUTATIONS = (
     Mutation(
         'sup-nonfinite-latch',
@@ -326,6 +328,42 @@ MUTATIONS = (
         '                taken = take_what_if(r, query, self.moving)',
         '                taken = None',
         (T_WHATIF + 'test_a_failure_mid_triangle_is_recovered_through_its_what_if_plan',),
+    ),
+    Mutation(
+        'worker-keep-older',
+        'worker: a rest job answering late replaces the newer what-if plan',
+        WORKER,
+        '        if kept is None or kept.stamp <= r.stamp:',
+        '        if True:',
+        (T_WHATIF + 'test_the_worker_keeps_what_if_plans_along_a_motion_and_a_failure_takes_one',),
+    ),
+    Mutation(
+        'worker-old-timeline',
+        'worker: a clock that goes back keeps the old timeline (the rotation stalls)',
+        WORKER,
+        '        if query.stamp < self._seen:',
+        '        if False:',
+        (T_WHATIF + 'test_the_worker_keeps_what_if_plans_along_a_motion_and_a_failure_takes_one',),
+    ),
+    Mutation(
+        'restore-no-blend',
+        'supervisor: a restore steps to the law in one tick',
+        RAMP,
+        '        """Blend from the next tick on."""\n        self._pending = True',
+        '        """Blend from the next tick on."""\n        self._pending = False',
+        (T_RR + 'test_a_restore_after_a_recovery_blends_back_to_the_nominal_law',),
+        ci=True,
+    ),
+    Mutation(
+        'detect-unbounded-push',
+        'detector: the push test takes the unconstrained force fit and checks its norm',
+        DK,
+        '    bounded_force(gram, rhs, max_force, force)\n',
+        '    solve3(gram, rhs, force)\n'
+        '    if np.sqrt(np.sum(force * force)) > max_force:\n'
+        '        force[:] = 1e9\n',
+        (T_ISO + 'test_a_push_the_rows_barely_see_is_fitted_within_the_force_bound',),
+        ci=True,
     ),
     Mutation(
         'worker-rest-dwell',

@@ -33,7 +33,7 @@ from uosc_ros.reactions.rollout import RolloutError
 from uosc_ros.reactions.sources import InlineRecovery
 from uosc_ros.reactions.worker import ReactionWorker
 from uosc_ros.supervision.diagnostics import LoopStatistics, SupervisorDiagnostics
-from uosc_ros.supervision.ramp import RESTORE_TICKS
+from uosc_ros.supervision.ramp import RAMP_TICKS
 from uosc_ros.types import TaskTarget, TickStatus
 
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # [rad]
@@ -411,7 +411,7 @@ def test_a_restore_after_a_recovery_blends_back_to_the_nominal_law() -> None:
     Across the restore no joint's command moves by more than ``torque_rate_limit`` · dt plus
     the law's own largest change in the other ticks (one 14.5 N·m step without it),
     the emulator's hand
-    stays within 2 mm of where it was, and within ``RESTORE_TICKS`` the command is the law
+    stays within 2 mm of where it was, and within ``RAMP_TICKS`` the command is the law
     again, to the bit."""
     config = load_controller_config()
     stack = build_stack(config, reactions='inline')
@@ -454,6 +454,4 @@ def test_a_restore_after_a_recovery_blends_back_to_the_nominal_law() -> None:
     assert law_steps.max() > 5.0 * step  # the law itself jumps: the blend has work to do
     smooth = np.sort(law_steps)[-2]  # the law's own change per tick, its one jump left out
     assert np.max(np.abs(np.diff(tau[restore:], axis=0))) <= step + smooth + 1e-9
-    np.testing.assert_array_equal(
-        tau[restore + 1 + RESTORE_TICKS :], out[restore + 1 + RESTORE_TICKS :]
-    )
+    np.testing.assert_array_equal(tau[restore + 1 + RAMP_TICKS :], out[restore + 1 + RAMP_TICKS :])

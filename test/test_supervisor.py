@@ -21,6 +21,7 @@ from uosc_ros.config import COMAN_JOINTS, SupervisorConfig, load_controller_conf
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.errors import ConfigError
 from uosc_ros.safe import SAFE_DAMPING
+from uosc_ros.supervision import ramp as ramp_module
 from uosc_ros.supervision import supervisor as supervisor_module
 from uosc_ros.supervision.supervisor import ControllerSupervisor
 from uosc_ros.trajectory import TriangleTrajectory
@@ -546,7 +547,7 @@ def test_safe_fallback_survives_its_own_failures(monkeypatch: pytest.MonkeyPatch
     # One ramp step from ``last`` towards zero on every joint.
     expected = last - np.clip(last, -RAMP_STEP, RAMP_STEP)
     np.testing.assert_allclose(cmd.tau, expected, rtol=0, atol=1e-12)
-    monkeypatch.setattr(supervisor_module, 'ramp_torque', boom)
+    monkeypatch.setattr(ramp_module, 'ramp_torque', boom)
     cmd = sup.tick_missed(float('nan'))  # type: ignore[arg-type]
     assert cmd is not None and cmd.status == 'safe'
     np.testing.assert_array_equal(cmd.tau, np.zeros(7))
@@ -622,3 +623,28 @@ def test_fuzz_every_command_is_finite_and_within_limits() -> None:
     stats = sup.statistics()
     assert stats.ticks > 50
     assert sum(stats.rejected.values()) > 50
+
+
+def test_a_ramp_that_cannot_catch_up_hands_over_to_a_blend_that_ends() -> None:
+    """``Transition``: a target running away at 3 N·m per tick (a moving arm's law faster
+    than the 1 N·m-per-tick ramp) is never caught up by the rate ramp; after ``RAMP_TICKS``
+    the decaying offset takes over, moves at most one ramp step more than the target per
+    tick, and ends after ⌈lag / step⌉ ticks: the command is the target again, to the bit.
+    Without the bound the command would trail the target forever."""
+    from uosc_ros.supervision.ramp import RAMP_TICKS, Transition
+
+    k, step = 3, 1.0
+    ramp = Transition(k, (np.full(k, -1e4), np.full(k, 1e4)))
+    free = np.zeros(k, dtype=bool)
+    sent = []
+    for i in range(4 * RAMP_TICKS):
+        sent.append(ramp.apply(np.array([3.0 * i, -2.0 * i, 5.0]), step, free).copy())
+    tau = np.array(sent)
+    targets = np.array([[3.0 * i, -2.0 * i, 5.0] for i in range(4 * RAMP_TICKS)])
+    lag = np.abs(tau[RAMP_TICKS - 1] - targets[RAMP_TICKS - 1])
+    assert lag[0] > 100.0 and lag[1] > 50.0  # the rate ramp still trailed at its bound
+    extra = np.abs(np.diff(tau, axis=0)) - np.abs(np.diff(targets, axis=0))
+    assert np.max(extra) <= step + 1e-9
+    end = RAMP_TICKS + int(np.ceil(lag.max() / step)) + 2
+    np.testing.assert_array_equal(tau[end:], targets[end:])
+    assert not ramp.active

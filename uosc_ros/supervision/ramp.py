@@ -79,45 +79,77 @@ def ramp_torque(
     return ramping, changed
 
 
-RESTORE_TICKS = 100  # the longest a restore's blend lasts [ticks]
+RAMP_TICKS = 100  # the longest the rate ramp runs before the blend takes over [ticks]
 
 
-class RestoreBlend:
-    """The return to the law when joints are actuated again (restored by the drives,
-    released by ``reset``): the law's torque changes at once on every joint (the reaction to
-    the failure and the nominal law differ by up to ~15 N·m, a restored joint returns from
-    its 0 N·m). At the first tick after it the difference Δ = τ_sent − τ_law is taken, and
-    the command is τ_law + Δ (n − i) / n at the i-th tick, n = ⌈max |Δ| / step⌉ ≤
-    ``RESTORE_TICKS``: each tick moves by at most ``step`` more than the law itself, and
-    the blend ends after n ticks whatever the law does. A decaying offset, not a rate
-    limit: a rate limit on a moving arm may never catch up with a law whose torque changes
-    faster, and a lagging torque in the loop destabilises the arm (seen in the false-alarm
-    run: a restore during the triangle under ``dynamics_qp`` behind such a ramp, the healthy
-    arm thrashing at 20–38 rad/s); the offset leaves the law's feedback as it is."""
+class Transition:
+    """The supervisor's transitions and its final guard (module :mod:`uosc_ros.supervision`).
 
-    def __init__(self, k: int) -> None:
+    A transition (start-up from 0 N·m, control ↔ safe mode, a mode switch, a joint actuated
+    again) starts the rate ramp: each tick the command moves towards the target by at most
+    ``step`` until every joint has caught up (:func:`ramp_torque`). The ramp runs for at most
+    ``RAMP_TICKS`` ticks: a law whose torque changes faster than the ramp on a moving arm is
+    never caught up, and a rate-limited, lagging torque in the loop destabilises the arm
+    (seen in the false-alarm run: a mode switch at the start of a triangle and a restore
+    during one, the healthy arm thrashing at 20–38 rad/s behind a ramp that never ended).
+    The blend then takes over: at its first tick the difference Δ = τ_sent − τ_target is
+    taken (τ_target clipped to the limits) and the command is τ_target + Δ (n − i) / n at
+    its i-th tick, n = ⌈max |Δ| / step⌉ ≤ (Γ_ub − Γ_lb) / step: a decaying offset that moves
+    at most ``step`` per tick more than the law, leaves the law's feedback as it is and ends
+    after n ticks whatever the law does. Between transitions the target passes
+    through the guard unchanged.
+    """
+
+    def __init__(self, k: int, limits: tuple[np.ndarray, np.ndarray]) -> None:
+        self.limits = limits
+        self.last = np.zeros(k)  # the torque sent at the last tick; the arm starts at 0 N·m
+        self.out = np.zeros(k)
+        self.ramping = True  # the rate ramp runs (the start-up's from 0 N·m)
+        self.changed = False  # the last apply changed its target (ramp, blend or guard)
+        self._ramp_ticks = 0
+        self._blended = np.zeros(k)
         self._offset = np.zeros(k)
-        self._pending = False
+        self._pending = False  # the blend starts at the next apply
         self._ticks = 0  # n
         self._left = 0  # ticks of the blend still to run
 
     @property
     def active(self) -> bool:
-        return self._pending or self._left > 0
+        """A ramp or a blend shapes the command."""
+        return self.ramping or self._pending or self._left > 0
 
     def start(self) -> None:
-        """Blend from the next tick on."""
-        self._pending = True
+        """A transition: the rate ramp from the next tick on."""
+        self.ramping = True
+        self._ramp_ticks = 0
 
-    def shape(self, target: np.ndarray, last: np.ndarray, step: float, out: np.ndarray) -> None:
-        """``out`` = the law's ``target`` plus this tick's share of Δ; ``last`` is the torque
-        sent at the tick before, ``step`` [N·m] the largest extra change per tick."""
+    def apply(self, target: np.ndarray, step: float, unactuated: np.ndarray) -> np.ndarray:
+        """The command for ``target`` [N·m] (``out``, also kept as ``last``): ramped or
+        blended while a transition lasts, then guarded (clipped, 0 on ``unactuated``)."""
+        target = np.asarray(target, dtype=np.float64)
+        if self.ramping:
+            self._ramp_ticks += 1
+            if self._ramp_ticks > RAMP_TICKS:  # the law outruns the ramp: the blend
+                self.ramping, self._pending = False, True
+        blending = self._pending or self._left > 0
+        if blending:
+            self._blend(target, step)
+            target = self._blended
+        self.ramping, self.changed = ramp_torque(
+            target, self.last, self.limits, unactuated, (self.ramping, step), self.out
+        )
+        self.changed |= blending
+        return self.out
+
+    def _blend(self, target: np.ndarray, step: float) -> None:
         if self._pending:
-            np.subtract(last, target, out=self._offset)
+            lower, upper = self.limits
+            np.clip(target, lower, upper, out=self._offset)
+            np.subtract(self.last, self._offset, out=self._offset)  # both inside the limits
             largest = float(np.max(np.abs(self._offset), initial=0.0))
-            self._ticks = min(max(int(np.ceil(largest / max(step, 1e-12))), 1), RESTORE_TICKS)
+            self._ticks = max(int(np.ceil(largest / max(step, 1e-12))), 1)
             self._left = self._ticks
             self._pending = False
         self._left -= 1
-        np.multiply(self._offset, self._left / self._ticks, out=out)
-        out += target
+        np.multiply(self._offset, self._left / self._ticks, out=self._blended)
+        self._blended += target

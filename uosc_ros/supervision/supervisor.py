@@ -16,10 +16,12 @@ what it returns, so every safety rule below is testable without ROS:
   :meth:`ControllerSupervisor.reset`.
 - Every transition (start-up from zero torque, control ↔ safe mode, mode switch, the core
   dropping the task) starts a ramp: the command moves towards its target by at most
-  ``torque_rate_limit · tick_period`` per tick until it has caught up; after a joint is
-  restored or released the law is blended in within 0.1 s (``RestoreBlend``). Between transitions
-  the control law passes through unchanged, so the published prediction of eq. 25 stays
-  exact. A joint that has just become un-actuated gets 0 N·m at once, not after a ramp.
+  ``torque_rate_limit · tick_period`` per tick until it has caught up, for at most 0.1 s,
+  then a decaying offset blends the law in (``ramp.Transition``: a rate limit that never
+  catches up a moving arm's law destabilises it); a joint restored or released is a
+  transition too. Between transitions the control law passes through unchanged, so the
+  published prediction of eq. 25 stays exact. A joint that has just become un-actuated
+  gets 0 N·m at once, not after a ramp.
 - Failed joints come from the announced ``fault_mask``, the momentum-residual detector, or
   both (``fault_source``, :class:`~uosc_ros.supervision.faults.FaultSources`): the
   detector runs after the core's step on the state the core filled and the torque in
@@ -50,7 +52,7 @@ from uosc_ros.supervision.diagnostics import (
 )
 from uosc_ros.supervision.faults import FaultSources
 from uosc_ros.supervision.joint_state import JointStateParser
-from uosc_ros.supervision.ramp import RestoreBlend, ramp_torque
+from uosc_ros.supervision.ramp import Transition
 from uosc_ros.supervision.states import (
     CommandSource,
     Drive,
@@ -120,17 +122,12 @@ class ControllerSupervisor:
         self.k = len(self.joints)
         self._input = JointStateParser(self.joints)
         self.faults = FaultSources(core.config, core.model.limits)
-        self._limits = (core.torque_lower, core.torque_upper)
-        self._target_tau = np.zeros(self.k)
-        self._last_tau = np.zeros(self.k)  # the arm starts without command: ramp from 0
-        self._restore = RestoreBlend(self.k)  # the return to the law after a restore
-        self._blended = np.zeros(self.k)
+        self._ramp = Transition(self.k, (core.torque_lower, core.torque_upper))
         # The detector's tick can wait until the command is out (``defer_detection``, set by
         # the node): its result is used from the next tick on either way.
         self.defer_detection = False
         self._detect_tau = np.zeros(self.k)  # the torque the pending tick's state followed
         self._detect_stamp: float | None = None  # stamp of the pending detector tick
-        self._changed = False  # the last _finish changed its target
         self._window = LoopWindow(self.settings.stats_window)
         self._have_state = False
         self._last_good_time = 0.0
@@ -138,7 +135,6 @@ class ControllerSupervisor:
         self._bad_input: InputProblem | None = None  # why the last joint state was rejected
         self._latched: Latch | None = None
         self._qp_fail = 0
-        self._ramping = True
         self._source = CommandSource(Drive.START)
         self._status = 'waiting'
         self._tick_status: TickStatus | None = None  # of the last command (None: safe)
@@ -238,7 +234,7 @@ class ControllerSupervisor:
             tau = self._finish(self._stale_torque(), int(count), source)
             self._status, self._tick_status = 'safe', None
             stamp = self._input.last_stamp
-            return Command(tau, stamp, reason, None, None, self._ramping)
+            return Command(tau, stamp, reason, None, None, self._ramp.active)
         except Exception as exc:
             self._latch(Latch.exception(exc))
             return self._safe_fallback(self._input.last_stamp)
@@ -275,7 +271,7 @@ class ControllerSupervisor:
         """
         self.core.set_mode(mode)
         self._qp_fail = 0
-        self._ramping = True
+        self._ramp.start()
 
     def reconfigure(self, config: ControllerConfig) -> list[str]:
         """Give the core a configuration changed in its run-time fields (gains, weights,
@@ -288,7 +284,7 @@ class ControllerSupervisor:
         changed = self.core.reconfigure(config)
         if changed:
             self._qp_fail = 0
-            self._ramping = True
+            self._ramp.start()
         return changed
 
     # -- read-outs ----------------------------------------------------------------------
@@ -331,7 +327,7 @@ class ControllerSupervisor:
 
     @property
     def last_tau(self) -> np.ndarray:
-        return self._last_tau.copy()
+        return self._ramp.last.copy()
 
     def statistics(self) -> LoopStatistics:
         """Compute-time percentiles and loop rate over the window (allocates: call at ~Hz)."""
@@ -395,13 +391,13 @@ class ControllerSupervisor:
         tau = self._finish(output.tau, 1, DROPPED if dropped else CONTROL[core.mode])
         state = core.state
         pred = output.decomposition.x_dd_predicted
-        if self._changed:  # tau != output.tau
+        if self._ramp.changed:  # tau != output.tau
             # The ramp changed the torque: correct the prediction by J A⁻¹ ΔΓ.
             pred = pred + state.J @ np.linalg.solve(state.A, tau - output.tau)
         if not all_finite(pred, pred):
             pred = np.zeros(3)
         self._status, self._tick_status = output.status_text, output.status
-        return Command(tau, stamp, None, output, pred, self._ramping)
+        return Command(tau, stamp, None, output, pred, self._ramp.active)
 
     def _detect(self, stamp: float) -> None:
         """The detector's tick on the core's fresh state and the torque last sent; a new
@@ -410,7 +406,7 @@ class ControllerSupervisor:
         if self.faults.detector is None:
             return
         effort = self._input.effort if self._input.effort_reported else None
-        tau = self.faults.in_force(effort, self._last_tau)
+        tau = self.faults.in_force(effort, self._ramp.last)
         if self.defer_detection:
             np.copyto(self._detect_tau, tau)
             self._detect_stamp = stamp
@@ -435,17 +431,17 @@ class ControllerSupervisor:
             self._apply_mask()
 
     def _apply_mask(self) -> None:
-        """Give the core the combined mask; a joint actuated again starts the blend back to
-        the law (``RestoreBlend``; without it, 11–15 N·m in one tick after a recovery)."""
+        """Give the core the combined mask; a joint actuated again is a transition (without
+        its ramp, 11–15 N·m in one tick after a recovery)."""
         before = self.core.actuation.unactuated.copy()
         self.core.set_fault_mask(self.faults.combined())
         if np.any(before & ~self.core.actuation.unactuated):
-            self._restore.start()
+            self._ramp.start()
 
     def _latched_command(self, stamp: float) -> Command:
         tau = self._finish(self.core.safe_torque(), 1, LATCHED)
         self._status, self._tick_status = 'safe', None
-        return Command(tau, stamp, self.safe_cause, None, self._predict(tau), self._ramping)
+        return Command(tau, stamp, self.safe_cause, None, self._predict(tau), self._ramp.active)
 
     def _predict(self, tau: np.ndarray) -> np.ndarray:
         """ẍ = J A⁻¹(Γ − b − g) + J̇q̇ for the current (fresh) state."""
@@ -460,29 +456,13 @@ class ControllerSupervisor:
         return tau
 
     def _finish(self, target: np.ndarray, ticks: int, source: CommandSource) -> np.ndarray:
-        """Ramp towards ``target`` after a transition, then the final guard (compiled in
-        :func:`~uosc_ros.supervision.ramp.ramp_torque`); ``self._changed`` tells whether the
-        result differs from ``target`` (the ramp or the guard changed it)."""
+        """Ramp or blend towards ``target`` after a transition, then the final guard
+        (:class:`~uosc_ros.supervision.ramp.Transition`); a new source is a transition."""
         if source is not self._source and source != self._source:  # identity: the tick's case
             self._source = source
-            self._ramping = True
+            self._ramp.start()
         step = self.settings.torque_rate_limit * self.settings.tick_period * ticks
-        buf = self._target_tau
-        blending = self._restore.active
-        if blending:
-            self._restore.shape(np.asarray(target, dtype=np.float64), self._last_tau,
-                                float(step), self._blended)  # fmt: skip
-            target = self._blended
-        self._ramping, self._changed = ramp_torque(
-            np.asarray(target, dtype=np.float64),
-            self._last_tau,
-            self._limits,
-            self.core.actuation.unactuated,
-            (self._ramping, float(step)),
-            buf,
-        )
-        self._changed |= blending
-        return buf.copy()
+        return self._ramp.apply(target, float(step), self.core.actuation.unactuated).copy()
 
     def _safe_fallback(self, stamp: float) -> Command:
         """The answer to an exception: the safe torque if computable, else zero (ramped)."""
@@ -495,6 +475,6 @@ class ControllerSupervisor:
             tau = self._finish(target, 1, FALLBACK)
         except Exception:
             tau = np.zeros(self.k)
-            self._last_tau[:] = 0.0
+            self._ramp.last[:] = 0.0
         self._status, self._tick_status = 'safe', None
-        return Command(tau, stamp, reason, None, None, self._ramping)
+        return Command(tau, stamp, reason, None, None, self._ramp.active)

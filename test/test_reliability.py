@@ -47,6 +47,7 @@ from uosc_ros.config import COMAN_JOINTS, SupervisorConfig
 from uosc_ros.emulator.config import load_emulator_config
 from uosc_ros.nodes.ros_util import TRACE_DIR_ENV, command_qos, fault_mask_qos, sensor_qos
 from uosc_ros.resources import urdf_path
+from uosc_ros.supervision.ramp import RAMP_TICKS
 
 JOINTS = list(COMAN_JOINTS)
 K = len(JOINTS)
@@ -794,7 +795,11 @@ class TestLockstep:
         the task being dropped (fewer than 3 actuated joints) and its return after
         restore_all — moves every joint by at most 1000 N·m/s · 1 ms (+1e-9 N·m) per tick
         while its ramp lasts (up to the last tick at which some joint moved by exactly the
-        bound, and at least 20 ticks), and the large ones (start, drop, return) do ramp.
+        bound, and at least 20 ticks, at most ``RAMP_TICKS``: the falling arm's safe torque
+        after the drop can change faster than the ramp, which then hands over to the
+        blend), and the large ones (start, drop) do ramp. The return after restore_all
+        ramps only when the fallen arm's safe torque and the control law differ by more
+        than one step (it did when the ramp trailed the falling arm, before its time bound).
         Exempt, as documented: a newly failed joint drops to exactly 0 at once. Start-up is
         read from the emulator's efforts by stamp (step n applies command n; recorded by the
         rig from its start), the rest from the commands in order of arrival (lockstep: one
@@ -857,13 +862,15 @@ class TestLockstep:
         for (name, _), lo, hi in zip(events, bounds, bounds[1:] + [len(commands)], strict=True):
             moves = [np.abs(commands[k] - commands[k - 1]) for k in range(lo, hi)]
             exact = [j for j, m in enumerate(moves) if abs(m.max() - STEP) <= TOL]
-            end = max(exact[-1] + 2 if exact else 0, 20)  # the last ramp tick and the catch-up
+            # The last ramp tick and the catch-up, within the ramp's time bound (after it the
+            # blend follows the law, whose own steps these commands alone cannot separate).
+            end = min(max(exact[-1] + 2 if exact else 0, 20), RAMP_TICKS)
             ramped[name] = len(exact)
             for j, m in enumerate(moves[:end]):
                 k = lo + j
                 to_zero = (commands[k] == 0.0) & (commands[k - 1] != 0.0)
                 assert np.all((m <= STEP + TOL) | to_zero), (name, k, j, m)
-        assert ramped['dropped'] > 0 and ramped['restored'] > 0, ramped
+        assert ramped['dropped'] > 0, ramped  # the checks above are not vacuous
         print(f'\nlockstep: start-up ramp {len(start)} ticks checked; ticks at the bound per '
               f'transition {ramped}')  # fmt: skip
 

@@ -506,3 +506,38 @@ def test_the_bounded_force_is_the_least_squares_force_within_the_ball(seed: int)
             reference = np.linalg.lstsq(weighted, y, rcond=None)[0]
         assert np.linalg.norm(out) <= max_force * (1.0 + 1e-9)
         np.testing.assert_allclose(out, reference, atol=1e-4 * max(1.0, np.linalg.norm(reference)))
+
+
+def test_the_end_of_an_over_speed_spell_holds_every_row_for_impact_hold(
+    model: RobotModel,
+) -> None:
+    """While a joint is over ``speed_limit_scale`` × its velocity limit no row is evidence;
+    once the last one has slowed down, none is for ``impact_hold`` more (the hard
+    deceleration that ends the spell leaves the model's error in the filters, as an impact
+    does: the forearm roll braking from 13.6 rad/s latched with α̂ 0.48 in the false-alarm
+    run, seed 0, 24 ms after the spell), then a lost-torque residual on RShLat is a
+    JOINT_FAILURE again. Breaking the hold: JOINT_FAILURE on the second slow tick."""
+    config = DetectionConfig()
+    isolator = FaultIsolator(model.nv, config, model.limits, noise_gain(config, DT))
+    state = model.new_state()
+    c = np.array([4.7, -6.0, -2.8, -4.7, 0.1, -1.3, 0.0])
+    z = np.zeros(model.nv)
+    z[SHLAT] = 5.0
+    q = np.array(Q0)
+    q[SHLAT] = -0.2
+    fast = np.zeros(model.nv)
+    fast[4] = 2.5 * model.limits.velocity[4]
+
+    def classify(v: np.ndarray, zz: np.ndarray) -> ResidualPattern:
+        model.update(state, q, v)
+        return isolator.classify(zz, c, state).pattern
+
+    assert classify(np.zeros(model.nv), z) is ResidualPattern.JOINT_FAILURE
+    assert classify(fast, np.zeros(model.nv)) is ResidualPattern.QUIET  # over speed
+    still = np.zeros(model.nv)
+    assert classify(still, np.zeros(model.nv)) is ResidualPattern.QUIET  # slowed, residual low
+    hold = int(round(config.impact_hold / DT))
+    for _ in range(hold - 1):
+        assert classify(still, z) is ResidualPattern.QUIET
+        assert not isolator.evidence.any()
+    assert classify(still, z) is ResidualPattern.JOINT_FAILURE

@@ -97,9 +97,10 @@ class DetectionConfig:
     )
     impact_hold: float = spec(
         0.08,
-        'after any joint (failed ones too) arrives at a stop, no joint is evidence for this '
-        "long: the impact's impulse leaks into the other rows through the model's inertia "
-        'error and leaves the filters after ~5/K',
+        'after any joint (failed ones too) arrives at a stop, or the last one over its speed '
+        "limit slows down, no joint is evidence for this long: the impact's impulse leaks "
+        "into the other rows through the model's inertia error and leaves the filters after "
+        '~5/K',
         's',
         low=0.0,
     )

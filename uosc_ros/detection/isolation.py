@@ -33,19 +33,20 @@ normalised residual ζ = z / θ, each tick is one of (``ResidualPattern``), trie
 Joints already detected or announced as failed, and joints within ``limit_margin`` of a
 position limit (whose stop adds an unknown torque), are not evidence: their rows are left
 out of every test; so are all joints while any joint is faster than ``speed_limit_scale``
-times its velocity limit. A joint is evidence again once it is off the stop (and every joint
-is slow enough) and its residual, which still carries what happened through the filters, is
-back under its threshold. When any joint, failed ones included, arrives at a stop, no joint
-is evidence for ``impact_hold``: the stop's impulse acts on that joint's row alone in the
-arm, but in the residual, through the model's inertia error (A_model A_true⁻¹ − I) times
-the impulse, it reaches every row, and the two filter stages carry it for ~5/K. A failure
-is therefore confirmed only by a residual that persists after that transient is over.
-With fewer than ``min_evidence_rows`` evidence rows (a hand force has three components:
-with four rows or fewer it explains almost any residual of the others) the tick is
-``UNEXPLAINED``. A failure latches after ``persistence`` consecutive ticks naming the same
-joint whose residual has, summed over those ticks, exceeded its threshold by
-``confirmation_excess`` thresholds (:meth:`FaultIsolator.persist`); it stays until
-:meth:`FaultIsolator.reset`.
+times its velocity limit, and for ``impact_hold`` after the last one has slowed down (the
+hard deceleration that ends such a spell is as violent as an impact). A joint is evidence
+again once it is off the stop (and every joint is slow enough) and its residual, which
+still carries what happened through the filters, is back under its threshold. When any
+joint, failed ones included, arrives at a stop, no joint is evidence for ``impact_hold``:
+the stop's impulse acts on that joint's row alone in the arm, but in the residual, through
+the model's inertia error (A_model A_true⁻¹ − I) times the impulse, it reaches every row,
+and the two filter stages carry it for ~5/K. A failure is therefore confirmed only by a
+residual that persists after that transient is over. With fewer than ``min_evidence_rows``
+evidence rows (a hand force has three components: with four rows or fewer it explains
+almost any residual of the others) the tick is ``UNEXPLAINED``. A failure latches after
+``persistence`` consecutive ticks naming the same joint whose residual has, summed over
+those ticks, exceeded its threshold by ``confirmation_excess`` thresholds
+(:meth:`FaultIsolator.persist`); it stays until :meth:`FaultIsolator.reset`.
 """
 
 from __future__ import annotations
@@ -115,6 +116,8 @@ class FaultIsolator:
         self._at_stop = np.zeros(nv, dtype=bool)  # within the margin of a limit, last tick
         self._arrived = np.zeros(nv, dtype=bool)
         self._beyond = np.zeros(nv, dtype=bool)  # scratch of _impact_hold (no per-tick arrays)
+        self._speed_now = np.zeros(nv)
+        self._fast = False  # a joint was over its speed limit at the last tick
         self._floor = np.array(config.floors(nv))
         self._noise = config.noise_sigmas * config.velocity_noise * noise_gain
         self._lower = np.asarray(limits.lower, dtype=float) + config.limit_margin
@@ -151,7 +154,7 @@ class FaultIsolator:
         threshold."""
         cfg = self.config
         np.logical_or(self.latched, self.announced, out=self._excluded)
-        self._impact_hold(state.q)
+        self._impact_hold(state.q, state.v)
         scale = self._scale
         np.abs(c, out=scale)
         scale += self.dynamics
@@ -170,16 +173,22 @@ class FaultIsolator:
             return False
         return over
 
-    def _impact_hold(self, q: np.ndarray) -> None:
-        """Start the impact hold when a joint has arrived at a stop since the last tick."""
+    def _impact_hold(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Start the impact hold when a joint has arrived at a stop since the last tick, or
+        when the last joint over its speed limit has come back under it (the hard
+        deceleration that ends an over-speed spell carries the model's error through the
+        filters as an impact does)."""
         at_stop, arrived = self._at_stop, self._arrived
         np.copyto(arrived, at_stop)
         np.less_equal(q, self._lower, out=at_stop)
         np.greater_equal(q, self._upper, out=self._beyond)
         at_stop |= self._beyond
         np.greater(at_stop, arrived, out=arrived)  # at a stop now and not before
-        if arrived.any():
+        np.abs(v, out=self._speed_now)
+        fast = bool(np.any(self._speed_now > self._speed))
+        if arrived.any() or (self._fast and not fast):
             self.hold_left = self._hold_ticks
+        self._fast = fast
 
     def classify(self, z: np.ndarray, c: np.ndarray, state: RobotState) -> TickDecision:
         """The pattern of this tick for the decision signal z and the smoothed command c."""

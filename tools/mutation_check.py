@@ -365,6 +365,15 @@ MUTATIONS = (
         ci=True,
     ),
     Mutation(
+        'det-overspeed-hold',
+        'detector: rows are evidence again as soon as an over-speed spell ends',
+        ISO,
+        '        if arrived.any() or (self._fast and not fast):',
+        '        if arrived.any():',
+        (T_ISO + 'test_the_end_of_an_over_speed_spell_holds_every_row_for_impact_hold',),
+        ci=True,
+    ),
+    Mutation(
         'detect-unbounded-push',
         'detector: the push test takes the unconstrained force fit and checks its norm',
         DK,

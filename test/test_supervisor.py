@@ -648,3 +648,19 @@ def test_a_ramp_that_cannot_catch_up_hands_over_to_a_blend_that_ends() -> None:
     end = RAMP_TICKS + int(np.ceil(lag.max() / step)) + 2
     np.testing.assert_array_equal(tau[end:], targets[end:])
     assert not ramp.active
+
+
+def test_a_non_finite_law_at_the_blend_start_leaves_the_guard_in_charge() -> None:
+    """A ramp that hands over to the blend on a tick whose law is NaN: no exception, the
+    guard's 0 N·m, and the next finite law is followed from there (no NaN kept in the
+    offset)."""
+    from uosc_ros.supervision.ramp import RAMP_TICKS, Transition
+
+    ramp = Transition(2, (np.full(2, -50.0), np.full(2, 50.0)))
+    free = np.zeros(2, dtype=bool)
+    for i in range(RAMP_TICKS):
+        ramp.apply(np.array([3.0 * i, 1.0]), 1.0, free)
+    out = ramp.apply(np.array([np.nan, 1.0]), 1.0, free)
+    np.testing.assert_array_equal(out, np.zeros(2))
+    out = ramp.apply(np.array([2.0, 1.0]), 1.0, free)
+    assert np.all(np.isfinite(out))

@@ -146,6 +146,8 @@ class Transition:
             lower, upper = self.limits
             np.clip(target, lower, upper, out=self._offset)
             np.subtract(self.last, self._offset, out=self._offset)  # both inside the limits
+            if not np.all(np.isfinite(self._offset)):
+                self._offset[:] = 0.0  # a non-finite law: the guard's zero torque, unblended
             largest = float(np.max(np.abs(self._offset), initial=0.0))
             self._ticks = max(int(np.ceil(largest / max(step, 1e-12))), 1)
             self._left = self._ticks

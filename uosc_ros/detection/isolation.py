@@ -117,6 +117,7 @@ class FaultIsolator:
         self._arrived = np.zeros(nv, dtype=bool)
         self._beyond = np.zeros(nv, dtype=bool)  # scratch of _impact_hold (no per-tick arrays)
         self._speed_now = np.zeros(nv)
+        self._over_speed = np.zeros(nv, dtype=bool)
         self._fast = False  # a joint was over its speed limit at the last tick
         self._floor = np.array(config.floors(nv))
         self._noise = config.noise_sigmas * config.velocity_noise * noise_gain
@@ -185,7 +186,8 @@ class FaultIsolator:
         at_stop |= self._beyond
         np.greater(at_stop, arrived, out=arrived)  # at a stop now and not before
         np.abs(v, out=self._speed_now)
-        fast = bool(np.any(self._speed_now > self._speed))
+        np.greater(self._speed_now, self._speed, out=self._over_speed)
+        fast = bool(self._over_speed.any())
         if arrived.any() or (self._fast and not fast):
             self.hold_left = self._hold_ticks
         self._fast = fast

@@ -203,7 +203,7 @@ class ReactionWorker:
         if query.stamp < self._seen:
             self._new_timeline()
         self._seen = query.stamp
-        self.moving = bool(np.max(np.abs(query.v)) > self.v_tol)
+        self.moving = moving(query.v)  # the what-if module's rule, as the inline source's
         if self.moving:  # what-if plans along the motion
             self._rest_since = None
             if self._pending:  # the precomputation at rest is stale: drop what is queued

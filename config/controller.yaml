@@ -88,6 +88,7 @@ uosc_controller:
       min_evidence_rows: 5   # fewer evidence rows declare nothing (a hand force has 3 components)
       max_hand_force: 36.0   # [N] largest push at the hand explained as a push
       isolation_margin: 0.1  # a failure must fit better than a hand force by this
+      isolation_lead: 0.5    # ...summed over ticks (minus the margin), before it is preferred
       combined_margin: 0.5   # 'force and failure' must fit better than the force alone by this
       min_separation: 0.2    # residual direction's distance from span(J^T) for 'force and failure'
       overload: 0.2          # a lost torque may exceed the command by this fraction

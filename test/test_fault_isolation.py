@@ -12,9 +12,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from detection_loop import DT, Q0, ROBUSTNESS, YAWED, run_loop
+from scipy.optimize import brentq
 
 from uosc_ros.config import COMAN_JOINTS
-from uosc_ros.detection import DetectionConfig, FaultDetector, ResidualPattern
+from uosc_ros.detection import DetectionConfig, FaultDetector, ResidualPattern, kernels
 from uosc_ros.detection.fraction import estimate_fraction
 from uosc_ros.detection.isolation import FaultIsolator, TickDecision, noise_gain
 from uosc_ros.errors import ConfigError
@@ -541,3 +542,73 @@ def test_the_end_of_an_over_speed_spell_holds_every_row_for_impact_hold(
         assert classify(still, z) is ResidualPattern.QUIET
         assert not isolator.evidence.any()
     assert classify(still, z) is ResidualPattern.JOINT_FAILURE
+
+
+def _ambiguous_tick(advantage: float) -> tuple[np.ndarray, ...]:
+    """A residual that a push (misfit ≤ 1) and a failure of joint 0 (the only row over its
+    threshold, opposed to its command) both explain, the failure's misfit smaller than the
+    push's by ``advantage``: z = Jᵀ F₀ (a pure push, rows 1–6 at most 0.6 thresholds) plus
+    s on row 0, whose direction lies almost in the span of Jᵀ (distance 0.13 <
+    ``min_separation``: no 'force and failure' either, as the elbow's in that run), s found
+    by root search on the independently computed push misfit (NumPy's least squares; the
+    force stays far inside the bound)."""
+    jac = np.array(
+        [
+            [2.0, 0.1, 0.2, -0.1, 0.05, 0.1, 0.0],
+            [0.0, 0.3, -0.2, 0.1, 0.2, -0.1, 0.1],
+            [0.0, 0.1, 0.1, 0.3, -0.2, 0.05, 0.2],
+        ]
+    )
+    base = jac.T @ np.array([1.2, 1.0, 0.5])
+    misfit_i = np.max(np.abs(base[1:]))
+
+    def push_misfit(s: float) -> float:
+        z = base.copy()
+        z[0] += s
+        force, *_ = np.linalg.lstsq(jac.T, z, rcond=None)
+        return float(np.max(np.abs(z - jac.T @ force)))
+
+    s = brentq(lambda s: push_misfit(s) - misfit_i - advantage, 0.0, 10.0)
+    z = base.copy()
+    z[0] += s
+    assert push_misfit(s) <= 1.0 and z[0] > 1.0 and misfit_i <= 1.0
+    return z, np.full(7, -20.0), np.ones(7), jac, np.ones(7, dtype=bool)
+
+
+def _isolate(config: DetectionConfig, lead: np.ndarray, advantage: float) -> int:
+    z, c, theta, jac, evidence = _ambiguous_tick(advantage)
+    margins = (
+        config.isolation_margin,
+        config.isolation_lead,
+        config.combined_margin,
+        config.min_separation,
+        config.overload,
+    )
+    code, _, _ = kernels.isolate(
+        z, c, theta, jac, evidence, config.max_hand_force, margins, lead, np.zeros(3)
+    )
+    return int(code)
+
+
+def test_a_failure_a_push_also_explains_must_lead_it_over_consecutive_ticks() -> None:
+    """The false latch of the 10-minute false-alarm run, seed 2, 440.4 s: the elbow's
+    residual was explained by a 16–17 N push and by the elbow's failure equally well, the
+    difference of their misfits wandering between −0.26 and +0.17 tick to tick; four ticks
+    in a row over ``isolation_margin`` (0.1) named the elbow and latched it. Here the same
+    ambiguity: four ticks of 0.17, then noise around the margin for 200 ticks, name no
+    failure (the lead, Σ (difference − margin), stays under ``isolation_lead``); a failure
+    that fits better by 0.3 tick after tick is named from its third tick. Breaking the
+    sequential test (a per-tick margin, ``isolation_lead`` 0): the first tick of 0.17 is a
+    JOINT_FAILURE."""
+    config = DetectionConfig()
+    rng = np.random.default_rng(2)
+    noise = [0.17] * 4 + list(rng.uniform(-0.26, 0.17, 200))
+    lead = np.zeros(7)
+    codes = [_isolate(config, lead, d) for d in noise]
+    assert kernels.JOINT_FAILURE not in codes
+    assert set(codes) == {kernels.EXTERNAL_FORCE}
+    lead[:] = 0.0
+    clear = [_isolate(config, lead, 0.3) for _ in range(5)]
+    assert clear == [kernels.EXTERNAL_FORCE] * 2 + [kernels.JOINT_FAILURE] * 3
+    per_tick = DetectionConfig(isolation_lead=0.0)
+    assert _isolate(per_tick, np.zeros(7), 0.17) == kernels.JOINT_FAILURE

@@ -708,9 +708,18 @@ MUTATIONS = (
         'det-isolation-margin',
         'detector: a failure preferred to a push that explains the residual as well',
         DK,
-        '        if not push or misfit - misfit_i > isolation_margin:',
+        '        if not push or lead[over] > isolation_lead:',
         '        if True:',
         (T_ISO + 'test_a_push_that_looks_like_a_failure_stays_a_push',),
+    ),
+    Mutation(
+        'det-per-tick-lead',
+        'detector: a failure preferred to a push on one tick of a better fit (no sequential lead)',
+        DK,
+        '            lead[over] = max(lead[over] + misfit - misfit_i - isolation_margin, 0.0)',
+        '            lead[over] = max(misfit - misfit_i - isolation_margin, 0.0) * 1e9',
+        (T_ISO + 'test_a_failure_a_push_also_explains_must_lead_it_over_consecutive_ticks',),
+        ci=True,
     ),
     # -- the recovery planner and plan tracking ------------------------------------------------
     Mutation(

@@ -74,6 +74,11 @@ class DetectionConfig:
     isolation_margin: float = spec(
         0.1, 'misfit margin by which a joint failure must beat a hand force', low=0.0
     )
+    isolation_lead: float = spec(
+        0.5, 'lead over a push that fits too, sum over consecutive ticks of (the push misfit '
+        "- the failure's - isolation_margin), a failure must gather before it is preferred",
+        low=0.0,
+    )  # fmt: skip
     combined_margin: float = spec(
         0.5, "margin by which 'force and joint failure' must beat the force alone", low=0.0
     )
@@ -144,6 +149,7 @@ class DetectionConfig:
             'overload',
             'limit_margin',
             'isolation_margin',
+            'isolation_lead',
             'combined_margin',
             'impact_hold',
             'hand_load_time',

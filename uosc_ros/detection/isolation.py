@@ -17,11 +17,14 @@ normalised residual ζ = z / θ, each tick is one of (``ResidualPattern``), trie
    where the evidence rows barely see one direction of a force, the unconstrained fit
    swings far along it from tick to tick, past the bound, while a push inside it fits as
    well); it explains z when every |ζ_j − (Jᵀ F̂)_j / θ_j| ≤ 1. When both explain z, the
-   failure of joint i is preferred only if its
-   misfit (the largest |ζ_j|, j ≠ i) is smaller than the force's by ``isolation_margin``:
-   where a joint's residual direction lies (almost) in the span of Jᵀ, a push and that
-   joint's failure look the same, and then only a force larger than any expected push tells
-   them apart.
+   failure of joint i is preferred only once its misfit (the largest |ζ_j|, j ≠ i) has
+   been smaller than the force's by more than ``isolation_margin`` for long enough: its
+   lead L_i ← max(0, L_i + misfit_F − misfit_i − ``isolation_margin``), summed over
+   consecutive ticks naming it, exceeds ``isolation_lead`` (a sequential test of the two
+   explanations, as the confirmation excess is of the residual's size). Where a joint's
+   residual direction lies (almost) in the span of Jᵀ, a push and that joint's failure look
+   the same and noise flips the difference from tick to tick; then only a force larger
+   than any expected push tells them apart.
 4. ``FAILURE_AND_FORCE``: z ≈ Jᵀ F + e_i m_i: joint i's row left out, F̂ fitted to the
    others, m_i = z_i − (Jᵀ F̂)_i has the signature of lost torque and |m_i| > θ_i; only for
    joints whose residual direction is at least ``min_separation`` from the span of Jᵀ, and,
@@ -139,12 +142,21 @@ class FaultIsolator:
         self._none = TickDecision(ResidualPattern.QUIET, -1, 0.0, np.zeros(3))
         self._unexplained = TickDecision(ResidualPattern.UNEXPLAINED, -1, 0.0, np.zeros(3))
         self._force = np.zeros(3)  # the kernel's output
+        self._lead = np.zeros(nv)  # each joint's lead over a push that fits too (rule 2)
+        self._margins = (
+            config.isolation_margin,
+            config.isolation_lead,
+            config.combined_margin,
+            config.min_separation,
+            config.overload,
+        )
 
     def reset(self) -> None:
         """Forget the latched failures, the persistence run and the impact hold."""
         self.latched[:] = False
         self.blocked[:] = False
         self.hold_left = 0
+        self._lead[:] = 0.0
         self._run_joint, self._run_length, self._run_excess = -1, 0, 0.0
 
     def screen(self, z: np.ndarray, c: np.ndarray, state: RobotState) -> bool:
@@ -196,9 +208,11 @@ class FaultIsolator:
         """The pattern of this tick for the decision signal z and the smoothed command c."""
         cfg = self.config
         if not self.screen(z, c, state):
+            self._lead[:] = 0.0
             return self._none
         theta, evidence = self.threshold, self.evidence
         if np.count_nonzero(evidence) < cfg.min_evidence_rows:
+            self._lead[:] = 0.0
             return self._unexplained  # too few rows to tell a failure from a hand force
         code, joint, missing = kernels.isolate(
             z,
@@ -207,10 +221,8 @@ class FaultIsolator:
             state.J,
             evidence,
             cfg.max_hand_force,
-            cfg.isolation_margin,
-            cfg.combined_margin,
-            cfg.min_separation,
-            cfg.overload,
+            self._margins,
+            self._lead,
             self._force,
         )
         return TickDecision(_PATTERNS[code], joint, missing, self._force.copy())

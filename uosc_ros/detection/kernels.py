@@ -33,7 +33,8 @@ def isolate_example() -> tuple[object, ...]:
     jac = np.arange(3.0 * K).reshape(3, K) / K
     evidence = np.ones(K, dtype=np.bool_)
     c = np.full(K, -5.0)
-    return z, c, np.ones(K), jac, evidence, 36.0, 0.1, 0.5, 0.2, 0.2, np.zeros(3)
+    margins = (0.1, 0.5, 0.5, 0.2, 0.2)
+    return z, c, np.ones(K), jac, evidence, 36.0, margins, np.zeros(K), np.zeros(3)
 
 
 @kernel(example=_screen_example)
@@ -185,17 +186,25 @@ def isolate(
     jac: np.ndarray,
     evidence: np.ndarray,
     max_force: float,
-    isolation_margin: float,
-    combined_margin: float,
-    min_separation: float,
-    overload: float,
+    margins: tuple[float, float, float, float, float],
+    lead: np.ndarray,
     force_out: np.ndarray,
 ) -> tuple[int, int, float]:
     """Rules 2–5 for a tick with at least one evidence row over its threshold.
 
+    Rule 2 against a push that fits too is a sequential test: joint i's lead over the push,
+    L_i ← max(0, L_i + (misfit_F − misfit_i) − isolation_margin) over consecutive ticks
+    naming it (``lead``, (k,), updated; the other joints' set to 0), must exceed
+    ``isolation_lead`` before the failure is preferred: a difference that noise keeps
+    flipping around the margin gathers no lead, a failure that fits better tick after tick
+    does within ticks.
+
+    :param margins: isolation_margin, isolation_lead, combined_margin, min_separation,
+        overload (``DetectionConfig``).
     :returns: (pattern code, joint or −1, missing torque [N·m]); the force [N] in
         ``force_out`` (zero unless the pattern has one).
     """
+    isolation_margin, isolation_lead, combined_margin, min_separation, overload = margins
     k = z.shape[0]
     rows = np.flatnonzero(evidence)
     n = rows.size
@@ -218,12 +227,20 @@ def isolate(
         if evidence[i] and abs(z[i]) > theta[i]:
             over = i
             count += 1
+    named = -1
     if count == 1 and _lost_torque(z[over], c[over], theta[over], overload):
+        named = over
+    for i in range(k):
+        if i != named:
+            lead[i] = 0.0
+    if named >= 0:
         misfit_i = 0.0
         for col in range(n):
             if rows[col] != over:
                 misfit_i = max(misfit_i, abs(zr[col]))
-        if not push or misfit - misfit_i > isolation_margin:
+        if push:
+            lead[over] = max(lead[over] + misfit - misfit_i - isolation_margin, 0.0)
+        if not push or lead[over] > isolation_lead:
             force_out[:] = 0.0
             return JOINT_FAILURE, over, z[over]
     # 4. A force and joint i: row i left out of the normal equations (rank-one downdate).

@@ -583,6 +583,7 @@ def _isolate(config: DetectionConfig, lead: np.ndarray, advantage: float) -> int
         config.combined_margin,
         config.min_separation,
         config.overload,
+        float(config.min_evidence_rows),
     )
     code, _, _ = kernels.isolate(
         z, c, theta, jac, evidence, config.max_hand_force, margins, lead, np.zeros(3)
@@ -612,3 +613,42 @@ def test_a_failure_a_push_also_explains_must_lead_it_over_consecutive_ticks() ->
     assert clear == [kernels.EXTERNAL_FORCE] * 2 + [kernels.JOINT_FAILURE] * 3
     per_tick = DetectionConfig(isolation_lead=0.0)
     assert _isolate(per_tick, np.zeros(7), 0.17) == kernels.JOINT_FAILURE
+
+
+def test_force_and_failure_needs_a_force_fitted_on_min_evidence_rows(model: RobotModel) -> None:
+    """A tick of the 10-minute false-alarm run (seed 5, 127.37 s: RElbj announced failed,
+    RWrj2 on its stop, a push at the hand, the mismatched arm with its payload): five
+    evidence rows, the forearm roll's residual 1.7 thresholds over. Leaving its row out, a
+    hand force fits the other four (NumPy's least squares, misfit ≤ 1) far better than any
+    force fits all five: "push and a lost forearm roll" — and ten such ticks latched the
+    healthy joint. On four rows a 3-component force explains almost anything, so the
+    combined rule needs a force fitted on ``min_evidence_rows`` rows, as every other rule:
+    the tick is no failure. Breaking that (four rows enough): FAILURE_AND_FORCE of
+    RForearmPlate."""
+    config = DetectionConfig()
+    isolator = FaultIsolator(model.nv, config, model.limits, noise_gain(config, DT), DT)
+    state = model.new_state()
+    q = np.array([0.6138, -0.078, -0.1819, -1.0704, -0.1059, 0.067, 2.5483])
+    v = np.array([0.3385, -0.0084, 0.3881, 3.6508, -0.0686, -9.6976, -0.0122])
+    model.update(state, q, v)
+    c = np.array([11.0389, 7.8561, 5.5344, 0.0, -0.8784, -1.6419, -0.0108])
+    z = np.array([6.3427, -8.7493, -7.409, 0.3918, 0.8327, 0.8564, 0.0287])
+    isolator.dynamics[:] = [14.5633, 4.8834, 2.1927, 6.5013, 0.3562, 0.467, 0.0205]
+    isolator.announced[ELBOW] = True
+    isolator.classify(z, c, state)  # RWrj2 arrives at its stop: the impact hold
+    isolator.hold_left = 0  # long over in the run
+    decision = isolator.classify(z, c, state)
+    evidence, theta = isolator.evidence, isolator.threshold
+    rows = np.flatnonzero(evidence)
+    assert len(rows) == config.min_evidence_rows
+    forearm = COMAN_JOINTS.index('RForearmPlate')
+    weighted = state.J[:, rows].T / theta[rows, None]
+    zeta = z[rows] / theta[rows]
+    others = rows != forearm
+    force, *_ = np.linalg.lstsq(weighted[others], zeta[others], rcond=None)
+    assert np.max(np.abs(zeta[others] - weighted[others] @ force)) <= 1.0
+    assert np.linalg.norm(force) <= config.max_hand_force
+    missing = z[forearm] - state.J[:, forearm] @ force
+    assert abs(missing) > theta[forearm] and missing * c[forearm] < 0.0
+    assert decision.pattern is not ResidualPattern.FAILURE_AND_FORCE
+    assert decision.joint < 0

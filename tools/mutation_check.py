@@ -713,6 +713,15 @@ MUTATIONS = (
         (T_ISO + 'test_a_push_that_looks_like_a_failure_stays_a_push',),
     ),
     Mutation(
+        'det-combined-four-rows',
+        "detector: 'force and failure' fits its force on four rows (min_evidence_rows - 1)",
+        DK,
+        '    if n > min_rows:',
+        '    if n >= min_rows:',
+        (T_ISO + 'test_force_and_failure_needs_a_force_fitted_on_min_evidence_rows',),
+        ci=True,
+    ),
+    Mutation(
         'det-per-tick-lead',
         'detector: a failure preferred to a push on one tick of a better fit (no sequential lead)',
         DK,

@@ -27,9 +27,10 @@ normalised residual ζ = z / θ, each tick is one of (``ResidualPattern``), trie
    than any expected push tells them apart.
 4. ``FAILURE_AND_FORCE``: z ≈ Jᵀ F + e_i m_i: joint i's row left out, F̂ fitted to the
    others, m_i = z_i − (Jᵀ F̂)_i has the signature of lost torque and |m_i| > θ_i; only for
-   joints whose residual direction is at least ``min_separation`` from the span of Jᵀ, and,
-   when the force alone explains z too, only if its misfit is smaller by
-   ``combined_margin`` (tried before 3, decided after it).
+   joints whose residual direction is at least ``min_separation`` from the span of Jᵀ, with
+   more than ``min_evidence_rows`` evidence rows (F̂ is fitted on the others: as many rows
+   as every other rule has), and, when the force alone explains z too, only if its misfit
+   is smaller by ``combined_margin`` (tried before 3, decided after it).
 5. ``UNEXPLAINED``: none of these (two failures at once, a contact elsewhere on the arm):
    no failure is declared.
 
@@ -149,6 +150,7 @@ class FaultIsolator:
             config.combined_margin,
             config.min_separation,
             config.overload,
+            float(config.min_evidence_rows),
         )
 
     def reset(self) -> None:

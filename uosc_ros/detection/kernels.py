@@ -33,7 +33,7 @@ def isolate_example() -> tuple[object, ...]:
     jac = np.arange(3.0 * K).reshape(3, K) / K
     evidence = np.ones(K, dtype=np.bool_)
     c = np.full(K, -5.0)
-    margins = (0.1, 0.5, 0.5, 0.2, 0.2)
+    margins = (0.1, 0.5, 0.5, 0.2, 0.2, 5.0)
     return z, c, np.ones(K), jac, evidence, 36.0, margins, np.zeros(K), np.zeros(3)
 
 
@@ -186,7 +186,7 @@ def isolate(
     jac: np.ndarray,
     evidence: np.ndarray,
     max_force: float,
-    margins: tuple[float, float, float, float, float],
+    margins: tuple[float, float, float, float, float, float],
     lead: np.ndarray,
     force_out: np.ndarray,
 ) -> tuple[int, int, float]:
@@ -199,12 +199,16 @@ def isolate(
     flipping around the margin gathers no lead, a failure that fits better tick after tick
     does within ticks.
 
+    Rule 4 leaves a row out of the force fit: it needs more than ``min_evidence_rows``
+    rows, so that the force is fitted on at least that many, as every other rule's is (on
+    four rows a 3-component force explains almost any residual).
+
     :param margins: isolation_margin, isolation_lead, combined_margin, min_separation,
-        overload (``DetectionConfig``).
+        overload, min_evidence_rows (``DetectionConfig``).
     :returns: (pattern code, joint or −1, missing torque [N·m]); the force [N] in
         ``force_out`` (zero unless the pattern has one).
     """
-    isolation_margin, isolation_lead, combined_margin, min_separation, overload = margins
+    isolation_margin, isolation_lead, combined_margin, min_separation, overload, min_rows = margins
     k = z.shape[0]
     rows = np.flatnonzero(evidence)
     n = rows.size
@@ -246,7 +250,7 @@ def isolate(
     # 4. A force and joint i: row i left out of the normal equations (rank-one downdate).
     best_joint, best_misfit, best_missing = -1, np.inf, 0.0
     best_force = np.zeros(3)
-    if n >= 5:
+    if n > min_rows:
         m_inv_j = np.empty(3)
         gram_i = np.empty((3, 3))
         rhs_i = np.empty(3)

@@ -306,6 +306,8 @@ def main() -> int:
                       f'{run.reaction or "-"} {run.miss}'
                       f'{"; what-if plans " + run.what_if if run.what_if else ""}',
                       flush=True)  # fmt: skip
+                if args.out is not None:  # after every run: an interrupted set keeps its runs
+                    args.out.write_text(json.dumps([asdict(r) for r in runs], indent=1))
     finally:
         rclpy.try_shutdown()
     lost = [r for r in runs if r.lost]
@@ -324,8 +326,6 @@ def main() -> int:
         print(f'mask delay (failure -> the controller answering with 0 on the joint) p50 '
               f'{np.percentile(masks, 50):.0f} ms, max {max(masks):.0f} ms over '
               f'{len(masks)} runs')  # fmt: skip
-    if args.out is not None:
-        args.out.write_text(json.dumps([asdict(r) for r in runs], indent=1))
     return 1 if lost else 0
 
 

@@ -17,7 +17,7 @@ from scipy.optimize import brentq
 from uosc_ros.config import COMAN_JOINTS
 from uosc_ros.detection import DetectionConfig, FaultDetector, ResidualPattern, kernels
 from uosc_ros.detection.fraction import estimate_fraction
-from uosc_ros.detection.isolation import FaultIsolator, TickDecision, noise_gain
+from uosc_ros.detection.isolation import FaultIsolator, TickDecision, kernel_margins, noise_gain
 from uosc_ros.errors import ConfigError
 from uosc_ros.model import RobotModel
 from uosc_ros.resources import urdf_path
@@ -577,14 +577,7 @@ def _ambiguous_tick(advantage: float) -> tuple[np.ndarray, ...]:
 
 def _isolate(config: DetectionConfig, lead: np.ndarray, advantage: float) -> int:
     z, c, theta, jac, evidence = _ambiguous_tick(advantage)
-    margins = (
-        config.isolation_margin,
-        config.isolation_lead,
-        config.combined_margin,
-        config.min_separation,
-        config.overload,
-        float(config.min_evidence_rows),
-    )
+    margins = kernel_margins(config)
     code, _, _ = kernels.isolate(
         z, c, theta, jac, evidence, config.max_hand_force, margins, lead, np.zeros(3)
     )

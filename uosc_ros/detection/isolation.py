@@ -144,14 +144,7 @@ class FaultIsolator:
         self._unexplained = TickDecision(ResidualPattern.UNEXPLAINED, -1, 0.0, np.zeros(3))
         self._force = np.zeros(3)  # the kernel's output
         self._lead = np.zeros(nv)  # each joint's lead over a push that fits too (rule 2)
-        self._margins = (
-            config.isolation_margin,
-            config.isolation_lead,
-            config.combined_margin,
-            config.min_separation,
-            config.overload,
-            float(config.min_evidence_rows),
-        )
+        self._margins = kernel_margins(config)
 
     def reset(self) -> None:
         """Forget the latched failures, the persistence run and the impact hold."""
@@ -264,6 +257,18 @@ class FaultIsolator:
         """Declare ``joint`` failed (until :meth:`reset`)."""
         self.latched[joint] = True
         self._run_joint, self._run_length, self._run_excess = -1, 0, 0.0
+
+
+def kernel_margins(config: DetectionConfig) -> tuple[float, float, float, float, float, float]:
+    """The settings ``kernels.isolate`` takes as its ``margins``, in its order."""
+    return (
+        config.isolation_margin,
+        config.isolation_lead,
+        config.combined_margin,
+        config.min_separation,
+        config.overload,
+        float(config.min_evidence_rows),
+    )
 
 
 def noise_gain(config: DetectionConfig, dt: float, taps: int = 20000) -> float:

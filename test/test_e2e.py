@@ -10,6 +10,7 @@ sent) equals the end-effector acceleration measured from consecutive joint state
 from __future__ import annotations
 
 import os
+import signal
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -118,8 +119,11 @@ def _run_failure_scenario(
     hold: float,
     after: float,
     trace_dir: Path | None = None,
+    stall: float = 0.0,
 ) -> tuple[Recorder, float, list[str]]:
     """Start both processes, hold, fail RShSag, record; return the recorder and fail time.
+    With ``stall`` the controller is stopped (SIGSTOP) for that long [s] before the failure
+    and continued after it: the emulator re-publishes its state meanwhile.
     With ``trace_dir`` both nodes record every tick there (``uosc_ros.nodes.ros_util.
     TickTrace``, written when they stop): the controller the stamp of each state it answered,
     the torque sent and its prediction; the emulator each state it published."""
@@ -151,8 +155,14 @@ def _run_failure_scenario(
         assert spin_until(executor, flowing, 40.0), 'joint states / commands do not flow'
         assert node.fail.wait_for_service(timeout_sec=10.0)
         spin_until(executor, lambda: False, hold)
+        if stall > 0.0:
+            os.kill(procs[0].pid, signal.SIGSTOP)
+            spin_until(executor, lambda: False, stall)
         future = node.fail.call_async(SetBool.Request(data=True))
         assert spin_until(executor, future.done, 10.0)
+        if stall > 0.0:
+            spin_until(executor, lambda: False, 0.05)  # the mask is queued at the controller
+            os.kill(procs[0].pid, signal.SIGCONT)
         assert future.result() is not None and future.result().success
         t_fail = time.monotonic()
         failed = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
@@ -220,39 +230,59 @@ def _measured_vs_predicted(
 
 
 @dataclass
+class Answer:
+    """One answer of the controller to a state, from its trace: the torque sent [N·m] and
+    the eq. 25 prediction it made for that torque [m/s²]."""
+
+    tau: np.ndarray
+    predicted: np.ndarray
+
+
+@dataclass
 class LockstepPairs:
     """Every pair (k, k+1) of consecutive lockstep states (1 ms apart, no joint within
-    LIMIT_MARGIN of a stop, prediction received), sorted by what was applied in step k+1."""
+    LIMIT_MARGIN of a stop, state k answered), sorted by what was applied in step k+1."""
 
     aligned: list[tuple[int, np.ndarray, np.ndarray]]  # (stamp k, ẍ predicted, ẍ measured)
     failure: list[tuple[int, np.ndarray, np.ndarray]]  # the same, prediction corrected
-    repeated: list[int]  # stamps k whose step applied the command of state k - 1
+    repeated: list[int]  # stamps k whose step applied an answer to state k - 1
     unexplained: list[int]  # anything else (must be none)
-    unpredicted: list[int]  # stamps k whose prediction this recorder did not receive
+    answered_twice: list[int]  # stamps k the controller answered with two different torques
 
 
-def _lockstep_pairs(node: Recorder, trace: dict[int, list[np.ndarray]]) -> LockstepPairs:
+def _zeroed(effort: np.ndarray, tau: np.ndarray) -> bool:
+    """Whether ``effort`` is ``tau`` with RShSag's entry, non-zero in ``tau``, zeroed."""
+    return effort[0] == 0.0 and tau[0] != 0.0 and np.array_equal(effort[1:], tau[1:])
+
+
+def _lockstep_pairs(
+    states: list[tuple[int, float, np.ndarray, np.ndarray, np.ndarray]],
+    trace: dict[int, list[Answer]],
+) -> LockstepPairs:
     """Align every pair exactly, by the torque the emulator applied in step k+1 (the effort of
-    state k+1) against the controller's own record of the torque it sent for each state
-    stamp (``trace``), never by the prediction under test:
+    state k+1, from the emulator's record of every state it published) against the
+    controller's record of each answer it gave to state k (``trace``: the torque sent and the
+    prediction it made for that torque), never by the prediction under test:
 
-    - aligned: the effort is the command of state k, bit for bit; the prediction of k is
-      compared with the measured ẍ_k;
-    - the failure: equal on every joint but RShSag, whose effort is exactly 0 while the
-      command of k was not (the emulator zeroed it before the controller heard of the
-      failure); the prediction plus J A⁻¹(τ_applied − τ_k) — the prediction of the torque
-      applied — is compared with the measured ẍ_k;
-    - repeated: the effort is the command of state k−1 (lockstep: the emulator re-publishes
-      a state after 100 ms without a command, the controller answers both copies, so one
-      step applies the older answer);
+    - aligned: the effort is the torque of an answer to k, bit for bit; that answer's
+      prediction is compared with the measured ẍ_k;
+    - the failure: the effort is an answer's torque with RShSag's entry zeroed (the emulator
+      zeroed it before the controller heard of the failure); the answer's prediction plus
+      J A⁻¹(τ_applied − τ_k) — the prediction of the torque applied — is compared;
+    - repeated: the effort is an answer to state k−1, zeroed or not (lockstep: the emulator
+      re-publishes a state after 100 ms without a command, a stalled controller answers both
+      copies, so a step applies the older answer); not compared, counted;
     - unexplained: anything else.
+
+    A state answered twice can be answered differently (the fault mask arrived between the
+    copies: CI, 2026-12-24), which is why the prediction compared is the one the controller
+    traced with the torque that was applied.
     """
     model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
     state = model.new_state()
     lower, upper = model.limits.lower + LIMIT_MARGIN, model.limits.upper - LIMIT_MARGIN
-    predicted = node.terms['x_dd_predicted']
     by_stamp: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-    for stamp, _, q, v, effort in node.js:
+    for stamp, _, q, v, effort in states:
         by_stamp.setdefault(stamp, (q, v, effort))
     out = LockstepPairs([], [], [], [], [])
     ordered = sorted(by_stamp)
@@ -262,36 +292,37 @@ def _lockstep_pairs(node: Recorder, trace: dict[int, list[np.ndarray]]) -> Locks
         (q0, v0, _), (q1, v1, effort1) = by_stamp[k0], by_stamp[k1]
         if np.any(q0 < lower) or np.any(q0 > upper) or np.any(q1 < lower) or np.any(q1 > upper):
             continue
-        if k0 not in predicted:
-            out.unpredicted.append(k0)
-            continue
+        answers = trace[k0]
+        if any(not np.array_equal(a.tau, answers[0].tau) for a in answers[1:]):
+            out.answered_twice.append(k0)
         model.update(state, q0, v0)
         measured = state.J @ (v1 - v0) / DT + state.jdot_qdot
-        sent = trace[k0]
-        if any(np.array_equal(effort1, tau) for tau in sent):
-            out.aligned.append((k0, predicted[k0], measured))
-            continue
-        zeroed = [
-            tau for tau in sent
-            if effort1[0] == 0.0 and tau[0] != 0.0 and np.array_equal(effort1[1:], tau[1:])
-        ]  # fmt: skip
-        if zeroed:
-            correction = state.J @ np.linalg.solve(state.A, effort1 - zeroed[0])
-            out.failure.append((k0, predicted[k0] + correction, measured))
-        elif any(np.array_equal(effort1, tau) for tau in trace.get(k0 - STEP_NS, [])):
+        applied = [a for a in answers if np.array_equal(effort1, a.tau)]
+        zeroed = [a for a in answers if _zeroed(effort1, a.tau)]
+        if applied:
+            out.aligned.append((k0, applied[0].predicted, measured))
+        elif zeroed:
+            correction = state.J @ np.linalg.solve(state.A, effort1 - zeroed[0].tau)
+            out.failure.append((k0, zeroed[0].predicted + correction, measured))
+        elif any(
+            np.array_equal(effort1, a.tau) or _zeroed(effort1, a.tau)
+            for a in trace.get(k0 - STEP_NS, [])
+        ):
             out.repeated.append(k0)
         else:
             out.unexplained.append(k0)
     return out
 
 
-def _read_trace(path: Path) -> dict[int, list[np.ndarray]]:
-    """The controller's trace: stamp [ns] of each answered state → the torques sent for it."""
+def _read_trace(path: Path) -> dict[int, list[Answer]]:
+    """The controller's trace: stamp [ns] of each answered state → its answers, in order."""
     with np.load(path) as data:
         assert int(data['dropped']) == 0, 'the trace was full'
-        sent: dict[int, list[np.ndarray]] = {}
-        for stamp, tau in zip(data['stamp_ns'], data['tau'], strict=True):
-            sent.setdefault(int(stamp), []).append(np.array(tau))
+        sent: dict[int, list[Answer]] = {}
+        for stamp, tau, pred in zip(
+            data['stamp_ns'], data['tau'], data['x_dd_predicted'], strict=True
+        ):
+            sent.setdefault(int(stamp), []).append(Answer(np.array(tau), np.array(pred)))
     return sent
 
 
@@ -331,9 +362,9 @@ def _check_common(node: Recorder, t_fail: float) -> None:
         assert np.all(np.isfinite(values)), name
 
 
-@pytest.mark.parametrize('mode', ['osc', 'dynamics_qp'])
+@pytest.mark.parametrize(('mode', 'stall'), [('osc', 0.0), ('dynamics_qp', 0.0), ('osc', 0.35)])
 def test_lockstep_failure_prediction_matches_measurement(
-    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path, mode: str
+    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path, mode: str, stall: float
 ) -> None:
     """Lockstep, perfect model, eq. 16 (``osc``) and the dynamics QP: after RShSag fails its
     effort is exactly 0, every eq. 25 term is finite, every effort is inside the URDF's
@@ -342,56 +373,56 @@ def test_lockstep_failure_prediction_matches_measurement(
     with no joint within 1 mrad of a stop, the failure's steps included (their prediction
     corrected by the torque the emulator zeroed). Pairs are aligned exactly by the torque
     applied against the controller's record of what it sent for each stamp
-    (:func:`_lockstep_pairs`); a pair that cannot be aligned fails the test, and the two
-    known exceptions (a repeated answer, a prediction lost on the way after the topic
-    started) are bounded with their reason; there are pairs both before and after the
-    failure."""
+    (:func:`_lockstep_pairs`); a pair that cannot be aligned fails the test, a repeated
+    answer is bounded, and every prediction published is one the controller traced; there
+    are pairs both before and after the failure. With ``stall`` the controller is stopped
+    for 0.35 s across the failure call (a stalled process on a loaded machine): the mask
+    then reaches it late (tens of failure steps to check) and, when the stop caught it
+    inside a tick, it answers the re-published state twice, once on each mask (the case
+    that failed CI on 2026-12-24 when the recorder kept the second answer's prediction for
+    the first answer's torque)."""
     node, t_fail, logs = _run_failure_scenario(
         ros, tmp_path, 'lockstep', ('-p', 'supervisor.stale_ticks:=1000', '-p', f'mode:={mode}'),
-        hold=1.0, after=2.0, trace_dir=tmp_path / 'trace',
+        hold=1.0, after=2.0, trace_dir=tmp_path / 'trace', stall=stall,
     )  # fmt: skip
     _check_common(node, t_fail)
     effort_limit = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS)).limits.effort
     assert all(np.all(np.abs(row[4]) <= effort_limit) for row in node.js)
     trace = _read_trace(tmp_path / 'trace' / 'uosc_controller.npz')
-    pairs = _lockstep_pairs(node, trace)
+    states = _published_states(tmp_path / 'trace')
+    pairs = _lockstep_pairs(states, trace)
     total = len(pairs.aligned) + len(pairs.failure) + len(pairs.repeated)
-    print(f'lockstep {mode}: {len(pairs.aligned)} aligned pairs, failure '
+    print(f'lockstep {mode}, stall {stall} s: {len(pairs.aligned)} aligned pairs, failure '
           f'{[k for k, *_ in pairs.failure]}, repeated {pairs.repeated}, unexplained '
-          f'{pairs.unexplained}, prediction not received {len(pairs.unpredicted)}')  # fmt: skip
+          f'{pairs.unexplained}, answered twice {pairs.answered_twice}')  # fmt: skip
     assert not pairs.unexplained, pairs.unexplained
     assert len(pairs.aligned) > 100, logs
-    # A repeated answer needs 100 ms without a command (a stalled controller on this busy
-    # machine): rare, never more than 1 % of the pairs (each is one step, told apart exactly).
+    # A repeated answer needs 100 ms without a command (a stalled controller): rare, never
+    # more than 1 % of the pairs (each is one step, told apart exactly).
     assert len(pairs.repeated) <= max(2, total // 100), pairs.repeated
-    # A pair without its prediction is unobserved, not misaligned: the optional topics
-    # reach a subscriber from the controller's first look at the subscriber count after
-    # discovery (every 100 ticks, SidePublisher), and later this Python recorder, taking six
-    # best-effort topics at the loop's rate on a loaded machine, loses them in bursts (a
-    # fifth of them seen). Bounded at half, so that most of the run is checked.
-    first_predicted = min(node.terms['x_dd_predicted'])
-    late = [k for k in pairs.unpredicted if k > first_predicted]
-    assert len(late) <= (total + len(late)) // 2, (len(late), total)
-    # The failure: the steps between the emulator zeroing RShSag and the controller hearing
-    # of it, contiguous, ending at the first state with RShSag's effort exactly 0; none if
-    # the controller heard of it before it answered the last state before that one.
-    first_zero = min(stamp for stamp, _, _, _, e in node.js if np.any(e != 0.0) and e[0] == 0.0)
+    # The topic under test carries what the controller traced: each prediction this
+    # recorder received for a state is, bit for bit, one the controller made for it. This
+    # best-effort Python subscriber, taking six topics at the loop's rate, loses most of
+    # them on a loaded machine (a tenth kept with the two cores busy): a hundred must arrive.
+    published = node.terms['x_dd_predicted']
+    untraced = [
+        k for k, p in published.items()
+        if not any(np.array_equal(p, a.predicted) for a in trace.get(k, []))
+    ]  # fmt: skip
+    assert not untraced, untraced
+    assert len(published) > 100, (len(published), len(trace))
+    # The failure: the steps between the emulator zeroing RShSag (from the step after
+    # state first_zero − 1) and the controller hearing of it, contiguous; none once an
+    # answer sent after hearing was applied (the first aligned pair from there: the mask
+    # stays). None at all if the controller heard before answering first_zero − 1, and
+    # some steps there may be repeated answers or states never answered (after a stall).
+    first_zero = min(stamp for stamp, _, _, _, e in states if np.any(e != 0.0) and e[0] == 0.0)
     failure_ticks = [k for k, *_ in pairs.failure]
-    if failure_ticks:
-        assert np.all(np.diff(failure_ticks) == STEP_NS), failure_ticks
-        assert failure_ticks[0] + STEP_NS == first_zero, (failure_ticks, first_zero)
-    else:
-        k = first_zero - STEP_NS
-        sent = trace.get(k, [])
-        assert sent, (first_zero, 'the controller never answered the state before it')
-        # Either the controller heard of the failure before answering k, or k is the
-        # failure's step and its pair went unchecked only because this recorder lost its
-        # prediction (CI, 2026-12-24: the one failure step of a run, unpredicted) or state k
-        # itself (CI, 2026-12-24: the recorder never got the failure's first state; the one
-        # it calls first_zero is the step after, and k has no pair).
-        heard = all(tau[0] == 0.0 for tau in sent)
-        lost = k in pairs.unpredicted or k not in {stamp for stamp, *_ in node.js}
-        assert heard or lost, (first_zero, sent)
+    heard = min(k for k, *_ in pairs.aligned if k >= first_zero - STEP_NS)
+    assert all(first_zero - STEP_NS <= k < heard for k in failure_ticks), (
+        failure_ticks, first_zero, heard,
+    )  # fmt: skip
+    assert np.all(np.diff(failure_ticks) == STEP_NS), failure_ticks
     checked = pairs.aligned + pairs.failure
     pred = np.array([p for _, p, _ in checked])
     meas = np.array([m for _, _, m in checked])
@@ -400,7 +431,9 @@ def test_lockstep_failure_prediction_matches_measurement(
     worst = float(err.max())
     print(f'lockstep {mode}: {len(checked)} pairs (failure included), max |ẍ_pred − ẍ_meas| = '
           f'{worst:.3e} m/s², max |ẍ| = {scale:.3f} m/s²')  # fmt: skip
-    assert worst <= 1e-6 * scale + 1e-6, (worst, scale)
+    worst_k = checked[int(err.argmax())][0]
+    where = (worst_k - first_zero) // STEP_NS, worst_k in failure_ticks, len(trace[worst_k])
+    assert worst <= 1e-6 * scale + 1e-6, (worst, scale, 'steps after first zero, failure?', where)
     # Pairs from both sides of the failure: the mask-0 and mask-1 laws were both checked.
     stamps = np.array([k for k, *_ in checked])
     assert stamps.min() < first_zero < stamps.max()

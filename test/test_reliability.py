@@ -795,7 +795,8 @@ class TestLockstep:
         the task being dropped (fewer than 3 actuated joints) and its return after
         restore_all — moves every joint by at most 1000 N·m/s · 1 ms (+1e-9 N·m) per tick
         while its ramp lasts (up to the last tick at which some joint moved by exactly the
-        bound, and at least 20 ticks, at most ``RAMP_TICKS``: the falling arm's safe torque
+        bound, and at least 20 ticks where the transition's first tick is known only to
+        within 10, at most ``RAMP_TICKS``: the falling arm's safe torque
         after the drop can change faster than the ramp, which then hands over to the
         blend), and the large ones (start, drop) do ramp. The return after restore_all
         ramps only when the fallen arm's safe torque and the control law differ by more
@@ -864,12 +865,19 @@ class TestLockstep:
             exact = [j for j, m in enumerate(moves) if abs(m.max() - STEP) <= TOL]
             # The last ramp tick and the catch-up, within the ramp's time bound (after it the
             # blend follows the law, whose own steps these commands alone cannot separate).
-            end = min(max(exact[-1] + 2 if exact else 0, 20), RAMP_TICKS)
+            # A transition whose first tick is known (the drop's zero, the restore's wake)
+            # is checked from it to there; the others from 10 ticks before the service
+            # returned, for at least 20 ticks. Once every joint has caught up, the law's own
+            # steps pass: the falling arm's safe torque after the drop jumps by tens of N·m
+            # when a failed joint hits its stop (the damping of the jolted velocity; CI,
+            # 2026-12-24: 31.9 N·m on RShLat 13 ticks after the drop, RShSag saturated).
+            known_start = name == 'dropped' or (name == 'restored' and bool(wake))
+            end = min(max(exact[-1] + 2 if exact else 0, 2 if known_start else 20), RAMP_TICKS)
             ramped[name] = len(exact)
             for j, m in enumerate(moves[:end]):
                 k = lo + j
                 to_zero = (commands[k] == 0.0) & (commands[k - 1] != 0.0)
-                assert np.all((m <= STEP + TOL) | to_zero), (name, k, j, m)
+                assert np.all((m <= STEP + TOL) | to_zero), (name, k, j, m, exact[-1:])
         assert ramped['dropped'] > 0, ramped  # the checks above are not vacuous
         print(f'\nlockstep: start-up ramp {len(start)} ticks checked; ticks at the bound per '
               f'transition {ramped}')  # fmt: skip

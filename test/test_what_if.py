@@ -228,6 +228,54 @@ def test_the_worker_keeps_what_if_plans_along_a_motion_and_a_failure_takes_one()
         worker.close()
 
 
+def test_ready_means_the_rest_plan_not_a_what_if_of_the_start_up_sag() -> None:
+    """The worker (``precompute: [RElbj]``): the arm moves at start-up (the shoulder pitch at
+    0.3 rad/s, as when the torque ramps in and the arm sags), and the what-if plan made
+    then is kept; at rest the elbow's rest plan is computed. ``fault_reactions_ready``
+    counts the elbow only once the plan kept is the one made at rest (a rest state: its
+    stamp after the rest began, its q̇ zero), never while the rest job is under way with
+    the what-if plan in its place: live, a failure then took that unranked plan, and its
+    re-plans waited behind the rest job (0 of 1 answered in 3 s, 2026-12-24)."""
+    config = recovery_config(precompute=('RElbj',))
+    worker = ReactionWorker(config)
+    try:
+        model = arm_model('coman')
+        key = elbow().tobytes()
+        healthy = np.zeros(7, dtype=bool)
+        stamp, q = 0.0, Q0.copy()
+
+        def query(v: np.ndarray) -> ReactionQuery:
+            return ReactionQuery(q.copy(), v, model.ee_position(q), Q0, healthy, stamp)
+
+        sag = np.zeros(7)
+        sag[0] = 0.3
+        deadline = time.monotonic() + TIMEOUT
+        while time.monotonic() < deadline and key not in worker.ready:
+            for _ in range(50):
+                stamp += 1e-3
+                worker.observe(query(sag))
+            time.sleep(0.05)
+        assert key in worker.ready, worker.diagnostics()
+        assert np.max(np.abs(worker.ready[key].v)) > 0.05  # the what-if's, made moving
+        rest_from = stamp
+        seen: list[tuple[str, float]] = []
+        while time.monotonic() < deadline:
+            for _ in range(50):
+                stamp += 1e-3
+                worker.observe(query(np.zeros(7)))
+            ready = worker.diagnostics()['fault_reactions_ready']
+            seen.append((ready, worker.ready[key].stamp))
+            if ready == '1/1':
+                break
+            time.sleep(0.05)
+        assert seen[-1][0] == '1/1', seen[-5:]
+        assert seen[0][0] == '0/1', seen[:5]  # not ready while the rest plan is computed
+        made = worker.ready[key]
+        assert made.stamp > rest_from and np.all(made.v == 0.0), (made.stamp, rest_from)
+    finally:
+        worker.close()
+
+
 def test_a_replan_without_a_preview_aims_at_the_target_it_is_given() -> None:
     """The worker has no preview of a trajectory: its re-plans aim at the target of the
     state they are given (the triangle goes on after a failure). The elbow's session

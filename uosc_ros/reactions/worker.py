@@ -116,6 +116,13 @@ class ReactionWorker:
         child.close()
         self.k = len(config.joints)
         self._singles = single_failures(config)
+        self._single_keys = [u.tobytes() for u in self._singles]
+        # Failures whose kept reaction holds for the last healthy state (``_fresh``) and is
+        # not being recomputed: a what-if plan made during the start-up's sag is kept too,
+        # and taken for the rest plan still being computed it left a failure with that
+        # unranked plan and its re-plans queued behind the rest job (live, 2026-12-24: 0
+        # of 1 re-plans answered in 3 s). Counted on healthy ticks (``observe``).
+        self.ready_now = 0
         self.ready: dict[bytes, Reaction] = {}
         self._pending: dict[bytes, float] = {}  # key → stamp of the outstanding request
         self._batch_stamp = -np.inf
@@ -204,6 +211,9 @@ class ReactionWorker:
             self._new_timeline()
         self._seen = query.stamp
         self.moving = moving(query.v)  # the what-if module's rule, as the inline source's
+        self.ready_now = sum(
+            self._fresh(k, query) and k not in self._pending for k in self._single_keys
+        )
         if self.moving:  # what-if plans along the motion
             self._rest_since = None
             if self._pending:  # the precomputation at rest is stale: drop what is queued
@@ -370,13 +380,15 @@ class ReactionWorker:
         self._drain()
         self._send(NewConfig(config))
         self.ready.clear()
+        self.ready_now = 0
         self._batch_stamp = -np.inf
         self.reconfigured += 1
 
     def diagnostics(self) -> dict[str, str]:
-        """Precomputed reactions, the worker's health, the last miss."""
+        """Precomputed reactions, the worker's health, the last miss (``fault_reactions_ready``:
+        :attr:`ready_now`)."""
         self._drain()
-        ready = sum(s.tobytes() in self.ready for s in self.singles())
+        ready = self.ready_now
         values = {
             'fault_reactions_ready': f'{ready}/{len(self._singles)}',
             'fault_reaction_worker': 'alive' if self.alive else 'dead',

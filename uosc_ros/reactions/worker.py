@@ -116,13 +116,8 @@ class ReactionWorker:
         child.close()
         self.k = len(config.joints)
         self._singles = single_failures(config)
-        self._single_keys = [u.tobytes() for u in self._singles]
-        # Failures whose kept reaction holds for the last healthy state (``_fresh``) and is
-        # not being recomputed: a what-if plan made during the start-up's sag is kept too,
-        # and taken for the rest plan still being computed it left a failure with that
-        # unranked plan and its re-plans queued behind the rest job (live, 2026-12-24: 0
-        # of 1 re-plans answered in 3 s). Counted on healthy ticks (``observe``).
-        self.ready_now = 0
+        # The last healthy state ``observe`` saw (q, q̇, hand target), for ``ready_count``.
+        self._healthy: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.ready: dict[bytes, Reaction] = {}
         self._pending: dict[bytes, float] = {}  # key → stamp of the outstanding request
         self._batch_stamp = -np.inf
@@ -211,9 +206,11 @@ class ReactionWorker:
             self._new_timeline()
         self._seen = query.stamp
         self.moving = moving(query.v)  # the what-if module's rule, as the inline source's
-        self.ready_now = sum(
-            self._fresh(k, query) and k not in self._pending for k in self._single_keys
-        )
+        if self._healthy is None:
+            self._healthy = (query.q.copy(), query.v.copy(), query.x.copy())
+        else:
+            for kept, now in zip(self._healthy, (query.q, query.v, query.x), strict=True):
+                np.copyto(kept, now)
         if self.moving:  # what-if plans along the motion
             self._rest_since = None
             if self._pending:  # the precomputation at rest is stale: drop what is queued
@@ -248,6 +245,23 @@ class ReactionWorker:
         self._rest_since = None
         self._batch_stamp = -np.inf
         self.rotation.restart()
+
+    def ready_count(self) -> int:
+        """The failures ready now: their kept reaction holds for the last healthy state (the
+        precompute tolerances of ``_fresh``) and no precomputation of them is under way. A
+        what-if plan made during the start-up's sag is kept too; counted as ready while the
+        rest plan was still being computed, a failure took that unranked plan and its
+        re-plans queued behind the rest job (live, 2026-12-24: 0 of 1 answered in 3 s)."""
+        if self._healthy is None:
+            return 0
+        q, v, x = self._healthy
+        count = 0
+        for single in self._singles:
+            key = single.tobytes()
+            r = self.ready.get(key)
+            if r is not None and key not in self._pending and self._valid(r, q, v, x, self.v_tol):
+                count += 1
+        return count
 
     def _fresh(self, key: bytes, query: ReactionQuery) -> bool:
         r = self.ready.get(key)
@@ -380,15 +394,14 @@ class ReactionWorker:
         self._drain()
         self._send(NewConfig(config))
         self.ready.clear()
-        self.ready_now = 0
         self._batch_stamp = -np.inf
         self.reconfigured += 1
 
     def diagnostics(self) -> dict[str, str]:
-        """Precomputed reactions, the worker's health, the last miss (``fault_reactions_ready``:
-        :attr:`ready_now`)."""
+        """Precomputed reactions (``fault_reactions_ready``: :meth:`ready_count`), the worker's
+        health, the last miss."""
         self._drain()
-        ready = self.ready_now
+        ready = self.ready_count()
         values = {
             'fault_reactions_ready': f'{ready}/{len(self._singles)}',
             'fault_reaction_worker': 'alive' if self.alive else 'dead',

@@ -10,6 +10,10 @@ uosc_controller:
     fault_source: both       # topic (fault_mask) | observer (detected) | both (the union)
     # torque_lower: [...]    # unset: -effort limits of the URDF [N m]
     # torque_upper: [...]    # unset: +effort limits of the URDF [N m]
+    task:                    # the hand task (docs/pose-task.md)
+      space: position        # position (3 rows, the paper) | pose (6 rows: and orientation)
+      kp_orientation: 400.0  # [1/s^2] eq. 11 on log3(R_d R^T) (pose)
+      kv_orientation: 40.0   # [1/s]
     osc:                     # eq. 11 and the null-space task
       kp: 400.0              # [1/s^2] (paper: 400)
       kv: 40.0               # [1/s]   (paper: 40)
@@ -23,9 +27,12 @@ uosc_controller:
       h_u: [1.0, 100.0, 100.0]
       x_dd_lower: [-100.0, -100.0, -100.0]  # [m/s^2] eq. 31
       x_dd_upper: [100.0, 100.0, 100.0]
+      h_orientation: [1.0, 1.0, 1.0]  # eq. 28 weights of the orientation rows (pose)
+      angular_bound: 100.0   # [rad/s^2] eq. 31 on the orientation rows (pose)
     dynamics_qp:             # one QP over joint accelerations, beyond the paper
       solver: daqp           # the same choice of solvers
       task_weight: [100.0, 100.0, 100.0]  # diag(H) of the hand task
+      orientation_weight: [10.0, 10.0, 10.0]  # diag(H) of the orientation rows (pose)
       limit_horizon: 0.05    # [s] joint-limit look-ahead
       velocity_horizon: 0.01 # [s] look-ahead of the velocity limits
       braking_acceleration: 30.0  # [rad/s^2] deceleration assumed near a joint limit

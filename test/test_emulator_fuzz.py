@@ -288,7 +288,7 @@ def test_fuzz_controller_node_callbacks(controller_node: Any) -> None:
             msg = PointStamped()
             msg.header.frame_id = op[1]
             msg.point.x, msg.point.y, msg.point.z = op[2], op[3], op[4]
-            node._on_target(msg)
+            node.goals.on_point(msg)
             hold = sup.reference.hold_point
             assert hold is None or np.all(np.isfinite(hold))
         elif kind == 'timer':

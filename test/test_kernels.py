@@ -124,7 +124,7 @@ def test_torque_and_decomposition_kernels_are_the_specification(
         target = TaskTarget(state.x + rng.uniform(-0.1, 0.1, 3), rng.uniform(-1, 1, 3),
                             rng.uniform(-5, 5, 3))  # fmt: skip
         posture = state.q + rng.uniform(-0.3, 0.3, arm.nv)
-        gains = (400.0, 40.0, 25.0, 40.0)
+        gains = (np.full(6, 400.0), np.full(6, 40.0), 25.0, 40.0)
         x_dd, q_dd0 = np.empty(3), np.empty(arm.nv)
         measured = (state.x, state.xd, state.q, state.v)
         wanted = (target.x, target.xd, target.xdd)

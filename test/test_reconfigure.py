@@ -163,12 +163,14 @@ def test_the_dynamics_qp_itself_accepts_only_its_task_weight() -> None:
 
 def test_the_runtime_fields_are_exactly_gains_weights_limits_and_mode() -> None:
     """The spec marks as run-time exactly what the core's reconfigure applies: the gains
-    of eq. 11 and the null space, the two QPs' task weights, the torque limits, the box of
+    of eq. 11 (orientation rows too) and the null space, the two QPs' task weights (and
+    orientation weights), the torque limits, the box of
     eq. 31 and the mode (checked against this list, written out here)."""
     assert set(runtime_names(ControllerConfig)) == {
         'mode', 'torque_lower', 'torque_upper', 'osc.kp', 'osc.kv', 'osc.kvj', 'osc.kpj',
         'task_qp.h_a', 'task_qp.h_u', 'task_qp.x_dd_lower', 'task_qp.x_dd_upper',
-        'dynamics_qp.task_weight',
+        'dynamics_qp.task_weight', 'task.kp_orientation', 'task.kv_orientation',
+        'task_qp.h_orientation', 'task_qp.angular_bound', 'dynamics_qp.orientation_weight',
     }  # fmt: skip
     old = ControllerConfig()
     every = with_changes(old, {'osc.kp': 1.0, 'mode': 'qp', 'task_qp.h_u': [1.0, 1.0, 1.0]})

@@ -39,6 +39,7 @@ LAYERS: tuple[tuple[tuple[str, str], ...], ...] = (
     ),
     (
         ('model', '`RobotModel`: Pinocchio → `RobotState`'),
+        ('task_space', "the hand task's rows (position, pose) and the orientation error log₃"),
         ('safe', "the safe torque (every layer's fallback)"),
         ('trajectory', 'held point, triangle'),
         ('emulator', 'the pybullet arm (ROS-free)'),

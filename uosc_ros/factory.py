@@ -21,7 +21,7 @@ from uosc_ros.reactions.policy import ReactionPolicy, TargetPreview
 from uosc_ros.reactions.recovery_policy import RecoveryPolicy
 from uosc_ros.reactions.sources import InlineReactions, InlineRecovery
 from uosc_ros.reactions.worker import ReactionWorker
-from uosc_ros.references import ReferenceGenerator
+from uosc_ros.references import ReferenceGenerator, reference_for
 from uosc_ros.supervision.supervisor import ControllerSupervisor
 
 ReactionKind = Literal['none', 'inline', 'worker']
@@ -127,7 +127,7 @@ def build_stack(config: ControllerConfig, reactions: ReactionKind = 'worker') ->
     core = build_core(
         config, reactions='none' if reactions == 'worker' else reactions, warm_up=False
     )
-    reference = ReferenceGenerator(config.reference, core.model.ee_position)
+    reference = reference_for(core)
     supervisor = ControllerSupervisor(core, config.supervisor, reference)
     stack = ControllerStack(core, supervisor, reference)
     if reactions == 'worker':

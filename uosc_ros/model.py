@@ -149,6 +149,11 @@ class RobotModel:
         pin.framesForwardKinematics(self.model, self.data, q)
         return np.array(self.data.oMf[self.ee_frame_id].translation)
 
+    def ee_rotation(self, q: np.ndarray) -> np.ndarray:
+        """End-effector orientation (3, 3) in the base frame at configuration q."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return np.array(self.data.oMf[self.ee_frame_id].rotation)
+
 
 def _vectors(k: int = 7) -> tuple[np.ndarray, np.ndarray]:
     return np.zeros(k), np.zeros(k)

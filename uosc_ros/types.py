@@ -3,9 +3,10 @@
 Nothing here computes more than a shape check; the model fills :class:`RobotState`, the
 control laws return :class:`SolveResult`, the core returns :class:`ControlOutput`.
 
-Conventions (k joints, n task rows, 3 for the paper's position task): arrays are float64
-in joint order; a fault mask has 1.0 for an un-actuated (failed) joint and 0.0 otherwise;
-every torque vector has all k entries, exactly 0 on un-actuated joints (Γ = Sᵀ Γ_a, eq. 2).
+Conventions (k joints, n task rows: 3 for the paper's position task, 6 for the pose): arrays
+are float64 in joint order; a fault mask has 1.0 for an un-actuated (failed) joint and 0.0
+otherwise; every torque vector has all k entries, exactly 0 on un-actuated joints (Γ = Sᵀ Γ_a,
+eq. 2).
 """
 
 from __future__ import annotations
@@ -126,21 +127,41 @@ class Actuation:
         return self.unactuated.astype(float)
 
 
+_EYE3 = np.eye(3)
+
+
 @dataclass(frozen=True)
 class TaskTarget:
-    """Desired end-effector position, velocity, acceleration in the base frame [m, m/s, m/s²]."""
+    """Desired hand position, velocity, acceleration in the base frame [m, m/s, m/s²], and
+    for the pose task (:mod:`uosc_ros.task_space`) the orientation R_d.
+
+    ``xd`` and ``xdd`` have 3 entries (linear) or 6 (linear, then angular [rad/s, rad/s²]);
+    ``rotation`` is None when only the position is wanted (the pose task then holds the
+    orientation the hand has).
+    """
 
     x: np.ndarray
     xd: np.ndarray = field(default_factory=lambda: np.zeros(3))
     xdd: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rotation: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        # The compiled tick takes contiguous float64 vectors of length 3.
-        for name in ('x', 'xd', 'xdd'):
+        # The compiled tick takes contiguous float64 vectors.
+        for name, sizes in (('x', (3,)), ('xd', (3, 6)), ('xdd', (3, 6))):
             value = np.ascontiguousarray(getattr(self, name), dtype=float)
-            if value.shape != (3,):
-                raise MalformedInputError(f'target {name} must have 3 entries, got {value.shape}')
+            if value.ndim != 1 or value.shape[0] not in sizes:
+                raise MalformedInputError(
+                    f'target {name} must have {" or ".join(map(str, sizes))} entries, '
+                    f'got {value.shape}'
+                )
             object.__setattr__(self, name, value)
+        if self.rotation is not None:
+            r = np.ascontiguousarray(self.rotation, dtype=float)
+            if r.shape != (3, 3) or not np.all(np.isfinite(r)):
+                raise MalformedInputError(f'target rotation must be a finite 3×3, got {r.shape}')
+            if np.abs(r @ r.T - _EYE3).max() > 1e-6 or np.linalg.det(r) <= 0.0:
+                raise MalformedInputError('target rotation must be a rotation matrix')
+            object.__setattr__(self, 'rotation', r)
 
 
 @dataclass(slots=True)

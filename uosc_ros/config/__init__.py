@@ -1,7 +1,7 @@
 """Configuration of the controller: nested frozen dataclasses, built from YAML or ROS parameters.
 
 ``ControllerConfig`` holds the arm, the mode and the torque limits, and one part per layer
-(``osc``, ``task_qp``, ``dynamics_qp``, ``fault_plan``, ``supervisor``, ``reference``,
+(``task``, ``osc``, ``task_qp``, ``dynamics_qp``, ``fault_plan``, ``supervisor``, ``reference``,
 ``detection``), each
 validating itself. ROS parameter names are the dotted paths (``dynamics_qp.slack_weight``).
 """
@@ -13,6 +13,7 @@ from uosc_ros.config.choices import (
     FaultPlanKind,
     FaultSource,
     Mode,
+    TaskSpace,
     TextEnum,
 )
 from uosc_ros.config.controller import COMAN_JOINTS, MODES, ControllerConfig
@@ -32,6 +33,7 @@ from uosc_ros.config.parts import (
     OscConfig,
     ReferenceConfig,
     SupervisorConfig,
+    TaskConfig,
     TaskQpConfig,
 )
 
@@ -55,7 +57,9 @@ __all__ = [
     'OscConfig',
     'ReferenceConfig',
     'SupervisorConfig',
+    'TaskConfig',
     'TaskQpConfig',
+    'TaskSpace',
     'TextEnum',
     'controller_config_from_mapping',
     'flatten',

@@ -69,6 +69,18 @@ class Mode(Choice):
 _QP_MODES = frozenset((Mode.QP, Mode.DYNAMICS_QP))  # a set: no member lookup per call
 
 
+class TaskSpace(Choice):
+    """The rows of the hand task (``task.space``; :mod:`uosc_ros.task_space`)."""
+
+    POSITION = 'position'  # the paper's 3-D position task
+    POSE = 'pose'  # position and orientation, 6 rows (the orientation as log3, world frame)
+
+    @property
+    def rows(self) -> int:
+        """The number of task rows while every joint is actuated."""
+        return 6 if self is TaskSpace.POSE else 3
+
+
 class FaultPlanKind(Choice):
     """How ``dynamics_qp`` reacts to a failure (``fault_plan.kind``)."""
 

@@ -13,6 +13,7 @@ from uosc_ros.config.parts import (
     OscConfig,
     ReferenceConfig,
     SupervisorConfig,
+    TaskConfig,
     TaskQpConfig,
 )
 from uosc_ros.config.spec import spec
@@ -59,6 +60,7 @@ class ControllerConfig:
         '(the union)',
         choices=FAULT_SOURCES,
     )
+    task: TaskConfig = field(default_factory=TaskConfig)
     osc: OscConfig = field(default_factory=OscConfig)
     task_qp: TaskQpConfig = field(default_factory=TaskQpConfig)
     dynamics_qp: DynamicsQpConfig = field(default_factory=DynamicsQpConfig)

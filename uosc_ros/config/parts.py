@@ -11,7 +11,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from uosc_ros.config.choices import FaultPlanKind
+import numpy as np
+
+from uosc_ros.config.choices import FaultPlanKind, TaskSpace
 from uosc_ros.config.spec import spec
 from uosc_ros.errors import ConfigError
 
@@ -27,6 +29,36 @@ def _require(condition: bool, message: str) -> None:
 
 def _three(name: str, value: tuple[float, ...]) -> None:
     _require(len(value) == 3, f'{name} must have 3 entries (x, y, z), got {len(value)}')
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """The hand task's rows and its orientation gains (:mod:`uosc_ros.task_space`).
+
+    In ``pose`` the orientation rows' error is log₃(R_d Rᵀ) in the world frame and eq. 11
+    reads ω̇* = k_p,o log₃(R_d Rᵀ) + k_v,o (ω_d − ω) + ω̇_d. The pose task runs while every
+    joint is actuated; after a failure the position rows alone (position first: the
+    orientation is left to the null space), so a fault reaction's goal is a position.
+    """
+
+    space: TaskSpace = spec(
+        TaskSpace.POSITION,
+        'hand task: position (3 rows, the paper) or pose (6 rows: position and orientation)',
+        choices=TaskSpace.values(),
+    )
+    kp_orientation: float = spec(
+        400.0, 'eq. 11 orientation gain (pose)', '1/s²', low=0.0, runtime=True
+    )
+    kv_orientation: float = spec(
+        40.0, 'eq. 11 angular-velocity gain (pose)', '1/s', low=0.0, runtime=True
+    )
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, 'space', TaskSpace.parse(self.space, 'task.space'))
+        _require(
+            min(self.kp_orientation, self.kv_orientation) >= 0.0,
+            'task.kp_orientation and kv_orientation must be >= 0',
+        )
 
 
 @dataclass(frozen=True)
@@ -79,15 +111,41 @@ class TaskQpConfig:
     x_dd_upper: tuple[float, ...] = spec(
         (100.0, 100.0, 100.0), 'eq. 31 upper bound of ẍ′, x y z', 'm/s²', runtime=True
     )
+    h_orientation: tuple[float, ...] = spec(
+        (1.0, 1.0, 1.0),
+        'eq. 28 diag(H_a) = diag(H_u) of the orientation rows (pose), about x y z',
+        low=0.0,
+        open_low=True,
+        runtime=True,
+    )
+    angular_bound: float = spec(
+        100.0, 'eq. 31 bound |ω̇′| of the orientation rows (pose)', 'rad/s²', low=0.0,
+        open_low=True, runtime=True,
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
-        for name in ('h_a', 'h_u', 'x_dd_lower', 'x_dd_upper'):
+        for name in ('h_a', 'h_u', 'x_dd_lower', 'x_dd_upper', 'h_orientation'):
             _three(f'task_qp.{name}', getattr(self, name))
-        _require(min(self.h_a + self.h_u) > 0.0, 'task_qp.h_a and h_u must be positive')
+        _require(min(*self.h_a, *self.h_u) > 0.0, 'task_qp.h_a and h_u must be positive')
+        _require(min(self.h_orientation) > 0.0, 'task_qp.h_orientation must be positive')
+        _require(self.angular_bound > 0.0, 'task_qp.angular_bound must be positive')
         _require(
             all(lo <= hi for lo, hi in zip(self.x_dd_lower, self.x_dd_upper, strict=True)),
             'task_qp.x_dd_lower must not exceed x_dd_upper',
         )
+
+    def weights(self, rows: int) -> tuple[np.ndarray, np.ndarray]:
+        """diag(H_a), diag(H_u) of an n-row task (3: position; 6: and orientation)."""
+        extra = tuple(self.h_orientation) if rows == 6 else ()
+        h_a, h_u = tuple(self.h_a) + extra, tuple(self.h_u) + extra
+        return np.array(h_a, dtype=float), np.array(h_u, dtype=float)
+
+    def box(self, rows: int) -> tuple[np.ndarray, np.ndarray]:
+        """The bounds of eq. 31 on ẍ′ for an n-row task [m/s², then rad/s²]."""
+        extra = (self.angular_bound,) * 3 if rows == 6 else ()
+        lower = tuple(self.x_dd_lower) + tuple(-b for b in extra)
+        upper = tuple(self.x_dd_upper) + extra
+        return np.array(lower, dtype=float), np.array(upper, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -100,6 +158,10 @@ class DynamicsQpConfig:
     task_weight: tuple[float, ...] = spec(
         (100.0, 100.0, 100.0), 'diag(H) of the hand task, x y z', low=0.0, open_low=True,
         runtime=True,
+    )  # fmt: skip
+    orientation_weight: tuple[float, ...] = spec(
+        (10.0, 10.0, 10.0), 'diag(H) of the orientation rows (pose), about x y z', low=0.0,
+        open_low=True, runtime=True,
     )  # fmt: skip
     limit_horizon: float = spec(
         0.05, 'look-ahead of the position rows', 's', low=0.0, open_low=True
@@ -127,7 +189,11 @@ class DynamicsQpConfig:
 
     def __post_init__(self) -> None:
         _three('dynamics_qp.task_weight', self.task_weight)
+        _three('dynamics_qp.orientation_weight', self.orientation_weight)
         _require(min(self.task_weight) > 0.0, 'dynamics_qp.task_weight must be positive')
+        _require(
+            min(self.orientation_weight) > 0.0, 'dynamics_qp.orientation_weight must be positive'
+        )
         _require(
             self.limit_horizon > 0.0 and self.velocity_horizon > 0.0,
             'dynamics_qp.limit_horizon and velocity_horizon must be positive',
@@ -150,6 +216,11 @@ class DynamicsQpConfig:
             'dynamics_qp.solver daqp factorises the Hessian, which needs posture_weight + '
             f'regularisation >= {DAQP_MIN_WEIGHT:g}; use proxsuite for smaller weights',
         )
+
+    def weights(self, rows: int) -> np.ndarray:
+        """diag(H) of an n-row task (3: position; 6: and orientation)."""
+        extra = tuple(self.orientation_weight) if rows == 6 else ()
+        return np.array(tuple(self.task_weight) + extra, dtype=float)
 
 
 @dataclass(frozen=True)

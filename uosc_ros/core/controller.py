@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 from uosc_ros import jit
-from uosc_ros.config import ControllerConfig, FaultPlanKind, Mode
+from uosc_ros.config import ControllerConfig, FaultPlanKind, Mode, TaskSpace
 from uosc_ros.config.changes import check_runtime_changes
 from uosc_ros.core.failure_reactions import FailureReactions, ReactionStatus
 from uosc_ros.core.guard import guard_torque
@@ -39,6 +39,7 @@ from uosc_ros.osc.kernels import task_accelerations
 from uosc_ros.osc.terms import OscTerms, UnderactuatedOsc
 from uosc_ros.safe import safe_torque
 from uosc_ros.task_qp.solver import TaskQp
+from uosc_ros.task_space import POSE_ROWS, POSITION_ROWS, PoseReference, position_rows
 from uosc_ros.types import (
     Actuation,
     ControlOutput,
@@ -66,24 +67,29 @@ class ControllerCore:
         reactions: ReactionSource | None = None,
     ) -> None:
         self.config = config
+        space = config.task.space
         self.model = model or RobotModel(
-            config.resolved_urdf(), config.ee_frame, list(config.joints), task='position'
+            config.resolved_urdf(), config.ee_frame, list(config.joints), task=space.value
         )
+        if self.model.task_dim != space.rows:
+            raise ConfigError(f'the model has {self.model.task_dim} task rows, task.space '
+                              f'{space} needs {space.rows}')  # fmt: skip
         k = self.model.nv
-        self.state = self.model.new_state()
+        # The model fills the pose state (6 rows in ``pose``); ``state`` is its position
+        # rows (views of the same arrays), what the detector, the supervisor and the fault
+        # reactions read, and the task of every tick with a failed joint.
+        self.pose_state = self.model.new_state()
+        self.state = position_rows(self.pose_state)
+        self._pose = space is TaskSpace.POSE
+        self._pose_ref = PoseReference()
         self.osc = UnderactuatedOsc(rcond=config.osc.rcond)
         self.actuation = Actuation.full(k)
         self.torque_lower, self.torque_upper = self.torque_limits(config)
         osc = config.osc
         self.posture = np.array(osc.posture, dtype=float) if osc.posture else None
-        self.laws: dict[Mode, ControlLaw] = {
-            Mode.GRAVITY: GravityLaw(),
-            Mode.OSC: Eq16Law(self.osc),
-            Mode.QP: TaskQp(config.task_qp, self.torque_lower, self.torque_upper),
-            Mode.DYNAMICS_QP: DynamicsQp(
-                config.dynamics_qp, self.model, self.torque_lower, self.torque_upper
-            ),
-        }
+        self.laws = self._build_laws(POSITION_ROWS)
+        # The pose task's own QPs (6 rows), used while every joint is actuated.
+        self.pose_laws = self._build_laws(POSE_ROWS) if self._pose else self.laws
         self._use_mode(config.mode)
         self.failure_reactions = FailureReactions(reactions or NoReactions())
         self.plan_tracker: PlanTracker | None = None  # a recovery plan's feedback law
@@ -93,15 +99,42 @@ class ControllerCore:
             )
         # Preallocated per tick: the kernels' grouped arguments and the plan's reference.
         self._terms: OscTerms | None = None  # per-actuation workspace of the OSC terms
-        self._gains = (float(osc.kp), float(osc.kv), float(osc.kpj), float(osc.kvj))
+        self._gains = self._task_gains(config)
         plan = config.fault_plan
         self._plan_gains = (float(plan.kp), float(plan.kd))
         self._plan_ref = np.zeros((3, k))  # q, q̇, q̈ of the plan at this tick
         self._measured = (self.state.x, self.state.xd, self.state.q, self.state.v)
+        pose_ref = self._pose_ref
+        self._pose_measured = (pose_ref.x, self.pose_state.xd, self.state.q, self.state.v)
+        self._pose_wanted = (pose_ref.x_des, pose_ref.xd_des, pose_ref.xdd_des)
         self._reactions_on = config.fault_plan.enabled
         self._query = ReactionQuery(self.state.q, self.state.v, np.zeros(3), None,
                                     self.actuation.unactuated, 0.0)  # fmt: skip
         self.warm_up_report: jit.WarmUpReport | None = None  # set by warm_up
+
+    def _build_laws(self, rows: int) -> dict[Mode, ControlLaw]:
+        """The four laws for an n-row task (the QPs are sized by it)."""
+        config = self.config
+        return {
+            Mode.GRAVITY: GravityLaw(),
+            Mode.OSC: Eq16Law(self.osc),
+            Mode.QP: TaskQp(config.task_qp, self.torque_lower, self.torque_upper, rows=rows),
+            Mode.DYNAMICS_QP: DynamicsQp(
+                config.dynamics_qp, self.model, self.torque_lower, self.torque_upper, rows=rows
+            ),
+        }
+
+    @staticmethod
+    def _task_gains(config: ControllerConfig) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """The compiled eq. 11's gains: k_p and k_v per task row (position, then
+        orientation), k_pj and k_vj of the null-space task."""
+        osc, task = config.osc, config.task
+        kp = np.array([osc.kp] * 3 + [task.kp_orientation] * 3, dtype=float)
+        kv = np.array([osc.kv] * 3 + [task.kv_orientation] * 3, dtype=float)
+        return (kp, kv, float(osc.kpj), float(osc.kvj))
+
+    def _all_laws(self) -> list[dict[Mode, ControlLaw]]:
+        return [self.laws] if self.pose_laws is self.laws else [self.laws, self.pose_laws]
 
     # -- configuration at run time -------------------------------------------------------
 
@@ -155,17 +188,17 @@ class ControllerCore:
         """
         changed = self.check_reconfigure(config)
         lower, upper = self.torque_limits(config)
-        task_qp, dynamics_qp = self.laws[Mode.QP], self.laws[Mode.DYNAMICS_QP]
-        assert isinstance(task_qp, TaskQp) and isinstance(dynamics_qp, DynamicsQp)
         # Nothing below can fail: every value was validated above or by the config itself.
-        task_qp.reconfigure(config.task_qp, lower, upper)
-        dynamics_qp.reconfigure(config.dynamics_qp, lower, upper)
+        for laws in self._all_laws():
+            task_qp, dynamics_qp = laws[Mode.QP], laws[Mode.DYNAMICS_QP]
+            assert isinstance(task_qp, TaskQp) and isinstance(dynamics_qp, DynamicsQp)
+            task_qp.reconfigure(config.task_qp, lower, upper)
+            dynamics_qp.reconfigure(config.dynamics_qp, lower, upper)
         if self.plan_tracker is not None:
             self.plan_tracker.reconfigure(config.dynamics_qp, lower, upper)
         np.copyto(self.torque_lower, lower)  # in place: the supervisor holds these arrays
         np.copyto(self.torque_upper, upper)
-        osc = config.osc
-        self._gains = (float(osc.kp), float(osc.kv), float(osc.kpj), float(osc.kvj))
+        self._gains = self._task_gains(config)
         self._use_mode(config.mode)
         self.config = config
         return changed
@@ -196,6 +229,7 @@ class ControllerCore:
         """The mode, its law and what the tick asks of it, resolved once per change."""
         self.mode = mode
         self._law = self.laws[mode]
+        self._pose_law = self.pose_laws[mode]
         self._gravity = mode is Mode.GRAVITY  # no task acceleration
         self._dynamics_qp = mode is Mode.DYNAMICS_QP  # fault reactions take effect
 
@@ -208,13 +242,15 @@ class ControllerCore:
         both here keeps those stalls out of the 1 kHz loop. The construction does neither.
         """
         report = jit.warm_up()
-        dynamics_qp = self.laws[Mode.DYNAMICS_QP]
-        assert isinstance(dynamics_qp, DynamicsQp)
-        dynamics_qp.warm_up()
+        for laws in self._all_laws():
+            dynamics_qp = laws[Mode.DYNAMICS_QP]
+            assert isinstance(dynamics_qp, DynamicsQp)
+            dynamics_qp.warm_up()
         if self.plan_tracker is not None:
             self.plan_tracker.warm_up()
-        for law in self.laws.values():
-            law.reset()
+        for laws in self._all_laws():
+            for law in laws.values():
+                law.reset()
         if self.plan_tracker is not None:
             self.plan_tracker.reset()
         self.warm_up_report = report
@@ -229,7 +265,8 @@ class ControllerCore:
 
     def update_state(self, q: np.ndarray, v: np.ndarray, stamp: float = 0.0) -> RobotState:
         """Fill the model state from a measurement; raises ``MalformedInputError``."""
-        self.model.update(self.state, q, v, stamp)
+        self.model.update(self.pose_state, q, v, stamp)
+        self.state.stamp = stamp  # the position rows' view (a float of its own)
         if self.posture is None:
             self.posture = np.array(q, dtype=float)
         return self.state
@@ -242,15 +279,24 @@ class ControllerCore:
         :raises MalformedInputError: q or q̇ of the wrong length or not finite.
         """
         t0 = time.perf_counter()
-        state = self.update_state(q, v, stamp)
+        self.update_state(q, v, stamp)
         actuation = self.actuation
+        k = self.model.nv
+        # The pose task while every joint is actuated; the position rows otherwise.
+        pose = self._pose and actuation.n_actuated == k
+        state = self.pose_state if pose else self.state
+        law = self._pose_law if pose else self._law
         terms = self._terms = self.osc.terms(state, actuation, self._terms)
-        k = state.nv
-        x_dd_ref, q_dd_null = np.empty(3), np.empty(k)
+        rows = state.J.shape[0]
+        x_dd_ref, q_dd_null = np.empty(rows), np.empty(k)
         assert self.posture is not None
-        wanted = (target.x, target.xd, target.xdd)
         out = (x_dd_ref, q_dd_null)
-        task_accelerations(self._gains, self._measured, wanted, self.posture, out)
+        if pose:
+            self._pose_ref.fill(state.x, state.rotation, target)
+            measured, wanted = self._pose_measured, self._pose_wanted
+        else:
+            measured, wanted = self._measured, (target.x, target.xd[:3], target.xdd[:3])
+        task_accelerations(self._gains, measured, wanted, self.posture, out)
         plan = recovery_plan = None
         if self._reactions_on:
             query = self._query
@@ -264,7 +310,7 @@ class ControllerCore:
             plan_reference(stamp, plan.kernel_plan, (state.q, state.v), self._plan_gains,
                            (ref[0], ref[1], ref[2], q_dd_null))  # fmt: skip
         status = TickStatus.OK
-        if actuation.n_actuated < self.model.task_dim:
+        if actuation.n_actuated < rows:
             # Too few actuated joints for the task: drop it, hold what can be held.
             x_dd_ref[:] = 0.0
             raw = safe_torque(state, actuation, self.torque_lower, self.torque_upper)
@@ -280,7 +326,7 @@ class ControllerCore:
                 assert tracked.solution is not None  # track always solves (direct() does not)
                 solution = tracked.solution
             else:
-                solution = self._law.solve(state, terms, x_dd_ref, q_dd_null, weight)
+                solution = law.solve(state, terms, x_dd_ref, q_dd_null, weight)
             if (
                 (plan is not None or recovery_plan is not None)
                 and isinstance(solution, DynamicsQpSolution)

@@ -49,8 +49,8 @@ class DynamicsQpSolution(SolveResult):
     :mod:`uosc_ros.dynamics_qp`, unscaled (inf in a fallback)."""
 
     q_dd: np.ndarray = field(default_factory=_zeros)  # q̈ [rad/s²] (k,)
-    x_dd_predicted: np.ndarray = field(default_factory=_zeros)  # J A⁻¹(Γ − h) + J̇q̇ (3,)
-    task_error: np.ndarray = field(default_factory=_zeros)  # x_dd_predicted − ẍ* (3,)
+    x_dd_predicted: np.ndarray = field(default_factory=_zeros)  # J A⁻¹(Γ − h) + J̇q̇ (n,)
+    task_error: np.ndarray = field(default_factory=_zeros)  # x_dd_predicted − ẍ* (n,)
     slack: np.ndarray = field(default_factory=_zeros)  # (s_p, s_v) [rad/s²] (2k,)
     slack_norm: float = 0.0  # ‖slack‖
     equality_residual: float = 0.0  # max |(A q̈ + b + g)_i|, i un-actuated, before zeroing
@@ -92,8 +92,11 @@ class DynamicsQp:
     :param equality_shortcut: first solve the equality-constrained problem (its KKT system);
         when no limit row is violated there it is the exact optimum of the convex QP and the
         solver is not called (status SHORTCUT, solver ``kkt``). False always calls the solver.
+    :param rows: the task rows taken from the state: 3 (the position) or 6 (the pose,
+        weighted by ``orientation_weight`` on the orientation rows).
     :param solver_options: passed to the backend (e.g. ``eps_abs``, ``max_iter``).
-    :raises ConfigError: a task other than the 3-D position task, or an unknown solver.
+    :raises ConfigError: rows other than 3 or 6 (or more than the model's), or an unknown
+        solver.
     """
 
     def __init__(
@@ -105,13 +108,15 @@ class DynamicsQp:
         position_margin: float = POSITION_MARGIN,
         cost_scale: float | None = None,
         equality_shortcut: bool = True,
+        rows: int = N_TASK,
         **solver_options: object,
     ) -> None:
         k = self.k = model.nv
+        self.n = rows
         self.config = config
-        self.h_a = np.array(config.task_weight, dtype=float)
-        if model.task_dim != N_TASK:
-            raise ConfigError('the dynamics QP is for the 3-D position task')
+        self.h_a = config.weights(rows)
+        if rows not in (3, 6) or rows > model.task_dim:
+            raise ConfigError(f'the dynamics QP takes 3 or 6 task rows of the model, not {rows}')
         self._auto_scale = not cost_scale  # 1/max(H), again after a reconfigure
         self.cost_scale = float(cost_scale or 1.0 / np.max(self.h_a))
         self.weights = self._cost_weights()
@@ -151,9 +156,9 @@ class DynamicsQp:
         eye = np.eye(k)
         slots = [self.slot(Actuation.full(k))]
         slots += [self.slot(Actuation.from_mask(eye[i], k)) for i in range(k)]
-        state = RobotState.allocate(k, N_TASK)
+        state = RobotState.allocate(k, self.n)
         for slot in slots:
-            self.build(state, slot.actuation, np.zeros(N_TASK), np.zeros(k))
+            self.build(state, slot.actuation, np.zeros(self.n), np.zeros(k))
             slot.problem.q[:] = 1.0
             slot.backend.solve(slot.problem, check=False)
             slot.backend.reset()
@@ -228,13 +233,20 @@ class DynamicsQp:
         :raises ConfigError: another field changed; :raises MalformedInputError: limits of
             the wrong size. Nothing is changed then.
         """
-        if dataclasses.replace(config, task_weight=self.config.task_weight) != self.config:
-            raise ConfigError('the dynamics QP can change only task_weight at run time')
+        same = dataclasses.replace(
+            config,
+            task_weight=self.config.task_weight,
+            orientation_weight=self.config.orientation_weight,
+        )
+        if same != self.config:
+            raise ConfigError(
+                'the dynamics QP can change only task_weight and orientation_weight at run time'
+            )
         lower, upper = np.array(torque_lower, dtype=float), np.array(torque_upper, dtype=float)
         if lower.shape != (self.k,) or upper.shape != (self.k,):
             raise MalformedInputError(f'torque limits must have {self.k} entries')
         self.config = config
-        self.h_a[:] = config.task_weight
+        self.h_a[:] = config.weights(self.n)
         np.copyto(self.torque_lower, lower)  # in place: every slot's limits hold these
         np.copyto(self.torque_upper, upper)
         if self._auto_scale:
@@ -297,7 +309,7 @@ class DynamicsQp:
             q_dd_null = np.ascontiguousarray(q_dd_null, dtype=float)
         except (TypeError, ValueError):  # not numbers at all
             return self._fallback(state, terms, np.zeros(0), 'malformed_input', None, 0.0)
-        if x_dd_ref.shape != (N_TASK,) or q_dd_null.shape != (self.k,):
+        if x_dd_ref.shape != (self.n,) or q_dd_null.shape != (self.k,):
             return self._fallback(state, terms, x_dd_ref, 'wrong_shape', None, 0.0)
 
         def build(locked: np.ndarray | None) -> QpProblem:
@@ -450,7 +462,8 @@ class DynamicsQp:
             tau = np.zeros(k)
             reason += ';zero_torque'
         tau[una] = 0.0
-        predicted = np.zeros(N_TASK)
+        n = self.n
+        predicted = np.zeros(n)
         q_dd = np.zeros(k)
         try:
             predicted = terms.a_inv_jt.T @ (tau - state.h) + state.jdot_qdot
@@ -458,14 +471,14 @@ class DynamicsQp:
         except Exception:
             pass
         if not (np.all(np.isfinite(predicted)) and np.all(np.isfinite(q_dd))):
-            predicted, q_dd = np.zeros(N_TASK), np.zeros(k)
-        shaped = x_dd_ref.shape == (N_TASK,)
-        error = predicted - x_dd_ref if shaped else np.zeros(N_TASK)
+            predicted, q_dd = np.zeros(n), np.zeros(k)
+        shaped = x_dd_ref.shape == (n,)
+        error = predicted - x_dd_ref if shaped else np.zeros(n)
         if not np.all(np.isfinite(error)):
-            error = np.zeros(N_TASK)
+            error = np.zeros(n)
         with np.errstate(invalid='ignore'):
             at_limit = (tau <= self.torque_lower) | (tau >= self.torque_upper)
-        x_dd = np.nan_to_num(x_dd_ref) if shaped else np.zeros(N_TASK)
+        x_dd = np.nan_to_num(x_dd_ref) if shaped else np.zeros(n)
         return DynamicsQpSolution(
             tau=tau,
             tau_raw=tau.copy(),

@@ -9,22 +9,23 @@ Interfaces (``~`` is ``/uosc_controller``):
 
 * subscribes ``joint_states`` (sensor_msgs/JointState, best effort depth 1), ``fault_mask``
   (std_msgs/Float64MultiArray, 1.0 = un-actuated, transient local), ``~/target``
-  (geometry_msgs/PointStamped) and ``~/target_pose`` (geometry_msgs/PoseStamped: the
-  position is used, the orientation ignored with a warning given once), both regulation
-  goals in frame ``world`` (an empty frame counts as world; any other is rejected, logged
-  as an error and counted in ``/diagnostics``: no TF transform is done);
-* publishes ``effort_controller/commands`` (std_msgs/Float64MultiArray, torque per joint in
-  joint order) and, after each command and stamped with the joint state they come from, the
-  terms of eq. 25 ``~/disturbance/{x_a,x_u1,x_u2,jdot_qdot,x_dd_predicted}``
-  (geometry_msgs/Vector3Stamped, frame 'world'), ``~/ee_position``, ``~/ee_reference``
-  (geometry_msgs/PointStamped), ``~/ee_pose`` (geometry_msgs/PoseStamped, the hand frame's
-  position and orientation), ``~/qp/cost`` (std_msgs/Float64, qp modes); with the failure
-  detector (``fault_source`` observer or both): ``~/detected_fault_mask``
-  (std_msgs/Float64MultiArray, 1.0 = detected un-actuated, joint order, transient local; on
-  change and every ``node.detected_mask_period``) and ``~/momentum_residual``
-  (std_msgs/Float64MultiArray, N·m per joint, every ``node.residual_every``-th tick while
-  subscribed); ``/diagnostics`` at ``node.diagnostics_period`` (hardware_id: the URDF's
-  robot name; the detected joint, time and torque fraction under ``detection.*``); the live view
+  (geometry_msgs/PointStamped) and ``~/target_pose`` (geometry_msgs/PoseStamped: with
+  ``task.space: pose`` its orientation too, else the position and a warning given once),
+  both regulation goals in frame ``world`` (:mod:`uosc_ros.nodes.goals`);
+* publishes ``effort_controller/commands`` (std_msgs/Float64MultiArray, torque per joint
+  in joint order) and, after each command and stamped with the joint state they come
+  from, the terms of eq. 25 ``~/disturbance/{x_a,x_u1,x_u2,jdot_qdot,x_dd_predicted}``
+  (geometry_msgs/Vector3Stamped, frame 'world'; in ``pose`` also the 6-row terms as
+  AccelStamped on ``~/disturbance_pose/*``, :mod:`uosc_ros.nodes.pose_topics`),
+  ``~/ee_position``, ``~/ee_reference`` (geometry_msgs/PointStamped), ``~/ee_pose``
+  (geometry_msgs/PoseStamped, the hand frame's position and orientation), ``~/qp/cost``
+  (std_msgs/Float64, qp modes); with the failure detector (``fault_source`` observer or
+  both): ``~/detected_fault_mask`` (std_msgs/Float64MultiArray, 1.0 = detected
+  un-actuated, joint order, transient local; on change and every
+  ``node.detected_mask_period``) and ``~/momentum_residual`` (std_msgs/Float64MultiArray,
+  N·m per joint, every ``node.residual_every``-th tick while subscribed);
+  ``/diagnostics`` at ``node.diagnostics_period`` (hardware_id: the URDF's robot name;
+  the detected joint, time and torque fraction under ``detection.*``); the live view
   (:mod:`uosc_ros.nodes.live_view`): ``/robot_description`` once, latched, and
   ``~/markers`` at ≤ 30 Hz from a timer, never in the joint-state callback;
 * services ``~/start_triangle`` and ``~/reset`` (std_srvs/Trigger: the Fig. 5 triangle from
@@ -57,7 +58,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from uosc_ros.config import NODE_NAME, ControllerConfig
+from uosc_ros.config import NODE_NAME, ControllerConfig, TaskSpace
 from uosc_ros.config.changes import with_changes
 from uosc_ros.errors import ConfigError, MalformedInputError
 from uosc_ros.factory import build_stack, failure_reaction_text
@@ -65,7 +66,9 @@ from uosc_ros.frozen_gc import freeze_startup_objects
 from uosc_ros.model import quaternion_xyzw
 from uosc_ros.nodes.cdr import Float64ArrayEncoder, JointStateDecoder
 from uosc_ros.nodes.controller_params import declare_controller_parameters, parameter_specs
+from uosc_ros.nodes.goals import WORLD, GoalInput
 from uosc_ros.nodes.live_view import LiveView
+from uosc_ros.nodes.pose_topics import PoseTerms
 from uosc_ros.nodes.realtime import make_loop_realtime, request_from_parameters
 from uosc_ros.nodes.ros_util import (
     SidePublisher,
@@ -84,7 +87,6 @@ from uosc_ros.supervision.states import InputProblem
 from uosc_ros.supervision.supervisor import Command
 
 DISTURBANCE_TERMS = ('x_a', 'x_u1', 'x_u2', 'jdot_qdot', 'x_dd_predicted')
-WORLD = 'world'
 
 
 def _set_vector(msg: Vector3Stamped, stamp: Time, v: np.ndarray) -> None:
@@ -103,17 +105,6 @@ def _set_pose(msg: PoseStamped, stamp: Time, p: np.ndarray, rotation: np.ndarray
     pose.position.x, pose.position.y, pose.position.z = float(p[0]), float(p[1]), float(p[2])
     o = pose.orientation
     o.x, o.y, o.z, o.w = (float(c) for c in quaternion_xyzw(rotation))
-
-
-def frame_error(frame_id: str, what: str) -> str:
-    """'' for frame ``world`` (or an empty frame, taken as world), else why ``what`` is
-    rejected: without TF nothing here can transform it."""
-    if frame_id in ('', WORLD):
-        return ''
-    return (
-        f'{what} in frame {frame_id!r} rejected: it must be in {WORLD!r}, the base frame of '
-        'the arm (no TF transform is done here)'
-    )
 
 
 class ControllerNode(Node):
@@ -139,9 +130,6 @@ class ControllerNode(Node):
         self.get_logger().info(self.stack.warm_up().summary)
         self.get_logger().info(failure_reaction_text(config))
         self._ready_logged = False
-        self._target_rejections = 0
-        self._last_target_rejection = ''
-        self._warned_orientation = False
         self._tick = 0
         self._last_stamp = Time()
         # Preallocated messages; the 1 kHz topics in serialized form (uosc_ros.nodes.cdr).
@@ -175,6 +163,8 @@ class ControllerNode(Node):
         self._pose_pub = self.create_publisher(PoseStamped, '~/ee_pose', qos)
         self._cost_pub = self.create_publisher(Float64, '~/qp/cost', qos)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._pose = config.task.space is TaskSpace.POSE
+        self._pose_terms = PoseTerms(self, qos, self._terms_every) if self._pose else None
         optional = {**self._vec_pubs, 'ee_position': self._ee_pub, 'ee_reference': self._ref_pub,
                     'ee_pose': self._pose_pub, 'cost': self._cost_pub}  # fmt: skip
         self._side = {
@@ -200,8 +190,7 @@ class ControllerNode(Node):
         self.create_subscription(
             Float64MultiArray, 'fault_mask', self._on_fault_mask, fault_mask_qos()
         )
-        self.create_subscription(PointStamped, '~/target', self._on_target, 10)
-        self.create_subscription(PoseStamped, '~/target_pose', self._on_target_pose, 10)
+        self.goals = GoalInput(self, self.stack.reference, self._pose)
         self.create_service(Trigger, '~/start_triangle', self._on_start_triangle)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_timer(self.settings.staleness_period, self._on_staleness_timer)
@@ -343,6 +332,8 @@ class ControllerNode(Node):
             msg = self._vec_msgs['x_dd_predicted']
             _set_vector(msg, stamp, command.x_dd_predicted)
             side['x_dd_predicted'].publish(msg)
+        if self._pose_terms is not None:
+            self._pose_terms.publish(command, stamp)
 
     def _publish_detection(self) -> None:
         """After a command: the detected mask if it changed, the residual when due."""
@@ -382,32 +373,6 @@ class ControllerNode(Node):
         elif not np.array_equal(before, self.supervisor.fault_mask):
             self.get_logger().info(f'fault mask now {self.supervisor.fault_mask.tolist()}')
 
-    def _on_target(self, msg: PointStamped) -> None:
-        p = msg.point
-        self._set_target(msg.header.frame_id, (p.x, p.y, p.z), '~/target')
-
-    def _on_target_pose(self, msg: PoseStamped) -> None:
-        p = msg.pose.position
-        if self._set_target(msg.header.frame_id, (p.x, p.y, p.z), '~/target_pose'):
-            if not self._warned_orientation:
-                self._warned_orientation = True
-                self.get_logger().warn(
-                    '~/target_pose: the task is the 3-D hand position; the orientation is '
-                    'ignored (this warning is given once)'
-                )
-
-    def _set_target(self, frame_id: str, position: tuple[float, float, float], what: str) -> bool:
-        """A regulation goal [m] in frame world; a rejection is logged and counted."""
-        reason = frame_error(frame_id, what)
-        if not reason and not self.stack.reference.set_target(list(position)):
-            reason = f'{what} rejected: the position is not finite'
-        if reason:
-            self._target_rejections += 1
-            self._last_target_rejection = reason
-            self.get_logger().error(reason, throttle_duration_sec=1.0)
-            return False
-        return True
-
     def _on_start_triangle(self, request: Trigger.Request, response: Trigger.Response) -> Any:
         t_now = time_to_seconds(self._last_stamp)
         response.success = self.stack.reference.start_triangle(t_now)
@@ -443,9 +408,9 @@ class ControllerNode(Node):
         diagnostics = self.supervisor.diagnostics()
         values = diagnostics.key_values()
         values['executor'] = str(self.executor_kind)
-        values['rejected_targets'] = str(self._target_rejections)
-        if self._last_target_rejection:
-            values['last_target_rejection'] = self._last_target_rejection
+        values['rejected_targets'] = str(self.goals.rejections)
+        if self.goals.last_rejection:
+            values['last_target_rejection'] = self.goals.last_rejection
         values.update(self.live_view.diagnostics())
         ready = values.get('fault_reactions_ready', '')
         if not self._ready_logged and ready and ready.split('/')[0] == ready.split('/')[-1]:

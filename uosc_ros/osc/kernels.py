@@ -166,13 +166,13 @@ def null_space_torque(
 
 def _task_accelerations_example() -> tuple[object, ...]:
     three, seven = np.zeros(N), np.zeros(K)
-    gains = (400.0, 40.0, 0.0, 40.0)
+    gains = (np.full(6, 400.0), np.full(6, 40.0), 0.0, 40.0)
     return gains, (three, three, seven, seven), (three, three, three), seven, (three, seven)
 
 
 @kernel(example=_task_accelerations_example)
 def task_accelerations(
-    gains: tuple[float, float, float, float],
+    gains: tuple[np.ndarray, np.ndarray, float, float],
     measured: tuple[np.ndarray, ...],
     target: tuple[np.ndarray, ...],
     posture: np.ndarray,
@@ -180,15 +180,16 @@ def task_accelerations(
 ) -> None:
     """ẍ* = k_p (x_d − x) + k_v (ẋ_d − ẋ) + ẍ_d (eq. 11) and q̈₀ = k_pj (q_p − q) − k_vj q̇.
 
-    ``gains`` = (k_p, k_v, k_pj, k_vj), ``measured`` = (x, ẋ, q, q̇), ``target`` = (x_d, ẋ_d,
-    ẍ_d), ``out`` = (ẍ*, q̈₀).
+    ``gains`` = (k_p per row, k_v per row, k_pj, k_vj) (the rows' gain arrays may be longer
+    than the task: the first n entries are used), ``measured`` = (x, ẋ, q, q̇), ``target`` =
+    (x_d, ẋ_d, ẍ_d), ``out`` = (ẍ*, q̈₀).
     """
     kp, kv, kpj, kvj = gains
     x, xd, q, v = measured
     x_des, xd_des, xdd_des = target
     x_dd_ref, q_dd_null = out
     for i in range(x_dd_ref.shape[0]):
-        x_dd_ref[i] = kp * (x_des[i] - x[i]) + kv * (xd_des[i] - xd[i]) + xdd_des[i]
+        x_dd_ref[i] = kp[i] * (x_des[i] - x[i]) + kv[i] * (xd_des[i] - xd[i]) + xdd_des[i]
     for i in range(q.shape[0]):
         q_dd_null[i] = kpj * (posture[i] - q[i]) - kvj * v[i]
 

@@ -44,7 +44,7 @@ from uosc_ros.config import ControllerConfig, Mode, SupervisorConfig
 from uosc_ros.core.controller import ControllerCore
 from uosc_ros.errors import MalformedInputError
 from uosc_ros.model import all_finite
-from uosc_ros.references import ReferenceGenerator
+from uosc_ros.references import ReferenceGenerator, reference_for
 from uosc_ros.supervision.diagnostics import (
     LoopStatistics,
     LoopWindow,
@@ -78,8 +78,9 @@ class Command:
     stamp: float  # [s] stamp of the joint state it was computed from
     safe_cause: SafeReason | None  # None while the control law runs, else why safe mode is
     output: ControlOutput | None  # the core's tick (None in safe mode)
-    x_dd_predicted: np.ndarray | None  # [m/s²] J A⁻¹(Γ − b − g) + J̇q̇ for ``tau``
+    x_dd_predicted: np.ndarray | None  # [m/s²] J A⁻¹(Γ − b − g) + J̇q̇ for ``tau`` (3,)
     ramping: bool  # a transition ramp limited this command
+    angular_predicted: np.ndarray | None = None  # [rad/s²] its orientation rows (pose ticks)
 
     @property
     def safe(self) -> bool:
@@ -114,9 +115,7 @@ class ControllerSupervisor:
     ) -> None:
         self.core = core
         self.settings = settings or core.config.supervisor
-        self.reference = reference or ReferenceGenerator(
-            core.config.reference, core.model.ee_position
-        )
+        self.reference = reference or reference_for(core)
         self.clock = clock
         self.joints: list[str] = list(core.model.joint_names)
         self.k = len(self.joints)
@@ -389,15 +388,16 @@ class ControllerSupervisor:
             return self._latched_command(stamp)
         dropped = output.status is TickStatus.TASK_DROPPED
         tau = self._finish(output.tau, 1, DROPPED if dropped else CONTROL[core.mode])
-        state = core.state
         pred = output.decomposition.x_dd_predicted
+        state = core.pose_state if pred.shape[0] == 6 else core.state  # the tick's task rows
         if self._ramp.changed:  # tau != output.tau
             # The ramp changed the torque: correct the prediction by J A⁻¹ ΔΓ.
             pred = pred + state.J @ np.linalg.solve(state.A, tau - output.tau)
         if not all_finite(pred, pred):
-            pred = np.zeros(3)
+            pred = np.zeros(pred.shape[0])
         self._status, self._tick_status = output.status_text, output.status
-        return Command(tau, stamp, None, output, pred, self._ramp.active)
+        angular = pred[3:] if pred.shape[0] == 6 else None
+        return Command(tau, stamp, None, output, pred[:3], self._ramp.active, angular)
 
     def _detect(self, stamp: float) -> None:
         """The detector's tick on the core's fresh state and the torque last sent; a new

@@ -50,7 +50,7 @@ class TaskQp:
     :param config: H_a, H_u (eq. 28), the box of eq. 31, the solver.
     :param torque_lower: Γ_lb [N·m] (k,); must be ≤ 0.
     :param torque_upper: Γ_ub [N·m] (k,); must be ≥ 0.
-    :param backend: a solver for (3, 0, k) problems; default ``config.solver``.
+    :param backend: a solver for (n, 0, k) problems; default ``config.solver``.
     :param unconstrained_shortcut: when the unconstrained minimiser −P⁻¹q already satisfies
         every constraint it is the exact optimum of this convex QP, so the solver is not
         called (status ``SHORTCUT``). False always calls the solver.
@@ -65,16 +65,18 @@ class TaskQp:
         torque_upper: np.ndarray,
         backend: QpSolverBackend | None = None,
         unconstrained_shortcut: bool = True,
+        rows: int = N_TASK,
     ) -> None:
         self.k = k = int(np.shape(torque_lower)[0])
+        self.n = n = rows
         self.torque_lower, self.torque_upper = self._checked_limits(torque_lower, torque_upper)
-        self.buffers = TaskQpBuffers.allocate(k)
+        self.buffers = TaskQpBuffers.allocate(k, n)
         self.problem = self.buffers.problem
-        self.h_a, self.h_u = np.zeros(N_TASK), np.zeros(N_TASK)
+        self.h_a, self.h_u = np.zeros(n), np.zeros(n)
         self._set_weights(config)
-        self.backend = backend or make_backend(config.solver, N_TASK, 0, k)
+        self.backend = backend or make_backend(config.solver, n, 0, k)
         self.unconstrained_shortcut = unconstrained_shortcut
-        self._r_a = np.zeros(N_TASK)
+        self._r_a = np.zeros(n)
         self._tau0 = np.zeros(k)
         self._limits = self._limits_for(Actuation.full(k))
         self._free_feasible = False
@@ -91,13 +93,12 @@ class TaskQp:
 
     def _set_weights(self, config: TaskQpConfig) -> None:
         """H_a, H_u, their square roots (the residual's weights) and the box of eq. 31."""
-        self.h_a[:] = config.h_a
-        self.h_u[:] = config.h_u
+        n = self.n
+        self.h_a[:], self.h_u[:] = config.weights(n)
         sqrt_h = np.sqrt(np.concatenate([self.h_a, self.h_u]))
-        self._weights = (sqrt_h[:N_TASK].copy(), sqrt_h[N_TASK:].copy())
-        self._chi_scale = 1.0 / np.concatenate([-sqrt_h[:N_TASK], sqrt_h[N_TASK:]])
-        self.problem.lb[:] = config.x_dd_lower
-        self.problem.ub[:] = config.x_dd_upper
+        self._weights = (sqrt_h[:n].copy(), sqrt_h[n:].copy())
+        self._chi_scale = 1.0 / np.concatenate([-sqrt_h[:n], sqrt_h[n:]])
+        self.problem.lb[:], self.problem.ub[:] = config.box(n)
 
     def reconfigure(
         self, config: TaskQpConfig, torque_lower: np.ndarray, torque_upper: np.ndarray
@@ -188,7 +189,7 @@ class TaskQp:
             solution = self._fallback(state, terms, x_dd_ref, q_dd_null, reason)
         elif self.unconstrained_shortcut and self._free_feasible:
             x = self.buffers.x_free.copy()
-            no_rows, no_box = np.zeros(self.k, dtype=bool), np.zeros(N_TASK, dtype=bool)
+            no_rows, no_box = np.zeros(self.k, dtype=bool), np.zeros(self.n, dtype=bool)
             solution = self._solution(x, SolveStatus.SHORTCUT, 'unconstrained', no_rows, no_box)
         else:
             result = self.backend.solve(problem, check=False)
@@ -237,7 +238,7 @@ class TaskQp:
         rho = self.buffers.B.dot(x)
         rho += self.buffers.d
         chi = rho * self._chi_scale
-        return chi[:N_TASK], chi[N_TASK:], 0.5 * float(rho.dot(rho))
+        return chi[: self.n], chi[self.n :], 0.5 * float(rho.dot(rho))
 
     def _fallback(
         self,
@@ -250,8 +251,8 @@ class TaskQp:
         """Eq. 16 with clip(ẍ*) and clipped torque; safe torque if the terms are not finite."""
         lb, ub = self.problem.lb, self.problem.ub
         ref = np.asarray(x_dd_ref, dtype=float)
-        if ref.shape != (N_TASK,):
-            ref = np.zeros(N_TASK)
+        if ref.shape != (self.n,):
+            ref = np.zeros(self.n)
         x = np.clip(np.where(np.isfinite(ref), ref, 0.0), lb, ub)
         actuation = terms.actuation
         una = np.asarray(actuation.unactuated, dtype=bool)
@@ -272,10 +273,10 @@ class TaskQp:
             chi_u = terms.m_u.dot(x) + terms.x_u2
             cost = 0.5 * float(chi_a.dot(self.h_a * chi_a) + chi_u.dot(self.h_u * chi_u))
         except Exception:
-            chi_a = chi_u = np.zeros(N_TASK)
+            chi_a = chi_u = np.zeros(self.n)
             cost = float('inf')
         if not (np.all(np.isfinite(chi_a)) and np.all(np.isfinite(chi_u)) and np.isfinite(cost)):
-            chi_a, chi_u, cost = np.zeros(N_TASK), np.zeros(N_TASK), float('inf')
+            chi_a, chi_u, cost = np.zeros(self.n), np.zeros(self.n), float('inf')
         with np.errstate(invalid='ignore'):
             at_limit = (raw <= self.torque_lower) | (raw >= self.torque_upper)
         return TaskQpSolution(

@@ -149,6 +149,11 @@ class RobotModel:
         pin.framesForwardKinematics(self.model, self.data, q)
         return np.array(self.data.oMf[self.ee_frame_id].translation)
 
+    def ee_placement(self, q: np.ndarray) -> pin.SE3:
+        """End-effector pose in the base frame at configuration q (a copy)."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return pin.SE3(self.data.oMf[self.ee_frame_id])
+
     def ee_rotation(self, q: np.ndarray) -> np.ndarray:
         """End-effector orientation (3, 3) in the base frame at configuration q."""
         pin.framesForwardKinematics(self.model, self.data, q)

@@ -453,6 +453,13 @@ class ArmEmulator:
         )
         return np.array(state[4])
 
+    def ee_orientation(self) -> FloatArray:
+        """Orientation (3, 3) of the end-effector link frame in the world frame."""
+        state = pb.getLinkState(
+            self._body, self._ee, computeForwardKinematics=True, physicsClientId=self._client
+        )
+        return np.array(pb.getMatrixFromQuaternion(state[5]), dtype=float).reshape(3, 3)
+
     def ee_velocity(self) -> FloatArray:
         """Linear velocity of the end-effector frame origin in the world frame [m/s].
 

@@ -1,7 +1,7 @@
 """Command line ``uosc-experiments``: the paper's experiments offline, one sub-command each.
 
 Sub-commands: free-swing, regulation, tracking, weightings, robustness, all, run, compare,
-recovery.
+recovery, pose.
 
 Examples::
 
@@ -11,6 +11,7 @@ Examples::
     uosc-experiments regulation --mcap             # also <out>/regulation/<run>.mcap
     uosc-experiments run my-scenario.yaml          # a copied and edited scenario file
     uosc-experiments compare --out docs/compare    # osc / qp / dynamics_qp / TSID
+    uosc-experiments pose --out docs/pose          # the 6-D pose task beside TSID's SE3
 """
 
 from __future__ import annotations
@@ -150,6 +151,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="seed of the robustness experiment's model mismatch in the emulated arm",
     )
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    p = sub.add_parser('pose', help='the pose task, all joints actuated, beside TSID (SE3)')
+    p.add_argument('--out', type=Path, default=Path('out/pose'), help='output dir')
+    p.add_argument('--no-tsid', action='store_true', help='skip the TSID row')
     return parser
 
 
@@ -175,6 +179,17 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(args: argparse.Namespace) -> int:
+    if args.command == 'pose':
+        from uosc_ros.experiments import pose
+
+        rows = [r for r in pose.ROWS if not (args.no_tsid and r == 'tsid')]
+        try:
+            paths = pose.write(pose.run_all(rows=rows), args.out)
+        except UoscError as exc:
+            print(f'uosc-experiments: {exc}', file=sys.stderr)
+            return 2
+        print('pose -> ' + ', '.join(map(str, paths)))
+        return 0
     if args.command in ('compare', 'recovery'):
         from uosc_ros.experiments.compare_report import compare_command
         from uosc_ros.experiments.recovery_report import recovery_command

@@ -4,7 +4,8 @@ TSID 1.7.1 needs Pinocchio 3.4 and the package runs on Pinocchio 4, so TSID cann
 imported here; :class:`TsidPeer` starts the server with the interpreter of ``.venv-tsid``
 (built by ``scripts/setup_tsid_env.sh``) and exchanges one binary request and reply per
 tick over its stdin/stdout (layout in ``uosc_ros.peers.tsid_server``). The peer solves the
-same 3-D end-effector task with the same gains (eq. 11) as the package's controller.
+same end-effector task (3-D, or the 6-D pose) with the same gains (eq. 11) as the
+package's controller.
 """
 
 from __future__ import annotations
@@ -86,6 +87,8 @@ class TsidSettings:
     :param bounds: ``'posvelacc'`` adds TSID's joint position/velocity/acceleration
         bounds on actuated joints, ``'none'`` only the torque bounds.
     :param dt: control period [s], used by the joint bounds.
+    :param task: ``'position'`` (3 linear rows) or ``'pose'`` (6 rows, the orientation with
+        ``kp_orientation``, ``kv_orientation``; every target must carry a rotation).
     """
 
     urdf: str = ''
@@ -99,6 +102,9 @@ class TsidSettings:
     posture_weight: float = 1e-5
     bounds: str = 'posvelacc'
     dt: float = 1e-3
+    task: str = 'position'  # 'pose': TaskSE3Equality on all six rows (targets need R_d)
+    kp_orientation: float = 400.0  # [1/s²] pose
+    kv_orientation: float = 40.0  # [1/s] pose
 
 
 class TsidPeer:
@@ -131,6 +137,9 @@ class TsidPeer:
             'posture-weight': repr(float(s.posture_weight)),
             'bounds': s.bounds,
             'dt': repr(float(s.dt)),
+            'task': s.task,
+            'kp-orientation': repr(float(s.kp_orientation)),
+            'kv-orientation': repr(float(s.kv_orientation)),
         }
         if s.posture:
             options['posture'] = ','.join(repr(float(p)) for p in s.posture)
@@ -143,7 +152,8 @@ class TsidPeer:
         self._proc = subprocess.Popen(
             cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr, bufsize=0
         )
-        self._request = np.zeros(3 * k + 10, dtype='<f8')
+        self.pose = s.task == 'pose'
+        self._request = np.zeros(3 * k + 10 + (15 if self.pose else 0), dtype='<f8')
         self._reply_bytes = bytearray(8 * (k + 2))
         self._reply = np.frombuffer(self._reply_bytes, dtype='<f8')
         self.status = 'not_started'
@@ -207,9 +217,11 @@ class TsidPeer:
             req[:k] = q
             req[k : 2 * k] = v
             req[2 * k : 2 * k + 3] = target.x
-            req[2 * k + 3 : 2 * k + 6] = target.xd
-            req[2 * k + 6 : 2 * k + 9] = target.xdd
+            req[2 * k + 3 : 2 * k + 6] = target.xd[:3]
+            req[2 * k + 6 : 2 * k + 9] = target.xdd[:3]
             req[2 * k + 9 : 3 * k + 9] = mask
+            if self.pose:
+                self._set_orientation(target, req[3 * k + 10 :])
         except ValueError as exc:
             raise MalformedInputError(f'TSID request: {exc}') from exc
         req[3 * k + 9] = t
@@ -233,6 +245,15 @@ class TsidPeer:
         self.round_trip_time = time.perf_counter() - t0
         self.status = STATUS_NAMES.get(int(self._reply[k + 1]), 'unknown')
         return self._reply[:k].copy(), float(self._reply[k])
+
+    @staticmethod
+    def _set_orientation(target: TaskTarget, out: np.ndarray) -> None:
+        """R_d (column-major), ω_d, ω̇_d of a pose target into the request's tail."""
+        if target.rotation is None:
+            raise MalformedInputError('the pose task needs targets with a rotation')
+        out[:9] = target.rotation.flatten(order='F')
+        for sl, given in ((slice(9, 12), target.xd), (slice(12, 15), target.xdd)):
+            out[sl] = given[3:] if given.shape[0] == 6 else 0.0
 
     def close(self) -> int | None:
         """Close the server's stdin (it exits on EOF) and wait for it; return its exit code."""

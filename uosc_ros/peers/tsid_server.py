@@ -8,8 +8,9 @@ The formulation is TSID's ``InverseDynamicsFormulationAccForce`` on the fixed-ba
 (``RobotWrapper`` without a free flyer, so τ = A q̈ + b + g and S = I):
 
 - level 1 (cost), weight ``ee_weight``: ``TaskSE3Equality`` on the end-effector frame with
-  only its three linear rows (mask 1 1 1 0 0 0), errors in the world-aligned frame, gains
-  k_p, k_v of eq. 11. It asks J q̈ + J̇q̇ = ẍ* = k_p (x_d − x) + k_v (ẋ_d − ẋ) + ẍ_d: TSID
+  only its three linear rows (mask 1 1 1 0 0 0; ``--task pose``: all six, the orientation
+  rows with ``--kp-orientation``, ``--kv-orientation``), errors in the world-aligned frame,
+  gains k_p, k_v of eq. 11. It asks J q̈ + J̇q̇ = ẍ* = k_p (x_d − x) + k_v (ẋ_d − ẋ) + ẍ_d: TSID
   compensates J̇q̇, where eq. 16 leaves it in the response (see ``uosc_ros.osc``);
 - level 1 (cost), weight ``posture_weight``: ``TaskJointPosture`` with K_p = k_pj, K_d = k_vj,
   the weighted counterpart of the null-space damping of the package;
@@ -25,6 +26,7 @@ Protocol (binary, little-endian float64). After start-up the server writes one v
 number of joints k (or exits non-zero with the reason on stderr). Then per request
 
     request = [q(k), v(k), x_des(3), xd_des(3), xdd_des(3), fault_mask(k), t]
+              + with --task pose: [R_d(9, column-major), ω_d(3), ω̇_d(3)]
     reply   = [tau(k), compute_time_s, status]
 
 ``compute_time_s`` is measured inside with ``perf_counter`` around ``computeProblemData``,
@@ -72,6 +74,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument('--dt', type=float, default=1e-3)  # [s] for the joint bounds
     p.add_argument('--bounds', choices=('none', 'posvelacc'), default='posvelacc')
     p.add_argument('--max-acceleration', type=float, default=1e3)  # [rad/s²]
+    p.add_argument('--task', choices=('position', 'pose'), default='position')
+    p.add_argument('--kp-orientation', type=float, default=400.0)  # [1/s²] pose
+    p.add_argument('--kv-orientation', type=float, default=40.0)  # [1/s] pose
     return p.parse_args(argv)
 
 
@@ -100,14 +105,15 @@ class TsidArm:
         self.form.computeProblemData(0.0, q0, np.zeros(k))
 
         self.ee = tsid.TaskSE3Equality('ee', self.robot, args.ee_frame)
-        self.ee.setKp(args.kp * np.ones(6))
-        self.ee.setKd(args.kv * np.ones(6))
-        self.ee.setMask(LINEAR_MASK)
+        self.pose = args.task == 'pose'
+        self.ee.setKp(np.r_[[args.kp] * 3, [args.kp_orientation if self.pose else args.kp] * 3])
+        self.ee.setKd(np.r_[[args.kv] * 3, [args.kv_orientation if self.pose else args.kv] * 3])
+        self.ee.setMask(np.ones(6) if self.pose else LINEAR_MASK)
         self.ee.useLocalFrame(False)
         self.form.addMotionTask(self.ee, args.ee_weight, 1, 0.0)
         self.ee_ref = tsid.TrajectorySample(12, 6)
         self.ee_pose = np.zeros(12)
-        self.ee_pose[3:] = np.eye(3).reshape(-1)  # rotation: masked out, any valid one
+        self.ee_pose[3:] = np.eye(3).reshape(-1)  # rotation (column-major); masked in position
         self.ee_vel = np.zeros(6)
         self.ee_acc = np.zeros(6)
 
@@ -188,7 +194,17 @@ class TsidArm:
             self.set_failed(failed)
         if self.posture_ref is None:
             self.set_posture(q)
+        if self.pose:
+            self.set_orientation(request[3 * k + 10 : 3 * k + 25])
         return self.solve(q, v, x_des, xd_des, xdd_des, t, reply)
+
+    def set_orientation(self, angular: np.ndarray) -> None:
+        """The pose task's R_d (9, column-major, TSID's SE3 vector layout), ω_d, ω̇_d."""
+        self.ee_pose[3:] = angular[:9]
+        self.ee_vel[3:] = angular[9:12]
+        self.ee_acc[3:] = angular[12:15]
+        if self.relaxed is not None:
+            self.relaxed.set_orientation(angular)
 
     def solve(
         self,
@@ -256,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     k = arm.k
     proto_out.write(np.array([float(k)], dtype='<f8').tobytes())
-    n_request = 3 * k + 10
+    n_request = 3 * k + 10 + (15 if arm.pose else 0)
     while True:
         raw = read_exactly(stdin, 8 * n_request)
         if raw is None:

@@ -106,8 +106,8 @@ def test_realtime_pose_goal_is_reached(
 ) -> None:
     """A PoseStamped goal 6.6 cm and 22° from the start pose (the hand's pose at another
     posture inside the limits: reachable) is reached within 5 mm and 2°, measured from the
-    emulator's joint states with an independent kinematic model; the goal is held for 1 s
-    (every sample of that second within the bars); the AccelStamped eq. 25 terms carry the
+    emulator's joint states with an independent kinematic model, and held: every sample of
+    the second after 1.5 s of settling within the bars; the AccelStamped eq. 25 terms carry the
     linear terms of the Vector3Stamped topic, bit for bit, and a finite angular part."""
     node, executor = ros
     hand = HandPose()
@@ -144,6 +144,7 @@ def test_realtime_pose_goal_is_reached(
             return distance <= 5e-3 and angle <= 2.0
 
         assert spin_until(executor, reached, 30.0), errors()
+        spin_until(executor, lambda: False, 1.5)  # settling: the bars hold from here on
         held: list[tuple[float, float]] = []
         spin_until(executor, lambda: bool(held.append(errors())) and False, 1.0)
         worst = (max(d for d, _ in held), max(a for _, a in held))

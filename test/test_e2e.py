@@ -746,9 +746,11 @@ def test_silent_shoulder_failure_is_detected_within_50_ms_and_held(
 
 @pytest.mark.flaky(reruns=1)  # a time bound on a shared VM: see docs/testing.md
 @pytest.mark.timeout(420)
-@pytest.mark.parametrize('joint', ['RElbj', 'RWrj1'])
+@pytest.mark.parametrize(
+    ('joint', 'space'), [('RElbj', 'position'), ('RWrj1', 'position'), ('RElbj', 'pose')]
+)
 def test_realtime_failure_recovers_through_the_recovery_plan(
-    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path, joint: str
+    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path, joint: str, space: str
 ) -> None:
     """Realtime, the controller's defaults (``dynamics_qp``, ``fault_plan.kind: recovery``),
     only ``fault_plan.precompute`` naming the failing joint: the worker precomputes a
@@ -759,11 +761,12 @@ def test_realtime_failure_recovers_through_the_recovery_plan(
     joint states' stamps, the hand measured with this test's own model is within 1 cm of
     the point held at the failure; the failed joint's effort is exactly 0, every effort
     inside the URDF's limits, and the diagnostics report the recovery with e* = 0.00 cm and
-    re-plans taken."""
+    re-plans taken. With ``task.space:=pose`` (the start pose held before the failure) the
+    same: after the failure the core and the worker's rollouts run the position task."""
     node, executor = ros
     fail = node.create_client(SetBool, f'/arm_emulator/fail/{joint}')
     # The defaults (dynamics_qp, the recovery), the failing joint alone planned ahead.
-    args = ('-p', f"fault_plan.precompute:=['{joint}']")
+    args = ('-p', f"fault_plan.precompute:=['{joint}']", '-p', f'task.space:={space}')
     procs = [
         start_node(
             'uosc_ros.nodes.emulator_node',
@@ -815,8 +818,9 @@ def test_realtime_failure_recovers_through_the_recovery_plan(
     err = np.array([np.linalg.norm(model.ee_position(row[2]) - hold) for row in after])
     recovery = [d for d in node.loop if d.get('fault_reaction') == 'recovery']
     print('error [cm] every 0.1 s:', np.round(100 * err[::100], 2))
-    print(f'realtime fail-{joint} with the recovery: RMS {100 * np.sqrt(np.mean(err**2)):.2f} '
-          f'cm, peak {100 * err.max():.2f} cm, final {100 * err[-1]:.2f} cm, '
+    rms = 100 * np.sqrt(np.mean(err**2))
+    print(f'realtime fail-{joint} ({space}) with the recovery: RMS {rms:.2f} cm, peak '
+          f'{100 * err.max():.2f} cm, final {100 * err[-1]:.2f} cm, '
           f'diagnostics {recovery[-1] if recovery else node.loop[-1:]}')  # fmt: skip
     assert recovery and recovery[-1]['recoverable'] == 'e* = 0.00 cm'
     assert int(recovery[-1]['recovery_replans_taken']) > 0

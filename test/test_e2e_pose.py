@@ -19,6 +19,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped, PoseStamped, Vector3Stamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -32,7 +33,7 @@ from uosc_ros.resources import urdf_path
 
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # the emulator's start posture
 GOAL_DELTA = np.array([-0.05, -0.05, 0.12, -0.12, 0.15, 0.1, 0.12])  # goal: the hand at Q0 + this
-pytestmark = [pytest.mark.timeout(240), pytest.mark.ros, pytest.mark.slow]
+pytestmark = [pytest.mark.timeout(300), pytest.mark.ros, pytest.mark.slow]
 
 
 def _ns(stamp: Any) -> int:
@@ -71,6 +72,14 @@ class Operator(Node):
             AccelStamped, '/uosc_controller/disturbance_pose/x_a', self._on_accel, deep
         )
         self.goal_pub = self.create_publisher(PoseStamped, '/uosc_controller/target_pose', 10)
+        self.ready = ''  # the controller's fault_reactions_ready
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+
+    def _on_diag(self, m: DiagnosticArray) -> None:
+        for status in m.status:
+            if status.name.startswith('uosc_controller'):
+                values = {kv.key: kv.value for kv in status.values}
+                self.ready = values.get('fault_reactions_ready', self.ready)
 
     def _on_js(self, m: JointState) -> None:
         self.q = np.array(m.position)
@@ -108,7 +117,8 @@ def test_realtime_pose_goal_is_reached(
     posture inside the limits: reachable) is reached within 5 mm and 2°, measured from the
     emulator's joint states with an independent kinematic model, and held: every sample of
     the second after 1.5 s of settling within the bars; the AccelStamped eq. 25 terms carry the
-    linear terms of the Vector3Stamped topic, bit for bit, and a finite angular part."""
+    linear terms of the Vector3Stamped topic, bit for bit, and a finite angular part; the
+    fault-reaction worker reports a reaction ready for every joint."""
     node, executor = ros
     hand = HandPose()
     goal = hand(Q0 + GOAL_DELTA)
@@ -157,6 +167,9 @@ def test_realtime_pose_goal_is_reached(
             np.testing.assert_array_equal(node.accel[stamp][:3], node.linear[stamp])
             assert np.all(np.isfinite(node.accel[stamp]))
         assert any(np.abs(node.accel[s][3:]).max() > 1e-3 for s in common)  # it was turning
+        # The fault-reaction worker (its rollouts run the position task) works in pose:
+        # every joint's reaction gets ready at the new goal.
+        assert spin_until(executor, lambda: node.ready == '7/7', 150.0), node.ready
     finally:
         for proc in procs:
             stop_node(proc)

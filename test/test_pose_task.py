@@ -351,3 +351,51 @@ def test_regulation_to_a_rotated_goal_on_the_physics_engine(mode: str) -> None:
         x, rotation = emu.ee_position(), emu.ee_orientation()
     assert np.linalg.norm(x - target.x) <= 5e-3
     assert np.degrees(angle_between(rotation, target.rotation)) <= 2.0
+
+
+def test_a_failure_reacts_as_in_the_position_task() -> None:
+    """The default reaction (``dynamics_qp`` with the recovery, computed inline here) of a
+    pose core after RElbj fails is the position core's, bit for bit, re-plans included: both
+    cores are given
+    the same measured states (a closed loop of the position core on the pybullet arm, the
+    elbow failing at 0.2 s) and, from the failure on, send the same torque every tick; the
+    rollouts of a pose configuration run the position task on the pose model."""
+    from uosc_ros.emulator.arm import ArmEmulator
+    from uosc_ros.emulator.config import EmulatorConfig
+    from uosc_ros.reactions.plan_clock import FixedLatency
+    from uosc_ros.reactions.recovery_policy import RecoveryPolicy
+    from uosc_ros.reactions.sources import InlineRecovery
+
+    def core(config: Any) -> ControllerCore:
+        # Re-plans arrive 20 ms after their request: the wall clock's solve time would
+        # make the two cores' re-plans land on different ticks.
+        c = ControllerCore(config)
+        c.set_reaction_source(InlineRecovery(RecoveryPolicy(config, c.model), None,
+                                             clock=FixedLatency(0.02)))  # fmt: skip
+        c.warm_up()
+        return c
+
+    q0 = (0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0)
+    position = core(load_controller_config())
+    pose = core(load_controller_config(task={'space': 'pose'}))
+    assert pose.model.task_dim == 6 and pose.config.fault_plan.kind == 'recovery'
+    x0 = position.model.ee_position(np.array(q0))
+    mask = np.eye(7)[3]
+    differences, ticks = 0, 0
+    with ArmEmulator(EmulatorConfig(initial_q=q0)) as emu:
+        m = emu.measure()
+        for i in range(700):
+            if i == 200:
+                emu.fail_joint('RElbj')
+                position.set_fault_mask(mask)
+                pose.set_fault_mask(mask)
+            a = position.step(m.q, m.v, TaskTarget(x0), stamp=m.time)
+            b = pose.step(m.q, m.v, TaskTarget(x0), stamp=m.time)
+            if i >= 200:
+                ticks += 1
+                differences += not np.array_equal(a.tau, b.tau)
+                assert a.plan_active == b.plan_active
+            emu.set_command(a.tau)
+            m = emu.step()
+    assert ticks == 500 and differences == 0
+    assert position.reaction_status.tracking and position.reaction_status.refreshed > 0

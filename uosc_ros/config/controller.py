@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from uosc_ros.config.choices import FaultSource, Mode
+from uosc_ros.config.choices import FaultSource, Mode, TaskSpace
 from uosc_ros.config.detection import FAULT_SOURCES, DetectionConfig
 from uosc_ros.config.parts import (
     DynamicsQpConfig,
@@ -93,6 +93,14 @@ class ControllerConfig:
             raise ConfigError(f'fault_plan.precompute names unknown joints {sorted(unknown)}')
         if self.osc.posture and len(self.osc.posture) != k:
             raise ConfigError(f'osc.posture must be empty or have {k} entries')
+
+    def position_task(self) -> ControllerConfig:
+        """This configuration with ``task.space: position``: what the core runs while a
+        joint has failed whatever the space (:mod:`uosc_ros.task_space`), so what the fault
+        reactions' rollouts run."""
+        if self.task.space is TaskSpace.POSITION:
+            return self
+        return replace(self, task=replace(self.task, space=TaskSpace.POSITION))
 
     def resolved_urdf(self) -> Path:
         """The URDF path, the packaged one when ``urdf`` is empty."""

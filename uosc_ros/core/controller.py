@@ -71,7 +71,7 @@ class ControllerCore:
         self.model = model or RobotModel(
             config.resolved_urdf(), config.ee_frame, list(config.joints), task=space.value
         )
-        if self.model.task_dim != space.rows:
+        if self.model.task_dim < space.rows:
             raise ConfigError(f'the model has {self.model.task_dim} task rows, task.space '
                               f'{space} needs {space.rows}')  # fmt: skip
         k = self.model.nv

@@ -56,7 +56,7 @@ class RolloutBench:
     """
 
     def __init__(self, config: ControllerConfig, model: RobotModel) -> None:
-        self.config = config
+        self.config = config.position_task()  # a failed joint: the position rows
         self.model = model
         self.source = FixedReaction()
         self._core: ControllerCore | None = None

@@ -206,3 +206,58 @@ def test_among_equilibria_that_reach_the_target_one_off_the_stops_comes_first(
     names = {id(c): n for c, n in ((hanging, 'hanging'), (inverted, 'inverted'),
                                    (on_stop, 'on_stop'), (far, 'far'))}  # fmt: skip
     assert [names[id(c)] for c in ranked] == ['hanging', 'inverted', 'on_stop', 'far']
+
+
+@pytest.mark.parametrize('joint', [0, ELBOW, 6])
+def test_best_orientation_among_the_equilibria_that_reach(
+    model: RobotModel, finder: EquilibriumFinder, joint: int
+) -> None:
+    """The pose task's second priority: the equilibrium ``best_orientation`` returns is
+    static (ABA: q̈ = 0 under its holding torque, which is 0 on the failed joint), reaches
+    the target within e* + ``reach_tolerance``, and its orientation error (computed here
+    with SciPy's rotations) is no larger than that of any candidate that reaches; SLSQP
+    run again from it with finite-difference gradients (independent of the analytic one)
+    finds no orientation better by more than 0.5°."""
+    from scipy.optimize import minimize
+    from scipy.spatial.transform import Rotation
+
+    una = _failed(joint)
+    goal = model.ee_placement(Q0)
+    query = EquilibriumQuery(una, Q0, goal.translation)
+    result = finder.find(query)
+    best = finder.best_orientation(query, goal.rotation, result)
+    assert best is not None
+
+    def angle(q: np.ndarray) -> float:
+        turn = goal.rotation @ model.ee_placement(q).rotation.T
+        return float(Rotation.from_matrix(turn).magnitude())
+
+    assert best.orientation_error == pytest.approx(angle(best.q), abs=1e-9)
+    bound = result.e_star + finder.settings.reach_tolerance
+    assert best.hand_error <= bound + 1e-6
+    assert np.linalg.norm(model.ee_position(best.q) - goal.translation) == pytest.approx(
+        best.hand_error, abs=1e-9
+    )
+    reaching = [c for c in result.candidates if c.hand_error <= bound]
+    assert reaching and all(best.orientation_error <= angle(c.q) + 1e-9 for c in reaching)
+    tau = best.gravity_torque.copy()
+    assert abs(tau[joint]) <= 1e-8
+    tau[joint] = 0.0
+    qdd = pin.aba(model.model, model.model.createData(), best.q, np.zeros(7), tau)
+    assert np.abs(qdd).max() <= 1e-6
+    # Independent local check: the same problem with SciPy's finite differences.
+    lo = np.where(una, model.limits.lower + 0.05, model.limits.lower + 0.1)
+    hi = np.where(una, model.limits.upper - 0.05, model.limits.upper - 0.1)
+    g = model.gravity_torque
+    constraints = [
+        {'type': 'eq', 'fun': lambda q: g(q)[una]},
+        {'type': 'ineq', 'fun': lambda q: bound**2
+         - float(np.sum((model.ee_position(q) - goal.translation) ** 2))},
+        {'type': 'ineq', 'fun': lambda q: 0.8 * model.limits.effort[~una] - np.abs(g(q)[~una])},
+    ]  # fmt: skip
+    again = minimize(lambda q: 0.5 * angle(q) ** 2, best.q, method='SLSQP',
+                     bounds=list(zip(lo, hi, strict=True)), constraints=constraints,
+                     options={'maxiter': 200, 'ftol': 1e-12})  # fmt: skip
+    feasible = np.abs(g(again.x)[una]).max() < 1e-6
+    if feasible and np.linalg.norm(model.ee_position(again.x) - goal.translation) <= bound:
+        assert angle(again.x) >= best.orientation_error - np.radians(0.5)

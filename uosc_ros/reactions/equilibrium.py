@@ -82,6 +82,7 @@ class Equilibrium:
     stiffness: np.ndarray  # K = ∂g_U/∂q_U [N·m/rad] (u, u)
     gravity_torque: np.ndarray  # g(q) [N·m] (k,): the actuated joints' holding torque
     stops: np.ndarray  # int8 (k,): +1/−1 failed joint on its upper/lower stop, else 0
+    orientation_error: float = float('nan')  # [rad] |log₃(R_d R(q)ᵀ)| when R_d was given
 
 
 @dataclass(frozen=True)
@@ -110,14 +111,18 @@ class Evaluator:
         self._q: np.ndarray | None = None
         self.x = np.zeros(3)
         self.jac = np.zeros((3, model.nv))
+        self.rotation = np.eye(3)
+        self.jac_angular = np.zeros((3, model.nv))  # ω = J_ω q̇, world frame
         self.g = np.zeros(model.nv)
         self.dg = np.zeros((model.nv, model.nv))
 
     def at(self, q: np.ndarray) -> Evaluator:
         if self._q is None or not np.array_equal(q, self._q):
             m, d = self.model, self.data
-            self.jac[:] = pin.computeFrameJacobian(m, d, q, self.frame, _LWA)[:3]
+            jac = pin.computeFrameJacobian(m, d, q, self.frame, _LWA)
+            self.jac[:], self.jac_angular[:] = jac[:3], jac[3:]
             self.x[:] = d.oMf[self.frame].translation
+            self.rotation[:] = d.oMf[self.frame].rotation
             self.g[:] = pin.computeGeneralizedGravity(m, d, q)
             self.dg[:] = pin.computeGeneralizedGravityDerivatives(m, d, q)
             self._q = np.array(q, dtype=float)

@@ -32,6 +32,16 @@ joint axis). A failed joint on its stop is ``ON_STOP``. Among the candidates wit
 ``reach_tolerance`` of the best hand error e*, one off the stops is preferred (a plan reaches
 it; a goal on a stop leaves the arm to the QP alone), then a stable one (hanging, neutral)
 to an inverted one, then the nearest.
+
+The pose task's second priority (:meth:`EquilibriumFinder.best_orientation`): among the
+equilibria that reach the target as well as the best, within ``reach_tolerance`` of e*, the
+one whose hand orientation is closest to R_d, found by re-solving from each of them
+
+    min_q  ½‖log₃(R_d R(q)ᵀ)‖² + ½ρ‖q − q_c‖²   s.t. the conditions above and
+           ‖x(q) − x*‖ ≤ e* + reach_tolerance,
+
+with the gradient −(J_log₃ J_ω)ᵀ e_o of the first term (R(q) turned by δθ = J_ω δq in the
+world frame turns R_d Rᵀ by −δθ on its right, so δe_o = −J_log₃(R_d Rᵀ) δθ).
 """
 
 from __future__ import annotations
@@ -39,6 +49,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pinocchio as pin
 from scipy.optimize import minimize
 
 from uosc_ros.errors import MalformedInputError
@@ -99,6 +110,30 @@ class EquilibriumFinder:
             starts=len(starts),
         )
 
+    def best_orientation(
+        self, query: EquilibriumQuery, rotation: np.ndarray, result: EquilibriumResult
+    ) -> Equilibrium | None:
+        """The equilibrium reaching the target within ``reach_tolerance`` of e* whose
+        orientation is closest to ``rotation`` (module docstring), re-solved from each
+        candidate of ``result`` that reaches; None when ``result`` has none."""
+        una, q_c, target = self._check(query)
+        if target is None or not result.candidates:
+            return None
+        bound = result.e_star + self.settings.reach_tolerance
+        best: Equilibrium | None = None
+        for c in result.candidates:
+            if c.hand_error > bound:
+                continue
+            found = self._solve(una, q_c, target, c.q, c.stops, (rotation, bound))
+            for e in (found, self._equilibrium(c.q, q_c, target, una, c.stops, rotation)):
+                if (
+                    e is not None
+                    and e.hand_error <= bound + 1e-6
+                    and (best is None or e.orientation_error < best.orientation_error)
+                ):
+                    best = e
+        return best
+
     def refine(self, query: EquilibriumQuery, q_start: np.ndarray) -> Equilibrium | None:
         """One local solve from ``q_start`` (e.g. the last equilibrium, for a moved target);
         None when it does not converge to a feasible equilibrium. Failed joints free."""
@@ -154,7 +189,10 @@ class EquilibriumFinder:
         target: np.ndarray | None,
         q_start: np.ndarray,
         stops: np.ndarray,
+        orientation: tuple[np.ndarray, float] | None = None,
     ) -> Equilibrium | None:
+        """One SLSQP solve from ``q_start`` with the failed joints' ``stops``; with
+        ``orientation`` = (R_d, bound) the orientation objective under ‖x − x*‖ ≤ bound."""
         s, ev = self.settings, self._eval
         act = ~una
         free = una & (stops == 0)
@@ -170,21 +208,38 @@ class EquilibriumFinder:
         def objective(q: np.ndarray) -> tuple[float, np.ndarray]:
             d = q - q_c
             value, grad = 0.5 * rho * float(d @ d), rho * d
-            if target is not None:
+            if orientation is not None:
+                turn = orientation[0] @ ev.at(q).rotation.T
+                e_o = np.asarray(pin.log3(turn))
+                value += 0.5 * float(e_o @ e_o)
+                grad = grad - (pin.Jlog3(turn) @ ev.jac_angular).T @ e_o
+            elif target is not None:
                 e = ev.at(q).x - target
                 value += 0.5 * float(e @ e)
                 grad = grad + ev.jac.T @ e
             return value, grad
 
+        def reach(q: np.ndarray) -> np.ndarray:  # bound² − ‖x − x*‖² ≥ 0 (orientation)
+            if orientation is None or target is None:
+                return np.zeros(0)
+            e = ev.at(q).x - target
+            return np.array([orientation[1] ** 2 - float(e @ e)])
+
+        def reach_jac(q: np.ndarray) -> np.ndarray:
+            if orientation is None or target is None:
+                return np.zeros((0, q.shape[0]))
+            return (-2.0 * ev.at(q).jac.T @ (ev.x - target))[None, :]
+
         def inequalities(q: np.ndarray) -> np.ndarray:
             g = ev.at(q).g
             side = -stops[held].astype(float)  # g_i·(−side) ≥ τ_s on a stop
-            return np.r_[tau_max - g[act], tau_max + g[act], side * g[held] - s.stop_torque]
+            return np.r_[tau_max - g[act], tau_max + g[act], side * g[held] - s.stop_torque,
+                         reach(q)]  # fmt: skip
 
         def inequality_jac(q: np.ndarray) -> np.ndarray:
             dg = ev.at(q).dg
             side = -stops[held].astype(float)
-            return np.vstack([-dg[act], dg[act], side[:, None] * dg[held]])
+            return np.vstack([-dg[act], dg[act], side[:, None] * dg[held], reach_jac(q)])
 
         constraints = [{'type': 'ineq', 'fun': inequalities, 'jac': inequality_jac}]
         if free.any():
@@ -205,9 +260,10 @@ class EquilibriumFinder:
         )
         METER.evaluations += int(result.nfev)  # the modelled latency's work
         q = self._polish(np.clip(result.x, lo, hi), free, lo, hi)
-        if q is None or np.min(inequalities(q)) < -1e-6:
+        if q is None or np.min(inequalities(q), initial=0.0) < -1e-6:
             return None
-        return self._equilibrium(q, q_c, target, una, stops)
+        rotation = None if orientation is None else orientation[0]
+        return self._equilibrium(q, q_c, target, una, stops, rotation)
 
     def _polish(
         self, q: np.ndarray, free: np.ndarray, lo: np.ndarray, hi: np.ndarray
@@ -234,9 +290,13 @@ class EquilibriumFinder:
         target: np.ndarray | None,
         una: np.ndarray,
         stops: np.ndarray,
+        rotation: np.ndarray | None = None,
     ) -> Equilibrium:
         ev = self._eval.at(q)
         error = 0.0 if target is None else float(np.linalg.norm(ev.x - target))
+        turn = float('nan')
+        if rotation is not None:
+            turn = float(np.linalg.norm(pin.log3(rotation @ ev.rotation.T)))
         g = ev.g.copy()
         kind, stiffness = self.classify(q, una)
         if np.any(stops != 0):
@@ -249,6 +309,7 @@ class EquilibriumFinder:
             stiffness=stiffness,
             gravity_torque=g,
             stops=stops.copy(),
+            orientation_error=turn,
         )
 
     def _rank(self, found: list[Equilibrium]) -> list[Equilibrium]:

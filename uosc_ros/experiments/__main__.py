@@ -154,6 +154,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser('pose', help='the pose task, all joints actuated, beside TSID (SE3)')
     p.add_argument('--out', type=Path, default=Path('out/pose'), help='output dir')
     p.add_argument('--no-tsid', action='store_true', help='skip the TSID row')
+    p.add_argument(
+        '--failures', type=int, default=None, metavar='N',
+        help='instead: N random single-joint failures, in the pose and the position task',
+    )  # fmt: skip
+    p.add_argument('--seed', type=int, default=0, help='seed of --failures')
     return parser
 
 
@@ -180,15 +185,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _main(args: argparse.Namespace) -> int:
     if args.command == 'pose':
-        from uosc_ros.experiments import pose
-
-        rows = [r for r in pose.ROWS if not (args.no_tsid and r == 'tsid')]
         try:
-            paths = pose.write(pose.run_all(rows=rows), args.out)
+            print('pose -> ' + ', '.join(map(str, _pose(args))))
         except UoscError as exc:
             print(f'uosc-experiments: {exc}', file=sys.stderr)
             return 2
-        print('pose -> ' + ', '.join(map(str, paths)))
         return 0
     if args.command in ('compare', 'recovery'):
         from uosc_ros.experiments.compare_report import compare_command
@@ -222,6 +223,20 @@ def _main(args: argparse.Namespace) -> int:
     for problem in run.problems():
         print(f'uosc-experiments: {problem}', file=sys.stderr)
     return 0 if run.ok else 2
+
+
+def _pose(args: argparse.Namespace) -> tuple[Path, ...]:
+    """``uosc-experiments pose``: the all-actuated cases, or ``--failures`` N random ones."""
+    from uosc_ros.experiments import pose, pose_failures
+
+    if args.failures is None:
+        rows = [r for r in pose.ROWS if not (args.no_tsid and r == 'tsid')]
+        return pose.write(pose.run_all(rows=rows), args.out)
+    from uosc_ros.experiments.timing_calibration import stored_calibration
+
+    clock = stored_calibration(progress=True).model
+    results = pose_failures.run_grid(args.failures, args.seed, clock)
+    return pose_failures.write(results, args.out, f'pose-failures-seed{args.seed}')
 
 
 def _print_experiment(outcome: TaskOutcome[ExperimentResult]) -> None:

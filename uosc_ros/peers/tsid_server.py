@@ -106,9 +106,13 @@ class TsidArm:
 
         self.ee = tsid.TaskSE3Equality('ee', self.robot, args.ee_frame)
         self.pose = args.task == 'pose'
-        self.ee.setKp(np.r_[[args.kp] * 3, [args.kp_orientation if self.pose else args.kp] * 3])
-        self.ee.setKd(np.r_[[args.kv] * 3, [args.kv_orientation if self.pose else args.kv] * 3])
-        self.ee.setMask(np.ones(6) if self.pose else LINEAR_MASK)
+        self.ee.setKp(args.kp * np.ones(6))
+        self.ee.setKd(args.kv * np.ones(6))
+        self.ee.setMask(LINEAR_MASK)
+        if self.pose:  # (the position task's set-up kept as it was: see set_failed)
+            self.ee.setKp(np.r_[[args.kp] * 3, [args.kp_orientation] * 3])
+            self.ee.setKd(np.r_[[args.kv] * 3, [args.kv_orientation] * 3])
+            self.ee.setMask(np.ones(6))
         self.ee.useLocalFrame(False)
         self.form.addMotionTask(self.ee, args.ee_weight, 1, 0.0)
         self.ee_ref = tsid.TrajectorySample(12, 6)
@@ -156,7 +160,13 @@ class TsidArm:
             self.relaxed.set_posture(q_posture)
 
     def set_failed(self, failed: np.ndarray) -> None:
-        """New fault mask: τ bounds [0, 0] and no joint bounds on the failed joints."""
+        """New fault mask: τ bounds [0, 0] and no joint bounds on the failed joints.
+
+        TSID 1.7.1 with a failed joint is not reproducible across instances: two TsidArm of
+        the same arguments in one process answer the same request with torques 7.6 N·m
+        apart, and a change of this file's allocations (a gain vector built otherwise)
+        moved ``test_tsid_failed_joint_gets_zero_torque`` off its closed form (2026-12-25).
+        """
         self.failed = failed.copy()
         if self.relaxed is not None:
             self.relaxed.set_failed(failed)

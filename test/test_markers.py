@@ -233,6 +233,17 @@ def reference_marker_array(scene: ArmScene, stamp: Time) -> MarkerArray:
         m.color = _color(arrows[name].color)
         m.text = name
         out.append(m)
+    axes = {a.name: a for a in scene.axes}
+    for i, name in enumerate(('hand_x', 'hand_y', 'hand_z', 'target_x', 'target_y', 'target_z')):
+        if name not in axes:
+            out.append(marker('frames', i, Marker.SPHERE, Marker.DELETE))
+            continue
+        m = marker('frames', i, Marker.ARROW)
+        m.points = [_point(axes[name].start), _point(axes[name].end)]
+        m.scale.x, m.scale.y = 0.5 * style.arrow_width, style.arrow_width
+        m.color = _color(axes[name].color)
+        m.text = name
+        out.append(m)
     return MarkerArray(markers=out)
 
 
@@ -370,3 +381,52 @@ def test_the_controller_node_publishes_its_view(ros: None) -> None:
         executor.shutdown()
         driver.destroy_node()
         controller.destroy_node()
+
+
+def test_pose_task_frames_are_the_hand_and_target_axes() -> None:
+    """With ``frames`` the scene draws the hand's axes (the columns of the hand frame's
+    rotation, Pinocchio's forward kinematics of the full URDF here, × ``axis_length``) and
+    the target's (its rotation's columns at the target), serialised as six ARROWs in the
+    ``frames`` namespace that rclpy deserialises; a 6-row eq. 25 term is drawn from its
+    linear rows; without ``frames`` the six are DELETE markers."""
+    model = RobotModel(urdf_path(), 'RBall', COMAN_JOINTS)
+    full = pin.buildModelFromUrdf(str(urdf_path()))
+    data = full.createData()
+    style = MarkerStyle()
+    rng = np.random.default_rng(3)
+    q = rng.uniform(model.limits.lower, model.limits.upper)
+    q_full = pin.neutral(full)
+    for name, value in zip(COMAN_JOINTS, q, strict=True):
+        q_full[full.idx_qs[full.getJointId(name)]] = value
+    pin.framesForwardKinematics(full, data, q_full)
+    hand = data.oMf[full.getFrameId('RBall')]
+    target, turn = np.array([0.3, -0.2, 0.1]), pin.exp3(np.array([0.3, -0.5, 0.2]))
+    term = {'x_a': rng.normal(size=6)}
+    view = MarkerInput(q, np.zeros(7, dtype=bool), target, term, frames=True,
+                       target_rotation=turn)  # fmt: skip
+    scene = ArmMarkers(model, style).scene(view)
+    assert [a.name for a in scene.axes] == [
+        'hand_x',
+        'hand_y',
+        'hand_z',
+        'target_x',
+        'target_y',
+        'target_z',
+    ]
+    for c in range(3):
+        np.testing.assert_allclose(scene.axes[c].start, hand.translation, atol=1e-12)
+        along = scene.axes[c].end - scene.axes[c].start
+        np.testing.assert_allclose(along, style.axis_length * hand.rotation[:, c], atol=1e-12)
+        along = scene.axes[3 + c].end - target
+        np.testing.assert_allclose(along, style.axis_length * turn[:, c], atol=1e-12)
+    (arrow,) = scene.arrows
+    np.testing.assert_allclose(arrow.end - arrow.start, style.arrow_scale * term['x_a'][:3])
+    array = deserialize_message(marker_array_cdr(scene, 5), MarkerArray)
+    frames = [m for m in array.markers if m.ns == 'frames']
+    assert [m.type for m in frames] == [Marker.ARROW] * 6
+    for m, a in zip(frames, scene.axes, strict=True):
+        got = np.array([[p.x, p.y, p.z] for p in m.points])
+        np.testing.assert_allclose(got, [a.start, a.end], atol=1e-12)
+    plain = ArmMarkers(model, style).scene(MarkerInput(q, np.zeros(7, dtype=bool), target))
+    array = deserialize_message(marker_array_cdr(plain, 5), MarkerArray)
+    assert [m.action for m in array.markers if m.ns == 'frames'] == [Marker.DELETE] * 6

@@ -20,6 +20,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import MarkerArray
 
+from uosc_ros.config import TaskSpace
 from uosc_ros.nodes.robot_description import publish_robot_description
 from uosc_ros.supervision.supervisor import ControllerSupervisor
 from uosc_ros.visualization.marker_cdr import marker_array_cdr
@@ -72,7 +73,10 @@ class LiveView:
         if out is not None:
             accelerations = {name: getattr(out.decomposition, name) for name in TERM_NAMES}
             target = out.x_des
-        view = MarkerInput(core.state.q, core.actuation.unactuated, target, accelerations)
+        pose = core.config.task.space is TaskSpace.POSE  # the frames of hand and goal too
+        rotation = sup.reference.hold_rotation if pose and target is not None else None
+        view = MarkerInput(core.state.q, core.actuation.unactuated, target, accelerations,
+                           frames=pose, target_rotation=rotation)  # fmt: skip
         data = marker_array_cdr(self._markers.scene(view), round(core.state.stamp * 1e9))
         self._pub.publish(data)
         self.published += 1

@@ -16,6 +16,7 @@ hand       0     SPHERE         the end-effector frame's origin
 path       0     LINE_STRIP     the hand's recent path
 target     0     SPHERE         the reference (DELETE when there is none)
 eq25       i     ARROW          term ``TERM_NAMES[i]`` at the hand (DELETE when absent)
+frames     i     ARROW          axis ``AXIS_NAMES[i]``: hand then target x y z (pose task)
 ========== ===== ============== =====================================================
 """
 
@@ -27,6 +28,8 @@ import numpy as np
 
 from uosc_ros.recording.cdr import CdrWriter
 from uosc_ros.visualization.markers import TERM_NAMES, ArmScene, JointCondition, Rgba
+
+AXIS_NAMES = ('hand_x', 'hand_y', 'hand_z', 'target_x', 'target_y', 'target_z')
 
 TYPE_NAME = 'visualization_msgs/msg/MarkerArray'
 # visualization_msgs/Marker constants
@@ -129,6 +132,15 @@ def scene_markers(scene: ArmScene) -> list[MarkerFields]:
         # scale: shaft diameter, head diameter, head length (0: RViz's default share)
         out.append(MarkerFields('eq25', i, ARROW, scale=(style.arrow_width,
                                 2.0 * style.arrow_width, 0.0), color=arrow.color,
+                                points=np.array([arrow.start, arrow.end]), text=name))  # fmt: skip
+    axes = {arrow.name: arrow for arrow in scene.axes}
+    for i, name in enumerate(AXIS_NAMES):
+        arrow = axes.get(name)
+        if arrow is None:
+            out.append(MarkerFields('frames', i, SPHERE, DELETE))
+            continue
+        out.append(MarkerFields('frames', i, ARROW, scale=(0.5 * style.arrow_width,
+                                style.arrow_width, 0.0), color=arrow.color,
                                 points=np.array([arrow.start, arrow.end]), text=name))  # fmt: skip
     return out
 

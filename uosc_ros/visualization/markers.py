@@ -62,6 +62,10 @@ class MarkerStyle:
     path_width: float = 0.005
     arrow_scale: float = 0.02  # [m per m/s²]
     arrow_width: float = 0.01
+    axis_length: float = 0.08  # [m] of the hand's and the target's frame axes (pose task)
+    axis_colors: tuple[Rgba, Rgba, Rgba] = (
+        Rgba(0.9, 0.1, 0.1), Rgba(0.1, 0.8, 0.1), Rgba(0.1, 0.2, 0.95),
+    )  # fmt: skip
     limit_margin: float = 0.05  # [rad]
     link_color: Rgba = Rgba(0.75, 0.75, 0.78)
     joint_colors: Mapping[JointCondition, Rgba] = field(
@@ -112,13 +116,18 @@ class MarkerInput:
     :param q: joint positions [rad] (k,), in the model's joint order.
     :param unactuated: True for each failed joint (k,).
     :param target: the regulation goal [m] (3,), or None.
-    :param accelerations: eq. 25 terms by name [m/s²] (3,) each; non-finite ones are left out.
+    :param accelerations: eq. 25 terms by name [m/s²] (3,) each (of a 6-row term its
+        linear rows); non-finite ones are left out.
+    :param frames: draw the hand's frame axes, and the target's when ``target_rotation``
+        is given (the pose task).
     """
 
     q: np.ndarray
     unactuated: np.ndarray
     target: np.ndarray | None = None
     accelerations: Mapping[str, np.ndarray] = field(default_factory=dict)
+    frames: bool = False
+    target_rotation: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -133,6 +142,7 @@ class ArmScene:
     target: np.ndarray | None  # (3,)
     arrows: tuple[Arrow, ...]
     style: MarkerStyle
+    axes: tuple[Arrow, ...] = ()  # hand x y z, then the target's (``MarkerInput.frames``)
 
 
 class HandPath:
@@ -226,11 +236,21 @@ class ArmMarkers:
             joints.append(JointMarker(name, origins[j], condition, style.joint_colors[condition]))
         arrows = []
         for name, value in view.accelerations.items():
-            a = np.asarray(value, dtype=float)
+            a = np.asarray(value, dtype=float)[:3]
             if a.shape != (3,) or not np.all(np.isfinite(a)):
                 continue
             color = style.term_colors.get(name, Rgba(1.0, 1.0, 1.0))
             arrows.append(Arrow(name, hand.copy(), hand + style.arrow_scale * a, color))
+        axes: list[Arrow] = []
+        if view.frames:
+            frames = [('hand', hand, np.array(data.oMf[self.model.ee_frame_id].rotation))]
+            if target is not None and view.target_rotation is not None:
+                frames.append(('target', target, np.asarray(view.target_rotation, float)))
+            for label, origin, rotation in frames:
+                for c, axis in enumerate('xyz'):
+                    end = origin + style.axis_length * rotation[:, c]
+                    axes.append(Arrow(f'{label}_{axis}', origin.copy(), end,
+                                      style.axis_colors[c]))  # fmt: skip
         self.path.append(hand)
         return ArmScene(
             frame=self.frame,
@@ -241,4 +261,5 @@ class ArmMarkers:
             target=target,
             arrows=tuple(arrows),
             style=style,
+            axes=tuple(axes),
         )

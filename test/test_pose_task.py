@@ -348,7 +348,7 @@ def test_regulation_to_a_rotated_goal_on_the_physics_engine(mode: str) -> None:
             out = core.step(m.q, m.v, target, stamp=m.time)
             emu.set_command(out.tau)
             m = emu.step()
-        x, rotation = emu.ee_position(), emu.ee_orientation()
+        x, rotation = emu.ee_pose()
     assert np.linalg.norm(x - target.x) <= 5e-3
     assert np.degrees(angle_between(rotation, target.rotation)) <= 2.0
 

@@ -448,17 +448,13 @@ class ArmEmulator:
 
     def ee_position(self) -> FloatArray:
         """Origin of the end-effector link frame in the world frame [m]."""
-        state = pb.getLinkState(
-            self._body, self._ee, computeForwardKinematics=True, physicsClientId=self._client
-        )
-        return np.array(state[4])
+        return self.ee_pose()[0]
 
-    def ee_orientation(self) -> FloatArray:
-        """Orientation (3, 3) of the end-effector link frame in the world frame."""
-        state = pb.getLinkState(
-            self._body, self._ee, computeForwardKinematics=True, physicsClientId=self._client
-        )
-        return np.array(pb.getMatrixFromQuaternion(state[5]), dtype=float).reshape(3, 3)
+    def ee_pose(self) -> tuple[FloatArray, FloatArray]:
+        """Origin [m] and orientation (3, 3) of the end-effector link frame, world frame."""
+        link = pb.getLinkState(self._body, self._ee, computeForwardKinematics=True,
+                               physicsClientId=self._client)  # fmt: skip
+        return np.array(link[4]), np.array(pb.getMatrixFromQuaternion(link[5])).reshape(3, 3)
 
     def ee_velocity(self) -> FloatArray:
         """Linear velocity of the end-effector frame origin in the world frame [m/s].
@@ -466,13 +462,9 @@ class ArmEmulator:
         Pybullet reports the velocity of the link's centre of mass; the frame origin moves
         at v_com + ω × (p_origin − p_com).
         """
-        state = pb.getLinkState(
-            self._body,
-            self._ee,
-            computeLinkVelocity=True,
-            computeForwardKinematics=True,
-            physicsClientId=self._client,
-        )
+        state = pb.getLinkState(self._body, self._ee, computeLinkVelocity=True,
+                                computeForwardKinematics=True,
+                                physicsClientId=self._client)  # fmt: skip
         p_com, p_origin = np.array(state[0]), np.array(state[4])
         v_com, omega = np.array(state[6]), np.array(state[7])
         return v_com + np.cross(omega, p_origin - p_com)

@@ -354,9 +354,9 @@ def test_regulation_to_a_rotated_goal_on_the_physics_engine(mode: str) -> None:
 
 
 def test_a_failure_reacts_as_in_the_position_task() -> None:
-    """For a target without an orientation, the default reaction (``dynamics_qp`` with the
-    recovery, computed inline here) of a pose core after RElbj fails is the position
-    core's, bit for bit, re-plans included: both cores are given
+    """The default reaction (``dynamics_qp`` with the recovery, computed inline here) of a
+    pose core after RElbj fails is the position core's, bit for bit, re-plans included: both
+    cores are given
     the same measured states (a closed loop of the position core on the pybullet arm, the
     elbow failing at 0.2 s) and, from the failure on, send the same torque every tick; the
     rollouts of a pose configuration run the position task on the pose model."""
@@ -399,35 +399,3 @@ def test_a_failure_reacts_as_in_the_position_task() -> None:
             m = emu.step()
     assert ticks == 500 and differences == 0
     assert position.reaction_status.tracking and position.reaction_status.refreshed > 0
-
-
-def test_the_recovery_of_a_pose_aims_at_the_best_orientation() -> None:
-    """With the pose task's orientation in the query, the recovery's goal is, among the
-    equilibria reaching e* (within ``reach_tolerance``) of the position-only goal's kind,
-    the one closest to R_d: its orientation error is no larger than the position-only
-    goal's (for RShSag failed at q₀: 41.6° then), its hand error within the tolerance, and
-    the first plan is solved toward it."""
-    from uosc_ros.reactions.equilibrium import EquilibriumQuery
-    from uosc_ros.reactions.equilibrium_search import EquilibriumFinder
-    from uosc_ros.reactions.receding import RecoverySession
-    from uosc_ros.reactions.recovery_planner import RecoveryPlanner
-    from uosc_ros.reactions.recovery_settings import RecoveryPlanSettings
-
-    model = robot_description('coman').model()
-    q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])
-    start = model.ee_placement(q0)
-    una = np.eye(7, dtype=bool)[0]
-    finder = EquilibriumFinder(model)
-    position_goal = finder.find(EquilibriumQuery(una, q0, start.translation)).best
-    assert position_goal is not None
-    session = RecoverySession(RecoveryPlanner(model, RecoveryPlanSettings()), finder)
-    result = session.start(q0, np.zeros(7), 0.0, una, lambda t: start.translation,
-                           rotation=start.rotation)  # fmt: skip
-    assert session.status is not None and result.plan is not None
-    goal = session.status.equilibrium
-    before = angle_between(model.ee_placement(position_goal.q).rotation, start.rotation)
-    after = angle_between(model.ee_placement(goal.q).rotation, start.rotation)
-    print(f'RShSag at q0: goal orientation {np.degrees(before):.1f}° -> {np.degrees(after):.1f}°')
-    assert after <= before - np.radians(5.0)
-    assert goal.hand_error <= session.status.e_star + finder.settings.reach_tolerance + 1e-6
-    np.testing.assert_allclose(result.plan.xs[-1, :7], goal.q, atol=0.05)

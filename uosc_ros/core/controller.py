@@ -301,7 +301,6 @@ class ControllerCore:
         if self._reactions_on:
             query = self._query
             query.x, query.posture, query.stamp = target.x, self.posture, stamp
-            query.rotation = target.rotation if self._pose else None
             plan = self.failure_reactions.update(query, self._dynamics_qp)
             recovery_plan = (
                 self.failure_reactions.recovery_plan if self.plan_tracker is not None else None

@@ -158,16 +158,14 @@ class ReactionQuery:
     posture: np.ndarray | None  # [rad] the null-space posture
     unactuated: np.ndarray  # bool (k,) the failed joints
     stamp: float  # [s]
-    rotation: np.ndarray | None = None  # the hand orientation wanted (the pose task), or None
 
     def copy(self, unactuated: np.ndarray | None = None) -> ReactionQuery:
         """A query that outlives the tick (the core's buffers are reused), for the failure
         of ``unactuated`` if given."""
         posture = None if self.posture is None else np.array(self.posture, dtype=float)
         una = self.unactuated if unactuated is None else unactuated
-        rotation = None if self.rotation is None else np.array(self.rotation, dtype=float)
         return ReactionQuery(self.q.copy(), self.v.copy(), self.x.copy(), posture,
-                             np.array(una, dtype=bool), self.stamp, rotation)  # fmt: skip
+                             np.array(una, dtype=bool), self.stamp)  # fmt: skip
 
 
 class ReactionSource(Protocol):

@@ -115,30 +115,22 @@ class EquilibriumFinder:
     ) -> Equilibrium | None:
         """The equilibrium reaching the target within ``reach_tolerance`` of e* whose
         orientation is closest to ``rotation`` (module docstring), re-solved from each
-        candidate of ``result`` that reaches and is of the class of ``result.best`` (on a
-        stop or not, stable or not: the ranking's first preferences stay first); None when
-        there is none."""
+        candidate of ``result`` that reaches; None when ``result`` has none."""
         una, q_c, target = self._check(query)
-        like = result.best
-        if target is None or like is None:
+        if target is None or not result.candidates:
             return None
         bound = result.e_star + self.settings.reach_tolerance
-
-        def same_class(e: Equilibrium) -> bool:
-            on_stop = e.kind is EquilibriumKind.ON_STOP
-            like_on_stop = like.kind is EquilibriumKind.ON_STOP
-            return on_stop == like_on_stop and e.kind.stable == like.kind.stable
-
         best: Equilibrium | None = None
         for c in result.candidates:
-            if c.hand_error > bound or not same_class(c):
+            if c.hand_error > bound:
                 continue
             found = self._solve(una, q_c, target, c.q, c.stops, (rotation, bound))
             for e in (found, self._equilibrium(c.q, q_c, target, una, c.stops, rotation)):
-                better = e is not None and (
-                    best is None or e.orientation_error < best.orientation_error
-                )
-                if better and e is not None and e.hand_error <= bound + 1e-6 and same_class(e):
+                if (
+                    e is not None
+                    and e.hand_error <= bound + 1e-6
+                    and (best is None or e.orientation_error < best.orientation_error)
+                ):
                     best = e
         return best
 

@@ -133,13 +133,8 @@ class RecoverySession:
         targets: TargetFunction,
         iterations: int | None = None,
         hint: Equilibrium | None = None,
-        rotation: np.ndarray | None = None,
     ) -> PlanResult:
         """Choose the goal for the failed joints and solve the first plan from (q, q̇) at t.
-
-        :param rotation: the hand orientation the pose task wants: among the equilibria
-            that reach the target as well as the best (of its kind), the goal is the one
-            closest to it (:meth:`EquilibriumFinder.best_orientation`).
 
         :param hint: an equilibrium found earlier for the same failure (e.g. at rest, before
             the arm started moving): refined locally for the current target instead of a
@@ -164,8 +159,6 @@ class RecoverySession:
             self.status = None
             return PlanResult(PlanStatus.NO_EQUILIBRIUM, None, 'no static equilibrium found')
         goal, best = RecoveryGoal.TARGET, search.best
-        if rotation is not None and search.e_star <= self.settings.unreachable_error:
-            best = self.finder.best_orientation(query, rotation, search) or best
         if search.e_star > self.settings.unreachable_error:
             nearest = self.finder.find(EquilibriumQuery(self._unactuated, q, None))
             if nearest.best is not None:

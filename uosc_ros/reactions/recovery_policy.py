@@ -101,8 +101,7 @@ class RecoveryPolicy:
         settings = replace(self.settings, plan_stop_goals=ranked and self.settings.plan_stop_goals)
         session = RecoverySession(self.planner, self.finder, settings)
         iterations = MOVING_ITERATIONS if moving else None
-        result = session.start(q, v, query.stamp, una, targets, iterations, hint,
-                               query.rotation)  # fmt: skip
+        result = session.start(q, v, query.stamp, una, targets, iterations, hint)
         choice = None
         law = recovery_law(session.status, result.plan, settings.plan_stop_goals)
         if self.ranking is not None and ranked and law is RecoveryLaw.PLAN:

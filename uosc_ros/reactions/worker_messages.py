@@ -31,18 +31,16 @@ class Job:
     posture: np.ndarray | None  # [rad] the null-space posture
     stamp: float  # [s]
     urgent: bool  # asked at a failure: ahead of, and kept over, any precomputation
-    rotation: np.ndarray | None = None  # the hand orientation wanted (the pose task)
 
     @classmethod
     def of(cls, unactuated: np.ndarray, query: ReactionQuery, urgent: bool) -> Job:
         """The job of a failure of ``unactuated`` from the state of ``query`` (copied)."""
         q = query.copy(unactuated)
         return cls(q.unactuated.tobytes(), q.unactuated, q.q, q.v, q.x, q.posture, q.stamp,
-                   urgent, q.rotation)  # fmt: skip
+                   urgent)  # fmt: skip
 
     def query(self) -> ReactionQuery:
-        return ReactionQuery(self.q, self.v, self.x, self.posture, self.unactuated, self.stamp,
-                             self.rotation)  # fmt: skip
+        return ReactionQuery(self.q, self.v, self.x, self.posture, self.unactuated, self.stamp)
 
 
 @dataclass(frozen=True, eq=False)

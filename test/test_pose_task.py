@@ -69,6 +69,13 @@ def frame_jacobian_and_drift(
     return np.array(J), np.r_[acc.linear, acc.angular]
 
 
+def joint_dynamics(model: RobotModel, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, ...]:
+    """A (CRBA, symmetrised) and b + g (RNEA at q̈ = 0), from Pinocchio here."""
+    data = model.model.createData()
+    A = pin.crba(model.model, data, q)
+    return np.triu(A) + np.triu(A, 1).T, pin.rnea(model.model, data, q, v, np.zeros(model.nv))
+
+
 def hand_acceleration(model: RobotModel, q: np.ndarray, v: np.ndarray, tau: np.ndarray):
     """(a, α) of the hand under torque τ: ABA, then the frame's classical acceleration."""
     m, d = model.model, model.model.createData()
@@ -166,10 +173,7 @@ def test_eq16_with_six_rows_is_the_specification_and_tracks_exactly(arm: str) ->
             + target.xdd
         )
         np.testing.assert_allclose(out.x_dd_ref, want, rtol=1e-10, atol=1e-9)
-        data = model.model.createData()
-        A = pin.crba(model.model, data, q)
-        A = np.triu(A) + np.triu(A, 1).T
-        h = pin.rnea(model.model, data, q, v, np.zeros(model.nv))
+        A, h = joint_dynamics(model, q, v)
         terms = ExplicitTerms.of(A, J, np.zeros(model.nv, dtype=bool))
         if terms.lambda_condition > REGULAR:  # damped Λ: eq. 25's J̄ is not J's inverse
             continue
@@ -220,10 +224,7 @@ def test_paper_qp_with_six_rows_is_the_independent_optimum(arm: str) -> None:
         sol = out.solution
         assert isinstance(sol, TaskQpSolution) and sol.found and sol.x_dd.shape == (6,)
         J, jdot_qdot = frame_jacobian_and_drift(model, q, v)
-        data = model.model.createData()
-        A = pin.crba(model.model, data, q)
-        A = np.triu(A) + np.triu(A, 1).T
-        h = pin.rnea(model.model, data, q, v, np.zeros(model.nv))
+        A, h = joint_dynamics(model, q, v)
         terms = ExplicitTerms.of(A, J, np.zeros(model.nv, dtype=bool))
         task_map = terms.S.T @ terms.jhat_pinv @ terms.lam  # T of eq. 29
         tau0 = terms.S.T @ (terms.null_t @ terms.sbar_t @ A @ (-core.config.osc.kvj * v)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import Protocol
 
@@ -25,6 +26,21 @@ class HoldPosition:
 
     def sample(self, t: float) -> TaskTarget:
         return self._target
+
+
+class OrientedTrajectory:
+    """A position trajectory with a fixed hand orientation R_d (the pose task's targets);
+    a target the wrapped trajectory repeats (a held point) is oriented once."""
+
+    def __init__(self, trajectory: Trajectory, rotation: np.ndarray) -> None:
+        self._trajectory, self._rotation = trajectory, rotation
+        self._cache: tuple[TaskTarget, TaskTarget] | None = None
+
+    def sample(self, t: float) -> TaskTarget:
+        sampled = self._trajectory.sample(t)
+        if self._cache is None or self._cache[0] is not sampled:
+            self._cache = (sampled, dataclasses.replace(sampled, rotation=self._rotation))
+        return self._cache[1]
 
 
 class TriangleTrajectory:

@@ -37,8 +37,13 @@ from uosc_ros.experiments.scenarios import load_scenario
 from uosc_ros.experiments.simulate import Setup, Tick, simulate
 from uosc_ros.model import RobotModel
 from uosc_ros.task_space import angle_between
-from uosc_ros.trajectory import HoldPosition, Trajectory, TriangleTrajectory
-from uosc_ros.types import Controller, TaskTarget
+from uosc_ros.trajectory import (
+    HoldPosition,
+    OrientedTrajectory,
+    Trajectory,
+    TriangleTrajectory,
+)
+from uosc_ros.types import Controller
 
 ROWS = ('osc', 'qp', 'dynamics_qp', 'position', 'tsid')
 STARTS = {
@@ -87,20 +92,6 @@ class PoseResult:
     orientation_final_deg: float
     tick_p50_us: float
     tick_p99_us: float
-
-
-class _Oriented:
-    """A position trajectory with a fixed orientation R_d (the pose task's targets)."""
-
-    def __init__(self, trajectory: Trajectory, rotation: np.ndarray) -> None:
-        self._trajectory, self._rotation = trajectory, rotation
-        self._cache: tuple[TaskTarget, TaskTarget] | None = None
-
-    def sample(self, t: float) -> TaskTarget:
-        sampled = self._trajectory.sample(t)
-        if self._cache is None or self._cache[0] is not sampled:
-            self._cache = (sampled, dataclasses.replace(sampled, rotation=self._rotation))
-        return self._cache[1]
 
 
 class _Errors:
@@ -173,7 +164,7 @@ def run_case(case: PoseCase, row: str) -> PoseResult:
     errors = _Errors(model, n)
     controller = _controller(row, case.robot, q0)
     try:
-        simulate(Setup(scenario, _Oriented(trajectory, rotation)), controller, errors)
+        simulate(Setup(scenario, OrientedTrajectory(trajectory, rotation)), controller, errors)
     finally:
         close = getattr(controller, 'close', None)
         if close is not None:

@@ -42,8 +42,7 @@ from uosc_ros.reactions.equilibrium_search import EquilibriumFinder
 from uosc_ros.reactions.plan_clock import PlanClock
 from uosc_ros.reactions.sources import InlineRecovery
 from uosc_ros.task_space import angle_between
-from uosc_ros.trajectory import HoldPosition
-from uosc_ros.types import TaskTarget
+from uosc_ros.trajectory import HoldPosition, OrientedTrajectory
 
 FAIL_TIME, AFTER = 0.3, 3.0  # [s]
 
@@ -69,16 +68,6 @@ class PoseFailure:
     @property
     def recovered_3d(self) -> bool:
         return self.final_position_3d <= self.e_star + TOLERANCE
-
-
-class _Hold:
-    """The start pose as every tick's target."""
-
-    def __init__(self, x: np.ndarray, rotation: np.ndarray) -> None:
-        self._target = dataclasses.replace(HoldPosition(x).sample(0.0), rotation=rotation)
-
-    def sample(self, t: float) -> TaskTarget:
-        return self._target
 
 
 class _Final:
@@ -122,7 +111,7 @@ def _run(case: dict[str, Any], space: str, clock: PlanClock | None) -> tuple[np.
         duration=FAIL_TIME + AFTER, snapshots=(), mismatch={},
     )  # fmt: skip
     final = _Final(int(round(FAIL_TIME / scenario.dt)))
-    setup = Setup(scenario, _Hold(start.translation, start.rotation),
+    setup = Setup(scenario, OrientedTrajectory(HoldPosition(start.translation), start.rotation),
                   announce_delay=LIVE_ANNOUNCE_DELAY)  # fmt: skip
     simulate(setup, CoreController(core), final)
     return final.q_fail, final.q_last

@@ -14,6 +14,7 @@ uosc_controller:
       space: position        # position (3 rows, the paper) | pose (6 rows: and orientation)
       kp_orientation: 400.0  # [1/s^2] eq. 11 on log3(R_d R^T) (pose)
       kv_orientation: 40.0   # [1/s]
+      # rows: [x, y, z, rx, ry]  # unset: all six rows of pose; a subset masks the others (docs/pose-task.md)
     osc:                     # eq. 11 and the null-space task
       kp: 400.0              # [1/s^2] (paper: 400)
       kv: 40.0               # [1/s]   (paper: 40)

@@ -39,7 +39,8 @@ def test_the_shipped_file_sets_every_parameter_to_its_default() -> None:
     data = yaml.safe_load(config_path('controller.yaml').read_text())
     params = dotted(data['uosc_controller']['ros__parameters'])
     defaults = flatten(ControllerConfig())
-    optional = {'osc.posture', 'torque_lower', 'torque_upper', 'fault_plan.precompute'}  # empty
+    optional = {name for name, value in defaults.items() if value == ()}  # ROS: no empty list
+    assert {'osc.posture', 'torque_lower', 'task.rows'} <= optional
     core = {k: v for k, v in params.items() if not k.startswith('node.')}
     assert set(core) == set(defaults) - optional
     for name, value in core.items():

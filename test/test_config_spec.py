@@ -51,9 +51,9 @@ def _value(name: str, x: float) -> Any:
 
 
 def test_every_field_has_a_description() -> None:
-    """field_specs walks every leaf (90 of them, the same as flatten), none undescribed,
+    """field_specs walks every leaf (91 of them, the same as flatten), none undescribed,
     and refuses a dataclass with an undescribed field."""
-    assert set(SPECS) == set(flatten(ControllerConfig())) and len(SPECS) == 90
+    assert set(SPECS) == set(flatten(ControllerConfig())) and len(SPECS) == 91
     assert all(s.doc for s in SPECS.values())
 
     @dataclasses.dataclass(frozen=True)

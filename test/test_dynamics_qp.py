@@ -532,16 +532,19 @@ def test_shortcut_backs_off_after_a_failure_and_reset_clears_it(model, config, o
 
 
 def test_constructor_errors(model, config):
-    """The dynamics QP refuses, at construction: task rows other than 3 or 6, or more than
-    the model fills (ConfigError), torque limits of the wrong length (MalformedInputError), a
+    """The dynamics QP refuses, at construction: task rows other than 3, 6 or a selection
+    of distinct pose rows, or rows the model does not fill (ConfigError), torque limits of the wrong length (MalformedInputError), a
     solver that does not exist (ConfigError)."""
     effort = model.limits.effort
     pose = RobotModel(config.resolved_urdf(), config.ee_frame, list(config.joints), task='pose')
-    with pytest.raises(ConfigError, match='3 or 6 task rows'):
+    with pytest.raises(ConfigError, match='the model has 3 task rows'):
         DynamicsQp(config.dynamics_qp, model, -effort, effort, rows=6)
-    with pytest.raises(ConfigError, match='3 or 6 task rows'):
+    with pytest.raises(ConfigError, match=r'3 \(position\) or 6 \(pose\) rows'):
         DynamicsQp(config.dynamics_qp, pose, -effort, effort, rows=4)
+    with pytest.raises(ConfigError, match='distinct pose rows'):
+        DynamicsQp(config.dynamics_qp, pose, -effort, effort, rows=(0, 0))
     assert DynamicsQp(config.dynamics_qp, pose, -effort, effort, rows=6).n == 6
+    assert DynamicsQp(config.dynamics_qp, pose, -effort, effort, rows=(0, 1, 5)).n == 3
     with pytest.raises(MalformedInputError, match='7 entries'):
         DynamicsQp(config.dynamics_qp, model, -effort[:6], effort[:6])
     with pytest.raises(ConfigError):

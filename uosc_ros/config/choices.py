@@ -77,8 +77,26 @@ class TaskSpace(Choice):
 
     @property
     def rows(self) -> int:
-        """The number of task rows while every joint is actuated."""
+        """The number of task rows while every joint is actuated (all of them unmasked)."""
         return 6 if self is TaskSpace.POSE else 3
+
+
+POSE_ROW_NAMES = ('x', 'y', 'z', 'rx', 'ry', 'rz')  # the pose rows, in the task's order
+
+
+def row_indices(rows: int | tuple[int, ...]) -> tuple[int, ...]:
+    """The pose rows (indices into x y z rx ry rz) of a task: 3 is the position, 6 the pose,
+    a tuple a selection of them (``task.rows``), in increasing order.
+
+    :raises ConfigError: an empty selection, an index outside 0–5 or one given twice.
+    """
+    if isinstance(rows, int):
+        if rows not in (3, 6):
+            raise ConfigError(f'a task has 3 (position) or 6 (pose) rows, not {rows}')
+        return tuple(range(rows))
+    if not rows or len(set(rows)) != len(rows) or not all(0 <= r < 6 for r in rows):
+        raise ConfigError(f'task rows must be distinct pose rows 0-5, got {rows}')
+    return tuple(sorted(int(r) for r in rows))
 
 
 class FaultPlanKind(Choice):

@@ -100,7 +100,7 @@ class ControllerConfig:
         reactions' rollouts run."""
         if self.task.space is TaskSpace.POSITION:
             return self
-        return replace(self, task=replace(self.task, space=TaskSpace.POSITION))
+        return replace(self, task=replace(self.task, space=TaskSpace.POSITION, rows=()))
 
     def resolved_urdf(self) -> Path:
         """The URDF path, the packaged one when ``urdf`` is empty."""

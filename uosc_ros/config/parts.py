@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uosc_ros.config.choices import FaultPlanKind, TaskSpace
+from uosc_ros.config.choices import POSE_ROW_NAMES, FaultPlanKind, TaskSpace, row_indices
 from uosc_ros.config.spec import spec
 from uosc_ros.errors import ConfigError
 
@@ -52,13 +52,38 @@ class TaskConfig:
     kv_orientation: float = spec(
         40.0, 'eq. 11 angular-velocity gain (pose)', '1/s', low=0.0, runtime=True
     )
+    rows: tuple[str, ...] = spec(
+        (),
+        'the pose rows the task controls (pose; a mask, as TSID sets one): a subset of x y z rx '
+        'ry rz, rotations about the world axes; empty: all six',
+        names=True,
+    )
 
     def __post_init__(self) -> None:
         object.__setattr__(self, 'space', TaskSpace.parse(self.space, 'task.space'))
+        object.__setattr__(self, 'rows', tuple(self.rows))
         _require(
             min(self.kp_orientation, self.kv_orientation) >= 0.0,
             'task.kp_orientation and kv_orientation must be >= 0',
         )
+        unknown = [r for r in self.rows if r not in POSE_ROW_NAMES]
+        _require(not unknown, f'task.rows: unknown rows {unknown}; the rows are '
+                              f'{" ".join(POSE_ROW_NAMES)}')  # fmt: skip
+        _require(len(set(self.rows)) == len(self.rows), f'task.rows repeats a row: {self.rows}')
+        _require(not self.rows or self.space is TaskSpace.POSE,
+                 'task.rows selects rows of the pose task: set task.space to pose')  # fmt: skip
+
+    @property
+    def indices(self) -> tuple[int, ...]:
+        """The task's rows while every joint is actuated, as indices into x y z rx ry rz."""
+        if not self.rows:
+            return row_indices(self.space.rows)
+        return row_indices(tuple(POSE_ROW_NAMES.index(r) for r in self.rows))
+
+    @property
+    def masked(self) -> bool:
+        """Some pose row is left out of the task (``rows`` is a strict subset)."""
+        return len(self.indices) < self.space.rows
 
 
 @dataclass(frozen=True)
@@ -134,18 +159,21 @@ class TaskQpConfig:
             'task_qp.x_dd_lower must not exceed x_dd_upper',
         )
 
-    def weights(self, rows: int) -> tuple[np.ndarray, np.ndarray]:
-        """diag(H_a), diag(H_u) of an n-row task (3: position; 6: and orientation)."""
-        extra = tuple(self.h_orientation) if rows == 6 else ()
-        h_a, h_u = tuple(self.h_a) + extra, tuple(self.h_u) + extra
-        return np.array(h_a, dtype=float), np.array(h_u, dtype=float)
+    def weights(self, rows: int | tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """diag(H_a), diag(H_u) of a task's rows (3: position; 6: and orientation; or the
+        pose rows selected, :func:`~uosc_ros.config.choices.row_indices`)."""
+        idx = list(row_indices(rows))
+        h_o = tuple(self.h_orientation)
+        h_a, h_u = np.array(tuple(self.h_a) + h_o), np.array(tuple(self.h_u) + h_o)
+        return h_a[idx].astype(float), h_u[idx].astype(float)
 
-    def box(self, rows: int) -> tuple[np.ndarray, np.ndarray]:
-        """The bounds of eq. 31 on ẍ′ for an n-row task [m/s², then rad/s²]."""
-        extra = (self.angular_bound,) * 3 if rows == 6 else ()
-        lower = tuple(self.x_dd_lower) + tuple(-b for b in extra)
-        upper = tuple(self.x_dd_upper) + extra
-        return np.array(lower, dtype=float), np.array(upper, dtype=float)
+    def box(self, rows: int | tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """The bounds of eq. 31 on ẍ′ of a task's rows [m/s², then rad/s²]."""
+        idx = list(row_indices(rows))
+        bound = (self.angular_bound,) * 3
+        lower = np.array(tuple(self.x_dd_lower) + tuple(-b for b in bound), dtype=float)
+        upper = np.array(tuple(self.x_dd_upper) + bound, dtype=float)
+        return lower[idx], upper[idx]
 
 
 @dataclass(frozen=True)
@@ -217,10 +245,11 @@ class DynamicsQpConfig:
             f'regularisation >= {DAQP_MIN_WEIGHT:g}; use proxsuite for smaller weights',
         )
 
-    def weights(self, rows: int) -> np.ndarray:
-        """diag(H) of an n-row task (3: position; 6: and orientation)."""
-        extra = tuple(self.orientation_weight) if rows == 6 else ()
-        return np.array(tuple(self.task_weight) + extra, dtype=float)
+    def weights(self, rows: int | tuple[int, ...]) -> np.ndarray:
+        """diag(H) of a task's rows (3: position; 6: and orientation; or the pose rows
+        selected, :func:`~uosc_ros.config.choices.row_indices`)."""
+        h = np.array(tuple(self.task_weight) + tuple(self.orientation_weight), dtype=float)
+        return h[list(row_indices(rows))]
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,7 @@ from uosc_ros.core.guard import guard_torque
 from uosc_ros.core.laws import ControlLaw, Eq16Law, GravityLaw
 from uosc_ros.core.plan_tracking import PlanTracker
 from uosc_ros.core.reaction import NoReactions, ReactionQuery, ReactionSource, plan_reference
+from uosc_ros.core.task_rows import MaskedRows
 from uosc_ros.dynamics_qp.solver import DynamicsQp, DynamicsQpSolution
 from uosc_ros.errors import ConfigError
 from uosc_ros.model import RobotModel
@@ -82,14 +83,19 @@ class ControllerCore:
         self.state = position_rows(self.pose_state)
         self._pose = space is TaskSpace.POSE
         self._pose_ref = PoseReference()
+        # ``task.rows`` a strict subset of the pose: the laws run on those rows alone.
+        rows = config.task.indices
+        self._masked = MaskedRows(self.pose_state, rows) if config.task.masked else None
+        self._pose_x_dd = np.zeros(POSE_ROWS)  # eq. 11 on all six rows, for a masked task
         self.osc = UnderactuatedOsc(rcond=config.osc.rcond)
         self.actuation = Actuation.full(k)
         self.torque_lower, self.torque_upper = self.torque_limits(config)
         osc = config.osc
         self.posture = np.array(osc.posture, dtype=float) if osc.posture else None
         self.laws = self._build_laws(POSITION_ROWS)
-        # The pose task's own QPs (6 rows), used while every joint is actuated.
-        self.pose_laws = self._build_laws(POSE_ROWS) if self._pose else self.laws
+        # The pose task's own QPs (its 6 rows or those of ``task.rows``), used while every
+        # joint is actuated.
+        self.pose_laws = self._build_laws(rows) if self._pose else self.laws
         self._use_mode(config.mode)
         self.failure_reactions = FailureReactions(reactions or NoReactions())
         self.plan_tracker: PlanTracker | None = None  # a recovery plan's feedback law
@@ -112,8 +118,9 @@ class ControllerCore:
                                     self.actuation.unactuated, 0.0)  # fmt: skip
         self.warm_up_report: jit.WarmUpReport | None = None  # set by warm_up
 
-    def _build_laws(self, rows: int) -> dict[Mode, ControlLaw]:
-        """The four laws for an n-row task (the QPs are sized by it)."""
+    def _build_laws(self, rows: int | tuple[int, ...]) -> dict[Mode, ControlLaw]:
+        """The four laws for a task of n rows or of the pose rows selected (the QPs are
+        sized by it)."""
         config = self.config
         return {
             Mode.GRAVITY: GravityLaw(),
@@ -284,7 +291,10 @@ class ControllerCore:
         k = self.model.nv
         # The pose task while every joint is actuated; the position rows otherwise.
         pose = self._pose and actuation.n_actuated == k
+        masked = self._masked if pose else None
         state = self.pose_state if pose else self.state
+        if masked is not None:
+            state = masked.fill()  # the rows of ``task.rows``
         law = self._pose_law if pose else self._law
         terms = self._terms = self.osc.terms(state, actuation, self._terms)
         rows = state.J.shape[0]
@@ -296,7 +306,12 @@ class ControllerCore:
             measured, wanted = self._pose_measured, self._pose_wanted
         else:
             measured, wanted = self._measured, (target.x, target.xd[:3], target.xdd[:3])
-        task_accelerations(self._gains, measured, wanted, self.posture, out)
+        if masked is None:
+            task_accelerations(self._gains, measured, wanted, self.posture, out)
+        else:  # eq. 11 on the six rows, then the task's
+            six = self._pose_x_dd
+            task_accelerations(self._gains, measured, wanted, self.posture, (six, q_dd_null))
+            np.take(six, masked.indices, out=x_dd_ref)
         plan = recovery_plan = None
         if self._reactions_on:
             query = self._query
@@ -349,6 +364,9 @@ class ControllerCore:
             _, saturated = guard_torque(tau_raw, tau_raw, limits, actuation.unactuated, tau)
         x_dd_cmd = solution.x_dd
         decomposition = self.osc.decompose(state, terms, x_dd_cmd, tau)
+        if masked is not None:  # handed out on the six pose rows (core.task_rows)
+            decomposition = masked.decomposition(decomposition, tau)
+            x_dd_ref, x_dd_cmd = masked.expand(x_dd_ref), masked.expand(x_dd_cmd)
         return ControlOutput(
             tau=tau,
             tau_raw=tau if status is TickStatus.TASK_DROPPED else tau_raw,

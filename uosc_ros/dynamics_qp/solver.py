@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from uosc_ros.config import DynamicsQpConfig
+from uosc_ros.config.choices import row_indices
 from uosc_ros.dynamics_qp.problem import (
     CostWeights,
     LimitSettings,
@@ -92,11 +93,11 @@ class DynamicsQp:
     :param equality_shortcut: first solve the equality-constrained problem (its KKT system);
         when no limit row is violated there it is the exact optimum of the convex QP and the
         solver is not called (status SHORTCUT, solver ``kkt``). False always calls the solver.
-    :param rows: the task rows taken from the state: 3 (the position) or 6 (the pose,
-        weighted by ``orientation_weight`` on the orientation rows).
+    :param rows: the task rows of the state: 3 (the position), 6 (the pose, weighted by
+        ``orientation_weight`` on the orientation rows) or the pose rows selected (indices
+        into x y z rx ry rz; the state then holds those rows only).
     :param solver_options: passed to the backend (e.g. ``eps_abs``, ``max_iter``).
-    :raises ConfigError: rows other than 3 or 6 (or more than the model's), or an unknown
-        solver.
+    :raises ConfigError: rows not pose rows or not the model's, or an unknown solver.
     """
 
     def __init__(
@@ -108,15 +109,14 @@ class DynamicsQp:
         position_margin: float = POSITION_MARGIN,
         cost_scale: float | None = None,
         equality_shortcut: bool = True,
-        rows: int = N_TASK,
+        rows: int | tuple[int, ...] = N_TASK,
         **solver_options: object,
     ) -> None:
         k = self.k = model.nv
-        self.n = rows
-        self.config = config
-        self.h_a = config.weights(rows)
-        if rows not in (3, 6) or rows > model.task_dim:
-            raise ConfigError(f'the dynamics QP takes 3 or 6 task rows of the model, not {rows}')
+        self.rows = row_indices(rows)
+        self.n, self.config, self.h_a = len(self.rows), config, config.weights(self.rows)
+        if self.rows[-1] >= model.task_dim:
+            raise ConfigError(f'the model has {model.task_dim} task rows, not rows {self.rows}')
         self._auto_scale = not cost_scale  # 1/max(H), again after a reconfigure
         self.cost_scale = float(cost_scale or 1.0 / np.max(self.h_a))
         self.weights = self._cost_weights()
@@ -246,7 +246,7 @@ class DynamicsQp:
         if lower.shape != (self.k,) or upper.shape != (self.k,):
             raise MalformedInputError(f'torque limits must have {self.k} entries')
         self.config = config
-        self.h_a[:] = config.weights(self.n)
+        self.h_a[:] = config.weights(self.rows)
         np.copyto(self.torque_lower, lower)  # in place: every slot's limits hold these
         np.copyto(self.torque_upper, upper)
         if self._auto_scale:

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from uosc_ros.config import TaskQpConfig
+from uosc_ros.config.choices import row_indices
 from uosc_ros.errors import MalformedInputError
 from uosc_ros.osc.terms import OscTerms, UnderactuatedOsc
 from uosc_ros.qp.backend import QpSolverBackend
@@ -51,6 +52,8 @@ class TaskQp:
     :param torque_lower: Γ_lb [N·m] (k,); must be ≤ 0.
     :param torque_upper: Γ_ub [N·m] (k,); must be ≥ 0.
     :param backend: a solver for (n, 0, k) problems; default ``config.solver``.
+    :param rows: the task rows of the state: 3 (the position), 6 (the pose) or the pose
+        rows selected (indices into x y z rx ry rz; the state then holds those rows only).
     :param unconstrained_shortcut: when the unconstrained minimiser −P⁻¹q already satisfies
         every constraint it is the exact optimum of this convex QP, so the solver is not
         called (status ``SHORTCUT``). False always calls the solver.
@@ -65,10 +68,11 @@ class TaskQp:
         torque_upper: np.ndarray,
         backend: QpSolverBackend | None = None,
         unconstrained_shortcut: bool = True,
-        rows: int = N_TASK,
+        rows: int | tuple[int, ...] = N_TASK,
     ) -> None:
         self.k = k = int(np.shape(torque_lower)[0])
-        self.n = n = rows
+        self.rows = row_indices(rows)
+        self.n = n = len(self.rows)
         self.torque_lower, self.torque_upper = self._checked_limits(torque_lower, torque_upper)
         self.buffers = TaskQpBuffers.allocate(k, n)
         self.problem = self.buffers.problem
@@ -94,11 +98,11 @@ class TaskQp:
     def _set_weights(self, config: TaskQpConfig) -> None:
         """H_a, H_u, their square roots (the residual's weights) and the box of eq. 31."""
         n = self.n
-        self.h_a[:], self.h_u[:] = config.weights(n)
+        self.h_a[:], self.h_u[:] = config.weights(self.rows)
         sqrt_h = np.sqrt(np.concatenate([self.h_a, self.h_u]))
         self._weights = (sqrt_h[:n].copy(), sqrt_h[n:].copy())
         self._chi_scale = 1.0 / np.concatenate([-sqrt_h[:n], sqrt_h[n:]])
-        self.problem.lb[:], self.problem.ub[:] = config.box(n)
+        self.problem.lb[:], self.problem.ub[:] = config.box(self.rows)
 
     def reconfigure(
         self, config: TaskQpConfig, torque_lower: np.ndarray, torque_upper: np.ndarray

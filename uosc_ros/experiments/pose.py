@@ -3,7 +3,10 @@
 Cases (:data:`CASES`), on the pybullet COMAN+ and Panda arms (perfect model, 1 kHz):
 ``regulation`` to the hand's pose at another posture (start + :attr:`PoseCase.goal_delta`,
 inside the limits: the goal is reachable by construction; COMAN+ 6.5 cm and 22°, Panda 4.3
-cm and 31°), and the Fig. 5 ``triangle`` (10 cm, 3 s) with the start orientation held. Rows
+cm and 31°), ``upright`` to the same goal with the rotation about the world vertical
+free (``task.rows: [x, y, z, rx, ry]``, TSID's mask 1 1 1 1 1 0: a cup kept level; its
+orientation error is the tilt, the angle between the vertical seen from the hand and from
+the goal), and the Fig. 5 ``triangle`` (10 cm, 3 s) with the start orientation held. Rows
 (:data:`ROWS`): eq. 16, the paper's QP and the dynamics QP with ``task.space: pose``; the
 dynamics QP with the position task (``position``, the default space: the orientation is not
 controlled); TSID's ``TaskSE3Equality`` on all six rows with the same gains (``tsid``). The
@@ -60,6 +63,7 @@ class PoseCase:
     kind: str  # 'regulation' or 'triangle'
     duration: float  # [s]
     goal_delta: tuple[float, ...] = ()  # [rad] regulation: the goal is the hand at start + this
+    rows: tuple[str, ...] = ()  # task.rows of the pose rows (upright); (): all six
 
     @property
     def name(self) -> str:
@@ -70,11 +74,13 @@ GOAL_DELTAS = {
     'coman': (-0.05, -0.05, 0.12, -0.12, 0.15, 0.1, 0.12),
     'panda': (0.15, 0.1, -0.2, 0.2, 0.3, -0.2, 0.3),
 }
+UPRIGHT = ('x', 'y', 'z', 'rx', 'ry')  # the rotation about the world vertical free
 CASES = tuple(
     case
     for robot in STARTS
     for case in (
         PoseCase(robot, 'regulation', 2.0, GOAL_DELTAS[robot]),
+        PoseCase(robot, 'upright', 2.0, GOAL_DELTAS[robot], UPRIGHT),
         PoseCase(robot, 'triangle', 3.5),
     )
 )
@@ -97,8 +103,9 @@ class PoseResult:
 class _Errors:
     """Records the hand's position and orientation error after every tick, and tick times."""
 
-    def __init__(self, model: RobotModel, n: int) -> None:
+    def __init__(self, model: RobotModel, n: int, tilt: bool = False) -> None:
         self.model = model
+        self.tilt = tilt  # the orientation error is the tilt (upright)
         self.position = np.zeros(n)
         self.angle = np.zeros(n)
         self.compute = np.zeros(n)
@@ -110,7 +117,9 @@ class _Errors:
         placement = self.model.ee_placement(tick.q_next)
         self.position[i] = float(np.linalg.norm(placement.translation - tick.target.x))
         assert tick.target.rotation is not None
-        self.angle[i] = angle_between(placement.rotation, tick.target.rotation)
+        rotation, goal = placement.rotation, tick.target.rotation
+        error = tilt_between if self.tilt else angle_between
+        self.angle[i] = error(rotation, goal)
         self.compute[i] = tick.step.compute_time
 
     def snapshot(self, t: float, image: np.ndarray) -> None:
@@ -120,23 +129,34 @@ class _Errors:
         pass
 
 
-def _controller(row: str, robot: str, q0: np.ndarray) -> Controller:
-    description = robot_description(robot)
+def tilt_between(rotation: np.ndarray, rotation_des: np.ndarray) -> float:
+    """The angle [rad] between the world vertical seen from two orientations (Rᵀ e_z and
+    R_dᵀ e_z): zero exactly when R_d Rᵀ turns about the vertical alone."""
+    a, b = rotation[2], rotation_des[2]
+    return math.atan2(float(np.linalg.norm(np.cross(a, b))), float(a @ b))
+
+
+def _controller(case: PoseCase, row: str, q0: np.ndarray) -> Controller:
+    description = robot_description(case.robot)
     overrides: dict[str, Any] = {**description.controller_overrides(), 'osc': {'kpj': 0.0}}
-    space = 'position' if row == 'position' else 'pose'
+    task: dict[str, Any] = {'space': 'position' if row == 'position' else 'pose'}
+    if row != 'position':
+        task['rows'] = list(case.rows)
     mode = 'dynamics_qp' if row in ('position', 'tsid') else row
     config = load_controller_config(
-        mode=mode, task={'space': space}, fault_plan={'enabled': False}, **overrides
+        mode=mode, task=task, fault_plan={'enabled': False}, **overrides
     )
     if row != 'tsid':
         return CoreController(ControllerCore(config))
     from uosc_ros.peers.tsid_client import TsidPeer, TsidSettings
 
-    osc, task = config.osc, config.task
+    osc, task_config = config.osc, config.task
     settings = TsidSettings(
         urdf=config.urdf, joints=tuple(config.joints), ee_frame=config.ee_frame, kp=osc.kp,
         kv=osc.kv, kvj=osc.kvj, kpj=osc.kpj, posture=tuple(float(v) for v in q0),
-        task='pose', kp_orientation=task.kp_orientation, kv_orientation=task.kv_orientation,
+        task='pose', kp_orientation=task_config.kp_orientation,
+        kv_orientation=task_config.kv_orientation,
+        mask=tuple(float(i in task_config.indices) for i in range(6)),
     )  # fmt: skip
     return TsidPeer(settings)
 
@@ -149,7 +169,7 @@ def run_case(case: PoseCase, row: str) -> PoseResult:
     start = model.ee_placement(q0)
     rotation = start.rotation
     trajectory: Trajectory
-    if case.kind == 'regulation':
+    if case.kind in ('regulation', 'upright'):
         goal = model.ee_placement(q0 + np.array(case.goal_delta))
         rotation = goal.rotation
         trajectory = HoldPosition(goal.translation)
@@ -161,8 +181,8 @@ def run_case(case: PoseCase, row: str) -> PoseResult:
         duration=case.duration, snapshots=(), mismatch={},
     )  # fmt: skip
     n = int(round(case.duration / scenario.dt))
-    errors = _Errors(model, n)
-    controller = _controller(row, case.robot, q0)
+    errors = _Errors(model, n, tilt=bool(case.rows))
+    controller = _controller(case, row, q0)
     try:
         simulate(Setup(scenario, OrientedTrajectory(trajectory, rotation)), controller, errors)
     finally:

@@ -89,6 +89,8 @@ class TsidSettings:
     :param dt: control period [s], used by the joint bounds.
     :param task: ``'position'`` (3 linear rows) or ``'pose'`` (6 rows, the orientation with
         ``kp_orientation``, ``kv_orientation``; every target must carry a rotation).
+    :param mask: ``pose`` only: the six rows' mask (1 kept, 0 free: TSID's ``setMask``, in
+        the world-aligned frame as ``task.rows``); empty: all six.
     """
 
     urdf: str = ''
@@ -105,6 +107,7 @@ class TsidSettings:
     task: str = 'position'  # 'pose': TaskSE3Equality on all six rows (targets need R_d)
     kp_orientation: float = 400.0  # [1/s²] pose
     kv_orientation: float = 40.0  # [1/s] pose
+    mask: tuple[float, ...] = ()  # pose: TSID's setMask of the six rows (1 kept); (): all
 
 
 class TsidPeer:
@@ -143,6 +146,8 @@ class TsidPeer:
         }
         if s.posture:
             options['posture'] = ','.join(repr(float(p)) for p in s.posture)
+        if s.mask:
+            options['mask'] = ','.join(repr(float(m)) for m in s.mask)
         # --name=value: a value starting with '-' must not read as an option.
         cmd = [str(interpreter), str(SERVER)] + [
             f'--{name}={value}' for name, value in options.items()

@@ -9,7 +9,8 @@ The formulation is TSID's ``InverseDynamicsFormulationAccForce`` on the fixed-ba
 
 - level 1 (cost), weight ``ee_weight``: ``TaskSE3Equality`` on the end-effector frame with
   only its three linear rows (mask 1 1 1 0 0 0; ``--task pose``: all six, the orientation
-  rows with ``--kp-orientation``, ``--kv-orientation``), errors in the world-aligned frame,
+  rows with ``--kp-orientation``, ``--kv-orientation``, or the rows of ``--mask``, six 0/1
+  comma-separated, as ``task.rows`` selects them), errors in the world-aligned frame,
   gains k_p, k_v of eq. 11. It asks J q̈ + J̇q̇ = ẍ* = k_p (x_d − x) + k_v (ẋ_d − ẋ) + ẍ_d: TSID
   compensates J̇q̇, where eq. 16 leaves it in the response (see ``uosc_ros.osc``);
 - level 1 (cost), weight ``posture_weight``: ``TaskJointPosture`` with K_p = k_pj, K_d = k_vj,
@@ -77,6 +78,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument('--task', choices=('position', 'pose'), default='position')
     p.add_argument('--kp-orientation', type=float, default=400.0)  # [1/s²] pose
     p.add_argument('--kv-orientation', type=float, default=40.0)  # [1/s] pose
+    p.add_argument('--mask', default='', help='pose: six 0/1, comma-separated; empty: all')
     return p.parse_args(argv)
 
 
@@ -112,7 +114,8 @@ class TsidArm:
         if self.pose:  # (the position task's set-up kept as it was: see set_failed)
             self.ee.setKp(np.r_[[args.kp] * 3, [args.kp_orientation] * 3])
             self.ee.setKd(np.r_[[args.kv] * 3, [args.kv_orientation] * 3])
-            self.ee.setMask(np.ones(6))
+            mask = [float(m) for m in args.mask.split(',') if m]
+            self.ee.setMask(np.array(mask) if mask else np.ones(6))
         self.ee.useLocalFrame(False)
         self.form.addMotionTask(self.ee, args.ee_weight, 1, 0.0)
         self.ee_ref = tsid.TrajectorySample(12, 6)

@@ -626,3 +626,21 @@ def test_near_singular_configuration(arm: Arm, osc: UnderactuatedOsc) -> None:
             seen.add(terms.damped)
         assert np.all(np.isfinite(osc.torque(terms, np.full(3, 5.0), np.zeros(model.nv))))
     assert seen == {True, False}
+
+
+def test_a_workspace_of_other_rows_is_not_reused(osc: UnderactuatedOsc) -> None:
+    """A workspace of the same actuation but another number of task rows (a pose state after
+    a position one) is replaced, not written past its end: the terms of the 6-row state are
+    those of a fresh workspace, bit for bit."""
+    pose = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS), task='pose')
+    six = pose.new_state()
+    q = np.array([0.3, -0.3, 0.2, -1.0, 0.2, 0.3, 0.1])
+    pose.update(six, q, np.full(7, 0.1))
+    three = RobotState.allocate(7, 3)
+    three.A[:], three.J[:], three.h[:] = six.A, six.J[:3], six.h
+    actuation = Actuation.from_mask(np.eye(7)[3], 7)
+    small = osc.terms(three, actuation)
+    terms = osc.terms(six, actuation, small)
+    assert terms is not small and terms.lam.shape == (6, 6)
+    fresh = osc.terms(six, actuation)
+    np.testing.assert_array_equal(terms.jhat_pinv, fresh.jhat_pinv)

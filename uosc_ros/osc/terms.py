@@ -112,13 +112,14 @@ class UnderactuatedOsc:
         """Compute S̄ᵀ, Λ, J̄ᵀ, W, Ĵ⁺, Nᵀ (eq. 4–14) and ẍ_u2 for ``state``.
 
         :param out: a workspace from :meth:`OscTerms.allocate` for the same actuation, filled
-            in place and returned (the 1 kHz path); None allocates a fresh one.
+            in place and returned (the 1 kHz path); None, or one of another actuation or
+            number of task rows, allocates a fresh one.
         """
         if actuation.k != state.nv:
             raise MalformedInputError(
                 f'actuation is for {actuation.k} joints, state has {state.nv}'
             )
-        if out is None or out.actuation is not actuation:
+        if out is None or out.actuation is not actuation or out.lam.shape[0] != state.J.shape[0]:
             out = OscTerms.allocate(actuation, state.J.shape[0])
         if out.state is not state:  # the state's arrays are filled in place: tuple them once
             out.state = state

@@ -17,8 +17,10 @@ from uosc_ros.recording.topics import DEFAULT_TOPICS, selected
 
 ROOT = Path(__file__).resolve().parent.parent
 DEMO = ROOT / 'docs' / 'recordings' / 'demo.mcap'
-# Published only on demand (a target sent, qp mode): not in a recording of the demo.
+# Published only on demand (a target sent, qp mode, the pose task): not in a recording of
+# the demo.
 NOT_PUBLISHED = {
+    '/uosc_controller/disturbance_pose/*',
     '/uosc_controller/target',
     '/uosc_controller/target_pose',
     '/uosc_controller/qp/cost',

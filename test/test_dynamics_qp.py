@@ -533,8 +533,8 @@ def test_shortcut_backs_off_after_a_failure_and_reset_clears_it(model, config, o
 
 def test_constructor_errors(model, config):
     """The dynamics QP refuses, at construction: task rows other than 3, 6 or a selection
-    of distinct pose rows, or rows the model does not fill (ConfigError), torque limits of the wrong length (MalformedInputError), a
-    solver that does not exist (ConfigError)."""
+    of distinct pose rows, or rows the model does not fill (ConfigError), torque limits of
+    the wrong length (MalformedInputError), a solver that does not exist (ConfigError)."""
     effort = model.limits.effort
     pose = RobotModel(config.resolved_urdf(), config.ee_frame, list(config.joints), task='pose')
     with pytest.raises(ConfigError, match='the model has 3 task rows'):

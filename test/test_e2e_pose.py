@@ -110,29 +110,42 @@ def ros() -> Iterator[tuple[Operator, SingleThreadedExecutor]]:
         rclpy.try_shutdown()
 
 
+UPRIGHT = ('x', 'y', 'z', 'rx', 'ry')  # task.rows: the rotation about the vertical free
+
+
+@pytest.mark.parametrize('rows', [(), UPRIGHT], ids=['pose', 'upright'])
 def test_realtime_pose_goal_is_reached(
-    ros: tuple[Operator, SingleThreadedExecutor], tmp_path: Path
+    ros: tuple[Operator, SingleThreadedExecutor], tmp_path: Path, rows: tuple[str, ...]
 ) -> None:
     """A PoseStamped goal 6.6 cm and 22° from the start pose (the hand's pose at another
     posture inside the limits: reachable) is reached within 5 mm and 2°, measured from the
     emulator's joint states with an independent kinematic model, and held: every sample of
     the second after 1.5 s of settling within the bars; the AccelStamped eq. 25 terms carry the
     linear terms of the Vector3Stamped topic, bit for bit, and a finite angular part; the
-    fault-reaction worker reports a reaction ready for every joint."""
+    fault-reaction worker reports a reaction ready for every joint. With ``task.rows`` x y z
+    rx ry (a string-array parameter): the goal's position and tilt (the angle between the
+    vertical seen from the hand and from the goal) within the same bars, the goal turned
+    30° more about the vertical and that turn not made (≥ 20° left), and the free row's
+    eq. 25 terms exactly 0."""
     node, executor = ros
     hand = HandPose()
     goal = hand(Q0 + GOAL_DELTA)
+    args = ['-p', 'task.space:=pose']
+    if rows:
+        args += ['-p', f'task.rows:={list(rows)}']
     procs = [
-        start_node(
-            'uosc_ros.nodes.controller_node', '-p', 'task.space:=pose', log=tmp_path / 'ctl.log'
-        ),  # fmt: skip
+        start_node('uosc_ros.nodes.controller_node', *args, log=tmp_path / 'ctl.log'),
         start_node('uosc_ros.nodes.emulator_node', log=tmp_path / 'emulator.log'),
     ]
 
     def errors() -> tuple[float, float]:
         assert node.q is not None
         pose = hand(node.q)
-        angle = Rotation.from_matrix(goal.rotation @ pose.rotation.T).magnitude()
+        if rows:  # the tilt: the vertical seen from the hand and from the goal
+            a, b = pose.rotation[2], goal.rotation[2]
+            angle = math.atan2(float(np.linalg.norm(np.cross(a, b))), float(a @ b))
+        else:
+            angle = Rotation.from_matrix(goal.rotation @ pose.rotation.T).magnitude()
         return float(np.linalg.norm(pose.translation - goal.translation)), math.degrees(angle)
 
     try:
@@ -140,12 +153,15 @@ def test_realtime_pose_goal_is_reached(
             tmp_path / 'ctl.log'
         ).read_text(errors='replace')[-3000:]
         start = errors()
-        assert start[0] > 0.05 and start[1] > 20.0  # the goal is away from the start
+        assert start[0] > 0.05 and start[1] > (5.0 if rows else 20.0)  # away from the start
         msg = PoseStamped()
         msg.header.frame_id = 'world'
         p, o = msg.pose.position, msg.pose.orientation
         p.x, p.y, p.z = goal.translation.tolist()
-        o.x, o.y, o.z, o.w = Rotation.from_matrix(goal.rotation).as_quat().tolist()
+        sent = goal.rotation
+        if rows:  # turned 30° more about the vertical: the same tilt, a turn left free
+            sent = Rotation.from_rotvec([0.0, 0.0, math.radians(30.0)]).as_matrix() @ sent
+        o.x, o.y, o.z, o.w = Rotation.from_matrix(sent).as_quat().tolist()
         assert spin_until(executor, lambda: node.goal_pub.get_subscription_count() > 0, 30.0)
         node.goal_pub.publish(msg)
 
@@ -166,7 +182,13 @@ def test_realtime_pose_goal_is_reached(
         for stamp in common:
             np.testing.assert_array_equal(node.accel[stamp][:3], node.linear[stamp])
             assert np.all(np.isfinite(node.accel[stamp]))
-        assert any(np.abs(node.accel[s][3:]).max() > 1e-3 for s in common)  # it was turning
+        assert any(np.abs(node.accel[s][3:5]).max() > 1e-3 for s in common)  # it was turning
+        if rows:
+            assert node.q is not None
+            turn = Rotation.from_matrix(sent @ hand(node.q).rotation.T).magnitude()
+            assert math.degrees(turn) >= 20.0  # the free turn about the vertical not made
+            assert all(node.accel[s][5] == 0.0 for s in common)  # no eq. 25 on a free row
+            return
         # The fault-reaction worker (its rollouts run the position task) works in pose:
         # every joint's reaction gets ready at the new goal.
         assert spin_until(executor, lambda: node.ready == '7/7', 150.0), node.ready

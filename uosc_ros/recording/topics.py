@@ -14,6 +14,7 @@ DEFAULT_TOPICS: tuple[str, ...] = (
     '/effort_controller/commands',
     '/fault_mask',
     '/uosc_controller/disturbance/*',  # ẍ_a, ẍ_u1, ẍ_u2, J̇q̇, predicted ẍ (eq. 25)
+    '/uosc_controller/disturbance_pose/*',  # the same, 6 rows (task.space: pose)
     '/uosc_controller/ee_position',
     '/uosc_controller/ee_reference',
     '/uosc_controller/ee_pose',

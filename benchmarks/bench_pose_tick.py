@@ -4,9 +4,10 @@ against TSID's SE3 task on 3 and 6 rows, in the same run.
 States: uniform inside the joint limits shrunk by 15 % (|q̇| ≤ 0.5 rad/s), every joint
 actuated (the pose task runs only then), the target the hand's pose at q₀ = (0.56, −0.2,
 0, −1, 0, 0, 0). Rows, each over the same states: ``ControllerCore.step`` in ``osc``,
-``qp`` and ``dynamics_qp`` with ``task.space`` position and pose (wall time outside the
-call: model update, the law, eq. 25, clipping), and TSID 1.7.1 (``.venv-tsid``) with the
-linear mask and with all six rows (time inside its server: computeProblemData + solve +
+``qp`` and ``dynamics_qp`` with ``task.space`` position and pose, and pose with
+``task.rows`` x y z rx ry (``upright``) (wall time outside the call: model update, the
+law, eq. 25, clipping), and TSID 1.7.1 (``.venv-tsid``) with the linear mask, all six rows
+and the upright mask (time inside its server: computeProblemData + solve +
 getActuatorForces). The rows run interleaved over ``--rounds`` rounds, so that a change
 of the machine's load touches every row alike; the ratios are of p50s over the same
 states.
@@ -51,8 +52,14 @@ def states(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, TaskTarget]:
 Call = Callable[[np.ndarray, np.ndarray], float | None]
 
 
+UPRIGHT = ['x', 'y', 'z', 'rx', 'ry']  # task.rows of the "upright" rows (5 of the pose)
+
+
 def core_call(mode: str, space: str, target: TaskTarget) -> Call:
-    config = load_controller_config(mode=mode, task={'space': space}, osc={'posture': tuple(Q0)},
+    task: dict[str, object] = (
+        {'space': 'pose', 'rows': UPRIGHT} if space == 'upright' else {'space': space}
+    )
+    config = load_controller_config(mode=mode, task=task, osc={'posture': tuple(Q0)},
                                     fault_plan={'enabled': False})  # fmt: skip
     core = ControllerCore(config)
     core.warm_up()
@@ -72,11 +79,19 @@ def main() -> None:
     qs, vs, target = states(args.states)
     calls: dict[str, Call] = {}
     for mode in ('osc', 'qp', 'dynamics_qp'):
-        for space in ('position', 'pose'):
+        for space in ('position', 'pose', 'upright'):
             calls[f'{mode} {space}'] = core_call(mode, space, target)
+    mask = {'position': (), 'pose': (), 'upright': (1.0, 1.0, 1.0, 1.0, 1.0, 0.0)}
     peers = {
-        task: TsidPeer(TsidSettings(joints=COMAN_JOINTS, posture=tuple(Q0), task=task))
-        for task in ('position', 'pose')
+        task: TsidPeer(
+            TsidSettings(
+                joints=COMAN_JOINTS,
+                posture=tuple(Q0),
+                task='position' if task == 'position' else 'pose',
+                mask=mask[task],
+            )
+        )  # fmt: skip
+        for task in ('position', 'pose', 'upright')
     }
     for task, peer in peers.items():
         calls[f'tsid {task}'] = lambda q, v, p=peer: p.solve(q, v, target, MASK)[1]

@@ -11,6 +11,7 @@ their linear part the very ``~/disturbance/*`` Vector3Stamped of the same stamp.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -33,7 +34,7 @@ from uosc_ros.resources import urdf_path
 
 Q0 = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # the emulator's start posture
 GOAL_DELTA = np.array([-0.05, -0.05, 0.12, -0.12, 0.15, 0.1, 0.12])  # goal: the hand at Q0 + this
-pytestmark = [pytest.mark.timeout(300), pytest.mark.ros, pytest.mark.slow]
+pytestmark = [pytest.mark.timeout(600), pytest.mark.ros, pytest.mark.slow]
 
 
 def _ns(stamp: Any) -> int:
@@ -191,7 +192,14 @@ def test_realtime_pose_goal_is_reached(
             return
         # The fault-reaction worker (its rollouts run the position task) works in pose:
         # every joint's reaction gets ready at the new goal.
-        assert spin_until(executor, lambda: node.ready == '7/7', 150.0), node.ready
+        # (240-300 s for 1/1 in test_e2e.py: on a loaded 2-core machine seven plans from
+        # scratch can take minutes; 150 s was missed once in CI at 4/7.)
+        t_goal = time.monotonic()
+        assert spin_until(executor, lambda: node.ready == '7/7', 420.0), (
+            node.ready,
+            (tmp_path / 'ctl.log').read_text(errors='replace')[-2000:],
+        )
+        print(f'7/7 reactions ready {time.monotonic() - t_goal:.0f} s after the held second')
     finally:
         for proc in procs:
             stop_node(proc)

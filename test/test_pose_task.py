@@ -76,6 +76,17 @@ def joint_dynamics(model: RobotModel, q: np.ndarray, v: np.ndarray) -> tuple[np.
     return np.triu(A) + np.triu(A, 1).T, pin.rnea(model.model, data, q, v, np.zeros(model.nv))
 
 
+def dynamics_qp_optimum(
+    cfg: Any, J: np.ndarray, weights: np.ndarray, x_dd_ref: np.ndarray,
+    jdot_qdot: np.ndarray, q_dd0: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """q̈ of the dynamics QP where no limit is active, from its normal equations
+    (JᵀHJ + (w_p + w_r)I) q̈ = JᵀH(ẍ* − J̇q̇) + w_p q̈₀, H = diag(weights)."""
+    H = np.diag(weights)
+    lhs = J.T @ H @ J + (cfg.posture_weight + cfg.regularisation) * np.eye(J.shape[1])
+    return np.linalg.solve(lhs, J.T @ H @ (x_dd_ref - jdot_qdot) + cfg.posture_weight * q_dd0)
+
+
 def hand_acceleration(model: RobotModel, q: np.ndarray, v: np.ndarray, tau: np.ndarray):
     """(a, α) of the hand under torque τ: ABA, then the frame's classical acceleration."""
     m, d = model.model, model.model.createData()
@@ -276,11 +287,9 @@ def test_dynamics_qp_with_six_rows_solves_its_normal_equations(arm: str) -> None
             continue
         checked += 1
         J, jdot_qdot = frame_jacobian_and_drift(model, q, v)
-        H = np.diag(np.r_[cfg.task_weight, cfg.orientation_weight])
-        q_dd0 = -core.config.osc.kvj * v
-        lhs = J.T @ H @ J + (cfg.posture_weight + cfg.regularisation) * np.eye(model.nv)
-        rhs = J.T @ H @ (out.x_dd_ref - jdot_qdot) + cfg.posture_weight * q_dd0
-        q_dd = np.linalg.solve(lhs, rhs)
+        weights = np.r_[cfg.task_weight, cfg.orientation_weight]
+        q_dd = dynamics_qp_optimum(cfg, J, weights, out.x_dd_ref, jdot_qdot,
+                                   -core.config.osc.kvj * v)  # fmt: skip
         np.testing.assert_allclose(sol.q_dd, q_dd, rtol=0, atol=1e-7 * (1 + np.abs(q_dd).max()))
         measured = hand_acceleration(model, q, v, out.tau)
         np.testing.assert_allclose(out.decomposition.x_dd_predicted, measured, atol=1e-8)

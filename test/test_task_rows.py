@@ -14,6 +14,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 from test_pose_task import (
     REGULAR,
+    dynamics_qp_optimum,
     frame_jacobian_and_drift,
     hand_acceleration,
     interior_states,
@@ -124,12 +125,10 @@ def test_dynamics_qp_on_the_selected_rows_solves_its_normal_equations(
             continue
         checked += 1
         J, jdot_qdot = frame_jacobian_and_drift(core.model, q, v)
-        Js = J[idx]
-        H = np.diag(np.r_[cfg.task_weight, cfg.orientation_weight][idx])
+        weights = np.r_[cfg.task_weight, cfg.orientation_weight][idx]
         want = eq11_six_rows(core, q, v, target, J)[idx]
-        lhs = Js.T @ H @ Js + (cfg.posture_weight + cfg.regularisation) * np.eye(7)
-        rhs = Js.T @ H @ (want - jdot_qdot[idx]) + cfg.posture_weight * (-core.config.osc.kvj * v)
-        q_dd = np.linalg.solve(lhs, rhs)
+        q_dd = dynamics_qp_optimum(cfg, J[idx], weights, want, jdot_qdot[idx],
+                                   -core.config.osc.kvj * v)  # fmt: skip
         np.testing.assert_allclose(sol.q_dd, q_dd, rtol=0, atol=1e-7 * (1 + np.abs(q_dd).max()))
     assert checked >= 6
 

@@ -19,6 +19,7 @@ Conventions, stated once for every layer:
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pinocchio as pin
@@ -52,6 +53,14 @@ def orientation_error(rotation: np.ndarray, rotation_des: np.ndarray) -> np.ndar
 def angle_between(rotation: np.ndarray, rotation_des: np.ndarray) -> float:
     """|log₃(R_d Rᵀ)| [rad]: the angle of the rotation between two orientations."""
     return float(np.linalg.norm(orientation_error(rotation, rotation_des)))
+
+
+def tilt_between(rotation: np.ndarray, rotation_des: np.ndarray) -> float:
+    """The angle [rad] between the world vertical seen from two orientations (Rᵀ e_z and
+    R_dᵀ e_z): zero exactly when R_d Rᵀ turns about the vertical alone (the error a mask
+    of ``rz`` leaves to the task)."""
+    a, b = rotation[2], rotation_des[2]
+    return math.atan2(float(np.linalg.norm(np.cross(a, b))), float(a @ b))
 
 
 class PoseReference:

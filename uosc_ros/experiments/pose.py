@@ -39,7 +39,7 @@ from uosc_ros.experiments.robots import robot_description
 from uosc_ros.experiments.scenarios import load_scenario
 from uosc_ros.experiments.simulate import Setup, Tick, simulate
 from uosc_ros.model import RobotModel
-from uosc_ros.task_space import angle_between
+from uosc_ros.task_space import angle_between, tilt_between
 from uosc_ros.trajectory import (
     HoldPosition,
     OrientedTrajectory,
@@ -127,13 +127,6 @@ class _Errors:
 
     def end(self, emulator: ArmEmulator) -> None:
         pass
-
-
-def tilt_between(rotation: np.ndarray, rotation_des: np.ndarray) -> float:
-    """The angle [rad] between the world vertical seen from two orientations (Rᵀ e_z and
-    R_dᵀ e_z): zero exactly when R_d Rᵀ turns about the vertical alone."""
-    a, b = rotation[2], rotation_des[2]
-    return math.atan2(float(np.linalg.norm(np.cross(a, b))), float(a @ b))
 
 
 def _controller(case: PoseCase, row: str, q0: np.ndarray) -> Controller:

@@ -14,10 +14,10 @@ mypy
 seed=${RANDOM_ORDER_SEED:-$(( (RANDOM * 32768 + RANDOM) % 1000000 ))}
 if [ "$seed" = off ]; then
   echo '== pytest (file order)'
-  python -m pytest -q -p no:cacheprovider "$@"
+  python -m pytest -q -rfER -p no:cacheprovider "$@"
 else
   echo "== pytest (random order, seed $seed: RANDOM_ORDER_SEED=$seed repeats this order)"
-  python -m pytest -q -p no:cacheprovider -p random_order --random-order-seed="$seed" "$@"
+  python -m pytest -q -rfER -p no:cacheprovider -p random_order --random-order-seed="$seed" "$@"
 fi
 echo '== mutation check (CI subset: each mutation must fail its tests)'
 python tools/mutation_check.py --subset ci

@@ -825,3 +825,146 @@ def test_realtime_failure_recovers_through_the_recovery_plan(
     assert recovery and recovery[-1]['recoverable'] == 'e* = 0.00 cm'
     assert int(recovery[-1]['recovery_replans_taken']) > 0
     assert err[-1] < 0.01
+
+
+# Three of the issue's nine live cases (elbow, wrist pitch, shoulder pitch × q₀ and two
+# other postures), one joint per posture: benchmarks/live_failures.py's postures.
+DEFAULT_CASES = (
+    ('q0', (0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0), 'RElbj'),
+    ('raised', (0.88, -0.8, -0.5, -1.5, 0.0, 0.0, 0.0), 'RWrj1'),
+    ('wrist', (0.55, -0.6, -0.4, -1.0, -0.8, 0.5, 0.0), 'RShSag'),
+)
+
+
+@dataclass
+class LiveOutcome:
+    """One live failure under the defaults, as this test measured it (lengths in m)."""
+
+    case: str
+    rms: float  # hand distance from where it was at the failure, over 3 s of stamps
+    final: float
+    false_latches: list[str]  # joints on ~/detected_fault_mask that never failed
+    reaction: str  # the controller's fault_reaction at the end (diagnostics)
+
+    @property
+    def lost(self) -> bool:
+        return bool(self.false_latches) or self.rms > 0.02 or self.final > 0.01
+
+
+def _run_default_case(
+    ros: tuple[Recorder, SingleThreadedExecutor],
+    run_dir: Path,
+    posture: tuple[float, ...],
+    joint: str,
+) -> tuple[LiveOutcome, list[tuple[int, float, np.ndarray, np.ndarray, np.ndarray]]]:
+    """Both nodes realtime, the controller with no parameter at all; ``joint`` fails
+    through the emulator's service once every reaction is ready; 3.2 s of states after."""
+    node, executor = ros
+    run_dir.mkdir()
+    latched: set[int] = set()
+    sub = node.create_subscription(
+        Float64MultiArray,
+        '/uosc_controller/detected_fault_mask',
+        lambda m: latched.update(i for i, x in enumerate(m.data) if x),
+        fault_mask_qos(),
+    )
+    fail = node.create_client(SetBool, f'/arm_emulator/fail/{joint}')
+    k = COMAN_JOINTS.index(joint)
+    spin_until(executor, lambda: False, 1.0)  # the last run's messages still queued
+    node.js.clear()
+    node.loop.clear()
+    procs = [
+        start_node(
+            'uosc_ros.nodes.emulator_node',
+            '-p',
+            f'initial_q:={list(posture)}',
+            log=run_dir / 'emulator.log',
+            env_extra={TRACE_DIR_ENV: str(run_dir / 'trace')},
+        ),
+        start_node('uosc_ros.nodes.controller_node', log=run_dir / 'ctl.log'),
+    ]
+    try:
+
+        def ready() -> bool:  # every joint's reaction computed at this rest posture
+            done = [
+                d['fault_reactions_ready'].partition('/')[::2]
+                for d in node.loop
+                if d.get('fault_reactions_ready')
+            ]  # fmt: skip
+            # Not ready first (a ready count from an earlier run's controller is none of
+            # this one's: its first reaction takes tens of seconds), then all of them.
+            return len(done) > 1 and done[0][0] != done[0][1] and done[-1][0] == done[-1][1]
+
+        t_wait = time.monotonic()
+        assert spin_until(executor, ready, 420.0), (
+            node.loop[-1:],
+            (run_dir / 'ctl.log').read_text(),
+        )
+        print(f'{joint}: {node.loop[-1]["fault_reactions_ready"]} reactions ready after '
+              f'{time.monotonic() - t_wait:.0f} s')  # fmt: skip
+        spin_until(executor, lambda: False, 1.5)  # settled at rest, as the live runs
+        assert fail.wait_for_service(timeout_sec=30.0)
+        t_request = time.time()  # the emulator trace's publication clock
+        future = fail.call_async(SetBool.Request(data=True))
+        assert spin_until(executor, future.done, 30.0)
+        assert future.result() is not None and future.result().success
+
+        def failed_for(seconds: float) -> bool:
+            zero = [row[0] for row in node.js if row[4][k] == 0.0 and np.any(row[4] != 0.0)]
+            return bool(zero) and node.js[-1][0] - zero[0] > seconds * 1e9
+
+        assert spin_until(executor, lambda: failed_for(3.2), 60.0), 'no 3 s after the failure'
+        spin_until(executor, lambda: False, 1.2)  # one more diagnostics period
+    finally:
+        for proc in procs:
+            stop_node(proc)
+        node.destroy_subscription(sub)
+        node.destroy_client(fail)
+    rows = _published_states(run_dir / 'trace')
+    controlled = [row for row in rows if np.any(row[4] != 0.0)]
+    first = next(i for i, row in enumerate(controlled) if row[1] >= t_request and row[4][k] == 0.0)
+    t0 = controlled[first][0]
+    after = [row for row in controlled[first:] if row[0] - t0 <= 3.0e9]
+    assert after[-1][0] - t0 > 2.9e9
+    model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
+    hold = model.ee_position(controlled[first - 1][2])
+    err = np.array([np.linalg.norm(model.ee_position(row[2]) - hold) for row in after])
+    outcome = LiveOutcome(
+        case=joint,
+        rms=float(np.sqrt(np.mean(err**2))),
+        final=float(err[-1]),
+        false_latches=[COMAN_JOINTS[i] for i in sorted(latched) if i != k],
+        reaction=node.loop[-1].get('fault_reaction', '') if node.loop else '',
+    )
+    return outcome, after
+
+
+@pytest.mark.timeout(1800)
+def test_realtime_defaults_lose_none_of_three_live_failures(
+    ros: tuple[Recorder, SingleThreadedExecutor], tmp_path: Path
+) -> None:
+    """Realtime, both nodes, the controller with no parameter (``ros2 run uosc_ros
+    controller``: ``dynamics_qp``, the recovery ranked against the QP alone, every joint
+    planned ahead at rest, ``fault_source: both``). Three of the issue's nine live cases run
+    in turn, each on fresh nodes started at its posture: the elbow at q₀, the wrist pitch
+    raised, the shoulder pitch at the wrist posture; each joint fails through the emulator's
+    service once all 7 reactions are ready. No rerun: any loss fails the test. A loss is a
+    false latch (a joint on ``~/detected_fault_mask`` that did not fail), a hand RMS over
+    2 cm or a final distance over 1 cm (e* = 0 for these cases, so e* + 1 cm) from where it
+    was at the failure over the 3 s of the emulator's stamps after it (every state, from its
+    trace; this test's own model); the failed joint's effort is exactly 0 throughout and
+    every effort inside the URDF's limits."""
+    outcomes: list[LiveOutcome] = []
+    limits = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS)).limits.effort
+    for name, posture, joint in DEFAULT_CASES:
+        outcome, after = _run_default_case(ros, tmp_path / f'{name}-{joint}', posture, joint)
+        outcome.case = f'{name}-{joint}'
+        k = COMAN_JOINTS.index(joint)
+        assert all(row[4][k] == 0.0 for row in after), f'{outcome.case}: effort on {joint}'
+        assert all(np.all(np.abs(row[4]) <= limits) for row in after), outcome.case
+        print(f'{outcome.case}: hand RMS {100 * outcome.rms:.2f} cm, final '
+              f'{100 * outcome.final:.2f} cm, false latches {outcome.false_latches or "none"}, '
+              f'reaction {outcome.reaction!r}')  # fmt: skip
+        outcomes.append(outcome)
+    lost = [o for o in outcomes if o.lost]
+    assert not lost, lost

@@ -413,6 +413,46 @@ def test_a_recovery_plan_known_late_is_retimed_to_where_the_arm_is_on_it() -> No
     assert plan.nearest(x150[:k], x150[k:], tolerance, 0.1)[1] > 1.0
 
 
+def test_a_failure_a_few_ms_late_is_not_retimed_to_where_the_plan_swings_as_fast() -> None:
+    """``locate_late`` on a plan whose failed joint swings from rest at 4 rad/s² and whose
+    healthy joint starts at 20 rad/s² (the plan's reaction from its first tick). The arm 1 ms
+    after a failure known that late: the failed joint at 0.1 rad/s (free fall under the held
+    torques, 25 × the plan's), the healthy joint still at rest. The failed joint's swing alone
+    matches the plan ~20 ms in, where the healthy joint is 0.8 tolerances off; the whole arm is
+    within the tolerances of the plan at τ ≤ 5 ms, and that τ is taken. With the healthy
+    joint 1 rad/s off the plan (2 tolerances: no τ has the whole arm within them) the
+    failed joint's swing decides, as before."""
+    from uosc_ros.core.reaction import Reaction, ReactionQuery
+    from uosc_ros.reactions.late_failure import locate_late
+
+    k, n, dt, a_failed, a_healthy = 2, 30, 0.01, 4.0, 20.0
+    t = np.arange(n + 1) * dt
+    xs = np.zeros((n + 1, 2 * k))
+    xs[:, 0], xs[:, k] = 0.5 * a_failed * t**2, a_failed * t
+    xs[:, 1], xs[:, k + 1] = 0.5 * a_healthy * t**2, a_healthy * t
+    una = np.array([True, False])
+    plan = RecoveryPlan(
+        t0=1.0, dt=dt, xs=xs, us=np.zeros((n, k)), gains=np.zeros((n, k, 2 * k)),
+        unactuated=una, equilibrium=np.zeros(k), hold_torque=np.zeros(k),
+        hold_gain=np.zeros((k, 2 * k)), cost=0.0, iterations=0, solve_time=0.0,
+        converged=True,
+    )  # fmt: skip
+    x = np.zeros(3)
+    rest = Reaction(b'', np.zeros(k), np.zeros(k), x, 1.0, None, None, 0.0, recovery_plan=plan)
+    tolerance = (0.02, 0.5)
+    q = np.array([0.5 * 100.0 * 1e-6, 0.0])  # 1 ms of free fall at 100 rad/s²
+    v = np.array([0.1, 0.0])
+    late = locate_late(rest, ReactionQuery(q, v, x, q, una, 1.001), tolerance, 1e-3)
+    assert late is not None and late.distance <= 1.0
+    assert late.late <= 0.005, late
+    swing_only = plan.nearest(q, v, tolerance, 0.2, una)[0]
+    assert swing_only >= 0.015  # (20 ms: its position lags, its velocity matches at 25)
+    held = np.array([0.1, -1.0])  # the healthy joint 1 rad/s off every τ's reference
+    off = locate_late(rest, ReactionQuery(q, held, x, q, una, 1.001), tolerance, 1e-3)
+    assert off is not None and off.distance > 1.0
+    assert off.late == pytest.approx(swing_only, abs=1e-9)
+
+
 def test_compiled_feedback_torque_is_zero_on_failed_joints_whatever_the_plan() -> None:
     """``clipped_feedback_torque`` gives exactly 0 N·m on a failed joint even for a plan whose
     torques and gains on that joint are not zero (the planner zeroes them; the 1 kHz law

@@ -141,6 +141,38 @@ def test_an_elbow_failure_known_late_is_recovered_by_the_plan_precomputed_at_res
     assert result['bad_torque'] == 0
 
 
+def test_a_failure_known_1_ms_late_takes_the_rest_plan_as_it_stands_as_the_worker_does() -> None:
+    """The inline source, the elbow failing at q₀ and the core told 1 ms later (the live
+    nodes' mask delay): the elbow already swings faster than the 'moving' threshold, but the
+    whole arm is within the precomputed plan's start tolerances (``Q_TOL``, ``V_TOL_FAULT``),
+    so the rest plan is taken as it stands, re-timed to start at that tick (no late
+    location: ``InlineRecovery.late`` stays None), as ``ReactionWorker.request`` takes it
+    live; the hand ends within 1 cm of the target by 3 s."""
+    config = recovery_config()
+    core = build_core(config, reactions='none')
+    source = InlineRecovery(RecoveryPolicy(config, core.model), clock=FixedLatency(0.1))
+    core.set_reaction_source(source)
+    taken: list[tuple[float, float]] = []
+    request = source.request
+
+    def spy(query: ReactionQuery) -> Reaction | None:  # what the source answered, when
+        r = request(query)
+        if r is not None and r.recovery_plan is not None:
+            taken.append((query.stamp, r.recovery_plan.t0))
+        taken.append((query.stamp, float(np.abs(query.v).max())))
+        return r
+
+    source.request = spy  # type: ignore[method-assign]
+    result = run_failure(core, ELBOW, 3.0, announce_delay=0.001)
+    errors = result['errors']
+    assert isinstance(errors, np.ndarray)
+    (stamp, t0), (_, swing) = taken
+    assert swing > 0.05  # 'moving': the rest state no longer holds exactly
+    assert t0 == stamp and source.late is None
+    assert errors[-1] < 0.01, errors[-1]
+    assert result['bad_torque'] == 0
+
+
 def test_stop_goal_leaves_the_failure_to_the_dynamics_qp() -> None:
     """After a shoulder-roll failure at q₀ the recovery's goal rests RShLat on its stop: the
     reaction carries no policy (the STOP law), the core runs the dynamics QP alone, and the

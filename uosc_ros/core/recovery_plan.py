@@ -82,14 +82,21 @@ class RecoveryPlan:
         return best_tau, best
 
     def distance(
-        self, t: float, q: np.ndarray, v: np.ndarray, tolerance: tuple[float, float]
+        self,
+        t: float,
+        q: np.ndarray,
+        v: np.ndarray,
+        tolerance: tuple[float, float],
+        joints: np.ndarray | None = None,
     ) -> float:
-        """max(|Δq| / q_tol, |Δq̇| / q̇_tol) over all joints from the reference at t."""
+        """max(|Δq| / q_tol, |Δq̇| / q̇_tol) over ``joints`` (a bool mask; None: all) from
+        the reference at t."""
         n = q.shape[0]
+        pick = np.ones(n, dtype=bool) if joints is None else np.asarray(joints, dtype=bool)
         _, x_ref = self.reference(t)
         return max(
-            float(np.max(np.abs(q - x_ref[:n]))) / tolerance[0],
-            float(np.max(np.abs(v - x_ref[n:]))) / tolerance[1],
+            float(np.max(np.abs(q - x_ref[:n])[pick])) / tolerance[0],
+            float(np.max(np.abs(v - x_ref[n:])[pick])) / tolerance[1],
         )
 
     def feedback_torque(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -4,9 +4,11 @@ A recovery plan precomputed at rest starts at the failure. When the failure is k
 later (the mask's trip through the emulator's topic, a detector's delay) the failed joint
 has been swinging for τ while the healthy joints held instead of following the plan. τ is
 read from the failed joints' swing: the τ ≤ ``ANCHOR_WINDOW`` at which the plan has them
-nearest to where they are. If they are within ``OFF_PLAN_BASIN`` tolerances of it there,
-the plan is taken re-timed to have started τ ago: its Riccati feedback takes the healthy
-joints back onto it while a re-plan from the measured state is computed. A first plan
+nearest to where they are (or, where the whole arm is within the tolerances of the plan
+somewhere, as a few milliseconds late, the τ nearest over all joints). If they are within
+``OFF_PLAN_BASIN`` tolerances of it there, the plan is taken re-timed to have started τ ago:
+its Riccati feedback takes the healthy joints back onto it while a re-plan from the
+measured state is computed. A first plan
 from scratch instead leaves the arm to the QP alone for its solve time, and arrives for a
 state the arm has long left (offline, elbow or wrist pitch at q₀, the mask 20–50 ms late,
 0.5 s latency: 58–69 cm RMS from scratch, 0.8–1.2 cm taken late; docs/recovery.md § 6). The
@@ -57,6 +59,32 @@ class LateStart:
         return self.swing <= basin and self.late < self.window - 0.5e-3
 
 
+def starts_here(
+    r: Reaction,
+    state: tuple[np.ndarray, np.ndarray, np.ndarray],
+    tolerance: tuple[float, float],
+    x_tol: float,
+) -> bool:
+    """``state`` = (q, q̇, hand target) is ``r``'s start state within ``tolerance`` =
+    (q_tol [rad], q̇_tol [rad/s]) on every joint and ``x_tol`` [m]: at a failure, ``r`` is
+    taken as it stands, re-timed to start now (:func:`retimed_to`)."""
+    q, v, x = state
+    return bool(
+        np.max(np.abs(r.q - q)) <= tolerance[0]
+        and np.max(np.abs(r.v - v)) <= tolerance[1]
+        and np.linalg.norm(r.x - x) <= x_tol
+    )
+
+
+def retimed_to(r: Reaction, stamp: float) -> Reaction:
+    """``r`` with its plans (today's fault plan, the recovery plan) starting at ``stamp``."""
+    plan = None if r.plan is None else dataclasses.replace(r.plan, t0=stamp)
+    recovery_plan = r.recovery_plan
+    if recovery_plan is not None:
+        recovery_plan = dataclasses.replace(recovery_plan, t0=stamp)
+    return dataclasses.replace(r, plan=plan, recovery_plan=recovery_plan)
+
+
 def qp_alone_stands(r: Reaction | None, query: ReactionQuery, x_tol: float) -> bool:
     """``r`` is the QP alone chosen by rollouts for this failure
     (:mod:`~uosc_ros.reactions.recovery_choice`), for the hand target of ``query`` (within
@@ -79,11 +107,22 @@ def locate_late(
     """Where the arm of ``query`` is on the recovery plan of ``r`` (τ ∈ [0, ``window``],
     1 ms grid, :meth:`~uosc_ros.core.recovery_plan.RecoveryPlan.nearest`), ``r`` re-timed
     to it; None if ``r`` has no recovery plan or holds another hand target (beyond
-    ``x_tol`` [m]). ``tolerance`` = (q_tol [rad], q̇_tol [rad/s])."""
+    ``x_tol`` [m]). ``tolerance`` = (q_tol [rad], q̇_tol [rad/s]). τ is the one nearest
+    over all joints where that is within the tolerances, else the one nearest over the
+    failed joints."""
     if r is None or r.recovery_plan is None or np.linalg.norm(r.x - query.x) > x_tol:
         return None
     plan = r.recovery_plan
-    tau, swing = plan.nearest(query.q, query.v, tolerance, window, plan.unactuated)
-    distance = plan.distance(plan.t0 + tau, query.q, query.v, tolerance)
+    # The whole arm on the plan within its tolerances somewhere (a mask a few ms late): that
+    # τ. The failed joints' swing alone would put it later, where the plan's swing, slowed
+    # by its actuated joints from the first tick, catches up with the free one under the
+    # held torques (offline, Panda joint 4 known 1 ms late matched 25 ms in, 4.4 tolerances
+    # off on the healthy joints, and was lost: 55 cm RMS instead of 18).
+    tau, distance = plan.nearest(query.q, query.v, tolerance, window)
+    if distance <= 1.0:
+        swing = plan.distance(plan.t0 + tau, query.q, query.v, tolerance, plan.unactuated)
+    else:  # the healthy joints held meanwhile: the failed joints' swing tells τ
+        tau, swing = plan.nearest(query.q, query.v, tolerance, window, plan.unactuated)
+        distance = plan.distance(plan.t0 + tau, query.q, query.v, tolerance)
     retimed = dataclasses.replace(plan, t0=query.stamp - tau)
     return LateStart(dataclasses.replace(r, recovery_plan=retimed), tau, distance, swing, window)

@@ -31,6 +31,8 @@ from uosc_ros.reactions.late_failure import (
     LateStart,
     locate_late,
     qp_alone_stands,
+    retimed_to,
+    starts_here,
 )
 from uosc_ros.reactions.plan_clock import METER, PlanClock, WallClock, Work
 from uosc_ros.reactions.policy import ReactionPolicy, TargetPreview
@@ -190,6 +192,12 @@ class InlineRecovery(ReactionSource):
         single = int(np.count_nonzero(query.unactuated)) == 1  # the worker precomputes these
         if is_moving and single:  # what the worker holds for it: the rest plan, a what-if
             r = self._ready(query.unactuated.tobytes(), query.unactuated)
+            state = (query.q, query.v, query.x)
+            if r is not None and starts_here(r, state, (Q_TOL, V_TOL_FAULT), X_TOL):
+                self.first_time = 0.0  # the worker's: taken as it stands, re-timed to now
+                self.last, self._pending = retimed_to(r, query.stamp), None
+                self._next = query.stamp  # re-planned from the measured state at once
+                return self.last
             if qp_alone_stands(r, query, X_TOL) or (self.moving and ranked_qp_alone(r)):
                 assert r is not None  # checked by qp_alone_stands, ranked_qp_alone
                 self.first_time = 0.0

@@ -55,6 +55,8 @@ from uosc_ros.reactions.late_failure import (
     X_TOL,
     locate_late,
     qp_alone_stands,
+    retimed_to,
+    starts_here,
 )
 from uosc_ros.reactions.what_if import (
     REST_DWELL,
@@ -186,11 +188,7 @@ class ReactionWorker:
     def _valid(
         self, r: Reaction, q: np.ndarray, v: np.ndarray, x: np.ndarray, v_tol: float
     ) -> bool:
-        return bool(
-            np.max(np.abs(r.q - q)) <= self.q_tol
-            and np.max(np.abs(r.v - v)) <= v_tol
-            and np.linalg.norm(r.x - x) <= self.x_tol
-        )
+        return starts_here(r, (q, v, x), (self.q_tol, v_tol), self.x_tol)
 
     def singles(self) -> list[np.ndarray]:
         """The single-joint failures precomputed while healthy (``fault_plan.precompute``)."""
@@ -274,14 +272,8 @@ class ReactionWorker:
         key = query.unactuated.tobytes()
         r = self.ready.get(key)
         if r is not None and self._valid(r, q, v, x, self.v_tol_fault):
-            plan = None if r.plan is None else dataclasses.replace(r.plan, t0=query.stamp)
-            recovery_plan = r.recovery_plan
-            if recovery_plan is not None:
-                recovery_plan = dataclasses.replace(recovery_plan, t0=query.stamp)
             self.last_miss = ''
-            return self._in_force(
-                dataclasses.replace(r, plan=plan, recovery_plan=recovery_plan), query
-            )
+            return self._in_force(retimed_to(r, query.stamp), query)
         if qp_alone_stands(r, query, self.x_tol) or (self.moving and ranked_qp_alone(r)):
             assert r is not None  # checked by qp_alone_stands, ranked_qp_alone
             self.last_miss = ''

@@ -436,6 +436,46 @@ def test_a_reaction_predicted_to_miss_plans_to_another_equilibrium(
     assert reaction.recovery is not None and reaction.recovery.e_star == first.e_star
 
 
+def test_a_failed_plan_to_the_best_equilibrium_tries_another_before_the_qp_alone(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Where the best equilibrium's first plan fails (its solve raises or its gains' sweep
+    fails: offline, r1-028-RShYaw's sweep failed with single-threaded BLAS and the QP alone
+    lost the hand, 38.7 cm RMS), the policy plans to a further candidate of the search and
+    ranks it against the QP alone. The elbow at q₀, the planner's first cold solve reported
+    failed (a wrapper around the real planner: no real solve fails deterministically): the
+    answer is the plan to another equilibrium (more than 0.01 rad from the best), ranked by
+    the real rollouts above the QP alone (predicted RMS below 2 cm), the search's e* kept."""
+    from uosc_ros.reactions.recovery_settings import PlanResult, PlanStatus
+
+    config = recovery_config()
+    policy = RecoveryPolicy(config)
+    real = policy.planner.plan
+    calls: list[object] = []
+
+    def plan(request: object) -> PlanResult:
+        calls.append(request)
+        if len(calls) == 1:  # the best equilibrium's first plan
+            return PlanResult(PlanStatus.SOLVER_FAILED, None, 'the Riccati sweep failed')
+        return real(request)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(policy.planner, 'plan', plan)
+    una = np.zeros(7, dtype=bool)
+    una[ELBOW] = True
+    x0 = policy.model.ee_position(Q0)
+    first = policy.finder.find(EquilibriumQuery(una, Q0, x0))
+    assert first.best is not None
+    reaction = policy.start(ReactionQuery(Q0, np.zeros(7), x0, None, una, 0.3))
+    assert len(calls) >= 2
+    session = policy.sessions[una.tobytes()]
+    assert session.status is not None
+    assert np.max(np.abs(session.status.equilibrium.q - first.best.q)) > 1e-2
+    assert reaction.recovery_plan is not None and reaction.choice is not None
+    assert reaction.choice.use_plan and reaction.choice.rms_plan < 0.02
+    assert reaction.choice.rms_plan < reaction.choice.rms_qp
+    assert reaction.recovery is not None and reaction.recovery.e_star == first.e_star
+
+
 def test_a_restore_after_a_recovery_blends_back_to_the_nominal_law() -> None:
     """The defaults' stack (supervisor, core, inline recovery), the shoulder pitch failed at
     q₀ (announced one tick late) and restored 2.5 s later, once recovered. The reaction's

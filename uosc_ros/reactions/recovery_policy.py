@@ -110,6 +110,12 @@ class RecoveryPolicy:
             found = self._alternative(session, choice, query, targets, task_targets)
             if found is not None:
                 session, result, choice = found
+        elif self.ranking is not None and ranked and law is RecoveryLaw.WAIT:
+            # The best equilibrium's plan failed (its solve or its gains' sweep): the QP
+            # alone, unless a plan to another candidate is ranked above it.
+            found = self._alternative(session, None, query, targets, task_targets)
+            if found is not None:
+                session, result, choice = found
         self.sessions[key] = session
         self._hold(key, preview)
         return self._reaction(key, (q, v, held, query.stamp), session, result, begin, choice)
@@ -145,7 +151,7 @@ class RecoveryPolicy:
     def _alternative(
         self,
         session: RecoverySession,
-        choice: ReactionChoice,
+        choice: ReactionChoice | None,
         query: ReactionQuery,
         targets: Callable[[float], np.ndarray],
         task_targets: Callable[[float], TaskTarget],
@@ -154,13 +160,19 @@ class RecoveryPolicy:
         best equilibrium's plan did not converge to a good one, or loses the hand), plan to
         up to ``ALTERNATIVES`` further candidate equilibria off the stops that reach within
         ``unreachable_error`` and rank each: the first plan predicted better than the
-        reaction in hand is taken. e* stays the search's."""
+        reaction in hand is taken. e* stays the search's. ``choice`` None: the best
+        equilibrium's plan failed, and the first alternative ranked above the QP alone is
+        taken."""
         status, search = session.status, session.search
-        assert self.ranking is not None and status is not None and search is not None
-        final = choice.final_plan if choice.use_plan else choice.final_qp
-        if not final > status.e_star + MISS_TOLERANCE:
+        if status is None or search is None:
             return None
-        kept = choice.rms_plan if choice.use_plan else choice.rms_qp
+        assert self.ranking is not None
+        kept = np.inf
+        if choice is not None:
+            final = choice.final_plan if choice.use_plan else choice.final_qp
+            if not final > status.e_star + MISS_TOLERANCE:
+                return None
+            kept = choice.rms_plan if choice.use_plan else choice.rms_qp
         tried = [status.equilibrium.q]
         for candidate in search.candidates:
             if len(tried) > ALTERNATIVES:

@@ -137,7 +137,7 @@ def test_the_grid_is_identical_on_one_worker_and_on_two(tmp_path: Path) -> None:
 
 SERIAL_CHECK = """
 import sys
-from uosc_ros.threads import pin_thread_environment
+from uosc_ros.experiments.threads import pin_thread_environment
 pin_thread_environment()
 from uosc_ros.experiments.execution import ExecutionOptions
 from uosc_ros.experiments.recovery import load_recovery_spec, run, run_grid

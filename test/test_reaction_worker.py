@@ -332,29 +332,3 @@ def test_a_reconfigured_worker_plans_with_the_new_gains(
     assert expected is not None and before is not None
     assert got.choice.rms_qp == pytest.approx(expected.rms_qp, abs=1e-9)
     assert abs(before.rms_qp - expected.rms_qp) > 1e-6
-
-
-def test_the_child_runs_one_blas_thread_and_the_parent_keeps_its_own(
-    config: ControllerConfig, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """The worker's spawned child starts with OMP/OPENBLAS/MKL_NUM_THREADS at 1 (read from
-    its ``/proc/<pid>/environ``: the offline grid's arithmetic, no BLAS threads beside the
-    1 kHz loop), while the controller's own environment is as it was (a user's 4 threads
-    stay 4, an unset variable stays unset)."""
-    from uosc_ros.threads import THREAD_VARIABLES
-
-    monkeypatch.setenv('OMP_NUM_THREADS', '4')
-    monkeypatch.delenv('OPENBLAS_NUM_THREADS', raising=False)
-    w = ReactionWorker(config)
-    try:
-        pid = w._process.pid
-        assert pid is not None
-        with open(f'/proc/{pid}/environ', 'rb') as f:
-            env = dict(
-                item.split(b'=', 1) for item in f.read().split(b'\0') if b'=' in item
-            )  # fmt: skip
-        assert all(env.get(name.encode()) == b'1' for name in THREAD_VARIABLES), env
-    finally:
-        w.close()
-    assert os.environ['OMP_NUM_THREADS'] == '4'
-    assert 'OPENBLAS_NUM_THREADS' not in os.environ

@@ -30,7 +30,6 @@ LAYERS: tuple[tuple[tuple[str, str], ...], ...] = (
         ('resources', 'the share files (URDF, config) in a source tree or an install'),
         ('jit', 'numba: one decorator, one cache, one warm-up and its report'),
         ('frozen_gc', "the collector's start-up freeze, released at exit"),
-        ('threads', 'one BLAS/OpenMP thread: the variables, set before numpy loads'),
     ),
     (
         ('types', '`RobotState`, `Actuation`, `TaskTarget`, `SolveResult`, `ControlOutput`, ...'),

@@ -30,9 +30,9 @@ if __package__ in (None, ''):  # run as a script from a source checkout
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from uosc_ros.threads import pin_thread_environment
+from uosc_ros.experiments.threads import pin_thread_environment
 
-pin_thread_environment()  # before numpy loads (uosc_ros/threads.py)
+pin_thread_environment()  # before numpy loads (uosc_ros/experiments/threads.py)
 
 from detection_runs import (
     DT,

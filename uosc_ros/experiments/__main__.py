@@ -16,7 +16,7 @@ Examples::
 
 from __future__ import annotations
 
-from uosc_ros.threads import pin_thread_environment
+from uosc_ros.experiments.threads import pin_thread_environment
 
 pin_thread_environment()  # before numpy loads: the grids repeat bit for bit (threads.py)
 

@@ -8,8 +8,8 @@ from dataclasses import asdict
 
 from uosc_ros.experiments.execution import ExecutionOptions
 from uosc_ros.experiments.provenance import Provenance, code_version, git_revision, machine
+from uosc_ros.experiments.threads import thread_environment
 from uosc_ros.reactions.plan_clock import FixedLatency, PlanClock, WallClock
-from uosc_ros.threads import thread_environment
 
 TIMINGS = ('modelled', 'fixed', 'wall')
 

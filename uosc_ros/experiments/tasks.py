@@ -13,7 +13,7 @@ from typing import Any, Generic, TypeVar
 
 from uosc_ros.errors import UoscError
 from uosc_ros.experiments.provenance import code_version
-from uosc_ros.threads import thread_environment, threads_pinned
+from uosc_ros.experiments.threads import thread_environment, threads_pinned
 
 T = TypeVar('T')
 START_TOPIC = 'uosc-task-start'  # scheduler event of every attempt

@@ -78,7 +78,6 @@ from uosc_ros.reactions.worker_messages import (
     WhatIf,
     WhatIfPlanned,
 )
-from uosc_ros.threads import single_threaded_children
 
 OBSERVE_EVERY = 50  # healthy ticks between two looks at the worker's pipe
 REFRESH_EVERY = 5  # ticks of a recovery between two looks at the pipe for a re-plan
@@ -114,9 +113,7 @@ class ReactionWorker:
         self._process = ctx.Process(
             target=serve, args=(child, config, nice), name='uosc-fault-reactions', daemon=True
         )
-        # One BLAS thread in the child: the offline grid's arithmetic (its plans are the
-        # grid's bit for bit), and no BLAS threads spinning beside the 1 kHz loop.
-        with sigint_ignored(), single_threaded_children():
+        with sigint_ignored():
             self._process.start()
         child.close()
         self.k = len(config.joints)

@@ -32,7 +32,7 @@ from std_srvs.srv import SetBool
 
 from uosc_ros.config import COMAN_JOINTS
 from uosc_ros.model import RobotModel
-from uosc_ros.nodes.ros_util import TRACE_DIR_ENV, fault_mask_qos
+from uosc_ros.nodes.ros_util import TRACE_DIR_ENV, TRACE_ROWS_ENV, fault_mask_qos
 from uosc_ros.resources import urdf_path
 
 DT = 1e-3  # [s] physics step of the emulator
@@ -879,7 +879,9 @@ def _run_default_case(
             '-p',
             f'initial_q:={list(posture)}',
             log=run_dir / 'emulator.log',
-            env_extra={TRACE_DIR_ENV: str(run_dir / 'trace')},
+            # Every state from the start: the 420 s readiness guard and the run (the trace's
+            # default, 200 s, was full once after 211 s of readiness on the loaded machine).
+            env_extra={TRACE_DIR_ENV: str(run_dir / 'trace'), TRACE_ROWS_ENV: '480000'},
         ),
         start_node('uosc_ros.nodes.controller_node', log=run_dir / 'ctl.log'),
     ]

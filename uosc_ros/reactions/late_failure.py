@@ -8,12 +8,11 @@ nearest to where they are (or, where the whole arm is within the tolerances of t
 somewhere, as a few milliseconds late, the τ nearest over all joints). If they are within
 ``OFF_PLAN_BASIN`` tolerances of it there, the plan is taken re-timed to have started τ ago:
 its Riccati feedback takes the healthy joints back onto it while a re-plan from the
-measured state is computed. A first plan
-from scratch instead leaves the arm to the QP alone for its solve time, and arrives for a
-state the arm has long left (offline, elbow or wrist pitch at q₀, the mask 20–50 ms late,
-0.5 s latency: 58–69 cm RMS from scratch, 0.8–1.2 cm taken late; docs/recovery.md § 6). The
-worker process and the inline source of the offline runner both decide with
-:func:`locate_late`.
+measured state is computed. A first plan from scratch instead leaves the arm to the QP
+alone for its solve time, and arrives for a state the arm has long left (docs/recovery.md
+§ 6). The worker process and the inline source of the offline runner both decide with
+:func:`locate_late`, and both first take a reaction whose start state holds
+(:func:`starts_here`) as it stands.
 """
 
 from __future__ import annotations
@@ -116,8 +115,7 @@ def locate_late(
     # The whole arm on the plan within its tolerances somewhere (a mask a few ms late): that
     # τ. The failed joints' swing alone would put it later, where the plan's swing, slowed
     # by its actuated joints from the first tick, catches up with the free one under the
-    # held torques (offline, Panda joint 4 known 1 ms late matched 25 ms in, 4.4 tolerances
-    # off on the healthy joints, and was lost: 55 cm RMS instead of 18).
+    # held torques, and the healthy joints are then far off it (docs/recovery.md § 12).
     tau, distance = plan.nearest(query.q, query.v, tolerance, window)
     if distance <= 1.0:
         swing = plan.distance(plan.t0 + tau, query.q, query.v, tolerance, plan.unactuated)

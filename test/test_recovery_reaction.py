@@ -397,6 +397,25 @@ def test_the_lower_predicted_rms_wins_unless_the_plan_buys_a_better_end_cheaply(
     assert prefer_qp(RolloutError(0.02 + 0.5 * RMS_ALLOWANCE, 0.05 - 0.5 * FINAL_GAIN), qp)
 
 
+def elbow_recovery_to_another_equilibrium(policy: RecoveryPolicy) -> Reaction:
+    """``policy`` starts the elbow's recovery at rest at q₀; checked: its session aims at an
+    equilibrium more than 0.01 rad from the search's best, through a plan the real rollouts
+    rank as kept (predicted RMS below 2 cm), with the search's e*. The reaction."""
+    una = np.zeros(7, dtype=bool)
+    una[ELBOW] = True
+    x0 = policy.model.ee_position(Q0)
+    first = policy.finder.find(EquilibriumQuery(una, Q0, x0))
+    assert first.best is not None
+    reaction = policy.start(ReactionQuery(Q0, np.zeros(7), x0, None, una, 0.3))
+    session = policy.sessions[una.tobytes()]
+    assert session.status is not None
+    assert np.max(np.abs(session.status.equilibrium.q - first.best.q)) > 1e-2
+    assert reaction.recovery_plan is not None and reaction.choice is not None
+    assert reaction.choice.use_plan and reaction.choice.rms_plan < 0.02
+    assert reaction.recovery is not None and reaction.recovery.e_star == first.e_star
+    return reaction
+
+
 def test_a_reaction_predicted_to_miss_plans_to_another_equilibrium(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -420,20 +439,8 @@ def test_a_reaction_predicted_to_miss_plans_to_another_equilibrium(
         return choice
 
     monkeypatch.setattr(policy.ranking, 'choose', choose)
-    una = np.zeros(7, dtype=bool)
-    una[ELBOW] = True
-    x0 = policy.model.ee_position(Q0)
-    query = ReactionQuery(Q0, np.zeros(7), x0, None, una, 0.3)
-    first = policy.finder.find(EquilibriumQuery(una, Q0, x0))
-    assert first.best is not None
-    reaction = policy.start(query)
+    elbow_recovery_to_another_equilibrium(policy)
     assert len(plans) >= 2
-    session = policy.sessions[una.tobytes()]
-    assert session.status is not None
-    assert np.max(np.abs(session.status.equilibrium.q - first.best.q)) > 1e-2
-    assert reaction.recovery_plan is not None and reaction.choice is not None
-    assert reaction.choice.use_plan and reaction.choice.rms_plan < 0.02
-    assert reaction.recovery is not None and reaction.recovery.e_star == first.e_star
 
 
 def test_a_failed_plan_to_the_best_equilibrium_tries_another_before_the_qp_alone(
@@ -460,20 +467,9 @@ def test_a_failed_plan_to_the_best_equilibrium_tries_another_before_the_qp_alone
         return real(request)  # type: ignore[arg-type]
 
     monkeypatch.setattr(policy.planner, 'plan', plan)
-    una = np.zeros(7, dtype=bool)
-    una[ELBOW] = True
-    x0 = policy.model.ee_position(Q0)
-    first = policy.finder.find(EquilibriumQuery(una, Q0, x0))
-    assert first.best is not None
-    reaction = policy.start(ReactionQuery(Q0, np.zeros(7), x0, None, una, 0.3))
+    reaction = elbow_recovery_to_another_equilibrium(policy)
     assert len(calls) >= 2
-    session = policy.sessions[una.tobytes()]
-    assert session.status is not None
-    assert np.max(np.abs(session.status.equilibrium.q - first.best.q)) > 1e-2
-    assert reaction.recovery_plan is not None and reaction.choice is not None
-    assert reaction.choice.use_plan and reaction.choice.rms_plan < 0.02
-    assert reaction.choice.rms_plan < reaction.choice.rms_qp
-    assert reaction.recovery is not None and reaction.recovery.e_star == first.e_star
+    assert reaction.choice is not None and reaction.choice.rms_plan < reaction.choice.rms_qp
 
 
 def test_a_restore_after_a_recovery_blends_back_to_the_nominal_law() -> None:

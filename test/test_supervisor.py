@@ -110,6 +110,21 @@ def test_start_up_ramp_respects_the_rate_limit() -> None:
     assert not cmd.ramping
 
 
+def test_the_same_state_again_holds_the_ramp_where_it_is() -> None:
+    """A state re-published with its stamp (a lockstep driver whose first command was lost
+    to discovery) gets the last command again, not one more ramp step: over the stamps
+    0, 0, 0, 1 ms, 2 ms the start-up ramp's largest entry is 1, 1, 1, 2, 3 steps (the arm
+    applies the first command it receives, so it must be one step from 0 N·m)."""
+    sup = make()
+    largest = []
+    for stamp in (0.0, 0.0, 0.0, DT, 2 * DT):
+        cmd = sup.on_joint_state(JOINTS, Q0, V0, stamp)
+        assert cmd is not None and cmd.ramping
+        check_command(sup, cmd.tau)
+        largest.append(float(np.abs(cmd.tau).max()))
+    np.testing.assert_allclose(largest, np.array([1, 1, 1, 2, 3]) * RAMP_STEP, rtol=1e-12)
+
+
 def test_names_are_mapped_not_ordered() -> None:
     """Joints in another order, plus extra joints, give the same command, also after a
     message in the controller's order (whose names the parser then compares first)."""

@@ -125,8 +125,17 @@ class Transition:
 
     def apply(self, target: np.ndarray, step: float, unactuated: np.ndarray) -> np.ndarray:
         """The command for ``target`` [N·m] (``out``, also kept as ``last``): ramped or
-        blended while a transition lasts, then guarded (clipped, 0 on ``unactuated``)."""
+        blended while a transition lasts, then guarded (clipped, 0 on ``unactuated``).
+
+        ``step`` 0 (the same measurement again: the arm's time has not moved) holds the last
+        command, a newly un-actuated joint at 0, and advances neither ramp nor blend."""
         target = np.asarray(target, dtype=np.float64)
+        if step <= 0.0:
+            np.copyto(self.out, self.last)
+            self.out[unactuated] = 0.0
+            np.copyto(self.last, self.out)
+            self.changed = not np.array_equal(self.out, target)
+            return self.out
         if self.ramping:
             self._ramp_ticks += 1
             if self._ramp_ticks > RAMP_TICKS:  # the law outruns the ramp: the blend

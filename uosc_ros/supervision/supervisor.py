@@ -129,6 +129,7 @@ class ControllerSupervisor:
         self._detect_stamp: float | None = None  # stamp of the pending detector tick
         self._window = LoopWindow(self.settings.stats_window)
         self._have_state = False
+        self._steps = 1  # ramp steps of this tick: 0 for the same state again
         self._last_good_time = 0.0
         self._missed = 0
         self._bad_input: InputProblem | None = None  # why the last joint state was rejected
@@ -177,6 +178,9 @@ class ControllerSupervisor:
             return None
         self._missed = 0
         self._bad_input = None
+        # The same state again (a lockstep driver re-publishing while a command was lost):
+        # no time has passed on the arm, so no ramp step either (the detector's rule too).
+        self._steps = 0 if self._have_state and float(stamp) == self._input.last_stamp else 1
         self._input.last_stamp = float(stamp)
         now = self.clock()
         self._last_good_time = now
@@ -387,7 +391,7 @@ class ControllerSupervisor:
         if self._latched is not None:
             return self._latched_command(stamp)
         dropped = output.status is TickStatus.TASK_DROPPED
-        tau = self._finish(output.tau, 1, DROPPED if dropped else CONTROL[core.mode])
+        tau = self._finish(output.tau, self._steps, DROPPED if dropped else CONTROL[core.mode])
         pred = output.decomposition.x_dd_predicted
         state = core.pose_state if pred.shape[0] == 6 else core.state  # the tick's task rows
         if self._ramp.changed:  # tau != output.tau
@@ -439,7 +443,7 @@ class ControllerSupervisor:
             self._ramp.start()
 
     def _latched_command(self, stamp: float) -> Command:
-        tau = self._finish(self.core.safe_torque(), 1, LATCHED)
+        tau = self._finish(self.core.safe_torque(), self._steps, LATCHED)
         self._status, self._tick_status = 'safe', None
         return Command(tau, stamp, self.safe_cause, None, self._predict(tau), self._ramp.active)
 

@@ -125,6 +125,28 @@ def test_the_same_state_again_holds_the_ramp_where_it_is() -> None:
     np.testing.assert_allclose(largest, np.array([1, 1, 1, 2, 3]) * RAMP_STEP, rtol=1e-12)
 
 
+def test_the_same_state_again_outside_a_transition_gets_the_law() -> None:
+    """Between transitions the same state again is answered like any state: a fault mask
+    that arrives between two copies of one state (a stalled controller answering the
+    re-published state on each mask) gets the law on the new mask at once, the failed joint
+    at exactly 0, equal to the answer to that state stamped a tick later."""
+    again, later = make(), make()
+    for sup in (again, later):
+        assert not settle(sup).ramping
+    mask = np.zeros(7)
+    mask[5] = 1.0
+    answers = []
+    for sup, stamp in ((again, 199 * DT), (later, 200 * DT)):
+        assert sup.on_fault_mask(mask)
+        cmd = sup.on_joint_state(JOINTS, Q0, V0, stamp)
+        assert cmd is not None
+        check_command(sup, cmd.tau)
+        answers.append(cmd.tau)
+    assert answers[0][5] == 0.0
+    assert np.abs(answers[0] - settle(make()).tau).max() > 10 * RAMP_STEP  # a new law
+    np.testing.assert_array_equal(answers[0], answers[1])
+
+
 def test_names_are_mapped_not_ordered() -> None:
     """Joints in another order, plus extra joints, give the same command, also after a
     message in the controller's order (whose names the parser then compares first)."""

@@ -127,10 +127,11 @@ class Transition:
         """The command for ``target`` [N·m] (``out``, also kept as ``last``): ramped or
         blended while a transition lasts, then guarded (clipped, 0 on ``unactuated``).
 
-        ``step`` 0 (the same measurement again: the arm's time has not moved) holds the last
-        command, a newly un-actuated joint at 0, and advances neither ramp nor blend."""
+        ``step`` 0 (the same measurement again: the arm's time has not moved) during a
+        transition holds the last command, a newly un-actuated joint at 0, and advances
+        neither ramp nor blend; outside one the target passes the guard as on any tick."""
         target = np.asarray(target, dtype=np.float64)
-        if step <= 0.0:
+        if step <= 0.0 and self.active:
             np.copyto(self.out, self.last)
             self.out[unactuated] = 0.0
             np.copyto(self.last, self.out)

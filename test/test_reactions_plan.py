@@ -489,3 +489,38 @@ def test_compiled_feedback_torque_is_zero_on_failed_joints_whatever_the_plan() -
         assert np.all(out[unactuated] == 0.0), t
         np.testing.assert_array_equal(out, expected)
         assert np.all(out[~unactuated] != 0.0)
+
+
+def test_a_re_plan_whose_cost_jumps_is_refused_and_the_plan_in_force_stays(
+    model: RobotModel,
+) -> None:
+    """The elbow's plan from rest at q₀ (t = 0), re-planned at t = 0.1 s from q₀ still at
+    rest: the plan's closed-loop rollout from there leaves its velocity bounds, so the
+    re-plan starts from the shifted plan, and its default 3 iterations end at a cost above
+    ``REPLAN_COST_JUMP`` × max(the plan's, ``REPLAN_COST_FLOOR``) (millions: limits
+    crossed). It is refused (``DIVERGED``), the plan in force and the goal stay. That the
+    refusal is right is checked independently: 50 iterations from the same state and guess
+    (another session) end at a cost below the floor."""
+    from uosc_ros.reactions.receding import REPLAN_COST_FLOOR, REPLAN_COST_JUMP
+
+    una = np.zeros(7, dtype=bool)
+    una[3] = True  # RElbj
+    target = model.ee_position(Q0)
+    sessions = [
+        RecoverySession(RecoveryPlanner(model, RecoveryPlanSettings()), EquilibriumFinder(model))
+        for _ in range(2)
+    ]
+    for session in sessions:
+        assert session.start(Q0, np.zeros(7), 0.0, una, lambda t: target).plan is not None
+    refused, solved = sessions
+    in_force, status = refused.plan, refused.status
+    assert in_force is not None
+    result = refused.replan(Q0, np.zeros(7), 0.1)
+    assert result.status is PlanStatus.DIVERGED and result.plan is None, result
+    assert (
+        result.failed
+        and f'> {REPLAN_COST_JUMP * max(in_force.cost, REPLAN_COST_FLOOR):.3g}' in result.detail
+    )
+    assert refused.plan is in_force and refused.status is status
+    longer = solved.replan(Q0, np.zeros(7), 0.1, 50)
+    assert longer.plan is not None and longer.plan.cost < REPLAN_COST_FLOOR, longer

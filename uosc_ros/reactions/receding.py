@@ -11,7 +11,12 @@
 - :meth:`RecoverySession.replan` (every ``replan_period`` from the measured state): the same
   problem warm-started from the previous plan rolled out under its own feedback law, a few
   iterations; when the target at the horizon's end has moved (a trajectory), the goal
-  equilibrium is first re-solved locally from the previous one;
+  equilibrium is first re-solved locally from the previous one. A re-plan whose cost jumps
+  past ``REPLAN_COST_JUMP`` × max(the plan in force's, ``REPLAN_COST_FLOOR``) is refused and
+  the plan in force stays: with the hand 1 m off for the whole horizon the hand cost is
+  w_x · 1 m² · 2 s = 2·10³, so such a cost is the barriers' (limits crossed) — a solve that
+  diverged, typically from the shifted guess after the plan's own closed-loop rollout left
+  the velocity bounds (docs/recovery.md § 13);
 - :meth:`RecoverySession.refresh` (while the healthy arm moves, ahead of a failure): the
   plan re-timed to a failure now, re-planned the same way from the current state.
 
@@ -41,6 +46,8 @@ from uosc_ros.reactions.recovery_planner import RecoveryPlanner
 from uosc_ros.reactions.recovery_settings import PlanRequest, PlanResult, PlanStatus
 
 TargetFunction = Callable[[float], np.ndarray]  # t [s] → hand target [m] (3,)
+REPLAN_COST_JUMP = 100.0  # a re-plan this many times costlier than the plan in force ...
+REPLAN_COST_FLOOR = 10.0  # ... or than this, whichever is larger, diverged (module docstring)
 
 
 class RecoveryLaw(enum.Enum):
@@ -229,7 +236,7 @@ class RecoverySession:
         if self.plan is None or self.status is None:
             return PlanResult(PlanStatus.NOT_STARTED, None, 'replan before a started plan')
         start = time.perf_counter()
-        status = self.status
+        status, goal_target = self.status, self._goal_target  # (kept if refused, below)
         on_stop = bool(np.any(status.equilibrium.stops != 0))
         if status.goal is RecoveryGoal.TARGET and self._targets is not None and not on_stop:
             target = np.asarray(self._targets(t + self.horizon), dtype=float)
@@ -251,5 +258,10 @@ class RecoverySession:
         )  # fmt: skip
         if result.plan is None:
             return result
+        ceiling = REPLAN_COST_JUMP * max(self.plan.cost, REPLAN_COST_FLOOR)
+        if not result.plan.cost <= ceiling:
+            detail = f're-plan cost {result.plan.cost:.3g} > {ceiling:.3g}: diverged, refused'
+            self.status, self._goal_target = status, goal_target
+            return PlanResult(PlanStatus.DIVERGED, None, detail)
         self.plan = replace(result.plan, solve_time=time.perf_counter() - start)
         return replace(result, plan=self.plan)

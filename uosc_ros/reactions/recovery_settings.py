@@ -83,6 +83,7 @@ class PlanStatus(enum.Enum):
     NO_EQUILIBRIUM = 'no_equilibrium'  # no static equilibrium for these failed joints
     SOLVER_FAILED = 'solver_failed'  # Crocoddyl raised, or a non-finite plan or gains
     NOT_STARTED = 'not_started'  # a re-plan or re-time before the session's start
+    DIVERGED = 'diverged'  # a re-plan whose cost jumped (receding.REPLAN_COST_JUMP): refused
 
     @property
     def has_plan(self) -> bool:
@@ -107,4 +108,5 @@ class PlanResult:
             PlanStatus.NO_EQUILIBRIUM,
             PlanStatus.SOLVER_FAILED,
             PlanStatus.NOT_STARTED,
+            PlanStatus.DIVERGED,
         )

@@ -343,6 +343,41 @@ def _published_states(
     return sorted(rows, key=lambda row: row[0])
 
 
+State = tuple[int, float, np.ndarray, np.ndarray, np.ndarray]  # a _published_states row
+
+
+@dataclass
+class FailureWindow:
+    """The emulator's states under control (any effort non-zero) around a joint's failure
+    as the arm saw it: its first state with exactly 0 on the joint (after the request)."""
+
+    controlled: list[State]  # every state under control, by stamp
+    before: np.ndarray  # q of the last state before the failure [rad]
+    after: list[State]  # the states from the failure on, over the window asked for
+
+    def hand_error(self, model: RobotModel) -> np.ndarray:
+        """|x(q) − x(q_before)| [m] of each state after, on ``model``."""
+        hold = model.ee_position(self.before)
+        return np.array([np.linalg.norm(model.ee_position(row[2]) - hold) for row in self.after])
+
+
+def _failure_window(
+    trace_dir: Path, joint: int, seconds: float, requested: float = -np.inf
+) -> FailureWindow:
+    """The states of the ``seconds`` after ``joint``'s failure, from the emulator's trace in
+    ``trace_dir`` (every state, not what the test's best-effort subscription got); the
+    failure is the first state published after ``requested`` (system clock [s], the
+    service request's time) with 0 N·m on the joint. Asserts they span > seconds − 0.1 s."""
+    controlled = [row for row in _published_states(trace_dir) if np.any(row[4] != 0.0)]
+    first = next(
+        i for i, row in enumerate(controlled) if row[1] >= requested and row[4][joint] == 0.0
+    )
+    t0 = controlled[first][0]
+    after = [row for row in controlled[first:] if row[0] - t0 <= seconds * 1e9]
+    assert after[-1][0] - t0 > (seconds - 0.1) * 1e9, f'fewer than {seconds - 0.1} s recorded'
+    return FailureWindow(controlled, controlled[first - 1][2], after)
+
+
 def _check_common(node: Recorder, t_fail: float) -> None:
     """RShSag effort nonzero before the failure and exactly 0 in every later state (by
     stamp: the recorder may process messages late), the transient-local mask before the
@@ -546,18 +581,12 @@ def test_realtime_shoulder_yaw_failure_is_held_by_the_fault_reaction(
         for proc in procs:
             stop_node(proc)
     model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
-    rows = _published_states(tmp_path / 'trace')  # every state, not what this process got
-    # The failure as the arm saw it: the first state whose yaw effort is exactly 0.
-    controlled = [row for row in rows if np.any(row[4] != 0.0)]
-    first = next(i for i, row in enumerate(controlled) if row[4][2] == 0.0)
-    t0 = controlled[first][0]
-    after = [row for row in controlled[first:] if row[0] - t0 <= 1.5e9]
-    assert after[-1][0] - t0 > 1.4e9, 'fewer than 1.4 s recorded after the failure'
+    window = _failure_window(tmp_path / 'trace', 2, 1.5)  # the yaw's first 0 N·m state
+    after = window.after
     assert len(after) >= 1000, f'{len(after)} states published in 1.5 s'
     assert all(row[4][2] == 0.0 for row in after)
-    assert all(np.all(np.abs(row[4]) <= model.limits.effort) for row in controlled)
-    hold = model.ee_position(controlled[first - 1][2])
-    err = np.array([np.linalg.norm(model.ee_position(row[2]) - hold) for row in after])
+    assert all(np.all(np.abs(row[4]) <= model.limits.effort) for row in window.controlled)
+    err = window.hand_error(model)
     rms = float(np.sqrt(np.mean(err**2)))
     print('error [cm] every 0.1 s:', np.round(100 * err[::100], 2))
     reaction = [d for d in node.loop if 'fault_reaction' in d]
@@ -803,19 +832,10 @@ def test_realtime_failure_recovers_through_the_recovery_plan(
         for proc in procs:
             stop_node(proc)
     model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
-    rows = _published_states(tmp_path / 'trace')  # every state, not what this process got
-    controlled = [row for row in rows if np.any(row[4] != 0.0)]
-    # The failure as the arm saw it: the first state after the request with 0 on the elbow.
-    first = next(
-        i for i, row in enumerate(controlled) if row[1] >= t_request_wall and row[4][elbow] == 0.0
-    )
-    t0 = controlled[first][0]
-    after = [row for row in controlled[first:] if row[0] - t0 <= 3.0e9]
-    assert after[-1][0] - t0 > 2.9e9
-    assert all(row[4][elbow] == 0.0 for row in after)
-    assert all(np.all(np.abs(row[4]) <= model.limits.effort) for row in controlled)
-    hold = model.ee_position(controlled[first - 1][2])
-    err = np.array([np.linalg.norm(model.ee_position(row[2]) - hold) for row in after])
+    window = _failure_window(tmp_path / 'trace', elbow, 3.0, t_request_wall)
+    assert all(row[4][elbow] == 0.0 for row in window.after)
+    assert all(np.all(np.abs(row[4]) <= model.limits.effort) for row in window.controlled)
+    err = window.hand_error(model)
     recovery = [d for d in node.loop if d.get('fault_reaction') == 'recovery']
     print('error [cm] every 0.1 s:', np.round(100 * err[::100], 2))
     rms = 100 * np.sqrt(np.mean(err**2))
@@ -836,7 +856,7 @@ DEFAULT_CASES = (
 )
 
 
-@dataclass
+@dataclass(frozen=True)
 class LiveOutcome:
     """One live failure under the defaults, as this test measured it (lengths in m)."""
 
@@ -853,13 +873,16 @@ class LiveOutcome:
 
 def _run_default_case(
     ros: tuple[Recorder, SingleThreadedExecutor],
-    run_dir: Path,
+    runs: Path,
+    case: str,
     posture: tuple[float, ...],
     joint: str,
-) -> tuple[LiveOutcome, list[tuple[int, float, np.ndarray, np.ndarray, np.ndarray]]]:
+) -> tuple[LiveOutcome, list[State]]:
     """Both nodes realtime, the controller with no parameter at all; ``joint`` fails
-    through the emulator's service once every reaction is ready; 3.2 s of states after."""
+    through the emulator's service once every reaction is ready; the 3 s of states after
+    (logs and traces in ``runs / case``)."""
     node, executor = ros
+    run_dir = runs / case
     run_dir.mkdir()
     latched: set[int] = set()
     sub = node.create_subscription(
@@ -922,23 +945,16 @@ def _run_default_case(
             stop_node(proc)
         node.destroy_subscription(sub)
         node.destroy_client(fail)
-    rows = _published_states(run_dir / 'trace')
-    controlled = [row for row in rows if np.any(row[4] != 0.0)]
-    first = next(i for i, row in enumerate(controlled) if row[1] >= t_request and row[4][k] == 0.0)
-    t0 = controlled[first][0]
-    after = [row for row in controlled[first:] if row[0] - t0 <= 3.0e9]
-    assert after[-1][0] - t0 > 2.9e9
-    model = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS))
-    hold = model.ee_position(controlled[first - 1][2])
-    err = np.array([np.linalg.norm(model.ee_position(row[2]) - hold) for row in after])
+    window = _failure_window(run_dir / 'trace', k, 3.0, t_request)
+    err = window.hand_error(RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS)))
     outcome = LiveOutcome(
-        case=joint,
+        case=case,
         rms=float(np.sqrt(np.mean(err**2))),
         final=float(err[-1]),
         false_latches=[COMAN_JOINTS[i] for i in sorted(latched) if i != k],
         reaction=node.loop[-1].get('fault_reaction', '') if node.loop else '',
     )
-    return outcome, after
+    return outcome, window.after
 
 
 @pytest.mark.timeout(1800)
@@ -959,8 +975,7 @@ def test_realtime_defaults_lose_none_of_three_live_failures(
     outcomes: list[LiveOutcome] = []
     limits = RobotModel(urdf_path(), 'RBall', list(COMAN_JOINTS)).limits.effort
     for name, posture, joint in DEFAULT_CASES:
-        outcome, after = _run_default_case(ros, tmp_path / f'{name}-{joint}', posture, joint)
-        outcome.case = f'{name}-{joint}'
+        outcome, after = _run_default_case(ros, tmp_path, f'{name}-{joint}', posture, joint)
         k = COMAN_JOINTS.index(joint)
         assert all(row[4][k] == 0.0 for row in after), f'{outcome.case}: effort on {joint}'
         assert all(np.all(np.abs(row[4]) <= limits) for row in after), outcome.case

@@ -279,9 +279,11 @@ def test_ready_means_the_rest_plan_not_a_what_if_of_the_start_up_sag() -> None:
 def test_a_replan_without_a_preview_aims_at_the_target_it_is_given() -> None:
     """The worker has no preview of a trajectory: its re-plans aim at the target of the
     state they are given (the triangle goes on after a failure). The elbow's session
-    started at q₀ holding the hand there, re-planned with the target 3 cm higher: the goal
-    equilibrium's hand (Pinocchio's forward kinematics) is within e* + 1 mm of the new
-    target and more than 2 cm from the old one."""
+    started at q₀ holding the hand there, re-planned 0.1 s later from the plan's own state
+    then (the arm on its plan) with the target 3 cm higher: the goal equilibrium's hand
+    (Pinocchio's forward kinematics) is within e* + 1 mm of the new target and more than
+    2 cm from the old one. (From q₀ still at rest the plan's rollout leaves its bounds and
+    the re-plan's cost jumps: refused, ``test_reactions_plan.py``.)"""
     config = recovery_config()
     policy = RecoveryPolicy(config)
     model = policy.model
@@ -290,8 +292,11 @@ def test_a_replan_without_a_preview_aims_at_the_target_it_is_given() -> None:
     first = policy.start(ReactionQuery(Q0, np.zeros(7), x0, Q0, una, 0.0))
     assert first.recovery_plan is not None
     x1 = x0 + np.array([0.0, 0.0, 0.03])
-    state = (Q0.copy(), np.zeros(7), x1, 0.1)
-    again = policy.replan(una.tobytes(), state, first.recovery_plan.t0)
+    plan = first.recovery_plan
+    k = plan.knots // 20  # 0.1 s into the 2 s plan
+    q1, v1 = plan.xs[k][:7].copy(), plan.xs[k][7:].copy()
+    state = (q1, v1, x1, plan.t0 + k * plan.dt)
+    again = policy.replan(una.tobytes(), state, plan.t0)
     assert again is not None and again.recovery_plan is not None and again.recovery is not None
     hand = model.ee_position(again.recovery_plan.equilibrium)
     assert np.linalg.norm(hand - x1) <= again.recovery.e_star + 1e-3

@@ -36,6 +36,7 @@ pytestmark = [pytest.mark.slow]
 KP, KV, KVJ = 400.0, 40.0, 40.0  # the gains given to TSID (its defaults, ours too)
 POSTURE_WEIGHT = 1e-5  # TSID posture-task weight against 1.0 for the end effector
 HESSIAN_REG = 1e-8  # SolverHQuadProgFast adds this times I to the Hessian
+MAX_ACCELERATION = 1e3  # [rad/s²] the server's default joint acceleration bound
 Q_MID = np.array([0.56, -0.5, 0.0, -1.0, 0.0, 0.0, 0.0])  # [rad] well inside the limits
 Q_RECOVERABLE = np.array([0.56, -0.2, 0.0, -1.0, 0.0, 0.0, 0.0])  # paper notes
 K = len(COMAN_JOINTS)
@@ -112,10 +113,15 @@ def test_tsid_tracks_task_acceleration_without_failure(peer: TsidPeer, model: Ro
 
 def test_tsid_failed_joint_gets_zero_torque(peer: TsidPeer, model: RobotModel) -> None:
     """RShSag failed: TSID's torque on it is 0 within 1e-9 N·m (its [0, 0] actuation bounds,
-    not overwritten by the server), and the other six torques are the closed-form minimiser
-    over τ_a of TSID's weighted cost with q̈ = A⁻¹(Sᵀτ_a − h) (relative 1e-8)."""
+    not overwritten by the server). Where the closed-form minimiser over τ_a of TSID's
+    weighted cost with q̈ = A⁻¹(Sᵀτ_a − h) keeps the actuated joints' q̈ within TSID's
+    acceleration bound (MAX_ACCELERATION) and τ_a within the effort limits, the other six
+    torques are that minimiser (relative 1e-8); where it does not, the arm's q̈ under TSID's
+    torque (Pinocchio's ABA) keeps the bound on every actuated joint and reaches it on one.
+    At least four of the six cases are of the first kind (seeded; 2026-12-25: five)."""
     rng = np.random.default_rng(12)
     S = np.eye(K)[1:]
+    closed_form_cases = 0
     for _ in range(6):
         q, v, target, state = random_case(model, rng)
         tau, _ = peer.solve(q, v, target, FAIL_SHSAG)
@@ -130,7 +136,17 @@ def test_tsid_failed_joint_gets_zero_torque(peer: TsidPeer, model: RobotModel) -
             [ref - state.jdot_qdot + state.J @ a_inv_h, w * (-KVJ * v + a_inv_h), e * a_inv_h]
         )
         tau_a = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
-        assert np.max(np.abs(tau[1:] - tau_a)) <= 1e-8 * np.max(np.abs(tau_a))
+        q_dd_a = (a_inv_st @ tau_a - a_inv_h)[1:]
+        if np.all(np.abs(q_dd_a) <= MAX_ACCELERATION) and np.all(
+            np.abs(tau_a) <= model.limits.effort[1:]
+        ):
+            closed_form_cases += 1
+            assert np.max(np.abs(tau[1:] - tau_a)) <= 1e-8 * np.max(np.abs(tau_a))
+        else:
+            q_dd = model.forward_dynamics(q, v, tau)[1:]
+            assert np.max(np.abs(q_dd)) <= MAX_ACCELERATION * (1.0 + 1e-9)
+            assert np.max(np.abs(q_dd)) >= MAX_ACCELERATION * (1.0 - 1e-9)
+    assert closed_form_cases >= 4
 
 
 def test_tsid_survives_mask_changes(peer: TsidPeer, model: RobotModel) -> None:

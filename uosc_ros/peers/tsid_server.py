@@ -19,7 +19,8 @@ The formulation is TSID's ``InverseDynamicsFormulationAccForce`` on the fixed-ba
   of a failed joint set to [0, 0] — how TSID expresses an un-actuated joint;
 - level 0 (constraint, ``--bounds posvelacc``): ``TaskJointPosVelAccBounds`` (position,
   velocity, viability and acceleration bounds) on the actuated joints only: a passive
-  joint's acceleration is set by the dynamics and cannot be bounded.
+  joint's acceleration is set by the dynamics and cannot be bounded, so its bounds are
+  widened to TSID's own "no bound", ±1e10 (not ``setMask``: see :meth:`TsidArm.set_failed`).
 
 Solver: ``SolverHQuadProgFast`` (eiquadprog).
 
@@ -57,6 +58,7 @@ STATUS_MALFORMED = 2.0
 STATUS_EXCEPTION = 3.0
 STATUS_RELAXED = 4.0
 LINEAR_MASK = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])
+NO_BOUND = 1e10  # TSID's own value for an unset joint bound
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -140,11 +142,15 @@ class TsidArm:
         if args.bounds == 'posvelacc':
             self.bounds = tsid.TaskJointPosVelAccBounds('joint_bounds', self.robot, args.dt, False)
             self.bounds.setVerbose(False)
-            self.bounds.setPositionBounds(
-                np.array(model.lowerPositionLimit), np.array(model.upperPositionLimit)
+            self.joint_bounds = (
+                np.array(model.lowerPositionLimit, dtype=float),
+                np.array(model.upperPositionLimit, dtype=float),
+                np.array(model.velocityLimit, dtype=float),
+                args.max_acceleration * np.ones(k),
             )
-            self.bounds.setVelocityBounds(np.array(model.velocityLimit))
-            self.bounds.setAccelerationBounds(args.max_acceleration * np.ones(k))
+            self.bounds.setPositionBounds(*self.joint_bounds[:2])
+            self.bounds.setVelocityBounds(self.joint_bounds[2])
+            self.bounds.setAccelerationBounds(self.joint_bounds[3])
             self.form.addMotionTask(self.bounds, 1.0, 0, 0.0)
 
         self.solver = tsid.SolverHQuadProgFast('eiquadprog')
@@ -165,10 +171,12 @@ class TsidArm:
     def set_failed(self, failed: np.ndarray) -> None:
         """New fault mask: τ bounds [0, 0] and no joint bounds on the failed joints.
 
-        TSID 1.7.1 with a failed joint is not reproducible across instances: two TsidArm of
-        the same arguments in one process answer the same request with torques 7.6 N·m
-        apart, and a change of this file's allocations (a gain vector built otherwise)
-        moved ``test_tsid_failed_joint_gets_zero_torque`` off its closed form (2026-12-25).
+        The joint bounds of a failed joint are widened to ±1e10 rather than masked out.
+        ``TaskJointPosVelAccBounds.setMask`` in TSID 1.7.1 shrinks the constraint's matrix to
+        the active joints while ``compute`` still writes bounds for all of them and the
+        formulation keeps a block of ``dim()`` = all rows: the rows get the bounds of the
+        wrong joints, and one row is read past its end, so the same request was answered
+        with torques 1.6–7.6 N·m apart from one process to the next (CI of 2026-12-25).
         """
         self.failed = failed.copy()
         if self.relaxed is not None:
@@ -178,7 +186,12 @@ class TsidArm:
         upper[failed] = 0.0
         self.actuation.setBounds(lower, upper)
         if self.bounds is not None:
-            self.bounds.setMask((~failed).astype(float))
+            q_min, q_max, dq_max, ddq_max = (b.copy() for b in self.joint_bounds)
+            q_min[failed], q_max[failed] = -NO_BOUND, NO_BOUND
+            dq_max[failed] = ddq_max[failed] = NO_BOUND
+            self.bounds.setPositionBounds(q_min, q_max)
+            self.bounds.setVelocityBounds(dq_max)
+            self.bounds.setAccelerationBounds(ddq_max)
         self.solver.resize(self.form.nVar, self.form.nEq, self.form.nIn)
 
     def fallback(self, q: np.ndarray) -> np.ndarray:

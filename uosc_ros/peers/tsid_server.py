@@ -148,9 +148,7 @@ class TsidArm:
                 np.array(model.velocityLimit, dtype=float),
                 args.max_acceleration * np.ones(k),
             )
-            self.bounds.setPositionBounds(*self.joint_bounds[:2])
-            self.bounds.setVelocityBounds(self.joint_bounds[2])
-            self.bounds.setAccelerationBounds(self.joint_bounds[3])
+            self._set_joint_bounds(np.zeros(k, dtype=bool))
             self.form.addMotionTask(self.bounds, 1.0, 0, 0.0)
 
         self.solver = tsid.SolverHQuadProgFast('eiquadprog')
@@ -186,13 +184,18 @@ class TsidArm:
         upper[failed] = 0.0
         self.actuation.setBounds(lower, upper)
         if self.bounds is not None:
-            q_min, q_max, dq_max, ddq_max = (b.copy() for b in self.joint_bounds)
-            q_min[failed], q_max[failed] = -NO_BOUND, NO_BOUND
-            dq_max[failed] = ddq_max[failed] = NO_BOUND
-            self.bounds.setPositionBounds(q_min, q_max)
-            self.bounds.setVelocityBounds(dq_max)
-            self.bounds.setAccelerationBounds(ddq_max)
+            self._set_joint_bounds(failed)
         self.solver.resize(self.form.nVar, self.form.nEq, self.form.nIn)
+
+    def _set_joint_bounds(self, failed: np.ndarray) -> None:
+        """The URDF's position and velocity bounds and the acceleration bound on every
+        joint, widened to ±``NO_BOUND`` on the ``failed`` ones (see :meth:`set_failed`)."""
+        q_min, q_max, dq_max, ddq_max = (b.copy() for b in self.joint_bounds)
+        q_min[failed], q_max[failed] = -NO_BOUND, NO_BOUND
+        dq_max[failed] = ddq_max[failed] = NO_BOUND
+        self.bounds.setPositionBounds(q_min, q_max)
+        self.bounds.setVelocityBounds(dq_max)
+        self.bounds.setAccelerationBounds(ddq_max)
 
     def fallback(self, q: np.ndarray) -> np.ndarray:
         """Gravity compensation, zero on failed joints, within the effort limits."""

@@ -38,6 +38,11 @@ from uosc_ros.resources import urdf_path
 DT = 1e-3  # [s] physics step of the emulator
 STEP_NS = 1_000_000  # [ns] the same, between lockstep stamps
 LIMIT_MARGIN = 1e-3  # [rad] distance from a joint stop that counts as "no limit active"
+# Lockstep: the emulator waits for each command, so a controller paused by a loaded machine is
+# not a stale driver. 60 s of missed ticks (beyond any test's timeout) keeps the staleness
+# timer's safe command, a command that answers no state, out of every run: with 1000, a
+# 0.35 s stall that the loaded machine stretched past 1 s sent one (CI, 2026-12-25).
+LOCKSTEP_STALENESS = 'supervisor.stale_ticks:=60000'
 TERMS = ('x_a', 'x_u1', 'x_u2', 'jdot_qdot', 'x_dd_predicted')
 pytestmark = [pytest.mark.timeout(120), pytest.mark.ros, pytest.mark.slow]
 
@@ -326,6 +331,16 @@ def _read_trace(path: Path) -> dict[int, list[Answer]]:
     return sent
 
 
+def _untraced_commands(trace_dir: Path, trace: dict[int, list[Answer]]) -> int:
+    """How many commands the emulator took (its record of every command) are none of the
+    controller's traced answers, bit for bit: 0 unless the controller sent a command that
+    answers no state (its staleness timer's safe command)."""
+    sent = {a.tau.tobytes() for answers in trace.values() for a in answers}
+    with np.load(trace_dir / 'arm_emulator_commands.npz') as taken:
+        assert int(taken['dropped']) == 0, 'the emulator command trace was full'
+        return sum(np.asarray(tau, dtype=float).tobytes() not in sent for tau in taken['tau'])
+
+
 def _published_states(
     trace_dir: Path,
 ) -> list[tuple[int, float, np.ndarray, np.ndarray, np.ndarray]]:
@@ -408,7 +423,8 @@ def test_lockstep_failure_prediction_matches_measurement(
     with no joint within 1 mrad of a stop, the failure's steps included (their prediction
     corrected by the torque the emulator zeroed). Pairs are aligned exactly by the torque
     applied against the controller's record of what it sent for each stamp
-    (:func:`_lockstep_pairs`); a pair that cannot be aligned fails the test, a repeated
+    (:func:`_lockstep_pairs`); a pair that cannot be aligned fails the test, so does a
+    command the emulator took that the controller did not trace as an answer, a repeated
     answer is bounded, and every prediction published is one the controller traced; there
     are pairs both before and after the failure. With ``stall`` the controller is stopped
     for 0.35 s across the failure call (a stalled process on a loaded machine): the mask
@@ -417,7 +433,7 @@ def test_lockstep_failure_prediction_matches_measurement(
     that failed CI on 2026-12-24 when the recorder kept the second answer's prediction for
     the first answer's torque)."""
     node, t_fail, logs = _run_failure_scenario(
-        ros, tmp_path, 'lockstep', ('-p', 'supervisor.stale_ticks:=1000', '-p', f'mode:={mode}'),
+        ros, tmp_path, 'lockstep', ('-p', LOCKSTEP_STALENESS, '-p', f'mode:={mode}'),
         hold=1.0, after=2.0, trace_dir=tmp_path / 'trace', stall=stall,
     )  # fmt: skip
     _check_common(node, t_fail)
@@ -426,6 +442,11 @@ def test_lockstep_failure_prediction_matches_measurement(
     trace = _read_trace(tmp_path / 'trace' / 'uosc_controller.npz')
     states = _published_states(tmp_path / 'trace')
     pairs = _lockstep_pairs(states, trace)
+    foreign = _untraced_commands(tmp_path / 'trace', trace)
+    assert not foreign, (
+        f'the emulator took {foreign} commands the controller never traced as answers',
+        logs[1][-3000:],
+    )  # fmt: skip
     total = len(pairs.aligned) + len(pairs.failure) + len(pairs.repeated)
     print(f'lockstep {mode}, stall {stall} s: {len(pairs.aligned)} aligned pairs, failure '
           f'{[k for k, *_ in pairs.failure]}, repeated {pairs.repeated}, unexplained '
@@ -675,7 +696,7 @@ def _run_rshsag(
         start_node(
             'uosc_ros.nodes.controller_node',
             '-p',
-            'supervisor.stale_ticks:=1000',
+            LOCKSTEP_STALENESS,
             log=tmp_path / f'ctl-{flag}.log',
         ),
     ]
